@@ -1,0 +1,250 @@
+//! Batched environments: B states in, B next states, rewards and terminated flags out.
+//!
+//! Every array is a flat row-major slice, the layout the forest stores (`[B, S]`: the S values of one
+//! state are contiguous). Shapes and actions are checked once per call by the trait's provided
+//! methods; the per-environment kernels (`*_unchecked`) then run without bounds checks in the loop.
+//!
+//! The environment is the true model the search plans against (the thesis plans with the real
+//! simulator), so it must be deterministic: the same state and action always give the same result.
+
+pub mod acrobot;
+pub mod cartpole;
+pub mod math;
+pub mod mountain_car;
+pub mod racecar;
+
+use crate::error::{Error, Result, check_len};
+use serde::{Deserialize, Serialize};
+
+/// Which reward function an environment uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardVariant {
+    /// Gymnasium's reward (or the stand-in's own, for racecar).
+    Raw,
+    /// The thesis's fixed normalization (A.1, A.2), or grove's analogue where the thesis gives none.
+    Norm,
+}
+
+impl RewardVariant {
+    /// The suffix of the registry name: `""` or `"-norm"`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            RewardVariant::Raw => "",
+            RewardVariant::Norm => "-norm",
+        }
+    }
+}
+
+/// A batch of B environments that share one model. Implementations are stateless: the state lives in
+/// the caller's arrays (the forest), so one instance serves any number of trees and threads.
+pub trait BatchEnv: Send + Sync {
+    /// Registry name, with the reward variant (`cartpole`, `cartpole-norm`, ...).
+    fn name(&self) -> &str;
+    /// S: f32 values per state (what the dynamics need).
+    fn state_size(&self) -> usize;
+    /// O: f32 values per observation (what a network sees).
+    fn obs_size(&self) -> usize;
+    /// A: number of discrete actions, `0..A`.
+    fn num_actions(&self) -> usize;
+    /// Decisions per episode before truncation.
+    fn episode_limit(&self) -> usize;
+    /// The reward function in use.
+    fn reward_variant(&self) -> RewardVariant;
+
+    /// Fills `states` (`[B, S]`) with initial states drawn from `seed`; state b uses random stream b,
+    /// so a batch and its parts agree.
+    fn reset_unchecked(&self, seed: u64, states: &mut [f32]);
+
+    /// One decision for B states: `states`, `next` `[B, S]`, `actions`, `rewards`, `terminated` `[B]`.
+    /// Callers must have checked shapes and actions (see [`BatchEnv::step`]).
+    fn step_unchecked(
+        &self,
+        states: &[f32],
+        actions: &[u32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
+    );
+
+    /// Writes the observations (`[B, O]`) of `states` (`[B, S]`). Default: the state itself (O = S).
+    fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {
+        obs.copy_from_slice(states);
+    }
+
+    /// Checked [`BatchEnv::reset_unchecked`]: `states.len()` must be a multiple of S.
+    fn reset(&self, seed: u64, states: &mut [f32]) -> Result<()> {
+        let s = self.state_size();
+        if states.len() % s != 0 {
+            return Err(Error::Shape {
+                what: "reset states",
+                shape: format!("[B, S] with S = {s}"),
+                expected: states.len().div_ceil(s) * s,
+                got: states.len(),
+            });
+        }
+        self.reset_unchecked(seed, states);
+        Ok(())
+    }
+
+    /// Checked [`BatchEnv::step_unchecked`]: B is `actions.len()`; every other slice must match it and
+    /// every action must be below A.
+    fn step(
+        &self,
+        states: &[f32],
+        actions: &[u32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()> {
+        let b = actions.len();
+        let s = self.state_size();
+        let shape = || format!("[B, S] = [{b}, {s}]");
+        check_len("step states", shape, b * s, states.len())?;
+        check_len("step next states", shape, b * s, next.len())?;
+        check_len("step rewards", || format!("[B] = [{b}]"), b, rewards.len())?;
+        check_len(
+            "step terminated",
+            || format!("[B] = [{b}]"),
+            b,
+            terminated.len(),
+        )?;
+        check_actions(self, actions)?;
+        self.step_unchecked(states, actions, next, rewards, terminated);
+        Ok(())
+    }
+
+    /// Checked [`BatchEnv::observe_unchecked`].
+    fn observe(&self, states: &[f32], obs: &mut [f32]) -> Result<()> {
+        let (s, o) = (self.state_size(), self.obs_size());
+        let b = states.len() / s;
+        check_len(
+            "observe states",
+            || format!("[B, S] with S = {s}"),
+            b * s,
+            states.len(),
+        )?;
+        check_len(
+            "observe obs",
+            || format!("[B, O] = [{b}, {o}]"),
+            b * o,
+            obs.len(),
+        )?;
+        self.observe_unchecked(states, obs);
+        Ok(())
+    }
+}
+
+/// Returns an error naming the first action that is not below A.
+pub fn check_actions<E: BatchEnv + ?Sized>(env: &E, actions: &[u32]) -> Result<()> {
+    let a = env.num_actions() as u32;
+    // One pass that vectorizes; the slow search for the culprit only runs on failure.
+    if actions.iter().fold(0u32, |m, &x| m.max(x)) < a {
+        return Ok(());
+    }
+    let index = actions.iter().position(|&x| x >= a).unwrap_or(0);
+    Err(Error::InvalidAction {
+        env: env.name().to_string(),
+        index,
+        action: actions[index],
+        num_actions: a as usize,
+    })
+}
+
+/// Options that apply to every environment.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EnvOptions {
+    /// Decisions per episode; `None` keeps the environment's default (200 for the classic-control
+    /// tasks, as in the thesis; 20 for racecar).
+    pub episode_limit: Option<usize>,
+}
+
+/// One entry of the registry: an environment family with its reward variants.
+pub struct EnvSpec {
+    /// Base name (`cartpole`); `<name>-norm` selects the normalized reward.
+    pub name: &'static str,
+    /// One line on the task and its source.
+    pub description: &'static str,
+    /// What the raw and normalized rewards are.
+    pub rewards: &'static str,
+    make: fn(RewardVariant, EnvOptions) -> Box<dyn BatchEnv>,
+}
+
+/// Every environment grove knows, in the order `grove envs` lists them.
+pub fn registry() -> &'static [EnvSpec] {
+    static REGISTRY: [EnvSpec; 4] = [
+        EnvSpec {
+            name: "cartpole",
+            description: cartpole::DESCRIPTION,
+            rewards: cartpole::REWARDS,
+            make: |r, o| Box::new(cartpole::CartPole::new(r, o)),
+        },
+        EnvSpec {
+            name: "mountaincar",
+            description: mountain_car::DESCRIPTION,
+            rewards: mountain_car::REWARDS,
+            make: |r, o| Box::new(mountain_car::MountainCar::new(r, o)),
+        },
+        EnvSpec {
+            name: "acrobot",
+            description: acrobot::DESCRIPTION,
+            rewards: acrobot::REWARDS,
+            make: |r, o| Box::new(acrobot::Acrobot::new(r, o)),
+        },
+        EnvSpec {
+            name: "racecar",
+            description: racecar::DESCRIPTION,
+            rewards: racecar::REWARDS,
+            make: |r, o| Box::new(racecar::Racecar::new(r, o)),
+        },
+    ];
+    &REGISTRY
+}
+
+/// Every valid name, variants included (`cartpole, cartpole-norm, ...`).
+pub fn names() -> Vec<String> {
+    registry()
+        .iter()
+        .flat_map(|s| {
+            [RewardVariant::Raw, RewardVariant::Norm].map(|v| format!("{}{}", s.name, v.suffix()))
+        })
+        .collect()
+}
+
+/// Splits a name into its registry entry and reward variant. Accepts Gymnasium ids too
+/// (`CartPole-v1`, `MountainCar-v0`, `Acrobot-v1`) and `_` for `-`.
+pub fn lookup(name: &str) -> Result<(&'static EnvSpec, RewardVariant)> {
+    let lower = name.trim().to_ascii_lowercase().replace('_', "");
+    let (base, variant) = match lower.strip_suffix("-norm") {
+        Some(b) => (b, RewardVariant::Norm),
+        None => (lower.as_str(), RewardVariant::Raw),
+    };
+    let base = match base {
+        "cartpole-v1" | "cartpole-v0" => "cartpole",
+        "mountaincar-v0" => "mountaincar",
+        "acrobot-v1" => "acrobot",
+        other => other,
+    };
+    registry()
+        .iter()
+        .find(|s| s.name == base)
+        .map(|s| (s, variant))
+        .ok_or_else(|| Error::UnknownEnv {
+            name: name.to_string(),
+            valid: names().join(", "),
+        })
+}
+
+/// The environment registered under `name`, with default options.
+pub fn make(name: &str) -> Result<Box<dyn BatchEnv>> {
+    make_with(name, EnvOptions::default())
+}
+
+/// The environment registered under `name`, with `options`.
+pub fn make_with(name: &str, options: EnvOptions) -> Result<Box<dyn BatchEnv>> {
+    if options.episode_limit == Some(0) {
+        return Err(Error::config("episode_limit must be at least 1 decision"));
+    }
+    let (spec, variant) = lookup(name)?;
+    Ok((spec.make)(variant, options))
+}

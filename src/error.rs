@@ -1,0 +1,84 @@
+//! The one error type of the library. Every message names the problem and, where there is one, the fix.
+
+use thiserror::Error;
+
+/// Errors returned by grove. The library never panics on user input; it returns one of these.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// An environment name that is not in the registry.
+    #[error("unknown environment `{name}`; valid names: {valid}")]
+    UnknownEnv { name: String, valid: String },
+
+    /// A slice passed to a batched call has the wrong length.
+    #[error("{what}: expected {expected} values ({shape}), got {got}")]
+    Shape {
+        what: &'static str,
+        shape: String,
+        expected: usize,
+        got: usize,
+    },
+
+    /// An action index outside `0..A`.
+    #[error(
+        "invalid action {action} for tree/env {index}: `{env}` has {num_actions} actions (0..{num_actions})"
+    )]
+    InvalidAction {
+        env: String,
+        index: usize,
+        action: u32,
+        num_actions: usize,
+    },
+
+    /// A configuration value that cannot work (names the key and what is allowed).
+    #[error("invalid configuration: {0}")]
+    Config(String),
+
+    /// A network or evaluator produced a non-finite number.
+    #[error("non-finite evaluator output: {0}")]
+    NonFinite(String),
+
+    /// Reading or writing a file failed.
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    /// Shorthand for a configuration error.
+    pub fn config(msg: impl Into<String>) -> Self {
+        Error::Config(msg.into())
+    }
+
+    /// Wraps an I/O error with the path or action that failed.
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        Error::Io {
+            context: context.into(),
+            source,
+        }
+    }
+}
+
+/// `Result` with grove's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Checks that `got == expected`, else returns a [`Error::Shape`] naming the array and its shape.
+pub fn check_len(
+    what: &'static str,
+    shape: impl FnOnce() -> String,
+    expected: usize,
+    got: usize,
+) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(Error::Shape {
+            what,
+            shape: shape(),
+            expected,
+            got,
+        })
+    }
+}

@@ -1,0 +1,469 @@
+//! The CPU executor: every simulation wave runs
+//! 1. select + expand, in parallel over ranges of trees (each tree walks its policy, then the leaf
+//!    edges of the range are stepped in one batched environment call);
+//! 2. evaluate: one evaluator call over the new, non-terminal leaves of all trees;
+//! 3. backup, in parallel over ranges of trees.
+//!
+//! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
+//! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
+
+use crate::env::BatchEnv;
+use crate::error::{Error, Result};
+use crate::eval::{Evaluator, Leaves};
+use crate::forest::{Forest, Trees};
+use crate::rng;
+use crate::search::stats::StatsChunk;
+use crate::search::{
+    self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand,
+};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Runs searches on the CPU with a thread pool of its own.
+pub struct CpuBackend {
+    pool: Arc<rayon::ThreadPool>,
+    ws: Workspace,
+}
+
+/// Per-wave buffers, one slot per tree (`[B]`, `[B, S]`, `[B, O]`, `[B, A]`), plus the compacted
+/// evaluator batch `[L, ...]`. Reused across waves and searches: no allocation per wave.
+#[derive(Default)]
+struct Workspace {
+    leaf: Vec<Leaf>,
+    active: Vec<bool>,
+    child: Vec<i32>,
+    key: Vec<u64>,
+    cur: Vec<f32>,
+    action: Vec<u32>,
+    next: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    obs: Vec<f32>,
+    value: Vec<f32>,
+    priors: Vec<f32>,
+    eval_slots: Vec<u32>,
+    eval_states: Vec<f32>,
+    eval_obs: Vec<f32>,
+    eval_keys: Vec<u64>,
+    eval_priors: Vec<f32>,
+    eval_values: Vec<f32>,
+}
+
+/// One range of trees' slots of the workspace.
+struct Slots<'a> {
+    leaf: &'a mut [Leaf],
+    active: &'a mut [bool],
+    child: &'a mut [i32],
+    key: &'a mut [u64],
+    cur: &'a mut [f32],
+    action: &'a mut [u32],
+    next: &'a mut [f32],
+    reward: &'a mut [f32],
+    terminated: &'a mut [bool],
+    obs: &'a mut [f32],
+    value: &'a mut [f32],
+    priors: &'a mut [f32],
+}
+
+impl Workspace {
+    fn resize(&mut self, b: usize, s: usize, o: usize, a: usize) {
+        let blank = Leaf {
+            node: 0,
+            action: 0,
+            kind: LeafKind::Terminal,
+            depth: 0,
+        };
+        self.leaf.resize(b, blank);
+        self.active.resize(b, false);
+        self.child.resize(b, -1);
+        self.key.resize(b, 0);
+        self.cur.resize(b * s, 0.0);
+        self.action.resize(b, 0);
+        self.next.resize(b * s, 0.0);
+        self.reward.resize(b, 0.0);
+        self.terminated.resize(b, false);
+        self.obs.resize(b * o, 0.0);
+        self.value.resize(b, 0.0);
+        self.priors.resize(b * a, 0.0);
+    }
+
+    fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
+        let mut leaf = self.leaf.chunks_mut(per);
+        let mut active = self.active.chunks_mut(per);
+        let mut child = self.child.chunks_mut(per);
+        let mut key = self.key.chunks_mut(per);
+        let mut cur = self.cur.chunks_mut(per * s);
+        let mut action = self.action.chunks_mut(per);
+        let mut next = self.next.chunks_mut(per * s);
+        let mut reward = self.reward.chunks_mut(per);
+        let mut terminated = self.terminated.chunks_mut(per);
+        let mut obs = self.obs.chunks_mut(per * o);
+        let mut value = self.value.chunks_mut(per);
+        let mut priors = self.priors.chunks_mut(per * a);
+        let mut out = Vec::new();
+        while let Some(leaf) = leaf.next() {
+            out.push(Slots {
+                leaf,
+                active: active.next().unwrap_or_default(),
+                child: child.next().unwrap_or_default(),
+                key: key.next().unwrap_or_default(),
+                cur: cur.next().unwrap_or_default(),
+                action: action.next().unwrap_or_default(),
+                next: next.next().unwrap_or_default(),
+                reward: reward.next().unwrap_or_default(),
+                terminated: terminated.next().unwrap_or_default(),
+                obs: obs.next().unwrap_or_default(),
+                value: value.next().unwrap_or_default(),
+                priors: priors.next().unwrap_or_default(),
+            });
+        }
+        out
+    }
+}
+
+impl CpuBackend {
+    /// A backend with `threads` worker threads (0: one per available core).
+    pub fn new(threads: usize) -> Result<Self> {
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("grove-cpu-{i}"))
+            .build()
+            .map_err(|e| Error::config(format!("cannot start {threads} CPU threads: {e}")))?;
+        Ok(CpuBackend {
+            pool: Arc::new(pool),
+            ws: Workspace::default(),
+        })
+    }
+
+    /// Worker threads of this backend.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// One search over every tree of `forest`: evaluates unevaluated roots, runs the simulations and
+    /// writes each tree's root summary into `results`. On error (a non-finite evaluation) the forest
+    /// is left mid-search: reset its roots before searching again.
+    pub fn search(
+        &mut self,
+        forest: &mut Forest,
+        stats: &mut ForestStats,
+        cfg: &SearchConfig,
+        env: &dyn BatchEnv,
+        evaluator: &mut dyn Evaluator,
+        results: &mut Results,
+    ) -> Result<()> {
+        let shape = forest.shape();
+        let (b, a, s, o) = (shape.trees, shape.actions, shape.state_size, env.obs_size());
+        if results.trees != b || results.actions != a {
+            *results = Results::new(b, a);
+        }
+        let threads = self.threads();
+        let per = b.div_ceil(threads * 4).max(8);
+        let ws = &mut self.ws;
+        ws.resize(b, s, o, a);
+        let pool = self.pool.clone();
+        pool.install(|| {
+            evaluate_roots(forest, stats, env, evaluator, ws)?;
+            // Step 1 of the algorithm for every tree.
+            {
+                let mut trees = forest.trees_mut();
+                for t in 0..b {
+                    search::begin_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg);
+                }
+            }
+            loop {
+                let any = select_and_expand(forest, stats, cfg, env, ws, per);
+                if !any {
+                    break;
+                }
+                evaluate_leaves(evaluator, ws, a, s, o)?;
+                store_and_backup(forest, stats, cfg, ws, per, a);
+            }
+            let mut trees = forest.trees_mut();
+            for t in 0..b {
+                search::finish_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg, results, t);
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Evaluates every root that has not been (a fresh tree) in one batch and stores it as visited once.
+fn evaluate_roots(
+    forest: &mut Forest,
+    stats: &ForestStats,
+    env: &dyn BatchEnv,
+    evaluator: &mut dyn Evaluator,
+    ws: &mut Workspace,
+) -> Result<()> {
+    let shape = forest.shape();
+    let (n, a, s) = (shape.capacity, shape.actions, shape.state_size);
+    let fresh: Vec<usize> = (0..shape.trees)
+        .filter(|&t| forest.node_visits()[t * n] == 0)
+        .collect();
+    if fresh.is_empty() {
+        return Ok(());
+    }
+    ws.eval_states.clear();
+    ws.eval_keys.clear();
+    for &t in &fresh {
+        ws.eval_states
+            .extend_from_slice(&forest.state()[t * n * s..t * n * s + s]);
+        ws.eval_keys.push(leaf_key(
+            stats.trees[t].key,
+            stats.trees[t].decisions,
+            u32::MAX,
+        ));
+    }
+    run_evaluator(env, evaluator, ws, a, fresh.len())?;
+    check_finite(evaluator.name(), ws, a, |i| (fresh[i], "root".to_string()))?;
+    let mut trees = forest.trees_mut();
+    for (i, &t) in fresh.iter().enumerate() {
+        let mut tree = trees.tree(t);
+        expand::store_evaluation(
+            &mut tree,
+            0,
+            &ws.eval_priors[i * a..(i + 1) * a],
+            ws.eval_values[i],
+        );
+        tree.node_visits[0] = 1;
+    }
+    Ok(())
+}
+
+/// Select and expand for every tree that wants a simulation; returns whether any tree did.
+fn select_and_expand(
+    forest: &mut Forest,
+    stats: &mut ForestStats,
+    cfg: &SearchConfig,
+    env: &dyn BatchEnv,
+    ws: &mut Workspace,
+    per: usize,
+) -> bool {
+    let shape = forest.shape();
+    let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
+    let trees = forest.trees_mut().chunks(per);
+    let stat_chunks = stats.chunks_mut(per);
+    let slots = ws.slots(per, s, o, a);
+    trees
+        .into_par_iter()
+        .zip(stat_chunks)
+        .zip(slots)
+        .map(|((mut trees, mut st), sl)| select_expand_range(&mut trees, &mut st, sl, cfg, env))
+        .reduce(|| false, |x, y| x | y)
+}
+
+fn select_expand_range(
+    trees: &mut Trees,
+    st: &mut StatsChunk,
+    sl: Slots,
+    cfg: &SearchConfig,
+    env: &dyn BatchEnv,
+) -> bool {
+    let s = trees.state_size;
+    let mut any = false;
+    for t in 0..trees.len() {
+        let stat = &st.trees[t];
+        let active = search::wants_simulation(stat);
+        sl.active[t] = active;
+        if !active {
+            continue;
+        }
+        any = true;
+        let tree = trees.tree(t);
+        let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat));
+        sl.leaf[t] = leaf;
+        sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
+        let node = leaf.node as usize;
+        sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(node));
+        sl.action[t] = leaf.action;
+    }
+    if !any {
+        return false;
+    }
+    // One batched step for the range; slots of inactive trees step stale but valid states.
+    env.step_unchecked(sl.cur, sl.action, sl.next, sl.reward, sl.terminated);
+    env.observe_unchecked(sl.next, sl.obs);
+    for t in 0..trees.len() {
+        sl.child[t] = -1;
+        if !sl.active[t] || sl.leaf[t].kind != LeafKind::Expand {
+            continue;
+        }
+        let mut tree = trees.tree(t);
+        let next = &sl.next[t * s..(t + 1) * s];
+        let created = expand::expand(
+            &mut tree,
+            &mut st.trees[t],
+            &sl.leaf[t],
+            next,
+            sl.reward[t],
+            sl.terminated[t],
+        );
+        sl.child[t] = created.map_or(-1, |c| c as i32);
+    }
+    true
+}
+
+/// Gathers the new non-terminal leaves into one batch, evaluates it, and scatters the outputs back
+/// to their trees' slots (terminal and depth-limit leaves get value 0 here; backup knows their value).
+fn evaluate_leaves(
+    evaluator: &mut dyn Evaluator,
+    ws: &mut Workspace,
+    a: usize,
+    s: usize,
+    o: usize,
+) -> Result<()> {
+    ws.eval_slots.clear();
+    ws.eval_states.clear();
+    ws.eval_keys.clear();
+    for t in 0..ws.active.len() {
+        ws.value[t] = 0.0;
+        if ws.active[t] && ws.leaf[t].kind == LeafKind::Expand && !ws.terminated[t] {
+            ws.eval_slots.push(t as u32);
+            ws.eval_states
+                .extend_from_slice(&ws.next[t * s..(t + 1) * s]);
+            ws.eval_keys.push(ws.key[t]);
+        }
+    }
+    let l = ws.eval_slots.len();
+    if l == 0 {
+        return Ok(());
+    }
+    ws.eval_obs.clear();
+    for &t in &ws.eval_slots {
+        let t = t as usize;
+        ws.eval_obs.extend_from_slice(&ws.obs[t * o..(t + 1) * o]);
+    }
+    run_evaluator_on_gathered(evaluator, ws, a, l)?;
+    let slots = &ws.eval_slots;
+    let keys = &ws.key;
+    check_finite(evaluator.name(), ws, a, |i| {
+        let t = slots[i] as usize;
+        (t, format!("leaf key {:#x}", keys[t]))
+    })?;
+    for (i, &t) in ws.eval_slots.iter().enumerate() {
+        let t = t as usize;
+        ws.value[t] = ws.eval_values[i];
+        ws.priors[t * a..(t + 1) * a].copy_from_slice(&ws.eval_priors[i * a..(i + 1) * a]);
+    }
+    Ok(())
+}
+
+/// Observes `ws.eval_states` into `ws.eval_obs` and evaluates `l` leaves.
+fn run_evaluator(
+    env: &dyn BatchEnv,
+    evaluator: &mut dyn Evaluator,
+    ws: &mut Workspace,
+    a: usize,
+    l: usize,
+) -> Result<()> {
+    ws.eval_obs.resize(l * env.obs_size(), 0.0);
+    env.observe_unchecked(&ws.eval_states, &mut ws.eval_obs);
+    run_evaluator_on_gathered(evaluator, ws, a, l)
+}
+
+fn run_evaluator_on_gathered(
+    evaluator: &mut dyn Evaluator,
+    ws: &mut Workspace,
+    a: usize,
+    l: usize,
+) -> Result<()> {
+    ws.eval_priors.resize(l * a, 0.0);
+    ws.eval_values.resize(l, 0.0);
+    let leaves = Leaves {
+        states: &ws.eval_states,
+        obs: &ws.eval_obs,
+        keys: &ws.eval_keys,
+    };
+    evaluator.evaluate(leaves, &mut ws.eval_priors, &mut ws.eval_values)
+}
+
+/// A clear error for the first non-finite or negative output, naming the tree and leaf.
+fn check_finite(
+    name: &str,
+    ws: &Workspace,
+    a: usize,
+    which: impl Fn(usize) -> (usize, String),
+) -> Result<()> {
+    for (i, &v) in ws.eval_values.iter().enumerate() {
+        let p = &ws.eval_priors[i * a..(i + 1) * a];
+        if !v.is_finite() || p.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            let (tree, leaf) = which(i);
+            return Err(Error::NonFinite(format!(
+                "evaluator `{name}` returned value {v} and priors {p:?} for tree {tree} ({leaf}); priors must be finite and >= 0 and values finite: check the network's weights and inputs"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Stores evaluations at the new nodes and backs every active tree's simulation up.
+fn store_and_backup(
+    forest: &mut Forest,
+    stats: &mut ForestStats,
+    cfg: &SearchConfig,
+    ws: &mut Workspace,
+    per: usize,
+    a: usize,
+) {
+    let shape = forest.shape();
+    let (s, o) = (shape.state_size, ws.obs.len() / shape.trees.max(1));
+    let track = cfg.q_norm == search::QNorm::MinMax;
+    let trees = forest.trees_mut().chunks(per);
+    let stat_chunks = stats.chunks_mut(per);
+    let slots = ws.slots(per, s, o, a);
+    trees
+        .into_par_iter()
+        .zip(stat_chunks)
+        .zip(slots)
+        .for_each(|((mut trees, mut st), sl)| {
+            for t in 0..trees.len() {
+                if !sl.active[t] {
+                    continue;
+                }
+                let mut tree = trees.tree(t);
+                let leaf = sl.leaf[t];
+                let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
+                if let Some(c) = child
+                    && !sl.terminated[t]
+                {
+                    expand::store_evaluation(
+                        &mut tree,
+                        c,
+                        &sl.priors[t * a..(t + 1) * a],
+                        sl.value[t],
+                    );
+                }
+                let mut stat = st.tree_mut(t);
+                backup::backup(
+                    &mut tree,
+                    stat.stat,
+                    &leaf,
+                    child,
+                    sl.value[t],
+                    cfg.gamma,
+                    track,
+                );
+                if !search::wants_simulation(stat.stat) {
+                    search::end_of_phase(&mut stat, cfg);
+                }
+            }
+        });
+}
+
+/// A counter unique per simulation of a tree: `(decision, simulation)`.
+#[inline]
+fn sim_counter(stat: &search::TreeStat) -> u64 {
+    ((stat.decisions as u64) << 32) | stat.sims_done as u64
+}
+
+/// The stream key of a leaf, for randomized evaluators.
+#[inline]
+fn leaf_key(tree_key: u64, decision: u32, sim: u32) -> u64 {
+    rng::mix64(tree_key ^ rng::mix64(((decision as u64) << 32) | sim as u64))
+}

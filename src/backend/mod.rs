@@ -1,0 +1,6 @@
+//! Executors of the search phases over the forest layout. `cpu` runs them as rayon loops over
+//! ranges of trees with one batched evaluator call per simulation wave.
+
+pub mod cpu;
+
+pub use cpu::CpuBackend;

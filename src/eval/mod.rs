@@ -1,0 +1,50 @@
+//! Leaf evaluators: one batched call returns priors pi(.|s) and a value V(s) for every leaf of every
+//! tree of a simulation wave.
+//!
+//! `uniform` and `rollout` need no network, so plain MCTS runs without one; the candle MLP comes
+//! through the same trait.
+
+pub mod rollout;
+pub mod uniform;
+
+pub use rollout::RolloutEvaluator;
+pub use uniform::UniformEvaluator;
+
+use crate::error::Result;
+
+/// The leaves of one wave, L of them, in the order of the output arrays.
+#[derive(Clone, Copy, Debug)]
+pub struct Leaves<'a> {
+    /// `[L, S]` environment states (what a rollout steps from).
+    pub states: &'a [f32],
+    /// `[L, O]` observations (what a network sees).
+    pub obs: &'a [f32],
+    /// `[L]` one stream key per leaf, unique per (tree, decision, simulation): randomized
+    /// evaluators draw from it so a tree's results do not depend on its batch.
+    pub keys: &'a [u64],
+}
+
+impl Leaves<'_> {
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+}
+
+/// Evaluates batches of leaves.
+pub trait Evaluator: Send {
+    /// A short name for records (`uniform`, `rollout`, `mlp`).
+    fn name(&self) -> &str;
+
+    /// Writes `priors` (`[L, A]`, each row a distribution) and `values` (`[L]`) for `leaves`.
+    /// The executor checks the outputs for non-finite numbers.
+    fn evaluate(
+        &mut self,
+        leaves: Leaves<'_>,
+        priors: &mut [f32],
+        values: &mut [f32],
+    ) -> Result<()>;
+}

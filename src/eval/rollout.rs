@@ -1,0 +1,97 @@
+//! Uniform priors and the discounted return of a seeded uniformly random rollout (classic MCTS).
+
+use super::{Evaluator, Leaves};
+use crate::env::BatchEnv;
+use crate::error::Result;
+use crate::rng;
+use std::sync::Arc;
+
+/// `V(s) = sum_{k < depth} gamma^k r_k` along random actions from s, stopping at termination.
+/// All leaves step together; each draws its actions from its own stream key.
+pub struct RolloutEvaluator {
+    env: Arc<dyn BatchEnv>,
+    depth: usize,
+    gamma: f32,
+    seed: u64,
+    // Reused buffers: states `[L, S]`, next states `[L, S]`, actions, rewards, done `[L]`.
+    cur: Vec<f32>,
+    next: Vec<f32>,
+    actions: Vec<u32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    alive: Vec<bool>,
+    discount: Vec<f32>,
+}
+
+impl RolloutEvaluator {
+    /// Rollouts of at most `depth` steps with discount `gamma`, random actions drawn from `seed`.
+    pub fn new(env: Arc<dyn BatchEnv>, depth: usize, gamma: f32, seed: u64) -> Self {
+        RolloutEvaluator {
+            env,
+            depth,
+            gamma,
+            seed,
+            cur: Vec::new(),
+            next: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            alive: Vec::new(),
+            discount: Vec::new(),
+        }
+    }
+}
+
+impl Evaluator for RolloutEvaluator {
+    fn name(&self) -> &str {
+        "rollout"
+    }
+
+    fn evaluate(
+        &mut self,
+        leaves: Leaves<'_>,
+        priors: &mut [f32],
+        values: &mut [f32],
+    ) -> Result<()> {
+        let l = leaves.len();
+        let a = self.env.num_actions();
+        priors.fill(1.0 / a as f32);
+        values.fill(0.0);
+        self.cur.clear();
+        self.cur.extend_from_slice(leaves.states);
+        self.next.resize(self.cur.len(), 0.0);
+        self.actions.resize(l, 0);
+        self.rewards.resize(l, 0.0);
+        self.terminated.resize(l, false);
+        self.alive.clear();
+        self.alive.resize(l, true);
+        self.discount.clear();
+        self.discount.resize(l, 1.0);
+        for step in 0..self.depth {
+            for (i, act) in self.actions.iter_mut().enumerate() {
+                *act = rng::below(self.seed, leaves.keys[i], step as u64, a as u32);
+            }
+            self.env.step(
+                &self.cur,
+                &self.actions,
+                &mut self.next,
+                &mut self.rewards,
+                &mut self.terminated,
+            )?;
+            let mut any = false;
+            for i in 0..l {
+                if self.alive[i] {
+                    values[i] += self.discount[i] * self.rewards[i];
+                    self.discount[i] *= self.gamma;
+                    self.alive[i] = !self.terminated[i];
+                    any |= self.alive[i];
+                }
+            }
+            std::mem::swap(&mut self.cur, &mut self.next);
+            if !any {
+                break;
+            }
+        }
+        Ok(())
+    }
+}

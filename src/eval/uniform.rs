@@ -1,0 +1,26 @@
+//! Uniform priors and a value of 0: search and environment cost alone.
+
+use super::{Evaluator, Leaves};
+use crate::error::Result;
+
+/// pi(a|s) = 1/A, V(s) = 0.
+#[derive(Clone, Debug, Default)]
+pub struct UniformEvaluator;
+
+impl Evaluator for UniformEvaluator {
+    fn name(&self) -> &str {
+        "uniform"
+    }
+
+    fn evaluate(
+        &mut self,
+        leaves: Leaves<'_>,
+        priors: &mut [f32],
+        values: &mut [f32],
+    ) -> Result<()> {
+        let a = priors.len() / leaves.len().max(1);
+        priors.fill(1.0 / a.max(1) as f32);
+        values.fill(0.0);
+        Ok(())
+    }
+}

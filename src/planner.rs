@@ -1,0 +1,220 @@
+//! Batched planning as a library call: an environment, an evaluator and a search config; B root
+//! states in, one action, a policy and the root statistics per root out.
+//!
+//! ```no_run
+//! use grove::{Planner, env, eval::RolloutEvaluator, search::SearchConfig};
+//! use std::sync::Arc;
+//! let env: Arc<dyn grove::BatchEnv> = Arc::from(env::make("cartpole")?);
+//! let eval = RolloutEvaluator::new(env.clone(), 50, 1.0, 0);
+//! let mut planner = Planner::new(env.clone(), Box::new(eval), SearchConfig::preset("uct")?, 1024)?;
+//! let mut roots = vec![0.0; 1024 * env.state_size()];
+//! env.reset(0, &mut roots)?;
+//! let results = planner.plan(&roots)?;
+//! println!("tree 0 takes action {}", results.action[0]);
+//! # Ok::<(), grove::Error>(())
+//! ```
+
+use crate::backend::CpuBackend;
+use crate::env::{BatchEnv, check_actions};
+use crate::error::{Error, Result, check_len};
+use crate::eval::Evaluator;
+use crate::forest::{Forest, Shape};
+use crate::search::{ForestStats, Results, SearchConfig};
+use std::sync::Arc;
+
+/// B trees searched together, kept between decisions when tree reuse is on.
+pub struct Planner {
+    env: Arc<dyn BatchEnv>,
+    evaluator: Box<dyn Evaluator>,
+    config: SearchConfig,
+    forest: Forest,
+    stats: ForestStats,
+    backend: CpuBackend,
+    results: Results,
+    roots_set: bool,
+    // [B, S], [B], [B] buffers of `advance`.
+    next: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+}
+
+/// What [`Planner::advance`] stepped: `next_states` `[B, S]`, `rewards` and `terminated` `[B]`.
+#[derive(Debug)]
+pub struct Transition<'a> {
+    pub next_states: &'a [f32],
+    pub rewards: &'a [f32],
+    pub terminated: &'a [bool],
+}
+
+impl Planner {
+    /// A planner for `trees` roots, with tree stream keys `0..trees` and one CPU thread per core.
+    pub fn new(
+        env: Arc<dyn BatchEnv>,
+        evaluator: Box<dyn Evaluator>,
+        config: SearchConfig,
+        trees: usize,
+    ) -> Result<Self> {
+        Self::with_keys(env, evaluator, config, (0..trees as u64).collect(), 0)
+    }
+
+    /// As [`Planner::new`], with explicit per-tree stream keys (a tree searched with the same key
+    /// gives the same results in any batch) and `threads` CPU threads (0: one per core).
+    pub fn with_keys(
+        env: Arc<dyn BatchEnv>,
+        evaluator: Box<dyn Evaluator>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
+        config.validate()?;
+        let b = keys.len();
+        if b == 0 {
+            return Err(Error::config("a planner needs at least one tree (B >= 1)"));
+        }
+        let shape = Shape {
+            trees: b,
+            capacity: config.resolved_capacity(),
+            actions: env.num_actions(),
+            state_size: env.state_size(),
+        };
+        let cells = shape
+            .trees
+            .checked_mul(shape.capacity)
+            .and_then(|x| x.checked_mul(shape.actions.max(shape.state_size)));
+        if cells.is_none_or(|c| c > (1usize << 34)) {
+            return Err(Error::config(format!(
+                "B x N x max(A, S) = {} x {} x {} is too large for memory; lower the number of trees or `capacity`",
+                shape.trees,
+                shape.capacity,
+                shape.actions.max(shape.state_size)
+            )));
+        }
+        let stats = ForestStats::new(keys, shape.actions, &config);
+        Ok(Planner {
+            results: Results::new(b, shape.actions),
+            forest: Forest::new(shape),
+            stats,
+            backend: CpuBackend::new(threads)?,
+            env,
+            evaluator,
+            config,
+            roots_set: false,
+            next: vec![0.0; b * shape.state_size],
+            rewards: vec![0.0; b],
+            terminated: vec![false; b],
+        })
+    }
+
+    /// B.
+    pub fn trees(&self) -> usize {
+        self.forest.shape().trees
+    }
+
+    pub fn env(&self) -> &Arc<dyn BatchEnv> {
+        &self.env
+    }
+
+    pub fn config(&self) -> &SearchConfig {
+        &self.config
+    }
+
+    pub fn forest(&self) -> &Forest {
+        &self.forest
+    }
+
+    pub fn stats(&self) -> &ForestStats {
+        &self.stats
+    }
+
+    /// The results of the last search.
+    pub fn results(&self) -> &Results {
+        &self.results
+    }
+
+    /// The evaluator, e.g. to update a network's weights between searches.
+    pub fn evaluator_mut(&mut self) -> &mut dyn Evaluator {
+        self.evaluator.as_mut()
+    }
+
+    /// Replaces every tree by a fresh root with the given state (`[B, S]`). Per-tree statistics
+    /// (normalizer, variance baseline, decision count) carry on.
+    pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
+        self.forest.reset_roots(states)?;
+        self.roots_set = true;
+        Ok(())
+    }
+
+    /// Replaces tree `t` by a fresh root with `state` (S values), e.g. when its episode ends.
+    pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees(), self.env.state_size());
+        if t >= b {
+            return Err(Error::config(format!(
+                "tree index {t} out of range: the planner has {b} trees"
+            )));
+        }
+        check_len("root state", || format!("[S] = [{s}]"), s, state.len())?;
+        self.forest.trees_mut().tree(t).reset(state);
+        Ok(())
+    }
+
+    /// One search of every tree from its current root.
+    pub fn search(&mut self) -> Result<&Results> {
+        if !self.roots_set {
+            return Err(Error::config(
+                "no root states: call `set_roots` (or `plan`) before `search`",
+            ));
+        }
+        self.backend.search(
+            &mut self.forest,
+            &mut self.stats,
+            &self.config,
+            self.env.as_ref(),
+            self.evaluator.as_mut(),
+            &mut self.results,
+        )?;
+        Ok(&self.results)
+    }
+
+    /// Fresh roots from `states` (`[B, S]`), then one search.
+    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
+        self.set_roots(states)?;
+        self.search()
+    }
+
+    /// Takes `actions` (`[B]`, usually `results().action`) from every root: steps the environment,
+    /// and with tree reuse keeps the subtree under each action as the new tree (a fresh root where
+    /// the edge was never expanded). Returns the transition.
+    pub fn advance(&mut self, actions: &[u32]) -> Result<Transition<'_>> {
+        let (b, s) = (self.trees(), self.env.state_size());
+        check_len(
+            "advance actions",
+            || format!("[B] = [{b}]"),
+            b,
+            actions.len(),
+        )?;
+        check_actions(self.env.as_ref(), actions)?;
+        let n = self.forest.shape().capacity;
+        let roots: Vec<f32> = (0..b)
+            .flat_map(|t| self.forest.state()[t * n * s..t * n * s + s].to_vec())
+            .collect();
+        self.env.step(
+            &roots,
+            actions,
+            &mut self.next,
+            &mut self.rewards,
+            &mut self.terminated,
+        )?;
+        let mut trees = self.forest.trees_mut();
+        for (t, &a) in actions.iter().enumerate() {
+            let mut tree = trees.tree(t);
+            if !(self.config.tree_reuse && tree.reroot(a as usize)) {
+                tree.reset(&self.next[t * s..(t + 1) * s]);
+            }
+        }
+        Ok(Transition {
+            next_states: &self.next,
+            rewards: &self.rewards,
+            terminated: &self.terminated,
+        })
+    }
+}

@@ -1,0 +1,73 @@
+//! Phase 4 (backup): the leaf's value travels to the root, discounted and rewarded along each edge.
+//!
+//! `G = value`; for each edge (p, a) on the way up: `G = r(p, a) + gamma * G`, `n(p, a) += 1`,
+//! `W(p, a) += G`, `n(p) += 1`. The final G is the root return R_i of this simulation (3-4, 4-1).
+
+use super::policy::{Leaf, LeafKind};
+use super::stats::TreeStat;
+use crate::forest::{NONE, Trees};
+
+/// Backs up one simulation. `value` is the evaluator's V of the new state for `Expand` leaves (0
+/// where that state is terminal), ignored otherwise: terminal leaves are worth 0 and depth-limit
+/// leaves their stored V(s). `child` is the node `expand` created, if any. Returns R_i.
+pub fn backup(
+    tree: &mut Trees,
+    stat: &mut TreeStat,
+    leaf: &Leaf,
+    child: Option<usize>,
+    value: f32,
+    gamma: f32,
+    track_min_max: bool,
+) -> f32 {
+    let a = tree.actions;
+    let node = leaf.node as usize;
+    let leaf_return = match leaf.kind {
+        LeafKind::Expand => {
+            if let Some(c) = child {
+                tree.node_visits[c] = 1;
+            }
+            let e = node * a + leaf.action as usize;
+            let g = tree.reward[e] + gamma * value;
+            update_edge(tree, stat, e, g, track_min_max);
+            g
+        }
+        LeafKind::Terminal => 0.0,
+        LeafKind::DepthLimit => tree.raw_value[node],
+    };
+    let root_return = walk_up(tree, stat, node, leaf_return, gamma, track_min_max);
+    stat.record_return(root_return);
+    root_return
+}
+
+/// Counts a visit at `node` (whose return is `g`) and every ancestor; returns the root's return.
+fn walk_up(
+    tree: &mut Trees,
+    stat: &mut TreeStat,
+    mut node: usize,
+    mut g: f32,
+    gamma: f32,
+    track: bool,
+) -> f32 {
+    let a = tree.actions;
+    tree.node_visits[node] += 1;
+    while tree.parent[node] != NONE {
+        let p = tree.parent[node] as usize;
+        let e = p * a + tree.action_from_parent[node] as usize;
+        g = tree.reward[e] + gamma * g;
+        update_edge(tree, stat, e, g, track);
+        tree.node_visits[p] += 1;
+        node = p;
+    }
+    g
+}
+
+#[inline]
+fn update_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool) {
+    tree.edge_visits[e] += 1;
+    tree.edge_value_sum[e] += g;
+    if track {
+        let q = tree.edge_value_sum[e] / tree.edge_visits[e] as f32;
+        stat.q_min = stat.q_min.min(q);
+        stat.q_max = stat.q_max.max(q);
+    }
+}

@@ -1,0 +1,335 @@
+//! `SearchConfig`: every tree policy and modification of the thesis as one setting.
+//!
+//! Presets name the variants the thesis compares (chapter 3) and the algorithm it uses in chapter 4.
+//! Every field has a default, so a TOML/JSON file may set only what it changes; unknown keys are an
+//! error (`deny_unknown_fields`).
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// The exploration formula of the tree policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Formula {
+    /// Classic UCT (2-12): `Q + c * sqrt(ln n(s) / n(s,a))`, unvisited edges first; priors unused.
+    Uct,
+    /// Prior-weighted UCT-alpha0 (2-15): `Q + c * pi(a|s) * sqrt(n(s)) / (n(s,a) + 1)`; with
+    /// `exploration_bias = false` the `+ 1` goes (3-3) and unvisited edges are taken first.
+    AlphaZero,
+}
+
+/// The value an unvisited edge's Q starts from (3-2-1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QInit {
+    /// Zero, as in AlphaZero.
+    Zero,
+    /// The parent's mean value estimate: `(V(s) + sum_a W(s,a)) / (1 + sum_a n(s,a))`.
+    ParentValue,
+}
+
+/// How Q is scaled before it meets the exploration term.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QNorm {
+    /// Raw Q.
+    None,
+    /// `(Q - mu) / sigma` with running moments of the per-decision mean root return (3-4 to 3-8).
+    Moments,
+    /// `(Q - min) / (max - min)` over the Q values backed up in this search (MuZero-style; an extra).
+    MinMax,
+}
+
+/// How the exploration constant c changes over decisions (Table A-1: c_MAX, c_MIN, decay steps).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CSchedule {
+    /// c at decision 0.
+    pub c_max: f32,
+    /// c after `decay_steps` decisions and from then on.
+    pub c_min: f32,
+    /// Decisions over which c falls linearly; 0 keeps c at `c_max`.
+    pub decay_steps: u32,
+}
+
+impl CSchedule {
+    /// A constant c.
+    pub fn constant(c: f32) -> Self {
+        CSchedule {
+            c_max: c,
+            c_min: c,
+            decay_steps: 0,
+        }
+    }
+
+    /// c at decision `t` (0-based): linear from c_max to c_min over `decay_steps`.
+    pub fn at(&self, t: u32) -> f32 {
+        if self.decay_steps == 0 {
+            return self.c_max;
+        }
+        let frac = (t as f32 / self.decay_steps as f32).min(1.0);
+        self.c_max + (self.c_min - self.c_max) * frac
+    }
+}
+
+/// The running baseline that root-return variances are compared against (4-1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum Baseline {
+    /// Mean over every decision so far, as in the thesis (lags, Fig. 4-10).
+    AllHistory,
+    /// Mean over the last `k` decisions.
+    Window { k: u32 },
+    /// Exponential average with weight `rate` on the newest variance.
+    Exponential { rate: f32 },
+}
+
+/// How many simulations each search runs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum Simulations {
+    /// A fixed n_MCTS.
+    Fixed { n: u32 },
+    /// Adaptive (4-1): `n_base`, then `n_adt = clamp(n_min * ratio, n_min, n_max)` more where
+    /// `n_min * ratio` exceeds `n_min`.
+    Adaptive {
+        n_base: u32,
+        n_min: u32,
+        n_max: u32,
+        baseline: Baseline,
+    },
+}
+
+impl Simulations {
+    /// The most simulations one search can run.
+    pub fn max_per_search(&self) -> u32 {
+        match *self {
+            Simulations::Fixed { n } => n,
+            Simulations::Adaptive { n_base, n_max, .. } => n_base + n_max,
+        }
+    }
+}
+
+/// The exponent tau on root visit counts in the policy target (2-13).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum Temperature {
+    /// A fixed tau (1: proportional to counts; larger: sharper).
+    Fixed { tau: f32 },
+    /// tau = exp(1 - r) where the variance ratio r < 1, else 1 (4-2); `baseline` is used when the
+    /// simulations are fixed (adaptive simulations bring their own).
+    Adaptive { baseline: Baseline },
+}
+
+/// Dirichlet noise mixed into the root priors at the start of each search (AlphaZero; off by default).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RootNoise {
+    /// Dirichlet concentration.
+    pub alpha: f32,
+    /// Weight of the noise: `prior = (1 - fraction) * prior + fraction * noise`.
+    pub fraction: f32,
+}
+
+/// How equal scores (and equal visit counts) are broken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TieBreak {
+    /// The lowest action index wins.
+    Lowest,
+    /// Uniformly at random among the tied, from the seeded counter-based generator.
+    Random,
+}
+
+/// Every setting of one search. See the module docs and DESIGN.md.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchConfig {
+    pub formula: Formula,
+    /// The `+ 1` in the denominator of (2-15); `false` is (3-3). Ignored by `Uct`.
+    pub exploration_bias: bool,
+    pub q_init: QInit,
+    pub q_norm: QNorm,
+    /// Step size beta of the moment updates (3-5, 3-6).
+    pub beta: f32,
+    /// Initial second moment eta (Table A-1): the prior variance of root returns.
+    pub eta: f32,
+    /// `true`: bias-corrected moments, `sigma^2 = W (v - m^2) + (1 - W) eta` with
+    /// `W = 1 - (1 - beta)^t` (see `search::stats`); `false`: (3-5)-(3-7) as written, from
+    /// `mu_0 = 0`, `nu_0 = eta`.
+    pub bias_correction: bool,
+    pub c: CSchedule,
+    /// Discount gamma of the backed-up returns.
+    pub gamma: f32,
+    /// Deepest edge count below the root that a simulation walks; a node there is valued by V(s).
+    pub max_depth: u32,
+    /// N: nodes per tree; 0 picks `8 * max simulations per search` (at least 64).
+    pub capacity: u32,
+    /// Keep the subtree under the chosen action for the next decision.
+    pub tree_reuse: bool,
+    pub root_noise: Option<RootNoise>,
+    pub tie_break: TieBreak,
+    /// Seeds tie-breaking, root noise and randomized evaluators.
+    pub seed: u64,
+    pub simulations: Simulations,
+    pub temperature: Temperature,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        SearchConfig::preset("thesis").expect("the thesis preset exists")
+    }
+}
+
+/// Names accepted by [`SearchConfig::preset`].
+pub const PRESETS: &[&str] = &["original", "no-bias", "parent-init", "thesis", "uct"];
+
+impl SearchConfig {
+    /// A named variant:
+    /// - `original`: AlphaZero (2-15) with the exploration bias, zero Q init, raw Q;
+    /// - `no-bias`: `original` without the exploration bias (3-3);
+    /// - `parent-init`: `no-bias` with unvisited Q from the parent's value (3-2-1);
+    /// - `thesis`: `parent-init` with adaptive moment normalization (3-8), the algorithm of chapter 4
+    ///   (alias `adaptive-norm`);
+    /// - `uct`: classic UCT (2-12) with zero init and raw Q.
+    pub fn preset(name: &str) -> Result<Self> {
+        let original = SearchConfig {
+            formula: Formula::AlphaZero,
+            exploration_bias: true,
+            q_init: QInit::Zero,
+            q_norm: QNorm::None,
+            beta: 1e-3,
+            eta: 1e3,
+            bias_correction: true,
+            c: CSchedule::constant(1.0),
+            gamma: 1.0,
+            max_depth: 200,
+            capacity: 0,
+            tree_reuse: true,
+            root_noise: None,
+            tie_break: TieBreak::Lowest,
+            seed: 0,
+            simulations: Simulations::Fixed { n: 32 },
+            temperature: Temperature::Fixed { tau: 1.0 },
+        };
+        let no_bias = SearchConfig {
+            exploration_bias: false,
+            ..original.clone()
+        };
+        let parent_init = SearchConfig {
+            q_init: QInit::ParentValue,
+            ..no_bias.clone()
+        };
+        Ok(match name {
+            "original" => original,
+            "no-bias" => no_bias,
+            "parent-init" => parent_init,
+            "thesis" | "adaptive-norm" => SearchConfig {
+                q_norm: QNorm::Moments,
+                ..parent_init
+            },
+            "uct" => SearchConfig {
+                formula: Formula::Uct,
+                exploration_bias: false,
+                ..original
+            },
+            other => {
+                return Err(Error::config(format!(
+                    "unknown search preset `{other}`; valid presets: {}",
+                    PRESETS.join(", ")
+                )));
+            }
+        })
+    }
+
+    /// N after resolving `capacity = 0`.
+    pub fn resolved_capacity(&self) -> usize {
+        if self.capacity > 0 {
+            self.capacity as usize
+        } else {
+            (8 * self.simulations.max_per_search() as usize).max(64)
+        }
+    }
+
+    /// Checks every value; the error names the key and what is allowed.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |msg: String| Err(Error::config(msg));
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma = {} must lie in (0, 1]", self.gamma));
+        }
+        if !(self.beta > 0.0 && self.beta <= 1.0) {
+            return bad(format!("beta = {} must lie in (0, 1]", self.beta));
+        }
+        if !(self.eta.is_finite() && self.eta > 0.0) {
+            return bad(format!("eta = {} must be a positive number", self.eta));
+        }
+        let c = self.c;
+        if !(c.c_max.is_finite() && c.c_min.is_finite() && c.c_max >= 0.0 && c.c_min >= 0.0) {
+            return bad(format!(
+                "c_max = {} and c_min = {} must be >= 0",
+                c.c_max, c.c_min
+            ));
+        }
+        if self.max_depth == 0 {
+            return bad("max_depth must be at least 1".into());
+        }
+        match self.simulations {
+            Simulations::Fixed { n } if n == 0 => {
+                return bad("simulations n must be at least 1".into());
+            }
+            Simulations::Adaptive {
+                n_base,
+                n_min,
+                n_max,
+                ..
+            } if n_base == 0 || n_min == 0 || n_max < n_min => {
+                return bad(format!(
+                    "adaptive simulations need n_base >= 1 and 1 <= n_min <= n_max (got n_base = {n_base}, n_min = {n_min}, n_max = {n_max})"
+                ));
+            }
+            _ => {}
+        }
+        for baseline in [self.variance_baseline()].into_iter().flatten() {
+            match baseline {
+                Baseline::Window { k } if k == 0 => {
+                    return bad("baseline window k must be at least 1".into());
+                }
+                Baseline::Exponential { rate } if !(rate > 0.0 && rate <= 1.0) => {
+                    return bad(format!("baseline rate = {rate} must lie in (0, 1]"));
+                }
+                _ => {}
+            }
+        }
+        if let Temperature::Fixed { tau } = self.temperature
+            && !(tau.is_finite() && tau > 0.0)
+        {
+            return bad(format!("temperature tau = {tau} must be a positive number"));
+        }
+        if let Some(noise) = self.root_noise
+            && !(noise.alpha > 0.0 && (0.0..=1.0).contains(&noise.fraction))
+        {
+            return bad(format!(
+                "root_noise needs alpha > 0 and fraction in [0, 1] (got alpha = {}, fraction = {})",
+                noise.alpha, noise.fraction
+            ));
+        }
+        let n = self.resolved_capacity();
+        if n < 2 {
+            return bad(format!("capacity = {n} must be at least 2 nodes"));
+        }
+        if n > i32::MAX as usize {
+            return bad(format!("capacity = {n} exceeds the i32 node index range"));
+        }
+        Ok(())
+    }
+
+    /// The variance baseline, if adaptive simulations or temperature need one (adaptive simulations'
+    /// own baseline wins when both are adaptive).
+    pub fn variance_baseline(&self) -> Option<Baseline> {
+        match (self.simulations, self.temperature) {
+            (Simulations::Adaptive { baseline, .. }, _) => Some(baseline),
+            (_, Temperature::Adaptive { baseline }) => Some(baseline),
+            _ => None,
+        }
+    }
+}

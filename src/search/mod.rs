@@ -1,0 +1,136 @@
+//! The algorithm, per tree: the one place it is written down. Executors (`backend::cpu`, and the
+//! WGSL passes of the GPU backend) run these steps for all trees at once.
+//!
+//! One search of one tree:
+//! 1. [`begin_search`]: c from the schedule, the simulation target (n_MCTS, or n_base when adaptive),
+//!    fresh accumulators, optional root noise;
+//! 2. simulations, each the four phases: [`policy::TreePolicy::select`] (walk to a leaf),
+//!    [`expand::expand`] (store the environment step), evaluate (batched by the executor, stored by
+//!    [`expand::store_evaluation`]), [`backup::backup`] (returns up to the root);
+//! 3. [`end_of_phase`] when a tree has run its target: adaptive search (4-1) decides n_adt once and
+//!    may extend the target;
+//! 4. [`finish_search`]: temperature (fixed or 4-2), the root summary into [`results::Results`], the
+//!    return-normalizer update (3-4 to 3-6), and the decision count.
+//!
+//! Tree reuse between decisions is `forest::Trees::reroot`.
+
+pub mod backup;
+pub mod config;
+pub mod expand;
+pub mod policy;
+pub mod results;
+pub mod stats;
+
+pub use config::{
+    Baseline, CSchedule, Formula, QInit, QNorm, RootNoise, SearchConfig, Simulations, Temperature,
+    TieBreak,
+};
+pub use policy::{Leaf, LeafKind, TreePolicy};
+pub use results::{Results, TreeResult};
+pub use stats::{ForestStats, TreeStat, TreeStatMut};
+
+use crate::forest::Trees;
+use crate::rng;
+
+/// Step 1 for one tree (a single-tree range) whose root has been evaluated.
+pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
+    let stat = &mut *s.stat;
+    stat.c = cfg.c.at(stat.decisions);
+    stat.sims_done = 0;
+    stat.return_mean = 0.0;
+    stat.return_m2 = 0.0;
+    stat.variance = 0.0;
+    stat.variance_ratio = 1.0;
+    stat.n_adt = 0;
+    stat.overflow = 0;
+    stat.base_done = false;
+    stat.sims_wanted = match cfg.simulations {
+        Simulations::Fixed { n } => n,
+        Simulations::Adaptive { n_base, .. } => n_base,
+    };
+    // Min-max normalization starts from the root's visited edges (reuse carries Q values over).
+    stat.q_min = f32::INFINITY;
+    stat.q_max = f32::NEG_INFINITY;
+    let a = tree.actions;
+    for k in 0..a {
+        if tree.edge_visits[k] > 0 {
+            let q = tree.edge_value_sum[k] / tree.edge_visits[k] as f32;
+            stat.q_min = stat.q_min.min(q);
+            stat.q_max = stat.q_max.max(q);
+        }
+    }
+    if let Some(noise) = cfg.root_noise {
+        s.saved_prior.copy_from_slice(&tree.prior[..a]);
+        let mut draw = rng::Stream::new(
+            cfg.seed ^ 0xd1e7,
+            stat.key.wrapping_mul(1 << 20) ^ stat.decisions as u64,
+        );
+        let mut eta = vec![0.0f32; a];
+        draw.dirichlet(noise.alpha as f64, &mut eta);
+        for (p, e) in tree.prior[..a].iter_mut().zip(eta) {
+            *p = (1.0 - noise.fraction) * *p + noise.fraction * e;
+        }
+    }
+}
+
+/// The tree still has simulations to run in this search.
+#[inline]
+pub fn wants_simulation(stat: &TreeStat) -> bool {
+    stat.sims_done < stat.sims_wanted
+}
+
+/// Step 3: called when a tree has run `sims_wanted`. With adaptive simulations and the n_base phase
+/// just over, computes R~_t, updates the baseline and grants n_adt more (4-1). Returns `true` when
+/// the tree has more simulations to run.
+pub fn end_of_phase(s: &mut TreeStatMut, cfg: &SearchConfig) -> bool {
+    let stat = &mut *s.stat;
+    if let Simulations::Adaptive {
+        n_min,
+        n_max,
+        baseline,
+        ..
+    } = cfg.simulations
+        && !stat.base_done
+    {
+        stat.base_done = true;
+        stat.variance = stat.return_variance();
+        let roll = stats::update_baseline(stat, s.window, baseline, stat.variance);
+        stat.variance_ratio = stats::variance_ratio(stat.variance, roll);
+        let (_, extra) = stats::adaptive_simulations(stat.variance_ratio, n_min, n_max);
+        stat.n_adt = extra;
+        stat.sims_wanted += extra;
+        return extra > 0;
+    }
+    false
+}
+
+/// Step 4 for one tree: writes row `t` of `results`, updates the normalizer and counts the decision.
+pub fn finish_search(
+    tree: &mut Trees,
+    s: &mut TreeStatMut,
+    cfg: &SearchConfig,
+    results: &mut Results,
+    t: usize,
+) {
+    let a = tree.actions;
+    let stat = &mut *s.stat;
+    let tau = match cfg.temperature {
+        Temperature::Fixed { tau } => tau,
+        Temperature::Adaptive { baseline } => {
+            if !matches!(cfg.simulations, Simulations::Adaptive { .. }) {
+                stat.variance = stat.return_variance();
+                let roll = stats::update_baseline(stat, s.window, baseline, stat.variance);
+                stat.variance_ratio = stats::variance_ratio(stat.variance, roll);
+            }
+            stats::adaptive_tau(stat.variance_ratio)
+        }
+    };
+    if cfg.root_noise.is_some() {
+        tree.prior[..a].copy_from_slice(s.saved_prior);
+    }
+    results.summarize(t, tree, stat, cfg, tau);
+    if stat.sims_done > 0 {
+        stat.update_moments(cfg.beta);
+    }
+    stat.decisions += 1;
+}

@@ -1,0 +1,230 @@
+//! The tree policy: the score of every edge and the walk from the root to a leaf (phase 1, select).
+//!
+//! score(s, a) = norm(Q(s, a)) + explore(s, a), with
+//! - `Q(s, a) = W(s, a) / n(s, a)`, or the initial value where `n(s, a) = 0` (zero or the parent's
+//!   mean value, 3-2-1);
+//! - `norm(Q) = (Q - shift) * inv_scale`: the identity, (Q - mu) / sigma (3-8), or min-max;
+//! - explore: UCT (2-12) `c sqrt(ln n(s) / n(s, a))`; UCT-alpha0 (2-15)
+//!   `c pi(a|s) sqrt(n(s)) / (n(s, a) + 1)`; without the bias (3-3) `c pi(a|s) sqrt(n(s)) / n(s, a)`.
+//!   UCT and (3-3) give unvisited edges an infinite bonus: they are taken first, the highest prior
+//!   first.
+//!
+//! n(s) is the node's visit count, its creation included: `1 + sum_a n(s, a)` at any node that is
+//! selected from (as in mctx), so the first choice at a fresh node already sees its priors.
+
+use super::config::{Formula, QInit, QNorm, SearchConfig, TieBreak};
+use super::stats::TreeStat;
+use crate::forest::{NONE, Trees};
+use crate::rng;
+
+/// What a simulation's walk ended at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum LeafKind {
+    /// An unexpanded edge `(node, action)`: step the environment and evaluate the new state.
+    Expand = 0,
+    /// A terminal node: its value is 0.
+    Terminal = 1,
+    /// A node at `max_depth`: valued by its stored V(s).
+    DepthLimit = 2,
+}
+
+/// The end of one simulation's walk, consumed by expand and backup.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Leaf {
+    pub node: u32,
+    /// The edge to expand (meaningful for `LeafKind::Expand`).
+    pub action: u32,
+    pub kind: LeafKind,
+    /// Edges between the root and `node`.
+    pub depth: u32,
+}
+
+/// The policy's parameters for one tree at one moment of its search.
+#[derive(Clone, Copy, Debug)]
+pub struct TreePolicy {
+    pub formula: Formula,
+    pub exploration_bias: bool,
+    pub q_init: QInit,
+    /// Exploration constant c of this search.
+    pub c: f32,
+    /// Q normalization `(Q - shift) * inv_scale`.
+    pub shift: f32,
+    pub inv_scale: f32,
+    pub max_depth: u32,
+    pub tie_break: TieBreak,
+    /// Random stream for ties: `(seed, tree key)`.
+    pub seed: u64,
+    pub key: u64,
+}
+
+impl TreePolicy {
+    /// The policy of `stat`'s tree now: c of this search and the current normalization.
+    pub fn new(cfg: &SearchConfig, stat: &TreeStat) -> Self {
+        let (shift, inv_scale) = match cfg.q_norm {
+            QNorm::None => (0.0, 1.0),
+            QNorm::Moments => {
+                let (mu, sigma) = stat.normalizer(cfg);
+                (mu, 1.0 / sigma)
+            }
+            QNorm::MinMax => {
+                if stat.q_max > stat.q_min {
+                    (stat.q_min, 1.0 / (stat.q_max - stat.q_min))
+                } else {
+                    (0.0, 1.0)
+                }
+            }
+        };
+        TreePolicy {
+            formula: cfg.formula,
+            exploration_bias: cfg.exploration_bias,
+            q_init: cfg.q_init,
+            c: stat.c,
+            shift,
+            inv_scale,
+            max_depth: cfg.max_depth,
+            tie_break: cfg.tie_break,
+            seed: cfg.seed,
+            key: stat.key,
+        }
+    }
+
+    /// The initial Q of `node`'s unvisited edges (raw, before normalization).
+    #[inline]
+    pub fn initial_q(&self, tree: &Trees, node: usize) -> f32 {
+        match self.q_init {
+            QInit::Zero => 0.0,
+            QInit::ParentValue => mean_value(tree, node),
+        }
+    }
+
+    /// `(Q, norm(Q), explore)` of one edge; explore is `+inf` for an unvisited edge under UCT or (3-3).
+    #[inline]
+    pub fn edge_terms(
+        &self,
+        n_s: u32,
+        n_sa: u32,
+        w_sa: f32,
+        prior: f32,
+        q_init: f32,
+    ) -> (f32, f32, f32) {
+        let q = if n_sa > 0 { w_sa / n_sa as f32 } else { q_init };
+        let qn = (q - self.shift) * self.inv_scale;
+        let explore = match self.formula {
+            Formula::Uct => {
+                if n_sa == 0 {
+                    f32::INFINITY
+                } else {
+                    self.c * ((n_s as f32).ln() / n_sa as f32).sqrt()
+                }
+            }
+            Formula::AlphaZero => {
+                let sqrt_ns = (n_s as f32).sqrt();
+                if self.exploration_bias {
+                    self.c * prior * sqrt_ns / (n_sa as f32 + 1.0)
+                } else if n_sa == 0 {
+                    f32::INFINITY
+                } else {
+                    self.c * prior * sqrt_ns / n_sa as f32
+                }
+            }
+        };
+        (q, qn, explore)
+    }
+
+    /// The action the policy takes at expanded, non-terminal `node`. `counter` picks the random
+    /// stream position for ties.
+    pub fn choose(&self, tree: &Trees, node: usize, counter: u64) -> usize {
+        let a_count = tree.actions;
+        let base = node * a_count;
+        let n_s = tree.node_visits[node];
+        let q_init = self.initial_q(tree, node);
+        // Rank by (tier, value): tier 1 = unvisited with an infinite bonus, ranked by prior.
+        let mut best = 0usize;
+        let mut best_key = (0u8, f32::NEG_INFINITY);
+        let mut ties = 0u32;
+        for a in 0..a_count {
+            let e = base + a;
+            let (n_sa, prior) = (tree.edge_visits[e], tree.prior[e]);
+            let (_, qn, u) = self.edge_terms(n_s, n_sa, tree.edge_value_sum[e], prior, q_init);
+            let key = if u == f32::INFINITY {
+                (1u8, prior)
+            } else {
+                (0u8, qn + u)
+            };
+            if key.0 > best_key.0 || (key.0 == best_key.0 && key.1 > best_key.1) || a == 0 {
+                best = a;
+                best_key = key;
+                ties = 1;
+            } else if key == best_key {
+                ties += 1;
+                // Reservoir sampling: the k-th tied action replaces the choice with probability 1/k.
+                if self.tie_break == TieBreak::Random
+                    && rng::below(
+                        self.seed,
+                        self.key,
+                        counter.wrapping_mul(64).wrapping_add(a as u64),
+                        ties,
+                    ) == 0
+                {
+                    best = a;
+                }
+            }
+        }
+        best
+    }
+
+    /// Phase 1 for one tree: walk from the root by the tree policy to an unexpanded edge, a terminal
+    /// node, or the depth limit. `counter` is unique per simulation of this tree.
+    pub fn select(&self, tree: &Trees, counter: u64) -> Leaf {
+        let mut node = 0usize;
+        let mut depth = 0u32;
+        loop {
+            if tree.terminal[node] != 0 {
+                return Leaf {
+                    node: node as u32,
+                    action: 0,
+                    kind: LeafKind::Terminal,
+                    depth,
+                };
+            }
+            if depth >= self.max_depth {
+                return Leaf {
+                    node: node as u32,
+                    action: 0,
+                    kind: LeafKind::DepthLimit,
+                    depth,
+                };
+            }
+            let a = self.choose(
+                tree,
+                node,
+                counter.wrapping_mul(1024).wrapping_add(depth as u64),
+            );
+            let child = tree.child[node * tree.actions + a];
+            if child == NONE {
+                return Leaf {
+                    node: node as u32,
+                    action: a as u32,
+                    kind: LeafKind::Expand,
+                    depth,
+                };
+            }
+            node = child as usize;
+            depth += 1;
+        }
+    }
+}
+
+/// The node's mean value estimate: `(V(s) + sum_a W(s, a)) / (1 + sum_a n(s, a))`, its own
+/// evaluation counted as one return.
+#[inline]
+pub fn mean_value(tree: &Trees, node: usize) -> f32 {
+    let a = tree.actions;
+    let (mut w, mut n) = (tree.raw_value[node], 1u32);
+    for e in node * a..(node + 1) * a {
+        w += tree.edge_value_sum[e];
+        n += tree.edge_visits[e];
+    }
+    w / n as f32
+}

@@ -1,0 +1,221 @@
+//! Per-tree results of a search (the root summary), stored as flat arrays `[B]` and `[B, A]`.
+
+use super::config::{SearchConfig, TieBreak};
+use super::policy::{TreePolicy, mean_value};
+use super::stats::TreeStat;
+use crate::forest::Trees;
+use crate::rng;
+use serde::Serialize;
+
+/// Results of one search over B trees with A actions. Row t of a `[B, A]` array is tree t.
+#[derive(Clone, Debug, Default)]
+pub struct Results {
+    pub trees: usize,
+    pub actions: usize,
+    /// `[B]` the action taken: most root visits (ties by the tie-break rule).
+    pub action: Vec<u32>,
+    /// `[B, A]` policy target pi_hat = n^tau / sum n^tau (2-13).
+    pub policy: Vec<f32>,
+    /// `[B, A]` root visit counts n(root, a), what reuse carried over included.
+    pub visits: Vec<u32>,
+    /// `[B, A]` root Q (the initial value where unvisited), raw and normalized.
+    pub q: Vec<f32>,
+    pub q_norm: Vec<f32>,
+    /// `[B, A]` exploration term per root action at the end of the search (+inf where unvisited
+    /// under UCT or (3-3)); `q_norm + explore` is the upper bound of Fig. 3-8.
+    pub explore: Vec<f32>,
+    /// `[B, A]` the evaluator's root prior (its argmax is the network's choice).
+    pub prior: Vec<f32>,
+    /// `[B]` root mean value estimate V_hat (the value target).
+    pub root_value: Vec<f32>,
+    /// `[B]` mean and variance of this search's root returns R_i.
+    pub return_mean: Vec<f32>,
+    pub return_var: Vec<f32>,
+    /// `[B]` simulations run by this search.
+    pub simulations: Vec<u32>,
+    /// `[B]` additional simulations of (4-1) (0 when none), R~_t, R~_roll and their ratio.
+    pub n_adt: Vec<u32>,
+    pub variance: Vec<f32>,
+    pub baseline: Vec<f32>,
+    pub variance_ratio: Vec<f32>,
+    /// `[B]` tau and c used.
+    pub tau: Vec<f32>,
+    pub c: Vec<f32>,
+    /// `[B]` H(pi_hat) in nats.
+    pub entropy: Vec<f32>,
+    /// `[B]` simulations that found the tree full.
+    pub overflow: Vec<u32>,
+    /// `[B]` nodes in the tree after the search.
+    pub tree_nodes: Vec<u32>,
+}
+
+/// One tree's row of [`Results`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TreeResult {
+    pub action: u32,
+    pub policy: Vec<f32>,
+    pub visits: Vec<u32>,
+    pub q: Vec<f32>,
+    pub q_norm: Vec<f32>,
+    pub explore: Vec<f32>,
+    pub prior: Vec<f32>,
+    pub root_value: f32,
+    pub return_mean: f32,
+    pub return_var: f32,
+    pub simulations: u32,
+    pub n_adt: u32,
+    pub variance: f32,
+    pub baseline: f32,
+    pub variance_ratio: f32,
+    pub tau: f32,
+    pub c: f32,
+    pub entropy: f32,
+    pub overflow: u32,
+    pub tree_nodes: u32,
+}
+
+impl Results {
+    /// Zeroed results for B trees and A actions.
+    pub fn new(trees: usize, actions: usize) -> Self {
+        let ba = trees * actions;
+        Results {
+            trees,
+            actions,
+            action: vec![0; trees],
+            policy: vec![0.0; ba],
+            visits: vec![0; ba],
+            q: vec![0.0; ba],
+            q_norm: vec![0.0; ba],
+            explore: vec![0.0; ba],
+            prior: vec![0.0; ba],
+            root_value: vec![0.0; trees],
+            return_mean: vec![0.0; trees],
+            return_var: vec![0.0; trees],
+            simulations: vec![0; trees],
+            n_adt: vec![0; trees],
+            variance: vec![0.0; trees],
+            baseline: vec![0.0; trees],
+            variance_ratio: vec![0.0; trees],
+            tau: vec![0.0; trees],
+            c: vec![0.0; trees],
+            entropy: vec![0.0; trees],
+            overflow: vec![0; trees],
+            tree_nodes: vec![0; trees],
+        }
+    }
+
+    /// Tree t's row, copied out.
+    pub fn tree(&self, t: usize) -> TreeResult {
+        let r = t * self.actions..(t + 1) * self.actions;
+        TreeResult {
+            action: self.action[t],
+            policy: self.policy[r.clone()].to_vec(),
+            visits: self.visits[r.clone()].to_vec(),
+            q: self.q[r.clone()].to_vec(),
+            q_norm: self.q_norm[r.clone()].to_vec(),
+            explore: self.explore[r.clone()].to_vec(),
+            prior: self.prior[r].to_vec(),
+            root_value: self.root_value[t],
+            return_mean: self.return_mean[t],
+            return_var: self.return_var[t],
+            simulations: self.simulations[t],
+            n_adt: self.n_adt[t],
+            variance: self.variance[t],
+            baseline: self.baseline[t],
+            variance_ratio: self.variance_ratio[t],
+            tau: self.tau[t],
+            c: self.c[t],
+            entropy: self.entropy[t],
+            overflow: self.overflow[t],
+            tree_nodes: self.tree_nodes[t],
+        }
+    }
+
+    /// Writes tree `t`'s root summary from its tree (a single-tree range) and statistics.
+    pub fn summarize(
+        &mut self,
+        t: usize,
+        tree: &Trees,
+        stat: &TreeStat,
+        cfg: &SearchConfig,
+        tau: f32,
+    ) {
+        let a = self.actions;
+        let row = t * a..(t + 1) * a;
+        let policy = TreePolicy::new(cfg, stat);
+        let q_init = policy.initial_q(tree, 0);
+        let n_s = tree.node_visits[0];
+        for k in 0..a {
+            let (n_sa, w, p) = (tree.edge_visits[k], tree.edge_value_sum[k], tree.prior[k]);
+            let (q, qn, u) = policy.edge_terms(n_s, n_sa, w, p, q_init);
+            self.visits[t * a + k] = n_sa;
+            self.q[t * a + k] = q;
+            self.q_norm[t * a + k] = qn;
+            self.explore[t * a + k] = u;
+            self.prior[t * a + k] = p;
+        }
+        let visits = &self.visits[row.clone()];
+        self.action[t] = most_visited(visits, cfg.tie_break, cfg.seed, stat.key, stat.decisions);
+        let pi = &mut self.policy[row];
+        policy_target(visits, tau, pi);
+        self.entropy[t] = entropy(pi);
+        self.root_value[t] = mean_value(tree, 0);
+        self.return_mean[t] = stat.return_mean;
+        self.return_var[t] = stat.return_variance();
+        self.simulations[t] = stat.sims_done;
+        self.n_adt[t] = stat.n_adt;
+        self.variance[t] = stat.variance;
+        self.baseline[t] = stat.baseline;
+        self.variance_ratio[t] = stat.variance_ratio;
+        self.tau[t] = tau;
+        self.c[t] = stat.c;
+        self.overflow[t] = stat.overflow;
+        self.tree_nodes[t] = tree.next_free[0];
+    }
+}
+
+/// The most visited action; ties go to the lowest index or, with `TieBreak::Random`, a seeded draw.
+pub fn most_visited(visits: &[u32], tie: TieBreak, seed: u64, key: u64, decision: u32) -> u32 {
+    let max = visits.iter().copied().max().unwrap_or(0);
+    let tied = visits.iter().filter(|&&v| v == max).count() as u32;
+    let pick = match tie {
+        TieBreak::Lowest => 0,
+        TieBreak::Random => rng::below(seed, key ^ 0x5bd1_e995, decision as u64, tied),
+    };
+    visits
+        .iter()
+        .enumerate()
+        .filter(|&(_, &v)| v == max)
+        .nth(pick as usize)
+        .map_or(0, |(a, _)| a as u32)
+}
+
+/// (2-13): `pi_hat(a) = n(a)^tau / sum_b n(b)^tau`, computed as `exp(tau ln(n / n_max))` so large
+/// tau cannot overflow. All-zero counts give a uniform target.
+pub fn policy_target(visits: &[u32], tau: f32, out: &mut [f32]) {
+    let max = visits.iter().copied().max().unwrap_or(0);
+    if max == 0 {
+        out.fill(1.0 / out.len() as f32);
+        return;
+    }
+    let mut sum = 0.0f32;
+    for (o, &n) in out.iter_mut().zip(visits) {
+        *o = if n == 0 {
+            0.0
+        } else {
+            (tau * (n as f32 / max as f32).ln()).exp()
+        };
+        sum += *o;
+    }
+    for o in out.iter_mut() {
+        *o /= sum;
+    }
+}
+
+/// Shannon entropy in nats, `-sum p ln p`.
+pub fn entropy(p: &[f32]) -> f32 {
+    -p.iter()
+        .filter(|&&x| x > 0.0)
+        .map(|&x| x * x.ln())
+        .sum::<f32>()
+}

@@ -1,0 +1,272 @@
+//! Per-tree statistics the algorithm keeps besides the tree itself: the return normalizer (3-4 to
+//! 3-8), the variance baseline of adaptive search (4-1), the decision counter behind the c schedule,
+//! and the accumulators of the search in progress.
+
+use super::config::{Baseline, SearchConfig};
+
+/// One tree's statistics (a plain record, so a GPU executor can hold the same fields per tree).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TreeStat {
+    /// Stream key of this tree for every random draw (tie-breaks, root noise, rollouts): results do
+    /// not depend on which batch a tree is searched in.
+    pub key: u64,
+    /// t: decisions finished by this tree (drives the c schedule and the moments' bias correction).
+    pub decisions: u32,
+    /// `sum_i w_i R_i` and `sum_i w_i R_i^2`: exponential moments of the per-decision mean root return
+    /// with weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
+    /// [`TreeStat::normalizer`]).
+    pub moment1: f32,
+    pub moment2: f32,
+    /// Variance baseline R~_roll (4-1) and how many variances it has seen.
+    pub baseline: f32,
+    pub baseline_count: u32,
+
+    // ----- the search in progress -----
+    /// c for this search (from the schedule at `decisions`).
+    pub c: f32,
+    /// Simulations to run and run so far in this search.
+    pub sims_wanted: u32,
+    pub sims_done: u32,
+    /// Welford accumulators over this search's root returns R_i: mean and sum of squared deviations.
+    pub return_mean: f32,
+    pub return_m2: f32,
+    /// R~_t (4-1): variance of the first n_base root returns (adaptive simulations) or of all of them
+    /// (fixed simulations with adaptive temperature); 0 when neither is adaptive.
+    pub variance: f32,
+    /// R~_t / R~_roll after this decision's baseline update (1 when no baseline).
+    pub variance_ratio: f32,
+    /// Additional simulations granted by (4-1) this search (0 when none).
+    pub n_adt: u32,
+    /// Min and max of the Q values backed up this search (min-max normalization).
+    pub q_min: f32,
+    pub q_max: f32,
+    /// Simulations of this search that found the tree full and stored no node.
+    pub overflow: u32,
+    /// Adaptive simulations: the n_base phase is over and n_adt is decided.
+    pub base_done: bool,
+}
+
+impl TreeStat {
+    pub fn new(key: u64) -> Self {
+        TreeStat {
+            key,
+            decisions: 0,
+            moment1: 0.0,
+            moment2: 0.0,
+            baseline: 0.0,
+            baseline_count: 0,
+            c: 0.0,
+            sims_wanted: 0,
+            sims_done: 0,
+            return_mean: 0.0,
+            return_m2: 0.0,
+            variance: 0.0,
+            variance_ratio: 1.0,
+            n_adt: 0,
+            q_min: f32::INFINITY,
+            q_max: f32::NEG_INFINITY,
+            overflow: 0,
+            base_done: false,
+        }
+    }
+
+    /// Adds one root return R_i to this search's accumulators (Welford).
+    #[inline]
+    pub fn record_return(&mut self, r: f32) {
+        self.sims_done += 1;
+        let n = self.sims_done as f32;
+        let d = r - self.return_mean;
+        self.return_mean += d / n;
+        self.return_m2 += d * (r - self.return_mean);
+    }
+
+    /// Population variance of this search's root returns so far.
+    pub fn return_variance(&self) -> f32 {
+        if self.sims_done == 0 {
+            0.0
+        } else {
+            (self.return_m2 / self.sims_done as f32).max(0.0)
+        }
+    }
+
+    /// `(mu, sigma)` of the return normalizer before this decision's update (3-7).
+    ///
+    /// With bias correction, the weights seen so far sum to `W = 1 - (1 - beta)^t`; the corrected
+    /// moments are `m = moment1 / W`, `v = moment2 / W`, and the prior second moment eta fills the
+    /// missing weight: `sigma^2 = W (v - m^2) + (1 - W) eta`. Without it, (3-5)-(3-7) as written from
+    /// `mu_0 = 0`, `nu_0 = eta`: `mu = moment1`, `nu = moment2 + (1 - beta)^t eta`.
+    pub fn normalizer(&self, cfg: &SearchConfig) -> (f32, f32) {
+        let decay = (1.0 - cfg.beta as f64).powi(self.decisions as i32);
+        let (m1, m2, eta) = (self.moment1 as f64, self.moment2 as f64, cfg.eta as f64);
+        let (mu, var) = if cfg.bias_correction {
+            let w = 1.0 - decay;
+            if w <= 0.0 {
+                (0.0, eta)
+            } else {
+                let (m, v) = (m1 / w, m2 / w);
+                (m, w * (v - m * m).max(0.0) + (1.0 - w) * eta)
+            }
+        } else {
+            (m1, (m2 + decay * eta - m1 * m1).max(0.0))
+        };
+        (mu as f32, (var.sqrt() as f32).max(1e-6))
+    }
+
+    /// (3-4)-(3-6): folds this search's mean root return R_t into the moments.
+    pub fn update_moments(&mut self, beta: f32) {
+        let r = self.return_mean;
+        self.moment1 = (1.0 - beta) * self.moment1 + beta * r;
+        self.moment2 = (1.0 - beta) * self.moment2 + beta * r * r;
+    }
+}
+
+/// Statistics of every tree of a forest: `trees` `[B]`, the windows of windowed baselines `[B, k]`
+/// (empty otherwise), and the clean root priors `[B, A]` kept while root noise is mixed in.
+#[derive(Clone, Debug)]
+pub struct ForestStats {
+    pub trees: Vec<TreeStat>,
+    pub window: Vec<f32>,
+    pub window_len: usize,
+    pub saved_prior: Vec<f32>,
+    pub actions: usize,
+}
+
+impl ForestStats {
+    /// Fresh statistics for B trees with stream keys `keys`, A actions.
+    pub fn new(keys: impl IntoIterator<Item = u64>, actions: usize, cfg: &SearchConfig) -> Self {
+        let trees: Vec<TreeStat> = keys.into_iter().map(TreeStat::new).collect();
+        let window_len = match cfg.variance_baseline() {
+            Some(Baseline::Window { k }) => k as usize,
+            _ => 0,
+        };
+        ForestStats {
+            window: vec![0.0; trees.len() * window_len],
+            saved_prior: vec![0.0; trees.len() * actions],
+            trees,
+            window_len,
+            actions,
+        }
+    }
+
+    /// Tree `t`'s statistics, window of past variances (`[k]`, a ring indexed by
+    /// `(baseline_count - 1) % k`) and saved root prior (`[A]`).
+    pub fn tree_mut(&mut self, t: usize) -> TreeStatMut<'_> {
+        let (k, a) = (self.window_len, self.actions);
+        TreeStatMut {
+            stat: &mut self.trees[t],
+            window: &mut self.window[t * k..(t + 1) * k],
+            saved_prior: &mut self.saved_prior[t * a..(t + 1) * a],
+        }
+    }
+
+    /// Splits into ranges of at most `per` trees, matching `Trees::chunks(per)`.
+    pub fn chunks_mut(&mut self, per: usize) -> Vec<StatsChunk<'_>> {
+        let per = per.max(1);
+        let (k, a) = (self.window_len, self.actions);
+        let windows: Vec<&mut [f32]> = if k == 0 {
+            (0..self.trees.len().div_ceil(per))
+                .map(|_| &mut [][..])
+                .collect()
+        } else {
+            self.window.chunks_mut(per * k).collect()
+        };
+        self.trees
+            .chunks_mut(per)
+            .zip(windows)
+            .zip(self.saved_prior.chunks_mut(per * a))
+            .map(|((trees, window), saved_prior)| StatsChunk {
+                trees,
+                window,
+                saved_prior,
+                window_len: k,
+                actions: a,
+            })
+            .collect()
+    }
+}
+
+/// One tree's statistics with its window and saved prior.
+pub struct TreeStatMut<'a> {
+    pub stat: &'a mut TreeStat,
+    pub window: &'a mut [f32],
+    pub saved_prior: &'a mut [f32],
+}
+
+/// A range of trees' statistics (see [`ForestStats::chunks_mut`]).
+pub struct StatsChunk<'a> {
+    pub trees: &'a mut [TreeStat],
+    pub window: &'a mut [f32],
+    pub saved_prior: &'a mut [f32],
+    window_len: usize,
+    actions: usize,
+}
+
+impl StatsChunk<'_> {
+    /// Tree `t` of this range.
+    pub fn tree_mut(&mut self, t: usize) -> TreeStatMut<'_> {
+        let (k, a) = (self.window_len, self.actions);
+        TreeStatMut {
+            stat: &mut self.trees[t],
+            window: &mut self.window[t * k..(t + 1) * k],
+            saved_prior: &mut self.saved_prior[t * a..(t + 1) * a],
+        }
+    }
+}
+
+/// Folds the variance `v` into the baseline R~_roll (4-1) and returns it.
+/// All-history: `roll = (t-1)/t roll + v/t`; window: mean of the last k; exponential:
+/// `roll = (1 - rate) roll + rate v` (the first variance sets it).
+pub fn update_baseline(stat: &mut TreeStat, window: &mut [f32], baseline: Baseline, v: f32) -> f32 {
+    stat.baseline_count += 1;
+    let t = stat.baseline_count;
+    stat.baseline = match baseline {
+        Baseline::AllHistory => stat.baseline + (v - stat.baseline) / t as f32,
+        Baseline::Exponential { rate } => {
+            if t == 1 {
+                v
+            } else {
+                (1.0 - rate) * stat.baseline + rate * v
+            }
+        }
+        Baseline::Window { k } => {
+            let k = k as usize;
+            window[(t as usize - 1) % k] = v;
+            let filled = (t as usize).min(k);
+            window[..filled].iter().sum::<f32>() / filled as f32
+        }
+    };
+    stat.baseline
+}
+
+/// R~_t / R~_roll, with 1 where the baseline is zero (nothing to compare against yet).
+pub fn variance_ratio(variance: f32, baseline: f32) -> f32 {
+    if baseline > f32::MIN_POSITIVE {
+        variance / baseline
+    } else if variance > f32::MIN_POSITIVE {
+        f32::INFINITY
+    } else {
+        1.0
+    }
+}
+
+/// (4-1): `n_adt = clamp(n_min * ratio, n_min, n_max)`; the additional simulations run are `n_adt`
+/// only where `n_min * ratio` exceeds `n_min`, else 0. Returns `(n_adt, additional)`.
+pub fn adaptive_simulations(ratio: f32, n_min: u32, n_max: u32) -> (u32, u32) {
+    let raw = n_min as f32 * ratio;
+    let n_adt = if raw.is_nan() {
+        n_min
+    } else {
+        raw.clamp(n_min as f32, n_max as f32).round() as u32
+    };
+    let additional = if raw > n_min as f32 { n_adt } else { 0 };
+    (n_adt, additional)
+}
+
+/// (4-2): `tau = exp(1 - r)` where `r < 1`, else 1.
+pub fn adaptive_tau(ratio: f32) -> f32 {
+    if ratio < 1.0 {
+        (1.0 - ratio).exp()
+    } else {
+        1.0
+    }
+}

@@ -1,0 +1,510 @@
+//! The search against exact values, the thesis's failure modes, adaptive search and tree reuse.
+
+mod common;
+
+use common::TableEnv;
+use grove::eval::{RolloutEvaluator, UniformEvaluator};
+use grove::forest::NONE;
+use grove::search::stats::{adaptive_simulations, adaptive_tau, update_baseline, variance_ratio};
+use grove::search::{
+    Baseline, CSchedule, Formula, QInit, QNorm, SearchConfig, Simulations, Temperature, TieBreak,
+    TreeStat,
+};
+use grove::{BatchEnv, Planner, env};
+use std::sync::Arc;
+
+fn config(preset: &str, sims: u32) -> SearchConfig {
+    SearchConfig {
+        simulations: Simulations::Fixed { n: sims },
+        ..SearchConfig::preset(preset).unwrap()
+    }
+}
+
+fn planner(env: Arc<dyn BatchEnv>, cfg: SearchConfig, trees: usize) -> Planner {
+    Planner::new(env, Box::new(UniformEvaluator), cfg, trees).unwrap()
+}
+
+/// Every formula and modification, as the presets name them.
+fn all_variants() -> Vec<(&'static str, SearchConfig)> {
+    ["original", "no-bias", "parent-init", "thesis", "uct"]
+        .into_iter()
+        .map(|p| (p, SearchConfig::preset(p).unwrap()))
+        .collect()
+}
+
+#[test]
+fn chain_q_values_are_exact_for_every_formula() {
+    // Costs (negative rewards), so every variant tries every root action; action 2 is the cheapest.
+    // Leaves are valued by the exact V*, so every backed-up return is exact from the first visit.
+    let env = TableEnv::chains(&[3, 2, 4], &[-1.0, -0.5, -0.2], &[0.0, -1.0, 0.3]);
+    let gamma = 0.9;
+    for (name, base) in all_variants() {
+        let cfg = SearchConfig {
+            gamma,
+            eta: 1.0,
+            simulations: Simulations::Fixed { n: 3000 },
+            capacity: 4000,
+            ..base
+        };
+        let oracle = common::Oracle {
+            env: env.clone(),
+            gamma: gamma as f64,
+        };
+        let mut p = Planner::new(Arc::new(env.clone()), Box::new(oracle), cfg, 1).unwrap();
+        let r = p.plan(&[0.0]).unwrap().tree(0);
+        let exact: Vec<f64> = (0..3).map(|a| env.q_star(0, a, gamma as f64, 10)).collect();
+        for a in 0..3 {
+            assert!(r.visits[a] > 0, "{name}: action {a} never tried");
+            assert!(
+                (r.q[a] as f64 - exact[a]).abs() < 1e-3,
+                "{name}: Q(root, {a}) = {} but exact {}",
+                r.q[a],
+                exact[a]
+            );
+        }
+        let best = (0..3)
+            .max_by(|&x, &y| exact[x].total_cmp(&exact[y]))
+            .unwrap();
+        assert_eq!(
+            r.action as usize, best,
+            "{name}: chose {} (visits {:?}), best is {best}",
+            r.action, r.visits
+        );
+    }
+}
+
+#[test]
+fn branching_tree_converges_to_the_optimal_value() {
+    // A binary tree of depth 3 with distinct edge rewards; Q* by exhaustive recursion.
+    let reward = |node: usize, a: usize| (((node * 7 + a * 3) % 5) as f32 - 2.0) * 0.5;
+    let env = TableEnv::full_tree(2, 3, reward);
+    let gamma = 0.95;
+    for (name, base) in all_variants() {
+        let cfg = SearchConfig {
+            gamma,
+            eta: 1.0,
+            c: CSchedule::constant(0.1),
+            simulations: Simulations::Fixed { n: 100_000 },
+            capacity: 64,
+            ..base
+        };
+        let mut p = planner(Arc::new(env.clone()), cfg, 1);
+        let r = p.plan(&[0.0]).unwrap().tree(0);
+        let exact: Vec<f64> = (0..2).map(|a| env.q_star(0, a, gamma as f64, 10)).collect();
+        let best = if exact[0] >= exact[1] { 0 } else { 1 };
+        assert_eq!(
+            r.action as usize, best,
+            "{name}: visits {:?}, exact {exact:?}",
+            r.visits
+        );
+        assert!(
+            (r.q[best] as f64 - exact[best]).abs() < 1e-3,
+            "{name}: Q(root, best) = {} but Q* = {}",
+            r.q[best],
+            exact[best]
+        );
+        // A mean of sampled returns never exceeds the optimum (beyond the first truncated leaves).
+        let other = 1 - best;
+        assert!(
+            r.q[other] as f64 <= exact[other] + 1e-3,
+            "{name}: Q(root, other) above Q*"
+        );
+        assert!(
+            (r.root_value as f64 - exact[best]).abs() < 2e-3,
+            "{name}: V(root) = {}",
+            r.root_value
+        );
+    }
+}
+
+#[test]
+fn original_on_cartpole_expands_one_root_action() {
+    // Fig. 3-1a: step reward +1 and zero-initialized Q make the first expanded action look best forever.
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let mut roots = vec![0.0; 16 * 4];
+    env.reset(0, &mut roots).unwrap();
+    let mut p = planner(env, config("original", 32), 16);
+    let res = p.plan(&roots).unwrap();
+    for t in 0..16 {
+        let v = &res.tree(t).visits;
+        assert!(
+            v.contains(&0),
+            "tree {t}: both root actions expanded: {v:?}"
+        );
+        assert_eq!(v.iter().sum::<u32>(), 32);
+    }
+}
+
+#[test]
+fn original_on_mountain_car_expands_every_root_child() {
+    // Fig. 3-1b: step reward -1 makes every unvisited (zero) edge look better than any visited one.
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("mountaincar").unwrap());
+    let mut roots = vec![0.0; 16 * 2];
+    env.reset(0, &mut roots).unwrap();
+    let mut p = planner(env, config("original", 32), 16);
+    p.plan(&roots).unwrap();
+    let f = p.forest();
+    let n = f.shape().capacity;
+    for t in 0..16 {
+        // Every expanded node with visits has all its children expanded, down to the last level
+        // the simulations reached: the tree is breadth-first.
+        let used = f.next_free()[t] as usize;
+        let full = (0..used)
+            .filter(|&node| f.node_visits()[t * n + node] > 1)
+            .all(|node| (0..3).all(|a| f.child()[(t * n + node) * 3 + a] != NONE));
+        assert!(full, "tree {t} is not breadth-first");
+        assert!(p.results().tree(t).visits.iter().all(|&v| v > 0));
+    }
+}
+
+#[test]
+fn thesis_normalization_makes_root_bounds_overlap_early() {
+    // Fig. 3-8: with moment normalization the confidence bounds of both CartPole actions overlap in
+    // the first searches; with the original algorithm they do not.
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let mut roots = vec![0.0; 8 * 4];
+    env.reset(3, &mut roots).unwrap();
+    let overlaps = |preset: &str| {
+        let mut p = planner(env.clone(), config(preset, 32), 8);
+        let res = p.plan(&roots).unwrap();
+        (0..8)
+            .filter(|&t| {
+                let r = res.tree(t);
+                let lo = |a: usize| r.q_norm[a] - r.explore[a];
+                let hi = |a: usize| r.q_norm[a] + r.explore[a];
+                lo(0) <= hi(1) && lo(1) <= hi(0)
+            })
+            .count()
+    };
+    assert_eq!(overlaps("thesis"), 8);
+    assert_eq!(overlaps("original"), 0);
+}
+
+#[test]
+fn adaptive_simulations_follow_4_1_exactly() {
+    let variances = [4.0f32, 1.0, 9.0, 0.5, 20.0, 3.0, 0.0, 100.0];
+    let (n_min, n_max) = (8u32, 64u32);
+    let mut stat = TreeStat::new(0);
+    let mut window = [];
+    let mut roll = 0.0f64;
+    for (t, &v) in variances.iter().enumerate() {
+        let t1 = (t + 1) as f64;
+        roll = (t1 - 1.0) / t1 * roll + v as f64 / t1; // (4-1), all history
+        let got_roll = update_baseline(&mut stat, &mut window, Baseline::AllHistory, v);
+        assert!((got_roll as f64 - roll).abs() < 1e-5 * roll.max(1.0));
+        let ratio = variance_ratio(v, got_roll);
+        let expect = (n_min as f64 * v as f64 / roll)
+            .clamp(n_min as f64, n_max as f64)
+            .round() as u32;
+        let (n_adt, extra) = adaptive_simulations(ratio, n_min, n_max);
+        assert_eq!(n_adt, expect, "decision {t}");
+        assert_eq!(
+            extra,
+            if (v as f64) > roll { expect } else { 0 },
+            "decision {t}"
+        );
+        // (4-2)
+        let tau = adaptive_tau(ratio);
+        let expect_tau = if (v as f64 / roll) < 1.0 {
+            (1.0 - v as f64 / roll).exp()
+        } else {
+            1.0
+        };
+        assert!((tau as f64 - expect_tau).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn windowed_and_exponential_baselines() {
+    let mut stat = TreeStat::new(0);
+    let mut window = [0.0f32; 3];
+    let seq = [3.0f32, 6.0, 9.0, 12.0];
+    let got: Vec<f32> = seq
+        .iter()
+        .map(|&v| update_baseline(&mut stat, &mut window, Baseline::Window { k: 3 }, v))
+        .collect();
+    assert_eq!(got, vec![3.0, 4.5, 6.0, 9.0]);
+    let mut stat = TreeStat::new(0);
+    let got: Vec<f32> = seq
+        .iter()
+        .map(|&v| update_baseline(&mut stat, &mut [], Baseline::Exponential { rate: 0.5 }, v))
+        .collect();
+    assert_eq!(got, vec![3.0, 4.5, 6.75, 9.375]);
+}
+
+#[test]
+fn adaptive_search_runs_n_base_plus_n_adt() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("mountaincar").unwrap());
+    let cfg = SearchConfig {
+        simulations: Simulations::Adaptive {
+            n_base: 16,
+            n_min: 8,
+            n_max: 64,
+            baseline: Baseline::AllHistory,
+        },
+        temperature: Temperature::Adaptive {
+            baseline: Baseline::AllHistory,
+        },
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let rollout = RolloutEvaluator::new(env.clone(), 30, 1.0, 1);
+    let mut p = Planner::new(env.clone(), Box::new(rollout), cfg, 32).unwrap();
+    let mut roots = vec![0.0; 32 * 2];
+    env.reset(5, &mut roots).unwrap();
+    p.set_roots(&roots).unwrap();
+    let mut extended = 0;
+    for _ in 0..6 {
+        let res = p.search().unwrap();
+        for t in 0..32 {
+            let r = res.tree(t);
+            assert_eq!(r.simulations, 16 + r.n_adt, "tree {t}");
+            assert!(r.n_adt == 0 || (8..=64).contains(&r.n_adt));
+            assert_eq!(r.n_adt > 0, r.variance_ratio > 1.0);
+            let expect_tau = if r.variance_ratio < 1.0 {
+                (1.0 - r.variance_ratio).exp()
+            } else {
+                1.0
+            };
+            assert!((r.tau - expect_tau).abs() < 1e-6);
+            extended += (r.n_adt > 0) as u32;
+        }
+        let actions = res.action.clone();
+        p.advance(&actions).unwrap();
+    }
+    assert!(extended > 0, "no tree ever ran additional simulations");
+}
+
+#[test]
+fn tree_reuse_keeps_the_child_counts() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("mountaincar").unwrap());
+    let mut roots = vec![0.0; 4 * 2];
+    env.reset(1, &mut roots).unwrap();
+    let mut p = planner(env, config("thesis", 64), 4);
+    p.plan(&roots).unwrap();
+    let n = p.forest().shape().capacity;
+    let before: Vec<(u32, Vec<u32>)> = (0..4)
+        .map(|t| {
+            let f = p.forest();
+            let a = p.results().action[t] as usize;
+            let child = f.child()[t * n * 3 + a] as usize;
+            let visits = f.node_visits()[t * n + child];
+            let edges = f.edge_visits()[(t * n + child) * 3..(t * n + child) * 3 + 3].to_vec();
+            (visits, edges)
+        })
+        .collect();
+    let actions = p.results().action.clone();
+    p.advance(&actions).unwrap();
+    for (t, (visits, edges)) in before.into_iter().enumerate() {
+        let f = p.forest();
+        assert_eq!(f.node_visits()[t * n], visits);
+        assert_eq!(&f.edge_visits()[t * n * 3..t * n * 3 + 3], &edges[..]);
+        assert_eq!(f.parent()[t * n], NONE);
+    }
+    // The next search adds exactly its simulations to the carried-over root visits.
+    let carried: Vec<u32> = (0..4).map(|t| p.forest().node_visits()[t * n]).collect();
+    p.search().unwrap();
+    for (t, c) in carried.into_iter().enumerate() {
+        assert_eq!(p.forest().node_visits()[t * n], c + 64);
+        assert_eq!(p.results().tree(t).visits.iter().sum::<u32>() + 1, c + 64);
+    }
+}
+
+#[test]
+fn thousand_step_episode_reclaims_capacity() {
+    let env: Arc<dyn BatchEnv> = Arc::from(
+        env::make_with(
+            "mountaincar",
+            grove::EnvOptions {
+                episode_limit: Some(1000),
+            },
+        )
+        .unwrap(),
+    );
+    let mut roots = vec![0.0; 2 * 2];
+    env.reset(2, &mut roots).unwrap();
+    let mut p = planner(env, config("thesis", 32), 2);
+    p.set_roots(&roots).unwrap();
+    let cap = p.forest().shape().capacity as u32;
+    for step in 0..1000 {
+        let res = p.search().unwrap();
+        assert!(
+            res.overflow.iter().all(|&o| o == 0),
+            "overflow at step {step}"
+        );
+        assert!(res.tree_nodes.iter().all(|&k| k <= cap));
+        let actions = res.action.clone();
+        let tr = p.advance(&actions).unwrap();
+        // MountainCar may reach the goal under planning: start that tree again.
+        let done: Vec<usize> = (0..2).filter(|&t| tr.terminated[t]).collect();
+        for t in done {
+            p.reset_tree(t, &[-0.5, 0.0]).unwrap();
+        }
+    }
+}
+
+#[test]
+fn full_tree_searches_on_and_counts_overflow() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let cfg = SearchConfig {
+        capacity: 8,
+        ..config("thesis", 50)
+    };
+    let mut p = planner(env, cfg, 3);
+    let roots = vec![0.01; 12];
+    let res = p.plan(&roots).unwrap();
+    for t in 0..3 {
+        let r = res.tree(t);
+        assert_eq!(r.simulations, 50);
+        assert_eq!(r.tree_nodes, 8);
+        assert_eq!(
+            r.overflow,
+            50 - 7,
+            "every simulation after the 7th found the tree full"
+        );
+        assert_eq!(r.visits.iter().sum::<u32>(), 50);
+    }
+}
+
+#[test]
+fn batch_results_equal_single_tree_results() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("acrobot").unwrap());
+    let b = 6;
+    let mut roots = vec![0.0; b * 4];
+    env.reset(9, &mut roots).unwrap();
+    let cfg = SearchConfig {
+        tie_break: TieBreak::Random,
+        root_noise: Some(grove::search::RootNoise {
+            alpha: 0.3,
+            fraction: 0.25,
+        }),
+        ..config("thesis", 24)
+    };
+    let run = |keys: Vec<u64>, roots: &[f32]| {
+        let eval = RolloutEvaluator::new(env.clone(), 10, 1.0, 3);
+        let mut p = Planner::with_keys(env.clone(), Box::new(eval), cfg.clone(), keys, 2).unwrap();
+        p.set_roots(roots).unwrap();
+        let mut rows = vec![];
+        for _ in 0..3 {
+            let res = p.search().unwrap();
+            rows.push((0..res.trees).map(|t| res.tree(t)).collect::<Vec<_>>());
+            let actions = res.action.clone();
+            p.advance(&actions).unwrap();
+        }
+        rows
+    };
+    let together = run((0..b as u64).collect(), &roots);
+    for t in 0..b {
+        let alone = run(vec![t as u64], &roots[t * 4..(t + 1) * 4]);
+        for step in 0..3 {
+            assert_eq!(
+                together[step][t], alone[step][0],
+                "tree {t}, decision {step}"
+            );
+        }
+    }
+}
+
+#[test]
+fn c_decays_linearly_over_decisions() {
+    let s = CSchedule {
+        c_max: 0.8,
+        c_min: 0.05,
+        decay_steps: 500,
+    };
+    assert_eq!(s.at(0), 0.8);
+    assert!((s.at(250) - 0.425).abs() < 1e-6);
+    assert!((s.at(500) - 0.05).abs() < 1e-6);
+    assert_eq!(s.at(10_000), s.at(500));
+}
+
+#[test]
+fn bad_configs_are_errors() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let bad = [
+        SearchConfig {
+            gamma: 1.5,
+            ..Default::default()
+        },
+        SearchConfig {
+            simulations: Simulations::Fixed { n: 0 },
+            ..Default::default()
+        },
+        SearchConfig {
+            simulations: Simulations::Adaptive {
+                n_base: 4,
+                n_min: 10,
+                n_max: 5,
+                baseline: Baseline::AllHistory,
+            },
+            ..Default::default()
+        },
+        SearchConfig {
+            capacity: 1,
+            ..Default::default()
+        },
+    ];
+    for cfg in bad {
+        let err = Planner::new(env.clone(), Box::new(UniformEvaluator), cfg, 1)
+            .err()
+            .expect("must fail");
+        assert!(matches!(err, grove::Error::Config(_)), "{err}");
+    }
+    assert!(
+        SearchConfig::preset("nope")
+            .unwrap_err()
+            .to_string()
+            .contains("original, no-bias")
+    );
+    let mut p = planner(env, SearchConfig::default(), 2);
+    assert!(p.search().is_err(), "search before roots");
+    assert!(p.plan(&[0.0; 7]).is_err(), "wrong root shape");
+    p.plan(&[0.0; 8]).unwrap();
+    assert!(matches!(
+        p.advance(&[0, 2]).unwrap_err(),
+        grove::Error::InvalidAction { .. }
+    ));
+}
+
+#[test]
+fn non_finite_evaluations_are_errors() {
+    struct Nan;
+    impl grove::Evaluator for Nan {
+        fn name(&self) -> &str {
+            "nan"
+        }
+        fn evaluate(
+            &mut self,
+            _l: grove::eval::Leaves<'_>,
+            p: &mut [f32],
+            v: &mut [f32],
+        ) -> grove::Result<()> {
+            p.fill(0.5);
+            v.fill(f32::NAN);
+            Ok(())
+        }
+    }
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let mut p = Planner::new(env, Box::new(Nan), SearchConfig::default(), 2).unwrap();
+    let err = p.plan(&[0.0; 8]).unwrap_err();
+    assert!(matches!(err, grove::Error::NonFinite(_)));
+    assert!(err.to_string().contains("tree 0"), "{err}");
+}
+
+#[test]
+fn unused_variants_compile() {
+    // Every enum value is reachable from configuration files.
+    let cfg = SearchConfig {
+        formula: Formula::Uct,
+        q_init: QInit::ParentValue,
+        q_norm: QNorm::MinMax,
+        ..Default::default()
+    };
+    cfg.validate().unwrap();
+    let json = serde_json::to_string(&cfg).unwrap();
+    let back: SearchConfig = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, cfg);
+    assert!(
+        serde_json::from_str::<SearchConfig>(r#"{"gama": 0.9}"#).is_err(),
+        "unknown keys are errors"
+    );
+}

@@ -37,6 +37,10 @@ pub enum Error {
     #[error("non-finite evaluator output: {0}")]
     NonFinite(String),
 
+    /// The network library (candle) failed.
+    #[error("network error: {0}")]
+    Network(String),
+
     /// Reading or writing a file failed.
     #[error("{context}: {source}")]
     Io {
@@ -58,6 +62,12 @@ impl Error {
             context: context.into(),
             source,
         }
+    }
+}
+
+impl From<candle_core::Error> for Error {
+    fn from(e: candle_core::Error) -> Self {
+        Error::Network(e.to_string())
     }
 }
 

@@ -321,10 +321,31 @@ impl<'a> Trees<'a> {
         out
     }
 
-    /// Tree `t` of this range alone (a range of length 1).
+    /// Tree `t` of this range alone (a range of length 1). One bounds check per array: this sits on
+    /// the hot path of every phase.
+    #[inline]
     pub fn tree(&mut self, t: usize) -> Trees<'_> {
-        let (_, rest) = self.reborrow().split_at(t);
-        rest.split_at(1).0
+        let (n, a, s) = (self.capacity, self.actions, self.state_size);
+        let (node, edge) = (t * n..(t + 1) * n, t * n * a..(t + 1) * n * a);
+        Trees {
+            capacity: n,
+            actions: a,
+            state_size: s,
+            first: self.first + t,
+            state: &mut self.state[t * n * s..(t + 1) * n * s],
+            parent: &mut self.parent[node.clone()],
+            action_from_parent: &mut self.action_from_parent[node.clone()],
+            node_visits: &mut self.node_visits[node.clone()],
+            raw_value: &mut self.raw_value[node.clone()],
+            terminal: &mut self.terminal[node.clone()],
+            child: &mut self.child[edge.clone()],
+            prior: &mut self.prior[edge.clone()],
+            reward: &mut self.reward[edge.clone()],
+            edge_visits: &mut self.edge_visits[edge.clone()],
+            edge_value_sum: &mut self.edge_value_sum[edge],
+            next_free: &mut self.next_free[t..t + 1],
+            remap: &mut self.remap[node],
+        }
     }
 
     // ----- single-tree operations: `self` must be a range of one tree (see [`Trees::tree`]) -----

@@ -15,11 +15,40 @@ pub mod error;
 pub mod eval;
 pub mod forest;
 pub mod planner;
+pub mod report;
 pub mod rng;
 pub mod search;
+pub mod train;
 
 pub use env::{BatchEnv, EnvOptions, RewardVariant};
 pub use error::{Error, Result};
 pub use eval::Evaluator;
 pub use planner::Planner;
 pub use search::SearchConfig;
+
+/// Sets up the CPU thread count once, before any pool starts: candle 0.11 reads `RAYON_NUM_THREADS`
+/// on every matmul and falls back to re-reading the CPU description (about 9x slower at batch 1)
+/// when it is unset. `threads = 0` means one per available core. Keeps a value already set.
+///
+/// It also sets `CANDLE_NUM_THREADS=1` (unless set): candle's elementwise pool busy-waits on its
+/// workers, and the network's elementwise work (at most 256 x 256 values) is memory-bound, so
+/// spreading it only costs; matmuls still use `RAYON_NUM_THREADS`.
+pub fn init_threads(threads: usize) {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+            // SAFETY: as below.
+            unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+        }
+        if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+            let n = if threads == 0 {
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            } else {
+                threads
+            };
+            // SAFETY: called before grove starts any thread of its own; the binary calls it first
+            // thing in `main`, and tests get the variable from `.cargo/config.toml`.
+            unsafe { std::env::set_var("RAYON_NUM_THREADS", n.to_string()) };
+        }
+    });
+}

@@ -126,6 +126,17 @@ impl Planner {
         &self.stats
     }
 
+    /// Per-tree statistics, mutably (e.g. to restore a checkpoint's normalizer and counters).
+    pub fn stats_mut(&mut self) -> &mut ForestStats {
+        &mut self.stats
+    }
+
+    /// Tree `t`'s root state (S values).
+    pub fn root_state(&self, t: usize) -> &[f32] {
+        let (n, s) = (self.forest.shape().capacity, self.env.state_size());
+        &self.forest.state()[t * n * s..t * n * s + s]
+    }
+
     /// The results of the last search.
     pub fn results(&self) -> &Results {
         &self.results

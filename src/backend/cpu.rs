@@ -4,6 +4,9 @@
 //! 2. evaluate: one evaluator call over the new, non-terminal leaves of all trees;
 //! 3. backup, in parallel over ranges of trees.
 //!
+//! Backup of one wave and select of the next touch the same tree, so they run in the same parallel
+//! pass, tree by tree (`wave_range`): one pass over memory and one fork-join per wave.
+//!
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
 
@@ -176,13 +179,15 @@ impl CpuBackend {
                     search::begin_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg);
                 }
             }
+            // `pending`: the slots hold leaves of the previous wave that await backup.
+            let mut pending = false;
             loop {
-                let any = select_and_expand(forest, stats, cfg, env, ws, per);
+                let any = wave(forest, stats, cfg, env, ws, per, pending);
                 if !any {
                     break;
                 }
                 evaluate_leaves(evaluator, ws, a, s, o)?;
-                store_and_backup(forest, stats, cfg, ws, per, a);
+                pending = true;
             }
             let mut trees = forest.trees_mut();
             for t in 0..b {
@@ -236,14 +241,16 @@ fn evaluate_roots(
     Ok(())
 }
 
-/// Select and expand for every tree that wants a simulation; returns whether any tree did.
-fn select_and_expand(
+/// One pass over every tree: back up the previous wave's simulation (when `pending`), then select
+/// and expand the next one where the tree wants it. Returns whether any tree selected.
+fn wave(
     forest: &mut Forest,
     stats: &mut ForestStats,
     cfg: &SearchConfig,
     env: &dyn BatchEnv,
     ws: &mut Workspace,
     per: usize,
+    pending: bool,
 ) -> bool {
     let shape = forest.shape();
     let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
@@ -254,33 +261,56 @@ fn select_and_expand(
         .into_par_iter()
         .zip(stat_chunks)
         .zip(slots)
-        .map(|((mut trees, mut st), sl)| select_expand_range(&mut trees, &mut st, sl, cfg, env))
+        .map(|((mut trees, mut st), sl)| wave_range(&mut trees, &mut st, sl, cfg, env, pending))
         .reduce(|| false, |x, y| x | y)
 }
 
-fn select_expand_range(
+fn wave_range(
     trees: &mut Trees,
     st: &mut StatsChunk,
     sl: Slots,
     cfg: &SearchConfig,
     env: &dyn BatchEnv,
+    pending: bool,
 ) -> bool {
-    let s = trees.state_size;
+    let (s, a) = (trees.state_size, trees.actions);
+    let track = cfg.q_norm == search::QNorm::MinMax;
     let mut any = false;
     for t in 0..trees.len() {
-        let stat = &st.trees[t];
-        let active = search::wants_simulation(stat);
+        let mut tree = trees.tree(t);
+        let mut stat = st.tree_mut(t);
+        if pending && sl.active[t] {
+            let leaf = sl.leaf[t];
+            let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
+            if let Some(c) = child
+                && !sl.terminated[t]
+            {
+                expand::store_evaluation(&mut tree, c, &sl.priors[t * a..(t + 1) * a], sl.value[t]);
+            }
+            backup::backup(
+                &mut tree,
+                stat.stat,
+                &leaf,
+                child,
+                sl.value[t],
+                cfg.gamma,
+                track,
+            );
+            if !search::wants_simulation(stat.stat) {
+                search::end_of_phase(&mut stat, cfg);
+            }
+        }
+        let active = search::wants_simulation(stat.stat);
         sl.active[t] = active;
         if !active {
             continue;
         }
         any = true;
-        let tree = trees.tree(t);
+        let stat = &*stat.stat;
         let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
-        let node = leaf.node as usize;
-        sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(node));
+        sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(leaf.node as usize));
         sl.action[t] = leaf.action;
     }
     if !any {
@@ -400,60 +430,6 @@ fn check_finite(
         }
     }
     Ok(())
-}
-
-/// Stores evaluations at the new nodes and backs every active tree's simulation up.
-fn store_and_backup(
-    forest: &mut Forest,
-    stats: &mut ForestStats,
-    cfg: &SearchConfig,
-    ws: &mut Workspace,
-    per: usize,
-    a: usize,
-) {
-    let shape = forest.shape();
-    let (s, o) = (shape.state_size, ws.obs.len() / shape.trees.max(1));
-    let track = cfg.q_norm == search::QNorm::MinMax;
-    let trees = forest.trees_mut().chunks(per);
-    let stat_chunks = stats.chunks_mut(per);
-    let slots = ws.slots(per, s, o, a);
-    trees
-        .into_par_iter()
-        .zip(stat_chunks)
-        .zip(slots)
-        .for_each(|((mut trees, mut st), sl)| {
-            for t in 0..trees.len() {
-                if !sl.active[t] {
-                    continue;
-                }
-                let mut tree = trees.tree(t);
-                let leaf = sl.leaf[t];
-                let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
-                if let Some(c) = child
-                    && !sl.terminated[t]
-                {
-                    expand::store_evaluation(
-                        &mut tree,
-                        c,
-                        &sl.priors[t * a..(t + 1) * a],
-                        sl.value[t],
-                    );
-                }
-                let mut stat = st.tree_mut(t);
-                backup::backup(
-                    &mut tree,
-                    stat.stat,
-                    &leaf,
-                    child,
-                    sl.value[t],
-                    cfg.gamma,
-                    track,
-                );
-                if !search::wants_simulation(stat.stat) {
-                    search::end_of_phase(&mut stat, cfg);
-                }
-            }
-        });
 }
 
 /// A counter unique per simulation of a tree: `(decision, simulation)`.

@@ -4,9 +4,11 @@
 //! `uniform` and `rollout` need no network, so plain MCTS runs without one; the candle MLP comes
 //! through the same trait.
 
+pub mod mlp;
 pub mod rollout;
 pub mod uniform;
 
+pub use mlp::{Activation, Mlp, MlpShape};
 pub use rollout::RolloutEvaluator;
 pub use uniform::UniformEvaluator;
 

@@ -36,6 +36,7 @@ use crate::rng;
 pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
     let stat = &mut *s.stat;
     stat.c = cfg.c.at(stat.decisions);
+    (stat.norm_mu, stat.norm_sigma) = stat.normalizer(cfg);
     stat.sims_done = 0;
     stat.return_mean = 0.0;
     stat.return_m2 = 0.0;

@@ -63,10 +63,7 @@ impl TreePolicy {
     pub fn new(cfg: &SearchConfig, stat: &TreeStat) -> Self {
         let (shift, inv_scale) = match cfg.q_norm {
             QNorm::None => (0.0, 1.0),
-            QNorm::Moments => {
-                let (mu, sigma) = stat.normalizer(cfg);
-                (mu, 1.0 / sigma)
-            }
+            QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
             QNorm::MinMax => {
                 if stat.q_max > stat.q_min {
                     (stat.q_min, 1.0 / (stat.q_max - stat.q_min))

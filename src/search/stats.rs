@@ -3,9 +3,10 @@
 //! and the accumulators of the search in progress.
 
 use super::config::{Baseline, SearchConfig};
+use serde::{Deserialize, Serialize};
 
 /// One tree's statistics (a plain record, so a GPU executor can hold the same fields per tree).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TreeStat {
     /// Stream key of this tree for every random draw (tie-breaks, root noise, rollouts): results do
     /// not depend on which batch a tree is searched in.
@@ -24,6 +25,9 @@ pub struct TreeStat {
     // ----- the search in progress -----
     /// c for this search (from the schedule at `decisions`).
     pub c: f32,
+    /// `(mu, sigma)` of the moment normalizer for this search (fixed while it runs).
+    pub norm_mu: f32,
+    pub norm_sigma: f32,
     /// Simulations to run and run so far in this search.
     pub sims_wanted: u32,
     pub sims_done: u32,
@@ -56,6 +60,8 @@ impl TreeStat {
             baseline: 0.0,
             baseline_count: 0,
             c: 0.0,
+            norm_mu: 0.0,
+            norm_sigma: 1.0,
             sims_wanted: 0,
             sims_done: 0,
             return_mean: 0.0,

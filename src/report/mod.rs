@@ -1,0 +1,153 @@
+//! Machine-readable records (CSV, JSONL, TOML written atomically) and plots of runs.
+
+pub mod plot;
+
+use crate::error::{Error, Result};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so a reader (or a crash) never
+/// sees half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        Error::io(
+            format!("renaming {} to {}", tmp.display(), path.display()),
+            e,
+        )
+    })
+}
+
+/// Creates a directory and its parents, with a clear error.
+pub fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path)
+        .map_err(|e| Error::io(format!("creating directory {}", path.display()), e))
+}
+
+/// A CSV file with a fixed header, appended to and flushed row by row (a crash loses at most the
+/// row being written).
+pub struct CsvWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+    columns: usize,
+}
+
+impl CsvWriter {
+    /// Creates `path` with `header`, or, with `append`, continues an existing file whose header
+    /// must match.
+    pub fn open(path: &Path, header: &[&str], append: bool) -> Result<Self> {
+        let exists = append && path.exists();
+        if exists {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+            let first = text.lines().next().unwrap_or("");
+            if first != header.join(",") {
+                return Err(Error::config(format!(
+                    "{} has header `{first}`, expected `{}`: it was written by another version of grove",
+                    path.display(),
+                    header.join(",")
+                )));
+            }
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(exists)
+            .write(true)
+            .truncate(!exists)
+            .open(path)
+            .map_err(|e| Error::io(format!("opening {}", path.display()), e))?;
+        let mut w = CsvWriter {
+            path: path.to_path_buf(),
+            out: BufWriter::new(file),
+            columns: header.len(),
+        };
+        if !exists {
+            w.write_line(&header.join(","))?;
+        }
+        Ok(w)
+    }
+
+    /// Appends one row (already formatted fields) and flushes.
+    pub fn row(&mut self, fields: &[String]) -> Result<()> {
+        debug_assert_eq!(fields.len(), self.columns);
+        self.write_line(&fields.join(","))
+    }
+
+    fn write_line(&mut self, line: &str) -> Result<()> {
+        writeln!(self.out, "{line}")
+            .and_then(|_| self.out.flush())
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+    }
+}
+
+/// Keeps the header and the first `rows` data rows of a CSV file (resuming from a checkpoint).
+pub fn truncate_csv(path: &Path, rows: usize) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let kept: Vec<&str> = text.lines().take(rows + 1).collect();
+    write_atomic(path, format!("{}\n", kept.join("\n")).as_bytes())
+}
+
+/// A JSON-lines file, one serde value per line, flushed per line.
+pub struct JsonlWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+    pub lines: u64,
+}
+
+impl JsonlWriter {
+    pub fn open(path: &Path, append: bool) -> Result<Self> {
+        let file = OpenOptions::new()
+            .create(true)
+            .append(append)
+            .write(true)
+            .truncate(!append)
+            .open(path)
+            .map_err(|e| Error::io(format!("opening {}", path.display()), e))?;
+        Ok(JsonlWriter {
+            path: path.to_path_buf(),
+            out: BufWriter::new(file),
+            lines: 0,
+        })
+    }
+
+    pub fn write<T: serde::Serialize>(&mut self, value: &T) -> Result<()> {
+        let line = serde_json::to_string(value)
+            .map_err(|e| Error::config(format!("serializing a record: {e}")))?;
+        self.lines += 1;
+        writeln!(self.out, "{line}")
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+    }
+
+    pub fn flush(&mut self) -> Result<()> {
+        self.out
+            .flush()
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+    }
+}
+
+/// Reads a CSV file written by [`CsvWriter`] into its header and rows of fields.
+pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .filter(|l| !l.is_empty())
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    Ok((header, rows))
+}

@@ -1,0 +1,284 @@
+//! `TrainConfig`: everything one training run needs, resolved as preset < TOML file < flags.
+//! The per-environment presets are Table A-1 of the thesis.
+
+use crate::error::{Error, Result};
+use crate::eval::mlp::Activation;
+use crate::search::{Baseline, CSchedule, QNorm, SearchConfig, Simulations};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// How long a run may go on: wall-clock seconds (the thesis's fixed time budget), or a total of
+/// simulations over all trees (reproducible on a noisy machine).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Budget {
+    Seconds(f64),
+    Simulations(u64),
+}
+
+impl FromStr for Budget {
+    type Err = Error;
+    /// `120s`, `5m`, `1.5h`, `200000sims`, `200ksims`, `2Msims`.
+    fn from_str(s: &str) -> Result<Self> {
+        let t = s.trim();
+        let bad = || {
+            Error::config(format!(
+                "budget `{s}` not understood: write seconds (`120s`, `5m`, `1h`) or simulations (`200000sims`, `200ksims`)"
+            ))
+        };
+        let budget = if let Some(n) = t.strip_suffix("sims") {
+            let (digits, mult) = match n.chars().last() {
+                Some('k') => (&n[..n.len() - 1], 1e3),
+                Some('M') => (&n[..n.len() - 1], 1e6),
+                _ => (n, 1.0),
+            };
+            let v: f64 = digits.parse().map_err(|_| bad())?;
+            Budget::Simulations((v * mult).round() as u64)
+        } else {
+            let (digits, mult) = match t.chars().last() {
+                Some('s') => (&t[..t.len() - 1], 1.0),
+                Some('m') => (&t[..t.len() - 1], 60.0),
+                Some('h') => (&t[..t.len() - 1], 3600.0),
+                _ => return Err(bad()),
+            };
+            Budget::Seconds(digits.parse::<f64>().map_err(|_| bad())? * mult)
+        };
+        match budget {
+            Budget::Seconds(x) if !(x.is_finite() && x > 0.0) => Err(Error::config(format!(
+                "budget `{s}` must be more than zero"
+            ))),
+            Budget::Simulations(0) => Err(Error::config(format!(
+                "budget `{s}` must be more than zero"
+            ))),
+            b => Ok(b),
+        }
+    }
+}
+
+impl fmt::Display for Budget {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Budget::Seconds(s) => write!(f, "{s}s"),
+            Budget::Simulations(n) => write!(f, "{n}sims"),
+        }
+    }
+}
+
+impl Serialize for Budget {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
+    }
+}
+
+impl<'de> Deserialize<'de> for Budget {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// The value target V_hat stored with each decision.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValueTarget {
+    /// The root's mean value estimate after the search (the thesis).
+    RootValue,
+    /// The discounted return the episode actually collected from that decision on.
+    EpisodeReturn,
+}
+
+/// Network and optimizer settings (Table A-1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetConfig {
+    /// h1 = h2.
+    pub hidden: usize,
+    pub activation: Activation,
+    /// Adam learning rate alpha.
+    pub lr: f64,
+    /// Adam epsilon.
+    pub eps: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+}
+
+/// One training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Registry name, reward variant included (`cartpole`, `mountaincar-norm`, ...).
+    pub env: String,
+    /// Decisions per episode; absent: the environment's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_limit: Option<usize>,
+    /// The search preset the `search` table started from (for records).
+    pub preset: String,
+    pub budget: Budget,
+    pub seed: u64,
+    /// Actors: environments played in parallel, one tree each (1 = the thesis).
+    pub actors: usize,
+    /// Train after every this many finished episodes.
+    pub train_every: usize,
+    /// Replay memory size (FIFO).
+    pub replay_size: usize,
+    pub value_target: ValueTarget,
+    /// Save a checkpoint every this many episodes (and always at the end).
+    pub checkpoint_every: usize,
+    /// Log every decision of every this many episodes to `decisions.jsonl` (0: none).
+    pub log_decisions_every: usize,
+    /// CPU threads for search and network (0: one per core).
+    pub threads: usize,
+    pub net: NetConfig,
+    pub search: SearchConfig,
+}
+
+/// Environments with presets.
+pub const ENV_PRESETS: &[&str] = &["cartpole", "mountaincar", "acrobot", "racecar"];
+
+impl TrainConfig {
+    /// Table A-1 for the environment family of `env`, with the search preset `preset`
+    /// (`original`, `no-bias`, `parent-init`, `thesis`, `uct`). Default n_MCTS: 32 (16 for
+    /// cartpole, 32 elsewhere), the middle of each environment's grid.
+    pub fn preset(env: &str, preset: &str) -> Result<Self> {
+        let (spec, _) = crate::env::lookup(env)?;
+        let mut search = SearchConfig::preset(preset)?;
+        // (alpha, eps, h, c_max, c_min, decay steps, beta, eta, n_MCTS); adaptive n_MCTS: `make_adaptive`.
+        let (lr, eps, hidden, c_max, c_min, decay, beta, eta, n) = match spec.name {
+            "cartpole" => (1e-3, 1e-4, 256, 0.8, 0.05, 500, Some(1e-3), 1e3, 16),
+            // The thesis ran mountain car without return normalization (Table A-1 leaves it empty).
+            "mountaincar" => (1e-3, 1e-6, 128, 5.0, 0.5, 5000, None, 1e3, 32),
+            "acrobot" => (5e-4, 1e-4, 256, 1.0, 0.05, 5000, Some(1e-3), 1e3, 32),
+            "racecar" => (1e-3, 1e-5, 256, 1.0, 0.05, 1500, Some(1e-2), 1e3, 32),
+            other => {
+                return Err(Error::config(format!(
+                    "no training preset for `{other}`; presets exist for {}",
+                    ENV_PRESETS.join(", ")
+                )));
+            }
+        };
+        search.c = CSchedule {
+            c_max,
+            c_min,
+            decay_steps: decay,
+        };
+        search.simulations = Simulations::Fixed { n };
+        match beta {
+            Some(b) => search.beta = b,
+            None => {
+                if search.q_norm == QNorm::Moments {
+                    search.q_norm = QNorm::None;
+                }
+            }
+        }
+        search.eta = eta;
+        Ok(TrainConfig {
+            env: env.to_string(),
+            episode_limit: None,
+            preset: preset.to_string(),
+            budget: Budget::Seconds(120.0),
+            seed: 0,
+            actors: 1,
+            train_every: 1,
+            replay_size: 5000,
+            value_target: ValueTarget::RootValue,
+            checkpoint_every: 50,
+            log_decisions_every: 1,
+            threads: 0,
+            net: NetConfig {
+                hidden,
+                activation: Activation::Elu,
+                lr,
+                eps,
+                batch_size: 16,
+            },
+            search,
+        })
+    }
+
+    /// Switches to adaptive n_MCTS (4-1) with this environment's Table A-1 values (cartpole, which
+    /// the thesis did not run adaptively, gets 8 / 4 / 32).
+    pub fn make_adaptive(&mut self) -> Result<()> {
+        let (spec, _) = crate::env::lookup(&self.env)?;
+        let (n_base, n_min, n_max) = match spec.name {
+            "mountaincar" => (16, 8, 64),
+            "acrobot" => (32, 8, 32),
+            "racecar" => (16, 9, 64),
+            _ => (8, 4, 32),
+        };
+        self.search.simulations = Simulations::Adaptive {
+            n_base,
+            n_min,
+            n_max,
+            baseline: Baseline::AllHistory,
+        };
+        Ok(())
+    }
+
+    /// The preset, overridden by the keys of a TOML document (any subset of the fields; an unknown
+    /// key is an error naming it).
+    pub fn with_toml(&self, text: &str, origin: &str) -> Result<Self> {
+        let overrides: toml::Table = text
+            .parse()
+            .map_err(|e| Error::config(format!("{origin} is not valid TOML: {e}")))?;
+        let mut base = toml::Table::try_from(self)
+            .map_err(|e| Error::config(format!("serializing the config: {e}")))?;
+        merge(&mut base, overrides);
+        let merged: TrainConfig = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e| Error::config(format!("{origin}: {e}")))?;
+        Ok(merged)
+    }
+
+    /// The whole config as TOML (what `config.toml` of a run holds).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self)
+            .map_err(|e| Error::config(format!("serializing the config: {e}")))
+    }
+
+    /// Checks every value before any work starts.
+    pub fn validate(&self) -> Result<()> {
+        crate::env::lookup(&self.env)?;
+        self.search.validate()?;
+        let bad = |m: String| Err(Error::config(m));
+        if self.actors == 0 {
+            return bad("actors must be at least 1".into());
+        }
+        if self.train_every == 0 {
+            return bad("train_every must be at least 1 episode".into());
+        }
+        if self.net.batch_size == 0 {
+            return bad("net.batch_size must be at least 1".into());
+        }
+        if self.replay_size < self.net.batch_size {
+            return bad(format!(
+                "replay_size = {} is smaller than one minibatch (net.batch_size = {}); raise replay_size",
+                self.replay_size, self.net.batch_size
+            ));
+        }
+        if self.net.hidden == 0 {
+            return bad("net.hidden must be at least 1".into());
+        }
+        if !(self.net.lr > 0.0 && self.net.lr.is_finite()) || !(self.net.eps > 0.0) {
+            return bad(format!(
+                "net.lr = {} and net.eps = {} must be positive",
+                self.net.lr, self.net.eps
+            ));
+        }
+        if self.episode_limit == Some(0) {
+            return bad("episode_limit must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Recursively overlays `over` on `base` (tables merge, other values replace).
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}

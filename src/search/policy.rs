@@ -105,6 +105,19 @@ impl TreePolicy {
         prior: f32,
         q_init: f32,
     ) -> (f32, f32, f32) {
+        self.edge_terms_with(NodeTerms::new(n_s, self.formula), n_sa, w_sa, prior, q_init)
+    }
+
+    /// [`TreePolicy::edge_terms`] with the node's `sqrt n(s)` and `ln n(s)` computed once.
+    #[inline]
+    fn edge_terms_with(
+        &self,
+        node: NodeTerms,
+        n_sa: u32,
+        w_sa: f32,
+        prior: f32,
+        q_init: f32,
+    ) -> (f32, f32, f32) {
         let q = if n_sa > 0 { w_sa / n_sa as f32 } else { q_init };
         let qn = (q - self.shift) * self.inv_scale;
         let explore = match self.formula {
@@ -112,17 +125,16 @@ impl TreePolicy {
                 if n_sa == 0 {
                     f32::INFINITY
                 } else {
-                    self.c * ((n_s as f32).ln() / n_sa as f32).sqrt()
+                    self.c * (node.ln_ns / n_sa as f32).sqrt()
                 }
             }
             Formula::AlphaZero => {
-                let sqrt_ns = (n_s as f32).sqrt();
                 if self.exploration_bias {
-                    self.c * prior * sqrt_ns / (n_sa as f32 + 1.0)
+                    self.c * prior * node.sqrt_ns / (n_sa as f32 + 1.0)
                 } else if n_sa == 0 {
                     f32::INFINITY
                 } else {
-                    self.c * prior * sqrt_ns / n_sa as f32
+                    self.c * prior * node.sqrt_ns / n_sa as f32
                 }
             }
         };
@@ -134,7 +146,7 @@ impl TreePolicy {
     pub fn choose(&self, tree: &Trees, node: usize, counter: u64) -> usize {
         let a_count = tree.actions;
         let base = node * a_count;
-        let n_s = tree.node_visits[node];
+        let terms = NodeTerms::new(tree.node_visits[node], self.formula);
         let q_init = self.initial_q(tree, node);
         // Rank by (tier, value): tier 1 = unvisited with an infinite bonus, ranked by prior.
         let mut best = 0usize;
@@ -143,7 +155,8 @@ impl TreePolicy {
         for a in 0..a_count {
             let e = base + a;
             let (n_sa, prior) = (tree.edge_visits[e], tree.prior[e]);
-            let (_, qn, u) = self.edge_terms(n_s, n_sa, tree.edge_value_sum[e], prior, q_init);
+            let (_, qn, u) =
+                self.edge_terms_with(terms, n_sa, tree.edge_value_sum[e], prior, q_init);
             let key = if u == f32::INFINITY {
                 (1u8, prior)
             } else {
@@ -209,6 +222,25 @@ impl TreePolicy {
             }
             node = child as usize;
             depth += 1;
+        }
+    }
+}
+
+/// Per-node parts of the exploration term: `sqrt n(s)` (2-15, 3-3) and `ln n(s)` (2-12).
+#[derive(Clone, Copy, Debug)]
+struct NodeTerms {
+    sqrt_ns: f32,
+    ln_ns: f32,
+}
+
+impl NodeTerms {
+    /// `ln` is a libm call, so only UCT pays for it.
+    #[inline]
+    fn new(n_s: u32, formula: Formula) -> Self {
+        let n = n_s as f32;
+        NodeTerms {
+            sqrt_ns: n.sqrt(),
+            ln_ns: if formula == Formula::Uct { n.ln() } else { 0.0 },
         }
     }
 }

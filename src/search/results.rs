@@ -202,6 +202,8 @@ pub fn policy_target(visits: &[u32], tau: f32, out: &mut [f32]) {
     for (o, &n) in out.iter_mut().zip(visits) {
         *o = if n == 0 {
             0.0
+        } else if tau == 1.0 {
+            n as f32
         } else {
             (tau * (n as f32 / max as f32).ln()).exp()
         };

@@ -212,12 +212,24 @@ pub fn make_net(cfg: &TrainConfig, env: &dyn BatchEnv) -> Result<Mlp> {
 }
 
 impl Trainer {
-    /// A new run in a fresh folder under `out`; returns it ready to [`Trainer::run`].
+    /// A new run in a fresh folder under `out` named after the config and the time; returns it
+    /// ready to [`Trainer::run`].
     pub fn new(cfg: TrainConfig, out: &Path) -> Result<Self> {
         cfg.validate()?;
         let run_dir = unique_dir(out, &run_name(&cfg))?;
+        Self::new_in(cfg, &run_dir)
+    }
+
+    /// A new run in exactly `run_dir` (created if needed; files of an earlier run there are
+    /// replaced), e.g. one cell of a sweep.
+    pub fn new_in(cfg: TrainConfig, run_dir: &Path) -> Result<Self> {
+        cfg.validate()?;
+        report::create_dir(run_dir)?;
+        for stale in ["summary.json", "checkpoint.json", "checkpoint.safetensors"] {
+            let _ = std::fs::remove_file(run_dir.join(stale));
+        }
         report::write_atomic(&run_dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
-        Self::open(cfg, run_dir, None)
+        Self::open(cfg, run_dir.to_path_buf(), None)
     }
 
     /// Continues the run in `run_dir` from its last checkpoint (config from its `config.toml`).

@@ -12,7 +12,12 @@ fn tmp(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn loss_matches_a_hand_computation() {
-    let shape = MlpShape { obs: 2, hidden: 3, actions: 2, activation: Activation::Elu };
+    let shape = MlpShape {
+        obs: 2,
+        hidden: 3,
+        actions: 2,
+        activation: Activation::Elu,
+    };
     let net = Mlp::new(shape, 7).unwrap();
     let p = net.flat_params().unwrap();
     let (w1, b1, w2, b2, wp, bp, wv, bv) = (&p[0], &p[1], &p[2], &p[3], &p[4], &p[5], &p[6], &p[7]);
@@ -23,24 +28,51 @@ fn loss_matches_a_hand_computation() {
     let (mut value_loss, mut policy_loss) = (0.0f64, 0.0f64);
     for r in 0..2 {
         let x = &obs[r * 2..r * 2 + 2];
-        let h1: Vec<f64> = (0..3).map(|i| elu(b1[i] as f64 + (0..2).map(|j| w1[i * 2 + j] as f64 * x[j] as f64).sum::<f64>())).collect();
-        let h2: Vec<f64> = (0..3).map(|i| elu(b2[i] as f64 + (0..3).map(|j| w2[i * 3 + j] as f64 * h1[j]).sum::<f64>())).collect();
-        let logits: Vec<f64> = (0..2).map(|i| bp[i] as f64 + (0..3).map(|j| wp[i * 3 + j] as f64 * h2[j]).sum::<f64>()).collect();
+        let h1: Vec<f64> = (0..3)
+            .map(|i| {
+                elu(b1[i] as f64
+                    + (0..2)
+                        .map(|j| w1[i * 2 + j] as f64 * x[j] as f64)
+                        .sum::<f64>())
+            })
+            .collect();
+        let h2: Vec<f64> = (0..3)
+            .map(|i| elu(b2[i] as f64 + (0..3).map(|j| w2[i * 3 + j] as f64 * h1[j]).sum::<f64>()))
+            .collect();
+        let logits: Vec<f64> = (0..2)
+            .map(|i| bp[i] as f64 + (0..3).map(|j| wp[i * 3 + j] as f64 * h2[j]).sum::<f64>())
+            .collect();
         let value = bv[0] as f64 + (0..3).map(|j| wv[j] as f64 * h2[j]).sum::<f64>();
         let lse = logits.iter().map(|l| l.exp()).sum::<f64>().ln();
         value_loss += (value - v[r] as f64).powi(2) / 2.0;
-        policy_loss += -(0..2).map(|a| pi[r * 2 + a] as f64 * (logits[a] - lse)).sum::<f64>() / 2.0;
+        policy_loss += -(0..2)
+            .map(|a| pi[r * 2 + a] as f64 * (logits[a] - lse))
+            .sum::<f64>()
+            / 2.0;
     }
     let (total, parts) = net.loss(&obs, &pi, &v).unwrap();
-    assert!((parts.value as f64 - value_loss).abs() < 1e-5, "{} vs {value_loss}", parts.value);
-    assert!((parts.policy as f64 - policy_loss).abs() < 1e-5, "{} vs {policy_loss}", parts.policy);
+    assert!(
+        (parts.value as f64 - value_loss).abs() < 1e-5,
+        "{} vs {value_loss}",
+        parts.value
+    );
+    assert!(
+        (parts.policy as f64 - policy_loss).abs() < 1e-5,
+        "{} vs {policy_loss}",
+        parts.policy
+    );
     let total = total.to_scalar::<f32>().unwrap() as f64;
     assert!((total - value_loss - policy_loss).abs() < 1e-5);
 }
 
 #[test]
 fn loss_falls_on_a_fixed_dataset() {
-    let shape = MlpShape { obs: 4, hidden: 32, actions: 2, activation: Activation::Elu };
+    let shape = MlpShape {
+        obs: 4,
+        hidden: 32,
+        actions: 2,
+        activation: Activation::Elu,
+    };
     let net = Mlp::new(shape, 1).unwrap();
     let mut adam = Adam::new(net.vars(), 1e-2, 1e-8).unwrap();
     // 64 states; target policy: push towards the pole's lean; target value: a smooth function.
@@ -48,7 +80,9 @@ fn loss_falls_on_a_fixed_dataset() {
     let mut pi = vec![];
     let mut v = vec![];
     for k in 0..64 {
-        let s: Vec<f32> = (0..4).map(|j| grove::rng::uniform_in(3, k, j, -1.0, 1.0)).collect();
+        let s: Vec<f32> = (0..4)
+            .map(|j| grove::rng::uniform_in(3, k, j, -1.0, 1.0))
+            .collect();
         let right = s[2] + 0.5 * s[3] > 0.0;
         pi.extend_from_slice(if right { &[0.1, 0.9] } else { &[0.9, 0.1] });
         v.push(2.0 - s[2].abs() * 3.0);
@@ -60,14 +94,29 @@ fn loss_falls_on_a_fixed_dataset() {
         adam.step(net.vars(), &loss).unwrap();
     }
     let (_, last) = net.loss(&obs, &pi, &v).unwrap();
-    assert!(last.value < 0.1 * first.value, "value loss {} -> {}", first.value, last.value);
+    assert!(
+        last.value < 0.1 * first.value,
+        "value loss {} -> {}",
+        first.value,
+        last.value
+    );
     // The cross-entropy's floor is the targets' entropy, H(0.1, 0.9) = 0.325 nats.
-    assert!(last.policy < first.policy && last.policy < 0.36, "policy loss {} -> {}", first.policy, last.policy);
+    assert!(
+        last.policy < first.policy && last.policy < 0.36,
+        "policy loss {} -> {}",
+        first.policy,
+        last.policy
+    );
 }
 
 #[test]
 fn network_round_trips_through_safetensors() {
-    let shape = MlpShape { obs: 2, hidden: 8, actions: 3, activation: Activation::Tanh };
+    let shape = MlpShape {
+        obs: 2,
+        hidden: 8,
+        actions: 3,
+        activation: Activation::Tanh,
+    };
     let a = Mlp::new(shape, 1).unwrap();
     let b = Mlp::new(shape, 2).unwrap();
     let dir = tmp("weights");
@@ -91,7 +140,14 @@ fn csv_without_wall(path: &Path) -> Vec<String> {
     std::fs::read_to_string(path)
         .unwrap()
         .lines()
-        .map(|l| l.split(',').enumerate().filter(|(i, _)| *i != 2).map(|(_, f)| f).collect::<Vec<_>>().join(","))
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != 2)
+                .map(|(_, f)| f)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect()
 }
 
@@ -118,25 +174,46 @@ fn a_run_writes_its_records_and_resumes() {
     let mut t = Trainer::new(cfg, &out).unwrap();
     let s = t.run(|_| {}).unwrap();
     let dir = s.run_dir.clone();
-    for f in ["config.toml", "episodes.csv", "decisions.jsonl", "weights.safetensors", "returns.png", "returns.svg", "summary.json", "checkpoint.json"] {
+    for f in [
+        "config.toml",
+        "episodes.csv",
+        "decisions.jsonl",
+        "weights.safetensors",
+        "returns.png",
+        "returns.svg",
+        "summary.json",
+        "checkpoint.json",
+    ] {
         let meta = std::fs::metadata(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(meta.len() > 0, "{f} is empty");
     }
     let png = std::fs::read(dir.join("returns.png")).unwrap();
     assert_eq!(&png[..4], b"\x89PNG");
-    let rows = std::fs::read_to_string(dir.join("episodes.csv")).unwrap().lines().count() - 1;
+    let rows = std::fs::read_to_string(dir.join("episodes.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
     assert_eq!(rows as u64, s.episodes);
     let line = std::fs::read_to_string(dir.join("decisions.jsonl")).unwrap();
     let first: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
     assert_eq!(first["pi_hat"].as_array().unwrap().len(), 3);
     // Raise the budget and continue from the checkpoint: the records grow, nothing is lost.
     let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
-    std::fs::write(dir.join("config.toml"), text.replace("\"40000sims\"", "\"80000sims\"")).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        text.replace("\"40000sims\"", "\"80000sims\""),
+    )
+    .unwrap();
     let mut t = Trainer::resume(&dir).unwrap();
     let s2 = t.run(|_| {}).unwrap();
     assert!(s2.episodes > s.episodes);
     assert!(s2.simulations >= 80_000);
-    let rows2 = std::fs::read_to_string(dir.join("episodes.csv")).unwrap().lines().count() - 1;
+    let rows2 = std::fs::read_to_string(dir.join("episodes.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
     assert_eq!(rows2 as u64, s2.episodes);
     let returns = grove::train::evaluate(&dir, 2, 0).unwrap();
     assert_eq!(returns.len(), 2);
@@ -162,22 +239,55 @@ fn cartpole_training_makes_real_progress() {
 
 #[test]
 fn bad_configs_fail_before_any_work() {
-    assert!(TrainConfig::preset("pong", "thesis").unwrap_err().to_string().contains("cartpole"));
-    assert!(TrainConfig::preset("cartpole", "alpha").unwrap_err().to_string().contains("thesis"));
+    assert!(
+        TrainConfig::preset("pong", "thesis")
+            .unwrap_err()
+            .to_string()
+            .contains("cartpole")
+    );
+    assert!(
+        TrainConfig::preset("cartpole", "alpha")
+            .unwrap_err()
+            .to_string()
+            .contains("thesis")
+    );
     assert!("0s".parse::<Budget>().is_err());
     assert!("12 parsecs".parse::<Budget>().is_err());
-    assert_eq!("200ksims".parse::<Budget>().unwrap(), Budget::Simulations(200_000));
+    assert_eq!(
+        "200ksims".parse::<Budget>().unwrap(),
+        Budget::Simulations(200_000)
+    );
     assert_eq!("2m".parse::<Budget>().unwrap(), Budget::Seconds(120.0));
     let base = TrainConfig::preset("cartpole", "thesis").unwrap();
-    let err = base.with_toml("replay_size = 4\n", "t.toml").unwrap().validate().unwrap_err();
+    let err = base
+        .with_toml("replay_size = 4\n", "t.toml")
+        .unwrap()
+        .validate()
+        .unwrap_err();
     assert!(err.to_string().contains("replay_size"), "{err}");
     let err = base.with_toml("[net]\nhiden = 3\n", "t.toml").unwrap_err();
     assert!(err.to_string().contains("hiden"), "{err}");
-    let cfg = base.with_toml("seed = 9\n[net]\nhidden = 64\n[search.c]\nc_max = 2.0\n", "t.toml").unwrap();
-    assert_eq!((cfg.seed, cfg.net.hidden, cfg.search.c.c_max, cfg.search.c.c_min), (9, 64, 2.0, 0.05));
+    let cfg = base
+        .with_toml(
+            "seed = 9\n[net]\nhidden = 64\n[search.c]\nc_max = 2.0\n",
+            "t.toml",
+        )
+        .unwrap();
+    assert_eq!(
+        (
+            cfg.seed,
+            cfg.net.hidden,
+            cfg.search.c.c_max,
+            cfg.search.c.c_min
+        ),
+        (9, 64, 2.0, 0.05)
+    );
     let out = tmp("bad");
     let mut bad = base.clone();
     bad.actors = 0;
     assert!(Trainer::new(bad, &out).is_err());
-    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0, "no run folder for a bad config");
+    assert!(
+        !out.exists() || std::fs::read_dir(&out).unwrap().count() == 0,
+        "no run folder for a bad config"
+    );
 }

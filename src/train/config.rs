@@ -124,7 +124,9 @@ pub struct TrainConfig {
     pub value_target: ValueTarget,
     /// Save a checkpoint every this many episodes (and always at the end).
     pub checkpoint_every: usize,
-    /// Log every decision of every this many episodes to `decisions.jsonl` (0: none).
+    /// Log every decision of the first 5 episodes and of every this many episodes after them to
+    /// `decisions.jsonl` (0: none). About 330 bytes per decision: every episode of a 300 s CartPole
+    /// run would be 40 MB.
     pub log_decisions_every: usize,
     /// CPU threads for search and network (0: one per core).
     pub threads: usize,
@@ -182,7 +184,7 @@ impl TrainConfig {
             replay_size: 5000,
             value_target: ValueTarget::RootValue,
             checkpoint_every: 50,
-            log_decisions_every: 1,
+            log_decisions_every: 10,
             threads: 0,
             net: NetConfig {
                 hidden,

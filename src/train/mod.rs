@@ -398,8 +398,9 @@ impl Trainer {
                 self.env.observe(self.planner.root_state(t), &mut obs)?;
                 let r = res.tree(t);
                 self.simulations += r.simulations as u64;
-                let log = self.cfg.log_decisions_every > 0
-                    && self.actors[t].episode_id % self.cfg.log_decisions_every as u64 == 0;
+                let every = self.cfg.log_decisions_every as u64;
+                let id = self.actors[t].episode_id;
+                let log = every > 0 && (id < 5 || id % every == 0);
                 if log {
                     let net_argmax = argmax(&r.prior);
                     self.decisions.write(&DecisionRecord {

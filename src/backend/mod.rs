@@ -2,5 +2,6 @@
 //! ranges of trees with one batched evaluator call per simulation wave.
 
 pub mod cpu;
+pub mod gpu;
 
 pub use cpu::CpuBackend;

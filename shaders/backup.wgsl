@@ -1,0 +1,122 @@
+// backup.wgsl: phase 4, one thread per running tree (`search::backup::backup`).
+//
+// First the evaluation of the new child is stored (prior[child, :] = eval_prior[t], raw_value =
+// eval_value, unless the step terminated). Then, with value = eval_value[t] for evaluated leaves
+// (0 otherwise): the leaf return is G = r(node, a) + gamma * value for an expanded edge (that edge
+// counted: n += 1, W += G), 0 at a terminal node, V(node) at the depth limit; walking up,
+// n(node) += 1 and for each edge (p, a) to the root: G = r(p, a) + gamma * G, n(p, a) += 1,
+// W(p, a) += G, n(p) += 1. The final G is the root return R_i, folded into the Welford
+// accumulators: n = sims_done + 1, d = R - mean, mean += d / n, M2 += d (R - mean).
+// With adaptive n_MCTS (4-1), when a tree finishes its n_base simulations: R~_t = M2 / n, the
+// baseline update (all-history or exponential), ratio = R~_t / R~_roll, and
+// n_adt = clamp(round(n_min ratio), n_min, n_max) more simulations where n_min ratio > n_min.
+
+fn update_edge(t: u32, e: u32, g: f32) {
+    edge_visits[e] += 1u;
+    edge_value_sum[e] += g;
+    if P.q_norm == 2u {
+        let q = edge_value_sum[e] / f32(edge_visits[e]);
+        trees[t].q_min = min(trees[t].q_min, q);
+        trees[t].q_max = max(trees[t].q_max, q);
+    }
+}
+
+fn end_of_phase(t: u32) {
+    if P.adaptive == 0u || trees[t].base_done != 0u {
+        return;
+    }
+    trees[t].base_done = 1u;
+    let n = trees[t].sims_done;
+    var v = 0.0;
+    if n > 0u {
+        v = max(trees[t].return_m2 / f32(n), 0.0);
+    }
+    trees[t].variance = v;
+    let count = trees[t].baseline_count + 1u;
+    trees[t].baseline_count = count;
+    var roll = trees[t].baseline;
+    if P.baseline_kind == 0u {
+        roll = roll + (v - roll) / f32(count);
+    } else if count == 1u {
+        roll = v;
+    } else {
+        roll = (1.0 - P.baseline_rate) * roll + P.baseline_rate * v;
+    }
+    trees[t].baseline = roll;
+    var ratio = 1.0;
+    if roll > 1.17549435e-38 {
+        ratio = v / roll;
+    } else if v > 1.17549435e-38 {
+        ratio = P.inf;
+    }
+    trees[t].variance_ratio = ratio;
+    let raw = f32(P.n_min) * ratio;
+    if raw > f32(P.n_min) {
+        // Rust's `round` (half away from zero), not WGSL's (half to even).
+        let x = clamp(raw, f32(P.n_min), f32(P.n_max));
+        var r = trunc(x);
+        if x - r >= 0.5 {
+            r += 1.0;
+        }
+        let extra = u32(r);
+        trees[t].n_adt = extra;
+        trees[t].sims_wanted += extra;
+    }
+}
+
+@compute @workgroup_size(64)
+fn backup(@builtin(global_invocation_id) gid: vec3<u32>,
+          @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b || trees[t].running == 0u {
+        return;
+    }
+    let base = t * P.n;
+    let kind = trees[t].leaf_kind;
+    var node = trees[t].leaf_node;
+    var value = 0.0;
+    if trees[t].leaf_eval != 0u {
+        value = eval_value[t];
+    }
+    var g = 0.0;
+    if kind == KIND_EXPAND {
+        let c = trees[t].leaf_child;
+        if c >= 0 {
+            let gc = base + u32(c);
+            if trees[t].leaf_done == 0u {
+                for (var k = 0u; k < P.a; k++) {
+                    prior[gc * P.a + k] = eval_prior[t * P.a + k];
+                }
+                raw_value[gc] = value;
+            }
+            node_visits[gc] = 1u;
+        }
+        let e = (base + node) * P.a + trees[t].leaf_action;
+        g = reward[e] + P.gamma * value;
+        update_edge(t, e, g);
+    } else if kind == KIND_DEPTH {
+        g = raw_value[base + node];
+    }
+    node_visits[base + node] += 1u;
+    loop {
+        let p = parent[base + node];
+        if p == NONE {
+            break;
+        }
+        let gp = base + u32(p);
+        let e = gp * P.a + action_from_parent[base + node];
+        g = reward[e] + P.gamma * g;
+        update_edge(t, e, g);
+        node_visits[gp] += 1u;
+        node = u32(p);
+    }
+    let n = trees[t].sims_done + 1u;
+    trees[t].sims_done = n;
+    let d = g - trees[t].return_mean;
+    let mean = trees[t].return_mean + d / f32(n);
+    trees[t].return_mean = mean;
+    trees[t].return_m2 += d * (g - mean);
+    if n >= trees[t].sims_wanted {
+        end_of_phase(t);
+    }
+}

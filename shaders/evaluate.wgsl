@@ -1,0 +1,122 @@
+// evaluate.wgsl: phase 3 for every tree with leaf_eval = 1 (a new non-terminal leaf, or an
+// unevaluated root): priors eval_prior[t, :] ([B, A]) and value eval_value[t] ([B]).
+//
+// evaluate_uniform: pi(a|s) = 1/A, V(s) = 0 (`eval::UniformEvaluator`).
+//
+// evaluate_mlp: the two-headed MLP of `eval::Mlp` on leaf_obs[t] (x, O values):
+//   h1 = act(W1 x + b1), h2 = act(W2 h1 + b2), logits = Wp h2 + bp, V = wv . h2 + bv,
+//   pi = softmax(logits) = exp(l - max l) / sum exp(l - max l);
+// act: ELU (x >= 0 ? x : exp(x) - 1), ReLU or tanh. `weights` holds candle's parameters flat in
+// `PARAM_NAMES` order: W1 [h, O], b1 [h], W2 [h, h], b2 [h], Wp [A, h], bp [A], wv [1, h], bv [1]
+// (row-major, so W[j, i] is at j * cols + i). One workgroup of 64 threads per tree; h <= 1024,
+// A + 1 <= 16.
+
+@compute @workgroup_size(64)
+fn evaluate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
+                    @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b || trees[t].leaf_eval == 0u {
+        return;
+    }
+    for (var k = 0u; k < P.a; k++) {
+        eval_prior[t * P.a + k] = P.uniform_prior;
+    }
+    eval_value[t] = 0.0;
+}
+
+const H_MAX: u32 = 1024u;
+var<workgroup> h1: array<f32, 1024>;
+var<workgroup> h2: array<f32, 1024>;
+var<workgroup> partial: array<f32, 1024>; // [16 outputs, 64 threads]
+var<workgroup> wflag: u32;
+
+fn activate(x: f32) -> f32 {
+    if P.activation == 0u {
+        return select(exp(x) - 1.0, x, x >= 0.0);
+    }
+    if P.activation == 1u {
+        return max(x, 0.0);
+    }
+    return tanh(x);
+}
+
+@compute @workgroup_size(64)
+fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
+                @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let t = wid.x + wid.y * nwg.x;
+    if lid == 0u {
+        wflag = 0u;
+        if t < P.b {
+            wflag = trees[t].leaf_eval;
+        }
+    }
+    let go = workgroupUniformLoad(&wflag);
+    if go == 0u {
+        return;
+    }
+    let o = P.o;
+    let h = P.hidden;
+    let a = P.a;
+    let w1 = 0u;
+    let b1 = w1 + h * o;
+    let w2 = b1 + h;
+    let b2 = w2 + h * h;
+    let wp = b2 + h;
+    let bp = wp + a * h;
+    let wv = bp + a;
+    let bv = wv + h;
+    for (var j = lid; j < h; j += 64u) {
+        var acc = 0.0;
+        for (var i = 0u; i < o; i++) {
+            acc += weights[w1 + j * o + i] * leaf_obs[t * o + i];
+        }
+        h1[j] = activate(acc + weights[b1 + j]);
+    }
+    workgroupBarrier();
+    for (var j = lid; j < h; j += 64u) {
+        var acc = 0.0;
+        for (var i = 0u; i < h; i++) {
+            acc += weights[w2 + j * h + i] * h1[i];
+        }
+        h2[j] = activate(acc + weights[b2 + j]);
+    }
+    workgroupBarrier();
+    // Heads: output k < A is logit k, k = A the value; thread lid sums rows lid, lid + 64, ...
+    for (var k = 0u; k <= a; k++) {
+        var row = wp + k * h;
+        if k == a {
+            row = wv;
+        }
+        var acc = 0.0;
+        for (var j = lid; j < h; j += 64u) {
+            acc += weights[row + j] * h2[j];
+        }
+        partial[k * 64u + lid] = acc;
+    }
+    workgroupBarrier();
+    if lid == 0u {
+        var logits: array<f32, 16>;
+        var m = -P.inf;
+        for (var k = 0u; k <= a; k++) {
+            var s = 0.0;
+            for (var i = 0u; i < 64u; i++) {
+                s += partial[k * 64u + i];
+            }
+            logits[k] = s;
+        }
+        for (var k = 0u; k < a; k++) {
+            logits[k] += weights[bp + k];
+            m = max(m, logits[k]);
+        }
+        var z = 0.0;
+        for (var k = 0u; k < a; k++) {
+            logits[k] = exp(logits[k] - m);
+            z += logits[k];
+        }
+        for (var k = 0u; k < a; k++) {
+            eval_prior[t * a + k] = logits[k] / z;
+        }
+        eval_value[t] = logits[a] + weights[bv];
+    }
+}

@@ -1,0 +1,102 @@
+// expand.wgsl: phase 2, one thread per tree, and the observation of unevaluated roots.
+//
+// expand: for a tree whose walk ended at an unexpanded edge (node, a): (s', r, done) =
+// env_step(s(node), a); reward[node, a] = r; a child is allocated at next_free when the tree has room
+// (else overflow += 1 and no node is stored); leaf_state = s', leaf_obs = observe(s'), and
+// leaf_eval = !done (the evaluator values s' even when the tree is full, as on the CPU).
+//
+// root_prepare: leaf_obs = observe(s(root)) and leaf_eval = 1 where the root was never evaluated
+// (node_visits[root] = 0).
+//
+// step_batch: the parity-test kernel: (leaf_state[t], leaf_reward, leaf_done) =
+// env_step(state[t, 0], action_from_parent[t, 0]) for N = 1 forests.
+
+fn load_state(g: u32) -> State {
+    var s: State;
+    for (var k = 0u; k < P.s; k++) {
+        s[k] = state[g * P.s + k];
+    }
+    return s;
+}
+
+fn store_obs(t: u32, s: State) {
+    let o = env_observe(s);
+    for (var k = 0u; k < P.o; k++) {
+        leaf_obs[t * P.o + k] = o[k];
+    }
+}
+
+@compute @workgroup_size(64)
+fn expand(@builtin(global_invocation_id) gid: vec3<u32>,
+          @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    trees[t].leaf_eval = 0u;
+    trees[t].leaf_child = NONE;
+    trees[t].leaf_done = 0u;
+    if trees[t].running == 0u || trees[t].leaf_kind != KIND_EXPAND {
+        return;
+    }
+    let node = trees[t].leaf_node;
+    let a = trees[t].leaf_action;
+    let g = t * P.n + node;
+    let step = env_step(load_state(g), a);
+    reward[g * P.a + a] = step.reward;
+    let fresh = next_free[t];
+    if fresh < P.n {
+        next_free[t] = fresh + 1u;
+        let c = t * P.n + fresh;
+        parent[c] = i32(node);
+        action_from_parent[c] = a;
+        child[g * P.a + a] = i32(fresh);
+        for (var k = 0u; k < P.s; k++) {
+            state[c * P.s + k] = step.next[k];
+        }
+        terminal[c] = u32(step.done);
+        trees[t].leaf_child = i32(fresh);
+    } else {
+        trees[t].overflow += 1u;
+    }
+    for (var k = 0u; k < P.s; k++) {
+        leaf_state[t * P.s + k] = step.next[k];
+    }
+    store_obs(t, step.next);
+    trees[t].leaf_done = u32(step.done);
+    trees[t].leaf_reward = step.reward;
+    trees[t].leaf_eval = u32(!step.done);
+}
+
+@compute @workgroup_size(64)
+fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    let g = t * P.n;
+    if node_visits[g] == 0u {
+        store_obs(t, load_state(g));
+        trees[t].leaf_eval = 1u;
+    } else {
+        trees[t].leaf_eval = 0u;
+    }
+}
+
+@compute @workgroup_size(64)
+fn step_batch(@builtin(global_invocation_id) gid: vec3<u32>,
+              @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    let g = t * P.n;
+    let step = env_step(load_state(g), action_from_parent[g]);
+    for (var k = 0u; k < P.s; k++) {
+        leaf_state[t * P.s + k] = step.next[k];
+    }
+    store_obs(t, step.next);
+    trees[t].leaf_reward = step.reward;
+    trees[t].leaf_done = u32(step.done);
+}

@@ -1,0 +1,143 @@
+// forest.wgsl: storage operations of `grove::forest`, one thread per tree.
+//
+// reset_roots: where trees[t].running = 1 (the host's mask), the tree becomes one unevaluated root
+// with state leaf_state[t] (`Trees::reset`: nodes [0, next_free) cleared, next_free = 1).
+//
+// advance: s' = env_step(s(root), trees[t].leaf_action) into leaf_state, leaf_reward and
+// leaf_done; then, where trees[t].running = 1 (tree reuse on), the subtree under
+// that action becomes the tree (`Trees::reroot`: kept nodes keep their creation order, so one
+// forward pass copies in place; remap [B, N] maps old to new indices), else, or where that edge
+// has no child, a fresh root with s'. trees[t].leaf_kind is set to 1 where the tree was reused.
+
+fn clear_nodes(t: u32, lo: u32, hi: u32) {
+    let base = t * P.n;
+    for (var i = lo; i < hi; i++) {
+        let g = base + i;
+        parent[g] = NONE;
+        node_visits[g] = 0u;
+        raw_value[g] = 0.0;
+        terminal[g] = 0u;
+        for (var k = 0u; k < P.a; k++) {
+            child[g * P.a + k] = NONE;
+            prior[g * P.a + k] = 0.0;
+            reward[g * P.a + k] = 0.0;
+            edge_visits[g * P.a + k] = 0u;
+            edge_value_sum[g * P.a + k] = 0.0;
+        }
+    }
+}
+
+fn reset_tree(t: u32) {
+    clear_nodes(t, 0u, next_free[t]);
+    let g = t * P.n;
+    for (var k = 0u; k < P.s; k++) {
+        state[g * P.s + k] = leaf_state[t * P.s + k];
+    }
+    next_free[t] = 1u;
+}
+
+@compute @workgroup_size(64)
+fn reset_roots(@builtin(global_invocation_id) gid: vec3<u32>,
+               @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b || trees[t].running == 0u {
+        return;
+    }
+    reset_tree(t);
+}
+
+// Trees::reroot; false where the root's edge `a` has no child.
+fn reroot(t: u32, a: u32) -> bool {
+    let base = t * P.n;
+    let nr = child[base * P.a + a];
+    if nr == NONE {
+        return false;
+    }
+    let new_root = u32(nr);
+    let used = next_free[t];
+    for (var i = 0u; i < used; i++) {
+        remap[base + i] = NONE;
+    }
+    remap[base + new_root] = 0;
+    for (var i = new_root + 1u; i < used; i++) {
+        let p = parent[base + i];
+        if p >= 0 && remap[base + u32(p)] != NONE {
+            remap[base + i] = 0;
+        }
+    }
+    var kept = 0u;
+    for (var i = 0u; i < used; i++) {
+        if remap[base + i] != NONE {
+            remap[base + i] = i32(kept);
+            kept += 1u;
+        }
+    }
+    for (var old = new_root; old < used; old++) {
+        let m = remap[base + old];
+        if m == NONE {
+            continue;
+        }
+        let nw = u32(m);
+        let go = base + old;
+        let gn = base + nw;
+        if nw == 0u {
+            parent[gn] = NONE;
+            action_from_parent[gn] = 0u;
+        } else {
+            parent[gn] = remap[base + u32(parent[go])];
+            action_from_parent[gn] = action_from_parent[go];
+        }
+        node_visits[gn] = node_visits[go];
+        raw_value[gn] = raw_value[go];
+        terminal[gn] = terminal[go];
+        for (var k = 0u; k < P.s; k++) {
+            state[gn * P.s + k] = state[go * P.s + k];
+        }
+        for (var k = 0u; k < P.a; k++) {
+            let eo = go * P.a + k;
+            let en = gn * P.a + k;
+            let c = child[eo];
+            if c == NONE {
+                child[en] = NONE;
+            } else {
+                child[en] = remap[base + u32(c)];
+            }
+            prior[en] = prior[eo];
+            reward[en] = reward[eo];
+            edge_visits[en] = edge_visits[eo];
+            edge_value_sum[en] = edge_value_sum[eo];
+        }
+    }
+    clear_nodes(t, kept, used);
+    next_free[t] = kept;
+    return true;
+}
+
+@compute @workgroup_size(64)
+fn advance(@builtin(global_invocation_id) gid: vec3<u32>,
+           @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    let g = t * P.n;
+    var s: State;
+    for (var k = 0u; k < P.s; k++) {
+        s[k] = state[g * P.s + k];
+    }
+    let a = trees[t].leaf_action;
+    let step = env_step(s, a);
+    for (var k = 0u; k < P.s; k++) {
+        leaf_state[t * P.s + k] = step.next[k];
+    }
+    trees[t].leaf_reward = step.reward;
+    trees[t].leaf_done = u32(step.done);
+    var reused = false;
+    if trees[t].running != 0u {
+        reused = reroot(t, a);
+    }
+    if !reused {
+        reset_tree(t);
+    }
+    trees[t].leaf_kind = u32(reused);
+}

@@ -1,0 +1,85 @@
+// select.wgsl: phase 1, one thread per tree. Walks from the root by the tree policy
+//   score(s, a) = (Q(s, a) - shift) * inv_scale + explore(s, a),
+//   Q(s, a) = W(s, a) / n(s, a), or the initial value where n(s, a) = 0 (0, or the parent's mean
+//   value, 3-2-1),
+// until an unexpanded edge (kind expand), a terminal node, or max_depth. Edges with an infinite
+// bonus (unvisited under UCT and 3-3) rank above every finite score, the highest prior first; ties
+// go to the lowest action (TieBreak::Lowest), as `search::policy::TreePolicy::choose`.
+// Writes trees[t].running and the leaf (node, action, kind).
+
+// The action the policy takes at global node g of tree t.
+fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
+    let n_s = node_visits[g];
+    let ln_ns = ln_u(n_s);
+    let sqrt_ns = sqrt_u(n_s);
+    var q_init = 0.0;
+    if P.q_init == 1u {
+        q_init = mean_value(g);
+    }
+    let c = trees[t].c;
+    var best = 0u;
+    var best_tier = 0u;
+    var best_val = 0.0;
+    for (var k = 0u; k < P.a; k++) {
+        let e = g * P.a + k;
+        let n_sa = edge_visits[e];
+        let p = prior[e];
+        var tier = 0u;
+        var val = p;
+        if infinite_bonus(n_sa) {
+            tier = 1u;
+        } else {
+            var q = q_init;
+            if n_sa > 0u {
+                q = edge_value_sum[e] / f32(n_sa);
+            }
+            let qn = (q - norm.x) * norm.y;
+            val = qn + explore_term(c, ln_ns, sqrt_ns, n_sa, p);
+        }
+        if k == 0u || tier > best_tier || (tier == best_tier && val > best_val) {
+            best = k;
+            best_tier = tier;
+            best_val = val;
+        }
+    }
+    return best;
+}
+
+@compute @workgroup_size(64)
+fn select_leaf(@builtin(global_invocation_id) gid: vec3<u32>,
+               @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    if trees[t].sims_done >= trees[t].sims_wanted {
+        trees[t].running = 0u;
+        return;
+    }
+    trees[t].running = 1u;
+    let norm = normalization(t);
+    let base = t * P.n;
+    var node = 0u;
+    var depth = 0u;
+    loop {
+        let g = base + node;
+        if terminal[g] != 0u {
+            trees[t].leaf_kind = KIND_TERMINAL;
+            break;
+        }
+        if depth >= P.max_depth {
+            trees[t].leaf_kind = KIND_DEPTH;
+            break;
+        }
+        let a = choose(t, g, norm);
+        let next = child[g * P.a + a];
+        if next == NONE {
+            trees[t].leaf_kind = KIND_EXPAND;
+            trees[t].leaf_action = a;
+            break;
+        }
+        node = u32(next);
+        depth += 1u;
+    }
+    trees[t].leaf_node = node;
+}

@@ -1,0 +1,82 @@
+// summary.wgsl: the search's first and last passes, one thread per tree.
+//
+// begin (`search::begin_search`, the device half): stores the evaluation of a root that
+// root_prepare flagged (prior[root, :] = eval_prior[t], raw_value = eval_value, n(root) = 1), and
+// starts the min-max extremes from the root's visited edges (reuse carries Q values over):
+// q_min = min_a Q(root, a), q_max = max_a Q(root, a) over n(root, a) > 0. The host has written c,
+// shift, inv_scale, sims_wanted and zeroed accumulators.
+//
+// summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 5A + 1]):
+// [0, A) n(root, a) (as f32, exact below 2^24), [A, 2A) Q (the initial value where unvisited),
+// [2A, 3A) normalized Q, [3A, 4A) the exploration term (+inf where infinite), [4A, 5A) the root
+// prior, [5A] the root's mean value V_hat. The host derives the action, pi_hat (2-13) and entropy.
+
+@compute @workgroup_size(64)
+fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
+         @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    let g = t * P.n;
+    if trees[t].leaf_eval != 0u {
+        for (var k = 0u; k < P.a; k++) {
+            prior[g * P.a + k] = eval_prior[t * P.a + k];
+        }
+        raw_value[g] = eval_value[t];
+        node_visits[g] = 1u;
+        trees[t].leaf_eval = 0u;
+    }
+    var lo = P.inf;
+    var hi = -P.inf;
+    for (var k = 0u; k < P.a; k++) {
+        let n_sa = edge_visits[g * P.a + k];
+        if n_sa > 0u {
+            let q = edge_value_sum[g * P.a + k] / f32(n_sa);
+            lo = min(lo, q);
+            hi = max(hi, q);
+        }
+    }
+    trees[t].q_min = lo;
+    trees[t].q_max = hi;
+}
+
+@compute @workgroup_size(64)
+fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
+           @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    let a = P.a;
+    let row = t * (5u * a + 1u);
+    let g = t * P.n;
+    let norm = normalization(t);
+    let n_s = node_visits[g];
+    let ln_ns = ln_u(n_s);
+    let sqrt_ns = sqrt_u(n_s);
+    let v = mean_value(g);
+    var q_init = 0.0;
+    if P.q_init == 1u {
+        q_init = v;
+    }
+    for (var k = 0u; k < a; k++) {
+        let e = g * a + k;
+        let n_sa = edge_visits[e];
+        let p = prior[e];
+        var q = q_init;
+        if n_sa > 0u {
+            q = edge_value_sum[e] / f32(n_sa);
+        }
+        var u = P.inf;
+        if !infinite_bonus(n_sa) {
+            u = explore_term(trees[t].c, ln_ns, sqrt_ns, n_sa, p);
+        }
+        out[row + k] = f32(n_sa);
+        out[row + a + k] = q;
+        out[row + 2u * a + k] = (q - norm.x) * norm.y;
+        out[row + 3u * a + k] = u;
+        out[row + 4u * a + k] = p;
+    }
+    out[row + 5u * a] = v;
+}

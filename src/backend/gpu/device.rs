@@ -1,0 +1,282 @@
+//! Adapter and device setup: which wgpu adapters exist, which one grove uses, and the device
+//! requested with that adapter's own limits (so a search may bind 20+ storage buffers per stage and
+//! use large workgroups, e.g. 32 buffers and 1024 invocations on Mesa's llvmpipe).
+
+use crate::error::{Error, Result};
+use std::fmt;
+
+/// How to get a software adapter on a machine without a GPU.
+pub const INSTALL_HINT: &str = "install a Vulkan driver: on Debian/Ubuntu `apt-get install -y mesa-vulkan-drivers libvulkan1` gives Mesa's llvmpipe (lavapipe) software adapter";
+
+/// Which adapter to use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AdapterChoice {
+    /// A hardware GPU when there is one (discrete first, then integrated, virtual, other), else
+    /// the software adapter.
+    #[default]
+    Auto,
+    /// Hardware GPUs only.
+    Hardware,
+    /// The software adapter only (`--adapter software`): Mesa llvmpipe/lavapipe, WARP, SwiftShader.
+    Software,
+}
+
+impl AdapterChoice {
+    /// Parses `auto`, `hardware` (or `gpu`) and `software` (or `cpu`, `fallback`).
+    pub fn parse(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(AdapterChoice::Auto),
+            "hardware" | "gpu" => Ok(AdapterChoice::Hardware),
+            "software" | "cpu" | "fallback" => Ok(AdapterChoice::Software),
+            other => Err(Error::config(format!(
+                "unknown adapter `{other}`; valid: auto, hardware, software"
+            ))),
+        }
+    }
+}
+
+/// One adapter as `grove info` lists it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    /// `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` (software) or `Other`.
+    pub device_type: String,
+    pub driver: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_storage_buffers_per_shader_stage: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+    /// A software implementation (device type `Cpu`).
+    pub software: bool,
+}
+
+impl fmt::Display for AdapterSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} ({}, {}{}): max storage buffer binding {} MiB, {} storage buffers per stage, {} invocations per workgroup",
+            self.name,
+            self.backend,
+            self.device_type,
+            if self.software { ", software" } else { "" },
+            self.max_storage_buffer_binding_size >> 20,
+            self.max_storage_buffers_per_shader_stage,
+            self.max_compute_invocations_per_workgroup
+        )
+    }
+}
+
+fn summarize(adapter: &wgpu::Adapter) -> AdapterSummary {
+    let info = adapter.get_info();
+    let limits = adapter.limits();
+    AdapterSummary {
+        name: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info)
+            .trim()
+            .to_string(),
+        max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
+        max_buffer_size: limits.max_buffer_size,
+        max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
+        max_compute_invocations_per_workgroup: limits.max_compute_invocations_per_workgroup,
+        max_compute_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+        software: info.device_type == wgpu::DeviceType::Cpu,
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    // Compute only: Vulkan, Metal and DX12 (GL has no storage-buffer limits worth using).
+    desc.backends = wgpu::Backends::PRIMARY;
+    wgpu::Instance::new(desc)
+}
+
+fn rank(a: &wgpu::Adapter) -> u32 {
+    match a.get_info().device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn enumerate(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
+    let mut all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
+    all.sort_by_key(rank);
+    all
+}
+
+/// Every adapter wgpu finds (hardware first), with the limits that matter to grove, and the index
+/// of the one `choice` would use (None when it finds none).
+pub fn list_adapters(choice: AdapterChoice) -> (Vec<AdapterSummary>, Option<usize>) {
+    let all = enumerate(&instance());
+    let pick = pick(&all, choice);
+    (all.iter().map(summarize).collect(), pick)
+}
+
+fn pick(all: &[wgpu::Adapter], choice: AdapterChoice) -> Option<usize> {
+    let software = |a: &wgpu::Adapter| a.get_info().device_type == wgpu::DeviceType::Cpu;
+    match choice {
+        AdapterChoice::Auto => (!all.is_empty()).then_some(0),
+        AdapterChoice::Hardware => all.iter().position(|a| !software(a)),
+        AdapterChoice::Software => all.iter().position(software),
+    }
+}
+
+/// A wgpu device and queue, requested with the adapter's own limits.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: AdapterSummary,
+    pub limits: wgpu::Limits,
+}
+
+impl fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.adapter)
+            .finish_non_exhaustive()
+    }
+}
+
+impl GpuContext {
+    /// Opens the adapter `choice` selects. Errors say what was found and how to get an adapter.
+    pub fn new(choice: AdapterChoice) -> Result<Self> {
+        let instance = instance();
+        let all = enumerate(&instance);
+        let Some(i) = pick(&all, choice) else {
+            let found: Vec<String> = all.iter().map(|a| summarize(a).to_string()).collect();
+            let what = match choice {
+                AdapterChoice::Auto => "no wgpu adapter (GPU or software) was found".to_string(),
+                AdapterChoice::Hardware => "no hardware GPU adapter was found".to_string(),
+                AdapterChoice::Software => "no software adapter was found".to_string(),
+            };
+            let found = if found.is_empty() {
+                String::new()
+            } else {
+                format!(" (adapters present: {})", found.join("; "))
+            };
+            return Err(Error::config(format!(
+                "{what}{found}; {INSTALL_HINT}, or use the CPU backend (`--backend cpu`)"
+            )));
+        };
+        let adapter = &all[i];
+        let limits = adapter.limits();
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("grove"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::default(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let summary = summarize(adapter);
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
+            Error::config(format!(
+                "cannot open a device on adapter {summary}: {e}; {INSTALL_HINT}"
+            ))
+        })?;
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter: summary,
+            limits,
+        })
+    }
+
+    /// Compiles WGSL `source` as the shader `name`; a compile error names the shader and quotes
+    /// the compiler's message.
+    pub fn shader(&self, name: &str, source: &str) -> Result<wgpu::ShaderModule> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::config(format!(
+                "GPU shader `{name}` failed to compile: {e}"
+            )));
+        }
+        Ok(module)
+    }
+}
+
+impl GpuContext {
+    /// A storage buffer holding `data` (also usable as copy source and destination).
+    pub fn storage<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        // wgpu rejects zero-sized bindings: keep at least one word.
+        let pad = [0u8; 4];
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: if bytes.is_empty() { &pad } else { bytes },
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// A uniform buffer holding `value`.
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// Copies `buffers` (each whole) into one staging buffer in `encoder`'s order, submits the
+    /// encoder and blocks until the copies are mapped; returns each buffer's bytes.
+    pub fn submit_and_read(
+        &self,
+        mut encoder: wgpu::CommandEncoder,
+        buffers: &[&wgpu::Buffer],
+    ) -> Result<Vec<Vec<u8>>> {
+        let total: u64 = buffers.iter().map(|b| b.size()).sum();
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("grove readback"),
+            size: total.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut offset = 0;
+        for b in buffers {
+            encoder.copy_buffer_to_buffer(b, 0, &staging, offset, b.size());
+            offset += b.size();
+        }
+        self.queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::config(format!("GPU device lost while waiting: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::config("GPU readback was cancelled"))?
+            .map_err(|e| Error::config(format!("GPU readback failed: {e}")))?;
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| Error::config(format!("GPU readback failed: {e}")))?;
+        let mut out = Vec::with_capacity(buffers.len());
+        let mut offset = 0usize;
+        for b in buffers {
+            let n = b.size() as usize;
+            out.push(view[offset..offset + n].to_vec());
+            offset += n;
+        }
+        drop(view);
+        staging.unmap();
+        Ok(out)
+    }
+}

@@ -1,0 +1,105 @@
+//! The WGSL environments: one function per environment (`shaders/envs/*.wgsl`), each the twin of a
+//! Rust environment of `grove::env`, and a batch-step kernel (`step_batch` in `shaders/expand.wgsl`)
+//! that steps B given states on the device, for parity tests against the Rust step.
+
+use super::buffers::{Buffers, Params, TreeGpu};
+use super::device::GpuContext;
+use super::pipelines::{Kernel, Pipelines, dispatch};
+use crate::env::{BatchEnv, RewardVariant};
+use crate::error::{Error, Result};
+use crate::forest::Shape;
+
+/// `sin_cos`, `wrap_angle`, `clip`: shared by the environment shaders.
+pub const MATH_WGSL: &str = include_str!("../../../shaders/envs/math.wgsl");
+pub const CARTPOLE_WGSL: &str = include_str!("../../../shaders/envs/cartpole.wgsl");
+
+/// The WGSL of environment `env` and the prefix of its functions (`<prefix>_step`,
+/// `<prefix>_observe`), or an error naming the environments the GPU backend has.
+pub fn env_source(env: &dyn BatchEnv) -> Result<(&'static str, &'static str)> {
+    let base = env.name().trim_end_matches("-norm");
+    match base {
+        "cartpole" => Ok((CARTPOLE_WGSL, "cartpole")),
+        other => Err(Error::config(format!(
+            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole"
+        ))),
+    }
+}
+
+/// The environment part of every phase shader: the math helpers, the environment, and
+/// `env_step(s, a) -> Step` / `env_observe(s) -> State` bound to it and its reward variant.
+pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
+    let (src, prefix) = env_source(env)?;
+    if env.state_size() > 8 || env.obs_size() > 8 {
+        return Err(Error::config(format!(
+            "environment `{}` has S = {} and O = {}; the GPU backend allows at most 8 each",
+            env.name(),
+            env.state_size(),
+            env.obs_size()
+        )));
+    }
+    Ok(format!(
+        "{MATH_WGSL}\n{src}\n\
+         fn env_step(s: State, a: u32) -> Step {{ return {prefix}_step(s, a, P.reward_norm != 0u); }}\n\
+         fn env_observe(s: State) -> State {{ return {prefix}_observe(s); }}\n"
+    ))
+}
+
+/// The uniform block's environment fields for `env` (the rest as in `Params::default`).
+pub fn env_params(env: &dyn BatchEnv, shape: Shape) -> Params {
+    Params {
+        b: shape.trees as u32,
+        n: shape.capacity as u32,
+        a: shape.actions as u32,
+        s: shape.state_size as u32,
+        o: env.obs_size() as u32,
+        inf: f32::INFINITY,
+        uniform_prior: 1.0 / shape.actions as f32,
+        reward_norm: (env.reward_variant() == RewardVariant::Norm) as u32,
+        table_len: super::buffers::TABLE_LEN as u32,
+        ..Params::default()
+    }
+}
+
+/// One environment step of B states on the device: `states` `[B, S]` and `actions` `[B]` in,
+/// `(next [B, S], rewards [B], terminated [B])` out. Used to test the shaders against the Rust step.
+pub fn step_on_device(
+    ctx: &GpuContext,
+    env: &dyn BatchEnv,
+    states: &[f32],
+    actions: &[u32],
+) -> Result<(Vec<f32>, Vec<f32>, Vec<bool>)> {
+    let b = actions.len();
+    let s = env.state_size();
+    crate::error::check_len(
+        "device step states",
+        || format!("[B, S] = [{b}, {s}]"),
+        b * s,
+        states.len(),
+    )?;
+    let shape = Shape {
+        trees: b,
+        capacity: 1,
+        actions: env.num_actions(),
+        state_size: s,
+    };
+    let bufs = Buffers::new(ctx, shape, env.obs_size(), 1)?;
+    let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch])?;
+    ctx.queue
+        .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&env_params(env, shape)));
+    ctx.queue
+        .write_buffer(&bufs.state, 0, bytemuck::cast_slice(states));
+    ctx.queue
+        .write_buffer(&bufs.action_from_parent, 0, bytemuck::cast_slice(actions));
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_bind_group(0, &bufs.bind_group, &[]);
+        dispatch(&mut pass, &pipes, Kernel::StepBatch, b, ctx);
+    }
+    let data = ctx.submit_and_read(enc, &[&bufs.leaf_state, &bufs.trees])?;
+    let next = bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s].to_vec();
+    let trees: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
+    let rewards = trees.iter().map(|t| t.leaf_reward).collect();
+    let done = trees.iter().map(|t| t.leaf_done != 0).collect();
+    Ok((next, rewards, done))
+}

@@ -1,0 +1,146 @@
+//! One compute pipeline per kernel, all sharing the forest's bind group layout. Each phase shader
+//! is compiled as `common.wgsl` + the environment (see [`super::envs::env_glue`]) + the phase file.
+
+use super::buffers::Buffers;
+use super::device::GpuContext;
+use super::envs::env_glue;
+use crate::env::BatchEnv;
+use crate::error::Result;
+use std::collections::HashMap;
+
+pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
+pub const SELECT_WGSL: &str = include_str!("../../../shaders/select.wgsl");
+pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
+pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
+pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
+pub const SUMMARY_WGSL: &str = include_str!("../../../shaders/summary.wgsl");
+pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
+
+/// Every kernel grove dispatches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    Select,
+    Expand,
+    RootPrepare,
+    StepBatch,
+    EvaluateUniform,
+    EvaluateMlp,
+    Backup,
+    Begin,
+    Summary,
+    ResetRoots,
+    Advance,
+}
+
+impl Kernel {
+    /// (shader file, its source, entry point).
+    fn source(self) -> (&'static str, &'static str, &'static str) {
+        match self {
+            Kernel::Select => ("select.wgsl", SELECT_WGSL, "select_leaf"),
+            Kernel::Expand => ("expand.wgsl", EXPAND_WGSL, "expand"),
+            Kernel::RootPrepare => ("expand.wgsl", EXPAND_WGSL, "root_prepare"),
+            Kernel::StepBatch => ("expand.wgsl", EXPAND_WGSL, "step_batch"),
+            Kernel::EvaluateUniform => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_uniform"),
+            Kernel::EvaluateMlp => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_mlp"),
+            Kernel::Backup => ("backup.wgsl", BACKUP_WGSL, "backup"),
+            Kernel::Begin => ("summary.wgsl", SUMMARY_WGSL, "begin"),
+            Kernel::Summary => ("summary.wgsl", SUMMARY_WGSL, "summary"),
+            Kernel::ResetRoots => ("forest.wgsl", FOREST_WGSL, "reset_roots"),
+            Kernel::Advance => ("forest.wgsl", FOREST_WGSL, "advance"),
+        }
+    }
+
+    /// Workgroups of 64 threads per tree (false: one workgroup per tree).
+    fn per_thread(self) -> bool {
+        self != Kernel::EvaluateMlp
+    }
+
+    pub const SEARCH: [Kernel; 10] = [
+        Kernel::Select,
+        Kernel::Expand,
+        Kernel::RootPrepare,
+        Kernel::EvaluateUniform,
+        Kernel::EvaluateMlp,
+        Kernel::Backup,
+        Kernel::Begin,
+        Kernel::Summary,
+        Kernel::ResetRoots,
+        Kernel::Advance,
+    ];
+}
+
+/// Compiled pipelines by kernel.
+pub struct Pipelines {
+    map: HashMap<Kernel, wgpu::ComputePipeline>,
+}
+
+impl Pipelines {
+    /// Compiles the shaders `kernels` need for environment `env`; an error names the shader file.
+    pub fn new(
+        ctx: &GpuContext,
+        bufs: &Buffers,
+        env: &dyn BatchEnv,
+        kernels: &[Kernel],
+    ) -> Result<Self> {
+        let glue = env_glue(env)?;
+        let layout = ctx
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("grove"),
+                bind_group_layouts: &[Some(&bufs.layout)],
+                immediate_size: 0,
+            });
+        let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();
+        let mut map = HashMap::new();
+        for &k in kernels {
+            let (file, src, entry) = k.source();
+            if !modules.contains_key(file) {
+                let full = format!("{COMMON_WGSL}\n{glue}\n{src}");
+                let name = format!("shaders/{file} (with {})", env.name());
+                modules.insert(file, ctx.shader(&name, &full)?);
+            }
+            let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+            let pipe = ctx
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(entry),
+                    layout: Some(&layout),
+                    module: &modules[file],
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+            if let Some(e) = pollster::block_on(scope.pop()) {
+                return Err(crate::error::Error::config(format!(
+                    "GPU shader `shaders/{file}` entry `{entry}` failed to build: {e}"
+                )));
+            }
+            map.insert(k, pipe);
+        }
+        Ok(Pipelines { map })
+    }
+
+    pub fn get(&self, k: Kernel) -> &wgpu::ComputePipeline {
+        &self.map[&k]
+    }
+}
+
+/// Records kernel `k` over `b` trees into `pass` (the bind group already set).
+pub fn dispatch(
+    pass: &mut wgpu::ComputePass<'_>,
+    pipes: &Pipelines,
+    k: Kernel,
+    b: usize,
+    ctx: &GpuContext,
+) {
+    pass.set_pipeline(pipes.get(k));
+    let groups = if k.per_thread() {
+        b.div_ceil(64) as u32
+    } else {
+        b as u32
+    };
+    let max = ctx.limits.max_compute_workgroups_per_dimension.max(1);
+    let x = groups.min(max);
+    let y = groups.div_ceil(x.max(1)).max(1);
+    pass.dispatch_workgroups(x.max(1), y, 1);
+}

@@ -1,0 +1,535 @@
+//! The GPU search driver: the forest stays on the device between searches (tree reuse included);
+//! per search the host uploads each tree's constants (c from the schedule and the normalizer, exactly
+//! as `search::begin_search` computes them), records every simulation into one command encoder,
+//! submits once, and reads back only the root summary `[B, 5A + 1]`, the per-tree records `[B]` and
+//! `next_free` `[B]`. The action, pi_hat (2-13) and entropy are derived on the host with the same
+//! functions as the CPU backend, and the normalizer and decision count are updated as
+//! `search::finish_search` does.
+
+use super::buffers::{Buffers, Params, TreeGpu};
+use super::device::GpuContext;
+use super::envs::env_params;
+use super::pipelines::{Kernel, Pipelines, dispatch};
+use crate::env::{BatchEnv, check_actions};
+use crate::error::{Error, Result, check_len};
+use crate::eval::{Activation, Mlp, MlpShape};
+use crate::forest::{Forest, Shape};
+use crate::search::results::{entropy, most_visited, policy_target};
+use crate::search::{
+    Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations, Temperature,
+    TieBreak, stats,
+};
+use std::sync::Arc;
+
+/// The evaluator of the device's evaluate pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GpuEvaluator {
+    /// pi = 1/A, V = 0 (`eval::UniformEvaluator`).
+    Uniform,
+    /// The two-headed MLP; weights come from [`GpuSearch::set_weights`].
+    Mlp(MlpShape),
+}
+
+impl GpuEvaluator {
+    /// Floats of the weight buffer.
+    fn weights(&self) -> usize {
+        match *self {
+            GpuEvaluator::Uniform => 1,
+            GpuEvaluator::Mlp(MlpShape {
+                obs: o,
+                hidden: h,
+                actions: a,
+                ..
+            }) => o * h + h + h * h + h + a * h + a + h + 1,
+        }
+    }
+}
+
+/// What [`GpuSearch::advance`] stepped: `next_states` `[B, S]`, `rewards` and `terminated` `[B]`,
+/// and which trees kept their subtree.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceTransition {
+    pub next_states: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub reused: Vec<bool>,
+}
+
+/// B trees searched on the device (the GPU counterpart of `grove::Planner`).
+pub struct GpuSearch {
+    ctx: Arc<GpuContext>,
+    env: Arc<dyn BatchEnv>,
+    cfg: SearchConfig,
+    evaluator: GpuEvaluator,
+    bufs: Buffers,
+    pipes: Pipelines,
+    stats: ForestStats,
+    results: Results,
+    params: Params,
+    trees: Vec<TreeGpu>,
+    roots_set: bool,
+    weights_set: bool,
+}
+
+impl GpuSearch {
+    /// Buffers and pipelines for `keys.len()` trees of `env` searched with `cfg` and `evaluator`.
+    /// Errors name what the GPU backend does not run yet, what does not fit the adapter, and a
+    /// shader that fails to compile.
+    pub fn new(
+        ctx: Arc<GpuContext>,
+        env: Arc<dyn BatchEnv>,
+        evaluator: GpuEvaluator,
+        cfg: SearchConfig,
+        keys: Vec<u64>,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let b = keys.len();
+        if b == 0 {
+            return Err(Error::config(
+                "a GPU search needs at least one tree (B >= 1)",
+            ));
+        }
+        if cfg.tie_break == TieBreak::Random {
+            return Err(Error::config(
+                "tie_break = random is not supported by the GPU backend yet; use `lowest` or the CPU backend",
+            ));
+        }
+        if cfg.root_noise.is_some() {
+            return Err(Error::config(
+                "root_noise is not supported by the GPU backend yet; use the CPU backend",
+            ));
+        }
+        if let Simulations::Adaptive {
+            baseline: Baseline::Window { .. },
+            ..
+        } = cfg.simulations
+        {
+            return Err(Error::config(
+                "adaptive simulations with a window baseline are not supported by the GPU backend yet; use `all-history` or `exponential`",
+            ));
+        }
+        let shape = Shape {
+            trees: b,
+            capacity: cfg.resolved_capacity(),
+            actions: env.num_actions(),
+            state_size: env.state_size(),
+        };
+        let mut params = env_params(env.as_ref(), shape);
+        params.formula = (cfg.formula == Formula::AlphaZero) as u32;
+        params.bias = cfg.exploration_bias as u32;
+        params.q_init = (cfg.q_init == QInit::ParentValue) as u32;
+        params.q_norm = match cfg.q_norm {
+            QNorm::None => 0,
+            QNorm::Moments => 1,
+            QNorm::MinMax => 2,
+        };
+        params.max_depth = cfg.max_depth;
+        params.gamma = cfg.gamma;
+        if let Simulations::Adaptive {
+            n_min,
+            n_max,
+            baseline,
+            ..
+        } = cfg.simulations
+        {
+            params.adaptive = 1;
+            params.n_min = n_min;
+            params.n_max = n_max;
+            (params.baseline_kind, params.baseline_rate) = match baseline {
+                Baseline::Exponential { rate } => (1, rate),
+                _ => (0, 0.0),
+            };
+        }
+        if let GpuEvaluator::Mlp(m) = evaluator {
+            if m.obs != env.obs_size() || m.actions != shape.actions {
+                return Err(Error::config(format!(
+                    "the network takes {} inputs and gives {} priors, environment `{}` has O = {} and A = {}",
+                    m.obs,
+                    m.actions,
+                    env.name(),
+                    env.obs_size(),
+                    shape.actions
+                )));
+            }
+            if m.hidden > 1024 || m.actions + 1 > 16 {
+                return Err(Error::config(format!(
+                    "the GPU MLP pass allows hidden <= 1024 and A <= 15 (got hidden = {}, A = {})",
+                    m.hidden, m.actions
+                )));
+            }
+            params.hidden = m.hidden as u32;
+            params.activation = match m.activation {
+                Activation::Elu => 0,
+                Activation::Relu => 1,
+                Activation::Tanh => 2,
+            };
+        }
+        let bufs = Buffers::new(&ctx, shape, env.obs_size(), evaluator.weights())?;
+        let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &Kernel::SEARCH)?;
+        ctx.queue
+            .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
+        Ok(GpuSearch {
+            stats: ForestStats::new(keys, shape.actions, &cfg),
+            results: Results::new(b, shape.actions),
+            trees: vec![TreeGpu::default(); b],
+            weights_set: evaluator == GpuEvaluator::Uniform,
+            ctx,
+            env,
+            cfg,
+            evaluator,
+            bufs,
+            pipes,
+            params,
+            roots_set: false,
+        })
+    }
+
+    pub fn trees(&self) -> usize {
+        self.bufs.shape.trees
+    }
+
+    pub fn shape(&self) -> Shape {
+        self.bufs.shape
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    pub fn config(&self) -> &SearchConfig {
+        &self.cfg
+    }
+
+    /// Per-tree statistics (normalizer, baseline, decisions), kept on the host.
+    pub fn stats(&self) -> &ForestStats {
+        &self.stats
+    }
+
+    pub fn stats_mut(&mut self) -> &mut ForestStats {
+        &mut self.stats
+    }
+
+    /// The results of the last search.
+    pub fn results(&self) -> &Results {
+        &self.results
+    }
+
+    /// Copies the network's parameters (candle `Mlp::flat_params`) to the device, e.g. after
+    /// every training step.
+    pub fn set_weights(&mut self, mlp: &Mlp) -> Result<()> {
+        let GpuEvaluator::Mlp(shape) = self.evaluator else {
+            return Err(Error::config(
+                "this GPU search uses the uniform evaluator; create it with GpuEvaluator::Mlp",
+            ));
+        };
+        if mlp.shape() != shape {
+            return Err(Error::config(format!(
+                "network shape {:?} differs from the GPU search's {shape:?}",
+                mlp.shape()
+            )));
+        }
+        let flat: Vec<f32> = mlp.flat_params()?.concat();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.weights, 0, bytemuck::cast_slice(&flat));
+        self.weights_set = true;
+        Ok(())
+    }
+
+    /// Replaces every tree by a fresh root with the given state (`[B, S]`); statistics carry on.
+    pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees(), self.env.state_size());
+        check_len(
+            "root states",
+            || format!("[B, S] = [{b}, {s}]"),
+            b * s,
+            states.len(),
+        )?;
+        let mask = vec![true; b];
+        self.reset_masked(states, &mask);
+        self.roots_set = true;
+        Ok(())
+    }
+
+    /// Replaces tree `t` by a fresh root with `state` (S values).
+    pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees(), self.env.state_size());
+        if t >= b {
+            return Err(Error::config(format!(
+                "tree index {t} out of range: the GPU search has {b} trees"
+            )));
+        }
+        check_len("root state", || format!("[S] = [{s}]"), s, state.len())?;
+        let mut states = vec![0.0; b * s];
+        states[t * s..(t + 1) * s].copy_from_slice(state);
+        let mut mask = vec![false; b];
+        mask[t] = true;
+        self.reset_masked(&states, &mask);
+        Ok(())
+    }
+
+    fn reset_masked(&mut self, states: &[f32], mask: &[bool]) {
+        let b = self.trees();
+        for (tr, &m) in self.trees.iter_mut().zip(mask) {
+            *tr = TreeGpu {
+                active: m as u32,
+                ..TreeGpu::default()
+            };
+        }
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.leaf_state, 0, bytemuck::cast_slice(states));
+        q.write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            dispatch(&mut pass, &self.pipes, Kernel::ResetRoots, b, &self.ctx);
+        }
+        q.submit([enc.finish()]);
+    }
+
+    /// Fresh roots from `states`, then one search.
+    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
+        self.set_roots(states)?;
+        self.search()
+    }
+
+    /// One search of every tree from its current root, all simulations in one submission.
+    pub fn search(&mut self) -> Result<&Results> {
+        if !self.roots_set {
+            return Err(Error::config(
+                "no root states: call `set_roots` (or `plan`) before `search`",
+            ));
+        }
+        if !self.weights_set {
+            return Err(Error::config(
+                "the GPU MLP has no weights yet: call `set_weights` before `search`",
+            ));
+        }
+        let cfg = &self.cfg;
+        let b = self.trees();
+        let a = self.bufs.shape.actions;
+        // Step 1 (begin_search), the host half: c, the normalizer and the simulation target.
+        for (stat, tr) in self.stats.trees.iter_mut().zip(self.trees.iter_mut()) {
+            stat.c = cfg.c.at(stat.decisions);
+            (stat.norm_mu, stat.norm_sigma) = stat.normalizer(cfg);
+            stat.sims_done = 0;
+            stat.return_mean = 0.0;
+            stat.return_m2 = 0.0;
+            stat.variance = 0.0;
+            stat.variance_ratio = 1.0;
+            stat.n_adt = 0;
+            stat.overflow = 0;
+            stat.base_done = false;
+            stat.sims_wanted = match cfg.simulations {
+                Simulations::Fixed { n } => n,
+                Simulations::Adaptive { n_base, .. } => n_base,
+            };
+            let (shift, inv_scale) = match cfg.q_norm {
+                QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
+                _ => (0.0, 1.0),
+            };
+            *tr = TreeGpu {
+                c: stat.c,
+                shift,
+                inv_scale,
+                sims_wanted: stat.sims_wanted,
+                variance_ratio: 1.0,
+                baseline: stat.baseline,
+                baseline_count: stat.baseline_count,
+                q_min: f32::INFINITY,
+                q_max: f32::NEG_INFINITY,
+                ..TreeGpu::default()
+            };
+        }
+        let eval = match self.evaluator {
+            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
+            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
+        };
+        let ctx = &self.ctx;
+        ctx.queue
+            .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            let p = &self.pipes;
+            dispatch(&mut pass, p, Kernel::RootPrepare, b, ctx);
+            dispatch(&mut pass, p, eval, b, ctx);
+            dispatch(&mut pass, p, Kernel::Begin, b, ctx);
+            for _ in 0..cfg.simulations.max_per_search() {
+                dispatch(&mut pass, p, Kernel::Select, b, ctx);
+                dispatch(&mut pass, p, Kernel::Expand, b, ctx);
+                dispatch(&mut pass, p, eval, b, ctx);
+                dispatch(&mut pass, p, Kernel::Backup, b, ctx);
+            }
+            dispatch(&mut pass, p, Kernel::Summary, b, ctx);
+        }
+        let data = ctx.submit_and_read(
+            enc,
+            &[&self.bufs.out, &self.bufs.trees, &self.bufs.next_free],
+        )?;
+        let out: &[f32] = bytemuck::cast_slice(&data[0]);
+        let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
+        let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
+        let row = 5 * a + 1;
+        let res = &mut self.results;
+        if res.trees != b || res.actions != a {
+            *res = Results::new(b, a);
+        }
+        for t in 0..b {
+            let o = &out[t * row..(t + 1) * row];
+            let d = &dev[t];
+            let stat = &mut self.stats.trees[t];
+            // Step 3/4 (end_of_phase, finish_search), the host half.
+            stat.sims_done = d.sims_done;
+            stat.return_mean = d.return_mean;
+            stat.return_m2 = d.return_m2;
+            stat.overflow = d.overflow;
+            if self.params.adaptive == 1 {
+                stat.base_done = d.base_done != 0;
+                stat.variance = d.variance;
+                stat.variance_ratio = d.variance_ratio;
+                stat.n_adt = d.n_adt;
+                stat.baseline = d.baseline;
+                stat.baseline_count = d.baseline_count;
+                stat.sims_wanted = d.sims_wanted;
+            }
+            let tau = match cfg.temperature {
+                Temperature::Fixed { tau } => tau,
+                Temperature::Adaptive { baseline } => {
+                    if self.params.adaptive == 0 {
+                        stat.variance = stat.return_variance();
+                        let k = self.stats.window_len;
+                        let window = &mut self.stats.window[t * k..(t + 1) * k];
+                        let roll = stats::update_baseline(stat, window, baseline, stat.variance);
+                        stat.variance_ratio = stats::variance_ratio(stat.variance, roll);
+                    }
+                    stats::adaptive_tau(stat.variance_ratio)
+                }
+            };
+            let r = t * a..(t + 1) * a;
+            for k in 0..a {
+                res.visits[t * a + k] = o[k] as u32;
+                res.q[t * a + k] = o[a + k];
+                res.q_norm[t * a + k] = o[2 * a + k];
+                res.explore[t * a + k] = o[3 * a + k];
+                res.prior[t * a + k] = o[4 * a + k];
+            }
+            res.action[t] = most_visited(
+                &res.visits[r.clone()],
+                cfg.tie_break,
+                cfg.seed,
+                stat.key,
+                stat.decisions,
+            );
+            policy_target(&res.visits[r.clone()], tau, &mut res.policy[r.clone()]);
+            res.entropy[t] = entropy(&res.policy[r]);
+            res.root_value[t] = o[5 * a];
+            res.return_mean[t] = stat.return_mean;
+            res.return_var[t] = stat.return_variance();
+            res.simulations[t] = stat.sims_done;
+            res.n_adt[t] = stat.n_adt;
+            res.variance[t] = stat.variance;
+            res.baseline[t] = stat.baseline;
+            res.variance_ratio[t] = stat.variance_ratio;
+            res.tau[t] = tau;
+            res.c[t] = stat.c;
+            res.overflow[t] = stat.overflow;
+            res.tree_nodes[t] = next_free[t];
+            if stat.sims_done > 0 {
+                stat.update_moments(cfg.beta);
+            }
+            stat.decisions += 1;
+        }
+        Ok(&self.results)
+    }
+
+    /// Takes `actions` (`[B]`) from every root on the device: steps the environment there and, with
+    /// tree reuse, keeps the subtree under each action (a fresh root where it was never expanded).
+    /// Reads back the transition (`[B, S]` and `[B]`) only.
+    pub fn advance(&mut self, actions: &[u32]) -> Result<DeviceTransition> {
+        let b = self.trees();
+        let s = self.env.state_size();
+        check_len(
+            "advance actions",
+            || format!("[B] = [{b}]"),
+            b,
+            actions.len(),
+        )?;
+        check_actions(self.env.as_ref(), actions)?;
+        for (tr, &a) in self.trees.iter_mut().zip(actions) {
+            *tr = TreeGpu {
+                active: self.cfg.tree_reuse as u32,
+                leaf_action: a,
+                ..TreeGpu::default()
+            };
+        }
+        let ctx = &self.ctx;
+        ctx.queue
+            .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            dispatch(&mut pass, &self.pipes, Kernel::Advance, b, ctx);
+        }
+        let data = ctx.submit_and_read(enc, &[&self.bufs.leaf_state, &self.bufs.trees])?;
+        let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
+        Ok(DeviceTransition {
+            next_states: bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s].to_vec(),
+            rewards: dev.iter().map(|d| d.leaf_reward).collect(),
+            terminated: dev.iter().map(|d| d.leaf_done != 0).collect(),
+            reused: dev.iter().map(|d| d.leaf_kind == 1).collect(),
+        })
+    }
+
+    /// The evaluate pass alone on `obs` (`[B, O]`, one row per tree): `(priors [B, A], values [B])`.
+    /// For parity tests of the device evaluator (e.g. against `Mlp::predict`); leaves the trees'
+    /// leaf records changed, so call it between searches only.
+    pub fn evaluate_on_device(&mut self, obs: &[f32]) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (b, o, a) = (self.trees(), self.bufs.obs, self.bufs.shape.actions);
+        check_len(
+            "device evaluate obs",
+            || format!("[B, O] = [{b}, {o}]"),
+            b * o,
+            obs.len(),
+        )?;
+        if !self.weights_set {
+            return Err(Error::config(
+                "the GPU MLP has no weights yet: call `set_weights` first",
+            ));
+        }
+        for tr in self.trees.iter_mut() {
+            *tr = TreeGpu {
+                leaf_eval: 1,
+                ..TreeGpu::default()
+            };
+        }
+        let ctx = &self.ctx;
+        ctx.queue
+            .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
+        ctx.queue
+            .write_buffer(&self.bufs.leaf_obs, 0, bytemuck::cast_slice(obs));
+        let eval = match self.evaluator {
+            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
+            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
+        };
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            dispatch(&mut pass, &self.pipes, eval, b, ctx);
+        }
+        let data = ctx.submit_and_read(enc, &[&self.bufs.eval_prior, &self.bufs.eval_value])?;
+        Ok((
+            bytemuck::cast_slice::<u8, f32>(&data[0])[..b * a].to_vec(),
+            bytemuck::cast_slice::<u8, f32>(&data[1])[..b].to_vec(),
+        ))
+    }
+
+    /// The device's forest, copied to the host (tests and debugging).
+    pub fn download_forest(&self) -> Result<Forest> {
+        self.bufs.download(&self.ctx)
+    }
+}

@@ -1,0 +1,342 @@
+//! GPU backend tests on whatever adapter wgpu finds (Mesa llvmpipe in CI). Without an adapter they
+//! fail when the variable CI is set and otherwise print that they were skipped.
+
+use grove::backend::gpu::{
+    AdapterChoice, GpuContext, GpuEvaluator, GpuSearch, INSTALL_HINT, envs, list_adapters,
+};
+use grove::eval::{Activation, Mlp, MlpShape, UniformEvaluator};
+use grove::search::{SearchConfig, Simulations};
+use grove::{BatchEnv, Planner, env};
+use std::sync::{Arc, OnceLock};
+
+/// The device (one per test binary), or None (test skipped) where no adapter exists and CI is unset.
+fn context() -> Option<Arc<GpuContext>> {
+    static CTX: OnceLock<std::result::Result<Arc<GpuContext>, String>> = OnceLock::new();
+    match CTX.get_or_init(|| {
+        GpuContext::new(AdapterChoice::Auto)
+            .map(Arc::new)
+            .map_err(|e| e.to_string())
+    }) {
+        Ok(ctx) => Some(ctx.clone()),
+        Err(e) => {
+            if std::env::var_os("CI").is_some() {
+                panic!("CI is set but no GPU adapter is usable: {e}");
+            }
+            eprintln!("skipped: no GPU adapter ({e}); {INSTALL_HINT}");
+            None
+        }
+    }
+}
+
+/// Environments the GPU backend runs, with a box of plausible states to draw from per dimension.
+fn gpu_envs() -> Vec<(&'static str, Vec<(f32, f32)>)> {
+    vec![
+        (
+            "cartpole",
+            vec![(-2.4, 2.4), (-3.0, 3.0), (-0.25, 0.25), (-3.5, 3.5)],
+        ),
+        (
+            "cartpole-norm",
+            vec![(-2.4, 2.4), (-3.0, 3.0), (-0.25, 0.25), (-3.5, 3.5)],
+        ),
+    ]
+}
+
+fn uniform(seed: u64, i: u64, k: u64, lo: f32, hi: f32) -> f32 {
+    grove::rng::uniform_in(seed, i, k, lo, hi)
+}
+
+#[test]
+fn adapters_are_listed_with_their_limits() {
+    let Some(ctx) = context() else { return };
+    let (all, pick) = list_adapters(AdapterChoice::Auto);
+    assert!(!all.is_empty());
+    let pick = pick.expect("auto picks an adapter when one exists");
+    for a in &all {
+        eprintln!("{a}");
+        assert!(a.max_storage_buffer_binding_size > 0);
+        assert!(a.max_storage_buffers_per_shader_stage > 0);
+        assert!(a.max_compute_invocations_per_workgroup > 0);
+    }
+    assert_eq!(all[pick].name, ctx.adapter.name);
+    let (_, soft) = list_adapters(AdapterChoice::Software);
+    if let Some(i) = soft {
+        assert!(all[i].software);
+    }
+    assert!(AdapterChoice::parse("software").is_ok());
+    assert!(AdapterChoice::parse("quantum").is_err());
+}
+
+#[test]
+fn env_shaders_match_rust_envs_on_10000_random_states() {
+    let Some(ctx) = context() else { return };
+    let b = 10_000;
+    for (name, ranges) in gpu_envs() {
+        let env = env::make(name).unwrap();
+        let s = env.state_size();
+        assert_eq!(s, ranges.len(), "{name}");
+        let states: Vec<f32> = (0..b * s)
+            .map(|i| {
+                let (lo, hi) = ranges[i % s];
+                uniform(7, (i / s) as u64, (i % s) as u64, lo, hi)
+            })
+            .collect();
+        let a = env.num_actions() as u32;
+        let actions: Vec<u32> = (0..b as u64)
+            .map(|i| grove::rng::below(8, i, 0, a))
+            .collect();
+        let mut next = vec![0.0; b * s];
+        let mut rewards = vec![0.0; b];
+        let mut done = vec![false; b];
+        env.step(&states, &actions, &mut next, &mut rewards, &mut done)
+            .unwrap();
+        let (gnext, grewards, gdone) =
+            envs::step_on_device(&ctx, env.as_ref(), &states, &actions).unwrap();
+        let mut worst = 0.0f32;
+        for i in 0..b * s {
+            let d = (next[i] - gnext[i]).abs();
+            worst = worst.max(d);
+            assert!(
+                d <= 1e-5,
+                "{name}: state {} value {}: Rust {} GPU {} (from {:?}, action {})",
+                i / s,
+                i % s,
+                next[i],
+                gnext[i],
+                &states[i / s * s..i / s * s + s],
+                actions[i / s]
+            );
+        }
+        assert_eq!(rewards, grewards, "{name}: rewards");
+        assert_eq!(done, gdone, "{name}: terminated");
+        let n_done = done.iter().filter(|&&d| d).count();
+        eprintln!("{name}: max |next state difference| {worst:e}, {n_done} of {b} terminated");
+    }
+}
+
+/// Root visit counts of one CPU and one GPU search from the same roots, then `decisions - 1` more
+/// after taking the CPU's action on both (tree reuse on the device).
+fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize) {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n },
+        ..SearchConfig::preset(preset).unwrap()
+    };
+    let mut roots = vec![0.0; b * env.state_size()];
+    env.reset(3, &mut roots).unwrap();
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let mut cpu = Planner::with_keys(
+        env.clone(),
+        Box::new(UniformEvaluator),
+        cfg.clone(),
+        keys.clone(),
+        1,
+    )
+    .unwrap();
+    let mut gpu = GpuSearch::new(ctx, env.clone(), GpuEvaluator::Uniform, cfg, keys).unwrap();
+    cpu.set_roots(&roots).unwrap();
+    gpu.set_roots(&roots).unwrap();
+    let a = env.num_actions();
+    for d in 0..decisions {
+        let c = cpu.search().unwrap().clone();
+        let g = gpu.search().unwrap().clone();
+        let mut differ = 0;
+        for t in 0..b {
+            let (cv, gv) = (&c.visits[t * a..(t + 1) * a], &g.visits[t * a..(t + 1) * a]);
+            if cv != gv {
+                if differ < 5 {
+                    eprintln!("{name} {preset} decision {d} tree {t}: CPU {cv:?} GPU {gv:?}");
+                }
+                differ += 1;
+            }
+        }
+        assert_eq!(
+            differ, 0,
+            "{name} {preset} decision {d}: {differ} of {b} trees differ"
+        );
+        for t in 0..b {
+            assert_eq!(c.action[t], g.action[t]);
+            assert_eq!(c.tree_nodes[t], g.tree_nodes[t], "{name} {preset} tree {t}");
+            assert!((c.root_value[t] - g.root_value[t]).abs() <= 1e-5);
+            assert!((c.return_mean[t] - g.return_mean[t]).abs() <= 1e-4);
+            for k in 0..a {
+                let (x, y) = (c.q_norm[t * a + k], g.q_norm[t * a + k]);
+                assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{x} {y}");
+                assert_eq!(c.policy[t * a + k], g.policy[t * a + k]);
+            }
+        }
+        let actions = c.action.clone();
+        let cpu_next = cpu.advance(&actions).unwrap().next_states.to_vec();
+        let tr = gpu.advance(&actions).unwrap();
+        for (x, y) in cpu_next.iter().zip(&tr.next_states) {
+            assert!((x - y).abs() <= 1e-5);
+        }
+    }
+}
+
+#[test]
+fn uniform_search_matches_cpu_cartpole() {
+    for preset in ["thesis", "original", "uct"] {
+        compare_uniform("cartpole", preset, 64, 32, 3);
+    }
+    compare_uniform("cartpole-norm", "thesis", 64, 32, 3);
+}
+
+#[test]
+fn mlp_pass_matches_candle() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    for (hidden, activation) in [
+        (64, Activation::Elu),
+        (33, Activation::Tanh),
+        (256, Activation::Relu),
+    ] {
+        let shape = MlpShape {
+            obs: 4,
+            hidden,
+            actions: 2,
+            activation,
+        };
+        let mlp = Mlp::new(shape, 11).unwrap();
+        let l = 300;
+        let obs: Vec<f32> = (0..l * 4)
+            .map(|i| uniform(5, i as u64, 0, -3.0, 3.0))
+            .collect();
+        let mut priors = vec![0.0; l * 2];
+        let mut values = vec![0.0; l];
+        mlp.predict(&obs, &mut priors, &mut values).unwrap();
+        let cfg = SearchConfig::preset("thesis").unwrap();
+        let mut gpu = GpuSearch::new(
+            ctx.clone(),
+            env.clone(),
+            GpuEvaluator::Mlp(shape),
+            cfg,
+            (0..l as u64).collect(),
+        )
+        .unwrap();
+        gpu.set_weights(&mlp).unwrap();
+        let (gp, gv) = gpu.evaluate_on_device(&obs).unwrap();
+        let mut worst = 0.0f32;
+        for (x, y) in priors.iter().zip(&gp).chain(values.iter().zip(&gv)) {
+            worst = worst.max((x - y).abs());
+        }
+        eprintln!("hidden {hidden} {activation:?}: max |difference| {worst:e}");
+        assert!(worst <= 1e-4, "hidden {hidden}: max difference {worst}");
+    }
+}
+
+#[test]
+fn too_many_nodes_error_names_the_largest_forest() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let cfg = SearchConfig {
+        capacity: 1 << 30,
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let err = GpuSearch::new(ctx, env, GpuEvaluator::Uniform, cfg, (0..64).collect())
+        .err()
+        .expect("too large")
+        .to_string();
+    assert!(err.contains("B x N may be at most"), "{err}");
+}
+
+#[test]
+fn shader_errors_name_the_shader() {
+    let Some(ctx) = context() else { return };
+    let err = match ctx.shader("shaders/broken.wgsl", "fn main( {") {
+        Ok(_) => panic!("a broken shader compiled"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("shaders/broken.wgsl"), "{err}");
+}
+
+/// What exact parity with the CPU relies on: correctly rounded division and sqrt, and no fusing of
+/// `a * b + c` by the shader compiler (the fma counts are informational).
+#[test]
+fn device_arithmetic_is_ieee_where_parity_needs_it() {
+    let Some(ctx) = context() else { return };
+    eprintln!("adapter: {}", ctx.adapter);
+    let src = r#"
+@group(0) @binding(0) var<storage, read> a: array<f32>;
+@group(0) @binding(1) var<storage, read> b: array<f32>;
+@group(0) @binding(2) var<storage, read> c: array<f32>;
+@group(0) @binding(3) var<storage, read_write> o: array<f32>;
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    let i = id.x;
+    let n = arrayLength(&a);
+    if i >= n { return; }
+    o[i] = a[i] / b[i];
+    o[n + i] = a[i] * b[i] + c[i];
+    o[2u * n + i] = fma(a[i], b[i], c[i]);
+    o[3u * n + i] = sqrt(b[i]);
+    o[4u * n + i] = log(b[i]);
+    o[5u * n + i] = (a[i] - c[i]) * b[i] + c[i];
+}
+"#;
+    let n = 1 << 16;
+    let mut x = 12345u64;
+    let mut rnd = || {
+        x = grove::rng::mix64(x.wrapping_add(1));
+        (x >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let a: Vec<f32> = (0..n).map(|_| rnd() * 100.0 - 50.0).collect();
+    let b: Vec<f32> = (0..n).map(|_| rnd() * 64.0 + 0.5).collect();
+    let c: Vec<f32> = (0..n).map(|_| rnd() * 10.0 - 5.0).collect();
+    let module = ctx.shader("probe", src).unwrap();
+    let pipe = ctx
+        .device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: None,
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+    let bufs = [
+        ctx.storage("a", &a),
+        ctx.storage("b", &b),
+        ctx.storage("c", &c),
+        ctx.storage("o", &vec![0f32; 6 * n]),
+    ];
+    let layout = pipe.get_bind_group_layout(0);
+    let entries: Vec<wgpu::BindGroupEntry> = bufs
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &layout,
+        entries: &entries,
+    });
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
+    }
+    let out = ctx.submit_and_read(enc, &[&bufs[3]]).unwrap();
+    let o: &[f32] = bytemuck::cast_slice(&out[0]);
+    let count = |k: usize, f: &dyn Fn(usize) -> f32| {
+        (0..n)
+            .filter(|&i| o[k * n + i].to_bits() != f(i).to_bits())
+            .count()
+    };
+    let div = count(0, &|i| a[i] / b[i]);
+    let unfused = count(1, &|i| a[i] * b[i] + c[i]);
+    let sqrt = count(3, &|i| b[i].sqrt());
+    let mixed = count(5, &|i| (a[i] - c[i]) * b[i] + c[i]);
+    eprintln!(
+        "mismatches of {n}: div {div}, a*b+c {unfused}, sqrt {sqrt}, (a-c)*b+c {mixed}; fma vs fused {}, log vs libm {}",
+        count(2, &|i| a[i].mul_add(b[i], c[i])),
+        count(4, &|i| b[i].ln())
+    );
+    assert_eq!((div, unfused, sqrt, mixed), (0, 0, 0, 0));
+}

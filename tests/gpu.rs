@@ -340,3 +340,105 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     );
     assert_eq!((div, unfused, sqrt, mixed), (0, 0, 0, 0));
 }
+
+#[test]
+fn adaptive_search_matches_cpu() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole-norm").unwrap());
+    for baseline in [
+        grove::search::Baseline::AllHistory,
+        grove::search::Baseline::Exponential { rate: 0.3 },
+    ] {
+        let cfg = SearchConfig {
+            simulations: Simulations::Adaptive {
+                n_base: 12,
+                n_min: 6,
+                n_max: 24,
+                baseline,
+            },
+            ..SearchConfig::preset("thesis").unwrap()
+        };
+        let b = 64;
+        // Fresh roots all over the state box every decision: some trees meet failures, so the
+        // variances differ between trees and decisions.
+        let ranges = &gpu_envs()[0].1;
+        let roots = |d: u64| -> Vec<f32> {
+            (0..b * 4)
+                .map(|i| {
+                    let (lo, hi) = ranges[i % 4];
+                    uniform(9 + d, (i / 4) as u64, (i % 4) as u64, lo, hi)
+                })
+                .collect()
+        };
+        let keys: Vec<u64> = (0..b as u64).collect();
+        let mut cpu = Planner::with_keys(
+            env.clone(),
+            Box::new(UniformEvaluator),
+            cfg.clone(),
+            keys.clone(),
+            1,
+        )
+        .unwrap();
+        let mut gpu =
+            GpuSearch::new(ctx.clone(), env.clone(), GpuEvaluator::Uniform, cfg, keys).unwrap();
+        let mut extended = 0;
+        for d in 0..4 {
+            let c = cpu.plan(&roots(d)).unwrap().clone();
+            let g = gpu.plan(&roots(d)).unwrap().clone();
+            assert_eq!(c.visits, g.visits, "{baseline:?} decision {d}");
+            assert_eq!(c.n_adt, g.n_adt, "{baseline:?} decision {d}");
+            assert_eq!(c.simulations, g.simulations);
+            for t in 0..b {
+                assert!((c.variance[t] - g.variance[t]).abs() <= 1e-5 * c.variance[t].max(1.0));
+                assert!((c.baseline[t] - g.baseline[t]).abs() <= 1e-5 * c.baseline[t].max(1.0));
+            }
+            extended += c.n_adt.iter().filter(|&&x| x > 0).count();
+        }
+        eprintln!("{baseline:?}: {extended} tree-decisions got n_adt > 0");
+        assert!(extended > 0, "the test should exercise n_adt");
+    }
+}
+
+#[test]
+fn mlp_search_matches_cpu_at_b256() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let shape = MlpShape {
+        obs: 4,
+        hidden: 64,
+        actions: 2,
+        activation: Activation::Elu,
+    };
+    let mlp = Mlp::new(shape, 21).unwrap();
+    let b = 256;
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 32 },
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let mut roots = vec![0.0; b * 4];
+    env.reset(4, &mut roots).unwrap();
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let mut cpu = Planner::with_keys(
+        env.clone(),
+        Box::new(mlp.clone()),
+        cfg.clone(),
+        keys.clone(),
+        1,
+    )
+    .unwrap();
+    let mut gpu = GpuSearch::new(ctx, env.clone(), GpuEvaluator::Mlp(shape), cfg, keys).unwrap();
+    gpu.set_weights(&mlp).unwrap();
+    let c = cpu.plan(&roots).unwrap().clone();
+    let g = gpu.plan(&roots).unwrap().clone();
+    let same = (0..b)
+        .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
+        .count();
+    let worst = (0..b)
+        .map(|t| (c.root_value[t] - g.root_value[t]).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!(
+        "MLP search: {same} of {b} trees with identical root visits, max |root value difference| {worst:e}"
+    );
+    assert!(same * 100 >= 99 * b, "{same} of {b}");
+    assert!(worst <= 1e-3, "{worst}");
+}

@@ -35,6 +35,8 @@ fn gpu_envs() -> Vec<(&'static str, Vec<(f32, f32)>)> {
             "cartpole",
             vec![(-2.4, 2.4), (-3.0, 3.0), (-0.25, 0.25), (-3.5, 3.5)],
         ),
+        ("mountaincar", vec![(-1.2, 0.6), (-0.07, 0.07)]),
+        ("mountaincar-norm", vec![(-1.2, 0.6), (-0.07, 0.07)]),
         (
             "cartpole-norm",
             vec![(-2.4, 2.4), (-3.0, 3.0), (-0.25, 0.25), (-3.5, 3.5)],
@@ -181,6 +183,14 @@ fn uniform_search_matches_cpu_cartpole() {
         compare_uniform("cartpole", preset, 64, 32, 3);
     }
     compare_uniform("cartpole-norm", "thesis", 64, 32, 3);
+}
+
+#[test]
+fn uniform_search_matches_cpu_mountaincar() {
+    for preset in ["thesis", "original", "uct"] {
+        compare_uniform("mountaincar", preset, 64, 32, 3);
+    }
+    compare_uniform("mountaincar-norm", "thesis", 64, 32, 3);
 }
 
 #[test]

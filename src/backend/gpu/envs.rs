@@ -12,6 +12,7 @@ use crate::forest::Shape;
 /// `sin_cos`, `wrap_angle`, `clip`: shared by the environment shaders.
 pub const MATH_WGSL: &str = include_str!("../../../shaders/envs/math.wgsl");
 pub const CARTPOLE_WGSL: &str = include_str!("../../../shaders/envs/cartpole.wgsl");
+pub const MOUNTAIN_CAR_WGSL: &str = include_str!("../../../shaders/envs/mountain_car.wgsl");
 
 /// The WGSL of environment `env` and the prefix of its functions (`<prefix>_step`,
 /// `<prefix>_observe`), or an error naming the environments the GPU backend has.
@@ -19,8 +20,9 @@ pub fn env_source(env: &dyn BatchEnv) -> Result<(&'static str, &'static str)> {
     let base = env.name().trim_end_matches("-norm");
     match base {
         "cartpole" => Ok((CARTPOLE_WGSL, "cartpole")),
+        "mountaincar" => Ok((MOUNTAIN_CAR_WGSL, "mountain_car")),
         other => Err(Error::config(format!(
-            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole"
+            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole, mountaincar"
         ))),
     }
 }

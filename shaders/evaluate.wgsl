@@ -120,3 +120,65 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
         eval_value[t] = logits[a] + weights[bv];
     }
 }
+
+// evaluate_mlp_rows: the same network, one thread per tree (the host uses it for h <= 128): h1 in registers/private
+// memory, then each h2 unit is folded straight into the heads, so no workgroup memory or barriers
+// (what a software adapter runs fastest). Same equations as evaluate_mlp.
+const H_ROWS: u32 = 256u;
+
+@compute @workgroup_size(64)
+fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
+                     @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b || trees[t].leaf_eval == 0u {
+        return;
+    }
+    let o = P.o;
+    let h = P.hidden;
+    let a = P.a;
+    let b1 = h * o;
+    let w2 = b1 + h;
+    let b2 = w2 + h * h;
+    let wp = b2 + h;
+    let bp = wp + a * h;
+    let wv = bp + a;
+    let bv = wv + h;
+    var x: array<f32, 8>;
+    for (var i = 0u; i < o; i++) {
+        x[i] = leaf_obs[t * o + i];
+    }
+    var z1: array<f32, 256>;
+    for (var j = 0u; j < h; j++) {
+        var acc = 0.0;
+        for (var i = 0u; i < o; i++) {
+            acc += weights[j * o + i] * x[i];
+        }
+        z1[j] = activate(acc + weights[b1 + j]);
+    }
+    var heads: array<f32, 16>;
+    for (var j = 0u; j < h; j++) {
+        var acc = 0.0;
+        for (var i = 0u; i < h; i++) {
+            acc += weights[w2 + j * h + i] * z1[i];
+        }
+        let u = activate(acc + weights[b2 + j]);
+        for (var k = 0u; k < a; k++) {
+            heads[k] += weights[wp + k * h + j] * u;
+        }
+        heads[a] += weights[wv + j] * u;
+    }
+    var m = -P.inf;
+    for (var k = 0u; k < a; k++) {
+        heads[k] += weights[bp + k];
+        m = max(m, heads[k]);
+    }
+    var zsum = 0.0;
+    for (var k = 0u; k < a; k++) {
+        heads[k] = exp(heads[k] - m);
+        zsum += heads[k];
+    }
+    for (var k = 0u; k < a; k++) {
+        eval_prior[t * a + k] = heads[k] / zsum;
+    }
+    eval_value[t] = heads[a] + weights[bv];
+}

@@ -200,7 +200,9 @@ fn mlp_pass_matches_candle() {
     for (hidden, activation) in [
         (64, Activation::Elu),
         (33, Activation::Tanh),
+        (128, Activation::Elu),
         (256, Activation::Relu),
+        (300, Activation::Elu),
     ] {
         let shape = MlpShape {
             obs: 4,

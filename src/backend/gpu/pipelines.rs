@@ -25,6 +25,7 @@ pub enum Kernel {
     StepBatch,
     EvaluateUniform,
     EvaluateMlp,
+    EvaluateMlpRows,
     Backup,
     Begin,
     Summary,
@@ -42,6 +43,7 @@ impl Kernel {
             Kernel::StepBatch => ("expand.wgsl", EXPAND_WGSL, "step_batch"),
             Kernel::EvaluateUniform => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_uniform"),
             Kernel::EvaluateMlp => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_mlp"),
+            Kernel::EvaluateMlpRows => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_mlp_rows"),
             Kernel::Backup => ("backup.wgsl", BACKUP_WGSL, "backup"),
             Kernel::Begin => ("summary.wgsl", SUMMARY_WGSL, "begin"),
             Kernel::Summary => ("summary.wgsl", SUMMARY_WGSL, "summary"),
@@ -55,12 +57,13 @@ impl Kernel {
         self != Kernel::EvaluateMlp
     }
 
-    pub const SEARCH: [Kernel; 10] = [
+    pub const SEARCH: [Kernel; 11] = [
         Kernel::Select,
         Kernel::Expand,
         Kernel::RootPrepare,
         Kernel::EvaluateUniform,
         Kernel::EvaluateMlp,
+        Kernel::EvaluateMlpRows,
         Kernel::Backup,
         Kernel::Begin,
         Kernel::Summary,

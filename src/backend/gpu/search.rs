@@ -342,10 +342,7 @@ impl GpuSearch {
                 ..TreeGpu::default()
             };
         }
-        let eval = match self.evaluator {
-            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
-            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
-        };
+        let eval = self.eval_kernel();
         let ctx = &self.ctx;
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
@@ -484,6 +481,16 @@ impl GpuSearch {
         })
     }
 
+    /// The evaluate kernel: uniform; the MLP one thread per tree for h <= 128 (fastest on software
+    /// adapters and fine on GPUs at these sizes), else one workgroup per tree.
+    fn eval_kernel(&self) -> Kernel {
+        match self.evaluator {
+            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
+            GpuEvaluator::Mlp(m) if m.hidden <= 128 => Kernel::EvaluateMlpRows,
+            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
+        }
+    }
+
     /// The evaluate pass alone on `obs` (`[B, O]`, one row per tree): `(priors [B, A], values [B])`.
     /// For parity tests of the device evaluator (e.g. against `Mlp::predict`); leaves the trees'
     /// leaf records changed, so call it between searches only.
@@ -511,10 +518,7 @@ impl GpuSearch {
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         ctx.queue
             .write_buffer(&self.bufs.leaf_obs, 0, bytemuck::cast_slice(obs));
-        let eval = match self.evaluator {
-            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
-            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
-        };
+        let eval = self.eval_kernel();
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());

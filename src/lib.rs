@@ -18,6 +18,7 @@ pub mod planner;
 pub mod report;
 pub mod rng;
 pub mod search;
+pub mod sweep;
 pub mod train;
 
 pub use env::{BatchEnv, EnvOptions, RewardVariant};

@@ -7,6 +7,7 @@ use grove::train::{self, Budget, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use sweep_cli::SweepArgs;
 
 #[derive(Parser)]
 #[command(
@@ -41,6 +42,14 @@ enum Command {
         /// Seed of the start states.
         #[arg(long, default_value_t = 12345)]
         seed: u64,
+    },
+    /// Run a grid of training runs (environment x n_MCTS x variant x seed) into a sweep folder,
+    /// resumably; `grove sweep merge DIR` collects results.csv, figures and report.md.
+    Sweep(SweepArgs),
+    /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
+    Plot {
+        /// A run folder (`grove train`) or a sweep folder (`grove sweep`).
+        dir: PathBuf,
     },
 }
 
@@ -129,6 +138,8 @@ fn run(cli: Cli) -> grove::Result<()> {
             Ok(())
         }
         Command::Train(args) => train_cmd(args),
+        Command::Sweep(args) => sweep_cli::sweep_cmd(args),
+        Command::Plot { dir } => sweep_cli::plot_cmd(&dir),
         Command::Eval {
             run_dir,
             episodes,
@@ -242,4 +253,300 @@ fn train_cmd(args: TrainArgs) -> grove::Result<()> {
         summary.run_dir.display()
     );
     Ok(())
+}
+
+/// `grove sweep` and `grove plot` (the CLI side of `grove::sweep`).
+mod sweep_cli {
+    use grove::sweep::{self, Event, RunOptions, SweepSpec, Variant};
+    use grove::train::Budget;
+    use indicatif::{ProgressBar, ProgressStyle};
+    use std::collections::HashMap;
+    use std::path::{Path, PathBuf};
+    use std::sync::Mutex;
+
+    #[derive(clap::Args)]
+    #[command(args_conflicts_with_subcommands = true)]
+    pub struct SweepArgs {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
+        /// Environment families, comma-separated (cartpole, mountaincar, acrobot, racecar).
+        #[arg(long, value_delimiter = ',', default_value = "cartpole")]
+        env: Vec<String>,
+        /// n_MCTS values, comma-separated (`adaptive` allowed); default: each environment's grid
+        /// (cartpole 4..64, mountaincar and racecar 16..128, acrobot 8..128).
+        #[arg(long, value_delimiter = ',')]
+        n_mcts: Vec<String>,
+        /// Add adaptive n_MCTS (4-1) cells.
+        #[arg(long)]
+        adaptive: bool,
+        /// Tree-policy variants, comma-separated: original, no-bias, parent-init, reward-norm,
+        /// adaptive-norm (= the `thesis` preset).
+        #[arg(long, value_delimiter = ',', default_value = "adaptive-norm")]
+        variants: Vec<Variant>,
+        /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (`0,3,7`).
+        #[arg(long, default_value = "3")]
+        seeds: String,
+        /// Budget per cell: wall-clock (`120s`, `5m`) or simulations (`200ksims`).
+        #[arg(long, default_value = "120s")]
+        budget: Budget,
+        /// Cells at once, each on its own thread.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// Run only cell K (0-based; see --list), e.g. one task of a Slurm job array.
+        #[arg(long)]
+        cell: Option<usize>,
+        /// Print the cells (index, name, finished or not) and exit.
+        #[arg(long)]
+        list: bool,
+        /// CPU threads per cell (default: cores / jobs).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Decisions per episode (default: the environment's).
+        #[arg(long)]
+        episode_limit: Option<usize>,
+        /// A TOML file overriding every cell's preset (the grid's settings still win).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The sweep folder.
+        #[arg(long, default_value = "sweeps/sweep")]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    }
+
+    #[derive(clap::Subcommand)]
+    enum SweepAction {
+        /// Collect the finished cells of DIR into results.csv, figures/ and report.md.
+        Merge {
+            /// The sweep folder.
+            dir: PathBuf,
+        },
+    }
+
+    fn command_line() -> String {
+        std::env::args()
+            .map(|a| {
+                if a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_=.,/:+".contains(c))
+                {
+                    a
+                } else {
+                    format!("'{}'", a.replace('\'', "'\\''"))
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    fn spec_of(a: &SweepArgs) -> grove::Result<SweepSpec> {
+        let seeds: Vec<u64> = if a.seeds.contains(',') {
+            a.seeds
+                .split(',')
+                .map(|s| s.trim().parse())
+                .collect::<Result<_, _>>()
+                .map_err(|_| {
+                    grove::Error::config(format!("--seeds `{}`: write a count or a list", a.seeds))
+                })?
+        } else {
+            let n: u64 = a.seeds.trim().parse().map_err(|_| {
+                grove::Error::config(format!("--seeds `{}`: write a count or a list", a.seeds))
+            })?;
+            (0..n).collect()
+        };
+        let mut sims = a.n_mcts.clone();
+        if a.adaptive {
+            if sims.is_empty() {
+                // Keep the default grids and add adaptive cells.
+                for env in &a.env {
+                    for n in sweep::default_grid(env) {
+                        sims.push(n.to_string());
+                    }
+                }
+            }
+            sims.push("adaptive".into());
+        }
+        if a.adaptive && a.n_mcts.is_empty() && a.env.len() > 1 {
+            return Err(grove::Error::config(
+                "--adaptive with several environments needs an explicit --n-mcts list (the default grids differ)",
+            ));
+        }
+        let overrides = match &a.config {
+            Some(p) => Some(
+                std::fs::read_to_string(p)
+                    .map_err(|e| grove::Error::io(format!("reading {}", p.display()), e))?,
+            ),
+            None => None,
+        };
+        Ok(SweepSpec {
+            command: command_line(),
+            envs: a.env.clone(),
+            sims,
+            variants: a.variants.clone(),
+            seeds,
+            budget: a.budget,
+            threads: a.threads.unwrap_or(0),
+            episode_limit: a.episode_limit,
+            overrides,
+        })
+    }
+
+    fn print_merged(m: &sweep::Merged) {
+        println!(
+            "merged {} cells -> {} and {}; {} figure files in figures/",
+            m.results.len(),
+            m.results_csv.display(),
+            m.report_md.display(),
+            m.figures.len()
+        );
+        if !m.missing.is_empty() {
+            println!(
+                "not finished yet ({}): {}",
+                m.missing.len(),
+                m.missing.join(", ")
+            );
+        }
+    }
+
+    pub fn sweep_cmd(a: SweepArgs) -> grove::Result<()> {
+        if let Some(SweepAction::Merge { dir }) = &a.action {
+            let m = sweep::merge(dir)?;
+            print_merged(&m);
+            return Ok(());
+        }
+        let spec = spec_of(&a)?;
+        let cells = spec.cells()?;
+        if a.list {
+            for c in &cells {
+                let done = sweep::is_finished(&sweep::cell_dir(&a.out, c));
+                println!(
+                    "{:>4}  {}{}",
+                    c.index,
+                    c.name(),
+                    if done { "  (finished)" } else { "" }
+                );
+            }
+            println!(
+                "{} cells; Slurm: sbatch --array=0-{} ...",
+                cells.len(),
+                cells.len().saturating_sub(1)
+            );
+            return Ok(());
+        }
+        println!(
+            "sweep: {} cells ({} env x {} variant x n_MCTS x {} seed), budget {} each, {} at once -> {}",
+            cells.len(),
+            spec.envs.len(),
+            spec.variants.len(),
+            spec.seeds.len(),
+            spec.budget,
+            a.jobs.max(1),
+            a.out.display()
+        );
+        let bar = if a.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(0)
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:30} {percent:>3}% cells {msg} [{elapsed_precise}, {eta} left]",
+            )
+            .expect("a valid template"),
+        );
+        let running: Mutex<(u64, HashMap<usize, f64>)> = Mutex::new((0, HashMap::new()));
+        let total = Mutex::new(0u64);
+        let on_event = |e: &Event| {
+            let mut st = running.lock().unwrap_or_else(|p| p.into_inner());
+            match e {
+                Event::Plan { todo, finished } => {
+                    *total.lock().unwrap_or_else(|p| p.into_inner()) = *todo as u64;
+                    bar.set_length(*todo as u64 * 1000);
+                    if *finished > 0 {
+                        bar.println(format!("{finished} cell(s) already finished, skipped"));
+                    }
+                }
+                Event::Skipped { .. } => {}
+                Event::Started { cell } => {
+                    st.1.insert(cell.index, 0.0);
+                }
+                Event::Progress { cell, spent, .. } => {
+                    st.1.insert(cell.index, *spent);
+                }
+                Event::Finished { cell, summary } => {
+                    st.1.remove(&cell.index);
+                    st.0 += 1;
+                    bar.println(format!(
+                        "done   {:<40} {} episodes, mean return of the last 20 {:.2} (best {:.2}), {:.0} s",
+                        cell.name(),
+                        summary.episodes,
+                        summary.mean_last20,
+                        summary.best_mean20,
+                        summary.elapsed_s
+                    ));
+                }
+                Event::Failed { cell, error } => {
+                    st.1.remove(&cell.index);
+                    st.0 += 1;
+                    bar.println(format!("FAILED {}: {error}", cell.name()));
+                }
+            }
+            let pos = st.0 * 1000 + st.1.values().map(|s| (s * 1000.0) as u64).sum::<u64>();
+            bar.set_position(pos);
+            let total = *total.lock().unwrap_or_else(|p| p.into_inner());
+            bar.set_message(format!("{}/{total} done, {} running", st.0, st.1.len()));
+        };
+        let outcome = sweep::run(
+            &spec,
+            &a.out,
+            &RunOptions {
+                jobs: a.jobs,
+                only: a.cell,
+            },
+            &on_event,
+        )?;
+        bar.finish_and_clear();
+        println!(
+            "{} cell(s) run, {} skipped (finished before), {} failed",
+            outcome.ran,
+            outcome.skipped,
+            outcome.failed.len()
+        );
+        if a.cell.is_some() {
+            println!(
+                "when every cell is done: grove sweep merge {}",
+                a.out.display()
+            );
+        } else {
+            print_merged(&sweep::merge(&a.out)?);
+        }
+        if outcome.failed.is_empty() {
+            Ok(())
+        } else {
+            Err(grove::Error::config(format!(
+                "{} cell(s) failed: {}",
+                outcome.failed.len(),
+                outcome
+                    .failed
+                    .iter()
+                    .map(|(c, e)| format!("{c}: {e}"))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )))
+        }
+    }
+
+    pub fn plot_cmd(dir: &Path) -> grove::Result<()> {
+        let files = sweep::plot(dir)?;
+        if files.is_empty() {
+            println!("{}: no finished runs to plot", dir.display());
+        } else {
+            println!(
+                "{} figure files in {}",
+                files.len(),
+                dir.join("figures").display()
+            );
+        }
+        Ok(())
+    }
 }

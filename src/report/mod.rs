@@ -1,5 +1,6 @@
 //! Machine-readable records (CSV, JSONL, TOML written atomically) and plots of runs.
 
+pub mod figures;
 pub mod plot;
 
 use crate::error::{Error, Result};

@@ -96,9 +96,23 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
+    draw_on(chart, &root, 22)?;
+    root.present()?;
+    Ok(())
+}
+
+/// Draws one line chart (title, axes, bands, lines, legend) into `area`.
+fn draw_on<DB: DrawingBackend>(
+    chart: &Chart,
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title_size: u32,
+) -> std::result::Result<(), Box<dyn std::error::Error + 'static>>
+where
+    DB::ErrorType: 'static,
+{
     let ((x0, x1), (y0, y1)) = bounds(chart);
-    let mut ctx = ChartBuilder::on(&root)
-        .caption(&chart.title, ("sans-serif", 22))
+    let mut ctx = ChartBuilder::on(area)
+        .caption(&chart.title, ("sans-serif", title_size))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(64)
@@ -108,7 +122,20 @@ where
         .y_desc(&chart.y_label)
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(238, 238, 238))
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .draw()?;
+    let corner = legend_corner(
+        chart.series.iter().flat_map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .chain(s.band.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
+        }),
+        (x0, x1),
+        (y0, y1),
+    );
     for (i, s) in chart.series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
         if !s.band.is_empty() {
@@ -134,9 +161,480 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::LowerRight)
+            .position(corner)
             .draw()?;
     }
-    root.present()?;
     Ok(())
+}
+
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error + 'static>>;
+
+/// Renders `f` into `<stem>.png` and `<stem>.svg` at `size` pixels; returns both paths.
+fn render(
+    stem: &Path,
+    size: (u32, u32),
+    f: impl Fn(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> DrawResult,
+    g: impl Fn(&DrawingArea<SVGBackend, plotters::coord::Shift>) -> DrawResult,
+) -> Result<Vec<PathBuf>> {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_error(&png, e))?;
+        f(&root).map_err(|e| plot_error(&png, e))?;
+        root.present().map_err(|e| plot_error(&png, e))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_error(&svg, e))?;
+        g(&root).map_err(|e| plot_error(&svg, e))?;
+        root.present().map_err(|e| plot_error(&svg, e))?;
+    }
+    Ok(vec![png, svg])
+}
+
+/// Several line charts in a grid of `cols` columns under one title, as `<stem>.png` / `.svg`.
+pub fn line_panels(
+    title: &str,
+    panels: &[Chart],
+    cols: usize,
+    stem: &Path,
+) -> Result<Vec<PathBuf>> {
+    let cols = cols.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(cols).max(1);
+    let size = (560 * cols as u32 + 40, 400 * rows as u32 + 50);
+    fn body<DB: DrawingBackend>(
+        title: &str,
+        panels: &[Chart],
+        rows: usize,
+        cols: usize,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        let inner = root.titled(title, ("sans-serif", 24))?;
+        for (chart, area) in panels.iter().zip(inner.split_evenly((rows, cols))) {
+            draw_on(chart, &area, 17)?;
+        }
+        Ok(())
+    }
+    render(
+        stem,
+        size,
+        |r| body(title, panels, rows, cols, r),
+        |r| body(title, panels, rows, cols, r),
+    )
+}
+
+/// How a point is drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Marker {
+    #[default]
+    Circle,
+    Cross,
+}
+
+/// Points `(x, y)`, optionally joined by a line, with optional vertical error bars `(x, lo, hi)`.
+#[derive(Clone, Debug, Default)]
+pub struct PointSeries {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+    pub errors: Vec<(f64, f64, f64)>,
+    /// Join the points in the order given.
+    pub line: bool,
+    pub marker: Marker,
+    /// Marker radius in pixels.
+    pub size: u32,
+    /// An explicit colour; `None`: the palette colour of the series index.
+    pub color: Option<(u8, u8, u8)>,
+    /// Opacity of the markers, in (0, 1].
+    pub alpha: f64,
+}
+
+/// A scatter / error-bar chart.
+#[derive(Clone, Debug, Default)]
+pub struct ScatterChart {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<PointSeries>,
+    /// Plot x on a log2 axis (x must be positive; ticks are labelled with the values 2^k).
+    pub log2_x: bool,
+}
+
+/// Writes a [`ScatterChart`] to `<stem>.png` and `<stem>.svg`.
+pub fn scatter_chart(chart: &ScatterChart, stem: &Path) -> Result<Vec<PathBuf>> {
+    render(
+        stem,
+        (900, 560),
+        |r| draw_scatter(chart, r),
+        |r| draw_scatter(chart, r),
+    )
+}
+
+fn draw_scatter<DB: DrawingBackend>(
+    chart: &ScatterChart,
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let tx = |x: f64| if chart.log2_x { x.log2() } else { x };
+    // Reuse the line-chart bounds on the transformed points.
+    let as_lines = Chart {
+        series: chart
+            .series
+            .iter()
+            .map(|s| Series {
+                name: String::new(),
+                points: s.points.iter().map(|&(x, y)| (tx(x), y)).collect(),
+                band: s
+                    .errors
+                    .iter()
+                    .map(|&(x, lo, hi)| (tx(x), lo, hi))
+                    .collect(),
+            })
+            .collect(),
+        ..Chart::default()
+    };
+    let ((mut x0, mut x1), (y0, y1)) = bounds(&as_lines);
+    if chart.log2_x {
+        // Half an octave of room either side, so the end points are not on the frame.
+        let xs = as_lines
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0));
+        let (lo, hi) = xs
+            .filter(|x| x.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
+        if lo.is_finite() {
+            (x0, x1) = (lo.floor() - 0.5, hi.ceil() + 0.5);
+        }
+    }
+    let mut ctx = ChartBuilder::on(root)
+        .caption(&chart.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    let log2 = chart.log2_x;
+    let fmt = move |v: &f64| {
+        if !log2 {
+            return tick(v);
+        }
+        if (v - v.round()).abs() < 1e-6 {
+            format!("{}", 2f64.powi(v.round() as i32))
+        } else {
+            String::new()
+        }
+    };
+    let mut mesh = ctx.configure_mesh();
+    mesh.x_desc(&chart.x_label)
+        .y_desc(&chart.y_label)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(238, 238, 238))
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick);
+    if log2 {
+        mesh.x_labels(((x1 - x0) * 4.0).ceil() as usize + 1)
+            .x_label_formatter(&fmt);
+    }
+    mesh.draw()?;
+    let corner = legend_corner(
+        chart.series.iter().flat_map(|s| {
+            s.points
+                .iter()
+                .map(move |&(x, y)| (if log2 { x.log2() } else { x }, y))
+        }),
+        (x0, x1),
+        (y0, y1),
+    );
+    for (i, s) in chart.series.iter().enumerate() {
+        let base = match s.color {
+            Some((r, g, b)) => RGBColor(r, g, b).to_rgba(),
+            None => Palette99::pick(i).to_rgba(),
+        };
+        let alpha = if s.alpha > 0.0 { s.alpha.min(1.0) } else { 1.0 };
+        let color = base.mix(alpha);
+        let size = if s.size == 0 { 4 } else { s.size } as i32;
+        for &(x, lo, hi) in &s.errors {
+            let x = tx(x);
+            let dx = (x1 - x0) * 0.008;
+            let stroke = base.stroke_width(2);
+            ctx.draw_series([
+                PathElement::new(vec![(x, lo), (x, hi)], stroke),
+                PathElement::new(vec![(x - dx, lo), (x + dx, lo)], stroke),
+                PathElement::new(vec![(x - dx, hi), (x + dx, hi)], stroke),
+            ])?;
+        }
+        if s.line {
+            ctx.draw_series(LineSeries::new(
+                s.points.iter().map(|&(x, y)| (tx(x), y)),
+                base.stroke_width(2),
+            ))?;
+        }
+        let pts = s
+            .points
+            .iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite());
+        let anno = match s.marker {
+            Marker::Circle => {
+                ctx.draw_series(pts.map(|&(x, y)| Circle::new((tx(x), y), size, color.filled())))?
+            }
+            Marker::Cross => ctx.draw_series(
+                pts.map(|&(x, y)| Cross::new((tx(x), y), size, color.stroke_width(2))),
+            )?,
+        };
+        if !s.name.is_empty() {
+            let marker = s.marker;
+            anno.label(&s.name).legend(move |(x, y)| {
+                // One element type for both markers: a dot, or a cross of two strokes.
+                let (r, d) = if marker == Marker::Circle {
+                    (5, 0)
+                } else {
+                    (0, 5)
+                };
+                EmptyElement::at((x + 8, y))
+                    + Circle::new((0, 0), r, base.filled())
+                    + PathElement::new(vec![(-d, -d), (d, d)], base.stroke_width(2))
+                    + PathElement::new(vec![(-d, d), (d, -d)], base.stroke_width(2))
+            });
+        }
+    }
+    if chart.series.iter().any(|s| !s.name.is_empty()) {
+        ctx.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(corner)
+            .draw()?;
+    }
+    Ok(())
+}
+
+/// One map: `values[iy * nx + ix]` at the cell centres of an `nx` x `ny` grid over
+/// `x_range` x `y_range` (NaN: left blank).
+#[derive(Clone, Debug, Default)]
+pub struct Heatmap {
+    pub title: String,
+    pub x_range: (f64, f64),
+    pub y_range: (f64, f64),
+    pub nx: usize,
+    pub ny: usize,
+    pub values: Vec<f64>,
+}
+
+/// Maps side by side on a shared colour scale (continuous, with a colour bar), or, with
+/// `categories`, integer values `0..k` drawn in palette colours with a legend of those names.
+#[derive(Clone, Debug, Default)]
+pub struct HeatmapFigure {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    /// What the colour means, with units (the colour bar's label).
+    pub value_label: String,
+    pub panels: Vec<Heatmap>,
+    pub categories: Option<Vec<String>>,
+    /// Grid columns.
+    pub cols: usize,
+}
+
+/// A perceptually ordered colour scale (viridis anchors), `t` in [0, 1].
+pub fn viridis(t: f64) -> RGBColor {
+    const A: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 4.0;
+    let i = (t.floor() as usize).min(3);
+    let f = t - i as f64;
+    let (a, b) = (A[i], A[i + 1]);
+    let m = |p: f64, q: f64| (p + (q - p) * f).round() as u8;
+    RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
+}
+
+/// Writes a [`HeatmapFigure`] to `<stem>.png` and `<stem>.svg`.
+pub fn heatmap_figure(fig: &HeatmapFigure, stem: &Path) -> Result<Vec<PathBuf>> {
+    let n = fig.panels.len().max(1);
+    let cols = if fig.cols == 0 {
+        n.min(4)
+    } else {
+        fig.cols.min(n)
+    };
+    let rows = n.div_ceil(cols);
+    // Wide enough for a long title even with one panel.
+    let size = ((420 * cols as u32 + 150).max(1100), 400 * rows as u32 + 50);
+    render(
+        stem,
+        size,
+        |r| draw_heatmaps(fig, rows, cols, r),
+        |r| draw_heatmaps(fig, rows, cols, r),
+    )
+}
+
+fn draw_heatmaps<DB: DrawingBackend>(
+    fig: &HeatmapFigure,
+    rows: usize,
+    cols: usize,
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let inner = root.titled(&fig.title, ("sans-serif", 22))?;
+    let (w, _) = inner.dim_in_pixel();
+    let (maps, side) = inner.split_horizontally(w.saturating_sub(150));
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in &fig.panels {
+        for &v in &p.values {
+            if v.is_finite() {
+                (lo, hi) = (lo.min(v), hi.max(v));
+            }
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi <= lo {
+        hi = lo + 1.0;
+    }
+    let color_of = |v: f64| -> RGBAColor {
+        match &fig.categories {
+            Some(_) => Palette99::pick(v.max(0.0).round() as usize).to_rgba(),
+            None => viridis((v - lo) / (hi - lo)).to_rgba(),
+        }
+    };
+    for (p, area) in fig.panels.iter().zip(maps.split_evenly((rows, cols))) {
+        let (x0, x1) = p.x_range;
+        let (y0, y1) = p.y_range;
+        let mut ctx = ChartBuilder::on(&area)
+            .caption(&p.title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        ctx.configure_mesh()
+            .disable_mesh()
+            .x_desc(&fig.x_label)
+            .y_desc(&fig.y_label)
+            .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
+            .x_labels(5)
+            .y_labels(5)
+            .draw()?;
+        let (dx, dy) = ((x1 - x0) / p.nx as f64, (y1 - y0) / p.ny as f64);
+        ctx.draw_series((0..p.ny).flat_map(|iy| {
+            (0..p.nx).filter_map(move |ix| {
+                let v = *p.values.get(iy * p.nx + ix)?;
+                if !v.is_finite() {
+                    return None;
+                }
+                let (xa, ya) = (x0 + ix as f64 * dx, y0 + iy as f64 * dy);
+                Some(Rectangle::new(
+                    [(xa, ya), (xa + dx, ya + dy)],
+                    color_of(v).filled(),
+                ))
+            })
+        }))?;
+    }
+    // Colour bar or category legend.
+    match &fig.categories {
+        None => {
+            let mut bar = ChartBuilder::on(&side)
+                .margin_top(40)
+                .margin_bottom(60)
+                .margin_right(10)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..1.0, lo..hi)?;
+            bar.configure_mesh()
+                .disable_mesh()
+                .disable_x_axis()
+                .y_desc(&fig.value_label)
+                .label_style(("sans-serif", 12))
+                .axis_desc_style(("sans-serif", 14))
+                .draw()?;
+            let steps = 64;
+            bar.draw_series((0..steps).map(|k| {
+                let a = lo + (hi - lo) * k as f64 / steps as f64;
+                let b = lo + (hi - lo) * (k + 1) as f64 / steps as f64;
+                Rectangle::new(
+                    [(0.0, a), (1.0, b)],
+                    viridis((k as f64 + 0.5) / steps as f64).filled(),
+                )
+            }))?;
+        }
+        Some(names) => {
+            let style = ("sans-serif", 14).into_font();
+            side.draw(&Text::new(fig.value_label.clone(), (10, 40), style.clone()))?;
+            for (k, name) in names.iter().enumerate() {
+                let y = 70 + 26 * k as i32;
+                side.draw(&Rectangle::new(
+                    [(10, y), (28, y + 18)],
+                    Palette99::pick(k).filled(),
+                ))?;
+                side.draw(&Text::new(name.clone(), (34, y + 2), style.clone()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A tick label: integers without a decimal point, other values with up to 4 significant digits.
+fn tick(v: &f64) -> String {
+    let v = *v;
+    if v == 0.0 {
+        return "0".into();
+    }
+    if (v - v.round()).abs() < 1e-9 * v.abs().max(1.0) && v.abs() < 1e15 {
+        return format!("{}", v.round() as i64);
+    }
+    let digits = (3 - v.abs().log10().floor() as i32).clamp(0, 8) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// The legend corner with the fewest data points under it.
+fn legend_corner(
+    points: impl Iterator<Item = (f64, f64)>,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> SeriesLabelPosition {
+    // Upper right, upper left, lower right, lower left.
+    let mut count = [0usize; 4];
+    let (w, h) = ((x1 - x0).max(1e-300), (y1 - y0).max(1e-300));
+    for (x, y) in points {
+        if !(x.is_finite() && y.is_finite()) {
+            continue;
+        }
+        let (fx, fy) = ((x - x0) / w, (y - y0) / h);
+        let (right, left) = (fx > 0.5, fx < 0.5);
+        let (top, bottom) = (fy > 0.65, fy < 0.35);
+        count[0] += (right && top) as usize;
+        count[1] += (left && top) as usize;
+        count[2] += (right && bottom) as usize;
+        count[3] += (left && bottom) as usize;
+    }
+    let best = (0..4).min_by_key(|&i| count[i]).unwrap_or(0);
+    match best {
+        0 => SeriesLabelPosition::UpperRight,
+        1 => SeriesLabelPosition::UpperLeft,
+        2 => SeriesLabelPosition::LowerRight,
+        _ => SeriesLabelPosition::LowerLeft,
+    }
 }

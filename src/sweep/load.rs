@@ -1,0 +1,298 @@
+//! Reading run folders back: `config.toml`, `episodes.csv`, `summary.json` and `decisions.jsonl`
+//! into the plain records of [`crate::report::figures`].
+
+use crate::error::{Error, Result};
+use crate::report::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Visited};
+use crate::report::read_csv;
+use crate::search::Simulations;
+use crate::train::{Budget, Summary, TrainConfig};
+use serde::Deserialize;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+/// The share of the budget at its end over which the final return is averaged (Fig. 4-3).
+pub const FINAL_SHARE: f64 = 0.15;
+
+/// A run folder's config.
+pub fn read_config(dir: &Path) -> Result<TrainConfig> {
+    let path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        Error::io(
+            format!("reading {} (is this a run folder?)", path.display()),
+            e,
+        )
+    })?;
+    toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))
+}
+
+/// A finished run's `summary.json`, if there is one.
+pub fn read_summary(dir: &Path) -> Result<Option<Summary>> {
+    let path = dir.join("summary.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| Error::config(format!("{}: {e}", path.display())))
+}
+
+/// The environment family, the variant name and the fixed n_MCTS (None: adaptive) of a config.
+pub fn identify(cfg: &TrainConfig) -> (String, String, Option<u32>) {
+    let norm = cfg.env.ends_with("-norm");
+    let env = crate::env::lookup(&cfg.env)
+        .map(|(s, _)| s.name.to_string())
+        .unwrap_or_else(|_| cfg.env.trim_end_matches("-norm").to_string());
+    let variant = match cfg.preset.as_str() {
+        "thesis" | "adaptive-norm" => "adaptive-norm".to_string(),
+        "original" if norm => "reward-norm".to_string(),
+        p if norm => format!("{p}+reward-norm"),
+        p => p.to_string(),
+    };
+    let sims = match cfg.search.simulations {
+        Simulations::Fixed { n } => Some(n),
+        Simulations::Adaptive { .. } => None,
+    };
+    (env, variant, sims)
+}
+
+/// The mean return over the last [`FINAL_SHARE`] of the budget: episodes that ended after
+/// 85% of the seconds (time budgets) or of the simulations (simulation budgets); the last episode
+/// if none did. NaN without episodes.
+pub fn final_return(budget: Budget, episodes: &[EpisodePoint]) -> f64 {
+    let Some(last) = episodes.last() else {
+        return f64::NAN;
+    };
+    let tail: Vec<f64> = episodes
+        .iter()
+        .filter(|p| match budget {
+            Budget::Seconds(s) => p.wall_s >= (1.0 - FINAL_SHARE) * s,
+            Budget::Simulations(n) => p.cum_sims >= (1.0 - FINAL_SHARE) * n as f64,
+        })
+        .map(|p| p.ret)
+        .collect();
+    if tail.is_empty() {
+        last.ret
+    } else {
+        tail.iter().sum::<f64>() / tail.len() as f64
+    }
+}
+
+fn column(header: &[String], name: &str, path: &Path) -> Result<usize> {
+    header.iter().position(|h| h == name).ok_or_else(|| {
+        Error::config(format!(
+            "{} has no column `{name}`: it was written by another version of grove",
+            path.display()
+        ))
+    })
+}
+
+/// The episodes of a run folder.
+pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodePoint>> {
+    let path = dir.join("episodes.csv");
+    let (header, rows) = read_csv(&path)?;
+    let idx = |n: &str| column(&header, n, &path);
+    let (wall, ret, ent, vl, pl, sims, nadt, var, base) = (
+        idx("wall_s")?,
+        idx("return")?,
+        idx("mean_entropy")?,
+        idx("mean_value_loss")?,
+        idx("mean_policy_loss")?,
+        idx("simulations")?,
+        idx("mean_n_adt")?,
+        idx("mean_root_variance")?,
+        idx("mean_variance_baseline")?,
+    );
+    let num = |r: &[String], i: usize| -> f64 {
+        r.get(i)
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(f64::NAN)
+    };
+    let mut cum = 0.0;
+    let mut out = Vec::with_capacity(rows.len());
+    for r in &rows {
+        let s = num(r, sims);
+        if s.is_finite() {
+            cum += s;
+        }
+        out.push(EpisodePoint {
+            wall_s: num(r, wall),
+            cum_sims: cum,
+            ret: num(r, ret),
+            entropy: num(r, ent),
+            value_loss: num(r, vl),
+            policy_loss: num(r, pl),
+            n_adt: num(r, nadt),
+            variance: num(r, var),
+            baseline: num(r, base),
+        });
+    }
+    Ok(out)
+}
+
+/// A run folder as [`RunRecords`], with its config.
+pub fn load_run(dir: &Path) -> Result<(TrainConfig, RunRecords)> {
+    let cfg = read_config(dir)?;
+    let episodes = read_episodes(dir)?;
+    let (env, variant, sims) = identify(&cfg);
+    let summary = read_summary(dir)?;
+    let sims_per_decision = match &summary {
+        Some(s) if s.env_steps > 0 => s.simulations as f64 / s.env_steps as f64,
+        _ => f64::NAN,
+    };
+    let axis = match cfg.budget {
+        Budget::Seconds(_) => TimeAxis::WallClock,
+        Budget::Simulations(_) => TimeAxis::Simulations,
+    };
+    let rec = RunRecords {
+        env,
+        variant,
+        sims,
+        seed: cfg.seed,
+        axis,
+        final_return: final_return(cfg.budget, &episodes),
+        episodes,
+        sims_per_decision,
+    };
+    Ok((cfg, rec))
+}
+
+/// The run folders under `dir`: `dir` itself if it is one, else its `cells/*` (a sweep) and its
+/// direct subfolders that are runs; sorted by path.
+pub fn run_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let is_run = |d: &Path| d.join("config.toml").is_file() && d.join("episodes.csv").is_file();
+    if is_run(dir) {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    if !dir.is_dir() {
+        return Err(Error::config(format!(
+            "{} is not a folder: give a run folder (from `grove train`) or a sweep folder (from `grove sweep`)",
+            dir.display()
+        )));
+    }
+    let mut out = vec![];
+    for parent in [dir.join("cells"), dir.to_path_buf()] {
+        let Ok(entries) = std::fs::read_dir(&parent) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() && is_run(&p) {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The part of a `decisions.jsonl` line the figures need.
+#[derive(Clone, Debug, Deserialize)]
+pub struct DecisionLine {
+    pub episode: u64,
+    pub step: usize,
+    #[serde(default)]
+    pub actor: usize,
+    pub obs: Vec<f32>,
+    pub action: u32,
+    /// JSON has no infinity: unvisited edges' bounds come back as null.
+    pub q_norm: Vec<Option<f32>>,
+    pub explore: Vec<Option<f32>>,
+    pub net_argmax: u32,
+}
+
+/// Streams the decisions of a run (malformed lines, e.g. a line cut by a crash, are skipped).
+pub fn for_each_decision(dir: &Path, mut f: impl FnMut(DecisionLine)) -> Result<()> {
+    let path = dir.join("decisions.jsonl");
+    let Ok(file) = std::fs::File::open(&path) else {
+        return Ok(());
+    };
+    for line in std::io::BufReader::new(file).lines() {
+        let line = line.map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        if let Ok(d) = serde_json::from_str::<DecisionLine>(&line) {
+            f(d);
+        }
+    }
+    Ok(())
+}
+
+/// What the decision figures need from one run: the root traces of its first and last logged
+/// episode (actor 0), and its visited 2-D states.
+pub struct DecisionData {
+    pub early: Option<RootQTrace>,
+    pub later: Option<RootQTrace>,
+    pub visited: Visited,
+}
+
+/// Reads [`DecisionData`] from a run folder in one pass.
+pub fn read_decisions(dir: &Path) -> Result<DecisionData> {
+    // Episodes with a row in episodes.csv are complete; the last logged one may have been cut by
+    // the end of the budget.
+    let finished: std::collections::HashSet<u64> = read_csv(&dir.join("episodes.csv"))
+        .map(|(h, rows)| {
+            let i = h.iter().position(|c| c == "episode").unwrap_or(0);
+            rows.iter().filter_map(|r| r.get(i)?.parse().ok()).collect()
+        })
+        .unwrap_or_default();
+    let mut early: Option<RootQTrace> = None;
+    let mut later: Option<RootQTrace> = None;
+    let mut prev: Option<RootQTrace> = None;
+    let mut visited = Visited::default();
+    let f = |v: &Option<f32>| v.map_or(f64::INFINITY, |x| x as f64);
+    for_each_decision(dir, |d| {
+        if d.obs.len() == 2 {
+            visited.obs.push([d.obs[0] as f64, d.obs[1] as f64]);
+            visited.action.push(d.action);
+            visited.disagree.push(d.net_argmax != d.action);
+        }
+        if d.actor != 0 {
+            return;
+        }
+        let push = |t: &mut RootQTrace| {
+            t.steps.push(d.step as f64);
+            t.q_norm.push(
+                d.q_norm
+                    .iter()
+                    .map(|q| q.map_or(f64::NAN, |x| x as f64))
+                    .collect(),
+            );
+            t.explore.push(d.explore.iter().map(f).collect());
+        };
+        match &mut early {
+            None => {
+                let mut t = RootQTrace {
+                    episode: d.episode,
+                    ..RootQTrace::default()
+                };
+                push(&mut t);
+                early = Some(t);
+            }
+            Some(t) if t.episode == d.episode => push(t),
+            Some(_) => {
+                if later.as_ref().is_none_or(|l| l.episode != d.episode) {
+                    prev = later.take();
+                    later = Some(RootQTrace {
+                        episode: d.episode,
+                        ..RootQTrace::default()
+                    });
+                }
+                if let Some(l) = later.as_mut() {
+                    push(l);
+                }
+            }
+        }
+    })?;
+    if later
+        .as_ref()
+        .is_some_and(|l| !finished.contains(&l.episode))
+        && prev.is_some()
+    {
+        later = prev;
+    }
+    Ok(DecisionData {
+        early,
+        later,
+        visited,
+    })
+}

@@ -1,0 +1,483 @@
+//! Sweeps: a grid of training runs (cells) = environment x (n_MCTS or adaptive) x variant x seed,
+//! each a [`Trainer`] run in its own folder `DIR/cells/<name>/`, run on up to `jobs` threads at
+//! once (each cell on its own thread, so wall-clock budgets stay fair).
+//!
+//! Resumable: a cell is finished when its `summary.json` exists (the trainer writes it atomically,
+//! last); rerunning a sweep skips finished cells and reruns an unfinished cell folder from scratch,
+//! so a killed sweep loses only the cells in progress. One cell can run alone (`only`, the CLI's
+//! `--cell K`, e.g. one task of a Slurm job array) and [`merge`] collects the folders afterwards:
+//! `results.csv`, the figures (`figures/`) and `report.md`.
+//!
+//! Default grids (`default_grid`): cartpole 4, 8, 16, 32, 64; mountaincar and racecar 16, 32, 64,
+//! 128; acrobot 8, 16, 32, 64, 128.
+
+pub mod load;
+pub mod merge;
+pub mod plots;
+
+pub use load::{final_return, load_run};
+pub use merge::{CellResult, Merged, RESULT_COLUMNS, merge, write_report};
+pub use plots::plot;
+
+use crate::error::{Error, Result};
+use crate::report;
+use crate::train::{Budget, Summary, TrainConfig, Trainer};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The chapter-3 tree-policy variants a sweep can compare.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// AlphaZero's UCT-alpha0 (2-15), Q of unvisited edges 0, raw rewards.
+    Original,
+    /// Exploration bias removed (3-3).
+    NoBias,
+    /// No bias, unvisited Q = the parent's value (3-2-1).
+    ParentInit,
+    /// `original` on the environment's fixed reward normalization (A.1, A.2): `<env>-norm`.
+    RewardNorm,
+    /// Parent init with Q normalized by running moments of root returns (3-4 to 3-8): the `thesis`
+    /// search preset, the algorithm of chapter 4.
+    AdaptiveNorm,
+}
+
+/// Every variant, in the order of the thesis.
+pub const VARIANTS: [Variant; 5] = [
+    Variant::Original,
+    Variant::NoBias,
+    Variant::ParentInit,
+    Variant::RewardNorm,
+    Variant::AdaptiveNorm,
+];
+
+impl Variant {
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Original => "original",
+            Variant::NoBias => "no-bias",
+            Variant::ParentInit => "parent-init",
+            Variant::RewardNorm => "reward-norm",
+            Variant::AdaptiveNorm => "adaptive-norm",
+        }
+    }
+
+    /// The search preset and the environment name (reward variant included) of a cell.
+    pub fn resolve(self, env: &str) -> (String, &'static str) {
+        match self {
+            Variant::RewardNorm => (format!("{env}-norm"), "original"),
+            Variant::Original => (env.to_string(), "original"),
+            Variant::NoBias => (env.to_string(), "no-bias"),
+            Variant::ParentInit => (env.to_string(), "parent-init"),
+            Variant::AdaptiveNorm => (env.to_string(), "adaptive-norm"),
+        }
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Variant {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let t = s.trim();
+        let t = if t == "thesis" { "adaptive-norm" } else { t };
+        VARIANTS.into_iter().find(|v| v.name() == t).ok_or_else(|| {
+            Error::config(format!(
+                "unknown variant `{s}`; variants: {}",
+                VARIANTS.map(|v| v.name()).join(", ")
+            ))
+        })
+    }
+}
+
+/// Simulations per decision of a cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Sims {
+    Fixed(u32),
+    /// Adaptive n_MCTS (4-1) with the environment's Table A-1 values.
+    Adaptive,
+}
+
+impl Sims {
+    pub fn fixed(self) -> Option<u32> {
+        match self {
+            Sims::Fixed(n) => Some(n),
+            Sims::Adaptive => None,
+        }
+    }
+}
+
+impl fmt::Display for Sims {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Sims::Fixed(n) => write!(f, "{n}"),
+            Sims::Adaptive => f.write_str("adaptive"),
+        }
+    }
+}
+
+impl FromStr for Sims {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let t = s.trim();
+        if t == "adaptive" {
+            return Ok(Sims::Adaptive);
+        }
+        match t.parse::<u32>() {
+            Ok(n) if n > 0 => Ok(Sims::Fixed(n)),
+            _ => Err(Error::config(format!(
+                "n_MCTS `{s}` not understood: write a positive count or `adaptive`"
+            ))),
+        }
+    }
+}
+
+/// The default n_MCTS grid of an environment family (the thesis's chapter-4 ranges).
+pub fn default_grid(env: &str) -> Vec<u32> {
+    let base = env.trim().to_ascii_lowercase();
+    let base = base.strip_suffix("-norm").unwrap_or(&base);
+    match base {
+        "cartpole" => vec![4, 8, 16, 32, 64],
+        "mountaincar" | "racecar" => vec![16, 32, 64, 128],
+        "acrobot" => vec![8, 16, 32, 64, 128],
+        _ => vec![8, 16, 32, 64],
+    }
+}
+
+/// What a sweep runs: the grid and the settings every cell shares.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepSpec {
+    /// The command line that made it (for `report.md`).
+    #[serde(default)]
+    pub command: String,
+    /// Environment families (`cartpole`, ...; not `-norm`: that is the `reward-norm` variant).
+    pub envs: Vec<String>,
+    /// n_MCTS values (and/or `adaptive`); empty: each environment's [`default_grid`].
+    #[serde(default)]
+    pub sims: Vec<String>,
+    pub variants: Vec<Variant>,
+    pub seeds: Vec<u64>,
+    pub budget: Budget,
+    /// CPU threads per cell (0: cores / jobs, at least 1).
+    #[serde(default)]
+    pub threads: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_limit: Option<usize>,
+    /// A TOML document applied to every cell's preset before the grid's own settings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overrides: Option<String>,
+}
+
+/// One cell of the grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cell {
+    /// Position in [`SweepSpec::cells`] (what `--cell K` names).
+    pub index: usize,
+    pub env: String,
+    pub sims: Sims,
+    pub variant: Variant,
+    pub seed: u64,
+}
+
+impl Cell {
+    /// The cell's folder name: `<env>-<variant>-n<N>|adaptive-s<seed>`.
+    pub fn name(&self) -> String {
+        let sims = match self.sims {
+            Sims::Fixed(n) => format!("n{n}"),
+            Sims::Adaptive => "adaptive".into(),
+        };
+        format!("{}-{}-{}-s{}", self.env, self.variant, sims, self.seed)
+    }
+}
+
+impl SweepSpec {
+    /// The grid, environment-major, then variant, then n_MCTS (adaptive last), then seed.
+    pub fn cells(&self) -> Result<Vec<Cell>> {
+        if self.envs.is_empty() || self.variants.is_empty() || self.seeds.is_empty() {
+            return Err(Error::config(
+                "a sweep needs at least one environment, one variant and one seed",
+            ));
+        }
+        let mut cells = vec![];
+        for env in &self.envs {
+            let (spec, reward) = crate::env::lookup(env)?;
+            if reward != crate::RewardVariant::Raw {
+                return Err(Error::config(format!(
+                    "sweep environment `{env}`: give the family (`{}`); the normalized reward is the `reward-norm` variant",
+                    spec.name
+                )));
+            }
+            let mut sims: Vec<Sims> = if self.sims.is_empty() {
+                default_grid(spec.name)
+                    .into_iter()
+                    .map(Sims::Fixed)
+                    .collect()
+            } else {
+                self.sims.iter().map(|s| s.parse()).collect::<Result<_>>()?
+            };
+            sims.sort();
+            sims.dedup();
+            for &variant in &self.variants {
+                for &s in &sims {
+                    for &seed in &self.seeds {
+                        cells.push(Cell {
+                            index: cells.len(),
+                            env: spec.name.to_string(),
+                            sims: s,
+                            variant,
+                            seed,
+                        });
+                    }
+                }
+            }
+        }
+        Ok(cells)
+    }
+
+    /// Threads per cell for `jobs` parallel cells.
+    pub fn threads_for(&self, jobs: usize) -> usize {
+        if self.threads > 0 {
+            return self.threads;
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        (cores / jobs.max(1)).max(1)
+    }
+
+    /// The training config of a cell.
+    pub fn config(&self, cell: &Cell, threads: usize) -> Result<TrainConfig> {
+        let (env, preset) = cell.variant.resolve(&cell.env);
+        let mut cfg = TrainConfig::preset(&env, preset)?;
+        if let Some(text) = &self.overrides {
+            cfg = cfg.with_toml(text, "the sweep's --config")?;
+        }
+        match cell.sims {
+            Sims::Fixed(n) => cfg.search.simulations = crate::search::Simulations::Fixed { n },
+            Sims::Adaptive => cfg.make_adaptive()?,
+        }
+        cfg.budget = self.budget;
+        cfg.seed = cell.seed;
+        cfg.threads = threads;
+        if self.episode_limit.is_some() {
+            cfg.episode_limit = self.episode_limit;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// The folder of a cell.
+pub fn cell_dir(sweep_dir: &Path, cell: &Cell) -> PathBuf {
+    sweep_dir.join("cells").join(cell.name())
+}
+
+/// A cell is finished when its `summary.json` exists.
+pub fn is_finished(dir: &Path) -> bool {
+    dir.join("summary.json").is_file()
+}
+
+/// How to run a sweep.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Cells at once (at least 1).
+    pub jobs: usize,
+    /// Run only this cell (an index into [`SweepSpec::cells`]).
+    pub only: Option<usize>,
+}
+
+/// What [`run`] reports as it goes (from the cells' threads).
+#[derive(Clone, Debug)]
+pub enum Event<'a> {
+    /// Before any cell runs: the cells to run now and those already finished.
+    Plan {
+        todo: usize,
+        finished: usize,
+    },
+    /// A finished cell that is not run again.
+    Skipped {
+        cell: &'a Cell,
+    },
+    Started {
+        cell: &'a Cell,
+    },
+    /// After every episode of a running cell: the fraction of its budget spent.
+    Progress {
+        cell: &'a Cell,
+        spent: f64,
+        mean20: f64,
+    },
+    Finished {
+        cell: &'a Cell,
+        summary: &'a Summary,
+    },
+    Failed {
+        cell: &'a Cell,
+        error: &'a str,
+    },
+}
+
+/// The end of [`run`].
+#[derive(Clone, Debug, Default)]
+pub struct Outcome {
+    pub ran: usize,
+    pub skipped: usize,
+    /// `(cell name, error)` of the cells that failed (the others still ran).
+    pub failed: Vec<(String, String)>,
+}
+
+/// Runs the cells of `spec` that are not finished into `dir` (writing `sweep.toml` there), up to
+/// `opts.jobs` at a time, each on its own thread. A failing cell does not stop the others; see
+/// [`Outcome::failed`]. Does not merge: call [`merge`] when every cell is done.
+pub fn run(
+    spec: &SweepSpec,
+    dir: &Path,
+    opts: &RunOptions,
+    on_event: &(dyn Fn(&Event) + Sync),
+) -> Result<Outcome> {
+    let cells = spec.cells()?;
+    let jobs = opts.jobs.max(1);
+    let threads = spec.threads_for(jobs);
+    let selected: Vec<&Cell> = match opts.only {
+        Some(k) => vec![cells.get(k).ok_or_else(|| {
+            Error::config(format!(
+                "--cell {k} is out of range: this sweep has {} cells (0..={})",
+                cells.len(),
+                cells.len().saturating_sub(1)
+            ))
+        })?],
+        None => cells.iter().collect(),
+    };
+    // Every config first: a bad setting fails before any work.
+    let mut todo: Vec<(&Cell, TrainConfig)> = vec![];
+    let mut finished: Vec<&Cell> = vec![];
+    for &cell in &selected {
+        let cfg = spec.config(cell, threads)?;
+        let cdir = cell_dir(dir, cell);
+        if is_finished(&cdir) {
+            check_same_config(&cdir, &cfg)?;
+            finished.push(cell);
+        } else {
+            todo.push((cell, cfg));
+        }
+    }
+    report::create_dir(&dir.join("cells"))?;
+    write_spec(spec, dir)?;
+    on_event(&Event::Plan {
+        todo: todo.len(),
+        finished: finished.len(),
+    });
+    for cell in &finished {
+        on_event(&Event::Skipped { cell });
+    }
+    let next = AtomicUsize::new(0);
+    let failed = Mutex::new(Vec::<(String, String)>::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(todo.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some((cell, cfg)) = todo.get(i) else {
+                        break;
+                    };
+                    on_event(&Event::Started { cell });
+                    match run_cell(cell, cfg.clone(), &cell_dir(dir, cell), on_event) {
+                        Ok(summary) => on_event(&Event::Finished {
+                            cell,
+                            summary: &summary,
+                        }),
+                        Err(e) => {
+                            let msg = e.to_string();
+                            on_event(&Event::Failed { cell, error: &msg });
+                            failed
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .push((cell.name(), msg));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let failed = failed.into_inner().unwrap_or_else(|p| p.into_inner());
+    Ok(Outcome {
+        ran: todo.len() - failed.len(),
+        skipped: finished.len(),
+        failed,
+    })
+}
+
+/// One cell from scratch: an unfinished folder left by a killed sweep is removed first.
+fn run_cell(
+    cell: &Cell,
+    cfg: TrainConfig,
+    cdir: &Path,
+    on_event: &(dyn Fn(&Event) + Sync),
+) -> Result<Summary> {
+    if cdir.exists() {
+        std::fs::remove_dir_all(cdir).map_err(|e| {
+            Error::io(
+                format!("removing the unfinished cell {}", cdir.display()),
+                e,
+            )
+        })?;
+    }
+    let mut trainer = Trainer::new_in(cfg, cdir)?;
+    trainer.run(|p| {
+        on_event(&Event::Progress {
+            cell,
+            spent: p.spent,
+            mean20: p.mean20,
+        })
+    })
+}
+
+/// A finished cell must have been made by the same settings (threads aside), or its results would
+/// be mixed with another sweep's.
+fn check_same_config(cdir: &Path, cfg: &TrainConfig) -> Result<()> {
+    let path = cdir.join("config.toml");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let mut old: TrainConfig =
+        toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))?;
+    old.threads = cfg.threads;
+    if &old != cfg {
+        return Err(Error::config(format!(
+            "{} finished with different settings (e.g. another budget or --config) than this sweep asks for; \
+             use another --out, or delete that cell folder to rerun it",
+            cdir.display()
+        )));
+    }
+    Ok(())
+}
+
+/// `sweep.toml`: the spec, written atomically through a temporary file of this process (array
+/// tasks of one sweep may write it at once).
+fn write_spec(spec: &SweepSpec, dir: &Path) -> Result<()> {
+    let text = toml::to_string_pretty(spec)
+        .map_err(|e| Error::config(format!("serializing the sweep: {e}")))?;
+    let tmp = dir.join(format!(".sweep.toml.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, text.as_bytes())
+        .map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::rename(&tmp, dir.join("sweep.toml"))
+        .map_err(|e| Error::io(format!("writing {}", dir.join("sweep.toml").display()), e))
+}
+
+/// Reads `DIR/sweep.toml` if there is one.
+pub fn read_spec(dir: &Path) -> Result<Option<SweepSpec>> {
+    let path = dir.join("sweep.toml");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    toml::from_str(&text)
+        .map(Some)
+        .map_err(|e| Error::config(format!("{}: {e}", path.display())))
+}

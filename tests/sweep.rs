@@ -1,0 +1,448 @@
+//! Sweeps: cells, parallel runs, skip and resume, merge, figures, report, and the CLI.
+
+use grove::report::figures::{self, EpisodePoint, MapSnapshot, RootQTrace, StateGrid, Visited};
+use grove::sweep::{self, Event, RunOptions, Sims, SweepSpec, Variant};
+use grove::train::Budget;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("grove-sweep-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// A small, fast grid: cartpole, a 32-unit network, 3000 simulations per cell.
+fn spec(sims: &[&str], seeds: &[u64]) -> SweepSpec {
+    SweepSpec {
+        command: "test".into(),
+        envs: vec!["cartpole".into()],
+        sims: sims.iter().map(|s| s.to_string()).collect(),
+        variants: vec![Variant::AdaptiveNorm],
+        seeds: seeds.to_vec(),
+        budget: Budget::Simulations(3000),
+        threads: 1,
+        episode_limit: None,
+        overrides: Some("net.hidden = 32\n".into()),
+    }
+}
+
+fn quiet(_: &Event) {}
+
+fn is_png(path: &Path) -> bool {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    bytes.len() > 2000 && bytes.starts_with(b"\x89PNG\r\n\x1a\n")
+}
+
+fn pngs(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|r| r.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default();
+    v.retain(|p| p.extension().is_some_and(|e| e == "png"));
+    v.sort();
+    v
+}
+
+fn mtime(path: &Path) -> std::time::SystemTime {
+    std::fs::metadata(path).unwrap().modified().unwrap()
+}
+
+#[test]
+fn grid_order_names_and_defaults() {
+    let mut s = spec(&["16", "4", "adaptive"], &[0, 1]);
+    s.variants = vec![Variant::Original, Variant::RewardNorm];
+    let cells = s.cells().unwrap();
+    assert_eq!(cells.len(), 2 * 3 * 2);
+    let names: Vec<String> = cells.iter().map(|c| c.name()).collect();
+    assert_eq!(names[0], "cartpole-original-n4-s0");
+    assert_eq!(names[1], "cartpole-original-n4-s1");
+    assert_eq!(names[2], "cartpole-original-n16-s0");
+    assert_eq!(names[4], "cartpole-original-adaptive-s0");
+    assert_eq!(names[6], "cartpole-reward-norm-n4-s0");
+    assert!(cells.iter().enumerate().all(|(i, c)| c.index == i));
+    // reward-norm is `original` on the normalized reward.
+    let cfg = s.config(&cells[6], 1).unwrap();
+    assert_eq!(cfg.env, "cartpole-norm");
+    assert_eq!(cfg.preset, "original");
+    assert_eq!(cfg.budget, Budget::Simulations(3000));
+    assert_eq!(cfg.net.hidden, 32);
+    let adaptive = s.config(&cells[4], 1).unwrap();
+    assert!(matches!(
+        adaptive.search.simulations,
+        grove::search::Simulations::Adaptive { .. }
+    ));
+    // Defaults per environment, and parsing.
+    assert_eq!(sweep::default_grid("cartpole"), vec![4, 8, 16, 32, 64]);
+    assert_eq!(sweep::default_grid("mountaincar"), vec![16, 32, 64, 128]);
+    assert_eq!(sweep::default_grid("racecar"), vec![16, 32, 64, 128]);
+    assert_eq!(sweep::default_grid("acrobot"), vec![8, 16, 32, 64, 128]);
+    let mut d = spec(&[], &[0]);
+    d.envs = vec!["acrobot".into()];
+    assert_eq!(d.cells().unwrap().len(), 5);
+    assert_eq!("thesis".parse::<Variant>().unwrap(), Variant::AdaptiveNorm);
+    assert_eq!("adaptive".parse::<Sims>().unwrap(), Sims::Adaptive);
+    assert!("no-such".parse::<Variant>().is_err());
+    assert!("0".parse::<Sims>().is_err());
+    let mut bad = spec(&["4"], &[0]);
+    bad.envs = vec!["cartpole-norm".into()];
+    assert!(bad.cells().unwrap_err().to_string().contains("reward-norm"));
+}
+
+#[test]
+fn final_return_is_the_mean_over_the_last_15_percent_of_the_budget() {
+    let ep = |wall_s: f64, cum_sims: f64, ret: f64| EpisodePoint {
+        wall_s,
+        cum_sims,
+        ret,
+        ..EpisodePoint::default()
+    };
+    let eps = [
+        ep(10.0, 100.0, 1.0),
+        ep(80.0, 500.0, 2.0),
+        ep(86.0, 900.0, 4.0),
+        ep(99.0, 1000.0, 6.0),
+    ];
+    // Time budget 100 s: episodes ending at or after 85 s.
+    assert_eq!(sweep::final_return(Budget::Seconds(100.0), &eps), 5.0);
+    // Simulation budget 1000: episodes ending at or after 850 simulations.
+    assert_eq!(sweep::final_return(Budget::Simulations(1000), &eps), 5.0);
+    assert_eq!(sweep::final_return(Budget::Simulations(1100), &eps), 6.0);
+    // None in the window: the last episode.
+    assert_eq!(sweep::final_return(Budget::Seconds(1000.0), &eps[..2]), 2.0);
+    assert!(sweep::final_return(Budget::Seconds(1.0), &[]).is_nan());
+}
+
+#[test]
+fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
+    let dir = tmp("two");
+    let s = spec(&["4", "8"], &[0]);
+    let events = std::sync::Mutex::new(vec![]);
+    let record = |e: &Event| {
+        let tag = match e {
+            Event::Plan { todo, finished } => format!("plan {todo} {finished}"),
+            Event::Skipped { cell } => format!("skip {}", cell.index),
+            Event::Started { cell } => format!("start {}", cell.index),
+            Event::Progress { .. } => return,
+            Event::Finished { cell, .. } => format!("done {}", cell.index),
+            Event::Failed { cell, error } => format!("fail {} {error}", cell.index),
+        };
+        events.lock().unwrap().push(tag);
+    };
+    let out = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 2,
+            only: None,
+        },
+        &record,
+    )
+    .unwrap();
+    assert_eq!((out.ran, out.skipped), (2, 0), "{:?}", out.failed);
+    assert!(out.failed.is_empty());
+    {
+        let ev = events.lock().unwrap();
+        assert_eq!(ev[0], "plan 2 0");
+        assert!(ev.contains(&"done 0".to_string()) && ev.contains(&"done 1".to_string()));
+    }
+    let cells = s.cells().unwrap();
+    for c in &cells {
+        assert!(
+            sweep::is_finished(&sweep::cell_dir(&dir, c)),
+            "{}",
+            c.name()
+        );
+    }
+    assert!(dir.join("sweep.toml").is_file());
+
+    let merged = sweep::merge(&dir).unwrap();
+    assert!(merged.missing.is_empty());
+    assert_eq!(merged.results.len(), 2);
+    let sims: Vec<Option<u32>> = merged.results.iter().map(|r| r.sims).collect();
+    assert_eq!(sims, vec![Some(4), Some(8)]);
+    for r in &merged.results {
+        assert_eq!(
+            (r.env.as_str(), r.variant.as_str(), r.seed),
+            ("cartpole", "adaptive-norm", 0)
+        );
+        assert!(r.episodes > 0 && r.simulations >= 3000);
+        assert!(r.final_return.is_finite() && r.final_return > 0.0);
+    }
+    let (header, rows) = grove::report::read_csv(&dir.join("results.csv")).unwrap();
+    assert_eq!(header, sweep::RESULT_COLUMNS);
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[0][..4], ["cartpole", "adaptive-norm", "4", "0"]);
+    assert_eq!(rows[1][..4], ["cartpole", "adaptive-norm", "8", "0"]);
+
+    // Figures: return, entropy, loss, final return, root Q; non-empty PNGs with SVGs beside them.
+    let figs = pngs(&dir.join("figures"));
+    let names: Vec<String> = figs
+        .iter()
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    for want in [
+        "cartpole-adaptive-norm-return",
+        "cartpole-adaptive-norm-entropy",
+        "cartpole-adaptive-norm-loss",
+        "cartpole-final-return",
+        "cartpole-root-q",
+    ] {
+        assert!(
+            names.iter().any(|n| n == want),
+            "{want} missing in {names:?}"
+        );
+    }
+    for f in &figs {
+        assert!(is_png(f), "{} is not a non-empty PNG", f.display());
+        assert!(f.with_extension("svg").is_file());
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("Machine:") && report.contains("cores"));
+    assert!(report.contains("| adaptive-norm | 4 | 1 |"), "{report}");
+    assert!(report.contains("| adaptive-norm | 8 | 1 |"), "{report}");
+    assert_eq!(report.matches("← best").count(), 1, "{report}");
+    assert!(report.contains("](figures/cartpole-final-return.png)"));
+
+    // A second run skips both cells and leaves them untouched.
+    let summaries: Vec<_> = cells
+        .iter()
+        .map(|c| mtime(&sweep::cell_dir(&dir, c).join("summary.json")))
+        .collect();
+    let again = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 2,
+            only: None,
+        },
+        &quiet,
+    )
+    .unwrap();
+    assert_eq!((again.ran, again.skipped), (0, 2));
+    for (c, t) in cells.iter().zip(summaries) {
+        assert_eq!(mtime(&sweep::cell_dir(&dir, c).join("summary.json")), t);
+    }
+    // The same folder with other settings is refused rather than mixed.
+    let mut other = s.clone();
+    other.budget = Budget::Simulations(4000);
+    let err = sweep::run(
+        &other,
+        &dir,
+        &RunOptions {
+            jobs: 1,
+            only: None,
+        },
+        &quiet,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("different settings"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_sweep_resumes_and_completes() {
+    let dir = tmp("resume");
+    let s = spec(&["4"], &[0, 1]);
+    let cells = s.cells().unwrap();
+    // Only cell 0 ran (as one task of a job array would).
+    let one = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 1,
+            only: Some(0),
+        },
+        &quiet,
+    )
+    .unwrap();
+    assert_eq!((one.ran, one.skipped), (1, 0));
+    let partial = sweep::merge(&dir).unwrap();
+    assert_eq!(partial.results.len(), 1);
+    assert_eq!(partial.missing, vec![cells[1].name()]);
+    // Cell 1 was killed mid-way: records without a summary, and a half-written last row.
+    let one = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 1,
+            only: Some(1),
+        },
+        &quiet,
+    )
+    .unwrap();
+    assert_eq!(one.ran, 1);
+    let c1 = sweep::cell_dir(&dir, &cells[1]);
+    std::fs::remove_file(c1.join("summary.json")).unwrap();
+    let mut csv = std::fs::read_to_string(c1.join("episodes.csv")).unwrap();
+    csv.push_str("999,0,1.5,12");
+    std::fs::write(c1.join("episodes.csv"), csv).unwrap();
+    std::fs::write(c1.join("stale-file"), b"x").unwrap();
+    let t0 = mtime(&sweep::cell_dir(&dir, &cells[0]).join("summary.json"));
+
+    let resumed = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 2,
+            only: None,
+        },
+        &quiet,
+    )
+    .unwrap();
+    assert_eq!((resumed.ran, resumed.skipped), (1, 1));
+    assert_eq!(
+        mtime(&sweep::cell_dir(&dir, &cells[0]).join("summary.json")),
+        t0
+    );
+    // The unfinished cell was rerun from scratch.
+    assert!(!c1.join("stale-file").exists());
+    assert!(sweep::is_finished(&c1));
+    let text = std::fs::read_to_string(c1.join("episodes.csv")).unwrap();
+    assert!(!text.contains("999,0,1.5,12"));
+    let merged = sweep::merge(&dir).unwrap();
+    assert!(merged.missing.is_empty());
+    let seeds: Vec<u64> = merged.results.iter().map(|r| r.seed).collect();
+    assert_eq!(seeds, vec![0, 1]);
+    assert!(merged.report_md.is_file());
+    // A cell index past the grid is an error naming the size.
+    let err = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 1,
+            only: Some(7),
+        },
+        &quiet,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("2 cells"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn state_maps_visited_states_and_root_q_figures_are_drawn() {
+    let dir = tmp("maps");
+    std::fs::create_dir_all(&dir).unwrap();
+    let grid = StateGrid {
+        x_label: "car position (m)".into(),
+        y_label: "car velocity (m per step)".into(),
+        x_range: (-1.2, 0.6),
+        y_range: (-0.07, 0.07),
+        nx: 20,
+        ny: 16,
+    };
+    let pts = grid.points();
+    assert_eq!(pts.len(), 320);
+    let snaps: Vec<MapSnapshot> = (0..3)
+        .map(|k| MapSnapshot {
+            label: format!("after episode {}", 10 * k),
+            value: pts.iter().map(|p| p[0] as f64 * k as f64).collect(),
+            entropy: pts.iter().map(|p| (p[1] as f64).abs() * 10.0).collect(),
+            argmax: pts
+                .iter()
+                .map(|p| if p[1] > 0.0 { 2.0 } else { 0.0 })
+                .collect(),
+        })
+        .collect();
+    let actions: Vec<String> = ["push left", "no push", "push right"]
+        .map(String::from)
+        .to_vec();
+    let files = figures::map_figures("test", &grid, &snaps, &actions, &dir.join("m")).unwrap();
+    assert_eq!(files.len(), 6);
+    for stem in ["m-value", "m-entropy", "m-argmax"] {
+        assert!(is_png(&dir.join(format!("{stem}.png"))), "{stem}");
+    }
+    let visited = Visited {
+        obs: (0..500)
+            .map(|i| {
+                [
+                    -0.5 + 0.5 * (i as f64 * 0.05).sin(),
+                    0.05 * (i as f64 * 0.05).cos(),
+                ]
+            })
+            .collect(),
+        action: (0..500).map(|i| (i % 3) as u32).collect(),
+        disagree: (0..500).map(|i| i % 7 == 0).collect(),
+    };
+    figures::visited_figure("test", &grid, &visited, &actions, &dir.join("v")).unwrap();
+    assert!(is_png(&dir.join("v.png")));
+    let trace = |episode| RootQTrace {
+        episode,
+        steps: (0..10).map(|s| s as f64).collect(),
+        q_norm: (0..10).map(|s| vec![0.1 * s as f64, -0.1, 0.0]).collect(),
+        // Unvisited edges have an infinite bound.
+        explore: (0..10).map(|_| vec![0.2, f64::INFINITY, 0.1]).collect(),
+    };
+    figures::root_q_figure(
+        "test",
+        &[("original".into(), trace(0), Some(trace(9)))],
+        &actions,
+        &dir.join("q"),
+    )
+    .unwrap();
+    assert!(is_png(&dir.join("q.png")));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn cli_runs_cells_one_by_one_then_merges_and_plots() {
+    let dir = tmp("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("small.toml");
+    std::fs::write(&cfg, "net.hidden = 32\n").unwrap();
+    let out = dir.join("sw");
+    let grove = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_grove"))
+            .args(args)
+            .output()
+            .expect("grove runs");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(o.status.success(), "grove {args:?} failed: {text}");
+        text
+    };
+    let base = [
+        "sweep",
+        "--env",
+        "cartpole",
+        "--n-mcts",
+        "4,8",
+        "--seeds",
+        "1",
+        "--budget",
+        "3000sims",
+        "--threads",
+        "1",
+        "--quiet",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let listed = grove(&[&base[..], &["--list"]].concat());
+    assert!(listed.contains("2 cells"), "{listed}");
+    assert!(listed.contains("cartpole-adaptive-norm-n8-s0"), "{listed}");
+    for k in ["0", "1"] {
+        let text = grove(&[&base[..], &["--cell", k]].concat());
+        assert!(text.contains("1 cell(s) run"), "{text}");
+    }
+    let text = grove(&["sweep", "merge", out.to_str().unwrap()]);
+    assert!(text.contains("merged 2 cells"), "{text}");
+    let (_, rows) = grove::report::read_csv(&out.join("results.csv")).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(is_png(&out.join("figures/cartpole-final-return.png")));
+    // `grove plot` on a single run folder.
+    let run = out.join("cells/cartpole-adaptive-norm-n4-s0");
+    let text = grove(&["plot", run.to_str().unwrap()]);
+    assert!(text.contains("figure files"), "{text}");
+    assert!(is_png(
+        &run.join("figures/cartpole-adaptive-norm-return.png")
+    ));
+    // The whole sweep again: both skipped, merged at the end.
+    let text = grove(&base);
+    assert!(text.contains("0 cell(s) run, 2 skipped"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -229,3 +229,181 @@ impl Planner {
         })
     }
 }
+
+/// Which executor runs the search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendChoice {
+    /// The rayon CPU backend.
+    #[default]
+    Cpu,
+    /// The wgpu backend (any adapter that `adapter` allows).
+    Gpu,
+    /// A hardware GPU adapter if there is one, else the CPU backend.
+    Auto,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "cpu" => Ok(BackendChoice::Cpu),
+            "gpu" => Ok(BackendChoice::Gpu),
+            "auto" => Ok(BackendChoice::Auto),
+            other => Err(Error::config(format!(
+                "unknown backend `{other}`; valid: cpu, gpu, auto"
+            ))),
+        }
+    }
+}
+
+/// The leaf evaluator of a [`Searcher`], in a form both executors can run.
+#[derive(Clone, Debug)]
+pub enum EvalSpec {
+    /// Uniform priors, value 0.
+    Uniform,
+    /// The two-headed network (on the GPU: its weights copied to the device).
+    Mlp(crate::eval::Mlp),
+}
+
+/// A batched search on either executor: the same calls, the same results.
+pub enum Searcher {
+    Cpu(Box<Planner>),
+    Gpu(Box<crate::backend::gpu::GpuSearch>),
+}
+
+impl Searcher {
+    /// A searcher on the chosen backend; returns it with a sentence saying what was chosen (for
+    /// `auto`: which adapter, or that it fell back to the CPU and why).
+    pub fn new(
+        backend: BackendChoice,
+        adapter: crate::backend::gpu::AdapterChoice,
+        env: Arc<dyn BatchEnv>,
+        eval: EvalSpec,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<(Self, String)> {
+        use crate::backend::gpu::{AdapterChoice, GpuContext, GpuEvaluator, GpuSearch};
+        let cpu = |why: String| -> Result<(Self, String)> {
+            let evaluator: Box<dyn Evaluator> = match &eval {
+                EvalSpec::Uniform => Box::new(crate::eval::UniformEvaluator),
+                EvalSpec::Mlp(m) => Box::new(m.clone()),
+            };
+            let p = Planner::with_keys(
+                env.clone(),
+                evaluator,
+                config.clone(),
+                keys.clone(),
+                threads,
+            )?;
+            Ok((Searcher::Cpu(Box::new(p)), why))
+        };
+        let gpu = |ctx: GpuContext| -> Result<(Self, String)> {
+            let name = ctx.adapter.to_string();
+            let ev = match &eval {
+                EvalSpec::Uniform => GpuEvaluator::Uniform,
+                EvalSpec::Mlp(m) => GpuEvaluator::Mlp(m.shape()),
+            };
+            let mut g =
+                GpuSearch::new(Arc::new(ctx), env.clone(), ev, config.clone(), keys.clone())?;
+            if let EvalSpec::Mlp(m) = &eval {
+                g.set_weights(m)?;
+            }
+            Ok((Searcher::Gpu(Box::new(g)), format!("GPU backend on {name}")))
+        };
+        match backend {
+            BackendChoice::Cpu => cpu("CPU backend".into()),
+            BackendChoice::Gpu => gpu(GpuContext::new(adapter)?),
+            BackendChoice::Auto => {
+                let want = if adapter == AdapterChoice::Auto {
+                    AdapterChoice::Hardware
+                } else {
+                    adapter
+                };
+                match GpuContext::new(want) {
+                    Ok(ctx) => gpu(ctx),
+                    Err(e) => cpu(format!("CPU backend (auto: no usable GPU adapter: {e})")),
+                }
+            }
+        }
+    }
+
+    /// B.
+    pub fn trees(&self) -> usize {
+        match self {
+            Searcher::Cpu(p) => p.trees(),
+            Searcher::Gpu(g) => g.trees(),
+        }
+    }
+
+    pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
+        match self {
+            Searcher::Cpu(p) => p.set_roots(states),
+            Searcher::Gpu(g) => g.set_roots(states),
+        }
+    }
+
+    pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        match self {
+            Searcher::Cpu(p) => p.reset_tree(t, state),
+            Searcher::Gpu(g) => g.reset_tree(t, state),
+        }
+    }
+
+    pub fn search(&mut self) -> Result<&Results> {
+        match self {
+            Searcher::Cpu(p) => p.search(),
+            Searcher::Gpu(g) => g.search(),
+        }
+    }
+
+    pub fn results(&self) -> &Results {
+        match self {
+            Searcher::Cpu(p) => p.results(),
+            Searcher::Gpu(g) => g.results(),
+        }
+    }
+
+    pub fn stats(&self) -> &ForestStats {
+        match self {
+            Searcher::Cpu(p) => p.stats(),
+            Searcher::Gpu(g) => g.stats(),
+        }
+    }
+
+    pub fn stats_mut(&mut self) -> &mut ForestStats {
+        match self {
+            Searcher::Cpu(p) => p.stats_mut(),
+            Searcher::Gpu(g) => g.stats_mut(),
+        }
+    }
+
+    /// Takes `actions` from every root (tree reuse as configured); returns `(next_states [B, S],
+    /// rewards [B], terminated [B])`.
+    pub fn advance(&mut self, actions: &[u32]) -> Result<(Vec<f32>, Vec<f32>, Vec<bool>)> {
+        match self {
+            Searcher::Cpu(p) => {
+                let t = p.advance(actions)?;
+                Ok((
+                    t.next_states.to_vec(),
+                    t.rewards.to_vec(),
+                    t.terminated.to_vec(),
+                ))
+            }
+            Searcher::Gpu(g) => {
+                let t = g.advance(actions)?;
+                Ok((t.next_states, t.rewards, t.terminated))
+            }
+        }
+    }
+
+    /// After a training step: the GPU backend copies the network's weights to the device (the CPU
+    /// backend's evaluator shares them already).
+    pub fn weights_changed(&mut self, net: &crate::eval::Mlp) -> Result<()> {
+        match self {
+            Searcher::Cpu(_) => Ok(()),
+            Searcher::Gpu(g) => g.set_weights(net),
+        }
+    }
+}

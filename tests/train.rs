@@ -291,3 +291,25 @@ fn bad_configs_fail_before_any_work() {
         "no run folder for a bad config"
     );
 }
+
+#[test]
+fn training_runs_with_the_gpu_backend() {
+    use grove::backend::gpu::{AdapterChoice, GpuContext, INSTALL_HINT};
+    if let Err(e) = GpuContext::new(AdapterChoice::Software) {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI has no wgpu adapter: {e}"
+        );
+        eprintln!("skipped: no wgpu adapter ({INSTALL_HINT})");
+        return;
+    }
+    let out = tmp("gpu-train");
+    let mut cfg = quick("cartpole", Budget::Simulations(6_000));
+    cfg.backend = grove::planner::BackendChoice::Gpu;
+    cfg.adapter = "software".into();
+    cfg.net.hidden = 64;
+    let mut t = Trainer::new(cfg, &out).unwrap();
+    assert!(t.backend().contains("GPU"), "{}", t.backend());
+    let s = t.run(|_| {}).unwrap();
+    assert!(s.episodes >= 3 && s.simulations >= 6_000, "{s:?}");
+}

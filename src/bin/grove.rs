@@ -46,6 +46,13 @@ enum Command {
     /// Run a grid of training runs (environment x n_MCTS x variant x seed) into a sweep folder,
     /// resumably; `grove sweep merge DIR` collects results.csv, figures and report.md.
     Sweep(SweepArgs),
+    /// List every wgpu adapter (name, backend, device type, the limits that matter) and say which
+    /// one the GPU backend would use.
+    Info {
+        /// Which adapter the GPU backend should pick: auto, hardware or software.
+        #[arg(long, default_value = "auto")]
+        adapter: String,
+    },
     /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
     Plot {
         /// A run folder (`grove train`) or a sweep folder (`grove sweep`).
@@ -64,6 +71,12 @@ struct TrainArgs {
     /// A TOML file overriding any part of the resolved config (preset < file < flags).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Search executor: cpu, gpu (wgpu) or auto (a hardware GPU if there is one, else the CPU).
+    #[arg(long)]
+    backend: Option<grove::planner::BackendChoice>,
+    /// wgpu adapter for the GPU backend: auto, hardware or software (Mesa llvmpipe here).
+    #[arg(long)]
+    adapter: Option<String>,
     /// Fixed simulations per decision (n_MCTS).
     #[arg(long, conflicts_with = "adaptive")]
     n_mcts: Option<u32>,
@@ -117,6 +130,33 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> grove::Result<()> {
     match cli.command {
+        Command::Info { adapter } => {
+            let choice = grove::backend::gpu::AdapterChoice::parse(&adapter)?;
+            let (all, pick) = grove::backend::gpu::list_adapters(choice);
+            if all.is_empty() {
+                println!(
+                    "no wgpu adapter found; {}",
+                    grove::backend::gpu::INSTALL_HINT
+                );
+            }
+            for (i, a) in all.iter().enumerate() {
+                let mark = if Some(i) == pick { "*" } else { " " };
+                println!("{mark} [{i}] {a}");
+            }
+            match pick {
+                Some(i) => {
+                    println!("the GPU backend (--adapter {adapter}) would use adapter [{i}]")
+                }
+                None => println!(
+                    "no adapter matches --adapter {adapter}: `--backend auto` would fall back to the CPU backend"
+                ),
+            }
+            println!(
+                "CPU backend: {} threads",
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            );
+            Ok(())
+        }
         Command::Envs => {
             println!(
                 "{:<18} {:>2} {:>2} {:>2} {:>6}  description / rewards",
@@ -200,6 +240,12 @@ fn resolve(args: &TrainArgs) -> grove::Result<TrainConfig> {
     if let Some(t) = args.threads {
         cfg.threads = t;
     }
+    if let Some(b) = args.backend {
+        cfg.backend = b;
+    }
+    if let Some(a) = &args.adapter {
+        cfg.adapter = a.clone();
+    }
     cfg.validate()?;
     Ok(cfg)
 }
@@ -220,6 +266,7 @@ fn train_cmd(args: TrainArgs) -> grove::Result<()> {
         cfg.actors,
         trainer.run_dir().display()
     );
+    println!("search: {}", trainer.backend());
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -463,7 +510,7 @@ mod sweep_cli {
                     *total.lock().unwrap_or_else(|p| p.into_inner()) = *todo as u64;
                     bar.set_length(*todo as u64 * 1000);
                     if *finished > 0 {
-                        bar.println(format!("{finished} cell(s) already finished, skipped"));
+                        say(&bar, format!("{finished} cell(s) already finished, skipped"));
                     }
                 }
                 Event::Skipped { .. } => {}
@@ -476,7 +523,7 @@ mod sweep_cli {
                 Event::Finished { cell, summary } => {
                     st.1.remove(&cell.index);
                     st.0 += 1;
-                    bar.println(format!(
+                    say(&bar, format!(
                         "done   {:<40} {} episodes, mean return of the last 20 {:.2} (best {:.2}), {:.0} s",
                         cell.name(),
                         summary.episodes,
@@ -488,7 +535,7 @@ mod sweep_cli {
                 Event::Failed { cell, error } => {
                     st.1.remove(&cell.index);
                     st.0 += 1;
-                    bar.println(format!("FAILED {}: {error}", cell.name()));
+                    say(&bar, format!("FAILED {}: {error}", cell.name()));
                 }
             }
             let pos = st.0 * 1000 + st.1.values().map(|s| (s * 1000.0) as u64).sum::<u64>();
@@ -533,6 +580,16 @@ mod sweep_cli {
                     .collect::<Vec<_>>()
                     .join("; ")
             )))
+        }
+    }
+
+    /// A line above the bar, or on stdout when there is no bar (`--quiet`, or not a terminal,
+    /// e.g. a Slurm log).
+    fn say(bar: &ProgressBar, line: String) {
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
         }
     }
 

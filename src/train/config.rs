@@ -130,6 +130,12 @@ pub struct TrainConfig {
     pub log_decisions_every: usize,
     /// CPU threads for search and network (0: one per core).
     pub threads: usize,
+    /// Search executor: `cpu`, `gpu` or `auto` (a hardware GPU if there is one, else the CPU).
+    #[serde(default)]
+    pub backend: crate::planner::BackendChoice,
+    /// wgpu adapter for the GPU backend: `auto`, `hardware` or `software`.
+    #[serde(default = "default_adapter")]
+    pub adapter: String,
     pub net: NetConfig,
     pub search: SearchConfig,
 }
@@ -186,6 +192,8 @@ impl TrainConfig {
             checkpoint_every: 50,
             log_decisions_every: 10,
             threads: 0,
+            backend: crate::planner::BackendChoice::Cpu,
+            adapter: default_adapter(),
             net: NetConfig {
                 hidden,
                 activation: Activation::Elu,
@@ -266,11 +274,16 @@ impl TrainConfig {
                 self.net.lr, self.net.eps
             ));
         }
+        crate::backend::gpu::AdapterChoice::parse(&self.adapter)?;
         if self.episode_limit == Some(0) {
             return bad("episode_limit must be at least 1".into());
         }
         Ok(())
     }
+}
+
+fn default_adapter() -> String {
+    "auto".into()
 }
 
 /// Recursively overlays `over` on `base` (tables merge, other values replace).

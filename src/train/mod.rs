@@ -11,10 +11,11 @@ pub mod replay;
 pub use config::{Budget, NetConfig, TrainConfig, ValueTarget};
 pub use replay::Replay;
 
+use crate::backend::gpu::AdapterChoice;
 use crate::env::{self, BatchEnv, EnvOptions};
 use crate::error::{Error, Result};
 use crate::eval::mlp::{Adam, Loss, Mlp, MlpShape};
-use crate::planner::Planner;
+use crate::planner::{EvalSpec, Planner, Searcher};
 use crate::report::{self, CsvWriter, JsonlWriter, plot};
 use crate::rng;
 use crate::search::TreeStat;
@@ -172,7 +173,11 @@ pub struct Trainer {
     env: Arc<dyn BatchEnv>,
     net: Mlp,
     adam: Adam,
-    planner: Planner,
+    searcher: Searcher,
+    /// `[B, S]` the actors' current root states.
+    roots: Vec<f32>,
+    /// Which backend (and adapter) runs the search, in words.
+    backend_note: String,
     replay: Replay,
     run_dir: PathBuf,
     episodes_csv: CsvWriter,
@@ -270,9 +275,13 @@ impl Trainer {
             .collect();
         let mut search = cfg.search.clone();
         search.seed = cfg.seed;
-        let planner = Planner::with_keys(
+        let s_size = env.state_size();
+        let adapter = AdapterChoice::parse(&cfg.adapter)?;
+        let (searcher, backend_note) = Searcher::new(
+            cfg.backend,
+            adapter,
             env.clone(),
-            Box::new(net.clone()),
+            EvalSpec::Mlp(net.clone()),
             search,
             keys,
             cfg.threads,
@@ -286,7 +295,9 @@ impl Trainer {
             env,
             net,
             adam: adam.clone(),
-            planner,
+            searcher,
+            roots: vec![0.0; b * s_size],
+            backend_note,
             replay: replay.clone(),
             run_dir,
             actors: vec![Actor::default(); b],
@@ -336,7 +347,8 @@ impl Trainer {
                 CsvWriter::open(&t.run_dir.join("episodes.csv"), EPISODE_COLUMNS, true)?;
             t.decisions = JsonlWriter::open(&t.run_dir.join("decisions.jsonl"), true)?;
             t.decisions.lines = ck.decision_lines;
-            let stats = t.planner.stats_mut();
+            t.searcher.weights_changed(&t.net)?;
+            let stats = t.searcher.stats_mut();
             for (dst, src) in stats.trees.iter_mut().zip(ck.stats) {
                 *dst = src;
             }
@@ -355,6 +367,11 @@ impl Trainer {
 
     pub fn config(&self) -> &TrainConfig {
         &self.cfg
+    }
+
+    /// Which backend (and adapter) runs the search, in words.
+    pub fn backend(&self) -> &str {
+        &self.backend_note
     }
 
     /// The network being trained.
@@ -378,7 +395,8 @@ impl Trainer {
                 &mut roots[t * s..(t + 1) * s],
             )?;
         }
-        self.planner.set_roots(&roots)?;
+        self.searcher.set_roots(&roots)?;
+        self.roots = roots;
         let mut obs = vec![0.0f32; self.env.obs_size()];
         let mut finished: Vec<EpisodeRecord> = vec![];
         let mut since_train = 0usize;
@@ -390,12 +408,13 @@ impl Trainer {
                 break;
             }
             let (episode_ctx, step_ctx) = (self.actors[0].episode_id, self.actors[0].rewards.len());
-            self.planner
+            self.searcher
                 .search()
                 .map_err(|e| with_context(e, episode_ctx, step_ctx))?;
-            let res = self.planner.results().clone();
+            let res = self.searcher.results().clone();
             for t in 0..b {
-                self.env.observe(self.planner.root_state(t), &mut obs)?;
+                self.env
+                    .observe(&self.roots[t * s..(t + 1) * s], &mut obs)?;
                 let r = res.tree(t);
                 self.simulations += r.simulations as u64;
                 let every = self.cfg.log_decisions_every as u64;
@@ -431,9 +450,8 @@ impl Trainer {
                 a.variance += r.return_var as f64;
                 a.baseline += r.baseline as f64;
             }
-            let tr = self.planner.advance(&res.action)?;
-            let (rewards, terminated) = (tr.rewards.to_vec(), tr.terminated.to_vec());
-            let next_states = tr.next_states.to_vec();
+            let (next_states, rewards, terminated) = self.searcher.advance(&res.action)?;
+            self.roots.copy_from_slice(&next_states);
             self.env_steps += b as u64;
             for t in 0..b {
                 self.actors[t].rewards.push(rewards[t]);
@@ -447,15 +465,15 @@ impl Trainer {
                         rng::mix64(self.cfg.seed ^ id.wrapping_mul(0x9e37)),
                         &mut state,
                     )?;
-                    self.planner.reset_tree(t, &state)?;
+                    self.searcher.reset_tree(t, &state)?;
+                    self.roots[t * s..(t + 1) * s].copy_from_slice(&state);
                     since_train += 1;
-                } else {
-                    debug_assert_eq!(self.planner.root_state(t), &next_states[t * s..(t + 1) * s]);
                 }
             }
             if since_train >= self.cfg.train_every && !finished.is_empty() {
                 since_train = 0;
                 let loss = self.train_epoch(finished.last().map_or(0, |r| r.episode))?;
+                self.searcher.weights_changed(&self.net)?;
                 let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
                 for mut rec in finished.drain(..) {
                     if let Some(l) = loss {
@@ -651,7 +669,7 @@ impl Trainer {
             decision_lines: self.decisions.lines,
             replay_head: head,
             replay_pushed: pushed,
-            stats: self.planner.stats().trees.clone(),
+            stats: self.searcher.stats().trees.clone(),
             returns: self.returns.clone(),
         };
         let json = serde_json::to_string(&ck).map_err(|e| Error::config(e.to_string()))?;

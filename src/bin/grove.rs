@@ -510,7 +510,10 @@ mod sweep_cli {
                     *total.lock().unwrap_or_else(|p| p.into_inner()) = *todo as u64;
                     bar.set_length(*todo as u64 * 1000);
                     if *finished > 0 {
-                        say(&bar, format!("{finished} cell(s) already finished, skipped"));
+                        say(
+                            &bar,
+                            format!("{finished} cell(s) already finished, skipped"),
+                        );
                     }
                 }
                 Event::Skipped { .. } => {}
@@ -523,14 +526,17 @@ mod sweep_cli {
                 Event::Finished { cell, summary } => {
                     st.1.remove(&cell.index);
                     st.0 += 1;
-                    say(&bar, format!(
-                        "done   {:<40} {} episodes, mean return of the last 20 {:.2} (best {:.2}), {:.0} s",
-                        cell.name(),
-                        summary.episodes,
-                        summary.mean_last20,
-                        summary.best_mean20,
-                        summary.elapsed_s
-                    ));
+                    say(
+                        &bar,
+                        format!(
+                            "done   {:<40} {} episodes, mean return of the last 20 {:.2} (best {:.2}), {:.0} s",
+                            cell.name(),
+                            summary.episodes,
+                            summary.mean_last20,
+                            summary.best_mean20,
+                            summary.elapsed_s
+                        ),
+                    );
                 }
                 Event::Failed { cell, error } => {
                     st.1.remove(&cell.index);

@@ -101,14 +101,21 @@ pub fn running_mean(points: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// Mean over runs with a min-max band, on a common grid of `grid` x values: at each x, every run
-/// whose records span x contributes its last value at or before x.
+/// Mean over runs with a min-max band, on a grid of `grid` x values over the span all runs cover:
+/// at each x, every run whose records span x contributes its last value at or before x.
 pub fn mean_band(runs: &[Vec<(f64, f64)>], grid: usize) -> Series {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    // The span every run covers, so the mean never jumps where one run ends (the union if they
+    // do not overlap).
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    let (mut ulo, mut uhi) = (f64::INFINITY, f64::NEG_INFINITY);
     for r in runs {
         if let (Some(a), Some(b)) = (r.first(), r.last()) {
-            (lo, hi) = (lo.min(a.0), hi.max(b.0));
+            (lo, hi) = (lo.max(a.0), hi.min(b.0));
+            (ulo, uhi) = (ulo.min(a.0), uhi.max(b.0));
         }
+    }
+    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+        (lo, hi) = (ulo, uhi);
     }
     let mut s = Series::default();
     if !lo.is_finite() {
@@ -489,7 +496,7 @@ fn root_q_panel(variant: &str, t: &RootQTrace, actions: &[String]) -> Chart {
     Chart {
         title: format!("{variant}: episode {}", t.episode),
         x_label: "decision step in the episode".into(),
-        y_label: "root Q (normalized) +- exploration".into(),
+        y_label: "root Q (normalized); band: +- exploration term".into(),
         series,
     }
 }

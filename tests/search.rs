@@ -53,13 +53,12 @@ fn chain_q_values_are_exact_for_every_formula() {
         let mut p = Planner::new(Arc::new(env.clone()), Box::new(oracle), cfg, 1).unwrap();
         let r = p.plan(&[0.0]).unwrap().tree(0);
         let exact: Vec<f64> = (0..3).map(|a| env.q_star(0, a, gamma as f64, 10)).collect();
-        for a in 0..3 {
+        for (a, &q_star) in exact.iter().enumerate() {
             assert!(r.visits[a] > 0, "{name}: action {a} never tried");
             assert!(
-                (r.q[a] as f64 - exact[a]).abs() < 1e-3,
-                "{name}: Q(root, {a}) = {} but exact {}",
-                r.q[a],
-                exact[a]
+                (r.q[a] as f64 - q_star).abs() < 1e-3,
+                "{name}: Q(root, {a}) = {} but exact {q_star}",
+                r.q[a]
             );
         }
         let best = (0..3)

@@ -91,7 +91,7 @@ impl Workspace {
     }
 
     fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
-        let mut leaf = self.leaf.chunks_mut(per);
+        let leaf = self.leaf.chunks_mut(per);
         let mut active = self.active.chunks_mut(per);
         let mut child = self.child.chunks_mut(per);
         let mut key = self.key.chunks_mut(per);
@@ -104,7 +104,7 @@ impl Workspace {
         let mut value = self.value.chunks_mut(per);
         let mut priors = self.priors.chunks_mut(per * a);
         let mut out = Vec::new();
-        while let Some(leaf) = leaf.next() {
+        for leaf in leaf {
             out.push(Slots {
                 leaf,
                 active: active.next().unwrap_or_default(),

@@ -79,12 +79,18 @@ impl Evaluator for RolloutEvaluator {
                 &mut self.terminated,
             )?;
             let mut any = false;
-            for i in 0..l {
-                if self.alive[i] {
-                    values[i] += self.discount[i] * self.rewards[i];
-                    self.discount[i] *= self.gamma;
-                    self.alive[i] = !self.terminated[i];
-                    any |= self.alive[i];
+            let lanes = values
+                .iter_mut()
+                .zip(&mut self.alive)
+                .zip(&mut self.discount);
+            for (((v, alive), discount), (&r, &done)) in
+                lanes.zip(self.rewards.iter().zip(&self.terminated))
+            {
+                if *alive {
+                    *v += *discount * r;
+                    *discount *= self.gamma;
+                    *alive = !done;
+                    any |= *alive;
                 }
             }
             std::mem::swap(&mut self.cur, &mut self.next);

@@ -274,7 +274,7 @@ impl SearchConfig {
             return bad("max_depth must be at least 1".into());
         }
         match self.simulations {
-            Simulations::Fixed { n } if n == 0 => {
+            Simulations::Fixed { n: 0 } => {
                 return bad("simulations n must be at least 1".into());
             }
             Simulations::Adaptive {
@@ -291,7 +291,7 @@ impl SearchConfig {
         }
         for baseline in [self.variance_baseline()].into_iter().flatten() {
             match baseline {
-                Baseline::Window { k } if k == 0 => {
+                Baseline::Window { k: 0 } => {
                     return bad("baseline window k must be at least 1".into());
                 }
                 Baseline::Exponential { rate } if !(rate > 0.0 && rate <= 1.0) => {

@@ -268,7 +268,8 @@ impl TrainConfig {
         if self.net.hidden == 0 {
             return bad("net.hidden must be at least 1".into());
         }
-        if !(self.net.lr > 0.0 && self.net.lr.is_finite()) || !(self.net.eps > 0.0) {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !positive(self.net.lr) || !positive(self.net.eps) {
             return bad(format!(
                 "net.lr = {} and net.eps = {} must be positive",
                 self.net.lr, self.net.eps

@@ -419,7 +419,7 @@ impl Trainer {
                 self.simulations += r.simulations as u64;
                 let every = self.cfg.log_decisions_every as u64;
                 let id = self.actors[t].episode_id;
-                let log = every > 0 && (id < 5 || id % every == 0);
+                let log = every > 0 && (id < 5 || id.is_multiple_of(every));
                 if log {
                     let net_argmax = argmax(&r.prior);
                     self.decisions.write(&DecisionRecord {
@@ -565,12 +565,13 @@ impl Trainer {
                 targets[k] = g as f32;
             }
         }
-        for k in 0..len {
-            self.replay.push(
-                &actor.obs[k * o..(k + 1) * o],
-                &actor.policy[k * a..(k + 1) * a],
-                targets[k],
-            );
+        for ((obs, pi), &v) in actor
+            .obs
+            .chunks_exact(o)
+            .zip(actor.policy.chunks_exact(a))
+            .zip(&targets)
+        {
+            self.replay.push(obs, pi, v);
         }
         let ret: f64 = actor.rewards.iter().map(|&r| r as f64).sum();
         let n = len.max(1) as f64;

@@ -1,12 +1,15 @@
 //! grove: AlphaZero-style Monte Carlo tree search over many independent trees at once.
 //!
 //! Layers, each depending only on those below it (see `DESIGN.md`):
-//! - [`planner`]: batched planning as a library call;
-//! - [`backend`]: executors of the search phases (CPU: rayon);
+//! - [`sweep`]: n_MCTS x variant x seed grids of training runs, resumable, and their figures;
+//! - [`train`]: the AlphaZero loop under a budget, replay memory, Table A-1 presets;
+//! - [`planner`]: batched planning as a library call, on either backend ([`planner::Searcher`]);
+//! - [`backend`]: executors of the search phases (CPU: rayon; GPU: WGSL passes on wgpu);
 //! - [`search`]: the algorithm, per tree (tree policies, backup, statistics, adaptive search);
 //! - [`forest`]: struct-of-arrays storage of B trees;
 //! - [`env`]: batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
-//! - [`eval`]: leaf evaluators (uniform, rollout), used by the backends;
+//! - [`eval`]: leaf evaluators (uniform, rollout, the candle MLP);
+//! - [`report`]: CSV/JSONL records and plots;
 //! - [`rng`], [`error`]: counter-based random numbers and the one error type.
 
 pub mod backend;

@@ -41,7 +41,42 @@ fn gpu_envs() -> Vec<(&'static str, Vec<(f32, f32)>)> {
             "cartpole-norm",
             vec![(-2.4, 2.4), (-3.0, 3.0), (-0.25, 0.25), (-3.5, 3.5)],
         ),
+        ("acrobot", ACROBOT_BOX.to_vec()),
+        ("acrobot-norm", ACROBOT_BOX.to_vec()),
+        ("racecar", vec![(-7.0, 7.0), (-7.0, 7.0)]),
+        ("racecar-norm", vec![(-7.0, 7.0), (-7.0, 7.0)]),
     ]
+}
+
+/// Acrobot: angles in [-pi, pi], velocities within their clips (4 pi, 9 pi).
+const ACROBOT_BOX: [(f32, f32); 4] = [
+    (-std::f32::consts::PI, std::f32::consts::PI),
+    (-std::f32::consts::PI, std::f32::consts::PI),
+    (-4.0 * std::f32::consts::PI, 4.0 * std::f32::consts::PI),
+    (-9.0 * std::f32::consts::PI, 9.0 * std::f32::consts::PI),
+];
+
+/// Step parity tolerance: 1e-5, except acrobot: 2e-3 relative (of max(1, |x|)). llvmpipe's `fma` is
+/// a multiply and an add where the Rust code fuses (see `device_arithmetic_is_ieee_where_parity_needs_it`),
+/// and four chained RK4 stages at up to 9 pi rad/s amplify those roundings to at most about 1e-3 rad/s
+/// (2e-4 relative) on these 10,000 states; a fully unfused CPU replica gives the device's bits.
+fn tolerance(name: &str, x: f32) -> f32 {
+    if name.starts_with("acrobot") {
+        2e-3 * x.abs().max(1.0)
+    } else {
+        1e-5
+    }
+}
+
+/// |x - y|, for the wrapped angles of acrobot (state components 0 and 1) modulo 2 pi: a state within
+/// rounding of +-pi may wrap to the other side.
+fn state_difference(name: &str, k: usize, x: f32, y: f32) -> f32 {
+    let d = (x - y).abs();
+    if name.starts_with("acrobot") && k < 2 {
+        d.min((d - 2.0 * std::f32::consts::PI).abs())
+    } else {
+        d
+    }
 }
 
 fn uniform(seed: u64, i: u64, k: u64, lo: f32, hi: f32) -> f32 {
@@ -92,14 +127,15 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
         let mut done = vec![false; b];
         env.step(&states, &actions, &mut next, &mut rewards, &mut done)
             .unwrap();
-        let (gnext, grewards, gdone) =
-            envs::step_on_device(&ctx, env.as_ref(), &states, &actions).unwrap();
-        let mut worst = 0.0f32;
+        let (gnext, grewards, gdone, gobs) =
+            envs::step_and_observe_on_device(&ctx, env.as_ref(), &states, &actions).unwrap();
+        let (mut worst, mut worst_rel) = (0.0f32, 0.0f32);
         for i in 0..b * s {
-            let d = (next[i] - gnext[i]).abs();
+            let d = state_difference(name, i % s, next[i], gnext[i]);
             worst = worst.max(d);
+            worst_rel = worst_rel.max(d / next[i].abs().max(1.0));
             assert!(
-                d <= 1e-5,
+                d <= tolerance(name, next[i]),
                 "{name}: state {} value {}: Rust {} GPU {} (from {:?}, action {})",
                 i / s,
                 i % s,
@@ -111,8 +147,25 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
         }
         assert_eq!(rewards, grewards, "{name}: rewards");
         assert_eq!(done, gdone, "{name}: terminated");
+        // The observation of the device's next state (what the evaluate pass reads) against the
+        // Rust observation of the same state.
+        let o = env.obs_size();
+        let mut obs = vec![0.0; b * o];
+        env.observe(&gnext, &mut obs).unwrap();
+        assert_eq!(obs.len(), gobs.len(), "{name}: observations");
+        let worst_obs = obs
+            .iter()
+            .zip(&gobs)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst_obs <= 1e-6,
+            "{name}: max |observation difference| {worst_obs:e}"
+        );
         let n_done = done.iter().filter(|&&d| d).count();
-        eprintln!("{name}: max |next state difference| {worst:e}, {n_done} of {b} terminated");
+        eprintln!(
+            "{name}: max |next state difference| {worst:e} (relative to max(1, |x|): {worst_rel:e}), {n_done} of {b} terminated"
+        );
     }
 }
 
@@ -191,6 +244,22 @@ fn uniform_search_matches_cpu_mountaincar() {
         compare_uniform("mountaincar", preset, 64, 32, 3);
     }
     compare_uniform("mountaincar-norm", "thesis", 64, 32, 3);
+}
+
+#[test]
+fn uniform_search_matches_cpu_acrobot() {
+    for preset in ["thesis", "original", "uct"] {
+        compare_uniform("acrobot", preset, 64, 32, 3);
+    }
+    compare_uniform("acrobot-norm", "thesis", 64, 32, 3);
+}
+
+#[test]
+fn uniform_search_matches_cpu_racecar() {
+    for preset in ["thesis", "original", "uct"] {
+        compare_uniform("racecar", preset, 64, 32, 3);
+    }
+    compare_uniform("racecar-norm", "thesis", 64, 32, 3);
 }
 
 #[test]

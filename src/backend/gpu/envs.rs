@@ -13,6 +13,8 @@ use crate::forest::Shape;
 pub const MATH_WGSL: &str = include_str!("../../../shaders/envs/math.wgsl");
 pub const CARTPOLE_WGSL: &str = include_str!("../../../shaders/envs/cartpole.wgsl");
 pub const MOUNTAIN_CAR_WGSL: &str = include_str!("../../../shaders/envs/mountain_car.wgsl");
+pub const ACROBOT_WGSL: &str = include_str!("../../../shaders/envs/acrobot.wgsl");
+pub const RACECAR_WGSL: &str = include_str!("../../../shaders/envs/racecar.wgsl");
 
 /// The WGSL of environment `env` and the prefix of its functions (`<prefix>_step`,
 /// `<prefix>_observe`), or an error naming the environments the GPU backend has.
@@ -21,8 +23,10 @@ pub fn env_source(env: &dyn BatchEnv) -> Result<(&'static str, &'static str)> {
     match base {
         "cartpole" => Ok((CARTPOLE_WGSL, "cartpole")),
         "mountaincar" => Ok((MOUNTAIN_CAR_WGSL, "mountain_car")),
+        "acrobot" => Ok((ACROBOT_WGSL, "acrobot")),
+        "racecar" => Ok((RACECAR_WGSL, "racecar")),
         other => Err(Error::config(format!(
-            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole, mountaincar"
+            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole, mountaincar, acrobot, racecar"
         ))),
     }
 }
@@ -70,6 +74,19 @@ pub fn step_on_device(
     states: &[f32],
     actions: &[u32],
 ) -> Result<(Vec<f32>, Vec<f32>, Vec<bool>)> {
+    let (next, rewards, done, _) = step_and_observe_on_device(ctx, env, states, actions)?;
+    Ok((next, rewards, done))
+}
+
+/// [`step_on_device`], plus the device's observation of each next state, `[B, O]` (what the
+/// evaluate pass reads).
+#[allow(clippy::type_complexity)]
+pub fn step_and_observe_on_device(
+    ctx: &GpuContext,
+    env: &dyn BatchEnv,
+    states: &[f32],
+    actions: &[u32],
+) -> Result<(Vec<f32>, Vec<f32>, Vec<bool>, Vec<f32>)> {
     let b = actions.len();
     let s = env.state_size();
     crate::error::check_len(
@@ -98,10 +115,11 @@ pub fn step_on_device(
         pass.set_bind_group(0, &bufs.bind_group, &[]);
         dispatch(&mut pass, &pipes, Kernel::StepBatch, b, ctx);
     }
-    let data = ctx.submit_and_read(enc, &[&bufs.leaf_state, &bufs.trees])?;
+    let data = ctx.submit_and_read(enc, &[&bufs.leaf_state, &bufs.trees, &bufs.leaf_obs])?;
     let next = bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s].to_vec();
     let trees: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
-    let rewards = trees.iter().map(|t| t.leaf_reward).collect();
-    let done = trees.iter().map(|t| t.leaf_done != 0).collect();
-    Ok((next, rewards, done))
+    let rewards = trees.iter().take(b).map(|t| t.leaf_reward).collect();
+    let done = trees.iter().take(b).map(|t| t.leaf_done != 0).collect();
+    let obs = bytemuck::cast_slice::<u8, f32>(&data[2])[..b * env.obs_size()].to_vec();
+    Ok((next, rewards, done, obs))
 }

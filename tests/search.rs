@@ -145,12 +145,14 @@ fn original_on_mountain_car_expands_every_root_child() {
     let f = p.forest();
     let n = f.shape().capacity;
     for t in 0..16 {
-        // Every expanded node with visits has all its children expanded, down to the last level
-        // the simulations reached: the tree is breadth-first.
+        // Breadth-first: a non-terminal node visited v times has expanded min(v - 1, A) children
+        // (every unvisited, zero-valued edge beats any visited, negative one).
         let used = f.next_free()[t] as usize;
-        let full = (0..used)
-            .filter(|&node| f.node_visits()[t * n + node] > 1)
-            .all(|node| (0..3).all(|a| f.child()[(t * n + node) * 3 + a] != NONE));
+        let full = (0..used).filter(|&node| f.terminal()[t * n + node] == 0).all(|node| {
+            let v = f.node_visits()[t * n + node] as usize;
+            let expanded = (0..3).filter(|&a| f.child()[(t * n + node) * 3 + a] != NONE).count();
+            expanded == (v - 1).min(3)
+        });
         assert!(full, "tree {t} is not breadth-first");
         assert!(p.results().tree(t).visits.iter().all(|&v| v > 0));
     }
@@ -233,7 +235,9 @@ fn windowed_and_exponential_baselines() {
 
 #[test]
 fn adaptive_search_runs_n_base_plus_n_adt() {
-    let env: Arc<dyn BatchEnv> = Arc::from(env::make("mountaincar").unwrap());
+    // CartPole with random rollouts: failures make the root returns' variance differ from
+    // decision to decision (MountainCar's all -1 rewards give the same variance every time).
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
     let cfg = SearchConfig {
         simulations: Simulations::Adaptive {
             n_base: 16,
@@ -248,7 +252,7 @@ fn adaptive_search_runs_n_base_plus_n_adt() {
     };
     let rollout = RolloutEvaluator::new(env.clone(), 30, 1.0, 1);
     let mut p = Planner::new(env.clone(), Box::new(rollout), cfg, 32).unwrap();
-    let mut roots = vec![0.0; 32 * 2];
+    let mut roots = vec![0.0; 32 * 4];
     env.reset(5, &mut roots).unwrap();
     p.set_roots(&roots).unwrap();
     let mut extended = 0;
@@ -268,7 +272,11 @@ fn adaptive_search_runs_n_base_plus_n_adt() {
             extended += (r.n_adt > 0) as u32;
         }
         let actions = res.action.clone();
-        p.advance(&actions).unwrap();
+        let tr = p.advance(&actions).unwrap();
+        let done: Vec<usize> = (0..32).filter(|&t| tr.terminated[t]).collect();
+        for t in done {
+            p.reset_tree(t, &[0.0; 4]).unwrap();
+        }
     }
     assert!(extended > 0, "no tree ever ran additional simulations");
 }

@@ -3,8 +3,8 @@
 //! State `[x (m), x_dot (m/s), theta (rad), theta_dot (rad/s)]`, S = O = 4, A = 2 (push left, right).
 //! One explicit Euler step of 0.02 s per decision, every update from the old state.
 
-use super::math::sin_cos;
-use super::{BatchEnv, EnvOptions, RewardVariant};
+use super::math::{fma, sin_cos};
+use super::{BatchEnv, EnvOptions, RewardVariant, step_rows};
 use crate::rng;
 
 pub const DESCRIPTION: &str =
@@ -17,6 +17,7 @@ const MASS_CART: f32 = 1.0; // kg
 const MASS_POLE: f32 = 0.1; // kg
 const TOTAL_MASS: f32 = MASS_CART + MASS_POLE;
 const HALF_LENGTH: f32 = 0.5; // m, half the pole's length
+const INV_TOTAL_MASS: f32 = 1.0 / TOTAL_MASS; // 1/kg
 const POLEMASS_LENGTH: f32 = MASS_POLE * HALF_LENGTH;
 const FORCE_MAG: f32 = 10.0; // N
 const TAU: f32 = 0.02; // s per step
@@ -84,31 +85,39 @@ impl BatchEnv for CartPole {
             RewardVariant::Raw => (1.0, 1.0),
             RewardVariant::Norm => (0.005, -1.0),
         };
-        let it = states.chunks_exact(4).zip(next.chunks_exact_mut(4)).zip(
-            actions
-                .iter()
-                .zip(rewards.iter_mut().zip(terminated.iter_mut())),
+        step_rows::<4, _>(
+            states,
+            actions,
+            next,
+            rewards,
+            terminated,
+            #[inline(always)]
+            move |s, a| {
+                let [x, x_dot, theta, theta_dot] = s;
+                let force = if a == 1 { FORCE_MAG } else { -FORCE_MAG };
+                let (sin, cos) = sin_cos(theta);
+                // Divisions by the constant total mass are multiplications by its inverse and
+                // `a * b + c` is fused: each differs from Gymnasium's f64 evaluation by about an f32 ulp,
+                // and one true division per state is left.
+                let temp =
+                    fma(POLEMASS_LENGTH * theta_dot * theta_dot, sin, force) * INV_TOTAL_MASS;
+                let theta_acc = fma(GRAVITY, sin, -cos * temp)
+                    / (HALF_LENGTH * fma(-MASS_POLE * INV_TOTAL_MASS, cos * cos, 4.0 / 3.0));
+                let x_acc = fma(-POLEMASS_LENGTH * INV_TOTAL_MASS * theta_acc, cos, temp);
+                // Euler: every update from the old state.
+                let nx = fma(TAU, x_dot, x);
+                let ntheta = fma(TAU, theta_dot, theta);
+                let n = [
+                    nx,
+                    fma(TAU, x_acc, x_dot),
+                    ntheta,
+                    fma(TAU, theta_acc, theta_dot),
+                ];
+                // `|`, not `||`: no short-circuit branches in the vector loop.
+                // |x| > bound is Gymnasium's `x < -bound or x > bound`, NaN included (not terminal).
+                let done = (nx.abs() > X_THRESHOLD) | (ntheta.abs() > THETA_THRESHOLD);
+                (n, if done { r_fail } else { r_alive }, done)
+            },
         );
-        for ((s, n), (&a, (r, t))) in it {
-            let (x, x_dot, theta, theta_dot) = (s[0], s[1], s[2], s[3]);
-            let force = if a == 1 { FORCE_MAG } else { -FORCE_MAG };
-            let (sin, cos) = sin_cos(theta);
-            let temp = (force + POLEMASS_LENGTH * theta_dot * theta_dot * sin) / TOTAL_MASS;
-            let theta_acc = (GRAVITY * sin - cos * temp)
-                / (HALF_LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / TOTAL_MASS));
-            let x_acc = temp - POLEMASS_LENGTH * theta_acc * cos / TOTAL_MASS;
-            let nx = x + TAU * x_dot;
-            let ntheta = theta + TAU * theta_dot;
-            n[0] = nx;
-            n[1] = x_dot + TAU * x_acc;
-            n[2] = ntheta;
-            n[3] = theta_dot + TAU * theta_acc;
-            let done = nx < -X_THRESHOLD
-                || nx > X_THRESHOLD
-                || ntheta < -THETA_THRESHOLD
-                || ntheta > THETA_THRESHOLD;
-            *t = done;
-            *r = if done { r_fail } else { r_alive };
-        }
     }
 }

@@ -75,7 +75,7 @@ pub trait BatchEnv: Send + Sync {
     /// Checked [`BatchEnv::reset_unchecked`]: `states.len()` must be a multiple of S.
     fn reset(&self, seed: u64, states: &mut [f32]) -> Result<()> {
         let s = self.state_size();
-        if states.len() % s != 0 {
+        if !states.len().is_multiple_of(s) {
             return Err(Error::Shape {
                 what: "reset states",
                 shape: format!("[B, S] with S = {s}"),
@@ -149,6 +149,160 @@ pub fn check_actions<E: BatchEnv + ?Sized>(env: &E, actions: &[u32]) -> Result<(
         action: actions[index],
         num_actions: a as usize,
     })
+}
+
+/// States per block in [`step_rows`] and [`step_lanes`]: two AVX2 (or one AVX-512) vectors of f32.
+pub(crate) const BLOCK: usize = 16;
+
+/// One block of L rows: states, actions, next states, rewards, terminated.
+pub(crate) type BlockKernel<'a, const S: usize, const L: usize> = (
+    &'a [[f32; S]; L],
+    &'a [u32; L],
+    &'a mut [[f32; S]; L],
+    &'a mut [f32; L],
+    &'a mut [bool; L],
+);
+
+/// Drives a block kernel over a `[B, S]` batch, L rows at a time, as fixed-size arrays (no bounds
+/// checks, fixed trip counts: what LLVM's vectorizer needs). The last partial block is padded (with
+/// copies of its first state and action) and run through the same code, so a state's result never
+/// depends on its position in the batch or on B, and B = 1 costs one block rather than a
+/// masked-gather epilogue. Callers must have checked the shapes (`states`, `next`: B * S;
+/// `rewards`, `terminated`: B); on a mismatch this writes less, never panics.
+#[inline(always)]
+pub(crate) fn step_blocks<const S: usize, const L: usize, F>(
+    states: &[f32],
+    actions: &[u32],
+    next: &mut [f32],
+    rewards: &mut [f32],
+    terminated: &mut [bool],
+    kernel: F,
+) where
+    F: Fn(BlockKernel<'_, S, L>),
+{
+    let (rows, _) = states.as_chunks::<S>();
+    let (out_rows, _) = next.as_chunks_mut::<S>();
+    let (s_blocks, s_tail) = rows.as_chunks::<L>();
+    let (n_blocks, n_tail) = out_rows.as_chunks_mut::<L>();
+    let (a_blocks, a_tail) = actions.as_chunks::<L>();
+    let (r_blocks, r_tail) = rewards.as_chunks_mut::<L>();
+    let (t_blocks, t_tail) = terminated.as_chunks_mut::<L>();
+    let blocks = s_blocks.iter().zip(n_blocks.iter_mut()).zip(
+        a_blocks
+            .iter()
+            .zip(r_blocks.iter_mut().zip(t_blocks.iter_mut())),
+    );
+    for ((s, n), (a, (r, t))) in blocks {
+        kernel((s, a, n, r, t));
+    }
+    let len = s_tail.len();
+    if len == 0 || a_tail.len() != len {
+        return;
+    }
+    // Fixed-count copies with a clamped index: small `memcpy` calls would cost more than the block.
+    let mut s = [[0.0; S]; L];
+    let mut a = [0; L];
+    for i in 0..L {
+        let j = if i < len { i } else { 0 };
+        s[i] = s_tail[j];
+        a[i] = a_tail[j];
+    }
+    let mut n = [[0.0; S]; L];
+    let mut r = [0.0; L];
+    let mut t = [false; L];
+    kernel((&s, &a, &mut n, &mut r, &mut t));
+    let outs = n_tail
+        .iter_mut()
+        .zip(r_tail.iter_mut().zip(t_tail.iter_mut()));
+    for (i, (nt, (rt, tt))) in outs.enumerate() {
+        *nt = n[i];
+        *rt = r[i];
+        *tt = t[i];
+    }
+}
+
+/// [`step_blocks`] with a one-state kernel `f(state, action) -> (next, reward, terminated)`, run in a
+/// fixed 16-iteration loop per block. LLVM vectorizes that loop: it de-interleaves the row-major
+/// `[16, S]` block into vector registers with shuffles, runs `f` on 8 or 16 lanes at once and
+/// re-interleaves. So a kernel is written once, as scalar code, and the public layout stays `[B, S]`.
+///
+/// `f` must be straight-line code (`if` only as a select of two values, `|` rather than `||`, no
+/// loops with data-dependent trip counts, no calls that are not inlined) and capture only `Copy`
+/// values, by `move`; otherwise the loop stays scalar (still correct, about 8x slower).
+#[inline(always)]
+pub(crate) fn step_rows<const S: usize, F>(
+    states: &[f32],
+    actions: &[u32],
+    next: &mut [f32],
+    rewards: &mut [f32],
+    terminated: &mut [bool],
+    f: F,
+) where
+    F: Fn([f32; S], u32) -> ([f32; S], f32, bool),
+{
+    step_blocks::<S, BLOCK, _>(
+        states,
+        actions,
+        next,
+        rewards,
+        terminated,
+        #[inline(always)]
+        |(s, a, n, r, t)| {
+            for i in 0..BLOCK {
+                (n[i], r[i], t[i]) = f(s[i], a[i]);
+            }
+        },
+    );
+}
+
+/// [`step_rows`] with the block transposed to struct-of-arrays form first (`x[k][i]`: component k of
+/// lane i), so that the kernel's loop reads and writes unit-stride arrays. For small S (2) this lets
+/// LLVM use full-width vectors where the interleaved form gets only 4 lanes.
+#[inline(always)]
+pub(crate) fn step_lanes<const S: usize, F>(
+    states: &[f32],
+    actions: &[u32],
+    next: &mut [f32],
+    rewards: &mut [f32],
+    terminated: &mut [bool],
+    f: F,
+) where
+    F: Fn([f32; S], u32) -> ([f32; S], f32, bool),
+{
+    step_blocks::<S, BLOCK, _>(
+        states,
+        actions,
+        next,
+        rewards,
+        terminated,
+        #[inline(always)]
+        |(s, a, n, r, t)| {
+            let mut x = [[0.0f32; BLOCK]; S];
+            for i in 0..BLOCK {
+                for k in 0..S {
+                    x[k][i] = s[i][k];
+                }
+            }
+            let mut y = [[0.0f32; BLOCK]; S];
+            for i in 0..BLOCK {
+                let mut state = [0.0; S];
+                for k in 0..S {
+                    state[k] = x[k][i];
+                }
+                let (out, reward, done) = f(state, a[i]);
+                for k in 0..S {
+                    y[k][i] = out[k];
+                }
+                r[i] = reward;
+                t[i] = done;
+            }
+            for i in 0..BLOCK {
+                for k in 0..S {
+                    n[i][k] = y[k][i];
+                }
+            }
+        },
+    );
 }
 
 /// Options that apply to every environment.

@@ -1,19 +1,58 @@
-//! PLACEHOLDER, being written.
-use super::{BatchEnv, EnvOptions, RewardVariant};
-pub const DESCRIPTION: &str = "placeholder";
-pub const REWARDS: &str = "placeholder";
+//! MountainCar-v0 (Gymnasium 1.3.0), batched. Constants and equations: `reference/CONSTANTS.md`.
+//!
+//! State `[position (m), velocity (m/step)]`, S = O = 2, A = 3 (push left, none, right). Gymnasium's
+//! units are nominal: the track is `y = sin(3x)` and velocity is the position change per step.
+//! One step: `velocity += (action - 1) * force - cos(3 * position) * gravity`, clipped to
+//! +-0.07; `position += velocity`, clipped to [-1.2, 0.6]; at the left wall a negative velocity
+//! becomes 0. The goal is `position >= 0.5` with `velocity >= 0`.
+
+use super::math::{clip, cos, fma};
+use super::{BatchEnv, EnvOptions, RewardVariant, step_lanes};
+use crate::rng;
+
+pub const DESCRIPTION: &str =
+    "Gymnasium MountainCar-v0: drive an underpowered car up a hill (-1 per step until the goal)";
+pub const REWARDS: &str =
+    "raw: -1 per step (Gymnasium); norm (A.2): -0.005 per step, +1 on reaching the goal";
+
+/// Left end of the track (m); the car stops dead against this wall.
+pub const MIN_POSITION: f32 = -1.2;
+/// Right end of the track (m).
+pub const MAX_POSITION: f32 = 0.6;
+/// Speed limit (m/step), both directions.
+pub const MAX_SPEED: f32 = 0.07;
+/// The flag (m): reaching `position >= GOAL_POSITION` with `velocity >= GOAL_VELOCITY` ends the episode.
+pub const GOAL_POSITION: f32 = 0.5;
+/// Minimum velocity at the goal (m/step).
+pub const GOAL_VELOCITY: f32 = 0.0;
+/// Engine: velocity change per step per unit of push (m/step^2).
+const FORCE: f32 = 0.001;
+/// Gravity along the slope, times `cos(3 * position)` (m/step^2).
+const GRAVITY: f32 = 0.0025;
+/// Reset: position ~ U(-0.6, -0.4) m, velocity 0.
+const RESET_LOW: f32 = -0.6;
+const RESET_HIGH: f32 = -0.4;
+/// Default episode limit: 200 decisions (as in the thesis and Gymnasium's v0).
+pub const DEFAULT_LIMIT: usize = 200;
+
+/// Batched MountainCar.
+#[derive(Clone, Debug)]
 pub struct MountainCar {
     name: String,
     reward: RewardVariant,
+    limit: usize,
 }
+
 impl MountainCar {
-    pub fn new(reward: RewardVariant, _o: EnvOptions) -> Self {
+    pub fn new(reward: RewardVariant, options: EnvOptions) -> Self {
         MountainCar {
-            name: "mountain_car".into(),
+            name: format!("mountaincar{}", reward.suffix()),
             reward,
+            limit: options.episode_limit.unwrap_or(DEFAULT_LIMIT),
         }
     }
 }
+
 impl BatchEnv for MountainCar {
     fn name(&self) -> &str {
         &self.name
@@ -28,22 +67,89 @@ impl BatchEnv for MountainCar {
         3
     }
     fn episode_limit(&self) -> usize {
-        200
+        self.limit
     }
     fn reward_variant(&self) -> RewardVariant {
         self.reward
     }
-    fn reset_unchecked(&self, _seed: u64, _states: &mut [f32]) {
-        todo!()
+
+    fn reset_unchecked(&self, seed: u64, states: &mut [f32]) {
+        for (b, s) in states.chunks_exact_mut(2).enumerate() {
+            s[0] = rng::uniform_in(seed, b as u64, 0, RESET_LOW, RESET_HIGH);
+            s[1] = 0.0;
+        }
     }
+
     fn step_unchecked(
         &self,
-        _s: &[f32],
-        _a: &[u32],
-        _n: &mut [f32],
-        _r: &mut [f32],
-        _t: &mut [bool],
+        states: &[f32],
+        actions: &[u32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
     ) {
-        todo!()
+        // (per step, at the goal)
+        let (r_step, r_goal) = match self.reward {
+            RewardVariant::Raw => (-1.0, -1.0),
+            RewardVariant::Norm => (-0.005, 1.0),
+        };
+        step_lanes::<2, _>(
+            states,
+            actions,
+            next,
+            rewards,
+            terminated,
+            #[inline(always)]
+            move |s, a| {
+                let [position, velocity] = s;
+                let push = a as f32 - 1.0;
+                let velocity = velocity + fma(push, FORCE, cos(3.0 * position) * -GRAVITY);
+                let velocity = clip(velocity, -MAX_SPEED, MAX_SPEED);
+                let position = clip(position + velocity, MIN_POSITION, MAX_POSITION);
+                // The wall: Gymnasium's `if position == min_position and velocity < 0: velocity = 0`.
+                let at_wall = (position == MIN_POSITION) & (velocity < 0.0);
+                let velocity = if at_wall { 0.0 } else { velocity };
+                let done = (position >= GOAL_POSITION) & (velocity >= GOAL_VELOCITY);
+                (
+                    [position, velocity],
+                    if done { r_goal } else { r_step },
+                    done,
+                )
+            },
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step1(env: &MountainCar, s: [f32; 2], a: u32) -> ([f32; 2], f32, bool) {
+        let (mut n, mut r, mut t) = ([0.0; 2], [0.0], [false]);
+        env.step(&s, &[a], &mut n, &mut r, &mut t).unwrap();
+        (n, r[0], t[0])
+    }
+
+    #[test]
+    fn wall_stops_the_car_and_goal_terminates() {
+        let env = MountainCar::new(RewardVariant::Raw, EnvOptions::default());
+        let (n, r, t) = step1(&env, [-1.19, -0.05], 0);
+        assert_eq!(n, [MIN_POSITION, 0.0]);
+        assert_eq!((r, t), (-1.0, false));
+        let (n, r, t) = step1(&env, [0.49, 0.03], 2);
+        assert!(n[0] >= GOAL_POSITION && n[1] > 0.0);
+        assert_eq!((r, t), (-1.0, true));
+        let norm = MountainCar::new(RewardVariant::Norm, EnvOptions::default());
+        assert_eq!(step1(&norm, [0.49, 0.03], 2).1, 1.0);
+        assert_eq!(step1(&norm, [-0.5, 0.0], 1).1, -0.005);
+    }
+
+    #[test]
+    fn speed_is_clipped() {
+        let env = MountainCar::new(RewardVariant::Raw, EnvOptions::default());
+        let (n, _, _) = step1(&env, [-0.5, 0.0699], 2);
+        assert_eq!(n[1], MAX_SPEED);
+        let (n, _, _) = step1(&env, [-0.5, -0.0699], 0);
+        assert_eq!(n[1], -MAX_SPEED);
     }
 }

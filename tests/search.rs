@@ -148,11 +148,15 @@ fn original_on_mountain_car_expands_every_root_child() {
         // Breadth-first: a non-terminal node visited v times has expanded min(v - 1, A) children
         // (every unvisited, zero-valued edge beats any visited, negative one).
         let used = f.next_free()[t] as usize;
-        let full = (0..used).filter(|&node| f.terminal()[t * n + node] == 0).all(|node| {
-            let v = f.node_visits()[t * n + node] as usize;
-            let expanded = (0..3).filter(|&a| f.child()[(t * n + node) * 3 + a] != NONE).count();
-            expanded == (v - 1).min(3)
-        });
+        let full = (0..used)
+            .filter(|&node| f.terminal()[t * n + node] == 0)
+            .all(|node| {
+                let v = f.node_visits()[t * n + node] as usize;
+                let expanded = (0..3)
+                    .filter(|&a| f.child()[(t * n + node) * 3 + a] != NONE)
+                    .count();
+                expanded == (v - 1).min(3)
+            });
         assert!(full, "tree {t} is not breadth-first");
         assert!(p.results().tree(t).visits.iter().all(|&v| v > 0));
     }

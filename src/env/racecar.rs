@@ -39,8 +39,8 @@
 //! episode length times the largest initial distance), so an episode's return lies roughly in
 //! [-1, 0].
 
-use super::math::sin_cos;
-use super::{BLOCK, BatchEnv, EnvOptions, RewardVariant, step_blocks};
+use super::math::{fma, sin_cos};
+use super::{BLOCK, BatchEnv, BlockKernel, EnvOptions, RewardVariant, step_blocks};
 use crate::rng;
 
 pub const DESCRIPTION: &str = "Racecar to a goal: kinematic bicycle stand-in for the thesis's PyBullet \
@@ -169,47 +169,62 @@ impl BatchEnv for Racecar {
             RewardVariant::Norm => -1.0 / NORM_SCALE,
         };
         let sub = self.sub;
-        step_blocks::<2, _>(
-            states,
-            actions,
-            next,
-            rewards,
-            terminated,
-            #[inline(always)]
-            move |(s, a, n, r, t)| {
-                // Struct of arrays for the block, then the per-lane transform of one physics step.
-                let (mut gx, mut gy) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
-                let (mut c, mut sn, mut dx, mut dy) =
-                    ([0.0f32; BLOCK], [0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
-                for i in 0..BLOCK {
-                    [gx[i], gy[i]] = s[i];
-                    // throttle u in {-1, 0, 1} (back, none, forward), steer g in {1, 0, -1} (left,
-                    // none, right), computed in float so the loop vectorizes.
-                    let af = a[i] as f32;
-                    let ti = ((af + 0.5) * (1.0 / 3.0)).floor();
-                    let u = ti - 1.0;
-                    let g = 1.0 - (af - 3.0 * ti);
-                    let turn = u * g; // sign of the heading change, 0 when not turning
-                    c[i] = if turn != 0.0 { sub.cos_k } else { 1.0 };
-                    sn[i] = turn * sub.sin_k;
-                    dx[i] = u * if g != 0.0 { sub.r_sin_k } else { sub.straight };
-                    dy[i] = u * u * g * sub.r_versin_k;
-                }
-                for _ in 0..SUBSTEPS {
-                    for i in 0..BLOCK {
-                        // Into the new car frame: translate by the car's motion, rotate by -dpsi.
-                        let (px, py) = (gx[i] - dx[i], gy[i] - dy[i]);
-                        gx[i] = c[i] * px + sn[i] * py;
-                        gy[i] = c[i] * py - sn[i] * px;
-                    }
-                }
-                for i in 0..BLOCK {
-                    n[i] = [gx[i], gy[i]];
-                    r[i] = scale * (gx[i] * gx[i] + gy[i] * gy[i]).sqrt();
-                    t[i] = false;
-                }
-            },
-        );
+        // Blocks of 64 lanes keep 16 independent FMA chains in flight through the 50 dependent
+        // substeps; the remainder goes in blocks of 16. Lanes never interact, so a state's result is
+        // the same in either.
+        let b = actions.len().min(rewards.len()).min(terminated.len());
+        let b = b.min(states.len() / 2).min(next.len() / 2);
+        let wide = b / WIDE * WIDE;
+        let (s0, s1) = states.split_at(2 * wide);
+        let (n0, n1) = next.split_at_mut(2 * wide);
+        let (a0, a1) = actions.split_at(wide);
+        let (r0, r1) = rewards.split_at_mut(wide);
+        let (t0, t1) = terminated.split_at_mut(wide);
+        step_blocks::<2, WIDE, _>(s0, a0, n0, r0, t0, |blk| drive(&sub, scale, blk));
+        step_blocks::<2, BLOCK, _>(s1, a1, n1, r1, t1, |blk| drive(&sub, scale, blk));
+    }
+}
+
+/// Lanes per block in the main part of a racecar batch.
+const WIDE: usize = 64;
+
+/// One decision for a block of L states: struct of arrays, the per-lane transform of one physics
+/// step from the action, then `SUBSTEPS` applications of it.
+#[inline(always)]
+fn drive<const L: usize>(sub: &Substep, scale: f32, (s, a, n, r, t): BlockKernel<'_, 2, L>) {
+    let (mut gx, mut gy) = ([0.0f32; L], [0.0f32; L]);
+    let (mut c, mut sn, mut ex, mut ey) = ([0.0f32; L], [0.0; L], [0.0; L], [0.0; L]);
+    for i in 0..L {
+        [gx[i], gy[i]] = s[i];
+        // Throttle u in {-1, 0, 1} (back, none, forward) and steering g in {1, 0, -1} (left, none,
+        // right), decoded in float arithmetic so that the loop vectorizes.
+        let af = a[i] as f32;
+        let ti = ((af + 0.5) * (1.0 / 3.0)).floor();
+        let u = ti - 1.0;
+        let g = 1.0 - (af - 3.0 * ti);
+        let turn = u * g; // sign of the heading change, 0 when not turning
+        let cos = if turn != 0.0 { sub.cos_k } else { 1.0 };
+        let sin = turn * sub.sin_k;
+        // The car's displacement in its old frame: an arc, or a straight line without steering.
+        let dx = u * if g != 0.0 { sub.r_sin_k } else { sub.straight };
+        let dy = u * u * g * sub.r_versin_k;
+        // p' = R(-dpsi) (p - d) = R(-dpsi) p - e, with e = R(-dpsi) d.
+        c[i] = cos;
+        sn[i] = sin;
+        ex[i] = fma(cos, dx, sin * dy);
+        ey[i] = fma(cos, dy, -sin * dx);
+    }
+    for _ in 0..SUBSTEPS {
+        for i in 0..L {
+            let (x, y) = (gx[i], gy[i]);
+            gx[i] = fma(c[i], x, fma(sn[i], y, -ex[i]));
+            gy[i] = fma(c[i], y, fma(-sn[i], x, -ey[i]));
+        }
+    }
+    for i in 0..L {
+        n[i] = [gx[i], gy[i]];
+        r[i] = scale * fma(gx[i], gx[i], gy[i] * gy[i]).sqrt();
+        t[i] = false;
     }
 }
 

@@ -32,9 +32,10 @@ pub use stats::{ForestStats, TreeStat, TreeStatMut};
 use crate::forest::Trees;
 use crate::rng;
 
-/// Step 1 for one tree (a single-tree range) whose root has been evaluated.
-pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
-    let stat = &mut *s.stat;
+/// Step 1, the half that needs no tree (an executor that keeps its trees elsewhere, e.g. on a GPU,
+/// runs this on the host): c from the schedule, the normalizer of this search, fresh accumulators
+/// and the simulation target (n_MCTS, or n_base when adaptive).
+pub fn begin_stat(stat: &mut TreeStat, cfg: &SearchConfig) {
     stat.c = cfg.c.at(stat.decisions);
     (stat.norm_mu, stat.norm_sigma) = stat.normalizer(cfg);
     stat.sims_done = 0;
@@ -49,9 +50,15 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
         Simulations::Fixed { n } => n,
         Simulations::Adaptive { n_base, .. } => n_base,
     };
-    // Min-max normalization starts from the root's visited edges (reuse carries Q values over).
     stat.q_min = f32::INFINITY;
     stat.q_max = f32::NEG_INFINITY;
+}
+
+/// Step 1 for one tree (a single-tree range) whose root has been evaluated.
+pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
+    let stat = &mut *s.stat;
+    begin_stat(stat, cfg);
+    // Min-max normalization starts from the root's visited edges (reuse carries Q values over).
     let a = tree.actions;
     for k in 0..a {
         if tree.edge_visits[k] > 0 {
@@ -105,17 +112,11 @@ pub fn end_of_phase(s: &mut TreeStatMut, cfg: &SearchConfig) -> bool {
     false
 }
 
-/// Step 4 for one tree: writes row `t` of `results`, updates the normalizer and counts the decision.
-pub fn finish_search(
-    tree: &mut Trees,
-    s: &mut TreeStatMut,
-    cfg: &SearchConfig,
-    results: &mut Results,
-    t: usize,
-) {
-    let a = tree.actions;
+/// Step 4, the temperature: fixed, or (4-2) from the variance ratio; with fixed simulations the
+/// variance of this search's returns updates the baseline here (adaptive ones did at step 3).
+pub fn temperature(s: &mut TreeStatMut, cfg: &SearchConfig) -> f32 {
     let stat = &mut *s.stat;
-    let tau = match cfg.temperature {
+    match cfg.temperature {
         Temperature::Fixed { tau } => tau,
         Temperature::Adaptive { baseline } => {
             if !matches!(cfg.simulations, Simulations::Adaptive { .. }) {
@@ -125,13 +126,30 @@ pub fn finish_search(
             }
             stats::adaptive_tau(stat.variance_ratio)
         }
-    };
-    if cfg.root_noise.is_some() {
-        tree.prior[..a].copy_from_slice(s.saved_prior);
     }
-    results.summarize(t, tree, stat, cfg, tau);
+}
+
+/// Step 4, after the root summary: the return-normalizer update (3-4 to 3-6) and the decision count.
+pub fn end_decision(stat: &mut TreeStat, cfg: &SearchConfig) {
     if stat.sims_done > 0 {
         stat.update_moments(cfg.beta);
     }
     stat.decisions += 1;
+}
+
+/// Step 4 for one tree: writes row `t` of `results`, updates the normalizer and counts the decision.
+pub fn finish_search(
+    tree: &mut Trees,
+    s: &mut TreeStatMut,
+    cfg: &SearchConfig,
+    results: &mut Results,
+    t: usize,
+) {
+    let a = tree.actions;
+    let tau = temperature(s, cfg);
+    if cfg.root_noise.is_some() {
+        tree.prior[..a].copy_from_slice(s.saved_prior);
+    }
+    results.summarize(t, tree, s.stat, cfg, tau);
+    end_decision(s.stat, cfg);
 }

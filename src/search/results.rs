@@ -141,7 +141,6 @@ impl Results {
         tau: f32,
     ) {
         let a = self.actions;
-        let row = t * a..(t + 1) * a;
         let policy = TreePolicy::new(cfg, stat);
         let q_init = policy.initial_q(tree, 0);
         let n_s = tree.node_visits[0];
@@ -154,12 +153,27 @@ impl Results {
             self.explore[t * a + k] = u;
             self.prior[t * a + k] = p;
         }
+        self.finish_row(t, stat, cfg, tau, mean_value(tree, 0), tree.next_free[0]);
+    }
+
+    /// The rest of row `t` once its per-action arrays (visits, Q, ..., prior) are written: the action,
+    /// pi_hat (2-13), its entropy, and the tree's statistics. Shared by every executor.
+    pub fn finish_row(
+        &mut self,
+        t: usize,
+        stat: &TreeStat,
+        cfg: &SearchConfig,
+        tau: f32,
+        root_value: f32,
+        nodes: u32,
+    ) {
+        let row = t * self.actions..(t + 1) * self.actions;
         let visits = &self.visits[row.clone()];
         self.action[t] = most_visited(visits, cfg.tie_break, cfg.seed, stat.key, stat.decisions);
         let pi = &mut self.policy[row];
         policy_target(visits, tau, pi);
         self.entropy[t] = entropy(pi);
-        self.root_value[t] = mean_value(tree, 0);
+        self.root_value[t] = root_value;
         self.return_mean[t] = stat.return_mean;
         self.return_var[t] = stat.return_variance();
         self.simulations[t] = stat.sims_done;
@@ -170,7 +184,7 @@ impl Results {
         self.tau[t] = tau;
         self.c[t] = stat.c;
         self.overflow[t] = stat.overflow;
-        self.tree_nodes[t] = tree.next_free[0];
+        self.tree_nodes[t] = nodes;
     }
 }
 

@@ -14,10 +14,9 @@ use crate::env::{BatchEnv, check_actions};
 use crate::error::{Error, Result, check_len};
 use crate::eval::{Activation, Mlp, MlpShape};
 use crate::forest::{Forest, Shape};
-use crate::search::results::{entropy, most_visited, policy_target};
 use crate::search::{
-    Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations, Temperature,
-    TieBreak, stats,
+    self, Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations,
+    TieBreak,
 };
 use std::sync::Arc;
 
@@ -311,20 +310,7 @@ impl GpuSearch {
         let a = self.bufs.shape.actions;
         // Step 1 (begin_search), the host half: c, the normalizer and the simulation target.
         for (stat, tr) in self.stats.trees.iter_mut().zip(self.trees.iter_mut()) {
-            stat.c = cfg.c.at(stat.decisions);
-            (stat.norm_mu, stat.norm_sigma) = stat.normalizer(cfg);
-            stat.sims_done = 0;
-            stat.return_mean = 0.0;
-            stat.return_m2 = 0.0;
-            stat.variance = 0.0;
-            stat.variance_ratio = 1.0;
-            stat.n_adt = 0;
-            stat.overflow = 0;
-            stat.base_done = false;
-            stat.sims_wanted = match cfg.simulations {
-                Simulations::Fixed { n } => n,
-                Simulations::Adaptive { n_base, .. } => n_base,
-            };
+            search::begin_stat(stat, cfg);
             let (shift, inv_scale) = match cfg.q_norm {
                 QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
                 _ => (0.0, 1.0),
@@ -392,20 +378,7 @@ impl GpuSearch {
                 stat.baseline_count = d.baseline_count;
                 stat.sims_wanted = d.sims_wanted;
             }
-            let tau = match cfg.temperature {
-                Temperature::Fixed { tau } => tau,
-                Temperature::Adaptive { baseline } => {
-                    if self.params.adaptive == 0 {
-                        stat.variance = stat.return_variance();
-                        let k = self.stats.window_len;
-                        let window = &mut self.stats.window[t * k..(t + 1) * k];
-                        let roll = stats::update_baseline(stat, window, baseline, stat.variance);
-                        stat.variance_ratio = stats::variance_ratio(stat.variance, roll);
-                    }
-                    stats::adaptive_tau(stat.variance_ratio)
-                }
-            };
-            let r = t * a..(t + 1) * a;
+            let tau = search::temperature(&mut self.stats.tree_mut(t), cfg);
             for k in 0..a {
                 res.visits[t * a + k] = o[k] as u32;
                 res.q[t * a + k] = o[a + k];
@@ -413,31 +386,9 @@ impl GpuSearch {
                 res.explore[t * a + k] = o[3 * a + k];
                 res.prior[t * a + k] = o[4 * a + k];
             }
-            res.action[t] = most_visited(
-                &res.visits[r.clone()],
-                cfg.tie_break,
-                cfg.seed,
-                stat.key,
-                stat.decisions,
-            );
-            policy_target(&res.visits[r.clone()], tau, &mut res.policy[r.clone()]);
-            res.entropy[t] = entropy(&res.policy[r]);
-            res.root_value[t] = o[5 * a];
-            res.return_mean[t] = stat.return_mean;
-            res.return_var[t] = stat.return_variance();
-            res.simulations[t] = stat.sims_done;
-            res.n_adt[t] = stat.n_adt;
-            res.variance[t] = stat.variance;
-            res.baseline[t] = stat.baseline;
-            res.variance_ratio[t] = stat.variance_ratio;
-            res.tau[t] = tau;
-            res.c[t] = stat.c;
-            res.overflow[t] = stat.overflow;
-            res.tree_nodes[t] = next_free[t];
-            if stat.sims_done > 0 {
-                stat.update_moments(cfg.beta);
-            }
-            stat.decisions += 1;
+            let stat = &mut self.stats.trees[t];
+            res.finish_row(t, stat, cfg, tau, o[5 * a], next_free[t]);
+            search::end_decision(stat, cfg);
         }
         Ok(&self.results)
     }

@@ -6,6 +6,12 @@
 //!
 //! The environment is the true model the search plans against (the thesis plans with the real
 //! simulator), so it must be deterministic: the same state and action always give the same result.
+//!
+//! Speed: the kernels are written as scalar code for one state and run by the block drivers below
+//! (`step_rows`, `step_lanes`, `step_blocks`), fixed-size loops that LLVM vectorizes; the
+//! math they call ([`math::sin_cos`]) is branch-free for the same reason. A state's result does not
+//! depend on its position in the batch (every lane runs the same instructions), so a batch equals
+//! its states stepped one at a time, bit for bit.
 
 pub mod acrobot;
 pub mod cartpole;
@@ -256,8 +262,10 @@ pub(crate) fn step_rows<const S: usize, F>(
 }
 
 /// [`step_rows`] with the block transposed to struct-of-arrays form first (`x[k][i]`: component k of
-/// lane i), so that the kernel's loop reads and writes unit-stride arrays. For small S (2) this lets
-/// LLVM use full-width vectors where the interleaved form gets only 4 lanes.
+/// lane i), so that the kernel's loop reads and writes unit-stride arrays. Which of the two is faster
+/// depends on the kernel (measured with `benches/envs.rs`): for MountainCar (S = 2) LLVM gives the
+/// interleaved form only 4 lanes and this one 8 (1.6x), for Acrobot's long kernel this one is 1.5x
+/// faster, for CartPole the transposes cost more than they save (step_rows is 2x faster).
 #[inline(always)]
 pub(crate) fn step_lanes<const S: usize, F>(
     states: &[f32],

@@ -223,7 +223,7 @@ fn drive<const L: usize>(sub: &Substep, scale: f32, (s, a, n, r, t): BlockKernel
     }
     for i in 0..L {
         n[i] = [gx[i], gy[i]];
-        r[i] = scale * fma(gx[i], gx[i], gy[i] * gy[i]).sqrt();
+        r[i] = scale * (gx[i] * gx[i] + gy[i] * gy[i]).sqrt();
         t[i] = false;
     }
 }

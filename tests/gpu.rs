@@ -63,6 +63,10 @@ const ACROBOT_BOX: [(f32, f32); 4] = [
 fn tolerance(name: &str, x: f32) -> f32 {
     if name.starts_with("acrobot") {
         2e-3 * x.abs().max(1.0)
+    } else if name.starts_with("racecar") {
+        // 50 substeps of fused (Rust, FMA hardware) against unfused (llvmpipe) multiply-adds on
+        // coordinates up to ~10 m: a few ulps of 1e-6 each.
+        2e-6 * x.abs().max(1.0) + 1e-5
     } else {
         1e-5
     }
@@ -145,7 +149,17 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
                 actions[i / s]
             );
         }
-        assert_eq!(rewards, grewards, "{name}: rewards");
+        if name.starts_with("racecar") {
+            // The reward is minus the distance of the next state, so it carries the state's rounding.
+            for (r, g) in rewards.iter().zip(&grewards) {
+                assert!(
+                    (r - g).abs() <= tolerance(name, *r),
+                    "{name}: reward Rust {r} GPU {g}"
+                );
+            }
+        } else {
+            assert_eq!(rewards, grewards, "{name}: rewards");
+        }
         assert_eq!(done, gdone, "{name}: terminated");
         // The observation of the device's next state (what the evaluate pass reads) against the
         // Rust observation of the same state.
@@ -213,8 +227,15 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
         for t in 0..b {
             assert_eq!(c.action[t], g.action[t]);
             assert_eq!(c.tree_nodes[t], g.tree_nodes[t], "{name} {preset} tree {t}");
-            assert!((c.root_value[t] - g.root_value[t]).abs() <= 1e-5);
-            assert!((c.return_mean[t] - g.return_mean[t]).abs() <= 1e-4);
+            let close = |x: f32, y: f32, tol: f32| (x - y).abs() <= tol * x.abs().max(1.0);
+            assert!(
+                close(c.root_value[t], g.root_value[t], 1e-5),
+                "{name} {preset} tree {t}: root value"
+            );
+            assert!(
+                close(c.return_mean[t], g.return_mean[t], 1e-4),
+                "{name} {preset} tree {t}: return"
+            );
             for k in 0..a {
                 let (x, y) = (c.q_norm[t * a + k], g.q_norm[t * a + k]);
                 assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{x} {y}");

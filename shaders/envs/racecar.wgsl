@@ -27,11 +27,15 @@ fn racecar_step(s: State, a: u32, norm: bool) -> Step {
     let sn = turn * RC_SIN_K;
     let dx = u * select(RC_STRAIGHT, RC_R_SIN_K, g != 0.0);
     let dy = u * u * g * RC_R_VERSIN_K;
+    // p' = R(-dpsi) (p - d) = R(-dpsi) p - e, with e = R(-dpsi) d, as the Rust kernel writes it
+    // (its multiply-adds are fused on FMA hardware; llvmpipe does not fuse `fma`).
+    let ex = fma(c, dx, sn * dy);
+    let ey = fma(c, dy, -sn * dx);
     for (var i = 0u; i < RC_SUBSTEPS; i++) {
-        let px = gx - dx;
-        let py = gy - dy;
-        gx = c * px + sn * py;
-        gy = c * py - sn * px;
+        let x = gx;
+        let y = gy;
+        gx = fma(c, x, fma(sn, y, -ex));
+        gy = fma(c, y, fma(-sn, x, -ey));
     }
     var out: Step;
     out.next[0] = gx;

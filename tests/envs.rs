@@ -384,8 +384,9 @@ fn a_batch_equals_its_states_stepped_alone() {
     for name in names() {
         let env = make(&name).unwrap();
         let (s, o, a) = (env.state_size(), env.obs_size(), env.num_actions() as u32);
-        // 37 = two full blocks of 16 and a partial one; states from reset plus random steps.
-        for b in [1usize, 5, 16, 37] {
+        // 37: full blocks of 16 and a partial one; 150: racecar's 64-lane blocks, then 16-lane ones.
+        // States from reset plus random steps.
+        for b in [1usize, 5, 16, 37, 150] {
             let mut states = vec![0.0; b * s];
             env.reset(9, &mut states).unwrap();
             let mut next = vec![0.0; b * s];

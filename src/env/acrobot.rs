@@ -205,7 +205,8 @@ impl BatchEnv for Acrobot {
         terminated: &mut [bool],
     ) {
         let (r_step, r_goal) = self.reward_pair();
-        step_lanes::<4, _>(
+        // Blocks of 32: the long RK4 kernel gains about 20% from more independent lanes in flight.
+        step_lanes::<4, 32, _>(
             states,
             actions,
             next,

@@ -4,7 +4,7 @@
 //! One explicit Euler step of 0.02 s per decision, every update from the old state.
 
 use super::math::{fma, sin_cos};
-use super::{BatchEnv, EnvOptions, RewardVariant, step_rows};
+use super::{BLOCK, BatchEnv, EnvOptions, RewardVariant, step_rows};
 use crate::rng;
 
 pub const DESCRIPTION: &str =
@@ -85,7 +85,7 @@ impl BatchEnv for CartPole {
             RewardVariant::Raw => (1.0, 1.0),
             RewardVariant::Norm => (0.005, -1.0),
         };
-        step_rows::<4, _>(
+        step_rows::<4, BLOCK, _>(
             states,
             actions,
             next,

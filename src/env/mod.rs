@@ -157,7 +157,7 @@ pub fn check_actions<E: BatchEnv + ?Sized>(env: &E, actions: &[u32]) -> Result<(
     })
 }
 
-/// States per block in [`step_rows`] and [`step_lanes`]: two AVX2 (or one AVX-512) vectors of f32.
+/// The usual lanes per block: two AVX2 (or one AVX-512) vectors of f32.
 pub(crate) const BLOCK: usize = 16;
 
 /// One block of L rows: states, actions, next states, rewards, terminated.
@@ -228,15 +228,16 @@ pub(crate) fn step_blocks<const S: usize, const L: usize, F>(
 }
 
 /// [`step_blocks`] with a one-state kernel `f(state, action) -> (next, reward, terminated)`, run in a
-/// fixed 16-iteration loop per block. LLVM vectorizes that loop: it de-interleaves the row-major
-/// `[16, S]` block into vector registers with shuffles, runs `f` on 8 or 16 lanes at once and
-/// re-interleaves. So a kernel is written once, as scalar code, and the public layout stays `[B, S]`.
+/// fixed L-iteration loop per block (L = [`BLOCK`] = 16 unless a kernel gains from more lanes in
+/// flight). LLVM vectorizes that loop: it de-interleaves the row-major `[L, S]` block into vector
+/// registers with shuffles, runs `f` on 8 or 16 lanes at once and re-interleaves. So a kernel is
+/// written once, as scalar code, and the public layout stays `[B, S]`.
 ///
 /// `f` must be straight-line code (`if` only as a select of two values, `|` rather than `||`, no
 /// loops with data-dependent trip counts, no calls that are not inlined) and capture only `Copy`
 /// values, by `move`; otherwise the loop stays scalar (still correct, about 8x slower).
 #[inline(always)]
-pub(crate) fn step_rows<const S: usize, F>(
+pub(crate) fn step_rows<const S: usize, const L: usize, F>(
     states: &[f32],
     actions: &[u32],
     next: &mut [f32],
@@ -246,7 +247,7 @@ pub(crate) fn step_rows<const S: usize, F>(
 ) where
     F: Fn([f32; S], u32) -> ([f32; S], f32, bool),
 {
-    step_blocks::<S, BLOCK, _>(
+    step_blocks::<S, L, _>(
         states,
         actions,
         next,
@@ -254,7 +255,7 @@ pub(crate) fn step_rows<const S: usize, F>(
         terminated,
         #[inline(always)]
         |(s, a, n, r, t)| {
-            for i in 0..BLOCK {
+            for i in 0..L {
                 (n[i], r[i], t[i]) = f(s[i], a[i]);
             }
         },
@@ -267,7 +268,7 @@ pub(crate) fn step_rows<const S: usize, F>(
 /// interleaved form only 4 lanes and this one 8 (1.6x), for Acrobot's long kernel this one is 1.5x
 /// faster, for CartPole the transposes cost more than they save (step_rows is 2x faster).
 #[inline(always)]
-pub(crate) fn step_lanes<const S: usize, F>(
+pub(crate) fn step_lanes<const S: usize, const L: usize, F>(
     states: &[f32],
     actions: &[u32],
     next: &mut [f32],
@@ -277,7 +278,7 @@ pub(crate) fn step_lanes<const S: usize, F>(
 ) where
     F: Fn([f32; S], u32) -> ([f32; S], f32, bool),
 {
-    step_blocks::<S, BLOCK, _>(
+    step_blocks::<S, L, _>(
         states,
         actions,
         next,
@@ -285,14 +286,14 @@ pub(crate) fn step_lanes<const S: usize, F>(
         terminated,
         #[inline(always)]
         |(s, a, n, r, t)| {
-            let mut x = [[0.0f32; BLOCK]; S];
-            for i in 0..BLOCK {
+            let mut x = [[0.0f32; L]; S];
+            for i in 0..L {
                 for k in 0..S {
                     x[k][i] = s[i][k];
                 }
             }
-            let mut y = [[0.0f32; BLOCK]; S];
-            for i in 0..BLOCK {
+            let mut y = [[0.0f32; L]; S];
+            for i in 0..L {
                 let mut state = [0.0; S];
                 for k in 0..S {
                     state[k] = x[k][i];
@@ -304,7 +305,7 @@ pub(crate) fn step_lanes<const S: usize, F>(
                 r[i] = reward;
                 t[i] = done;
             }
-            for i in 0..BLOCK {
+            for i in 0..L {
                 for k in 0..S {
                     n[i][k] = y[k][i];
                 }

@@ -7,7 +7,7 @@
 //! becomes 0. The goal is `position >= 0.5` with `velocity >= 0`.
 
 use super::math::{clip, cos, fma};
-use super::{BatchEnv, EnvOptions, RewardVariant, step_lanes};
+use super::{BLOCK, BatchEnv, EnvOptions, RewardVariant, step_lanes};
 use crate::rng;
 
 pub const DESCRIPTION: &str =
@@ -93,7 +93,7 @@ impl BatchEnv for MountainCar {
             RewardVariant::Raw => (-1.0, -1.0),
             RewardVariant::Norm => (-0.005, 1.0),
         };
-        step_lanes::<2, _>(
+        step_lanes::<2, BLOCK, _>(
             states,
             actions,
             next,

@@ -33,9 +33,11 @@ struct Rules {
     state_tol: f64,
     /// Which state components are angles (compared modulo 2 pi).
     angles: &'static [usize],
-    /// Whether the recorded new state is within rounding of a termination threshold (or of another
-    /// discontinuity of the dynamics), where the flag, and what depends on it, may differ.
+    /// Whether the recorded new state is within rounding of a termination threshold, where the
+    /// flag, and a reward that depends on it, may differ.
     near_threshold: fn(&[f64]) -> bool,
+    /// Whether it is within rounding of a discontinuity of the dynamics, where the state may differ.
+    near_discontinuity: fn(&[f64]) -> bool,
 }
 
 fn rules(env_name: &str) -> Option<Rules> {
@@ -47,17 +49,19 @@ fn rules(env_name: &str) -> Option<Rules> {
                 ((s[0].abs() - 2.4).abs() < THRESHOLD_SLACK)
                     | ((s[2].abs() - 12.0 * TAU / 360.0).abs() < THRESHOLD_SLACK)
             },
+            near_discontinuity: |_| false,
         }),
         "mountaincar" => Some(Rules {
             state_tol: 1e-5,
             angles: &[],
+            // The goal: position >= 0.5 with velocity >= 0.
             near_threshold: |s| {
-                // The goal (position >= 0.5 with velocity >= 0), and the left wall, where a
-                // position within rounding of -1.2 decides whether the velocity is zeroed.
                 ((s[0] - 0.5).abs() < THRESHOLD_SLACK)
                     | ((s[0] >= 0.5) & (s[1].abs() < THRESHOLD_SLACK))
-                    | ((s[0] != -1.2) & ((s[0] + 1.2).abs() < 1e-6))
             },
+            // The left wall: a position within rounding of -1.2 (but not on it) decides whether
+            // the velocity is zeroed.
+            near_discontinuity: |s| (s[0] != -1.2) & ((s[0] + 1.2).abs() < 1e-6),
         }),
         "acrobot" => Some(Rules {
             state_tol: 2e-5,
@@ -66,6 +70,7 @@ fn rules(env_name: &str) -> Option<Rules> {
                 let height = -s[0].cos() - (s[1] + s[0]).cos();
                 (height - 1.0).abs() < THRESHOLD_SLACK
             },
+            near_discontinuity: |_| false,
         }),
         _ => None,
     }
@@ -88,6 +93,8 @@ fn floats(v: &Value) -> Option<Vec<f64>> {
 struct Report {
     failures: Vec<String>,
     steps: usize,
+    /// Steps whose flag (or state) was not compared, being within rounding of a threshold.
+    excused: usize,
     files: Vec<String>,
     /// Largest state difference per environment.
     max_diff: Vec<(String, f64)>,
@@ -194,22 +201,24 @@ fn check_episode(env: &dyn BatchEnv, rules: &Rules, ep: &Value, where_: &str, re
             .map(|k| diff(next[k] as f64, want[k], rules.angles.contains(&k)))
             .fold(0.0, f64::max);
         report.note_diff(env.name(), d);
-        let excused = (rules.near_threshold)(&want);
-        if (d.is_nan() || d > rules.state_tol) && !excused {
+        let near = (rules.near_threshold)(&want);
+        let jump = (rules.near_discontinuity)(&want);
+        report.excused += (near | jump) as usize;
+        if (d.is_nan() || d > rules.state_tol) && !jump {
             report.fail(format!(
                 "{where_} step {t}: action {action} from {prev:?}: next state {next:?}, Gymnasium \
                  {want:?} (max diff {d:e} > {:e})",
                 rules.state_tol
             ));
         }
-        if done[0] != want_done && !excused {
+        if done[0] != want_done && !near {
             report.fail(format!(
                 "{where_} step {t}: terminated {} but Gymnasium {want_done} (next state {next:?}, \
                  Gymnasium {want:?})",
                 done[0]
             ));
         }
-        if reward[0] as f64 != rewards[t] && !(excused && done[0] != want_done) {
+        if reward[0] as f64 != rewards[t] && !(near && done[0] != want_done) {
             report.fail(format!(
                 "{where_} step {t}: reward {} but Gymnasium {}",
                 reward[0], rewards[t]
@@ -274,7 +283,10 @@ fn one_step_parity_with_gymnasium() {
         dirs.push(PathBuf::from(extra));
     }
     let report = run(&dirs);
-    eprintln!("checked {} steps in:", report.steps);
+    eprintln!(
+        "checked {} steps ({} within rounding of a threshold) in:",
+        report.steps, report.excused
+    );
     for f in &report.files {
         eprintln!("  {f}");
     }

@@ -323,7 +323,7 @@ mod sweep_cli {
         /// (cartpole 4..64, mountaincar and racecar 16..128, acrobot 8..128).
         #[arg(long, value_delimiter = ',')]
         n_mcts: Vec<String>,
-        /// Add adaptive n_MCTS (4-1) cells.
+        /// Add adaptive cells: n_MCTS by (4-1) and the policy-target temperature by (4-2).
         #[arg(long)]
         adaptive: bool,
         /// Tree-policy variants, comma-separated: original, no-bias, parent-init, reward-norm,

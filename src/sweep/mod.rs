@@ -260,7 +260,13 @@ impl SweepSpec {
         }
         match cell.sims {
             Sims::Fixed(n) => cfg.search.simulations = crate::search::Simulations::Fixed { n },
-            Sims::Adaptive => cfg.make_adaptive()?,
+            Sims::Adaptive => {
+                // Fig. 4-11 adapts both: n_MCTS (4-1) and the policy-target temperature (4-2).
+                cfg.make_adaptive()?;
+                cfg.search.temperature = crate::search::Temperature::Adaptive {
+                    baseline: crate::search::Baseline::AllHistory,
+                };
+            }
         }
         cfg.budget = self.budget;
         cfg.seed = cell.seed;

@@ -13,6 +13,7 @@
 //! - [`rng`], [`error`]: counter-based random numbers and the one error type.
 
 pub mod backend;
+pub mod bench;
 pub mod env;
 pub mod error;
 pub mod eval;

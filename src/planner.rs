@@ -110,6 +110,21 @@ impl Planner {
         self.forest.shape().trees
     }
 
+    /// CPU threads of the search.
+    pub fn threads(&self) -> usize {
+        self.backend.threads()
+    }
+
+    /// Turns phase timing on (from zero) or off; see [`CpuBackend::set_profiling`].
+    pub fn set_profiling(&mut self, on: bool) {
+        self.backend.set_profiling(on);
+    }
+
+    /// Seconds per phase since profiling was turned on.
+    pub fn phase_times(&self) -> Option<crate::backend::PhaseTimes> {
+        self.backend.phase_times()
+    }
+
     pub fn env(&self) -> &Arc<dyn BatchEnv> {
         &self.env
     }
@@ -335,6 +350,28 @@ impl Searcher {
             Searcher::Cpu(p) => p.trees(),
             Searcher::Gpu(g) => g.trees(),
         }
+    }
+
+    /// Turns phase timing on (from zero) or off, on either backend.
+    pub fn set_profiling(&mut self, on: bool) {
+        match self {
+            Searcher::Cpu(p) => p.set_profiling(on),
+            Searcher::Gpu(g) => g.set_profiling(on),
+        }
+    }
+
+    /// Seconds per phase since profiling was turned on.
+    pub fn phase_times(&self) -> Option<crate::backend::PhaseTimes> {
+        match self {
+            Searcher::Cpu(p) => p.phase_times(),
+            Searcher::Gpu(g) => g.phase_times(),
+        }
+    }
+
+    /// `plan`: set the roots `[B, S]`, then search.
+    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
+        self.set_roots(states)?;
+        self.search()
     }
 
     pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {

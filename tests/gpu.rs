@@ -56,14 +56,10 @@ const ACROBOT_BOX: [(f32, f32); 4] = [
     (-9.0 * std::f32::consts::PI, 9.0 * std::f32::consts::PI),
 ];
 
-/// Step parity tolerance: 1e-5, except acrobot: 2e-3 relative (of max(1, |x|)). llvmpipe's `fma` is
-/// a multiply and an add where the Rust code fuses (see `device_arithmetic_is_ieee_where_parity_needs_it`),
-/// and four chained RK4 stages at up to 9 pi rad/s amplify those roundings to at most about 1e-3 rad/s
-/// (2e-4 relative) on these 10,000 states; a fully unfused CPU replica gives the device's bits.
+/// Step parity tolerance: 1e-5, except racecar. (Acrobot's CPU kernel is unfused like llvmpipe,
+/// see `grove::env::acrobot`, so it meets 1e-5 too; fused, it drifted by up to 1e-3 rad/s.)
 fn tolerance(name: &str, x: f32) -> f32 {
-    if name.starts_with("acrobot") {
-        2e-3 * x.abs().max(1.0)
-    } else if name.starts_with("racecar") {
+    if name.starts_with("racecar") {
         // 50 substeps of fused (Rust, FMA hardware) against unfused (llvmpipe) multiply-adds on
         // coordinates up to ~10 m: a few ulps of 1e-6 each.
         2e-6 * x.abs().max(1.0) + 1e-5

@@ -91,7 +91,7 @@ fn loss_falls_on_a_fixed_dataset() {
     let (_, first) = net.loss(&obs, &pi, &v).unwrap();
     for _ in 0..300 {
         let (loss, _) = net.loss(&obs, &pi, &v).unwrap();
-        adam.step(net.vars(), &loss).unwrap();
+        adam.step(&net, &loss).unwrap();
     }
     let (_, last) = net.loss(&obs, &pi, &v).unwrap();
     assert!(
@@ -106,6 +106,121 @@ fn loss_falls_on_a_fixed_dataset() {
         "policy loss {} -> {}",
         first.policy,
         last.policy
+    );
+}
+
+/// Runs the evaluator (the fused forward) and candle's op-by-op forward on the same rows.
+fn fused_and_candle(net: &mut Mlp, obs: &[f32]) -> [(Vec<f32>, Vec<f32>); 2] {
+    use grove::Evaluator;
+    let shape = net.shape();
+    let l = obs.len() / shape.obs;
+    let keys = vec![0u64; l];
+    let mut fused = (vec![0.0; l * shape.actions], vec![0.0; l]);
+    let leaves = grove::eval::Leaves {
+        states: obs,
+        obs,
+        keys: &keys,
+    };
+    net.evaluate(leaves, &mut fused.0, &mut fused.1).unwrap();
+    let mut candle = (vec![0.0; l * shape.actions], vec![0.0; l]);
+    net.predict(obs, &mut candle.0, &mut candle.1).unwrap();
+    [fused, candle]
+}
+
+fn largest_difference(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f32::max)
+}
+
+/// The fused forward (`eval::fused`) against candle, its oracle: every activation, hidden sizes that
+/// are not multiples of a SIMD width, and batches of one row, one partial chunk and many chunks.
+#[test]
+fn fused_forward_matches_candle() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    for activation in [Activation::Elu, Activation::Relu, Activation::Tanh] {
+        for (obs, hidden, actions) in [(4, 1, 2), (2, 7, 3), (6, 33, 3), (4, 256, 2), (3, 64, 9)] {
+            let shape = MlpShape {
+                obs,
+                hidden,
+                actions,
+                activation,
+            };
+            let mut net = Mlp::new(shape, hidden as u64).unwrap();
+            for l in [1usize, 5, 129, 1000] {
+                let x: Vec<f32> = (0..l * obs)
+                    .map(|k| grove::rng::uniform_in(9, l as u64, k as u64, -3.0, 3.0))
+                    .collect();
+                let [fused, candle] = pool.install(|| fused_and_candle(&mut net, &x));
+                let dp = largest_difference(&fused.0, &candle.0);
+                let dv = largest_difference(&fused.1, &candle.1);
+                assert!(
+                    dp < 1e-5 && dv < 1e-5,
+                    "{shape:?}, {l} rows: priors differ by {dp}, values by {dv}"
+                );
+            }
+        }
+    }
+}
+
+/// An evaluator clone re-packs its weights after a training step and after `load`, and a NaN weight
+/// reaches the output (where the executor's check names it) instead of being swallowed.
+#[test]
+fn fused_forward_follows_the_weights() {
+    let shape = MlpShape {
+        obs: 4,
+        hidden: 16,
+        actions: 2,
+        activation: Activation::Elu,
+    };
+    let net = Mlp::new(shape, 3).unwrap();
+    let mut evaluator = net.clone();
+    let x: Vec<f32> = (0..40).map(|k| (k as f32 * 0.37).sin()).collect();
+    let [before, _] = fused_and_candle(&mut evaluator, &x);
+    let mut adam = Adam::new(net.vars(), 1e-2, 1e-8).unwrap();
+    let (loss, _) = net.loss(&x, &[0.5, 0.5].repeat(10), &[1.0; 10]).unwrap();
+    adam.step(&net, &loss).unwrap();
+    let [after, candle] = fused_and_candle(&mut evaluator, &x);
+    assert!(
+        largest_difference(&after.1, &before.1) > 1e-4,
+        "the step changed nothing"
+    );
+    assert!(
+        largest_difference(&after.1, &candle.1) < 1e-5,
+        "stale weights after a step"
+    );
+
+    let dir = tmp("fused-load");
+    std::fs::create_dir_all(&dir).unwrap();
+    let other = Mlp::new(shape, 4).unwrap();
+    other.save(&dir.join("w.safetensors")).unwrap();
+    net.load(&dir.join("w.safetensors")).unwrap();
+    let [loaded, candle] = fused_and_candle(&mut evaluator, &x);
+    assert!(
+        largest_difference(&loaded.1, &candle.1) < 1e-5,
+        "stale weights after load"
+    );
+
+    let w = net.vars()[2]
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let mut bad = w.clone();
+    bad[0] = f32::NAN;
+    let t = candle_core::Tensor::from_vec(bad, (16, 16), &candle_core::Device::Cpu).unwrap();
+    net.vars()[2].set(&t).unwrap();
+    net.weights_changed();
+    let [nan, _] = fused_and_candle(&mut evaluator, &x);
+    assert!(
+        nan.1.iter().any(|v| v.is_nan()),
+        "a NaN weight vanished: {:?}",
+        nan.1
     );
 }
 
@@ -221,11 +336,12 @@ fn a_run_writes_its_records_and_resumes() {
 
 #[test]
 fn cartpole_training_makes_real_progress() {
-    // At most 60 s: the mean return of the last 10 episodes at least twice that of the first 10.
-    // n_MCTS = 4 (the bottom of the thesis's grid): too few simulations for the search alone to
-    // balance the pole (about 11 steps with an untrained network), so the gain is learned.
+    // The mean return of the last 10 episodes at least twice that of the first 10. n_MCTS = 4 (the
+    // bottom of the thesis's grid): too few simulations for the search alone to balance the pole
+    // (about 11 steps with an untrained network), so the gain is learned. A simulation budget (about
+    // 20 s on a quiet 2-core machine) makes the outcome independent of the machine's load.
     let out = tmp("progress");
-    let mut cfg = quick("cartpole", Budget::Seconds(30.0));
+    let mut cfg = quick("cartpole", Budget::Simulations(100_000));
     cfg.search.simulations = grove::search::Simulations::Fixed { n: 4 };
     let mut t = Trainer::new(cfg, &out).unwrap();
     let s = t.run(|_| {}).unwrap();

@@ -10,6 +10,7 @@
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
 
+use super::PhaseTimes;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Leaves};
@@ -26,6 +27,8 @@ use std::sync::Arc;
 pub struct CpuBackend {
     pool: Arc<rayon::ThreadPool>,
     ws: Workspace,
+    /// Phase times while profiling (`set_profiling`): the phases then run unfused, one pass each.
+    profile: Option<PhaseTimes>,
 }
 
 /// Per-wave buffers, one slot per tree (`[B]`, `[B, S]`, `[B, O]`, `[B, A]`), plus the compacted
@@ -140,7 +143,19 @@ impl CpuBackend {
         Ok(CpuBackend {
             pool: Arc::new(pool),
             ws: Workspace::default(),
+            profile: None,
         })
+    }
+
+    /// Turns phase timing on (from zero) or off. Profiled searches run backup, select and expand
+    /// as separate passes (fused otherwise), so they are a little slower than unprofiled ones.
+    pub fn set_profiling(&mut self, on: bool) {
+        self.profile = on.then(PhaseTimes::default);
+    }
+
+    /// The phase times accumulated since profiling was turned on.
+    pub fn phase_times(&self) -> Option<PhaseTimes> {
+        self.profile
     }
 
     /// Worker threads of this backend.
@@ -170,8 +185,17 @@ impl CpuBackend {
         let ws = &mut self.ws;
         ws.resize(b, s, o, a);
         let pool = self.pool.clone();
-        pool.install(|| {
+        let mut profile = self.profile;
+        let started = std::time::Instant::now();
+        let out = pool.install(|| {
+            let timed = |slot: Option<&mut f64>, since: std::time::Instant| {
+                if let Some(slot) = slot {
+                    *slot += since.elapsed().as_secs_f64();
+                }
+            };
+            let t0 = std::time::Instant::now();
             evaluate_roots(forest, stats, env, evaluator, ws)?;
+            timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
             // Step 1 of the algorithm for every tree.
             {
                 let mut trees = forest.trees_mut();
@@ -182,11 +206,13 @@ impl CpuBackend {
             // `pending`: the slots hold leaves of the previous wave that await backup.
             let mut pending = false;
             loop {
-                let any = wave(forest, stats, cfg, env, ws, per, pending);
+                let any = wave(forest, stats, cfg, env, ws, per, pending, profile.as_mut());
                 if !any {
                     break;
                 }
+                let t0 = std::time::Instant::now();
                 evaluate_leaves(evaluator, ws, a, s, o)?;
+                timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
                 pending = true;
             }
             let mut trees = forest.trees_mut();
@@ -194,7 +220,14 @@ impl CpuBackend {
                 search::finish_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg, results, t);
             }
             Ok(())
-        })
+        });
+        if let (Some(p), Some(before)) = (profile.as_mut(), self.profile) {
+            let elapsed = started.elapsed().as_secs_f64();
+            let phases = p.total() - before.total();
+            p.other += (elapsed - phases).max(0.0);
+        }
+        self.profile = profile;
+        out
     }
 }
 
@@ -243,6 +276,10 @@ fn evaluate_roots(
 
 /// One pass over every tree: back up the previous wave's simulation (when `pending`), then select
 /// and expand the next one where the tree wants it. Returns whether any tree selected.
+///
+/// With `profile`, the three phases run as three parallel passes, each timed (wall clock) into it:
+/// the same work in the same order per tree, only not fused.
+#[allow(clippy::too_many_arguments)]
 fn wave(
     forest: &mut Forest,
     stats: &mut ForestStats,
@@ -251,72 +288,129 @@ fn wave(
     ws: &mut Workspace,
     per: usize,
     pending: bool,
+    profile: Option<&mut PhaseTimes>,
 ) -> bool {
     let shape = forest.shape();
     let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
+    let Some(times) = profile else {
+        let trees = forest.trees_mut().chunks(per);
+        let stat_chunks = stats.chunks_mut(per);
+        let slots = ws.slots(per, s, o, a);
+        return trees
+            .into_par_iter()
+            .zip(stat_chunks)
+            .zip(slots)
+            .map(|((mut trees, mut st), mut sl)| {
+                if pending {
+                    backup_range(&mut trees, &mut st, &sl, cfg);
+                }
+                select_range(&mut trees, &st, &mut sl, cfg) && {
+                    expand_range(&mut trees, &mut st, &mut sl, env);
+                    true
+                }
+            })
+            .reduce(|| false, |x, y| x | y);
+    };
+    let mut clock = std::time::Instant::now();
+    let mut lap = |slot: &mut f64| {
+        let now = std::time::Instant::now();
+        *slot += (now - clock).as_secs_f64();
+        clock = now;
+    };
+    if pending {
+        let trees = forest.trees_mut().chunks(per);
+        let slots = ws.slots(per, s, o, a);
+        trees
+            .into_par_iter()
+            .zip(stats.chunks_mut(per))
+            .zip(slots)
+            .for_each(|((mut trees, mut st), sl)| backup_range(&mut trees, &mut st, &sl, cfg));
+        lap(&mut times.backup);
+    }
     let trees = forest.trees_mut().chunks(per);
-    let stat_chunks = stats.chunks_mut(per);
     let slots = ws.slots(per, s, o, a);
-    trees
+    let any = trees
         .into_par_iter()
-        .zip(stat_chunks)
+        .zip(stats.chunks_mut(per))
         .zip(slots)
-        .map(|((mut trees, mut st), sl)| wave_range(&mut trees, &mut st, sl, cfg, env, pending))
-        .reduce(|| false, |x, y| x | y)
+        .map(|((mut trees, st), mut sl)| select_range(&mut trees, &st, &mut sl, cfg))
+        .reduce(|| false, |x, y| x | y);
+    lap(&mut times.select);
+    if any {
+        let trees = forest.trees_mut().chunks(per);
+        let slots = ws.slots(per, s, o, a);
+        trees
+            .into_par_iter()
+            .zip(stats.chunks_mut(per))
+            .zip(slots)
+            .for_each(|((mut trees, mut st), mut sl)| {
+                expand_range(&mut trees, &mut st, &mut sl, env)
+            });
+        lap(&mut times.expand);
+    }
+    any
 }
 
-fn wave_range(
-    trees: &mut Trees,
-    st: &mut StatsChunk,
-    sl: Slots,
-    cfg: &SearchConfig,
-    env: &dyn BatchEnv,
-    pending: bool,
-) -> bool {
-    let (s, a) = (trees.state_size, trees.actions);
+/// Backup (step 3) of the previous wave's simulation in every active tree of the range: store the
+/// new leaf's evaluation, back the value up the path, and close the tree's phase if it is done.
+fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &SearchConfig) {
+    let a = trees.actions;
     let track = cfg.q_norm == search::QNorm::MinMax;
-    let mut any = false;
     for t in 0..trees.len() {
+        if !sl.active[t] {
+            continue;
+        }
         let mut tree = trees.tree(t);
         let mut stat = st.tree_mut(t);
-        if pending && sl.active[t] {
-            let leaf = sl.leaf[t];
-            let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
-            if let Some(c) = child
-                && !sl.terminated[t]
-            {
-                expand::store_evaluation(&mut tree, c, &sl.priors[t * a..(t + 1) * a], sl.value[t]);
-            }
-            backup::backup(
-                &mut tree,
-                stat.stat,
-                &leaf,
-                child,
-                sl.value[t],
-                cfg.gamma,
-                track,
-            );
-            if !search::wants_simulation(stat.stat) {
-                search::end_of_phase(&mut stat, cfg);
-            }
+        let leaf = sl.leaf[t];
+        let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
+        if let Some(c) = child
+            && !sl.terminated[t]
+        {
+            expand::store_evaluation(&mut tree, c, &sl.priors[t * a..(t + 1) * a], sl.value[t]);
         }
-        let active = search::wants_simulation(stat.stat);
+        backup::backup(
+            &mut tree,
+            stat.stat,
+            &leaf,
+            child,
+            sl.value[t],
+            cfg.gamma,
+            track,
+        );
+        if !search::wants_simulation(stat.stat) {
+            search::end_of_phase(&mut stat, cfg);
+        }
+    }
+}
+
+/// Selection (step 2) in every tree of the range that wants a simulation; gathers each leaf's
+/// state and action into the slots. Returns whether any tree selected.
+fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &SearchConfig) -> bool {
+    let s = trees.state_size;
+    let mut any = false;
+    for t in 0..trees.len() {
+        let stat = &st.trees[t];
+        let active = search::wants_simulation(stat);
         sl.active[t] = active;
         if !active {
             continue;
         }
         any = true;
-        let stat = &*stat.stat;
+        let tree = trees.tree(t);
         let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
         sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(leaf.node as usize));
         sl.action[t] = leaf.action;
     }
-    if !any {
-        return false;
-    }
-    // One batched step for the range; slots of inactive trees step stale but valid states.
+    any
+}
+
+/// Expansion: one batched environment step for the range (slots of inactive trees step stale but
+/// valid states), then the new child of every expanding tree.
+fn expand_range(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, env: &dyn BatchEnv) {
+    let s = trees.state_size;
     env.step_unchecked(sl.cur, sl.action, sl.next, sl.reward, sl.terminated);
     env.observe_unchecked(sl.next, sl.obs);
     for t in 0..trees.len() {
@@ -336,7 +430,6 @@ fn wave_range(
         );
         sl.child[t] = created.map_or(-1, |c| c as i32);
     }
-    true
 }
 
 /// Gathers the new non-terminal leaves into one batch, evaluates it, and scatters the outputs back

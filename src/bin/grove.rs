@@ -53,11 +53,54 @@ enum Command {
         #[arg(long, default_value = "auto")]
         adapter: String,
     },
+    /// Simulations per second of one search over B fresh roots, per backend x network x B x
+    /// n_MCTS, with the share of each phase; a table, `DIR/bench.jsonl` and `DIR/bench.png`.
+    Bench(BenchArgs),
     /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
     Plot {
         /// A run folder (`grove train`) or a sweep folder (`grove sweep`).
         dir: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Environment (see `grove envs`).
+    #[arg(long, default_value = "cartpole")]
+    env: String,
+    /// Trees searched together (B), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,16,256,1024")]
+    batch: Vec<usize>,
+    /// Simulations per tree (n_MCTS), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "32")]
+    sims: Vec<u32>,
+    /// Leaf evaluators, comma-separated: mlp (the two-headed network), uniform.
+    #[arg(long, value_delimiter = ',', default_value = "mlp,uniform")]
+    net: Vec<grove::bench::NetKind>,
+    /// Hidden width h of the MLP.
+    #[arg(long, default_value_t = 256)]
+    hidden: usize,
+    /// Backends, comma-separated: cpu, gpu (wgpu), auto.
+    #[arg(long, value_delimiter = ',', default_value = "cpu")]
+    backend: Vec<grove::planner::BackendChoice>,
+    /// wgpu adapter for the GPU backend: auto, hardware or software (Mesa llvmpipe here).
+    #[arg(long, default_value = "auto")]
+    adapter: String,
+    /// Timed searches per combination (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    repeats: usize,
+    /// CPU threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Search preset.
+    #[arg(long, default_value = "thesis")]
+    preset: String,
+    /// Print one JSON line per combination on stdout instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Folder for bench.jsonl and bench.png / .svg.
+    #[arg(long, default_value = "runs/bench")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -178,6 +221,7 @@ fn run(cli: Cli) -> grove::Result<()> {
             Ok(())
         }
         Command::Train(args) => train_cmd(args),
+        Command::Bench(args) => bench_cmd(args),
         Command::Sweep(args) => sweep_cli::sweep_cmd(args),
         Command::Plot { dir } => sweep_cli::plot_cmd(&dir),
         Command::Eval {
@@ -199,6 +243,52 @@ fn run(cli: Cli) -> grove::Result<()> {
             Ok(())
         }
     }
+}
+
+fn bench_cmd(args: BenchArgs) -> grove::Result<()> {
+    let spec = grove::bench::BenchSpec {
+        env: args.env,
+        batches: args.batch,
+        sims: args.sims,
+        nets: args.net,
+        hidden: args.hidden,
+        backends: args.backend,
+        adapter: grove::backend::gpu::AdapterChoice::parse(&args.adapter)?,
+        repeats: args.repeats,
+        threads: args.threads,
+        preset: args.preset,
+    };
+    spec.validate()?;
+    let bar = ProgressBar::new(spec.cases() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} cases, {elapsed} elapsed, ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let json = args.json;
+    let rows = grove::bench::run(&spec, |_, _, row| {
+        bar.inc(1);
+        match row {
+            Ok(r) if json => {
+                bar.suspend(|| println!("{}", serde_json::to_string(r).unwrap_or_default()))
+            }
+            Ok(r) => bar.set_message(format!(
+                "{} {} B={} n={}: {:.0} sims/s",
+                r.backend, r.net, r.batch, r.sims, r.sims_per_s
+            )),
+            Err(e) => bar.suspend(|| eprintln!("skipped: {e}")),
+        }
+    });
+    bar.finish_and_clear();
+    let rows = rows?;
+    if !json {
+        print!("{}", grove::bench::table(&rows));
+    }
+    let files = grove::bench::write_records(&rows, &args.out)?;
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    eprintln!("wrote {}", names.join(", "));
+    Ok(())
 }
 
 fn resolve(args: &TrainArgs) -> grove::Result<TrainConfig> {

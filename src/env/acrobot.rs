@@ -12,13 +12,17 @@
 //! component with derivative 0). Then both angles are wrapped into [-pi, pi] with Gymnasium's
 //! while-loops and the velocities clipped to +-4 pi and +-9 pi rad/s.
 //!
+//! Every multiply-add here is unfused ([`mad`], [`sin_cos_unfused`]): the WGSL twin
+//! (`shaders/envs/acrobot.wgsl`) then gives the same bits on a device that does not fuse (llvmpipe),
+//! where a fused CPU kernel drifted from it by up to 1e-3 rad/s over the four chained RK4 stages.
+//!
 //! Gymnasium integrates in f64; grove in f32, which keeps one step within 2e-5 of Gymnasium on the
 //! reference trajectories (`tests/gym_parity.rs`; angles compared modulo 2 pi, because a state
 //! within rounding of +-pi may wrap to the other side).
 
 use std::f32::consts::PI;
 
-use super::math::{clip, cos, fma, sin_cos, wrap_angle, wrap_angle_step};
+use super::math::{clip, mad, sin_cos_unfused as sin_cos, wrap_angle, wrap_angle_step};
 use super::{BatchEnv, EnvOptions, RewardVariant, step_lanes};
 use crate::rng;
 
@@ -105,20 +109,20 @@ impl Acrobot {
 fn accelerations(theta1: f32, theta2: f32, dtheta1: f32, dtheta2: f32, torque: f32) -> (f32, f32) {
     let (sin1, cos1) = sin_cos(theta1);
     let (sin2, cos2) = sin_cos(theta2);
-    let sin12 = fma(sin1, cos2, cos1 * sin2);
-    let d1 = fma(D1_COS, cos2, D1_0);
-    let d2 = fma(D2_COS, cos2, D2_0);
+    let sin12 = mad(sin1, cos2, cos1 * sin2);
+    let d1 = mad(D1_COS, cos2, D1_0);
+    let d2 = mad(D2_COS, cos2, D2_0);
     let inv_d1 = 1.0 / d1;
     let phi2 = PHI2_K * sin12;
     // -m2 l1 lc2 dtheta2^2 sin(theta2) - 2 m2 l1 lc2 dtheta2 dtheta1 sin(theta2) + gravity + phi2
-    let phi1 = fma(
+    let phi1 = mad(
         -H * sin2,
-        dtheta2 * fma(2.0, dtheta1, dtheta2),
-        fma(PHI1_K, sin1, phi2),
+        dtheta2 * mad(2.0, dtheta1, dtheta2),
+        mad(PHI1_K, sin1, phi2),
     );
-    let numerator = fma(d2 * inv_d1, phi1, torque) - fma(H * dtheta1 * dtheta1, sin2, phi2);
-    let ddtheta2 = numerator / fma(-d2 * d2, inv_d1, D2_0);
-    let ddtheta1 = -fma(d2, ddtheta2, phi1) * inv_d1;
+    let numerator = mad(d2 * inv_d1, phi1, torque) - mad(H * dtheta1 * dtheta1, sin2, phi2);
+    let ddtheta2 = numerator / mad(-d2 * d2, inv_d1, D2_0);
+    let ddtheta1 = -mad(d2, ddtheta2, phi1) * inv_d1;
     (ddtheta1, ddtheta2)
 }
 
@@ -130,34 +134,34 @@ fn rk4(s: [f32; 4], torque: f32) -> [f32; 4] {
     let (a1, b1) = accelerations(t1, t2, w1, w2, torque);
     let k1 = [w1, w2, a1, b1];
     let y = [
-        fma(h, k1[0], t1),
-        fma(h, k1[1], t2),
-        fma(h, k1[2], w1),
-        fma(h, k1[3], w2),
+        mad(h, k1[0], t1),
+        mad(h, k1[1], t2),
+        mad(h, k1[2], w1),
+        mad(h, k1[3], w2),
     ];
     let (a2, b2) = accelerations(y[0], y[1], y[2], y[3], torque);
     let k2 = [y[2], y[3], a2, b2];
     let y = [
-        fma(h, k2[0], t1),
-        fma(h, k2[1], t2),
-        fma(h, k2[2], w1),
-        fma(h, k2[3], w2),
+        mad(h, k2[0], t1),
+        mad(h, k2[1], t2),
+        mad(h, k2[2], w1),
+        mad(h, k2[3], w2),
     ];
     let (a3, b3) = accelerations(y[0], y[1], y[2], y[3], torque);
     let k3 = [y[2], y[3], a3, b3];
     let y = [
-        fma(DT, k3[0], t1),
-        fma(DT, k3[1], t2),
-        fma(DT, k3[2], w1),
-        fma(DT, k3[3], w2),
+        mad(DT, k3[0], t1),
+        mad(DT, k3[1], t2),
+        mad(DT, k3[2], w1),
+        mad(DT, k3[3], w2),
     ];
     let (a4, b4) = accelerations(y[0], y[1], y[2], y[3], torque);
     let k4 = [y[2], y[3], a4, b4];
     let mut out = [0.0; 4];
     for k in 0..4 {
         // y0 + dt/6 (k1 + 2 k2 + 2 k3 + k4)
-        let sum = fma(2.0, k2[k] + k3[k], k1[k] + k4[k]);
-        out[k] = fma(DT / 6.0, sum, s[k]);
+        let sum = mad(2.0, k2[k] + k3[k], k1[k] + k4[k]);
+        out[k] = mad(DT / 6.0, sum, s[k]);
     }
     out
 }
@@ -165,7 +169,7 @@ fn rk4(s: [f32; 4], torque: f32) -> [f32; 4] {
 /// The goal test on a (wrapped) next state.
 #[inline(always)]
 fn at_goal(theta1: f32, theta2: f32) -> bool {
-    -cos(theta1) - cos(theta2 + theta1) > GOAL_HEIGHT
+    -sin_cos(theta1).1 - sin_cos(theta2 + theta1).1 > GOAL_HEIGHT
 }
 
 impl BatchEnv for Acrobot {

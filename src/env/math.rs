@@ -47,6 +47,19 @@ const C3: f32 = 2.443_315_711_809_948e-5;
 /// `(sin x, cos x)`, branch-free and vectorizable; max abs error below 2e-7 for |x| <= 100.
 #[inline(always)]
 pub fn sin_cos(x: f32) -> (f32, f32) {
+    sin_cos_with::<true>(x)
+}
+
+/// [`sin_cos`] with every multiply-add unfused ([`mad`]): the bits a device that does not fuse
+/// (Mesa llvmpipe) computes from `shaders/envs/math.wgsl`.
+#[inline(always)]
+pub fn sin_cos_unfused(x: f32) -> (f32, f32) {
+    sin_cos_with::<false>(x)
+}
+
+#[inline(always)]
+fn sin_cos_with<const FUSED: bool>(x: f32) -> (f32, f32) {
+    let fma = |a: f32, b: f32, c: f32| if FUSED { fma(a, b, c) } else { mad(a, b, c) };
     // Quadrant: t = round(x * 2/pi) + 1.5 * 2^23; its low bits are round(x * 2/pi) mod 2^22.
     let t = fma(x, FRAC_2_PI, ROUND_MAGIC);
     let q = t - ROUND_MAGIC;
@@ -74,6 +87,13 @@ pub fn fma(a: f32, b: f32, c: f32) -> f32 {
     } else {
         a * b + c
     }
+}
+
+/// `a * b + c` with two roundings, never fused: for kernels whose GPU twin must give the same bits
+/// on a device that does not fuse `fma` (llvmpipe computes WGSL `fma` as a multiply and an add).
+#[inline(always)]
+pub fn mad(a: f32, b: f32, c: f32) -> f32 {
+    a * b + c
 }
 
 /// sin x, as [`sin_cos`] (the unused half is dropped when inlined).

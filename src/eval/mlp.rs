@@ -9,6 +9,8 @@ use candle_core::{D, DType, Device, Tensor, Var};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Hidden-layer nonlinearity.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -45,11 +47,19 @@ pub const PARAM_NAMES: [&str; 8] = [
 
 /// The network. Cloning shares the parameters (candle `Var`s), so an evaluator clone sees every
 /// training step.
+///
+/// As an [`Evaluator`] it runs the fused forward of [`super::fused`], which packs the weights once
+/// per generation: anything that changes the parameters other than [`Adam::step`] and
+/// [`Mlp::load`] (a `Var::set` of your own) must call [`Mlp::weights_changed`].
 #[derive(Clone, Debug)]
 pub struct Mlp {
     shape: MlpShape,
     vars: Vec<Var>,
     device: Device,
+    /// Bumped on every change of the parameters; shared by clones.
+    generation: Arc<AtomicU64>,
+    /// This clone's packed weights (per clone: each evaluator thread has its own scratch).
+    fused: Option<Box<super::fused::FusedForward>>,
 }
 
 /// The parts of loss (2-14) over a minibatch (means over its rows).
@@ -100,11 +110,23 @@ impl Mlp {
             shape,
             vars,
             device,
+            generation: Arc::new(AtomicU64::new(0)),
+            fused: None,
         })
     }
 
     pub fn shape(&self) -> MlpShape {
         self.shape
+    }
+
+    /// Tells every clone that the parameters changed (the fused forward re-packs them).
+    pub fn weights_changed(&self) {
+        self.generation.fetch_add(1, Ordering::Release);
+    }
+
+    /// The parameters' generation (see [`Mlp::weights_changed`]).
+    pub fn generation(&self) -> u64 {
+        self.generation.load(Ordering::Acquire)
     }
 
     /// The parameters, in the order of [`PARAM_NAMES`].
@@ -141,7 +163,8 @@ impl Mlp {
         Ok((logits, value))
     }
 
-    /// Priors (softmax of the logits, `[L, A]`) and values (`[L]`) for observations `[L, O]`.
+    /// Priors (softmax of the logits, `[L, A]`) and values (`[L]`) for observations `[L, O]`, with
+    /// candle op by op: the reference the fused forward ([`Evaluator::evaluate`]) is tested against.
     pub fn predict(&self, obs: &[f32], priors: &mut [f32], values: &mut [f32]) -> Result<()> {
         let l = values.len();
         let x = Tensor::from_slice(obs, (l, self.shape.obs), &self.device)?;
@@ -199,6 +222,7 @@ impl Mlp {
             }
             var.set(&t.to_dtype(DType::F32)?)?;
         }
+        self.weights_changed();
         Ok(())
     }
 
@@ -222,7 +246,15 @@ impl Evaluator for Mlp {
         priors: &mut [f32],
         values: &mut [f32],
     ) -> Result<()> {
-        self.predict(leaves.obs, priors, values)
+        let mut fused = match self.fused.take() {
+            Some(f) => f,
+            None => Box::new(super::fused::FusedForward::new(self)?),
+        };
+        let out = fused
+            .refresh(self)
+            .and_then(|()| fused.forward(leaves.obs, priors, values));
+        self.fused = Some(fused);
+        out
     }
 }
 
@@ -258,7 +290,8 @@ impl Adam {
 
     /// One step on `loss`: `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g^2`,
     /// `p -= lr m_hat / (sqrt(v_hat) + eps)`.
-    pub fn step(&mut self, vars: &[Var], loss: &Tensor) -> Result<()> {
+    pub fn step(&mut self, net: &Mlp, loss: &Tensor) -> Result<()> {
+        let vars = net.vars();
         let grads = loss.backward()?;
         self.t += 1;
         let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
@@ -280,6 +313,7 @@ impl Adam {
             }
             var.set(&Tensor::from_vec(p, var.shape(), var.device())?)?;
         }
+        net.weights_changed();
         Ok(())
     }
 

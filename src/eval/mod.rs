@@ -4,6 +4,7 @@
 //! `uniform` and `rollout` need no network, so plain MCTS runs without one; the candle MLP comes
 //! through the same trait.
 
+pub mod fused;
 pub mod mlp;
 pub mod rollout;
 pub mod uniform;

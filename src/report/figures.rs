@@ -441,6 +441,7 @@ fn final_return_figure(env: &str, runs: &[&RunRecords], out: &Path) -> Result<Ve
             y_label: "final return (mean episode return)".into(),
             series,
             log2_x: true,
+            log10_y: false,
         },
         &out.join(format!("{}-final-return", slug(env))),
     )
@@ -720,6 +721,7 @@ pub fn visited_figure(
             y_label: grid.y_label.clone(),
             series,
             log2_x: false,
+            log10_y: false,
         },
         stem,
     )

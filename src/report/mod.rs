@@ -152,3 +152,40 @@ pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
         .collect();
     Ok((header, rows))
 }
+
+/// The machine: CPU model and cores (from `/proc/cpuinfo` where there is one).
+pub fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map_or("unknown CPU".to_string(), |m| m.trim().to_string());
+    let logical = info.lines().filter(|l| l.starts_with("processor")).count();
+    let flags = info
+        .lines()
+        .find(|l| l.starts_with("flags"))
+        .map(|l| {
+            ["avx2", "avx512f", "fma"]
+                .into_iter()
+                .filter(|f| l.split_whitespace().any(|w| w == *f))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .unwrap_or_default();
+    let mut s = format!("{cores} cores available to grove");
+    if logical > 0 {
+        s.push_str(&format!(" ({logical} logical CPUs in /proc/cpuinfo)"));
+    }
+    s.push_str(&format!(", {model}"));
+    if !flags.is_empty() {
+        s.push_str(&format!(" ({flags})"));
+    }
+    s.push_str(&format!(
+        ", {} {}",
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    ));
+    s
+}

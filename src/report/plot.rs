@@ -262,6 +262,8 @@ pub struct ScatterChart {
     pub series: Vec<PointSeries>,
     /// Plot x on a log2 axis (x must be positive; ticks are labelled with the values 2^k).
     pub log2_x: bool,
+    /// Plot y on a log10 axis (y must be positive; ticks at 1, 2, 5 x 10^k with their values).
+    pub log10_y: bool,
 }
 
 /// Writes a [`ScatterChart`] to `<stem>.png` and `<stem>.svg`.
@@ -282,6 +284,8 @@ where
     DB::ErrorType: 'static,
 {
     let tx = |x: f64| if chart.log2_x { x.log2() } else { x };
+    let logy = chart.log10_y;
+    let ty = move |y: f64| if logy { y.log10() } else { y };
     // Reuse the line-chart bounds on the transformed points.
     let as_lines = Chart {
         series: chart
@@ -289,11 +293,11 @@ where
             .iter()
             .map(|s| Series {
                 name: String::new(),
-                points: s.points.iter().map(|&(x, y)| (tx(x), y)).collect(),
+                points: s.points.iter().map(|&(x, y)| (tx(x), ty(y))).collect(),
                 band: s
                     .errors
                     .iter()
-                    .map(|&(x, lo, hi)| (tx(x), lo, hi))
+                    .map(|&(x, lo, hi)| (tx(x), ty(lo), ty(hi)))
                     .collect(),
             })
             .collect(),
@@ -344,12 +348,36 @@ where
         mesh.x_labels(((x1 - x0) * 4.0).ceil() as usize + 1)
             .x_label_formatter(&fmt);
     }
+    // log10 y: label the ticks that fall on 1, 2 or 5 x 10^k with their value.
+    let fmt_y = |v: &f64| {
+        let decade = 10f64.powf(v.floor());
+        let lead = 10f64.powf(*v) / decade;
+        let Some(l) = [1.0, 2.0, 5.0, 10.0]
+            .into_iter()
+            .find(|l| (lead - l).abs() < 0.03 * l)
+        else {
+            return String::new();
+        };
+        // 2k, 5M: short labels for a range of many decades.
+        let value = l * decade;
+        let (scale, unit) = match value {
+            v if v >= 1e9 => (1e9, "G"),
+            v if v >= 1e6 => (1e6, "M"),
+            v if v >= 1e3 => (1e3, "k"),
+            _ => (1.0, ""),
+        };
+        format!("{}{unit}", tick(&((value / scale * 100.0).round() / 100.0)))
+    };
+    if logy {
+        mesh.y_labels(((y1 - y0) * 20.0).ceil() as usize + 1)
+            .y_label_formatter(&fmt_y);
+    }
     mesh.draw()?;
     let corner = legend_corner(
         chart.series.iter().flat_map(|s| {
             s.points
                 .iter()
-                .map(move |&(x, y)| (if log2 { x.log2() } else { x }, y))
+                .map(move |&(x, y)| (if log2 { x.log2() } else { x }, ty(y)))
         }),
         (x0, x1),
         (y0, y1),
@@ -366,6 +394,7 @@ where
             let x = tx(x);
             let dx = (x1 - x0) * 0.008;
             let stroke = base.stroke_width(2);
+            let (lo, hi) = (ty(lo), ty(hi));
             ctx.draw_series([
                 PathElement::new(vec![(x, lo), (x, hi)], stroke),
                 PathElement::new(vec![(x - dx, lo), (x + dx, lo)], stroke),
@@ -374,7 +403,7 @@ where
         }
         if s.line {
             ctx.draw_series(LineSeries::new(
-                s.points.iter().map(|&(x, y)| (tx(x), y)),
+                s.points.iter().map(|&(x, y)| (tx(x), ty(y))),
                 base.stroke_width(2),
             ))?;
         }
@@ -383,11 +412,11 @@ where
             .iter()
             .filter(|p| p.0.is_finite() && p.1.is_finite());
         let anno = match s.marker {
-            Marker::Circle => {
-                ctx.draw_series(pts.map(|&(x, y)| Circle::new((tx(x), y), size, color.filled())))?
-            }
+            Marker::Circle => ctx.draw_series(
+                pts.map(|&(x, y)| Circle::new((tx(x), ty(y)), size, color.filled())),
+            )?,
             Marker::Cross => ctx.draw_series(
-                pts.map(|&(x, y)| Cross::new((tx(x), y), size, color.stroke_width(2))),
+                pts.map(|&(x, y)| Cross::new((tx(x), ty(y)), size, color.stroke_width(2))),
             )?,
         };
         if !s.name.is_empty() {

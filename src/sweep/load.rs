@@ -95,7 +95,8 @@ pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodePoint>> {
     let idx = |n: &str| column(&header, n, &path);
     let (wall, ret, ent, vl, pl, sims, nadt, var, base) = (
         idx("wall_s")?,
-        idx("return")?,
+        // The raw-reward return where the file has it, so `-norm` variants share one scale.
+        idx("raw_return").or_else(|_| idx("return"))?,
         idx("mean_entropy")?,
         idx("mean_value_loss")?,
         idx("mean_policy_loss")?,

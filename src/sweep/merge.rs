@@ -164,39 +164,6 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, sd)
 }
 
-/// The machine: CPU model and cores (from `/proc/cpuinfo` where there is one).
-pub fn machine() -> String {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let model = info
-        .lines()
-        .find(|l| l.starts_with("model name"))
-        .and_then(|l| l.split(':').nth(1))
-        .map_or("unknown CPU".to_string(), |m| m.trim().to_string());
-    let logical = info.lines().filter(|l| l.starts_with("processor")).count();
-    let flags = info
-        .lines()
-        .find(|l| l.starts_with("flags"))
-        .map(|l| {
-            ["avx2", "avx512f", "fma"]
-                .into_iter()
-                .filter(|f| l.split_whitespace().any(|w| w == *f))
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .unwrap_or_default();
-    let mut s = format!("{cores} cores available to grove");
-    if logical > 0 {
-        let _ = write!(s, " ({logical} logical CPUs in /proc/cpuinfo)");
-    }
-    let _ = write!(s, ", {model}");
-    if !flags.is_empty() {
-        let _ = write!(s, " ({flags})");
-    }
-    let _ = write!(s, ", {} {}", std::env::consts::OS, std::env::consts::ARCH);
-    s
-}
-
 /// Writes `dir/report.md`: the command, the machine, a table per environment of n_MCTS -> final
 /// return (mean +- std over seeds) per variant with the best row marked, and the figures.
 pub fn write_report(
@@ -214,7 +181,7 @@ pub fn write_report(
     if !command.is_empty() {
         let _ = writeln!(md, "Command:\n\n```sh\n{command}\n```\n");
     }
-    let _ = writeln!(md, "Machine: {}.\n", machine());
+    let _ = writeln!(md, "Machine: {}.\n", report::machine());
     let budgets: Vec<String> = {
         let mut b: Vec<String> = load::run_dirs(dir)
             .unwrap_or_default()

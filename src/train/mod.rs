@@ -41,6 +41,7 @@ pub const EPISODE_COLUMNS: &[&str] = &[
     "mean_n_adt",
     "mean_root_variance",
     "mean_variance_baseline",
+    "raw_return",
 ];
 
 /// One finished episode (a row of `episodes.csv`).
@@ -52,6 +53,7 @@ pub struct EpisodeRecord {
     pub wall_s: f64,
     /// Real environment steps of the run so far, this episode included.
     pub env_steps: u64,
+    /// The return in the rewards the agent trains on (for `-norm` environments, the normalized ones).
     pub ret: f64,
     pub length: usize,
     /// Mean H(pi_hat) over the episode's decisions (nats).
@@ -64,6 +66,9 @@ pub struct EpisodeRecord {
     pub mean_n_adt: f64,
     pub mean_root_variance: f64,
     pub mean_baseline: f64,
+    /// The return in the environment's own rewards (Gymnasium's, or the racecar's distance): equal
+    /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale.
+    pub raw_return: f64,
 }
 
 impl EpisodeRecord {
@@ -82,6 +87,7 @@ impl EpisodeRecord {
             format!("{:.3}", self.mean_n_adt),
             format!("{:.6}", self.mean_root_variance),
             format!("{:.6}", self.mean_baseline),
+            format!("{}", self.raw_return),
         ]
     }
 }
@@ -160,6 +166,8 @@ struct Actor {
     policy: Vec<f32>,
     root_value: Vec<f32>,
     rewards: Vec<f32>,
+    /// Sum of the raw rewards (see `EpisodeRecord::raw_return`).
+    raw_return: f64,
     entropy: f64,
     simulations: u64,
     n_adt: f64,
@@ -191,6 +199,9 @@ pub struct Trainer {
     elapsed_before: f64,
     returns: Vec<f64>,
     wall_points: Vec<(f64, f64)>,
+    /// The raw-reward twin of a `-norm` environment (same dynamics), stepped beside it to record
+    /// raw returns; `None` when the environment's rewards are raw already.
+    raw_env: Option<Arc<dyn BatchEnv>>,
 }
 
 /// Creates the environment a config names.
@@ -309,7 +320,17 @@ impl Trainer {
             elapsed_before: 0.0,
             returns: vec![],
             wall_points: vec![],
+            raw_env: None,
         };
+        if let (spec, env::RewardVariant::Norm) = env::lookup(&t.cfg.env)? {
+            let raw = env::make_with(
+                spec.name,
+                EnvOptions {
+                    episode_limit: t.cfg.episode_limit,
+                },
+            )?;
+            t.raw_env = Some(Arc::from(raw));
+        }
         if let Some(ck) = ck {
             let st = candle_core::safetensors::load(
                 t.run_dir.join("checkpoint.safetensors"),
@@ -450,11 +471,22 @@ impl Trainer {
                 a.variance += r.return_var as f64;
                 a.baseline += r.baseline as f64;
             }
+            let raw_rewards = match &self.raw_env {
+                Some(raw) => {
+                    let (mut next, mut r, mut done) =
+                        (self.roots.clone(), vec![0.0; b], vec![false; b]);
+                    raw.step(&self.roots, &res.action, &mut next, &mut r, &mut done)?;
+                    Some(r)
+                }
+                None => None,
+            };
             let (next_states, rewards, terminated) = self.searcher.advance(&res.action)?;
             self.roots.copy_from_slice(&next_states);
             self.env_steps += b as u64;
             for t in 0..b {
                 self.actors[t].rewards.push(rewards[t]);
+                self.actors[t].raw_return +=
+                    raw_rewards.as_ref().map_or(rewards[t], |r| r[t]) as f64;
                 let len = self.actors[t].rewards.len();
                 if terminated[t] || len >= limit {
                     let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
@@ -581,6 +613,7 @@ impl Trainer {
             wall_s: elapsed,
             env_steps: self.env_steps,
             ret,
+            raw_return: actor.raw_return,
             length: len,
             mean_entropy: actor.entropy / n,
             value_loss: f64::NAN,
@@ -621,7 +654,7 @@ impl Trainer {
                     self.run_dir.display()
                 )));
             }
-            self.adam.step(self.net.vars(), &loss)?;
+            self.adam.step(&self.net, &loss)?;
             sum_v += parts.value as f64;
             sum_p += parts.policy as f64;
             batches += 1;

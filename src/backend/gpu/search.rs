@@ -6,6 +6,7 @@
 //! functions as the CPU backend, and the normalizer and decision count are updated as
 //! `search::finish_search` does.
 
+use super::super::PhaseTimes;
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
@@ -68,6 +69,8 @@ pub struct GpuSearch {
     trees: Vec<TreeGpu>,
     roots_set: bool,
     weights_set: bool,
+    /// Phase times while profiling (`set_profiling`).
+    profile: Option<PhaseTimes>,
 }
 
 impl GpuSearch {
@@ -180,6 +183,7 @@ impl GpuSearch {
             pipes,
             params,
             roots_set: false,
+            profile: None,
         })
     }
 
@@ -293,6 +297,17 @@ impl GpuSearch {
         self.search()
     }
 
+    /// Turns phase timing on (from zero) or off. A profiled search submits each kernel on its own
+    /// and waits for it, so it runs slower than an unprofiled one (one submission per search).
+    pub fn set_profiling(&mut self, on: bool) {
+        self.profile = on.then(PhaseTimes::default);
+    }
+
+    /// The phase times accumulated since profiling was turned on.
+    pub fn phase_times(&self) -> Option<PhaseTimes> {
+        self.profile
+    }
+
     /// One search of every tree from its current root, all simulations in one submission.
     pub fn search(&mut self) -> Result<&Results> {
         if !self.roots_set {
@@ -329,24 +344,51 @@ impl GpuSearch {
             };
         }
         let eval = self.eval_kernel();
+        let started = std::time::Instant::now();
+        let profiled_before = self.profile;
         let ctx = &self.ctx;
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
+        // The whole search as one kernel sequence.
+        let mut schedule = vec![Kernel::RootPrepare, eval, Kernel::Begin];
+        for _ in 0..cfg.simulations.max_per_search() {
+            schedule.extend([Kernel::Select, Kernel::Expand, eval, Kernel::Backup]);
+        }
+        schedule.push(Kernel::Summary);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        {
+        if let Some(times) = self.profile.as_mut() {
+            // One submission per kernel, waited for and timed: slower than one submission, but it
+            // says where the time goes.
+            for &k in &schedule {
+                let t0 = std::time::Instant::now();
+                let mut enc = ctx.device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+                    dispatch(&mut pass, &self.pipes, k, b, ctx);
+                }
+                ctx.queue.submit([enc.finish()]);
+                ctx.device
+                    .poll(wgpu::PollType::wait_indefinitely())
+                    .map_err(|e| Error::config(format!("GPU device lost while waiting: {e}")))?;
+                let dt = t0.elapsed().as_secs_f64();
+                match k {
+                    Kernel::Select => times.select += dt,
+                    Kernel::Expand => times.expand += dt,
+                    Kernel::Backup => times.backup += dt,
+                    Kernel::RootPrepare
+                    | Kernel::EvaluateUniform
+                    | Kernel::EvaluateMlp
+                    | Kernel::EvaluateMlpRows => times.evaluate += dt,
+                    _ => times.other += dt,
+                }
+            }
+        } else {
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            let p = &self.pipes;
-            dispatch(&mut pass, p, Kernel::RootPrepare, b, ctx);
-            dispatch(&mut pass, p, eval, b, ctx);
-            dispatch(&mut pass, p, Kernel::Begin, b, ctx);
-            for _ in 0..cfg.simulations.max_per_search() {
-                dispatch(&mut pass, p, Kernel::Select, b, ctx);
-                dispatch(&mut pass, p, Kernel::Expand, b, ctx);
-                dispatch(&mut pass, p, eval, b, ctx);
-                dispatch(&mut pass, p, Kernel::Backup, b, ctx);
+            for &k in &schedule {
+                dispatch(&mut pass, &self.pipes, k, b, ctx);
             }
-            dispatch(&mut pass, p, Kernel::Summary, b, ctx);
         }
         let data = ctx.submit_and_read(
             enc,
@@ -389,6 +431,11 @@ impl GpuSearch {
             let stat = &mut self.stats.trees[t];
             res.finish_row(t, stat, cfg, tau, o[5 * a], next_free[t]);
             search::end_decision(stat, cfg);
+        }
+        if let (Some(p), Some(before)) = (self.profile.as_mut(), profiled_before) {
+            // The host's share: what the timed kernels do not account for.
+            let kernels = p.total() - before.total();
+            p.other += (started.elapsed().as_secs_f64() - kernels).max(0.0);
         }
         Ok(&self.results)
     }

@@ -1,0 +1,441 @@
+//! `grove bench`: simulations per second of one search over B fresh roots, for every combination
+//! of backend x network x B x n_MCTS, with where the time goes (phase shares) and plots.
+//!
+//! A case is timed as: one warm-up search, then `repeats` timed searches (each over the same B fresh
+//! root states: `plan` resets the trees), then one more with phase profiling on (its phases run
+//! unfused, or one kernel per submission on the GPU, so it is kept out of the timings).
+//! `sims_per_s` = B x n_MCTS / median seconds: simulations summed over trees, per second of wall
+//! clock.
+
+use crate::backend::PhaseTimes;
+use crate::backend::gpu::AdapterChoice;
+use crate::env::BatchEnv;
+use crate::error::{Error, Result};
+use crate::eval::{Activation, Mlp, MlpShape};
+use crate::planner::{BackendChoice, EvalSpec, Searcher};
+use crate::report::{self, plot};
+use crate::search::{SearchConfig, Simulations};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// The leaf evaluator of a case.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetKind {
+    /// pi = 1/A, V = 0: the search and environment alone.
+    Uniform,
+    /// The two-headed MLP (observation -> h -> h -> A logits + value, ELU), seeded init.
+    Mlp,
+}
+
+impl std::str::FromStr for NetKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "uniform" => Ok(NetKind::Uniform),
+            "mlp" => Ok(NetKind::Mlp),
+            other => Err(Error::config(format!(
+                "unknown network `{other}`; valid: mlp, uniform"
+            ))),
+        }
+    }
+}
+
+impl NetKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            NetKind::Uniform => "uniform",
+            NetKind::Mlp => "mlp",
+        }
+    }
+}
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct BenchSpec {
+    pub env: String,
+    pub batches: Vec<usize>,
+    pub sims: Vec<u32>,
+    pub nets: Vec<NetKind>,
+    /// h of the MLP.
+    pub hidden: usize,
+    pub backends: Vec<BackendChoice>,
+    pub adapter: AdapterChoice,
+    /// Timed searches per case (the median is reported).
+    pub repeats: usize,
+    /// CPU threads (0: one per core).
+    pub threads: usize,
+    /// Search preset (`thesis` by default).
+    pub preset: String,
+}
+
+impl BenchSpec {
+    /// Checks every value before any case runs.
+    pub fn validate(&self) -> Result<()> {
+        crate::env::lookup(&self.env)?;
+        SearchConfig::preset(&self.preset)?;
+        let empty = |what: &str| Error::config(format!("--{what} needs at least one value"));
+        if self.batches.is_empty() {
+            return Err(empty("batch"));
+        }
+        if self.sims.is_empty() {
+            return Err(empty("sims"));
+        }
+        if self.nets.is_empty() {
+            return Err(empty("net"));
+        }
+        if self.backends.is_empty() {
+            return Err(empty("backend"));
+        }
+        if let Some(b) = self.batches.iter().find(|&&b| b == 0) {
+            return Err(Error::config(format!("--batch {b}: B must be at least 1")));
+        }
+        if self.sims.contains(&0) {
+            return Err(Error::config("--sims 0: n_MCTS must be at least 1"));
+        }
+        if self.repeats == 0 {
+            return Err(Error::config("--repeats must be at least 1"));
+        }
+        if self.nets.contains(&NetKind::Mlp) && self.hidden == 0 {
+            return Err(Error::config("--hidden must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// Cases in the order they run: backend, network, B, n_MCTS.
+    pub fn cases(&self) -> usize {
+        self.backends.len() * self.nets.len() * self.batches.len() * self.sims.len()
+    }
+}
+
+/// One measured combination (one JSON line of `bench.jsonl`).
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    /// `cpu` or `gpu`.
+    pub backend: String,
+    /// The wgpu adapter (GPU backend), or `null`.
+    pub adapter: Option<String>,
+    pub env: String,
+    /// B: trees searched together.
+    pub batch: usize,
+    /// n_MCTS: simulations per tree.
+    pub sims: u32,
+    pub net: String,
+    /// h (0 for `uniform`).
+    pub hidden: usize,
+    /// CPU threads of the search (and of the MLP on the CPU backend).
+    pub threads: usize,
+    /// B x n_MCTS / median_s.
+    pub sims_per_s: f64,
+    /// Seconds per search: median, fastest and slowest of `repeats`.
+    pub median_s: f64,
+    pub min_s: f64,
+    pub max_s: f64,
+    pub repeats: usize,
+    /// Shares of the profiled search's time (sum to 1 with `other`).
+    pub select: f64,
+    pub expand: f64,
+    pub evaluate: f64,
+    pub backup: f64,
+    pub other: f64,
+    /// FLOP of one MLP forward row (2 per multiply-add), 0 for `uniform`.
+    pub flop_per_leaf: usize,
+    /// B x n_MCTS x flop_per_leaf over the profiled search's evaluate time, in GFLOP/s (an upper
+    /// estimate of the rate: terminal leaves are not evaluated); 0 for `uniform`.
+    pub eval_gflop_s: f64,
+    /// The machine (cores, CPU model).
+    pub machine: String,
+}
+
+/// Runs every case of `spec`, calling `progress` after each (done, total, the row or why it was
+/// skipped). A backend that cannot start (no adapter, a forest larger than the adapter allows) is
+/// reported through `progress` and skipped; it is an error only when no case could run.
+pub fn run(
+    spec: &BenchSpec,
+    mut progress: impl FnMut(usize, usize, std::result::Result<&BenchRow, &Error>),
+) -> Result<Vec<BenchRow>> {
+    spec.validate()?;
+    let env: Arc<dyn BatchEnv> = Arc::from(crate::env::make(&spec.env)?);
+    let machine = report::machine();
+    let total = spec.cases();
+    let mut rows = Vec::new();
+    let mut first_error = None;
+    let mut done = 0;
+    for &backend in &spec.backends {
+        for &net in &spec.nets {
+            let mlp = match net {
+                NetKind::Uniform => None,
+                NetKind::Mlp => Some(Mlp::new(
+                    MlpShape {
+                        obs: env.obs_size(),
+                        hidden: spec.hidden,
+                        actions: env.num_actions(),
+                        activation: Activation::Elu,
+                    },
+                    0,
+                )?),
+            };
+            for &b in &spec.batches {
+                for &n in &spec.sims {
+                    let row = case(spec, &env, backend, mlp.as_ref(), b, n, &machine);
+                    done += 1;
+                    match row {
+                        Ok(row) => {
+                            progress(done, total, Ok(&row));
+                            rows.push(row);
+                        }
+                        Err(e) => {
+                            progress(done, total, Err(&e));
+                            first_error.get_or_insert(e);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    match (rows.is_empty(), first_error) {
+        (true, Some(e)) => Err(e),
+        _ => Ok(rows),
+    }
+}
+
+/// One case: warm-up, `repeats` timed searches, one profiled search.
+fn case(
+    spec: &BenchSpec,
+    env: &Arc<dyn BatchEnv>,
+    backend: BackendChoice,
+    mlp: Option<&Mlp>,
+    b: usize,
+    n: u32,
+    machine: &str,
+) -> Result<BenchRow> {
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n },
+        ..SearchConfig::preset(&spec.preset)?
+    };
+    let eval = mlp.map_or(EvalSpec::Uniform, |m| EvalSpec::Mlp(m.clone()));
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let (mut searcher, _) = Searcher::new(
+        backend,
+        spec.adapter,
+        env.clone(),
+        eval,
+        cfg,
+        keys,
+        spec.threads,
+    )?;
+    let (backend_name, adapter, threads) = match &searcher {
+        Searcher::Cpu(p) => ("cpu", None, p.threads()),
+        Searcher::Gpu(g) => ("gpu", Some(g.context().adapter.name.clone()), 0),
+    };
+    let mut roots = vec![0.0; b * env.state_size()];
+    env.reset(0, &mut roots)?;
+    searcher.plan(&roots)?;
+    let mut times = Vec::with_capacity(spec.repeats);
+    for _ in 0..spec.repeats {
+        let t0 = std::time::Instant::now();
+        searcher.plan(&roots)?;
+        times.push(t0.elapsed().as_secs_f64());
+    }
+    searcher.set_profiling(true);
+    searcher.plan(&roots)?;
+    let phases = searcher.phase_times().unwrap_or_default();
+    searcher.set_profiling(false);
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let sims = b as f64 * n as f64;
+    let flop = mlp.map_or(0, |m| m.flops_per_row());
+    Ok(row(RowParts {
+        backend: backend_name,
+        adapter,
+        env: &spec.env,
+        batch: b,
+        sims: n,
+        net: mlp.map_or("uniform", |_| "mlp"),
+        hidden: mlp.map_or(0, |m| m.shape().hidden),
+        threads,
+        times: &times,
+        median,
+        phases,
+        eval_gflop_s: if phases.evaluate > 0.0 && flop > 0 {
+            sims * flop as f64 / phases.evaluate / 1e9
+        } else {
+            0.0
+        },
+        flop,
+        sims_per_s: sims / median,
+        machine,
+    }))
+}
+
+struct RowParts<'a> {
+    backend: &'a str,
+    adapter: Option<String>,
+    env: &'a str,
+    batch: usize,
+    sims: u32,
+    net: &'a str,
+    hidden: usize,
+    threads: usize,
+    times: &'a [f64],
+    median: f64,
+    phases: PhaseTimes,
+    flop: usize,
+    eval_gflop_s: f64,
+    sims_per_s: f64,
+    machine: &'a str,
+}
+
+fn row(p: RowParts) -> BenchRow {
+    let [select, expand, evaluate, backup, other] = p.phases.shares();
+    BenchRow {
+        backend: p.backend.into(),
+        adapter: p.adapter,
+        env: p.env.into(),
+        batch: p.batch,
+        sims: p.sims,
+        net: p.net.into(),
+        hidden: p.hidden,
+        threads: p.threads,
+        sims_per_s: p.sims_per_s,
+        median_s: p.median,
+        min_s: p.times.first().copied().unwrap_or(0.0),
+        max_s: p.times.last().copied().unwrap_or(0.0),
+        repeats: p.times.len(),
+        select,
+        expand,
+        evaluate,
+        backup,
+        other,
+        flop_per_leaf: p.flop,
+        eval_gflop_s: p.eval_gflop_s,
+        machine: p.machine.into(),
+    }
+}
+
+/// The rows as an aligned text table (one line per case).
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut out = format!(
+        "{:<4} {:<8} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
+        "be",
+        "net",
+        "B",
+        "n",
+        "sims/s",
+        "median ms",
+        "min-max",
+        "select",
+        "expand",
+        "eval",
+        "backup",
+        "other",
+        "GFLOP/s"
+    );
+    for r in rows {
+        let net = match r.net.as_str() {
+            "mlp" => format!("mlp{}", r.hidden),
+            other => other.to_string(),
+        };
+        out.push_str(&format!(
+            "{:<4} {:<8} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
+            r.backend,
+            net,
+            r.batch,
+            r.sims,
+            si(r.sims_per_s),
+            r.median_s * 1e3,
+            format!("{:.2}-{:.2}", r.min_s * 1e3, r.max_s * 1e3),
+            100.0 * r.select,
+            100.0 * r.expand,
+            100.0 * r.evaluate,
+            100.0 * r.backup,
+            100.0 * r.other,
+            if r.eval_gflop_s > 0.0 {
+                format!("{:.1}", r.eval_gflop_s)
+            } else {
+                "-".into()
+            },
+        ));
+    }
+    out
+}
+
+/// `4.97M`, `480k`.
+fn si(x: f64) -> String {
+    if x >= 1e6 {
+        format!("{:.2}M", x / 1e6)
+    } else if x >= 1e3 {
+        format!("{:.1}k", x / 1e3)
+    } else {
+        format!("{x:.1}")
+    }
+}
+
+/// Writes `dir/bench.jsonl` (one line per row) and `dir/bench.png` / `.svg` (simulations per
+/// second against B, one line per backend x network x n_MCTS, min-max bars); returns the files.
+pub fn write_records(rows: &[BenchRow], dir: &Path) -> Result<Vec<PathBuf>> {
+    report::create_dir(dir)?;
+    let mut jsonl = String::new();
+    for r in rows {
+        let line = serde_json::to_string(r)
+            .map_err(|e| Error::config(format!("serializing a bench row: {e}")))?;
+        jsonl.push_str(&line);
+        jsonl.push('\n');
+    }
+    let path = dir.join("bench.jsonl");
+    report::write_atomic(&path, jsonl.as_bytes())?;
+    let mut files = vec![path];
+    files.extend(plot_rows(rows, &dir.join("bench"))?);
+    Ok(files)
+}
+
+fn plot_rows(rows: &[BenchRow], stem: &Path) -> Result<Vec<PathBuf>> {
+    let mut series: Vec<plot::PointSeries> = Vec::new();
+    let mut keys: Vec<(String, String, u32)> = Vec::new();
+    for r in rows {
+        let key = (r.backend.clone(), net_label(r), r.sims);
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+    }
+    for (backend, net, n) in &keys {
+        let mut pts: Vec<&BenchRow> = rows
+            .iter()
+            .filter(|r| &r.backend == backend && &net_label(r) == net && r.sims == *n)
+            .collect();
+        pts.sort_by_key(|r| r.batch);
+        let sims = |r: &BenchRow, s: f64| r.batch as f64 * r.sims as f64 / s;
+        series.push(plot::PointSeries {
+            name: format!("{backend} {net} n={n}"),
+            points: pts.iter().map(|r| (r.batch as f64, r.sims_per_s)).collect(),
+            errors: pts
+                .iter()
+                .map(|r| (r.batch as f64, sims(r, r.max_s), sims(r, r.min_s)))
+                .collect(),
+            line: true,
+            size: 4,
+            alpha: 1.0,
+            ..Default::default()
+        });
+    }
+    let env = rows.first().map_or("", |r| r.env.as_str());
+    plot::scatter_chart(
+        &plot::ScatterChart {
+            title: format!("grove bench: one search of n_MCTS simulations per tree, {env}"),
+            x_label: "trees searched together B (log2 axis)".into(),
+            y_label: "simulations per second (summed over trees, log axis)".into(),
+            series,
+            log2_x: true,
+            log10_y: true,
+        },
+        stem,
+    )
+}
+
+fn net_label(r: &BenchRow) -> String {
+    match r.net.as_str() {
+        "mlp" => format!("mlp h={}", r.hidden),
+        other => other.to_string(),
+    }
+}

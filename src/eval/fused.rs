@@ -1,0 +1,287 @@
+//! The MLP's inference forward on the CPU, fused and allocation-free: the leaves of a wave are cut
+//! into chunks of at most [`CHUNK`] rows, spread over the rayon pool, and each chunk runs
+//!
+//!     h1 = act(x W1^T + b1)      x `[R, O]`, h1 `[R, h]`
+//!     h2 = act(h1 W2^T + b2)     h2 `[R, h]`
+//!     out = h2 [Wp; Wv]^T + [bp; bv]   out `[R, A + 1]`: A policy logits, then the value
+//!     priors = softmax(out[:, ..A])
+//!
+//! with each product one `gemm` (the crate candle's own matmul calls) into a buffer prefilled with
+//! the bias, and the activation applied in place with a branch-free exp that vectorizes. candle's
+//! [`Mlp::forward`] computes the same function op by op and is this kernel's oracle
+//! (`tests/train.rs`); the two differ only in summation order and the exp (within 1e-5).
+//!
+//! Why: candle's forward allocates a tensor per op, adds the bias in a second pass and applies ELU
+//! with a scalar `expf` on one thread; at h = 256 that was most of a wave's time.
+
+use super::mlp::{Activation, Mlp, MlpShape};
+use crate::error::{Result, check_len};
+use rayon::prelude::*;
+
+/// Rows per chunk: two `[CHUNK, h]` activations at h = 256 take 256 KiB, inside a core's L2.
+pub const CHUNK: usize = 128;
+
+/// The weights in the layout the kernel reads, copied from the candle parameters.
+#[derive(Clone, Debug, Default)]
+struct Packed {
+    /// `[O, h]` = W1^T, `[h]`
+    w1t: Vec<f32>,
+    b1: Vec<f32>,
+    /// `[h, h]` = W2^T, `[h]`
+    w2t: Vec<f32>,
+    b2: Vec<f32>,
+    /// `[h, A + 1]` = [Wp; Wv]^T, `[A + 1]`
+    wht: Vec<f32>,
+    bh: Vec<f32>,
+}
+
+/// Per-chunk activations, kept between calls so a wave allocates nothing.
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+    out: Vec<f32>,
+}
+
+/// The fused forward of one [`Mlp`], with the weights of one generation of it.
+#[derive(Clone, Debug)]
+pub struct FusedForward {
+    shape: MlpShape,
+    generation: u64,
+    packed: Packed,
+    scratch: Vec<Scratch>,
+}
+
+impl FusedForward {
+    /// Packs the current weights of `net`.
+    pub fn new(net: &Mlp) -> Result<Self> {
+        let mut f = FusedForward {
+            shape: net.shape(),
+            generation: u64::MAX,
+            packed: Packed::default(),
+            scratch: Vec::new(),
+        };
+        f.refresh(net)?;
+        Ok(f)
+    }
+
+    /// Re-packs the weights if `net` changed since the last call (training steps, `load`).
+    pub fn refresh(&mut self, net: &Mlp) -> Result<()> {
+        let generation = net.generation();
+        if generation == self.generation && self.shape == net.shape() {
+            return Ok(());
+        }
+        let MlpShape {
+            obs: o,
+            hidden: h,
+            actions: a,
+            ..
+        } = net.shape();
+        let p = net.flat_params()?;
+        // p: [h, O] [h] [h, h] [h] [A, h] [A] [1, h] [1]
+        let mut wht = vec![0.0; h * (a + 1)];
+        for k in 0..h {
+            for j in 0..a {
+                wht[k * (a + 1) + j] = p[4][j * h + k];
+            }
+            wht[k * (a + 1) + a] = p[6][k];
+        }
+        let mut bh = p[5].clone();
+        bh.push(p[7][0]);
+        self.packed = Packed {
+            w1t: transpose(&p[0], h, o),
+            b1: p[1].clone(),
+            w2t: transpose(&p[2], h, h),
+            b2: p[3].clone(),
+            wht,
+            bh,
+        };
+        self.shape = net.shape();
+        self.generation = generation;
+        Ok(())
+    }
+
+    /// Priors `[L, A]` and values `[L]` for observations `[L, O]`, on the current rayon pool.
+    pub fn forward(&mut self, obs: &[f32], priors: &mut [f32], values: &mut [f32]) -> Result<()> {
+        let MlpShape {
+            obs: o, actions: a, ..
+        } = self.shape;
+        let l = values.len();
+        check_len(
+            "MLP observations",
+            || format!("[{l}, {o}]"),
+            l * o,
+            obs.len(),
+        )?;
+        check_len("MLP priors", || format!("[{l}, {a}]"), l * a, priors.len())?;
+        if l == 0 {
+            return Ok(());
+        }
+        let threads = rayon::current_num_threads().max(1);
+        let rows = l.div_ceil(threads).clamp(16, CHUNK);
+        let chunks = l.div_ceil(rows);
+        if self.scratch.len() < chunks {
+            self.scratch.resize(chunks, Scratch::default());
+        }
+        let (shape, packed) = (self.shape, &self.packed);
+        let scratch = &mut self.scratch[..chunks];
+        if chunks == 1 {
+            chunk_forward(shape, packed, &mut scratch[0], obs, priors, values);
+            return Ok(());
+        }
+        obs.par_chunks(rows * o)
+            .zip(priors.par_chunks_mut(rows * a))
+            .zip(values.par_chunks_mut(rows))
+            .zip(scratch.par_iter_mut())
+            .for_each(|(((x, p), v), s)| chunk_forward(shape, packed, s, x, p, v));
+        Ok(())
+    }
+}
+
+/// `[rows, cols]` -> `[cols, rows]`.
+fn transpose(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; m.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = m[r * cols + c];
+        }
+    }
+    t
+}
+
+/// The forward of one chunk of `R = v.len()` rows.
+fn chunk_forward(
+    shape: MlpShape,
+    w: &Packed,
+    s: &mut Scratch,
+    x: &[f32],
+    priors: &mut [f32],
+    values: &mut [f32],
+) {
+    let (o, h, a) = (shape.obs, shape.hidden, shape.actions);
+    let r = values.len();
+    s.h1.resize(r * h, 0.0);
+    s.h2.resize(r * h, 0.0);
+    s.out.resize(r * (a + 1), 0.0);
+    linear(x, r, o, &w.w1t, &w.b1, &mut s.h1);
+    activate(shape.activation, &mut s.h1);
+    linear(&s.h1, r, h, &w.w2t, &w.b2, &mut s.h2);
+    activate(shape.activation, &mut s.h2);
+    linear(&s.h2, r, h, &w.wht, &w.bh, &mut s.out);
+    for ((row, p), v) in s
+        .out
+        .chunks_exact(a + 1)
+        .zip(priors.chunks_exact_mut(a))
+        .zip(values.iter_mut())
+    {
+        softmax(&row[..a], p);
+        *v = row[a];
+    }
+}
+
+/// `y [R, n] = x [R, k] wt [k, n] + b [n]` (b broadcast over rows).
+fn linear(x: &[f32], rows: usize, k: usize, wt: &[f32], b: &[f32], y: &mut [f32]) {
+    let n = b.len();
+    assert!(x.len() >= rows * k && wt.len() == k * n && y.len() == rows * n);
+    for row in y.chunks_exact_mut(n) {
+        row.copy_from_slice(b);
+    }
+    // SAFETY: the assert above keeps every access of the `rows x k`, `k x n` and `rows x n`
+    // row-major operands (column stride 1, row strides k, n, n) inside its slice.
+    unsafe {
+        gemm::gemm(
+            rows,
+            n,
+            k,
+            y.as_mut_ptr(),
+            1,
+            n as isize,
+            true,
+            x.as_ptr(),
+            1,
+            k as isize,
+            wt.as_ptr(),
+            1,
+            n as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+fn activate(act: Activation, v: &mut [f32]) {
+    match act {
+        Activation::Elu => v.iter_mut().for_each(|x| {
+            // ELU(x) = x for x > 0, exp(x) - 1 otherwise (alpha = 1).
+            // Written so a NaN stays NaN (the executor's check must see it).
+            let e = exp_nonpositive(if *x < 0.0 { *x } else { 0.0 }) - 1.0;
+            *x = if *x <= 0.0 { e } else { *x };
+        }),
+        Activation::Relu => v
+            .iter_mut()
+            .for_each(|x| *x = if *x < 0.0 { 0.0 } else { *x }),
+        Activation::Tanh => v.iter_mut().for_each(|x| {
+            // tanh(x) = sign(x) (1 - e) / (1 + e), e = exp(-2|x|)
+            let e = exp_nonpositive(-2.0 * x.abs());
+            *x = ((1.0 - e) / (1.0 + e)).copysign(*x);
+        }),
+    }
+}
+
+/// softmax over one row, shifted by its max so every exp argument is <= 0.
+fn softmax(logits: &[f32], p: &mut [f32]) {
+    let m = logits.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    let mut sum = 0.0;
+    for (p, &x) in p.iter_mut().zip(logits) {
+        *p = exp_nonpositive(x - m);
+        sum += *p;
+    }
+    let inv = 1.0 / sum;
+    p.iter_mut().for_each(|p| *p *= inv);
+}
+
+/// exp(x) for x <= 0, branch-free so loops over it vectorize; relative error about 2e-7 (Cephes
+/// `expf`: x = n ln2 + r with |r| <= ln2 / 2, a degree-7 polynomial for e^r, times 2^n).
+/// Below -87 it returns about 1.6e-38 (0 to f32 precision in every use here). NaN gives NaN.
+#[inline(always)]
+pub fn exp_nonpositive(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer in the low bits
+    let x = if x < -87.0 { -87.0 } else { x }; // not `max`, which would turn NaN into -87
+    let shifted = x.mul_add(std::f32::consts::LOG2_E, ROUND);
+    let n = shifted - ROUND;
+    let ni = (shifted.to_bits() as i32).wrapping_sub(0x4B40_0000);
+    // ln 2 split in two (C1 = 0.693359375 exactly) so n * C1 is exact.
+    let r = n.mul_add(2.121_944_4e-4, n.mul_add(-0.693_359_4, x));
+    let mut p = 1.987_569_1e-4_f32;
+    p = p.mul_add(r, 1.398_199_9e-3);
+    p = p.mul_add(r, 8.333_452e-3);
+    p = p.mul_add(r, 4.166_579_6e-2);
+    p = p.mul_add(r, 1.666_666_5e-1);
+    p = p.mul_add(r, 0.5);
+    let e = (p * r).mul_add(r, r) + 1.0;
+    e * f32::from_bits(((ni + 127) << 23) as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_nonpositive;
+
+    #[test]
+    fn exp_matches_std_over_its_range() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -87.0 * i as f32 / 200_000.0;
+            let want = (x as f64).exp();
+            let got = exp_nonpositive(x) as f64;
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst < 5e-7, "largest relative error {worst}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1e4) < 1e-37);
+        assert!(exp_nonpositive(f32::NAN).is_nan());
+    }
+}

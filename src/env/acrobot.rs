@@ -12,9 +12,9 @@
 //! component with derivative 0). Then both angles are wrapped into [-pi, pi] with Gymnasium's
 //! while-loops and the velocities clipped to +-4 pi and +-9 pi rad/s.
 //!
-//! Every multiply-add here is unfused ([`mad`], [`sin_cos_unfused`]): the WGSL twin
-//! (`shaders/envs/acrobot.wgsl`) then gives the same bits on a device that does not fuse (llvmpipe),
-//! where a fused CPU kernel drifted from it by up to 1e-3 rad/s over the four chained RK4 stages.
+//! Every multiply-add here is unfused ([`mad`], [`sin_cos_unfused`]), as llvmpipe computes the WGSL
+//! twin (`shaders/envs/acrobot.wgsl`): the largest one-step difference on 10,000 random states fell
+//! from about 1e-3 rad/s (fused here) to 1e-4 (`tests/gpu.rs`).
 //!
 //! Gymnasium integrates in f64; grove in f32, which keeps one step within 2e-5 of Gymnasium on the
 //! reference trajectories (`tests/gym_parity.rs`; angles compared modulo 2 pi, because a state

@@ -68,7 +68,14 @@ fn end_of_phase(t: u32) {
 fn backup(@builtin(global_invocation_id) gid: vec3<u32>,
           @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t >= P.b || trees[t].running == 0u {
+    if t < P.b {
+        backup_tree(t);
+    }
+}
+
+// Backup in tree t (t < P.b).
+fn backup_tree(t: u32) {
+    if trees[t].running == 0u {
         return;
     }
     let base = t * P.n;

@@ -30,9 +30,13 @@ fn store_obs(t: u32, s: State) {
 fn expand(@builtin(global_invocation_id) gid: vec3<u32>,
           @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t >= P.b {
-        return;
+    if t < P.b {
+        expand_tree(t);
     }
+}
+
+// Expansion in tree t (t < P.b).
+fn expand_tree(t: u32) {
     trees[t].leaf_eval = 0u;
     trees[t].leaf_child = NONE;
     trees[t].leaf_done = 0u;

@@ -49,9 +49,13 @@ fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
 fn select_leaf(@builtin(global_invocation_id) gid: vec3<u32>,
                @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t >= P.b {
-        return;
+    if t < P.b {
+        select_tree(t);
     }
+}
+
+// Selection in tree t (t < P.b); also the first step of `simulate.wgsl`'s loop.
+fn select_tree(t: u32) {
     if trees[t].sims_done >= trees[t].sims_wanted {
         trees[t].running = 0u;
         return;

@@ -15,6 +15,7 @@ pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
 pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
 pub const SUMMARY_WGSL: &str = include_str!("../../../shaders/summary.wgsl");
 pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
+pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
 
 /// Every kernel grove dispatches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -31,24 +32,34 @@ pub enum Kernel {
     Summary,
     ResetRoots,
     Advance,
+    /// Every simulation of a search in one dispatch (`simulate.wgsl`), uniform evaluator.
+    SimulateUniform,
 }
 
 impl Kernel {
-    /// (shader file, its source, entry point).
-    fn source(self) -> (&'static str, &'static str, &'static str) {
+    /// (shader file, its source files in order, entry point).
+    fn source(self) -> (&'static str, &'static [&'static str], &'static str) {
+        const SIMULATE: &[&str] = &[
+            SELECT_WGSL,
+            EXPAND_WGSL,
+            EVALUATE_WGSL,
+            BACKUP_WGSL,
+            SIMULATE_WGSL,
+        ];
         match self {
-            Kernel::Select => ("select.wgsl", SELECT_WGSL, "select_leaf"),
-            Kernel::Expand => ("expand.wgsl", EXPAND_WGSL, "expand"),
-            Kernel::RootPrepare => ("expand.wgsl", EXPAND_WGSL, "root_prepare"),
-            Kernel::StepBatch => ("expand.wgsl", EXPAND_WGSL, "step_batch"),
-            Kernel::EvaluateUniform => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_uniform"),
-            Kernel::EvaluateMlp => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_mlp"),
-            Kernel::EvaluateMlpRows => ("evaluate.wgsl", EVALUATE_WGSL, "evaluate_mlp_rows"),
-            Kernel::Backup => ("backup.wgsl", BACKUP_WGSL, "backup"),
-            Kernel::Begin => ("summary.wgsl", SUMMARY_WGSL, "begin"),
-            Kernel::Summary => ("summary.wgsl", SUMMARY_WGSL, "summary"),
-            Kernel::ResetRoots => ("forest.wgsl", FOREST_WGSL, "reset_roots"),
-            Kernel::Advance => ("forest.wgsl", FOREST_WGSL, "advance"),
+            Kernel::Select => ("select.wgsl", &[SELECT_WGSL], "select_leaf"),
+            Kernel::Expand => ("expand.wgsl", &[EXPAND_WGSL], "expand"),
+            Kernel::RootPrepare => ("expand.wgsl", &[EXPAND_WGSL], "root_prepare"),
+            Kernel::StepBatch => ("expand.wgsl", &[EXPAND_WGSL], "step_batch"),
+            Kernel::EvaluateUniform => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_uniform"),
+            Kernel::EvaluateMlp => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp"),
+            Kernel::EvaluateMlpRows => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp_rows"),
+            Kernel::Backup => ("backup.wgsl", &[BACKUP_WGSL], "backup"),
+            Kernel::Begin => ("summary.wgsl", &[SUMMARY_WGSL], "begin"),
+            Kernel::Summary => ("summary.wgsl", &[SUMMARY_WGSL], "summary"),
+            Kernel::ResetRoots => ("forest.wgsl", &[FOREST_WGSL], "reset_roots"),
+            Kernel::Advance => ("forest.wgsl", &[FOREST_WGSL], "advance"),
+            Kernel::SimulateUniform => ("simulate.wgsl", SIMULATE, "simulate_uniform"),
         }
     }
 
@@ -57,7 +68,7 @@ impl Kernel {
         self != Kernel::EvaluateMlp
     }
 
-    pub const SEARCH: [Kernel; 11] = [
+    pub const SEARCH: [Kernel; 12] = [
         Kernel::Select,
         Kernel::Expand,
         Kernel::RootPrepare,
@@ -69,6 +80,7 @@ impl Kernel {
         Kernel::Summary,
         Kernel::ResetRoots,
         Kernel::Advance,
+        Kernel::SimulateUniform,
     ];
 }
 
@@ -96,9 +108,9 @@ impl Pipelines {
         let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();
         let mut map = HashMap::new();
         for &k in kernels {
-            let (file, src, entry) = k.source();
+            let (file, parts, entry) = k.source();
             if !modules.contains_key(file) {
-                let full = format!("{COMMON_WGSL}\n{glue}\n{src}");
+                let full = format!("{COMMON_WGSL}\n{glue}\n{}", parts.join("\n"));
                 let name = format!("shaders/{file} (with {})", env.name());
                 modules.insert(file, ctx.shader(&name, &full)?);
             }

@@ -1,7 +1,7 @@
 //! The GPU search driver: the forest stays on the device between searches (tree reuse included);
 //! per search the host uploads each tree's constants (c from the schedule and the normalizer, exactly
-//! as `search::begin_search` computes them), records every simulation into one command encoder,
-//! submits once, and reads back only the root summary `[B, 5A + 1]`, the per-tree records `[B]` and
+//! as `search::begin_search` computes them), records every simulation into one command encoder
+//! (with the uniform evaluator as one dispatch, `shaders/simulate.wgsl`), submits once, and reads back only the root summary `[B, 5A + 1]`, the per-tree records `[B]` and
 //! `next_free` `[B]`. The action, pi_hat (2-13) and entropy are derived on the host with the same
 //! functions as the CPU backend, and the normalizer and decision count are updated as
 //! `search::finish_search` does.
@@ -349,10 +349,17 @@ impl GpuSearch {
         let ctx = &self.ctx;
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
-        // The whole search as one kernel sequence.
+        // The whole search as one kernel sequence: with the uniform evaluator, every simulation in
+        // one `simulate.wgsl` dispatch; else (and when profiling, to time the phases apart) one
+        // dispatch per phase and simulation.
         let mut schedule = vec![Kernel::RootPrepare, eval, Kernel::Begin];
-        for _ in 0..cfg.simulations.max_per_search() {
-            schedule.extend([Kernel::Select, Kernel::Expand, eval, Kernel::Backup]);
+        match (self.simulate_kernel(), self.profile.is_some()) {
+            (Some(k), false) => schedule.push(k),
+            _ => {
+                for _ in 0..cfg.simulations.max_per_search() {
+                    schedule.extend([Kernel::Select, Kernel::Expand, eval, Kernel::Backup]);
+                }
+            }
         }
         schedule.push(Kernel::Summary);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
@@ -481,6 +488,15 @@ impl GpuSearch {
 
     /// The evaluate kernel: uniform; the MLP one thread per tree for h <= 128 (fastest on software
     /// adapters and fine on GPUs at these sizes), else one workgroup per tree.
+    /// The one-dispatch search loop for this evaluator, if it has one (`simulate.wgsl`; uniform
+    /// only, see there).
+    fn simulate_kernel(&self) -> Option<Kernel> {
+        match self.eval_kernel() {
+            Kernel::EvaluateUniform => Some(Kernel::SimulateUniform),
+            _ => None,
+        }
+    }
+
     fn eval_kernel(&self) -> Kernel {
         match self.evaluator {
             GpuEvaluator::Uniform => Kernel::EvaluateUniform,

@@ -500,6 +500,8 @@ impl GpuSearch {
     fn eval_kernel(&self) -> Kernel {
         match self.evaluator {
             GpuEvaluator::Uniform => Kernel::EvaluateUniform,
+            // The one-thread-per-tree kernel is 2.3x faster on llvmpipe at h = 256, but its values
+            // there are wrong (256-float private arrays; `tests/gpu.rs` mlp_pass_matches_candle).
             GpuEvaluator::Mlp(m) if m.hidden <= 128 => Kernel::EvaluateMlpRows,
             GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
         }

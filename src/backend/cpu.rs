@@ -13,7 +13,7 @@
 use super::PhaseTimes;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
-use crate::eval::{Evaluator, Leaves};
+use crate::eval::{Evaluator, Inputs, Leaves};
 use crate::forest::{Forest, Trees};
 use crate::rng;
 use crate::search::stats::StatsChunk;
@@ -186,6 +186,7 @@ impl CpuBackend {
         ws.resize(b, s, o, a);
         let pool = self.pool.clone();
         let mut profile = self.profile;
+        let inputs = evaluator.inputs();
         let started = std::time::Instant::now();
         let out = pool.install(|| {
             let timed = |slot: Option<&mut f64>, since: std::time::Instant| {
@@ -206,12 +207,22 @@ impl CpuBackend {
             // `pending`: the slots hold leaves of the previous wave that await backup.
             let mut pending = false;
             loop {
-                let any = wave(forest, stats, cfg, env, ws, per, pending, profile.as_mut());
+                let any = wave(
+                    forest,
+                    stats,
+                    cfg,
+                    env,
+                    ws,
+                    per,
+                    pending,
+                    inputs,
+                    profile.as_mut(),
+                );
                 if !any {
                     break;
                 }
                 let t0 = std::time::Instant::now();
-                evaluate_leaves(evaluator, ws, a, s, o)?;
+                evaluate_leaves(evaluator, ws, a, s, o, inputs)?;
                 timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
                 pending = true;
             }
@@ -288,6 +299,7 @@ fn wave(
     ws: &mut Workspace,
     per: usize,
     pending: bool,
+    inputs: Inputs,
     profile: Option<&mut PhaseTimes>,
 ) -> bool {
     let shape = forest.shape();
@@ -305,7 +317,7 @@ fn wave(
                     backup_range(&mut trees, &mut st, &sl, cfg);
                 }
                 select_range(&mut trees, &st, &mut sl, cfg) && {
-                    expand_range(&mut trees, &mut st, &mut sl, env);
+                    expand_range(&mut trees, &mut st, &mut sl, env, inputs.obs);
                     true
                 }
             })
@@ -344,7 +356,7 @@ fn wave(
             .zip(stats.chunks_mut(per))
             .zip(slots)
             .for_each(|((mut trees, mut st), mut sl)| {
-                expand_range(&mut trees, &mut st, &mut sl, env)
+                expand_range(&mut trees, &mut st, &mut sl, env, inputs.obs)
             });
         lap(&mut times.expand);
     }
@@ -408,11 +420,20 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &Search
 }
 
 /// Expansion: one batched environment step for the range (slots of inactive trees step stale but
-/// valid states), then the new child of every expanding tree.
-fn expand_range(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, env: &dyn BatchEnv) {
+/// valid states) and, if the evaluator reads them, the observations; then the new child of every
+/// expanding tree.
+fn expand_range(
+    trees: &mut Trees,
+    st: &mut StatsChunk,
+    sl: &mut Slots,
+    env: &dyn BatchEnv,
+    observe: bool,
+) {
     let s = trees.state_size;
     env.step_unchecked(sl.cur, sl.action, sl.next, sl.reward, sl.terminated);
-    env.observe_unchecked(sl.next, sl.obs);
+    if observe {
+        env.observe_unchecked(sl.next, sl.obs);
+    }
     for t in 0..trees.len() {
         sl.child[t] = -1;
         if !sl.active[t] || sl.leaf[t].kind != LeafKind::Expand {
@@ -440,27 +461,29 @@ fn evaluate_leaves(
     a: usize,
     s: usize,
     o: usize,
+    inputs: Inputs,
 ) -> Result<()> {
     ws.eval_slots.clear();
     ws.eval_states.clear();
     ws.eval_keys.clear();
+    ws.eval_obs.clear();
     for t in 0..ws.active.len() {
         ws.value[t] = 0.0;
         if ws.active[t] && ws.leaf[t].kind == LeafKind::Expand && !ws.terminated[t] {
             ws.eval_slots.push(t as u32);
-            ws.eval_states
-                .extend_from_slice(&ws.next[t * s..(t + 1) * s]);
             ws.eval_keys.push(ws.key[t]);
+            if inputs.states {
+                ws.eval_states
+                    .extend_from_slice(&ws.next[t * s..(t + 1) * s]);
+            }
+            if inputs.obs {
+                ws.eval_obs.extend_from_slice(&ws.obs[t * o..(t + 1) * o]);
+            }
         }
     }
     let l = ws.eval_slots.len();
     if l == 0 {
         return Ok(());
-    }
-    ws.eval_obs.clear();
-    for &t in &ws.eval_slots {
-        let t = t as usize;
-        ws.eval_obs.extend_from_slice(&ws.obs[t * o..(t + 1) * o]);
     }
     run_evaluator_on_gathered(evaluator, ws, a, l)?;
     let slots = &ws.eval_slots;

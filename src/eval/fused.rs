@@ -1,10 +1,12 @@
 //! The MLP's inference forward on the CPU, fused and allocation-free: the leaves of a wave are cut
 //! into chunks of at most [`CHUNK`] rows, spread over the rayon pool, and each chunk runs
 //!
-//!     h1 = act(x W1^T + b1)      x `[R, O]`, h1 `[R, h]`
-//!     h2 = act(h1 W2^T + b2)     h2 `[R, h]`
-//!     out = h2 [Wp; Wv]^T + [bp; bv]   out `[R, A + 1]`: A policy logits, then the value
-//!     priors = softmax(out[:, ..A])
+//! ```text
+//! h1 = act(x W1^T + b1)              x [R, O], h1 [R, h]
+//! h2 = act(h1 W2^T + b2)             h2 [R, h]
+//! out = h2 [Wp; Wv]^T + [bp; bv]     out [R, A + 1]: A policy logits, then the value
+//! priors = softmax(out[:, ..A])
+//! ```
 //!
 //! with each product one `gemm` (the crate candle's own matmul calls) into a buffer prefilled with
 //! the bias, and the activation applied in place with a branch-free exp that vectorizes. candle's

@@ -240,6 +240,13 @@ impl Evaluator for Mlp {
         "mlp"
     }
 
+    fn inputs(&self) -> super::Inputs {
+        super::Inputs {
+            states: false,
+            obs: true,
+        }
+    }
+
     fn evaluate(
         &mut self,
         leaves: Leaves<'_>,

@@ -37,10 +37,30 @@ impl Leaves<'_> {
     }
 }
 
+/// Which parts of [`Leaves`] an evaluator reads (the keys are always there). The executors gather
+/// only these: the others arrive as empty slices.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Inputs {
+    pub states: bool,
+    pub obs: bool,
+}
+
+impl Inputs {
+    pub const ALL: Inputs = Inputs {
+        states: true,
+        obs: true,
+    };
+}
+
 /// Evaluates batches of leaves.
 pub trait Evaluator: Send {
     /// A short name for records (`uniform`, `rollout`, `mlp`).
     fn name(&self) -> &str;
+
+    /// What `evaluate` reads; by default the states and the observations.
+    fn inputs(&self) -> Inputs {
+        Inputs::ALL
+    }
 
     /// Writes `priors` (`[L, A]`, each row a distribution) and `values` (`[L]`) for `leaves`.
     /// The executor checks the outputs for non-finite numbers.

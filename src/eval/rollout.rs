@@ -47,6 +47,13 @@ impl Evaluator for RolloutEvaluator {
         "rollout"
     }
 
+    fn inputs(&self) -> super::Inputs {
+        super::Inputs {
+            states: true,
+            obs: false,
+        }
+    }
+
     fn evaluate(
         &mut self,
         leaves: Leaves<'_>,

@@ -12,6 +12,13 @@ impl Evaluator for UniformEvaluator {
         "uniform"
     }
 
+    fn inputs(&self) -> super::Inputs {
+        super::Inputs {
+            states: false,
+            obs: false,
+        }
+    }
+
     fn evaluate(
         &mut self,
         leaves: Leaves<'_>,

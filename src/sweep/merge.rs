@@ -4,6 +4,7 @@
 use super::load;
 use crate::error::Result;
 use crate::report;
+use crate::report::figures::EpisodePoint;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -77,6 +78,14 @@ pub struct Merged {
     pub report_md: PathBuf,
 }
 
+/// The best mean return of `k` consecutive episodes (all of them if fewer; `None` for none).
+fn best_window_mean(eps: &[EpisodePoint], k: usize) -> Option<f64> {
+    let k = k.min(eps.len()).max(1);
+    eps.windows(k)
+        .map(|w| w.iter().map(|e| e.ret).sum::<f64>() / k as f64)
+        .reduce(f64::max)
+}
+
 /// Collects the finished cells of the sweep in `dir` into `results.csv`, draws the figures and
 /// writes `report.md`; every file is written atomically (figures are redrawn in place).
 pub fn merge(dir: &Path) -> Result<Merged> {
@@ -100,8 +109,14 @@ pub fn merge(dir: &Path) -> Result<Merged> {
             elapsed_s: s.elapsed_s,
             sims_per_decision: rec.sims_per_decision,
             final_return: rec.final_return,
-            best_mean20: s.best_mean20,
-            mean_last20: s.mean_last20,
+            // From the raw returns of `episodes.csv` (the summary's are in training rewards).
+            best_mean20: best_window_mean(&rec.episodes, 20).unwrap_or(s.best_mean20),
+            mean_last20: if rec.episodes.is_empty() {
+                s.mean_last20
+            } else {
+                let rets: Vec<f64> = rec.episodes.iter().map(|e| e.ret).collect();
+                crate::train::mean_last(&rets, 20)
+            },
             cell: d
                 .file_name()
                 .map(|f| f.to_string_lossy().into_owned())

@@ -836,7 +836,8 @@ fn argmax(x: &[f32]) -> u32 {
     best as u32
 }
 
-fn mean_last(x: &[f64], k: usize) -> f64 {
+/// The mean of the last `k` values (all of them if fewer; NaN for none).
+pub fn mean_last(x: &[f64], k: usize) -> f64 {
     if x.is_empty() {
         return f64::NAN;
     }

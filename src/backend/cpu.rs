@@ -304,24 +304,27 @@ fn wave(
 ) -> bool {
     let shape = forest.shape();
     let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
-    let Some(times) = profile else {
-        let trees = forest.trees_mut().chunks(per);
-        let stat_chunks = stats.chunks_mut(per);
-        let slots = ws.slots(per, s, o, a);
-        return trees
+    // Runs `f` on every range of trees in parallel; true if it returned true for any range.
+    let mut ranges = |f: &(dyn Fn(&mut Trees, &mut StatsChunk, &mut Slots) -> bool + Sync)| {
+        forest
+            .trees_mut()
+            .chunks(per)
             .into_par_iter()
-            .zip(stat_chunks)
-            .zip(slots)
-            .map(|((mut trees, mut st), mut sl)| {
-                if pending {
-                    backup_range(&mut trees, &mut st, &sl, cfg);
-                }
-                select_range(&mut trees, &st, &mut sl, cfg) && {
-                    expand_range(&mut trees, &mut st, &mut sl, env, inputs.obs);
-                    true
-                }
-            })
-            .reduce(|| false, |x, y| x | y);
+            .zip(stats.chunks_mut(per))
+            .zip(ws.slots(per, s, o, a))
+            .map(|((mut trees, mut st), mut sl)| f(&mut trees, &mut st, &mut sl))
+            .reduce(|| false, |x, y| x | y)
+    };
+    let Some(times) = profile else {
+        return ranges(&|trees, st, sl| {
+            if pending {
+                backup_range(trees, st, sl, cfg);
+            }
+            select_range(trees, st, sl, cfg) && {
+                expand_range(trees, st, sl, env, inputs.obs);
+                true
+            }
+        });
     };
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
@@ -330,34 +333,19 @@ fn wave(
         clock = now;
     };
     if pending {
-        let trees = forest.trees_mut().chunks(per);
-        let slots = ws.slots(per, s, o, a);
-        trees
-            .into_par_iter()
-            .zip(stats.chunks_mut(per))
-            .zip(slots)
-            .for_each(|((mut trees, mut st), sl)| backup_range(&mut trees, &mut st, &sl, cfg));
+        ranges(&|trees, st, sl| {
+            backup_range(trees, st, sl, cfg);
+            false
+        });
         lap(&mut times.backup);
     }
-    let trees = forest.trees_mut().chunks(per);
-    let slots = ws.slots(per, s, o, a);
-    let any = trees
-        .into_par_iter()
-        .zip(stats.chunks_mut(per))
-        .zip(slots)
-        .map(|((mut trees, st), mut sl)| select_range(&mut trees, &st, &mut sl, cfg))
-        .reduce(|| false, |x, y| x | y);
+    let any = ranges(&|trees, st, sl| select_range(trees, st, sl, cfg));
     lap(&mut times.select);
     if any {
-        let trees = forest.trees_mut().chunks(per);
-        let slots = ws.slots(per, s, o, a);
-        trees
-            .into_par_iter()
-            .zip(stats.chunks_mut(per))
-            .zip(slots)
-            .for_each(|((mut trees, mut st), mut sl)| {
-                expand_range(&mut trees, &mut st, &mut sl, env, inputs.obs)
-            });
+        ranges(&|trees, st, sl| {
+            expand_range(trees, st, sl, env, inputs.obs);
+            false
+        });
         lap(&mut times.expand);
     }
     any

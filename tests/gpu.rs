@@ -58,11 +58,41 @@ const ACROBOT_BOX: [(f32, f32); 4] = [
 
 /// Step parity tolerance: 1e-5, except acrobot and racecar.
 ///
-/// Acrobot: 2e-4 of max(1, |x|). Its CPU kernel is unfused like llvmpipe (whose WGSL `fma` is a
-/// multiply and an add, see `device_arithmetic_is_ieee_where_parity_needs_it`), which brought the
-/// largest difference on these 10,000 states from about 1e-3 to 1.05e-4 rad/s (6.3e-5 relative);
-/// what is left comes from an operation that is not yet matched, amplified by four chained RK4
-/// stages at up to 9 pi rad/s.
+/// Acrobot: 2e-4 of max(1, |x|), and no more than the dynamics' own sensitivity to rounding
+/// (`one_ulp_sensitivity`, asserted below). One RK4 step of 0.2 s at up to 9 pi rad/s is so
+/// ill-conditioned that moving one input component by one ulp moves the next velocities by up to
+/// about 1e-3 rad/s on these states, so 1e-5 is reachable only bit for bit. The CPU kernel is
+/// unfused like llvmpipe (whose WGSL `fma` is a multiply and an add, see
+/// `device_arithmetic_is_ieee_where_parity_needs_it`), which brought the largest difference from
+/// about 1e-3 to 1.05e-4 rad/s; the rest is the device's sin/cos, 1 ulp off the Rust polynomial on a
+/// quarter of the inputs.
+/// The largest change of a next state's velocities (components 2, 3: the angles wrap) when one
+/// component of the input state moves by one ulp, on the CPU: how much rounding alone can move a step.
+fn one_ulp_sensitivity(env: &dyn BatchEnv, states: &[f32], actions: &[u32]) -> f32 {
+    let (b, s) = (actions.len(), env.state_size());
+    let step = |x: &[f32]| {
+        let mut next = vec![0.0; b * s];
+        let (mut r, mut d) = (vec![0.0; b], vec![false; b]);
+        env.step(x, actions, &mut next, &mut r, &mut d).unwrap();
+        next
+    };
+    let base = step(states);
+    let mut worst = 0.0f32;
+    for k in 0..s {
+        let mut moved = states.to_vec();
+        for i in 0..b {
+            moved[i * s + k] = f32::from_bits(moved[i * s + k].to_bits() + 1);
+        }
+        let out = step(&moved);
+        for i in 0..b {
+            for j in 2..s {
+                worst = worst.max((out[i * s + j] - base[i * s + j]).abs());
+            }
+        }
+    }
+    worst
+}
+
 fn tolerance(name: &str, x: f32) -> f32 {
     if name.starts_with("acrobot") {
         return 2e-4 * x.abs().max(1.0);
@@ -180,6 +210,16 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
             worst_obs <= 1e-6,
             "{name}: max |observation difference| {worst_obs:e}"
         );
+        if name.starts_with("acrobot") {
+            let sensitivity = one_ulp_sensitivity(env.as_ref(), &states, &actions);
+            eprintln!(
+                "{name}: a 1-ulp change of the input moves the next state by up to {sensitivity:e}"
+            );
+            assert!(
+                worst <= sensitivity,
+                "{name}: the GPU differs by {worst:e}, more than rounding alone explains ({sensitivity:e})"
+            );
+        }
         let n_done = done.iter().filter(|&&d| d).count();
         eprintln!(
             "{name}: max |next state difference| {worst:e} (relative to max(1, |x|): {worst_rel:e}), {n_done} of {b} terminated"

@@ -7,7 +7,6 @@
 //! `sims_per_s` = B x n_MCTS / median seconds: simulations summed over trees, per second of wall
 //! clock.
 
-use crate::backend::PhaseTimes;
 use crate::backend::gpu::AdapterChoice;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
@@ -38,15 +37,6 @@ impl std::str::FromStr for NetKind {
             other => Err(Error::config(format!(
                 "unknown network `{other}`; valid: mlp, uniform"
             ))),
-        }
-    }
-}
-
-impl NetKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            NetKind::Uniform => "uniform",
-            NetKind::Mlp => "mlp",
         }
     }
 }
@@ -246,72 +236,34 @@ fn case(
     let median = times[times.len() / 2];
     let sims = b as f64 * n as f64;
     let flop = mlp.map_or(0, |m| m.flops_per_row());
-    Ok(row(RowParts {
-        backend: backend_name,
+    let [select, expand, evaluate, backup, other] = phases.shares();
+    Ok(BenchRow {
+        backend: backend_name.into(),
         adapter,
-        env: &spec.env,
+        env: spec.env.clone(),
         batch: b,
         sims: n,
-        net: mlp.map_or("uniform", |_| "mlp"),
+        net: mlp.map_or("uniform", |_| "mlp").into(),
         hidden: mlp.map_or(0, |m| m.shape().hidden),
         threads,
-        times: &times,
-        median,
-        phases,
-        eval_gflop_s: if phases.evaluate > 0.0 && flop > 0 {
-            sims * flop as f64 / phases.evaluate / 1e9
-        } else {
-            0.0
-        },
-        flop,
         sims_per_s: sims / median,
-        machine,
-    }))
-}
-
-struct RowParts<'a> {
-    backend: &'a str,
-    adapter: Option<String>,
-    env: &'a str,
-    batch: usize,
-    sims: u32,
-    net: &'a str,
-    hidden: usize,
-    threads: usize,
-    times: &'a [f64],
-    median: f64,
-    phases: PhaseTimes,
-    flop: usize,
-    eval_gflop_s: f64,
-    sims_per_s: f64,
-    machine: &'a str,
-}
-
-fn row(p: RowParts) -> BenchRow {
-    let [select, expand, evaluate, backup, other] = p.phases.shares();
-    BenchRow {
-        backend: p.backend.into(),
-        adapter: p.adapter,
-        env: p.env.into(),
-        batch: p.batch,
-        sims: p.sims,
-        net: p.net.into(),
-        hidden: p.hidden,
-        threads: p.threads,
-        sims_per_s: p.sims_per_s,
-        median_s: p.median,
-        min_s: p.times.first().copied().unwrap_or(0.0),
-        max_s: p.times.last().copied().unwrap_or(0.0),
-        repeats: p.times.len(),
+        median_s: median,
+        min_s: times[0],
+        max_s: times[times.len() - 1],
+        repeats: times.len(),
         select,
         expand,
         evaluate,
         backup,
         other,
-        flop_per_leaf: p.flop,
-        eval_gflop_s: p.eval_gflop_s,
-        machine: p.machine.into(),
-    }
+        flop_per_leaf: flop,
+        eval_gflop_s: if phases.evaluate > 0.0 && flop > 0 {
+            sims * flop as f64 / phases.evaluate / 1e9
+        } else {
+            0.0
+        },
+        machine: machine.into(),
+    })
 }
 
 /// The rows as an aligned text table (one line per case).

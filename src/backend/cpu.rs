@@ -233,9 +233,7 @@ impl CpuBackend {
             Ok(())
         });
         if let (Some(p), Some(before)) = (profile.as_mut(), self.profile) {
-            let elapsed = started.elapsed().as_secs_f64();
-            let phases = p.total() - before.total();
-            p.other += (elapsed - phases).max(0.0);
+            p.close_search(before, started.elapsed().as_secs_f64());
         }
         self.profile = profile;
         out

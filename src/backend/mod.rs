@@ -27,6 +27,13 @@ impl PhaseTimes {
         self.select + self.expand + self.evaluate + self.backup + self.other
     }
 
+    /// Closes one search that took `elapsed` seconds and began when the times were `before`: what
+    /// the timed phases since then do not account for goes to `other`.
+    pub fn close_search(&mut self, before: PhaseTimes, elapsed: f64) {
+        let timed = self.total() - before.total();
+        self.other += (elapsed - timed).max(0.0);
+    }
+
     /// Each phase's share of the total, in the order select, expand, evaluate, backup, other.
     pub fn shares(&self) -> [f64; 5] {
         let t = self.total().max(f64::MIN_POSITIVE);

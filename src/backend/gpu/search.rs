@@ -440,9 +440,7 @@ impl GpuSearch {
             search::end_decision(stat, cfg);
         }
         if let (Some(p), Some(before)) = (self.profile.as_mut(), profiled_before) {
-            // The host's share: what the timed kernels do not account for.
-            let kernels = p.total() - before.total();
-            p.other += (started.elapsed().as_secs_f64() - kernels).max(0.0);
+            p.close_search(before, started.elapsed().as_secs_f64());
         }
         Ok(&self.results)
     }

@@ -13,18 +13,6 @@ use std::path::{Path, PathBuf};
 /// The share of the budget at its end over which the final return is averaged (Fig. 4-3).
 pub const FINAL_SHARE: f64 = 0.15;
 
-/// A run folder's config.
-pub fn read_config(dir: &Path) -> Result<TrainConfig> {
-    let path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        Error::io(
-            format!("reading {} (is this a run folder?)", path.display()),
-            e,
-        )
-    })?;
-    toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))
-}
-
 /// A finished run's `summary.json`, if there is one.
 pub fn read_summary(dir: &Path) -> Result<Option<Summary>> {
     let path = dir.join("summary.json");
@@ -134,7 +122,7 @@ pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodePoint>> {
 
 /// A run folder as [`RunRecords`], with its config.
 pub fn load_run(dir: &Path) -> Result<(TrainConfig, RunRecords)> {
-    let cfg = read_config(dir)?;
+    let cfg = TrainConfig::read_run(dir)?;
     let episodes = read_episodes(dir)?;
     let (env, variant, sims) = identify(&cfg);
     let summary = read_summary(dir)?;

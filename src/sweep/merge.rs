@@ -201,7 +201,7 @@ pub fn write_report(
         let mut b: Vec<String> = load::run_dirs(dir)
             .unwrap_or_default()
             .iter()
-            .filter_map(|d| load::read_config(d).ok())
+            .filter_map(|d| crate::train::TrainConfig::read_run(d).ok())
             .map(|c| c.budget.to_string())
             .collect();
         b.sort();

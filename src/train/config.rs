@@ -239,6 +239,18 @@ impl TrainConfig {
         Ok(merged)
     }
 
+    /// The `config.toml` of run folder `dir`; errors name the file.
+    pub fn read_run(dir: &std::path::Path) -> Result<Self> {
+        let path = dir.join("config.toml");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            Error::io(
+                format!("reading {} (is this a run folder?)", path.display()),
+                e,
+            )
+        })?;
+        toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))
+    }
+
     /// The whole config as TOML (what `config.toml` of a run holds).
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string_pretty(self)

@@ -250,15 +250,7 @@ impl Trainer {
 
     /// Continues the run in `run_dir` from its last checkpoint (config from its `config.toml`).
     pub fn resume(run_dir: &Path) -> Result<Self> {
-        let path = run_dir.join("config.toml");
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            Error::io(
-                format!("reading {} (is this a run folder?)", path.display()),
-                e,
-            )
-        })?;
-        let cfg: TrainConfig =
-            toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))?;
+        let cfg = TrainConfig::read_run(run_dir)?;
         cfg.validate()?;
         let ck_path = run_dir.join("checkpoint.json");
         let ck_text = std::fs::read_to_string(&ck_path).map_err(|e| {
@@ -756,15 +748,7 @@ impl Trainer {
 /// Plays `episodes` episodes with the trained network of `run_dir` (search + network, no training,
 /// c at the end of its schedule) and returns their returns.
 pub fn evaluate(run_dir: &Path, episodes: usize, seed: u64) -> Result<Vec<f64>> {
-    let path = run_dir.join("config.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        Error::io(
-            format!("reading {} (is this a run folder?)", path.display()),
-            e,
-        )
-    })?;
-    let cfg: TrainConfig =
-        toml::from_str(&text).map_err(|e| Error::config(format!("{}: {e}", path.display())))?;
+    let cfg = TrainConfig::read_run(run_dir)?;
     if episodes == 0 {
         return Err(Error::config("--episodes must be at least 1"));
     }

@@ -463,16 +463,11 @@ fn check_same_config(cdir: &Path, cfg: &TrainConfig) -> Result<()> {
     Ok(())
 }
 
-/// `sweep.toml`: the spec, written atomically through a temporary file of this process (array
-/// tasks of one sweep may write it at once).
+/// `sweep.toml`: the spec, written atomically (array tasks of one sweep may write it at once).
 fn write_spec(spec: &SweepSpec, dir: &Path) -> Result<()> {
     let text = toml::to_string_pretty(spec)
         .map_err(|e| Error::config(format!("serializing the sweep: {e}")))?;
-    let tmp = dir.join(format!(".sweep.toml.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, text.as_bytes())
-        .map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
-    std::fs::rename(&tmp, dir.join("sweep.toml"))
-        .map_err(|e| Error::io(format!("writing {}", dir.join("sweep.toml").display()), e))
+    crate::report::write_atomic(&dir.join("sweep.toml"), text.as_bytes())
 }
 
 /// Reads `DIR/sweep.toml` if there is one.

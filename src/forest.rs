@@ -7,7 +7,7 @@
 //!
 //! Storage knows no policy: it allocates, links, resets and compacts; `search` decides what to store.
 
-use crate::error::{Result, check_len};
+use crate::error::{Error, Result, check_len};
 
 /// No child behind this edge yet (`child`), or no parent (`parent` of a root).
 pub const NONE: i32 = -1;
@@ -23,6 +23,30 @@ pub struct Shape {
     pub actions: usize,
     /// S: f32 values per environment state.
     pub state_size: usize,
+}
+
+impl Shape {
+    /// Checks root states for every tree: `[B, S]`.
+    pub fn check_roots(&self, states: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees, self.state_size);
+        check_len(
+            "root states",
+            || format!("[B, S] = [{b}, {s}]"),
+            b * s,
+            states.len(),
+        )
+    }
+
+    /// Checks a tree index and one root state `[S]` for it.
+    pub fn check_tree_root(&self, t: usize, state: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees, self.state_size);
+        if t >= b {
+            return Err(Error::config(format!(
+                "tree index {t} out of range: there are {b} trees (0..{b})"
+            )));
+        }
+        check_len("root state", || format!("[S] = [{s}]"), s, state.len())
+    }
 }
 
 /// A contiguous range of trees of a [`Forest`] (or the whole forest), borrowed mutably. The slices
@@ -157,17 +181,8 @@ impl Forest {
 
     /// Replaces every tree by a single unevaluated root with the given state (`[B, S]`).
     pub fn reset_roots(&mut self, states: &[f32]) -> Result<()> {
-        let Shape {
-            trees: b,
-            state_size: s,
-            ..
-        } = self.shape;
-        check_len(
-            "root states",
-            || format!("[B, S] = [{b}, {s}]"),
-            b * s,
-            states.len(),
-        )?;
+        self.shape.check_roots(states)?;
+        let (b, s) = (self.shape.trees, self.shape.state_size);
         let mut all = self.trees_mut();
         for t in 0..b {
             all.tree(t).reset(&states[t * s..(t + 1) * s]);

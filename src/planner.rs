@@ -172,13 +172,7 @@ impl Planner {
 
     /// Replaces tree `t` by a fresh root with `state` (S values), e.g. when its episode ends.
     pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
-        let (b, s) = (self.trees(), self.env.state_size());
-        if t >= b {
-            return Err(Error::config(format!(
-                "tree index {t} out of range: the planner has {b} trees"
-            )));
-        }
-        check_len("root state", || format!("[S] = [{s}]"), s, state.len())?;
+        self.forest.shape().check_tree_root(t, state)?;
         self.forest.trees_mut().tree(t).reset(state);
         Ok(())
     }

@@ -241,14 +241,8 @@ impl GpuSearch {
 
     /// Replaces every tree by a fresh root with the given state (`[B, S]`); statistics carry on.
     pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
-        let (b, s) = (self.trees(), self.env.state_size());
-        check_len(
-            "root states",
-            || format!("[B, S] = [{b}, {s}]"),
-            b * s,
-            states.len(),
-        )?;
-        let mask = vec![true; b];
+        self.bufs.shape.check_roots(states)?;
+        let mask = vec![true; self.trees()];
         self.reset_masked(states, &mask);
         self.roots_set = true;
         Ok(())
@@ -256,13 +250,8 @@ impl GpuSearch {
 
     /// Replaces tree `t` by a fresh root with `state` (S values).
     pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        self.bufs.shape.check_tree_root(t, state)?;
         let (b, s) = (self.trees(), self.env.state_size());
-        if t >= b {
-            return Err(Error::config(format!(
-                "tree index {t} out of range: the GPU search has {b} trees"
-            )));
-        }
-        check_len("root state", || format!("[S] = [{s}]"), s, state.len())?;
         let mut states = vec![0.0; b * s];
         states[t * s..(t + 1) * s].copy_from_slice(state);
         let mut mask = vec![false; b];

@@ -46,6 +46,28 @@ fn activate(x: f32) -> f32 {
     return tanh(x);
 }
 
+// The end of both MLP kernels for tree t: `raw` holds the A policy logits and then the value, all
+// without their biases (weights at bp and bv); adds them and writes eval_prior[t] = softmax(logits)
+// and eval_value[t].
+fn store_heads(t: u32, raw: array<f32, 16>, bp: u32, bv: u32) {
+    let a = P.a;
+    var heads = raw;
+    var m = -P.inf;
+    for (var k = 0u; k < a; k++) {
+        heads[k] += weights[bp + k];
+        m = max(m, heads[k]);
+    }
+    var z = 0.0;
+    for (var k = 0u; k < a; k++) {
+        heads[k] = exp(heads[k] - m);
+        z += heads[k];
+    }
+    for (var k = 0u; k < a; k++) {
+        eval_prior[t * a + k] = heads[k] / z;
+    }
+    eval_value[t] = heads[a] + weights[bv];
+}
+
 @compute @workgroup_size(64)
 fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
                 @builtin(num_workgroups) nwg: vec3<u32>,
@@ -102,28 +124,15 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     }
     workgroupBarrier();
     if lid == 0u {
-        var logits: array<f32, 16>;
-        var m = -P.inf;
+        var heads: array<f32, 16>;
         for (var k = 0u; k <= a; k++) {
             var s = 0.0;
             for (var i = 0u; i < 64u; i++) {
                 s += partial[k * 64u + i];
             }
-            logits[k] = s;
+            heads[k] = s;
         }
-        for (var k = 0u; k < a; k++) {
-            logits[k] += weights[bp + k];
-            m = max(m, logits[k]);
-        }
-        var z = 0.0;
-        for (var k = 0u; k < a; k++) {
-            logits[k] = exp(logits[k] - m);
-            z += logits[k];
-        }
-        for (var k = 0u; k < a; k++) {
-            eval_prior[t * a + k] = logits[k] / z;
-        }
-        eval_value[t] = logits[a] + weights[bv];
+        store_heads(t, heads, bp, bv);
     }
 }
 
@@ -179,18 +188,5 @@ fn evaluate_mlp_rows_tree(t: u32) {
         }
         heads[a] += weights[wv + j] * u;
     }
-    var m = -P.inf;
-    for (var k = 0u; k < a; k++) {
-        heads[k] += weights[bp + k];
-        m = max(m, heads[k]);
-    }
-    var zsum = 0.0;
-    for (var k = 0u; k < a; k++) {
-        heads[k] = exp(heads[k] - m);
-        zsum += heads[k];
-    }
-    for (var k = 0u; k < a; k++) {
-        eval_prior[t * a + k] = heads[k] / zsum;
-    }
-    eval_value[t] = heads[a] + weights[bv];
+    store_heads(t, heads, bp, bv);
 }

@@ -2,6 +2,7 @@
 //! (DejaVu Sans, `assets/`), so no system font is needed.
 
 use crate::error::{Error, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -157,12 +158,7 @@ where
         }
     }
     if chart.series.iter().any(|s| !s.name.is_empty()) {
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .position(corner)
-            .draw()?;
+        draw_legend(&mut ctx, corner)?;
     }
     Ok(())
 }
@@ -436,12 +432,7 @@ where
         }
     }
     if chart.series.iter().any(|s| !s.name.is_empty()) {
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .position(corner)
-            .draw()?;
+        draw_legend(&mut ctx, corner)?;
     }
     Ok(())
 }
@@ -636,6 +627,23 @@ fn tick(v: &f64) -> String {
     } else {
         s
     }
+}
+
+/// The series' legend box, in `corner`.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    ctx: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    corner: SeriesLabelPosition,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    ctx.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(corner)
+        .draw()?;
+    Ok(())
 }
 
 /// The legend corner with the fewest data points under it.

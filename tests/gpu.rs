@@ -295,36 +295,32 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
     }
 }
 
+/// [`compare_uniform`] on `family` under three tree policies, and on its `-norm` rewards.
+fn compare_uniform_presets(family: &str) {
+    for preset in ["thesis", "original", "uct"] {
+        compare_uniform(family, preset, 64, 32, 3);
+    }
+    compare_uniform(&format!("{family}-norm"), "thesis", 64, 32, 3);
+}
+
 #[test]
 fn uniform_search_matches_cpu_cartpole() {
-    for preset in ["thesis", "original", "uct"] {
-        compare_uniform("cartpole", preset, 64, 32, 3);
-    }
-    compare_uniform("cartpole-norm", "thesis", 64, 32, 3);
+    compare_uniform_presets("cartpole");
 }
 
 #[test]
 fn uniform_search_matches_cpu_mountaincar() {
-    for preset in ["thesis", "original", "uct"] {
-        compare_uniform("mountaincar", preset, 64, 32, 3);
-    }
-    compare_uniform("mountaincar-norm", "thesis", 64, 32, 3);
+    compare_uniform_presets("mountaincar");
 }
 
 #[test]
 fn uniform_search_matches_cpu_acrobot() {
-    for preset in ["thesis", "original", "uct"] {
-        compare_uniform("acrobot", preset, 64, 32, 3);
-    }
-    compare_uniform("acrobot-norm", "thesis", 64, 32, 3);
+    compare_uniform_presets("acrobot");
 }
 
 #[test]
 fn uniform_search_matches_cpu_racecar() {
-    for preset in ["thesis", "original", "uct"] {
-        compare_uniform("racecar", preset, 64, 32, 3);
-    }
-    compare_uniform("racecar-norm", "thesis", 64, 32, 3);
+    compare_uniform_presets("racecar");
 }
 
 #[test]

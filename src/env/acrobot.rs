@@ -263,12 +263,7 @@ impl BatchEnv for Acrobot {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn step1(env: &Acrobot, s: [f32; 4], a: u32) -> ([f32; 4], f32, bool) {
-        let (mut n, mut r, mut t) = ([0.0; 4], [0.0], [false]);
-        env.step(&s, &[a], &mut n, &mut r, &mut t).unwrap();
-        (n, r[0], t[0])
-    }
+    use crate::env::step_one as step1;
 
     #[test]
     fn hanging_at_rest_stays_at_rest() {

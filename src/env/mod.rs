@@ -411,3 +411,15 @@ pub fn make_with(name: &str, options: EnvOptions) -> Result<Box<dyn BatchEnv>> {
     let (spec, variant) = lookup(name)?;
     Ok((spec.make)(variant, options))
 }
+
+/// One step of one state, for the environments' unit tests: `(next, reward, terminated)`.
+#[cfg(test)]
+pub(crate) fn step_one<const S: usize>(
+    env: &dyn BatchEnv,
+    state: [f32; S],
+    action: u32,
+) -> ([f32; S], f32, bool) {
+    let (mut n, mut r, mut t) = ([0.0; S], [0.0], [false]);
+    env.step(&state, &[action], &mut n, &mut r, &mut t).unwrap();
+    (n, r[0], t[0])
+}

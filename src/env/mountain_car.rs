@@ -123,12 +123,7 @@ impl BatchEnv for MountainCar {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn step1(env: &MountainCar, s: [f32; 2], a: u32) -> ([f32; 2], f32, bool) {
-        let (mut n, mut r, mut t) = ([0.0; 2], [0.0], [false]);
-        env.step(&s, &[a], &mut n, &mut r, &mut t).unwrap();
-        (n, r[0], t[0])
-    }
+    use crate::env::step_one as step1;
 
     #[test]
     fn wall_stops_the_car_and_goal_terminates() {

@@ -269,7 +269,7 @@ fn case(
 /// The rows as an aligned text table (one line per case).
 pub fn table(rows: &[BenchRow]) -> String {
     let mut out = format!(
-        "{:<4} {:<8} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
+        "{:<4} {:<9} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
         "be",
         "net",
         "B",
@@ -285,12 +285,9 @@ pub fn table(rows: &[BenchRow]) -> String {
         "GFLOP/s"
     );
     for r in rows {
-        let net = match r.net.as_str() {
-            "mlp" => format!("mlp{}", r.hidden),
-            other => other.to_string(),
-        };
+        let net = net_label(r);
         out.push_str(&format!(
-            "{:<4} {:<8} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
+            "{:<4} {:<9} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
             r.backend,
             net,
             r.batch,

@@ -206,8 +206,13 @@ pub struct Trainer {
 
 /// Creates the environment a config names.
 pub fn make_env(cfg: &TrainConfig) -> Result<Arc<dyn BatchEnv>> {
+    make_env_named(&cfg.env, cfg)
+}
+
+/// Environment `name` with the options of `cfg` (e.g. the raw twin of a `-norm` environment).
+fn make_env_named(name: &str, cfg: &TrainConfig) -> Result<Arc<dyn BatchEnv>> {
     Ok(Arc::from(env::make_with(
-        &cfg.env,
+        name,
         EnvOptions {
             episode_limit: cfg.episode_limit,
         },
@@ -315,13 +320,7 @@ impl Trainer {
             raw_env: None,
         };
         if let (spec, env::RewardVariant::Norm) = env::lookup(&t.cfg.env)? {
-            let raw = env::make_with(
-                spec.name,
-                EnvOptions {
-                    episode_limit: t.cfg.episode_limit,
-                },
-            )?;
-            t.raw_env = Some(Arc::from(raw));
+            t.raw_env = Some(make_env_named(spec.name, &t.cfg)?);
         }
         if let Some(ck) = ck {
             let st = candle_core::safetensors::load(

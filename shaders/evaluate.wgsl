@@ -145,13 +145,7 @@ const H_ROWS: u32 = 256u;
 fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
                      @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t < P.b {
-        evaluate_mlp_rows_tree(t);
-    }
-}
-
-fn evaluate_mlp_rows_tree(t: u32) {
-    if trees[t].leaf_eval == 0u {
+    if t >= P.b || trees[t].leaf_eval == 0u {
         return;
     }
     let o = P.o;

@@ -9,8 +9,8 @@
 // dispatch, and each tree's nodes stay in cache across its simulations. The adaptive n_MCTS target
 // can grow during backup (4-1); the loop follows it, as the host's dispatch count does.
 //
-// (The same loop over the body of `evaluate_mlp_rows` gave wrong values on llvmpipe, cause not found, so
-// the MLP keeps one dispatch per phase.)
+// (The same loop over the body of `evaluate_mlp_rows` gave wrong values on llvmpipe, cause not
+// found, so the MLP keeps one dispatch per phase.)
 
 @compute @workgroup_size(64)
 fn simulate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,

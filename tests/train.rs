@@ -251,15 +251,22 @@ fn quick(env: &str, budget: Budget) -> TrainConfig {
     cfg
 }
 
+/// The rows of a CSV without its timing columns (`wall_s`, `search_s`, `train_s`, `other_s`: the
+/// only ones that depend on the machine's speed).
 fn csv_without_wall(path: &Path) -> Vec<String> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
+    let text = std::fs::read_to_string(path).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let keep: Vec<bool> = header
+        .iter()
+        .map(|c| !["wall_s", "search_s", "train_s", "other_s"].contains(c))
+        .collect();
+    assert!(keep.iter().any(|k| !k), "no timing column in {header:?}");
+    text.lines()
         .map(|l| {
             l.split(',')
-                .enumerate()
-                .filter(|(i, _)| *i != 2)
-                .map(|(_, f)| f)
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(f, _)| f)
                 .collect::<Vec<_>>()
                 .join(",")
         })
@@ -428,4 +435,306 @@ fn training_runs_with_the_gpu_backend() {
     assert!(t.backend().contains("GPU"), "{}", t.backend());
     let s = t.run(|_| {}).unwrap();
     assert!(s.episodes >= 3 && s.simulations >= 6_000, "{s:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The fused training step against candle's autograd (its reference).
+
+use grove::eval::FusedTrainer;
+
+/// `max |got - want| / max |want|`: the error relative to the tensor's scale (a sign or index
+/// error in any element of note shows up as a relative error of order 1).
+fn rel_err(got: &[f32], want: &[f32]) -> f64 {
+    assert_eq!(got.len(), want.len());
+    let scale = want.iter().fold(0.0f64, |m, &x| m.max(x.abs() as f64));
+    let diff = got
+        .iter()
+        .zip(want)
+        .fold(0.0f64, |m, (&a, &b)| m.max((a as f64 - b as f64).abs()));
+    if scale == 0.0 { diff } else { diff / scale }
+}
+
+/// A random minibatch: observations in [-2, 2], policy targets that sum to 1, values in [-5, 5].
+fn minibatch(shape: MlpShape, m: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let u = |stream: u64, k: usize, lo: f32, hi: f32| {
+        grove::rng::uniform_in(seed, stream, k as u64, lo, hi)
+    };
+    let obs = (0..m * shape.obs).map(|k| u(1, k, -2.0, 2.0)).collect();
+    let mut pi: Vec<f32> = (0..m * shape.actions).map(|k| u(2, k, 0.0, 1.0)).collect();
+    for row in pi.chunks_mut(shape.actions) {
+        let s: f32 = row.iter().sum();
+        row.iter_mut().for_each(|p| *p /= s);
+    }
+    let v = (0..m).map(|k| u(3, k, -5.0, 5.0)).collect();
+    (obs, pi, v)
+}
+
+/// candle's loss and gradients of `net` on a minibatch.
+fn candle_grads(net: &Mlp, obs: &[f32], pi: &[f32], v: &[f32]) -> (f32, f32, Vec<Vec<f32>>) {
+    let (loss, parts) = net.loss(obs, pi, v).unwrap();
+    let grads = loss.backward().unwrap();
+    let g = net
+        .vars()
+        .iter()
+        .map(|var| {
+            grads
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .collect();
+    (parts.value, parts.policy, g)
+}
+
+/// Loss (2-14) and its gradients in f64, written out by hand: the exact reference both trainers
+/// are measured against (candle's own f32 rounding is visible where `p - pi_hat` cancels).
+fn exact_grads(
+    shape: MlpShape,
+    p: &[Vec<f32>],
+    obs: &[f32],
+    pi: &[f32],
+    v: &[f32],
+) -> (f64, f64, Vec<Vec<f64>>) {
+    let (o, h, a, m) = (shape.obs, shape.hidden, shape.actions, v.len());
+    let p: Vec<Vec<f64>> = p
+        .iter()
+        .map(|x| x.iter().map(|&y| y as f64).collect())
+        .collect();
+    let act = |z: f64| match shape.activation {
+        Activation::Elu => {
+            if z > 0.0 {
+                z
+            } else {
+                z.exp() - 1.0
+            }
+        }
+        Activation::Relu => z.max(0.0),
+        Activation::Tanh => z.tanh(),
+    };
+    let dact = |z: f64| match shape.activation {
+        Activation::Elu => {
+            if z > 0.0 {
+                1.0
+            } else {
+                z.exp()
+            }
+        }
+        Activation::Relu => {
+            if z >= 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        }
+        Activation::Tanh => 1.0 - z.tanh().powi(2),
+    };
+    let mut g: Vec<Vec<f64>> = p.iter().map(|x| vec![0.0; x.len()]).collect();
+    let (mut lv, mut lp) = (0.0, 0.0);
+    for i in 0..m {
+        let x: Vec<f64> = obs[i * o..(i + 1) * o].iter().map(|&y| y as f64).collect();
+        let z1: Vec<f64> = (0..h)
+            .map(|j| p[1][j] + (0..o).map(|k| p[0][j * o + k] * x[k]).sum::<f64>())
+            .collect();
+        let a1: Vec<f64> = z1.iter().map(|&z| act(z)).collect();
+        let z2: Vec<f64> = (0..h)
+            .map(|j| p[3][j] + (0..h).map(|k| p[2][j * h + k] * a1[k]).sum::<f64>())
+            .collect();
+        let a2: Vec<f64> = z2.iter().map(|&z| act(z)).collect();
+        let l: Vec<f64> = (0..a)
+            .map(|j| p[5][j] + (0..h).map(|k| p[4][j * h + k] * a2[k]).sum::<f64>())
+            .collect();
+        let val = p[7][0] + (0..h).map(|k| p[6][k] * a2[k]).sum::<f64>();
+        let t: Vec<f64> = pi[i * a..(i + 1) * a].iter().map(|&y| y as f64).collect();
+        let lse = l.iter().map(|y| y.exp()).sum::<f64>().ln();
+        lv += (val - v[i] as f64).powi(2) / m as f64;
+        lp -= (0..a).map(|j| t[j] * (l[j] - lse)).sum::<f64>() / m as f64;
+        let dv = 2.0 * (val - v[i] as f64) / m as f64;
+        let ts: f64 = t.iter().sum();
+        let dl: Vec<f64> = (0..a)
+            .map(|j| ((l[j] - lse).exp() * ts - t[j]) / m as f64)
+            .collect();
+        let mut dz2 = vec![0.0; h];
+        for k in 0..h {
+            for j in 0..a {
+                g[4][j * h + k] += dl[j] * a2[k];
+                dz2[k] += dl[j] * p[4][j * h + k];
+            }
+            g[6][k] += dv * a2[k];
+            dz2[k] = (dz2[k] + dv * p[6][k]) * dact(z2[k]);
+        }
+        (0..a).for_each(|j| g[5][j] += dl[j]);
+        g[7][0] += dv;
+        let mut dz1 = vec![0.0; h];
+        for j in 0..h {
+            g[3][j] += dz2[j];
+            for k in 0..h {
+                g[2][j * h + k] += dz2[j] * a1[k];
+                dz1[k] += dz2[j] * p[2][j * h + k];
+            }
+        }
+        for k in 0..h {
+            dz1[k] *= dact(z1[k]);
+            g[1][k] += dz1[k];
+            for q in 0..o {
+                g[0][k * o + q] += dz1[k] * x[q];
+            }
+        }
+    }
+    (lv, lp, g)
+}
+
+/// [`rel_err`] against an f64 reference.
+fn rel_err64(got: &[f32], want: &[f64]) -> f64 {
+    let scale = want.iter().fold(0.0f64, |m, &x| m.max(x.abs()));
+    let diff = got
+        .iter()
+        .zip(want)
+        .fold(0.0f64, |m, (&a, &b)| m.max((a as f64 - b).abs()));
+    if scale == 0.0 { diff } else { diff / scale }
+}
+
+const ACTIVATIONS: [Activation; 3] = [Activation::Elu, Activation::Relu, Activation::Tanh];
+
+#[test]
+fn fused_loss_and_gradients_match_candle_and_the_exact_gradient() {
+    let (mut worst, mut worst_candle) = (0.0f64, 0.0f64);
+    for act in ACTIVATIONS {
+        for (obs, actions) in [(4, 2), (2, 9), (6, 3)] {
+            for hidden in [1, 2, 17, 128, 300] {
+                for m in [1, 3, 16, 64] {
+                    let shape = MlpShape {
+                        obs,
+                        hidden,
+                        actions,
+                        activation: act,
+                    };
+                    let net = Mlp::new(shape, hidden as u64 * 31 + m as u64).unwrap();
+                    let (x, pi, v) = minibatch(shape, m, 5 + m as u64);
+                    let (cv, cp, cg) = candle_grads(&net, &x, &pi, &v);
+                    let mut fused = FusedTrainer::new(&net, 1).unwrap();
+                    let loss = fused.loss_and_grads(&x, &pi, &v).unwrap();
+                    let case = format!("{act:?} O={obs} A={actions} h={hidden} M={m}");
+                    let (ev, ep, eg) = exact_grads(shape, &net.flat_params().unwrap(), &x, &pi, &v);
+                    assert!(
+                        rel_err(&[loss.value], &[cv]) < 1e-5,
+                        "{case}: value loss {} vs {cv}",
+                        loss.value
+                    );
+                    assert!(
+                        rel_err(&[loss.policy], &[cp]) < 1e-5,
+                        "{case}: policy loss {} vs {cp}",
+                        loss.policy
+                    );
+                    assert!(
+                        rel_err64(&[loss.value], &[ev]) < 1e-5,
+                        "{case}: value loss {} vs {ev}",
+                        loss.value
+                    );
+                    assert!(
+                        rel_err64(&[loss.policy], &[ep]) < 1e-5,
+                        "{case}: policy loss {} vs {ep}",
+                        loss.policy
+                    );
+                    for (i, ((g, c), e)) in fused.grads().iter().zip(&cg).zip(&eg).enumerate() {
+                        let name = grove::eval::mlp::PARAM_NAMES[i];
+                        let (fused_err, candle_err) = (rel_err64(g, e), rel_err64(c, e));
+                        worst = worst.max(fused_err);
+                        worst_candle = worst_candle.max(candle_err);
+                        // Both against the exact gradient; fused against candle within 1e-5 plus
+                        // candle's own error (which exceeds 1e-5 where p - pi_hat cancels).
+                        assert!(
+                            fused_err < 1e-5,
+                            "{case}: gradient of {name} off the exact one by {fused_err:e}"
+                        );
+                        let between = rel_err(g, c);
+                        assert!(
+                            between < 1e-5 + candle_err,
+                            "{case}: gradient of {name}: fused and candle differ by {between:e} (candle off the exact one by {candle_err:e})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("largest relative gradient error: fused {worst:e}, candle {worst_candle:e}");
+}
+
+#[test]
+fn fused_adam_steps_track_candle_over_200_steps() {
+    for act in ACTIVATIONS {
+        for (hidden, m, eps) in [
+            (1, 1, 1e-4),
+            (37, 16, 1e-6),
+            (256, 16, 1e-4),
+            (300, 64, 1e-5),
+        ] {
+            let shape = MlpShape {
+                obs: 4,
+                hidden,
+                actions: 3,
+                activation: act,
+            };
+            let reference = Mlp::new(shape, 11).unwrap();
+            let net = Mlp::new(shape, 11).unwrap();
+            let mut adam_c = Adam::new(reference.vars(), 1e-3, eps).unwrap();
+            let mut adam_f = Adam::new(net.vars(), 1e-3, eps).unwrap();
+            let mut fused = FusedTrainer::new(&net, 1).unwrap();
+            for step in 0..200u64 {
+                let (x, pi, v) = minibatch(shape, m, 1000 + step);
+                let (loss, parts) = reference.loss(&x, &pi, &v).unwrap();
+                adam_c.step(&reference, &loss).unwrap();
+                let got = fused.step(&mut adam_f, &x, &pi, &v).unwrap();
+                let case = format!("{act:?} h={hidden} M={m} step {step}");
+                assert!(
+                    rel_err(&[got.value], &[parts.value]) < 1e-5,
+                    "{case}: value loss"
+                );
+                assert!(
+                    rel_err(&[got.policy], &[parts.policy]) < 1e-5,
+                    "{case}: policy loss"
+                );
+                if step == 0 || step == 199 {
+                    let want = reference.flat_params().unwrap();
+                    for (i, (p, w)) in fused.params().iter().zip(&want).enumerate() {
+                        let e = rel_err(p, w);
+                        assert!(
+                            e < 1e-5,
+                            "{case}: {} off by {e:e} (relative)",
+                            grove::eval::mlp::PARAM_NAMES[i]
+                        );
+                    }
+                }
+            }
+            // The trained parameters reach the network (and its fused forward) on push.
+            fused.push(&net).unwrap();
+            assert_eq!(net.flat_params().unwrap(), fused.params());
+            assert_eq!(adam_f.t, 200);
+        }
+    }
+}
+
+#[test]
+fn fused_step_refuses_non_finite_input_and_changes_nothing() {
+    let shape = MlpShape {
+        obs: 4,
+        hidden: 8,
+        actions: 2,
+        activation: Activation::Elu,
+    };
+    let net = Mlp::new(shape, 3).unwrap();
+    let mut adam = Adam::new(net.vars(), 1e-3, 1e-4).unwrap();
+    let mut fused = FusedTrainer::new(&net, 1).unwrap();
+    let (mut x, pi, v) = minibatch(shape, 4, 9);
+    x[5] = f32::NAN;
+    let before = fused.params().to_vec();
+    let err = fused.step(&mut adam, &x, &pi, &v).unwrap_err();
+    assert!(matches!(err, grove::Error::NonFinite(_)), "{err}");
+    assert_eq!(fused.params(), &before[..]);
+    assert_eq!(adam.t, 0);
+    // Wrong shapes are errors, not panics.
+    assert!(fused.step(&mut adam, &x[..3], &pi, &v).is_err());
+    assert!(fused.step(&mut adam, &[], &[], &[]).is_err());
 }

@@ -149,6 +149,10 @@ struct TrainArgs {
     /// CPU threads (0: one per core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Who runs the training steps: fused (one pass, one thread) or candle (autograd; the
+    /// reference). Recorded in config.toml as net.trainer.
+    #[arg(long)]
+    trainer: Option<train::TrainerKind>,
     /// Folder for run folders.
     #[arg(long, default_value = "runs")]
     out: PathBuf,
@@ -330,6 +334,9 @@ fn resolve(args: &TrainArgs) -> grove::Result<TrainConfig> {
     if let Some(t) = args.threads {
         cfg.threads = t;
     }
+    if let Some(t) = args.trainer {
+        cfg.net.trainer = t;
+    }
     if let Some(b) = args.backend {
         cfg.backend = b;
     }
@@ -384,6 +391,17 @@ fn train_cmd(args: TrainArgs) -> grove::Result<()> {
         summary.elapsed_s,
         summary.mean_last20,
         summary.best_mean20
+    );
+    let t = summary.time;
+    println!(
+        "time: search {:.1} s ({:.0}%), training ({} trainer) {:.1} s ({:.0}%), other {:.1} s ({:.0}%)",
+        t.search_s,
+        100.0 * t.search_s / summary.elapsed_s,
+        summary.trainer,
+        t.train_s,
+        100.0 * t.train_s / summary.elapsed_s,
+        t.other_s,
+        100.0 * t.other_s / summary.elapsed_s
     );
     println!(
         "records: {}/{{config.toml, episodes.csv, decisions.jsonl, weights.safetensors, returns.png, summary.json}}",

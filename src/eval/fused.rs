@@ -184,38 +184,112 @@ fn chunk_forward(
 /// `y [R, n] = x [R, k] wt [k, n] + b [n]` (b broadcast over rows).
 fn linear(x: &[f32], rows: usize, k: usize, wt: &[f32], b: &[f32], y: &mut [f32]) {
     let n = b.len();
-    assert!(x.len() >= rows * k && wt.len() == k * n && y.len() == rows * n);
-    for row in y.chunks_exact_mut(n) {
+    for row in y[..rows * n].chunks_exact_mut(n) {
         row.copy_from_slice(b);
     }
-    // SAFETY: the assert above keeps every access of the `rows x k`, `k x n` and `rows x n`
-    // row-major operands (column stride 1, row strides k, n, n) inside its slice.
+    matmul(
+        y,
+        MatRef::row_major(x, rows, k),
+        MatRef::row_major(wt, k, n),
+        true,
+        gemm::Parallelism::None,
+    );
+}
+
+/// A read-only `[rows, cols]` matrix view with arbitrary element strides (so a transpose is a view,
+/// not a copy): element (r, c) is `data[r * rs + c * cs]`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct MatRef<'a> {
+    pub data: &'a [f32],
+    pub rows: usize,
+    pub cols: usize,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> MatRef<'a> {
+    /// The row-major `[rows, cols]` matrix in `data`.
+    pub fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        MatRef {
+            data,
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
+    }
+
+    /// The transpose, as a view.
+    pub fn t(self) -> Self {
+        MatRef {
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+            ..self
+        }
+    }
+
+    /// Whether every element lies inside `data`.
+    fn in_bounds(&self) -> bool {
+        self.rows == 0
+            || self.cols == 0
+            || (self.rows - 1) * self.rs + (self.cols - 1) * self.cs < self.data.len()
+    }
+}
+
+/// `dst [m, n] (+)= lhs [m, k] rhs [k, n]`, dst row-major: `+=` with `accumulate`, `=` without.
+/// One `gemm` call (the crate candle's own matmul calls); the only `unsafe` of the fused kernels.
+pub(super) fn matmul(
+    dst: &mut [f32],
+    lhs: MatRef<'_>,
+    rhs: MatRef<'_>,
+    accumulate: bool,
+    parallelism: gemm::Parallelism,
+) {
+    let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
+    assert!(
+        rhs.rows == k && dst.len() >= m * n && lhs.in_bounds() && rhs.in_bounds(),
+        "matmul operands out of shape"
+    );
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst[..m * n].fill(0.0);
+        }
+        return;
+    }
+    // SAFETY: the assert above keeps every element (r, c) of the three operands, at
+    // `r * rs + c * cs`, inside its slice (dst: row stride n, column stride 1).
     unsafe {
         gemm::gemm(
-            rows,
+            m,
             n,
             k,
-            y.as_mut_ptr(),
+            dst.as_mut_ptr(),
             1,
             n as isize,
-            true,
-            x.as_ptr(),
-            1,
-            k as isize,
-            wt.as_ptr(),
-            1,
-            n as isize,
+            accumulate,
+            lhs.data.as_ptr(),
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.data.as_ptr(),
+            rhs.cs as isize,
+            rhs.rs as isize,
             1.0,
             1.0,
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            parallelism,
         );
     }
 }
 
-fn activate(act: Activation, v: &mut [f32]) {
+/// `v = act(v)` in place, vectorized.
+pub(super) fn activate(act: Activation, v: &mut [f32]) {
     match act {
         Activation::Elu => v.iter_mut().for_each(|x| {
             // ELU(x) = x for x > 0, exp(x) - 1 otherwise (alpha = 1).

@@ -233,6 +233,30 @@ impl Mlp {
             .map(|v| Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?))
             .collect()
     }
+
+    /// Replaces every parameter by a flat vector (`PARAM_NAMES` order, [`Mlp::flat_params`]'s
+    /// layout) and tells the clones ([`Mlp::weights_changed`]).
+    pub fn set_flat_params(&self, params: &[Vec<f32>]) -> Result<()> {
+        if params.len() != self.vars.len() {
+            return Err(Error::Network(format!(
+                "{} parameter vectors given, the network has {}",
+                params.len(),
+                self.vars.len()
+            )));
+        }
+        for ((name, var), p) in PARAM_NAMES.iter().zip(&self.vars).zip(params) {
+            if p.len() != var.elem_count() {
+                return Err(Error::Network(format!(
+                    "`{name}` needs {} values, got {}",
+                    var.elem_count(),
+                    p.len()
+                )));
+            }
+            var.set(&Tensor::from_slice(p, var.shape(), var.device())?)?;
+        }
+        self.weights_changed();
+        Ok(())
+    }
 }
 
 impl Evaluator for Mlp {
@@ -265,8 +289,9 @@ impl Evaluator for Mlp {
     }
 }
 
-/// Adam with bias correction. The update runs in plain Rust over the parameters' values:
-/// one pass per parameter instead of a dozen candle elementwise kernels, each allocating.
+/// Adam with bias correction, shared by both trainers: the update runs in plain Rust over
+/// the parameters' values, one pass per parameter (instead of a dozen candle elementwise kernels,
+/// each allocating), so its moments mean the same under either and checkpoints move between them.
 #[derive(Clone, Debug)]
 pub struct Adam {
     pub lr: f64,
@@ -295,32 +320,61 @@ impl Adam {
         })
     }
 
-    /// One step on `loss`: `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g^2`,
-    /// `p -= lr m_hat / (sqrt(v_hat) + eps)`.
+    /// One step on `loss` through candle's autograd (the `candle` trainer): the gradients of
+    /// every parameter, then [`Adam::update`] over the parameters' values, written back.
     pub fn step(&mut self, net: &Mlp, loss: &Tensor) -> Result<()> {
-        let vars = net.vars();
         let grads = loss.backward()?;
-        self.t += 1;
-        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
-        let c1 = 1.0 / (1.0 - self.beta1.powi(self.t as i32)) as f32;
-        let c2 = 1.0 / (1.0 - self.beta2.powi(self.t as i32)) as f32;
-        let (lr, eps) = (self.lr as f32, self.eps as f32);
-        for (i, var) in vars.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else {
-                continue;
-            };
-            let g = g.flatten_all()?.to_vec1::<f32>()?;
-            let mut p = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            let (m, v) = (&mut self.m[i], &mut self.v[i]);
-            // Zipped iterators: no bounds checks, so the loop vectorizes (sqrt and division included).
-            for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(&g) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= lr * (*m * c1) / ((*v * c2).sqrt() + eps);
-            }
-            var.set(&Tensor::from_vec(p, var.shape(), var.device())?)?;
+        let mut params = net.flat_params()?;
+        let grads = PARAM_NAMES
+            .iter()
+            .zip(net.vars())
+            .map(|(name, var)| {
+                let g = grads.get(var.as_tensor()).ok_or_else(|| {
+                    Error::Network(format!("the loss has no gradient for `{name}`"))
+                })?;
+                Ok(g.flatten_all()?.to_vec1::<f32>()?)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.update(&mut params, &grads)?;
+        net.set_flat_params(&params)
+    }
+
+    /// One Adam step over flat parameters and their gradients (`PARAM_NAMES` order, the
+    /// layout of [`Mlp::flat_params`]): `m = b1 m + (1-b1) g`, `v = b2 v + (1-b2) g^2`,
+    /// `p -= lr m_hat / (sqrt(v_hat) + eps)`. A non-finite gradient changes nothing and is an
+    /// error naming the parameter.
+    pub fn update(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>]) -> Result<()> {
+        let sizes_match = params.len() == self.m.len()
+            && grads.len() == self.m.len()
+            && (0..self.m.len())
+                .all(|i| params[i].len() == self.m[i].len() && grads[i].len() == self.m[i].len());
+        if !sizes_match {
+            return Err(Error::Network(
+                "Adam: parameters or gradients do not match the moments' shapes".into(),
+            ));
         }
-        net.weights_changed();
+        if let Some(i) = grads.iter().position(|g| !all_finite(g)) {
+            return Err(Error::NonFinite(format!(
+                "the gradient of `{}` is not finite",
+                PARAM_NAMES[i]
+            )));
+        }
+        self.t += 1;
+        let k = AdamStep {
+            b1: self.beta1 as f32,
+            b2: self.beta2 as f32,
+            c1: 1.0 / (1.0 - self.beta1.powi(self.t as i32)) as f32,
+            c2: 1.0 / (1.0 - self.beta2.powi(self.t as i32)) as f32,
+            lr: self.lr as f32,
+            eps: self.eps as f32,
+        };
+        for ((p, g), (m, v)) in params
+            .iter_mut()
+            .zip(grads)
+            .zip(self.m.iter_mut().zip(self.v.iter_mut()))
+        {
+            k.apply(p, m, v, g);
+        }
         Ok(())
     }
 
@@ -370,5 +424,184 @@ impl Adam {
             self.t = t.to_vec1::<f32>()?[0] as u64;
         }
         Ok(())
+    }
+}
+
+/// Whether every value is finite: an OR over the exponent bits (all ones only for inf and NaN),
+/// which vectorizes where a short-circuiting `all` would not.
+fn all_finite(x: &[f32]) -> bool {
+    const EXP: u32 = 0x7f80_0000;
+    x.iter()
+        .fold(0u32, |acc, v| acc | ((v.to_bits() & EXP) == EXP) as u32)
+        == 0
+}
+
+/// The coefficients of one Adam step: `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`,
+/// `p -= lr (c1 m) / (sqrt(c2 v) + eps)` with the bias corrections `c1 = 1 / (1 - b1^t)`,
+/// `c2 = 1 / (1 - b2^t)`.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep {
+    pub b1: f32,
+    pub b2: f32,
+    pub c1: f32,
+    pub c2: f32,
+    pub lr: f32,
+    pub eps: f32,
+}
+
+impl AdamStep {
+    /// The step over one parameter `p` with its moments and gradient (equal lengths). With
+    /// AVX-512 the square root and the division come from the 14-bit hardware estimates refined
+    /// by one Newton step each (relative error about 1e-7, see the tests), because the exact
+    /// instructions share one divider and made this loop a third of a training step.
+    pub fn apply(&self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        let n = p.len().min(m.len()).min(v.len()).min(g.len());
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked above); the kernel touches indices < n only.
+            done = unsafe { self.apply_avx512(&mut p[..n], &mut m[..n], &mut v[..n], &g[..n]) };
+        }
+        self.apply_exact(
+            &mut p[done..n],
+            &mut m[done..n],
+            &mut v[done..n],
+            &g[done..n],
+        );
+    }
+
+    /// The step with exact square roots and divisions.
+    pub fn apply_exact(&self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        let AdamStep {
+            b1,
+            b2,
+            c1,
+            c2,
+            lr,
+            eps,
+        } = *self;
+        // Zipped iterators: no bounds checks, so the loop vectorizes (sqrt and division included).
+        for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= lr * (*m * c1) / ((*v * c2).sqrt() + eps);
+        }
+    }
+
+    /// The step over whole blocks of 16 values; returns how many it did (the rest is the
+    /// caller's). All slices have the same length.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn apply_avx512(&self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) -> usize {
+        use std::arch::x86_64::*;
+        let blocks = p.len() / 16;
+        let set = |x: f32| _mm512_set1_ps(x);
+        let (b1, nb1, b2, nb2) = (
+            set(self.b1),
+            set(1.0 - self.b1),
+            set(self.b2),
+            set(1.0 - self.b2),
+        );
+        let (c2, eps, lr_c1) = (set(self.c2), set(self.eps), set(self.lr * self.c1));
+        let (half, three_halves, two) = (set(0.5), set(1.5), set(2.0));
+        for blk in 0..blocks {
+            let i = blk * 16;
+            // SAFETY: i + 16 <= len for every slice (blocks = len / 16; equal lengths).
+            unsafe {
+                let gv = _mm512_loadu_ps(g.as_ptr().add(i));
+                let mv = _mm512_fmadd_ps(
+                    b1,
+                    _mm512_loadu_ps(m.as_ptr().add(i)),
+                    _mm512_mul_ps(nb1, gv),
+                );
+                let vv = _mm512_fmadd_ps(
+                    b2,
+                    _mm512_loadu_ps(v.as_ptr().add(i)),
+                    _mm512_mul_ps(_mm512_mul_ps(nb2, gv), gv),
+                );
+                _mm512_storeu_ps(m.as_mut_ptr().add(i), mv);
+                _mm512_storeu_ps(v.as_mut_ptr().add(i), vv);
+                // sqrt(x) = x / sqrt(x): y ~ 1/sqrt(x), refined y (1.5 - 0.5 x y^2); 0 stays 0.
+                let x = _mm512_mul_ps(vv, c2);
+                let y = _mm512_rsqrt14_ps(x);
+                let y = _mm512_mul_ps(
+                    y,
+                    _mm512_fnmadd_ps(_mm512_mul_ps(half, x), _mm512_mul_ps(y, y), three_halves),
+                );
+                let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, _mm512_setzero_ps());
+                let root = _mm512_maskz_mul_ps(positive, x, y);
+                // 1 / d: q ~ 1/d, refined q (2 - d q).
+                let d = _mm512_add_ps(root, eps);
+                let q = _mm512_rcp14_ps(d);
+                let q = _mm512_mul_ps(q, _mm512_fnmadd_ps(d, q, two));
+                let pv = _mm512_loadu_ps(p.as_ptr().add(i));
+                _mm512_storeu_ps(
+                    p.as_mut_ptr().add(i),
+                    _mm512_fnmadd_ps(_mm512_mul_ps(lr_c1, mv), q, pv),
+                );
+            }
+        }
+        blocks * 16
+    }
+}
+
+#[cfg(test)]
+mod adam_tests {
+    use super::AdamStep;
+
+    /// The estimate-based step against the formula in f64, over moments from 0 to 1e6 and
+    /// gradients of every sign and scale (tiny, zero, huge).
+    #[test]
+    fn fast_adam_step_matches_the_exact_formula() {
+        let k = AdamStep {
+            b1: 0.9,
+            b2: 0.999,
+            c1: 1.0 / (1.0 - 0.9f32.powi(7)),
+            c2: 1.0 / (1.0 - 0.999f32.powi(7)),
+            lr: 1e-3,
+            eps: 1e-8,
+        };
+        let n = 4099;
+        let u = |s: u64, i: usize| crate::rng::uniform_in(17, s, i as u64, -1.0, 1.0);
+        let g: Vec<f32> = (0..n)
+            .map(|i| u(1, i) * 10f32.powf(6.0 * u(2, i)) * (i % 97 != 0) as u8 as f32)
+            .collect();
+        let m0: Vec<f32> = (0..n)
+            .map(|i| u(3, i) * 10f32.powf(3.0 * u(4, i)))
+            .collect();
+        let v0: Vec<f32> = (0..n)
+            .map(|i| {
+                if i % 89 == 0 {
+                    0.0
+                } else {
+                    10f32.powf(6.0 * u(5, i))
+                }
+            })
+            .collect();
+        let p0: Vec<f32> = (0..n).map(|i| u(6, i)).collect();
+        let (mut p, mut m, mut v) = (p0.clone(), m0.clone(), v0.clone());
+        k.apply(&mut p, &mut m, &mut v, &g);
+        for i in 0..n {
+            let (b1, b2) = (k.b1 as f64, k.b2 as f64);
+            let mi = b1 * m0[i] as f64 + (1.0 - b1) * g[i] as f64;
+            let vi = b2 * v0[i] as f64 + (1.0 - b2) * (g[i] as f64).powi(2);
+            // The moments to the rounding of their terms; the step (from the moments the kernel
+            // stored) to 1e-6 of itself, plus the f32 rounding of p.
+            let terms_m = (b1 * m0[i] as f64).abs() + ((1.0 - b1) * g[i] as f64).abs();
+            assert!(
+                (m[i] as f64 - mi).abs() <= 1e-6 * terms_m.max(1e-30),
+                "m[{i}]"
+            );
+            assert!(((v[i] as f64 - vi) / vi.max(1e-30)).abs() < 1e-6, "v[{i}]");
+            let (mf, vf) = (m[i] as f64, v[i] as f64);
+            let step = k.lr as f64 * mf * k.c1 as f64 / ((vf * k.c2 as f64).sqrt() + k.eps as f64);
+            let pi = p0[i] as f64 - step;
+            let tol = 1e-6 * step.abs() + 1e-7 * pi.abs().max(1e-30);
+            assert!(
+                (p[i] as f64 - pi).abs() <= tol,
+                "p[{i}] = {} vs {pi} (step {step})",
+                p[i]
+            );
+        }
     }
 }

@@ -5,10 +5,12 @@
 //! through the same trait.
 
 pub mod fused;
+pub mod fused_train;
 pub mod mlp;
 pub mod rollout;
 pub mod uniform;
 
+pub use fused_train::FusedTrainer;
 pub use mlp::{Activation, Mlp, MlpShape};
 pub use rollout::RolloutEvaluator;
 pub use uniform::UniformEvaluator;

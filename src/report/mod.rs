@@ -39,19 +39,32 @@ pub struct CsvWriter {
 
 impl CsvWriter {
     /// Creates `path` with `header`, or, with `append`, continues an existing file whose header
-    /// must match.
+    /// must match or be a prefix of `header` (a file of an older version: its rows get the new
+    /// columns, empty).
     pub fn open(path: &Path, header: &[&str], append: bool) -> Result<Self> {
         let exists = append && path.exists();
         if exists {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
             let first = text.lines().next().unwrap_or("");
-            if first != header.join(",") {
-                return Err(Error::config(format!(
-                    "{} has header `{first}`, expected `{}`: it was written by another version of grove",
-                    path.display(),
-                    header.join(",")
-                )));
+            let want = header.join(",");
+            if first != want {
+                // Newer versions only append columns: an older file gets them, empty.
+                let old: Vec<&str> = first.split(',').collect();
+                if old.len() >= header.len() || old[..] != header[..old.len()] {
+                    return Err(Error::config(format!(
+                        "{} has header `{first}`, expected `{want}`: it was written by another version of grove",
+                        path.display()
+                    )));
+                }
+                let pad = ",".repeat(header.len() - old.len());
+                let mut upgraded = format!("{want}\n");
+                for line in text.lines().skip(1) {
+                    upgraded.push_str(line);
+                    upgraded.push_str(&pad);
+                    upgraded.push('\n');
+                }
+                write_atomic(path, upgraded.as_bytes())?;
             }
         }
         let file = OpenOptions::new()

@@ -100,6 +100,51 @@ pub struct NetConfig {
     pub eps: f64,
     /// Minibatch size.
     pub batch_size: usize,
+    /// Who runs a training step (forward, loss 2-14, backward, Adam): the fused kernel or candle.
+    /// Both use the same Adam, so a checkpoint of one resumes under the other.
+    #[serde(default)]
+    pub trainer: TrainerKind,
+    /// Threads a training step may use; more than 1 only splits minibatches of at least
+    /// `eval::fused_train::PARALLEL_ROWS` rows (the fused trainer; candle uses the run's pool).
+    #[serde(default = "one")]
+    pub train_threads: usize,
+}
+
+/// Who runs a training step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainerKind {
+    /// `eval::FusedTrainer`: one pass over preallocated buffers, on one thread by default.
+    #[default]
+    Fused,
+    /// candle's autograd over `Mlp::loss` (the reference; about 10x slower at batch 16).
+    Candle,
+}
+
+impl fmt::Display for TrainerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            TrainerKind::Fused => "fused",
+            TrainerKind::Candle => "candle",
+        })
+    }
+}
+
+impl FromStr for TrainerKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "fused" => Ok(TrainerKind::Fused),
+            "candle" => Ok(TrainerKind::Candle),
+            other => Err(Error::config(format!(
+                "unknown trainer `{other}`; valid: fused, candle"
+            ))),
+        }
+    }
+}
+
+fn one() -> usize {
+    1
 }
 
 /// One training run.
@@ -200,6 +245,8 @@ impl TrainConfig {
                 lr,
                 eps,
                 batch_size: 16,
+                trainer: TrainerKind::Fused,
+                train_threads: 1,
             },
             search,
         })
@@ -279,6 +326,9 @@ impl TrainConfig {
         }
         if self.net.hidden == 0 {
             return bad("net.hidden must be at least 1".into());
+        }
+        if self.net.train_threads == 0 {
+            return bad("net.train_threads must be at least 1".into());
         }
         let positive = |x: f64| x.is_finite() && x > 0.0;
         if !positive(self.net.lr) || !positive(self.net.eps) {

@@ -8,12 +8,13 @@
 pub mod config;
 pub mod replay;
 
-pub use config::{Budget, NetConfig, TrainConfig, ValueTarget};
+pub use config::{Budget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
 pub use replay::Replay;
 
 use crate::backend::gpu::AdapterChoice;
 use crate::env::{self, BatchEnv, EnvOptions};
 use crate::error::{Error, Result};
+use crate::eval::FusedTrainer;
 use crate::eval::mlp::{Adam, Loss, Mlp, MlpShape};
 use crate::planner::{EvalSpec, Planner, Searcher};
 use crate::report::{self, CsvWriter, JsonlWriter, plot};
@@ -42,6 +43,9 @@ pub const EPISODE_COLUMNS: &[&str] = &[
     "mean_root_variance",
     "mean_variance_baseline",
     "raw_return",
+    "search_s",
+    "train_s",
+    "other_s",
 ];
 
 /// One finished episode (a row of `episodes.csv`).
@@ -69,6 +73,35 @@ pub struct EpisodeRecord {
     /// The return in the environment's own rewards (Gymnasium's, or the racecar's distance): equal
     /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale.
     pub raw_return: f64,
+    /// Where the run's wall-clock went since the previous row (see [`TimeSplit`]).
+    pub time: TimeSplit,
+}
+
+/// Where wall-clock seconds went: in [`Searcher::search`] (the simulations, the root evaluation
+/// included), in training (the epochs and handing the new weights to the search), and the rest
+/// (the real environment step, tree reuse, records, checkpoints). In `episodes.csv` each row holds
+/// the seconds since the previous row, so the columns sum to the run's time; `summary.json` holds
+/// the totals.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimeSplit {
+    pub search_s: f64,
+    pub train_s: f64,
+    pub other_s: f64,
+}
+
+impl TimeSplit {
+    /// The fraction of the time spent searching (NaN for none at all).
+    pub fn search_share(&self) -> f64 {
+        self.search_s / (self.search_s + self.train_s + self.other_s)
+    }
+
+    fn minus(&self, earlier: &TimeSplit) -> TimeSplit {
+        TimeSplit {
+            search_s: self.search_s - earlier.search_s,
+            train_s: self.train_s - earlier.train_s,
+            other_s: self.other_s - earlier.other_s,
+        }
+    }
 }
 
 impl EpisodeRecord {
@@ -88,6 +121,9 @@ impl EpisodeRecord {
             format!("{:.6}", self.mean_root_variance),
             format!("{:.6}", self.mean_baseline),
             format!("{}", self.raw_return),
+            format!("{:.4}", self.time.search_s),
+            format!("{:.4}", self.time.train_s),
+            format!("{:.4}", self.time.other_s),
         ]
     }
 }
@@ -140,6 +176,16 @@ pub struct Summary {
     /// Mean return of the last 20 episodes (or of all, if fewer).
     pub mean_last20: f64,
     pub best_mean20: f64,
+    /// Where the whole run's time went (resumed runs: all sessions together).
+    #[serde(default)]
+    pub time: TimeSplit,
+    /// `time.search_s` over the run's time: near 1, the run is in the thesis's search-dominated
+    /// regime; the rest went to training and bookkeeping.
+    #[serde(default)]
+    pub search_share: f64,
+    /// Who ran the training steps.
+    #[serde(default)]
+    pub trainer: TrainerKind,
 }
 
 /// The counters a checkpoint keeps (with the weights, optimizer and replay in safetensors).
@@ -156,6 +202,13 @@ struct Checkpoint {
     replay_pushed: u64,
     stats: Vec<TreeStat>,
     returns: Vec<f64>,
+    /// Search and training seconds so far, and the split at the last recorded row.
+    #[serde(default)]
+    search_s: f64,
+    #[serde(default)]
+    train_s: f64,
+    #[serde(default)]
+    recorded: TimeSplit,
 }
 
 /// An episode in progress on one actor.
@@ -181,6 +234,9 @@ pub struct Trainer {
     env: Arc<dyn BatchEnv>,
     net: Mlp,
     adam: Adam,
+    /// The fused training step (`net.trainer = fused`), holding its own copy of the parameters
+    /// during an epoch; `None` trains with candle.
+    fused: Option<FusedTrainer>,
     searcher: Searcher,
     /// `[B, S]` the actors' current root states.
     roots: Vec<f32>,
@@ -202,6 +258,11 @@ pub struct Trainer {
     /// The raw-reward twin of a `-norm` environment (same dynamics), stepped beside it to record
     /// raw returns; `None` when the environment's rewards are raw already.
     raw_env: Option<Arc<dyn BatchEnv>>,
+    /// Seconds spent searching and training (all sessions of the run).
+    search_s: f64,
+    train_s: f64,
+    /// The time split when the last row of `episodes.csv` was written.
+    recorded: TimeSplit,
 }
 
 /// Creates the environment a config names.
@@ -303,6 +364,7 @@ impl Trainer {
             env,
             net,
             adam: adam.clone(),
+            fused: None,
             searcher,
             roots: vec![0.0; b * s_size],
             backend_note,
@@ -318,7 +380,13 @@ impl Trainer {
             returns: vec![],
             wall_points: vec![],
             raw_env: None,
+            search_s: 0.0,
+            train_s: 0.0,
+            recorded: TimeSplit::default(),
         };
+        if t.cfg.net.trainer == TrainerKind::Fused {
+            t.fused = Some(FusedTrainer::new(&t.net, t.cfg.net.train_threads)?);
+        }
         if let (spec, env::RewardVariant::Norm) = env::lookup(&t.cfg.env)? {
             t.raw_env = Some(make_env_named(spec.name, &t.cfg)?);
         }
@@ -353,6 +421,9 @@ impl Trainer {
             t.epochs = ck.epochs;
             t.elapsed_before = ck.elapsed_s;
             t.returns = ck.returns;
+            t.search_s = ck.search_s;
+            t.train_s = ck.train_s;
+            t.recorded = ck.recorded;
             report::truncate_csv(&t.run_dir.join("episodes.csv"), ck.episodes as usize)?;
             truncate_lines(&t.run_dir.join("decisions.jsonl"), ck.decision_lines)?;
             t.episodes_csv =
@@ -420,9 +491,11 @@ impl Trainer {
                 break;
             }
             let (episode_ctx, step_ctx) = (self.actors[0].episode_id, self.actors[0].rewards.len());
+            let t0 = Instant::now();
             self.searcher
                 .search()
                 .map_err(|e| with_context(e, episode_ctx, step_ctx))?;
+            self.search_s += t0.elapsed().as_secs_f64();
             let res = self.searcher.results().clone();
             for t in 0..b {
                 self.env
@@ -495,15 +568,17 @@ impl Trainer {
             }
             if since_train >= self.cfg.train_every && !finished.is_empty() {
                 since_train = 0;
+                let t0 = Instant::now();
                 let loss = self.train_epoch(finished.last().map_or(0, |r| r.episode))?;
                 self.searcher.weights_changed(&self.net)?;
+                self.train_s += t0.elapsed().as_secs_f64();
                 let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
                 for mut rec in finished.drain(..) {
                     if let Some(l) = loss {
                         rec.value_loss = l.value as f64;
                         rec.policy_loss = l.policy as f64;
                     }
-                    self.record_episode(&rec)?;
+                    self.record_episode(&mut rec, elapsed)?;
                     since_checkpoint += 1;
                     let mean20 = mean_last(&self.returns, 20);
                     if self.returns.len() >= 20 {
@@ -528,10 +603,10 @@ impl Trainer {
             }
         }
         // Episodes that finished but await training are recorded without a loss.
-        for rec in std::mem::take(&mut finished) {
-            self.record_episode(&rec)?;
-        }
         let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
+        for mut rec in std::mem::take(&mut finished) {
+            self.record_episode(&mut rec, elapsed)?;
+        }
         self.decisions.flush()?;
         self.checkpoint(elapsed, false)?;
         self.net.save(&self.run_dir.join("weights.safetensors"))?;
@@ -548,6 +623,9 @@ impl Trainer {
             } else {
                 mean_last(&self.returns, 20)
             },
+            time: self.time_split(elapsed),
+            search_share: self.time_split(elapsed).search_share(),
+            trainer: self.cfg.net.trainer,
         };
         let json =
             serde_json::to_string_pretty(&summary).map_err(|e| Error::config(e.to_string()))?;
@@ -613,10 +691,24 @@ impl Trainer {
             mean_n_adt: actor.n_adt / n,
             mean_root_variance: actor.variance / n,
             mean_baseline: actor.baseline / n,
+            time: TimeSplit::default(),
         }
     }
 
-    fn record_episode(&mut self, rec: &EpisodeRecord) -> Result<()> {
+    /// The run's time split at `elapsed` seconds (all sessions).
+    fn time_split(&self, elapsed: f64) -> TimeSplit {
+        TimeSplit {
+            search_s: self.search_s,
+            train_s: self.train_s,
+            other_s: (elapsed - self.search_s - self.train_s).max(0.0),
+        }
+    }
+
+    /// Appends `rec` to `episodes.csv` with the time split since the previous row.
+    fn record_episode(&mut self, rec: &mut EpisodeRecord, elapsed: f64) -> Result<()> {
+        let now = self.time_split(elapsed);
+        rec.time = now.minus(&self.recorded);
+        self.recorded = now;
         self.episodes += 1;
         self.returns.push(rec.ret);
         self.wall_points.push((rec.wall_s, rec.ret));
@@ -634,21 +726,37 @@ impl Trainer {
         self.epochs += 1;
         let (mut obs, mut pi, mut v) = (vec![], vec![], vec![]);
         let (mut sum_v, mut sum_p, mut batches) = (0.0f64, 0.0f64, 0usize);
+        if let Some(fused) = &mut self.fused {
+            fused.pull(&self.net)?;
+        }
         for (k, idx) in order.chunks(m).enumerate() {
             self.replay.gather(idx, &mut obs, &mut pi, &mut v);
-            let (loss, parts) = self.net.loss(&obs, &pi, &v)?;
-            if !(parts.value.is_finite() && parts.policy.is_finite()) {
-                return Err(Error::NonFinite(format!(
-                    "training loss is not finite (value {}, policy {}) in the epoch after episode {after_episode}, minibatch {k}; the records and the last good checkpoint are in {}: lower net.lr or check the rewards",
-                    parts.value,
-                    parts.policy,
-                    self.run_dir.display()
-                )));
+            let parts = match &mut self.fused {
+                Some(fused) => fused.step(&mut self.adam, &obs, &pi, &v),
+                None => self.net.loss(&obs, &pi, &v).and_then(|(loss, parts)| {
+                    if parts.value.is_finite() && parts.policy.is_finite() {
+                        self.adam.step(&self.net, &loss).map(|()| parts)
+                    } else {
+                        Err(Error::NonFinite(format!(
+                            "training loss is not finite (value {}, policy {})",
+                            parts.value, parts.policy
+                        )))
+                    }
+                }),
             }
-            self.adam.step(&self.net, &loss)?;
+            .map_err(|e| match e {
+                Error::NonFinite(what) => Error::NonFinite(format!(
+                    "{what} in the epoch after episode {after_episode}, minibatch {k}; the records and the last good checkpoint are in {}: lower net.lr or check the rewards",
+                    self.run_dir.display()
+                )),
+                other => other,
+            })?;
             sum_v += parts.value as f64;
             sum_p += parts.policy as f64;
             batches += 1;
+        }
+        if let Some(fused) = &self.fused {
+            fused.push(&self.net)?;
         }
         Ok(Some(Loss {
             value: (sum_v / batches as f64) as f32,
@@ -696,6 +804,9 @@ impl Trainer {
             replay_pushed: pushed,
             stats: self.searcher.stats().trees.clone(),
             returns: self.returns.clone(),
+            search_s: self.search_s,
+            train_s: self.train_s,
+            recorded: self.recorded,
         };
         let json = serde_json::to_string(&ck).map_err(|e| Error::config(e.to_string()))?;
         report::write_atomic(&self.run_dir.join("checkpoint.json"), json.as_bytes())?;

@@ -1,0 +1,441 @@
+//! One training step of the two-headed MLP (A-2-2) in one pass over preallocated buffers: forward,
+//! loss (2-14), backward and Adam (A-5), for a minibatch of M rows, on the calling thread.
+//!
+//! ```text
+//! forward                                   backward (d = d loss / d ., all means over M rows)
+//! z1 = x W1^T + b1      a1 = act(z1)        dv   = 2 (v - v_hat) / M                      [M]
+//! z2 = a1 W2^T + b2     a2 = act(z2)        dl   = (softmax(l) sum_a pi_hat - pi_hat) / M   [M, A]
+//! l  = a2 Wp^T + bp     (logits [M, A])     dWp  = dl^T a2, dbp = sum dl; dWv, dbv alike
+//! v  = a2 Wv^T + bv     (value  [M])        dz2  = (dl Wp + dv Wv) * act'(z2)              [M, h]
+//! loss = mean (v - v_hat)^2                 dW2  = dz2^T a1, db2 = sum dz2
+//!      + mean -sum_a pi_hat log softmax(l)  dz1  = (dz2 W2) * act'(z1), dW1 = dz1^T x, ...
+//! ```
+//!
+//! Shapes follow candle's parameter layout (`W [out, in]`, [`PARAM_NAMES`] order), so the
+//! parameters and the Adam moments move between this kernel and [`Mlp`] unchanged and a checkpoint
+//! of either trainer resumes under the other. The `h x h`, `h x O` products are `gemm` calls on
+//! strided views (no transposed copies); the head products (A + 1 <= 10 columns) are dot products
+//! and axpys that vectorize. candle's autograd over [`Mlp::loss`] is the oracle (`tests/train.rs`:
+//! loss, gradients and weights after 1 and 200 steps).
+//!
+//! Why: candle at batch 16 spends about 1 ms a step in per-op allocation, packing and thread
+//! wake-ups for 6.5 MFLOP of arithmetic; this kernel allocates nothing after its first step.
+//!
+//! [`PARAM_NAMES`]: super::mlp::PARAM_NAMES
+
+use super::fused::{MatRef, activate, matmul};
+use super::mlp::{Activation, Adam, Loss, Mlp, MlpShape};
+use crate::error::{Error, Result, check_len};
+
+/// Parameter slots, in [`super::mlp::PARAM_NAMES`] order.
+const W1: usize = 0;
+const B1: usize = 1;
+const W2: usize = 2;
+const B2: usize = 3;
+const WP: usize = 4;
+const BP: usize = 5;
+const WV: usize = 6;
+const BV: usize = 7;
+
+/// Minibatch rows from which a trainer with more than one thread lets `gemm` split the products
+/// (below it, fork-join costs more than it saves: at M = 16 a whole step is about 0.1 ms).
+pub const PARALLEL_ROWS: usize = 256;
+
+/// Activations and their gradients for up to `rows` rows.
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    /// `[M, h]` pre-activations and activations of both hidden layers.
+    z1: Vec<f32>,
+    a1: Vec<f32>,
+    z2: Vec<f32>,
+    a2: Vec<f32>,
+    /// `[M, A]` logits, then their gradient; `[M]` values, then theirs.
+    logits: Vec<f32>,
+    value: Vec<f32>,
+    /// `[M, h]` gradients with respect to z2 and z1.
+    dz2: Vec<f32>,
+    dz1: Vec<f32>,
+    /// `[h, h]` W2^T: the forward reads W2 by columns, which `gemm` would otherwise pack (a
+    /// strided gather, a quarter of a step at h = 256) on every call; a register-tiled transpose
+    /// costs a third of that.
+    w2t: Vec<f32>,
+}
+
+/// The fused trainer of one network shape: its own copy of the parameters (synced with an
+/// [`Mlp`] by [`FusedTrainer::pull`] and [`FusedTrainer::push`]), their gradients and scratch.
+#[derive(Clone, Debug)]
+pub struct FusedTrainer {
+    shape: MlpShape,
+    /// The 8 parameters, flat, in `PARAM_NAMES` order and candle's layout.
+    params: Vec<Vec<f32>>,
+    /// Gradients of the last step's loss, same layout.
+    grads: Vec<Vec<f32>>,
+    scratch: Scratch,
+    threads: usize,
+}
+
+impl FusedTrainer {
+    /// A trainer for `net`'s shape, holding `net`'s current parameters. `threads` > 1 lets `gemm`
+    /// split minibatches of at least [`PARALLEL_ROWS`] rows over the current rayon pool.
+    pub fn new(net: &Mlp, threads: usize) -> Result<Self> {
+        let params = net.flat_params()?;
+        let grads = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        Ok(FusedTrainer {
+            shape: net.shape(),
+            params,
+            grads,
+            scratch: Scratch::default(),
+            threads: threads.max(1),
+        })
+    }
+
+    /// Copies `net`'s parameters in (after a `load` or a candle step).
+    pub fn pull(&mut self, net: &Mlp) -> Result<()> {
+        if net.shape() != self.shape {
+            return Err(Error::config(format!(
+                "fused trainer built for {:?} cannot train a network of shape {:?}",
+                self.shape,
+                net.shape()
+            )));
+        }
+        self.params = net.flat_params()?;
+        Ok(())
+    }
+
+    /// Writes the parameters into `net` (every clone sees them; the fused forward re-packs).
+    pub fn push(&self, net: &Mlp) -> Result<()> {
+        net.set_flat_params(&self.params)
+    }
+
+    /// The parameters, `PARAM_NAMES` order.
+    pub fn params(&self) -> &[Vec<f32>] {
+        &self.params
+    }
+
+    /// The gradients of the last [`FusedTrainer::loss_and_grads`], `PARAM_NAMES` order.
+    pub fn grads(&self) -> &[Vec<f32>] {
+        &self.grads
+    }
+
+    /// Forward and backward on one minibatch: `obs` `[M, O]`, `pi_target` `[M, A]`, `v_target`
+    /// `[M]`. Returns loss (2-14) and leaves its gradients in [`FusedTrainer::grads`].
+    pub fn loss_and_grads(
+        &mut self,
+        obs: &[f32],
+        pi_target: &[f32],
+        v_target: &[f32],
+    ) -> Result<Loss> {
+        let MlpShape {
+            obs: o,
+            hidden: h,
+            actions: a,
+            activation,
+        } = self.shape;
+        let m = v_target.len();
+        check_len(
+            "minibatch observations",
+            || format!("[{m}, {o}]"),
+            m * o,
+            obs.len(),
+        )?;
+        check_len(
+            "minibatch policy targets",
+            || format!("[{m}, {a}]"),
+            m * a,
+            pi_target.len(),
+        )?;
+        if m == 0 {
+            return Err(Error::config("a training minibatch needs at least one row"));
+        }
+        let par = if self.threads > 1 && m >= PARALLEL_ROWS {
+            gemm::Parallelism::Rayon(self.threads)
+        } else {
+            gemm::Parallelism::None
+        };
+        let p = &self.params;
+        let g = &mut self.grads;
+        let s = &mut self.scratch;
+        for buf in [
+            &mut s.z1, &mut s.a1, &mut s.z2, &mut s.a2, &mut s.dz2, &mut s.dz1,
+        ] {
+            buf.resize(m * h, 0.0);
+        }
+        s.logits.resize(m * a, 0.0);
+        s.value.resize(m, 0.0);
+
+        // Forward.
+        dense(&mut s.z1, obs, m, o, &p[W1], &p[B1], par);
+        s.a1.copy_from_slice(&s.z1);
+        activate(activation, &mut s.a1);
+        transpose_into(&p[W2], h, h, &mut s.w2t);
+        dense_t(&mut s.z2, &s.a1, m, h, &s.w2t, &p[B2], par);
+        s.a2.copy_from_slice(&s.z2);
+        activate(activation, &mut s.a2);
+        for (i, row) in s.a2.chunks_exact(h).enumerate() {
+            for j in 0..a {
+                s.logits[i * a + j] = p[BP][j] + dot(row, &p[WP][j * h..(j + 1) * h]);
+            }
+            s.value[i] = p[BV][0] + dot(row, &p[WV]);
+        }
+
+        // Loss (2-14), and the gradients of its two means with respect to the heads, in place.
+        let inv_m = 1.0 / m as f32;
+        let (mut value_loss, mut policy_loss) = (0.0f64, 0.0f64);
+        for i in 0..m {
+            let err = s.value[i] - v_target[i];
+            value_loss += (err * err) as f64;
+            s.value[i] = 2.0 * err * inv_m;
+            let l = &mut s.logits[i * a..(i + 1) * a];
+            let pi = &pi_target[i * a..(i + 1) * a];
+            // In f64: p sum(pi) - pi cancels where the network already fits the target.
+            let max = l.iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y)) as f64;
+            let sum: f64 = l.iter().map(|&x| (x as f64 - max).exp()).sum();
+            let log_sum = sum.ln();
+            let pi_sum: f64 = pi.iter().map(|&t| t as f64).sum();
+            let mut ce = 0.0f64;
+            for (l, &t) in l.iter_mut().zip(pi) {
+                let log_p = *l as f64 - max - log_sum;
+                ce -= t as f64 * log_p;
+                *l = ((log_p.exp() * pi_sum - t as f64) * inv_m as f64) as f32;
+            }
+            policy_loss += ce;
+        }
+        let (dl, dv) = (&s.logits, &s.value);
+
+        // Heads: dWp = dl^T a2, dWv = dv^T a2, their biases; dz2 = dl Wp + dv Wv.
+        g[WP].fill(0.0);
+        g[WV].fill(0.0);
+        for (i, (row, dz)) in
+            s.a2.chunks_exact(h)
+                .zip(s.dz2.chunks_exact_mut(h))
+                .enumerate()
+        {
+            dz.fill(0.0);
+            for j in 0..a {
+                let d = dl[i * a + j];
+                axpy(d, row, &mut g[WP][j * h..(j + 1) * h]);
+                axpy(d, &p[WP][j * h..(j + 1) * h], dz);
+            }
+            axpy(dv[i], row, &mut g[WV]);
+            axpy(dv[i], &p[WV], dz);
+        }
+        column_sums(dl, a, &mut g[BP]);
+        g[BV][0] = dv.iter().sum();
+        activation_grad(activation, &s.z2, &s.a2, &mut s.dz2);
+
+        // Layer 2: dW2 = dz2^T a1, db2; dz1 = (dz2 W2) * act'(z1).
+        let dz2 = MatRef::row_major(&s.dz2, m, h);
+        matmul(
+            &mut g[W2],
+            dz2.t(),
+            MatRef::row_major(&s.a1, m, h),
+            false,
+            par,
+        );
+        column_sums(&s.dz2, h, &mut g[B2]);
+        matmul(&mut s.dz1, dz2, MatRef::row_major(&p[W2], h, h), false, par);
+        activation_grad(activation, &s.z1, &s.a1, &mut s.dz1);
+
+        // Layer 1: dW1 = dz1^T x, db1.
+        let dz1 = MatRef::row_major(&s.dz1, m, h);
+        matmul(
+            &mut g[W1],
+            dz1.t(),
+            MatRef::row_major(obs, m, o),
+            false,
+            par,
+        );
+        column_sums(&s.dz1, h, &mut g[B1]);
+
+        Ok(Loss {
+            value: (value_loss / m as f64) as f32,
+            policy: (policy_loss / m as f64) as f32,
+        })
+    }
+
+    /// [`FusedTrainer::loss_and_grads`], then one Adam step (A-5) on the parameters, unless the
+    /// loss or a gradient is not finite: then nothing changes and the error says which.
+    pub fn step(
+        &mut self,
+        adam: &mut Adam,
+        obs: &[f32],
+        pi_target: &[f32],
+        v_target: &[f32],
+    ) -> Result<Loss> {
+        let loss = self.loss_and_grads(obs, pi_target, v_target)?;
+        if !(loss.value.is_finite() && loss.policy.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "training loss is not finite (value {}, policy {})",
+                loss.value, loss.policy
+            )));
+        }
+        adam.update(&mut self.params, &self.grads)?;
+        Ok(loss)
+    }
+}
+
+/// `y [M, n] = x [M, k] W^T + b`, W `[n, k]` row-major (candle's layout), b `[n]`.
+fn dense(
+    y: &mut [f32],
+    x: &[f32],
+    m: usize,
+    k: usize,
+    w: &[f32],
+    b: &[f32],
+    par: gemm::Parallelism,
+) {
+    let n = b.len();
+    for row in y.chunks_exact_mut(n) {
+        row.copy_from_slice(b);
+    }
+    matmul(
+        y,
+        MatRef::row_major(x, m, k),
+        MatRef::row_major(w, n, k).t(),
+        true,
+        par,
+    );
+}
+
+/// `y [M, n] = x [M, k] wt + b`, wt `[k, n]` row-major (a transposed weight), b `[n]`.
+fn dense_t(
+    y: &mut [f32],
+    x: &[f32],
+    m: usize,
+    k: usize,
+    wt: &[f32],
+    b: &[f32],
+    par: gemm::Parallelism,
+) {
+    let n = b.len();
+    for row in y.chunks_exact_mut(n) {
+        row.copy_from_slice(b);
+    }
+    matmul(
+        y,
+        MatRef::row_major(x, m, k),
+        MatRef::row_major(wt, k, n),
+        true,
+        par,
+    );
+}
+
+/// `t [cols, rows] = w [rows, cols]^T`: 8 x 8 tiles transposed in AVX registers where the CPU
+/// has AVX, the edges (and other CPUs) element by element.
+fn transpose_into(w: &[f32], rows: usize, cols: usize, t: &mut Vec<f32>) {
+    t.resize(rows * cols, 0.0);
+    assert!(w.len() == rows * cols);
+    let (mut rt, mut ct) = (0, 0);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        (rt, ct) = (rows / 8 * 8, cols / 8 * 8);
+        // SAFETY: AVX is present; the tiles cover rows < rt <= rows, cols < ct <= cols of slices
+        // of exactly rows * cols values (asserted above, resized).
+        unsafe { transpose_tiles_avx(w, rows, cols, rt, ct, t) };
+    }
+    for r in 0..rows {
+        let c_from = if r < rt { ct } else { 0 };
+        for c in c_from..cols {
+            t[c * rows + r] = w[r * cols + c];
+        }
+    }
+}
+
+/// The 8 x 8 tiles of rows `0..rt` and columns `0..ct` (multiples of 8) of [`transpose_into`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose_tiles_avx(
+    w: &[f32],
+    rows: usize,
+    cols: usize,
+    rt: usize,
+    ct: usize,
+    t: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    // Column tiles outside: the 8 rows of t being written fill up line by line.
+    for c0 in (0..ct).step_by(8) {
+        for r0 in (0..rt).step_by(8) {
+            // SAFETY: r0 + 8 <= rows and c0 + 8 <= cols, so every row slice read and every
+            // column slice written lies inside its matrix.
+            unsafe {
+                let ld = |k: usize| _mm256_loadu_ps(w.as_ptr().add((r0 + k) * cols + c0));
+                let (r0v, r1, r2, r3, r4, r5, r6, r7) =
+                    (ld(0), ld(1), ld(2), ld(3), ld(4), ld(5), ld(6), ld(7));
+                let (t0, t1) = (_mm256_unpacklo_ps(r0v, r1), _mm256_unpackhi_ps(r0v, r1));
+                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+                let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let out = [
+                    _mm256_permute2f128_ps::<0x20>(s0, s4),
+                    _mm256_permute2f128_ps::<0x20>(s1, s5),
+                    _mm256_permute2f128_ps::<0x20>(s2, s6),
+                    _mm256_permute2f128_ps::<0x20>(s3, s7),
+                    _mm256_permute2f128_ps::<0x31>(s0, s4),
+                    _mm256_permute2f128_ps::<0x31>(s1, s5),
+                    _mm256_permute2f128_ps::<0x31>(s2, s6),
+                    _mm256_permute2f128_ps::<0x31>(s3, s7),
+                ];
+                for (k, v) in out.into_iter().enumerate() {
+                    _mm256_storeu_ps(t.as_mut_ptr().add((c0 + k) * rows + r0), v);
+                }
+            }
+        }
+    }
+}
+
+/// `d *= act'(z)`, with act'(z) written through `a = act(z)` where candle's autograd does:
+/// ELU: 1 for z > 0, `a + 1` (= e^z) for z <= 0; ReLU: 1 for z >= 0, else 0; tanh: `1 - a^2`.
+fn activation_grad(act: Activation, z: &[f32], a: &[f32], d: &mut [f32]) {
+    let it = d.iter_mut().zip(z).zip(a);
+    match act {
+        Activation::Elu => it.for_each(|((d, &z), &a)| *d *= if z > 0.0 { 1.0 } else { a + 1.0 }),
+        Activation::Relu => it.for_each(|((d, &z), _)| *d *= if z >= 0.0 { 1.0 } else { 0.0 }),
+        Activation::Tanh => it.for_each(|((d, _), &a)| *d *= 1.0 - a * a),
+    }
+}
+
+#[inline]
+fn dot(x: &[f32], y: &[f32]) -> f32 {
+    // Eight partial sums, so the loop vectorizes without reassociating one long chain.
+    let mut acc = [0.0f32; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let tail: f32 = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (xs, ys) in xc.zip(yc) {
+        for k in 0..8 {
+            acc[k] = xs[k].mul_add(ys[k], acc[k]);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `y += alpha x`.
+#[inline]
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y = alpha.mul_add(x, *y);
+    }
+}
+
+/// `out [n] = sum over rows of m [R, n]`.
+fn column_sums(m: &[f32], n: usize, out: &mut [f32]) {
+    out.fill(0.0);
+    for row in m.chunks_exact(n) {
+        for (o, &x) in out.iter_mut().zip(row) {
+            *o += x;
+        }
+    }
+}

@@ -60,10 +60,12 @@ fn grid_order_names_and_defaults() {
     assert_eq!(names[4], "cartpole-original-adaptive-s0");
     assert_eq!(names[6], "cartpole-reward-norm-n4-s0");
     assert!(cells.iter().enumerate().all(|(i, c)| c.index == i));
-    // reward-norm is `original` on the normalized reward.
+    // reward-norm is `original` on the normalized reward, with c_UCB = 0.5 (Fig. 3-5).
     let cfg = s.config(&cells[6], 1).unwrap();
     assert_eq!(cfg.env, "cartpole-norm");
-    assert_eq!(cfg.preset, "original");
+    assert_eq!(cfg.preset, "reward-norm");
+    assert_eq!(cfg.search.c, grove::search::CSchedule::constant(0.5));
+    assert!(cfg.search.exploration_bias);
     assert_eq!(cfg.budget, Budget::Simulations(3000));
     assert_eq!(cfg.net.hidden, 32);
     let adaptive = s.config(&cells[4], 1).unwrap();
@@ -79,8 +81,9 @@ fn grid_order_names_and_defaults() {
     let mut d = spec(&[], &[0]);
     d.envs = vec!["acrobot".into()];
     assert_eq!(d.cells().unwrap().len(), 5);
-    assert_eq!("thesis".parse::<Variant>().unwrap(), Variant::AdaptiveNorm);
+    assert_eq!("thesis".parse::<Variant>().unwrap(), Variant::Chapter4);
     assert_eq!("adaptive".parse::<Sims>().unwrap(), Sims::Adaptive);
+    assert_eq!("adaptive-n".parse::<Sims>().unwrap(), Sims::AdaptiveN);
     assert!("no-such".parse::<Variant>().is_err());
     assert!("0".parse::<Sims>().is_err());
     let mut bad = spec(&["4"], &[0]);
@@ -134,6 +137,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         &RunOptions {
             jobs: 2,
             only: None,
+            shuffle: None,
         },
         &record,
     )
@@ -214,6 +218,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         &RunOptions {
             jobs: 2,
             only: None,
+            shuffle: None,
         },
         &quiet,
     )
@@ -231,6 +236,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         &RunOptions {
             jobs: 1,
             only: None,
+            shuffle: None,
         },
         &quiet,
     )
@@ -251,6 +257,7 @@ fn a_killed_sweep_resumes_and_completes() {
         &RunOptions {
             jobs: 1,
             only: Some(0),
+            shuffle: None,
         },
         &quiet,
     )
@@ -266,6 +273,7 @@ fn a_killed_sweep_resumes_and_completes() {
         &RunOptions {
             jobs: 1,
             only: Some(1),
+            shuffle: None,
         },
         &quiet,
     )
@@ -285,6 +293,7 @@ fn a_killed_sweep_resumes_and_completes() {
         &RunOptions {
             jobs: 2,
             only: None,
+            shuffle: None,
         },
         &quiet,
     )
@@ -311,6 +320,7 @@ fn a_killed_sweep_resumes_and_completes() {
         &RunOptions {
             jobs: 1,
             only: Some(7),
+            shuffle: None,
         },
         &quiet,
     )
@@ -445,4 +455,68 @@ fn cli_runs_cells_one_by_one_then_merges_and_plots() {
     let text = grove(&base);
     assert!(text.contains("0 cell(s) run, 2 skipped"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_committed_experiment_parses_and_bad_ones_are_refused() {
+    use grove::sweep::reproduce::{Experiment, THESIS};
+    let e = Experiment::parse(THESIS, "reproduce.toml").unwrap();
+    assert!(
+        e.seeds >= 10,
+        "the thesis's comparisons need at least 10 seeds per arm"
+    );
+    assert!(e.comparisons.len() >= 15);
+    let bad_arm = THESIS.replace(
+        "b = \"ch3-cartpole/original/16\"",
+        "b = \"ch3-cartpole/original/17\"",
+    );
+    let err = Experiment::parse(&bad_arm, "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("original/17"), "{err}");
+    let no_margin = THESIS.replace("margin = 20.0", "");
+    let err = Experiment::parse(&no_margin, "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("margin"), "{err}");
+    let err = Experiment::parse("title = 3", "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("x.toml"), "{err}");
+}
+
+#[test]
+fn reproduce_quick_runs_every_group_and_tests_every_comparison() {
+    use grove::sweep::reproduce::{self, Experiment, THESIS};
+    let dir = tmp("reproduce-quick");
+    let e = Experiment::parse(THESIS, "reproduce.toml").unwrap();
+    let report = reproduce::run(&e, &dir, true, 2, &|_, _| {}).unwrap();
+    let md = std::fs::read_to_string(&report).unwrap();
+    for c in &e.comparisons {
+        assert!(md.contains(&c.claim), "report lacks `{}`", c.claim);
+    }
+    let (header, rows) = grove::report::read_csv(&dir.join("comparisons.csv")).unwrap();
+    assert_eq!(rows.len(), e.comparisons.len());
+    let p = header.iter().position(|h| h == "p").unwrap();
+    assert!(rows.iter().all(|r| r[p].parse::<f64>().is_ok()));
+    let (_, arms) = grove::report::read_csv(&dir.join("arms.csv")).unwrap();
+    assert_eq!(arms.len(), e.arms().len());
+    // Every cell of every group ran (2 seeds per arm) and a rerun skips them all.
+    for g in &e.groups {
+        let cells = g.spec(&e, true).unwrap().cells().unwrap();
+        for c in &cells {
+            assert!(grove::sweep::is_finished(&grove::sweep::cell_dir(
+                &dir.join(&g.name),
+                c
+            )));
+        }
+    }
+    let ran = std::sync::atomic::AtomicUsize::new(0);
+    reproduce::run(&e, &dir, true, 2, &|_, ev| {
+        if matches!(ev, grove::sweep::Event::Started { .. }) {
+            ran.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        }
+    })
+    .unwrap();
+    assert_eq!(ran.into_inner(), 0);
 }

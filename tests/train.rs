@@ -738,3 +738,159 @@ fn fused_step_refuses_non_finite_input_and_changes_nothing() {
     assert!(fused.step(&mut adam, &x[..3], &pi, &v).is_err());
     assert!(fused.step(&mut adam, &[], &[], &[]).is_err());
 }
+
+/// The search a training preset runs on CartPole from a fresh network: root policies and Q of the
+/// first 8 decisions (tree reuse on), as one vector.
+fn preset_search(preset: &str) -> Vec<f32> {
+    let env_name = if preset == "reward-norm" {
+        "cartpole-norm"
+    } else {
+        "cartpole"
+    };
+    let cfg = TrainConfig::preset(env_name, preset).unwrap();
+    let env = grove::train::make_env(&cfg).unwrap();
+    let net = grove::train::make_net(&cfg, env.as_ref()).unwrap();
+    let mut p =
+        grove::Planner::with_keys(env.clone(), Box::new(net), cfg.search.clone(), vec![7], 1)
+            .unwrap();
+    let mut roots = vec![0.0; env.state_size()];
+    env.reset(3, &mut roots).unwrap();
+    p.set_roots(&roots).unwrap();
+    let mut trace = vec![];
+    for _ in 0..8 {
+        p.search().unwrap();
+        let r = p.results().clone();
+        trace.extend_from_slice(&r.policy);
+        trace.extend_from_slice(&r.q);
+        p.advance(&r.action).unwrap();
+    }
+    trace
+}
+
+#[test]
+fn chapter3_presets_each_change_the_search() {
+    // Each modification applied to the original algorithm on its own (Figs. 3-2 to 3-7), the
+    // chapter-4 algorithm and grove's own combination: no two may search alike.
+    let presets = [
+        "original",
+        "no-bias",
+        "parent-init",
+        "reward-norm",
+        "adaptive-norm",
+        "chapter4",
+        "grove",
+    ];
+    let traces: Vec<Vec<f32>> = presets.iter().map(|p| preset_search(p)).collect();
+    for i in 0..presets.len() {
+        for j in i + 1..presets.len() {
+            assert_ne!(
+                traces[i], traces[j],
+                "presets {} and {} search identically",
+                presets[i], presets[j]
+            );
+        }
+    }
+    // What the presets are made of.
+    let c = |p: &str, env: &str| TrainConfig::preset(env, p).unwrap().search;
+    let (orig, pi, an, ch4) = (
+        c("original", "cartpole"),
+        c("parent-init", "cartpole"),
+        c("adaptive-norm", "cartpole"),
+        c("chapter4", "cartpole"),
+    );
+    assert!(
+        orig.exploration_bias && pi.exploration_bias && an.exploration_bias && ch4.exploration_bias
+    );
+    assert_eq!(an.c, grove::search::CSchedule::constant(0.5));
+    assert!(!an.bias_correction && !ch4.bias_correction);
+    assert_eq!(c("thesis", "cartpole"), ch4);
+    // MountainCar's chapter-4 runs did not normalize (Table A-1); its adaptive-norm variant does.
+    assert_eq!(
+        c("chapter4", "mountaincar").q_norm,
+        grove::search::QNorm::None
+    );
+    assert_eq!(
+        c("adaptive-norm", "mountaincar").q_norm,
+        grove::search::QNorm::Moments
+    );
+    // reward-norm names the normalized reward; on the raw one it says so.
+    let e = TrainConfig::preset("cartpole", "reward-norm")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cartpole-norm"), "{e}");
+}
+
+#[test]
+fn a_non_finite_loss_stops_the_run_and_keeps_the_records_and_checkpoint() {
+    let out = tmp("nan-loss");
+    let mut cfg = quick("cartpole", Budget::Simulations(15_000));
+    cfg.net.hidden = 16;
+    cfg.checkpoint_every = 1;
+    let mut t = Trainer::new(cfg, &out).unwrap();
+    let dir = t.run_dir().to_path_buf();
+    t.run(|_| {}).unwrap();
+    let checkpoint = std::fs::read(dir.join("checkpoint.safetensors")).unwrap();
+    let rows = csv_without_wall(&dir.join("episodes.csv"));
+    // Resume with a learning rate that blows the weights up: the first step makes them about
+    // 1e30, the next forward overflows.
+    let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let text = text
+        .replace("budget = \"15000sims\"", "budget = \"60000sims\"")
+        .replace("lr = 0.001", "lr = 1e30");
+    assert!(
+        text.contains("1e30"),
+        "config.toml has no `lr = 0.001`:\n{text}"
+    );
+    std::fs::write(dir.join("config.toml"), text).unwrap();
+    let mut t = Trainer::resume(&dir).unwrap();
+    let err = t.run(|_| {}).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, grove::Error::NonFinite(_)), "{msg}");
+    assert!(
+        msg.contains("episode") && msg.contains("minibatch"),
+        "{msg}"
+    );
+    // The records so far stay; the checkpoint is the last good one.
+    let after = csv_without_wall(&dir.join("episodes.csv"));
+    assert!(after.len() >= rows.len() && after[..rows.len()] == rows[..]);
+    assert_eq!(
+        std::fs::read(dir.join("checkpoint.safetensors")).unwrap(),
+        checkpoint
+    );
+}
+
+#[test]
+fn checkpoints_move_between_the_candle_and_fused_trainers() {
+    for (first, second) in [("candle", "fused"), ("fused", "candle")] {
+        let out = tmp(&format!("cross-{first}"));
+        let mut cfg = quick("cartpole", Budget::Simulations(12_000));
+        cfg.net.hidden = 24;
+        cfg.net.trainer = first.parse().unwrap();
+        let mut t = Trainer::new(cfg, &out).unwrap();
+        let dir = t.run_dir().to_path_buf();
+        let s1 = t.run(|_| {}).unwrap();
+        let saved = Mlp::new(t.net().shape(), 0).unwrap();
+        saved.load(&dir.join("checkpoint.safetensors")).unwrap();
+        let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+        let text = text
+            .replace("budget = \"12000sims\"", "budget = \"30000sims\"")
+            .replace(
+                &format!("trainer = \"{first}\""),
+                &format!("trainer = \"{second}\""),
+            );
+        assert!(text.contains(&format!("trainer = \"{second}\"")));
+        std::fs::write(dir.join("config.toml"), text).unwrap();
+        let mut t = Trainer::resume(&dir).unwrap();
+        // The resumed network is the checkpoint's, whichever trainer wrote it.
+        assert_eq!(t.net().flat_params().unwrap(), saved.flat_params().unwrap());
+        let s2 = t.run(|_| {}).unwrap();
+        assert!(s2.episodes > s1.episodes && s2.simulations >= 30_000);
+        let (_, rows) = grove::report::read_csv(&dir.join("episodes.csv")).unwrap();
+        assert_eq!(rows.len() as u64, s2.episodes);
+        assert!(
+            rows.iter()
+                .skip(s1.episodes as usize)
+                .any(|r| r[7].parse::<f64>().is_ok_and(f64::is_finite))
+        );
+    }
+}

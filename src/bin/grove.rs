@@ -56,6 +56,29 @@ enum Command {
     /// Simulations per second of one search over B fresh roots, per backend x network x B x
     /// n_MCTS, with the share of each phase; a table, `DIR/bench.jsonl` and `DIR/bench.png`.
     Bench(BenchArgs),
+    /// Run the thesis's experiments as declared in an experiment file (default: the committed
+    /// docs/results/reproduce.toml): every group of cells, shuffled, resumable, then report.md
+    /// with intervals and p-values for every declared comparison.
+    Reproduce {
+        /// A small version (2 seeds, 3% budgets), as the test suite runs it.
+        #[arg(long)]
+        quick: bool,
+        /// The output folder (one sweep folder per group, report.md, comparisons.csv, arms.csv).
+        #[arg(long, default_value = "runs/reproduce")]
+        out: PathBuf,
+        /// Cells at once (each on one thread).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Another experiment file instead of the committed one.
+        #[arg(long)]
+        experiment: Option<PathBuf>,
+        /// Only rewrite the report from the finished cells.
+        #[arg(long)]
+        report_only: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
     Plot {
         /// A run folder (`grove train`) or a sweep folder (`grove sweep`).
@@ -228,6 +251,14 @@ fn run(cli: Cli) -> grove::Result<()> {
         Command::Bench(args) => bench_cmd(args),
         Command::Sweep(args) => sweep_cli::sweep_cmd(args),
         Command::Plot { dir } => sweep_cli::plot_cmd(&dir),
+        Command::Reproduce {
+            quick,
+            out,
+            jobs,
+            experiment,
+            report_only,
+            quiet,
+        } => reproduce_cmd(quick, &out, jobs, experiment.as_deref(), report_only, quiet),
         Command::Eval {
             run_dir,
             episodes,
@@ -247,6 +278,74 @@ fn run(cli: Cli) -> grove::Result<()> {
             Ok(())
         }
     }
+}
+
+fn reproduce_cmd(
+    quick: bool,
+    out: &std::path::Path,
+    jobs: usize,
+    experiment: Option<&std::path::Path>,
+    report_only: bool,
+    quiet: bool,
+) -> grove::Result<()> {
+    use grove::sweep::{Event, reproduce};
+    let (text, origin) = match experiment {
+        Some(p) => (
+            std::fs::read_to_string(p)
+                .map_err(|e| grove::Error::io(format!("reading {}", p.display()), e))?,
+            p.display().to_string(),
+        ),
+        None => (
+            reproduce::THESIS.to_string(),
+            "docs/results/reproduce.toml".into(),
+        ),
+    };
+    let e = reproduce::Experiment::parse(&text, &origin)?;
+    if report_only {
+        let path = reproduce::report(&e, out, quick)?;
+        println!("report: {}", path.display());
+        return Ok(());
+    }
+    let total: usize = e
+        .groups
+        .iter()
+        .map(|g| {
+            g.spec(&e, quick)
+                .and_then(|s| s.cells())
+                .map_or(0, |c| c.len())
+        })
+        .sum();
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} cells, {elapsed} elapsed, ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let path = reproduce::run(&e, out, quick, jobs, &|group, ev| match ev {
+        Event::Skipped { .. } => bar.inc(1),
+        Event::Finished { cell, summary } => {
+            bar.inc(1);
+            bar.set_message(format!(
+                "{group}: {} done (final mean20 {:.1})",
+                cell.name(),
+                summary.mean_last20
+            ));
+        }
+        Event::Failed { cell, error } => {
+            bar.inc(1);
+            bar.suspend(|| eprintln!("{group}: {} failed: {error}", cell.name()));
+        }
+        _ => {}
+    });
+    bar.finish_and_clear();
+    let path = path?;
+    println!("report: {}", path.display());
+    Ok(())
 }
 
 fn bench_cmd(args: BenchArgs) -> grove::Result<()> {
@@ -663,6 +762,7 @@ mod sweep_cli {
             &RunOptions {
                 jobs: a.jobs,
                 only: a.cell,
+                shuffle: None,
             },
             &on_event,
         )?;

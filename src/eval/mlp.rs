@@ -480,11 +480,13 @@ impl AdamStep {
             lr,
             eps,
         } = *self;
+        // sqrt(c2 v) as sqrt(v) sqrt(c2): c2 v overflows for gradients near 1e19, sqrt(v) does not.
+        let sqrt_c2 = c2.sqrt();
         // Zipped iterators: no bounds checks, so the loop vectorizes (sqrt and division included).
         for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
             *m = b1 * *m + (1.0 - b1) * g;
             *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= lr * (*m * c1) / ((*v * c2).sqrt() + eps);
+            *p -= lr * (*m * c1) / (v.sqrt() * sqrt_c2 + eps);
         }
     }
 
@@ -502,7 +504,7 @@ impl AdamStep {
             set(self.b2),
             set(1.0 - self.b2),
         );
-        let (c2, eps, lr_c1) = (set(self.c2), set(self.eps), set(self.lr * self.c1));
+        let (sqrt_c2, eps, lr_c1) = (set(self.c2.sqrt()), set(self.eps), set(self.lr * self.c1));
         let (half, three_halves, two) = (set(0.5), set(1.5), set(2.0));
         for blk in 0..blocks {
             let i = blk * 16;
@@ -522,23 +524,29 @@ impl AdamStep {
                 _mm512_storeu_ps(m.as_mut_ptr().add(i), mv);
                 _mm512_storeu_ps(v.as_mut_ptr().add(i), vv);
                 // sqrt(x) = x / sqrt(x): y ~ 1/sqrt(x), refined y (1.5 - 0.5 x y^2); 0 stays 0.
-                let x = _mm512_mul_ps(vv, c2);
+                let x = vv;
+                let num = _mm512_mul_ps(lr_c1, mv);
+                let pv = _mm512_loadu_ps(p.as_ptr().add(i));
+                if _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, _mm512_set1_ps(f32::MAX)) != 0 {
+                    // v overflowed to infinity somewhere in the block (a gradient above 5e20):
+                    // the estimates would give inf * 0; the exact instructions give a zero step.
+                    let root = _mm512_mul_ps(_mm512_sqrt_ps(x), sqrt_c2);
+                    let exact = _mm512_div_ps(num, _mm512_add_ps(root, eps));
+                    _mm512_storeu_ps(p.as_mut_ptr().add(i), _mm512_sub_ps(pv, exact));
+                    continue;
+                }
                 let y = _mm512_rsqrt14_ps(x);
                 let y = _mm512_mul_ps(
                     y,
                     _mm512_fnmadd_ps(_mm512_mul_ps(half, x), _mm512_mul_ps(y, y), three_halves),
                 );
                 let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, _mm512_setzero_ps());
-                let root = _mm512_maskz_mul_ps(positive, x, y);
+                let root = _mm512_mul_ps(_mm512_maskz_mul_ps(positive, x, y), sqrt_c2);
                 // 1 / d: q ~ 1/d, refined q (2 - d q).
                 let d = _mm512_add_ps(root, eps);
                 let q = _mm512_rcp14_ps(d);
                 let q = _mm512_mul_ps(q, _mm512_fnmadd_ps(d, q, two));
-                let pv = _mm512_loadu_ps(p.as_ptr().add(i));
-                _mm512_storeu_ps(
-                    p.as_mut_ptr().add(i),
-                    _mm512_fnmadd_ps(_mm512_mul_ps(lr_c1, mv), q, pv),
-                );
+                _mm512_storeu_ps(p.as_mut_ptr().add(i), _mm512_fnmadd_ps(num, q, pv));
             }
         }
         blocks * 16
@@ -564,7 +572,12 @@ mod adam_tests {
         let n = 4099;
         let u = |s: u64, i: usize| crate::rng::uniform_in(17, s, i as u64, -1.0, 1.0);
         let g: Vec<f32> = (0..n)
-            .map(|i| u(1, i) * 10f32.powf(6.0 * u(2, i)) * (i % 97 != 0) as u8 as f32)
+            // Every 97th gradient zero; every 101st 1e20, whose square overflows v to infinity.
+            .map(|i| match i {
+                _ if i % 101 == 0 => 1e21,
+                _ if i % 97 == 0 => 0.0,
+                _ => u(1, i) * 10f32.powf(6.0 * u(2, i)),
+            })
             .collect();
         let m0: Vec<f32> = (0..n)
             .map(|i| u(3, i) * 10f32.powf(3.0 * u(4, i)))
@@ -592,9 +605,14 @@ mod adam_tests {
                 (m[i] as f64 - mi).abs() <= 1e-6 * terms_m.max(1e-30),
                 "m[{i}]"
             );
-            assert!(((v[i] as f64 - vi) / vi.max(1e-30)).abs() < 1e-6, "v[{i}]");
+            if vi > f32::MAX as f64 {
+                assert_eq!(v[i], f32::INFINITY, "v[{i}] overflows");
+            } else {
+                assert!(((v[i] as f64 - vi) / vi.max(1e-30)).abs() < 1e-6, "v[{i}]");
+            }
             let (mf, vf) = (m[i] as f64, v[i] as f64);
-            let step = k.lr as f64 * mf * k.c1 as f64 / ((vf * k.c2 as f64).sqrt() + k.eps as f64);
+            let step =
+                k.lr as f64 * mf * k.c1 as f64 / (vf.sqrt() * (k.c2 as f64).sqrt() + k.eps as f64);
             let pi = p0[i] as f64 - step;
             let tol = 1e-6 * step.abs() + 1e-7 * pi.abs().max(1e-30);
             assert!(

@@ -2,6 +2,7 @@
 
 pub mod figures;
 pub mod plot;
+pub mod stats;
 
 use crate::error::{Error, Result};
 use std::fs::{File, OpenOptions};

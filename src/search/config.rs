@@ -181,16 +181,37 @@ impl Default for SearchConfig {
     }
 }
 
-/// Names accepted by [`SearchConfig::preset`].
-pub const PRESETS: &[&str] = &["original", "no-bias", "parent-init", "thesis", "uct"];
+/// Names accepted by [`SearchConfig::preset`] (`thesis` is an alias of `chapter4`).
+pub const PRESETS: &[&str] = &[
+    "original",
+    "no-bias",
+    "parent-init",
+    "reward-norm",
+    "adaptive-norm",
+    "chapter4",
+    "thesis",
+    "grove",
+    "uct",
+];
 
 impl SearchConfig {
-    /// A named variant:
-    /// - `original`: AlphaZero (2-15) with the exploration bias, zero Q init, raw Q;
-    /// - `no-bias`: `original` without the exploration bias (3-3);
-    /// - `parent-init`: `no-bias` with unvisited Q from the parent's value (3-2-1);
-    /// - `thesis`: `parent-init` with adaptive moment normalization (3-8), the algorithm of chapter 4
-    ///   (alias `adaptive-norm`);
+    /// A named variant. The chapter-3 presets each apply one modification to the original
+    /// algorithm, as the thesis's figures do (docs/thesis-reading.md gives the lines each rests on):
+    /// - `original`: AlphaZero's UCT-alpha0 (2-15): exploration bias `+ 1`, zero Q init, raw Q
+    ///   (Fig. 3-2);
+    /// - `no-bias`: `original` without the exploration bias (3-3) (Fig. 3-3);
+    /// - `parent-init`: `original` (the `+ 1` kept) with unvisited Q from the parent's value
+    ///   (3-2-1) (Fig. 3-4);
+    /// - `reward-norm`: `original`, meant for an environment's fixed reward normalization (A.1,
+    ///   A.2: `cartpole-norm`, `mountaincar-norm`), with c_UCB = 0.5 (Fig. 3-5; the training
+    ///   preset sets c);
+    /// - `adaptive-norm`: `original` with Q normalized by the moments (3-4)-(3-7) exactly as printed
+    ///   (no bias correction) in (3-8), which keeps the `+ 1`; c_UCB = 0.5 (Fig. 3-7);
+    /// - `chapter4` (alias `thesis`): the algorithm of chapter 4 as grove reads it: (3-8) as
+    ///   printed (the `+ 1` kept, moments as printed) with parent-value initialisation, c decayed
+    ///   per Table A-1, and no normalization where Table A-1 gives no beta (MountainCar);
+    /// - `grove`: grove's own combination, not the thesis's: no exploration bias, unvisited edges
+    ///   first (so the Q init never decides), bias-corrected moments;
     /// - `uct`: classic UCT (2-12) with zero init and raw Q.
     pub fn preset(name: &str) -> Result<Self> {
         let original = SearchConfig {
@@ -200,7 +221,7 @@ impl SearchConfig {
             q_norm: QNorm::None,
             beta: 1e-3,
             eta: 1e3,
-            bias_correction: true,
+            bias_correction: false,
             c: CSchedule::constant(1.0),
             gamma: 1.0,
             max_depth: 200,
@@ -212,21 +233,31 @@ impl SearchConfig {
             simulations: Simulations::Fixed { n: 32 },
             temperature: Temperature::Fixed { tau: 1.0 },
         };
-        let no_bias = SearchConfig {
-            exploration_bias: false,
-            ..original.clone()
-        };
-        let parent_init = SearchConfig {
-            q_init: QInit::ParentValue,
-            ..no_bias.clone()
-        };
         Ok(match name {
-            "original" => original,
-            "no-bias" => no_bias,
-            "parent-init" => parent_init,
-            "thesis" | "adaptive-norm" => SearchConfig {
+            "original" | "reward-norm" => original,
+            "no-bias" => SearchConfig {
+                exploration_bias: false,
+                ..original
+            },
+            "parent-init" => SearchConfig {
+                q_init: QInit::ParentValue,
+                ..original
+            },
+            "adaptive-norm" => SearchConfig {
                 q_norm: QNorm::Moments,
-                ..parent_init
+                ..original
+            },
+            "chapter4" | "thesis" => SearchConfig {
+                q_init: QInit::ParentValue,
+                q_norm: QNorm::Moments,
+                ..original
+            },
+            "grove" => SearchConfig {
+                exploration_bias: false,
+                q_init: QInit::ParentValue,
+                q_norm: QNorm::Moments,
+                bias_correction: true,
+                ..original
             },
             "uct" => SearchConfig {
                 formula: Formula::Uct,

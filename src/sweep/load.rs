@@ -33,8 +33,8 @@ pub fn identify(cfg: &TrainConfig) -> (String, String, Option<u32>) {
         .map(|(s, _)| s.name.to_string())
         .unwrap_or_else(|_| cfg.env.trim_end_matches("-norm").to_string());
     let variant = match cfg.preset.as_str() {
-        "thesis" | "adaptive-norm" => "adaptive-norm".to_string(),
-        "original" if norm => "reward-norm".to_string(),
+        "thesis" | "chapter4" => "chapter4".to_string(),
+        "original" | "reward-norm" if norm => "reward-norm".to_string(),
         p if norm => format!("{p}+reward-norm"),
         p => p.to_string(),
     };

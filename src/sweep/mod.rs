@@ -14,6 +14,7 @@
 pub mod load;
 pub mod merge;
 pub mod plots;
+pub mod reproduce;
 
 pub use load::{final_return, load_run};
 pub use merge::{CellResult, Merged, RESULT_COLUMNS, merge, write_report};
@@ -37,22 +38,27 @@ pub enum Variant {
     Original,
     /// Exploration bias removed (3-3).
     NoBias,
-    /// No bias, unvisited Q = the parent's value (3-2-1).
+    /// `original` (the `+ 1` kept) with unvisited Q = the parent's value (3-2-1) (Fig. 3-4).
     ParentInit,
-    /// `original` on the environment's fixed reward normalization (A.1, A.2): `<env>-norm`.
+    /// `original` on the environment's fixed reward normalization (A.1, A.2): `<env>-norm`, c_UCB =
+    /// 0.5 (Fig. 3-5).
     RewardNorm,
-    /// Parent init with Q normalized by running moments of root returns (3-4 to 3-8): the `thesis`
-    /// search preset, the algorithm of chapter 4.
+    /// `original` with Q normalized by running moments of root returns, (3-8) as printed, c_UCB =
+    /// 0.5 (Fig. 3-7).
     AdaptiveNorm,
+    /// The chapter-4 algorithm (the `chapter4` preset): (3-8) with parent-value initialisation and
+    /// Table A-1's c decay.
+    Chapter4,
 }
 
 /// Every variant, in the order of the thesis.
-pub const VARIANTS: [Variant; 5] = [
+pub const VARIANTS: [Variant; 6] = [
     Variant::Original,
     Variant::NoBias,
     Variant::ParentInit,
     Variant::RewardNorm,
     Variant::AdaptiveNorm,
+    Variant::Chapter4,
 ];
 
 impl Variant {
@@ -63,17 +69,19 @@ impl Variant {
             Variant::ParentInit => "parent-init",
             Variant::RewardNorm => "reward-norm",
             Variant::AdaptiveNorm => "adaptive-norm",
+            Variant::Chapter4 => "chapter4",
         }
     }
 
     /// The search preset and the environment name (reward variant included) of a cell.
     pub fn resolve(self, env: &str) -> (String, &'static str) {
         match self {
-            Variant::RewardNorm => (format!("{env}-norm"), "original"),
+            Variant::RewardNorm => (format!("{env}-norm"), "reward-norm"),
             Variant::Original => (env.to_string(), "original"),
             Variant::NoBias => (env.to_string(), "no-bias"),
             Variant::ParentInit => (env.to_string(), "parent-init"),
             Variant::AdaptiveNorm => (env.to_string(), "adaptive-norm"),
+            Variant::Chapter4 => (env.to_string(), "chapter4"),
         }
     }
 }
@@ -88,7 +96,7 @@ impl FromStr for Variant {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
         let t = s.trim();
-        let t = if t == "thesis" { "adaptive-norm" } else { t };
+        let t = if t == "thesis" { "chapter4" } else { t };
         VARIANTS.into_iter().find(|v| v.name() == t).ok_or_else(|| {
             Error::config(format!(
                 "unknown variant `{s}`; variants: {}",
@@ -102,15 +110,18 @@ impl FromStr for Variant {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Sims {
     Fixed(u32),
-    /// Adaptive n_MCTS (4-1) with the environment's Table A-1 values.
+    /// Adaptive n_MCTS (4-1) with the environment's Table A-1 values, and the adaptive
+    /// temperature (4-2), as Fig. 4-11 runs them (`adaptive`).
     Adaptive,
+    /// Adaptive n_MCTS (4-1) alone, tau = 1: the racecar test of section 4-4-1 (`adaptive-n`).
+    AdaptiveN,
 }
 
 impl Sims {
     pub fn fixed(self) -> Option<u32> {
         match self {
             Sims::Fixed(n) => Some(n),
-            Sims::Adaptive => None,
+            Sims::Adaptive | Sims::AdaptiveN => None,
         }
     }
 }
@@ -120,6 +131,7 @@ impl fmt::Display for Sims {
         match self {
             Sims::Fixed(n) => write!(f, "{n}"),
             Sims::Adaptive => f.write_str("adaptive"),
+            Sims::AdaptiveN => f.write_str("adaptive-n"),
         }
     }
 }
@@ -131,10 +143,13 @@ impl FromStr for Sims {
         if t == "adaptive" {
             return Ok(Sims::Adaptive);
         }
+        if t == "adaptive-n" {
+            return Ok(Sims::AdaptiveN);
+        }
         match t.parse::<u32>() {
             Ok(n) if n > 0 => Ok(Sims::Fixed(n)),
             _ => Err(Error::config(format!(
-                "n_MCTS `{s}` not understood: write a positive count or `adaptive`"
+                "n_MCTS `{s}` not understood: write a positive count, `adaptive` (4-1 and 4-2) or `adaptive-n` (4-1 alone)"
             ))),
         }
     }
@@ -192,7 +207,7 @@ impl Cell {
     pub fn name(&self) -> String {
         let sims = match self.sims {
             Sims::Fixed(n) => format!("n{n}"),
-            Sims::Adaptive => "adaptive".into(),
+            other => other.to_string(),
         };
         format!("{}-{}-{}-s{}", self.env, self.variant, sims, self.seed)
     }
@@ -267,6 +282,7 @@ impl SweepSpec {
                     baseline: crate::search::Baseline::AllHistory,
                 };
             }
+            Sims::AdaptiveN => cfg.make_adaptive()?,
         }
         cfg.budget = self.budget;
         cfg.seed = cell.seed;
@@ -296,6 +312,9 @@ pub struct RunOptions {
     pub jobs: usize,
     /// Run only this cell (an index into [`SweepSpec::cells`]).
     pub only: Option<usize>,
+    /// Run the cells in an order shuffled by this seed (so slow phases of the machine do not
+    /// line up with one arm); `None`: grid order.
+    pub shuffle: Option<u64>,
 }
 
 /// What [`run`] reports as it goes (from the cells' threads).
@@ -371,6 +390,14 @@ pub fn run(
             finished.push(cell);
         } else {
             todo.push((cell, cfg));
+        }
+    }
+    if let Some(seed) = opts.shuffle {
+        // Fisher-Yates with the counter-based generator.
+        for i in (1..todo.len()).rev() {
+            let j = (crate::rng::mix64(seed ^ (i as u64).wrapping_mul(0x9e37_79b9))
+                % (i as u64 + 1)) as usize;
+            todo.swap(i, j);
         }
     }
     report::create_dir(&dir.join("cells"))?;

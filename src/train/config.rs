@@ -193,7 +193,7 @@ impl TrainConfig {
     /// (`original`, `no-bias`, `parent-init`, `thesis`, `uct`). Default n_MCTS: 32 (16 for
     /// cartpole, 32 elsewhere), the middle of each environment's grid.
     pub fn preset(env: &str, preset: &str) -> Result<Self> {
-        let (spec, _) = crate::env::lookup(env)?;
+        let (spec, reward) = crate::env::lookup(env)?;
         let mut search = SearchConfig::preset(preset)?;
         // (alpha, eps, h, c_max, c_min, decay steps, beta, eta, n_MCTS); adaptive n_MCTS: `make_adaptive`.
         let (lr, eps, hidden, c_max, c_min, decay, beta, eta, n) = match spec.name {
@@ -209,19 +209,26 @@ impl TrainConfig {
                 )));
             }
         };
-        search.c = CSchedule {
-            c_max,
-            c_min,
-            decay_steps: decay,
+        search.c = match preset {
+            // Figs. 3-5 and 3-7 name c_UCB = 0.5 (a constant: the captions give no decay).
+            "reward-norm" | "adaptive-norm" => CSchedule::constant(0.5),
+            _ => CSchedule {
+                c_max,
+                c_min,
+                decay_steps: decay,
+            },
         };
+        if preset == "reward-norm" && reward != crate::env::RewardVariant::Norm {
+            return Err(Error::config(format!(
+                "preset `reward-norm` is the original algorithm on the fixed reward normalization (Fig. 3-5): use --env {}-norm",
+                spec.name
+            )));
+        }
         search.simulations = Simulations::Fixed { n };
-        match beta {
-            Some(b) => search.beta = b,
-            None => {
-                if search.q_norm == QNorm::Moments {
-                    search.q_norm = QNorm::None;
-                }
-            }
+        search.beta = beta.unwrap_or(1e-3);
+        // Table A-1 leaves beta empty for MountainCar: the chapter-4 runs there did not normalize.
+        if beta.is_none() && matches!(preset, "chapter4" | "thesis") {
+            search.q_norm = QNorm::None;
         }
         search.eta = eta;
         Ok(TrainConfig {

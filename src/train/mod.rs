@@ -173,19 +173,26 @@ pub struct Summary {
     pub env_steps: u64,
     pub simulations: u64,
     pub elapsed_s: f64,
-    /// Mean return of the last 20 episodes (or of all, if fewer).
+    /// Mean return of the last 20 episodes (or of all, if fewer; NaN, written `null`, for none).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mean_last20: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub best_mean20: f64,
     /// Where the whole run's time went (resumed runs: all sessions together).
     #[serde(default)]
     pub time: TimeSplit,
     /// `time.search_s` over the run's time: near 1, the run is in the thesis's search-dominated
     /// regime; the rest went to training and bookkeeping.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "f64_or_nan")]
     pub search_share: f64,
     /// Who ran the training steps.
     #[serde(default)]
     pub trainer: TrainerKind,
+}
+
+/// An f64 that JSON wrote as `null` (serde_json writes NaN so) reads back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The counters a checkpoint keeps (with the weights, optimizer and replay in safetensors).

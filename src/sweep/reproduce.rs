@@ -1,0 +1,554 @@
+//! `grove reproduce`: the thesis's experiments as one declared experiment file. The file names
+//! every group of cells (a sweep: environment, variants, n_MCTS, seeds, budget) and every
+//! comparison to test, before any run; [`run`] runs the groups (each group's cells in a shuffled
+//! order, resumably), merges each group's figures, and [`report`] writes `report.md`,
+//! `comparisons.csv` and `arms.csv` with intervals and p-values.
+//!
+//! The score of a run is the mean raw return over the last 15% of its budget (Fig. 4-3's
+//! measure, [`super::final_return`]); an arm's score is the mean over its seeds.
+
+use super::{RunOptions, SweepSpec, Variant, load};
+use crate::error::{Error, Result};
+use crate::report::{self, stats};
+use crate::train::Budget;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The committed experiment of the thesis reproduction (`docs/results/reproduce.toml`).
+pub const THESIS: &str = include_str!("../../docs/results/reproduce.toml");
+
+/// An experiment file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    pub title: String,
+    /// Seeds per arm (every group), and the `--quick` count.
+    pub seeds: u64,
+    pub quick_seeds: u64,
+    /// `--quick` multiplies every simulation budget by this (and divides wall-clock budgets).
+    pub quick_scale: f64,
+    /// Bootstrap resamples for the intervals.
+    pub resamples: usize,
+    #[serde(rename = "group")]
+    pub groups: Vec<Group>,
+    #[serde(rename = "comparison", default)]
+    pub comparisons: Vec<Comparison>,
+}
+
+/// A group of cells: one sweep folder under the output.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Group {
+    pub name: String,
+    /// What the group reproduces (figure numbers), for the report.
+    pub about: String,
+    pub env: String,
+    pub variants: Vec<Variant>,
+    /// n_MCTS values: counts, `adaptive` (4-1 with 4-2), `adaptive-n` (4-1 alone).
+    pub sims: Vec<String>,
+    pub budget: Budget,
+}
+
+/// What a comparison tests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Test {
+    /// Welch's t test on the scores (two-sided), Holm-corrected within its family.
+    Difference,
+    /// Welch two one-sided tests: |a - b| < margin.
+    Equivalence,
+    /// Fisher's exact test on the share of seeds whose final score exceeds `threshold`.
+    Fisher,
+}
+
+/// One declared comparison: arm `a` against arm `b`, each `group/variant/sims`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Comparison {
+    /// The thesis's claim, in words (with its figure).
+    pub claim: String,
+    pub a: String,
+    pub b: String,
+    pub test: Test,
+    /// Holm correction runs within a family.
+    #[serde(default)]
+    pub family: String,
+    #[serde(default)]
+    pub margin: Option<f64>,
+    #[serde(default)]
+    pub threshold: Option<f64>,
+    /// The direction the thesis claims: `a>b`, `a<b` or `a=b` (for the verdict).
+    pub expect: String,
+}
+
+impl Experiment {
+    /// Parses and checks an experiment file (every arm a comparison names must exist).
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let e: Experiment =
+            toml::from_str(text).map_err(|err| Error::config(format!("{origin}: {err}")))?;
+        if e.seeds < 2 || e.quick_seeds < 2 {
+            return Err(Error::config(format!(
+                "{origin}: seeds and quick_seeds must be at least 2 (a test needs two per arm)"
+            )));
+        }
+        if !(e.quick_scale > 0.0 && e.quick_scale <= 1.0) || e.resamples < 100 {
+            return Err(Error::config(format!(
+                "{origin}: quick_scale must lie in (0, 1] and resamples be at least 100"
+            )));
+        }
+        let arms = e.arms();
+        for c in &e.comparisons {
+            for arm in [&c.a, &c.b] {
+                if !arms.contains(arm) {
+                    return Err(Error::config(format!(
+                        "{origin}: comparison `{}` names arm `{arm}`, which no group runs (arms are group/variant/sims)",
+                        c.claim
+                    )));
+                }
+            }
+            let needs = match c.test {
+                Test::Equivalence => c.margin.is_none().then_some("margin"),
+                Test::Fisher => c.threshold.is_none().then_some("threshold"),
+                Test::Difference => None,
+            };
+            if let Some(key) = needs {
+                return Err(Error::config(format!(
+                    "{origin}: comparison `{}` needs `{key}`",
+                    c.claim
+                )));
+            }
+        }
+        for g in &e.groups {
+            g.spec(&e, false)?.cells()?;
+        }
+        Ok(e)
+    }
+
+    /// Every arm, `group/variant/sims`.
+    pub fn arms(&self) -> Vec<String> {
+        let mut out = vec![];
+        for g in &self.groups {
+            for v in &g.variants {
+                for s in &g.sims {
+                    out.push(format!("{}/{v}/{s}", g.name));
+                }
+            }
+        }
+        out
+    }
+}
+
+impl Group {
+    /// The group as a sweep.
+    pub fn spec(&self, e: &Experiment, quick: bool) -> Result<SweepSpec> {
+        let (seeds, budget) = if quick {
+            let b = match self.budget {
+                Budget::Simulations(n) => {
+                    Budget::Simulations(((n as f64 * e.quick_scale) as u64).max(1))
+                }
+                Budget::Seconds(s) => Budget::Seconds(s * e.quick_scale),
+            };
+            (e.quick_seeds, b)
+        } else {
+            (e.seeds, self.budget)
+        };
+        Ok(SweepSpec {
+            command: format!("grove reproduce{}", if quick { " --quick" } else { "" }),
+            envs: vec![self.env.clone()],
+            sims: self.sims.clone(),
+            variants: self.variants.clone(),
+            seeds: (0..seeds).collect(),
+            budget,
+            threads: 1,
+            episode_limit: None,
+            overrides: None,
+        })
+    }
+}
+
+/// Runs every group into `out/<group>` (cells in a shuffled order, finished cells skipped), merges
+/// each group's figures and writes the report. `on_event` sees each group's sweep events.
+pub fn run(
+    e: &Experiment,
+    out: &Path,
+    quick: bool,
+    jobs: usize,
+    on_event: &(dyn Fn(&str, &super::Event) + Sync),
+) -> Result<PathBuf> {
+    report::create_dir(out)?;
+    let text = toml::to_string_pretty(e).map_err(|err| Error::config(err.to_string()))?;
+    report::write_atomic(&out.join("experiment.toml"), text.as_bytes())?;
+    let mut failed = vec![];
+    for (k, g) in e.groups.iter().enumerate() {
+        let spec = g.spec(e, quick)?;
+        let opts = RunOptions {
+            jobs,
+            only: None,
+            shuffle: Some(0x5eed ^ k as u64),
+        };
+        let outcome = super::run(&spec, &out.join(&g.name), &opts, &|ev| {
+            on_event(&g.name, ev)
+        })?;
+        failed.extend(outcome.failed);
+        super::merge(&out.join(&g.name))?;
+    }
+    let path = report(e, out, quick)?;
+    if !failed.is_empty() {
+        let names: Vec<String> = failed.iter().map(|(n, m)| format!("{n}: {m}")).collect();
+        return Err(Error::config(format!(
+            "{} cells failed (the others and the report are written; rerun to retry them): {}",
+            failed.len(),
+            names.join("; ")
+        )));
+    }
+    Ok(path)
+}
+
+/// The scores of one arm's seeds, with what else the report shows of its cells.
+#[derive(Clone, Debug, Default)]
+struct Arm {
+    scores: Vec<f64>,
+    /// Per seed: the search share of the cell's time, and whether the curve had levelled off
+    /// (the last 15% of the budget not above the 15% before it by more than 5% of its range).
+    search_share: Vec<f64>,
+    levelled: Vec<bool>,
+    /// Finished cells without a finished episode (no score).
+    unscored: usize,
+}
+
+/// Reads every finished cell of every group.
+fn load_arms(e: &Experiment, out: &Path) -> Result<BTreeMap<String, Arm>> {
+    let mut arms: BTreeMap<String, Arm> = BTreeMap::new();
+    for g in &e.groups {
+        let gdir = out.join(&g.name);
+        for dir in load::run_dirs(&gdir)? {
+            let Some(summary) = load::read_summary(&dir)? else {
+                continue;
+            };
+            let cfg = crate::train::TrainConfig::read_run(&dir)?;
+            let name = dir.file_name().map(|n| n.to_string_lossy().to_string());
+            // `<env>-<variant>-<sims>-s<seed>`: the variant and sims from the folder name, which
+            // tells `adaptive` from `adaptive-n`.
+            let Some(arm) = name.as_deref().and_then(|n| arm_of(g, n)) else {
+                continue;
+            };
+            let eps = load::read_episodes(&dir)?;
+            let score = load::final_return(cfg.budget, &eps);
+            let a = arms.entry(arm).or_default();
+            if !score.is_finite() {
+                // No episode finished within the budget: no score to test.
+                a.unscored += 1;
+                continue;
+            }
+            let earlier = window_mean(cfg.budget, &eps, 0.70, 0.85);
+            let lo = eps.iter().map(|p| p.ret).fold(f64::INFINITY, f64::min);
+            let hi = eps.iter().map(|p| p.ret).fold(f64::NEG_INFINITY, f64::max);
+            a.scores.push(score);
+            a.search_share.push(summary.search_share);
+            a.levelled
+                .push(score - earlier <= 0.05 * (hi - lo).max(1e-9));
+        }
+    }
+    Ok(arms)
+}
+
+/// `group/variant/sims` of a cell folder name of group `g`.
+fn arm_of(g: &Group, folder: &str) -> Option<String> {
+    for v in &g.variants {
+        for s in &g.sims {
+            let sims = match s.parse::<u32>() {
+                Ok(n) => format!("n{n}"),
+                Err(_) => s.clone(),
+            };
+            let prefix = format!("{}-{v}-{sims}-s", g.env);
+            if folder
+                .strip_prefix(&prefix)
+                .is_some_and(|seed| seed.parse::<u64>().is_ok())
+            {
+                return Some(format!("{}/{v}/{s}", g.name));
+            }
+        }
+    }
+    None
+}
+
+/// The mean return of the episodes between `from` and `to` (fractions of the budget).
+fn window_mean(
+    budget: Budget,
+    eps: &[crate::report::figures::EpisodePoint],
+    from: f64,
+    to: f64,
+) -> f64 {
+    let pos = |p: &crate::report::figures::EpisodePoint| match budget {
+        Budget::Seconds(s) => p.wall_s / s,
+        Budget::Simulations(n) => p.cum_sims / n as f64,
+    };
+    let w: Vec<f64> = eps
+        .iter()
+        .filter(|p| (from..to).contains(&pos(p)))
+        .map(|p| p.ret)
+        .collect();
+    stats::mean(&w)
+}
+
+/// One tested comparison, as written to `comparisons.csv`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Tested {
+    pub claim: String,
+    pub a: String,
+    pub b: String,
+    pub test: Test,
+    pub n_a: usize,
+    pub n_b: usize,
+    pub mean_a: f64,
+    pub mean_b: f64,
+    /// mean(a) - mean(b) (Fisher: success share of a minus b).
+    pub effect: f64,
+    /// 95% interval of the effect (bootstrap; equivalence: the 90% Welch interval).
+    pub lo: f64,
+    pub hi: f64,
+    pub p: f64,
+    /// Holm-adjusted within the family (difference tests; others: = p).
+    pub p_adj: f64,
+    pub verdict: String,
+}
+
+/// Writes `report.md`, `comparisons.csv` and `arms.csv` from the finished cells under `out`.
+pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
+    let arms = load_arms(e, out)?;
+    let seed = 0x0b00_7u64;
+    let mut tested: Vec<Tested> = vec![];
+    for c in &e.comparisons {
+        let (a, b) = (arms.get(&c.a), arms.get(&c.b));
+        let (xa, xb) = (
+            a.map_or(vec![], |a| a.scores.clone()),
+            b.map_or(vec![], |b| b.scores.clone()),
+        );
+        let (ma, mb) = (stats::mean(&xa), stats::mean(&xb));
+        let mut t = Tested {
+            claim: c.claim.clone(),
+            a: c.a.clone(),
+            b: c.b.clone(),
+            test: c.test,
+            n_a: xa.len(),
+            n_b: xb.len(),
+            mean_a: ma,
+            mean_b: mb,
+            effect: ma - mb,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            p: f64::NAN,
+            p_adj: f64::NAN,
+            verdict: String::new(),
+        };
+        if xa.len() >= 2 && xb.len() >= 2 {
+            match c.test {
+                Test::Difference => {
+                    let w = stats::welch(&xa, &xb);
+                    (t.lo, t.hi) = stats::bootstrap_diff_ci(&xa, &xb, 0.95, e.resamples, seed);
+                    t.p = w.p;
+                }
+                Test::Equivalence => {
+                    let q = stats::tost(&xa, &xb, c.margin.unwrap_or(0.0));
+                    (t.lo, t.hi) = q.ci90;
+                    t.p = q.p;
+                }
+                Test::Fisher => {
+                    let th = c.threshold.unwrap_or(0.0);
+                    let sa = xa.iter().filter(|&&x| x > th).count();
+                    let sb = xb.iter().filter(|&&x| x > th).count();
+                    t.mean_a = sa as f64 / xa.len() as f64;
+                    t.mean_b = sb as f64 / xb.len() as f64;
+                    t.effect = t.mean_a - t.mean_b;
+                    t.p =
+                        stats::fisher_exact(sa as u64, xa.len() as u64, sb as u64, xb.len() as u64);
+                }
+            }
+        }
+        tested.push(t);
+    }
+    // Holm within each family of difference tests.
+    let mut families: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (i, (c, t)) in e.comparisons.iter().zip(&tested).enumerate() {
+        if c.test == Test::Difference && t.p.is_finite() {
+            families.entry(c.family.clone()).or_default().push(i);
+        }
+    }
+    for idx in families.values() {
+        let adj = stats::holm(&idx.iter().map(|&i| tested[i].p).collect::<Vec<_>>());
+        for (&i, p) in idx.iter().zip(adj) {
+            tested[i].p_adj = p;
+        }
+    }
+    for (c, t) in e.comparisons.iter().zip(tested.iter_mut()) {
+        if c.test != Test::Difference {
+            t.p_adj = t.p;
+        }
+        t.verdict = verdict(c, t);
+    }
+    write_tables(out, &arms, &tested, e)?;
+    let path = out.join("report.md");
+    report::write_atomic(&path, render(e, &arms, &tested, quick).as_bytes())?;
+    Ok(path)
+}
+
+/// reproduced / not reproduced / contradicted / not decided, at alpha = 0.05.
+fn verdict(c: &Comparison, t: &Tested) -> String {
+    if !t.p_adj.is_finite() {
+        return "not run".into();
+    }
+    let significant = t.p_adj < 0.05;
+    let claimed_up = c.expect == "a>b";
+    let claimed_down = c.expect == "a<b";
+    match c.test {
+        Test::Equivalence if significant => "reproduced (equivalent within the margin)".into(),
+        Test::Equivalence => "not decided (equivalence not shown)".into(),
+        _ if !significant => "not decided".into(),
+        _ if (claimed_up && t.effect > 0.0) || (claimed_down && t.effect < 0.0) => {
+            "reproduced".into()
+        }
+        _ if claimed_up || claimed_down => "contradicted".into(),
+        _ => "not reproduced (a difference where the thesis claims none)".into(),
+    }
+}
+
+fn write_tables(
+    out: &Path,
+    arms: &BTreeMap<String, Arm>,
+    tested: &[Tested],
+    e: &Experiment,
+) -> Result<()> {
+    let mut csv =
+        String::from("claim,a,b,test,n_a,n_b,mean_a,mean_b,effect,lo,hi,p,p_adj,verdict\n");
+    for t in tested {
+        writeln!(
+            csv,
+            "\"{}\",{},{},{:?},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3e},{:.3e},\"{}\"",
+            t.claim.replace('"', "'"),
+            t.a,
+            t.b,
+            t.test,
+            t.n_a,
+            t.n_b,
+            t.mean_a,
+            t.mean_b,
+            t.effect,
+            t.lo,
+            t.hi,
+            t.p,
+            t.p_adj,
+            t.verdict
+        )
+        .ok();
+    }
+    report::write_atomic(&out.join("comparisons.csv"), csv.as_bytes())?;
+    let mut csv = String::from("arm,seeds,mean,lo95,hi95,sd,levelled,search_share\n");
+    for (name, a) in arms {
+        let (lo, hi) = stats::bootstrap_mean_ci(&a.scores, 0.95, e.resamples, 7);
+        writeln!(
+            csv,
+            "{name},{},{:.4},{:.4},{:.4},{:.4},{},{:.3}",
+            a.scores.len(),
+            stats::mean(&a.scores),
+            lo,
+            hi,
+            stats::sd(&a.scores),
+            a.levelled.iter().filter(|&&l| l).count(),
+            stats::mean(&a.search_share)
+        )
+        .ok();
+    }
+    report::write_atomic(&out.join("arms.csv"), csv.as_bytes())
+}
+
+fn render(e: &Experiment, arms: &BTreeMap<String, Arm>, tested: &[Tested], quick: bool) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# {}{}\n", e.title, if quick { " (quick)" } else { "" });
+    let seeds = if quick { e.quick_seeds } else { e.seeds };
+    let mde = (1..=40)
+        .map(|k| k as f64 * 0.1)
+        .find(|&d| stats::n_per_arm(d, 0.05, 0.8).is_some_and(|n| n <= seeds as usize))
+        .map_or("more than 4".to_string(), |d| format!("{d:.1}"));
+    let _ = writeln!(
+        md,
+        "Written by `grove reproduce{}` from `experiment.toml` (declared before any run). {seeds} seeds per arm: \
+         a two-sided Welch test at alpha 0.05 then has 80% power for effects of at least {mde} standard \
+         deviations (Cohen's d; the thesis's claims are of that size or larger where it calls a result clear). \
+         Score of a run: mean raw return over the last 15% of its budget. Intervals: 95% percentile bootstrap \
+         ({} resamples). Difference tests are Holm-corrected within their family.\n",
+        if quick { " --quick" } else { "" },
+        e.resamples
+    );
+    let _ = writeln!(md, "## Groups\n");
+    for g in &e.groups {
+        let _ = writeln!(
+            md,
+            "- `{}` ({}, budget {} per cell{}): {}. Figures: `{}/figures/`.",
+            g.name,
+            g.env,
+            g.spec(e, quick).map_or(g.budget, |s| s.budget),
+            if quick { ", quick" } else { "" },
+            g.about,
+            g.name
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n## Arms\n\n| arm | seeds scored | mean | 95% CI | sd | levelled off | search share |\n|---|---|---|---|---|---|---|"
+    );
+    for (name, a) in arms {
+        let (lo, hi) = stats::bootstrap_mean_ci(&a.scores, 0.95, e.resamples, 7);
+        let _ = writeln!(
+            md,
+            "| {name} | {}{} | {:.2} | [{lo:.2}, {hi:.2}] | {:.2} | {}/{} | {:.0}% |",
+            a.scores.len(),
+            if a.unscored > 0 {
+                format!(" (+{} without an episode)", a.unscored)
+            } else {
+                String::new()
+            },
+            stats::mean(&a.scores),
+            stats::sd(&a.scores),
+            a.levelled.iter().filter(|&&l| l).count(),
+            a.levelled.len(),
+            100.0 * stats::mean(&a.search_share)
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n\"Levelled off\": seeds whose last 15% of the budget scored no more than 5% of the run's return range \
+         above the 15% before it. \"Search share\": the cells' time spent in the search (the rest is training and \
+         bookkeeping); a simulation budget stands for the thesis's time budget only where this is high.\n"
+    );
+    let _ = writeln!(
+        md,
+        "## Comparisons\n\n| claim | a | b | test | effect (a - b) | interval | p | p (Holm) | verdict |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    for t in tested {
+        let kind = match t.test {
+            Test::Difference => "Welch",
+            Test::Equivalence => "TOST",
+            Test::Fisher => "Fisher (success share)",
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} ({:.2}, n={}) | {} ({:.2}, n={}) | {kind} | {:.2} | [{:.2}, {:.2}] | {:.3} | {:.3} | {} |",
+            t.claim,
+            t.a,
+            t.mean_a,
+            t.n_a,
+            t.b,
+            t.mean_b,
+            t.n_b,
+            t.effect,
+            t.lo,
+            t.hi,
+            t.p,
+            t.p_adj,
+            t.verdict
+        );
+    }
+    md
+}

@@ -318,7 +318,7 @@ pub struct Tested {
 /// Writes `report.md`, `comparisons.csv` and `arms.csv` from the finished cells under `out`.
 pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
     let arms = load_arms(e, out)?;
-    let seed = 0x0b00_7u64;
+    let seed = 0xb007_u64;
     let mut tested: Vec<Tested> = vec![];
     for c in &e.comparisons {
         let (a, b) = (arms.get(&c.a), arms.get(&c.b));

@@ -523,7 +523,7 @@ impl AdamStep {
                 );
                 _mm512_storeu_ps(m.as_mut_ptr().add(i), mv);
                 _mm512_storeu_ps(v.as_mut_ptr().add(i), vv);
-                // sqrt(x) = x / sqrt(x): y ~ 1/sqrt(x), refined y (1.5 - 0.5 x y^2); 0 stays 0.
+                // sqrt(x) = x / sqrt(x): y ~ 1/sqrt(x), refined y (1.5 - 0.5 x y^2).
                 let x = vv;
                 let num = _mm512_mul_ps(lr_c1, mv);
                 let pv = _mm512_loadu_ps(p.as_ptr().add(i));
@@ -540,7 +540,10 @@ impl AdamStep {
                     y,
                     _mm512_fnmadd_ps(_mm512_mul_ps(half, x), _mm512_mul_ps(y, y), three_halves),
                 );
-                let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, _mm512_setzero_ps());
+                // Below the smallest normal (v < 1.2e-38, a subnormal) the estimate overflows in
+                // y^2: take sqrt(v) as 0 there, which is exact to far below eps (>= 1e-8 here).
+                let positive =
+                    _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, _mm512_set1_ps(f32::MIN_POSITIVE));
                 let root = _mm512_mul_ps(_mm512_maskz_mul_ps(positive, x, y), sqrt_c2);
                 // 1 / d: q ~ 1/d, refined q (2 - d q).
                 let d = _mm512_add_ps(root, eps);
@@ -572,10 +575,12 @@ mod adam_tests {
         let n = 4099;
         let u = |s: u64, i: usize| crate::rng::uniform_in(17, s, i as u64, -1.0, 1.0);
         let g: Vec<f32> = (0..n)
-            // Every 97th gradient zero; every 101st 1e20, whose square overflows v to infinity.
+            // Every 97th gradient zero; every 101st 1e21, whose square overflows v to infinity;
+            // every 83rd 1e-22, which keeps v subnormal.
             .map(|i| match i {
                 _ if i % 101 == 0 => 1e21,
                 _ if i % 97 == 0 => 0.0,
+                _ if i % 83 == 0 => 1e-22,
                 _ => u(1, i) * 10f32.powf(6.0 * u(2, i)),
             })
             .collect();
@@ -586,6 +591,9 @@ mod adam_tests {
             .map(|i| {
                 if i % 89 == 0 {
                     0.0
+                } else if i % 83 == 0 {
+                    // Subnormal second moments (a unit whose gradient has died away).
+                    1e-41
                 } else {
                     10f32.powf(6.0 * u(5, i))
                 }

@@ -72,7 +72,7 @@ enum Command {
         /// Another experiment file instead of the committed one.
         #[arg(long)]
         experiment: Option<PathBuf>,
-        /// Only rewrite the report from the finished cells.
+        /// Only rewrite the groups' figures and tables and the report from the finished cells.
         #[arg(long)]
         report_only: bool,
         /// No progress bar.
@@ -302,6 +302,11 @@ fn reproduce_cmd(
     };
     let e = reproduce::Experiment::parse(&text, &origin)?;
     if report_only {
+        for g in &e.groups {
+            if out.join(&g.name).is_dir() {
+                grove::sweep::merge(&out.join(&g.name))?;
+            }
+        }
         let path = reproduce::report(&e, out, quick)?;
         println!("report: {}", path.display());
         return Ok(());

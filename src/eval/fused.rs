@@ -165,11 +165,30 @@ fn chunk_forward(
     s.h1.resize(r * h, 0.0);
     s.h2.resize(r * h, 0.0);
     s.out.resize(r * (a + 1), 0.0);
-    linear(x, r, o, &w.w1t, &w.b1, &mut s.h1);
+    let par = gemm::Parallelism::None;
+    dense(
+        &mut s.h1,
+        MatRef::row_major(x, r, o),
+        MatRef::row_major(&w.w1t, o, h),
+        &w.b1,
+        par,
+    );
     activate(shape.activation, &mut s.h1);
-    linear(&s.h1, r, h, &w.w2t, &w.b2, &mut s.h2);
+    dense(
+        &mut s.h2,
+        MatRef::row_major(&s.h1, r, h),
+        MatRef::row_major(&w.w2t, h, h),
+        &w.b2,
+        par,
+    );
     activate(shape.activation, &mut s.h2);
-    linear(&s.h2, r, h, &w.wht, &w.bh, &mut s.out);
+    dense(
+        &mut s.out,
+        MatRef::row_major(&s.h2, r, h),
+        MatRef::row_major(&w.wht, h, a + 1),
+        &w.bh,
+        par,
+    );
     for ((row, p), v) in s
         .out
         .chunks_exact(a + 1)
@@ -181,19 +200,19 @@ fn chunk_forward(
     }
 }
 
-/// `y [R, n] = x [R, k] wt [k, n] + b [n]` (b broadcast over rows).
-fn linear(x: &[f32], rows: usize, k: usize, wt: &[f32], b: &[f32], y: &mut [f32]) {
-    let n = b.len();
-    for row in y[..rows * n].chunks_exact_mut(n) {
+/// `y [R, n] = x [R, k] w + b` (b `[n]` broadcast over rows), w a `[k, n]` view (a transposed
+/// candle weight or a row-major copy).
+pub(super) fn dense(
+    y: &mut [f32],
+    x: MatRef<'_>,
+    w: MatRef<'_>,
+    b: &[f32],
+    par: gemm::Parallelism,
+) {
+    for row in y[..x.rows * b.len()].chunks_exact_mut(b.len()) {
         row.copy_from_slice(b);
     }
-    matmul(
-        y,
-        MatRef::row_major(x, rows, k),
-        MatRef::row_major(wt, k, n),
-        true,
-        gemm::Parallelism::None,
-    );
+    matmul(y, x, w, true, par);
 }
 
 /// A read-only `[rows, cols]` matrix view with arbitrary element strides (so a transpose is a view,

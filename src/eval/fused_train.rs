@@ -23,7 +23,7 @@
 //!
 //! [`PARAM_NAMES`]: super::mlp::PARAM_NAMES
 
-use super::fused::{MatRef, activate, matmul};
+use super::fused::{MatRef, activate, dense, matmul};
 use super::mlp::{Activation, Adam, Loss, Mlp, MlpShape};
 use crate::error::{Error, Result, check_len};
 
@@ -164,11 +164,13 @@ impl FusedTrainer {
         s.value.resize(m, 0.0);
 
         // Forward.
-        dense(&mut s.z1, obs, m, o, &p[W1], &p[B1], par);
+        let w1t = MatRef::row_major(&p[W1], h, o).t();
+        dense(&mut s.z1, MatRef::row_major(obs, m, o), w1t, &p[B1], par);
         s.a1.copy_from_slice(&s.z1);
         activate(activation, &mut s.a1);
         transpose_into(&p[W2], h, h, &mut s.w2t);
-        dense_t(&mut s.z2, &s.a1, m, h, &s.w2t, &p[B2], par);
+        let w2t = MatRef::row_major(&s.w2t, h, h);
+        dense(&mut s.z2, MatRef::row_major(&s.a1, m, h), w2t, &p[B2], par);
         s.a2.copy_from_slice(&s.z2);
         activate(activation, &mut s.a2);
         for (i, row) in s.a2.chunks_exact(h).enumerate() {
@@ -272,52 +274,6 @@ impl FusedTrainer {
         adam.update(&mut self.params, &self.grads)?;
         Ok(loss)
     }
-}
-
-/// `y [M, n] = x [M, k] W^T + b`, W `[n, k]` row-major (candle's layout), b `[n]`.
-fn dense(
-    y: &mut [f32],
-    x: &[f32],
-    m: usize,
-    k: usize,
-    w: &[f32],
-    b: &[f32],
-    par: gemm::Parallelism,
-) {
-    let n = b.len();
-    for row in y.chunks_exact_mut(n) {
-        row.copy_from_slice(b);
-    }
-    matmul(
-        y,
-        MatRef::row_major(x, m, k),
-        MatRef::row_major(w, n, k).t(),
-        true,
-        par,
-    );
-}
-
-/// `y [M, n] = x [M, k] wt + b`, wt `[k, n]` row-major (a transposed weight), b `[n]`.
-fn dense_t(
-    y: &mut [f32],
-    x: &[f32],
-    m: usize,
-    k: usize,
-    wt: &[f32],
-    b: &[f32],
-    par: gemm::Parallelism,
-) {
-    let n = b.len();
-    for row in y.chunks_exact_mut(n) {
-        row.copy_from_slice(b);
-    }
-    matmul(
-        y,
-        MatRef::row_major(x, m, k),
-        MatRef::row_major(wt, k, n),
-        true,
-        par,
-    );
 }
 
 /// `t [cols, rows] = w [rows, cols]^T`: 8 x 8 tiles transposed in AVX registers where the CPU

@@ -24,6 +24,7 @@ pub const RESULT_COLUMNS: &[&str] = &[
     "best_mean20",
     "mean_last20",
     "cell",
+    "search_share",
 ];
 
 /// One finished cell (a row of `results.csv`).
@@ -45,6 +46,9 @@ pub struct CellResult {
     pub mean_last20: f64,
     /// The cell's folder name.
     pub cell: String,
+    /// The share of the cell's wall-clock spent searching (`summary.json`; NaN for runs written
+    /// before grove recorded it): near 1 is the thesis's search-dominated regime.
+    pub search_share: f64,
 }
 
 impl CellResult {
@@ -63,6 +67,7 @@ impl CellResult {
             format!("{:.4}", self.best_mean20),
             format!("{:.4}", self.mean_last20),
             self.cell.clone(),
+            format!("{:.3}", self.search_share),
         ]
     }
 }
@@ -121,6 +126,11 @@ pub fn merge(dir: &Path) -> Result<Merged> {
                 .file_name()
                 .map(|f| f.to_string_lossy().into_owned())
                 .unwrap_or_default(),
+            search_share: if s.time.search_s > 0.0 {
+                s.search_share
+            } else {
+                f64::NAN
+            },
         });
     }
     results.sort_by(|a, b| {
@@ -232,9 +242,9 @@ pub fn write_report(
         let _ = writeln!(md, "## {env}: n_MCTS -> final return\n");
         let _ = writeln!(
             md,
-            "| variant | n_MCTS | seeds | final return (mean ± std over seeds) | best mean of 20 (mean) | simulations per decision | episodes (mean) |"
+            "| variant | n_MCTS | seeds | final return (mean ± std over seeds) | best mean of 20 (mean) | simulations per decision | episodes (mean) | time searching (mean) |"
         );
-        let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+        let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
         let mut groups: BTreeMap<(String, u64), Vec<&CellResult>> = BTreeMap::new();
         for r in rows {
             groups
@@ -274,12 +284,13 @@ pub fn write_report(
             };
             let _ = writeln!(
                 md,
-                "| {} | {sims} | {} | {cell}{mark} | {:.2} | {:.1} | {:.1} |",
+                "| {} | {sims} | {} | {cell}{mark} | {:.2} | {:.1} | {:.1} | {:.0}% |",
                 k.0,
                 v.len(),
                 mean_of(&|r| r.best_mean20),
                 mean_of(&|r| r.sims_per_decision),
                 mean_of(&|r| r.episodes as f64),
+                100.0 * mean_of(&|r| r.search_share),
             );
         }
         let _ = writeln!(md);

@@ -49,6 +49,10 @@ pub struct Group {
     /// n_MCTS values: counts, `adaptive` (4-1 with 4-2), `adaptive-n` (4-1 alone).
     pub sims: Vec<String>,
     pub budget: Budget,
+    /// A TOML document applied to every cell's preset (grove's own options, e.g. another value
+    /// target); the group's name says what it changes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overrides: Option<String>,
 }
 
 /// What a comparison tests.
@@ -72,7 +76,8 @@ pub struct Comparison {
     pub a: String,
     pub b: String,
     pub test: Test,
-    /// Holm correction runs within a family.
+    /// Holm correction runs within a family; the family `grove` marks grove's own claims (its
+    /// verdicts say "holds", not "reproduced").
     #[serde(default)]
     pub family: String,
     #[serde(default)]
@@ -163,7 +168,7 @@ impl Group {
             budget,
             threads: 1,
             episode_limit: None,
-            overrides: None,
+            overrides: self.overrides.clone(),
         })
     }
 }
@@ -387,6 +392,13 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
             t.p_adj = t.p;
         }
         t.verdict = verdict(c, t);
+        if c.family == "grove" {
+            // grove's own claims are not the thesis's: they hold or not, nothing is reproduced.
+            t.verdict = t
+                .verdict
+                .replace("reproduced", "holds")
+                .replace("contradicted", "does not hold");
+        }
     }
     write_tables(out, &arms, &tested, e)?;
     let path = out.join("report.md");

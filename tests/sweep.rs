@@ -520,3 +520,266 @@ fn reproduce_quick_runs_every_group_and_tests_every_comparison() {
     .unwrap();
     assert_eq!(ran.into_inner(), 0);
 }
+
+/// A figure's SVG text (what its legends and titles say).
+fn svg(dir: &Path, stem: &str) -> String {
+    std::fs::read_to_string(dir.join("figures").join(format!("{stem}.svg")))
+        .unwrap_or_else(|e| panic!("{stem}.svg: {e}"))
+}
+
+#[test]
+fn adaptive_and_adaptive_n_cells_stay_apart_and_racecar_figures_name_actions() {
+    let dir = tmp("adaptive-kinds");
+    let mut s = spec(&["4", "adaptive", "adaptive-n"], &[0]);
+    s.envs = vec!["racecar".into()];
+    s.variants = vec![Variant::Original];
+    let out = sweep::run(
+        &s,
+        &dir,
+        &RunOptions {
+            jobs: 2,
+            only: None,
+            shuffle: None,
+        },
+        &quiet,
+    )
+    .unwrap();
+    assert!(out.failed.is_empty(), "{:?}", out.failed);
+    let merged = sweep::merge(&dir).unwrap();
+    // Two adaptive kinds, two rows, in grid order; `sims` keeps telling fixed from adaptive.
+    let kinds: Vec<Sims> = merged.results.iter().map(|r| r.n_mcts).collect();
+    assert_eq!(kinds, vec![Sims::Fixed(4), Sims::Adaptive, Sims::AdaptiveN]);
+    let sims: Vec<Option<u32>> = merged.results.iter().map(|r| r.sims).collect();
+    assert_eq!(sims, vec![Some(4), None, None]);
+    let (header, rows) = grove::report::read_csv(&dir.join("results.csv")).unwrap();
+    assert_eq!(header, sweep::RESULT_COLUMNS);
+    let col: Vec<&str> = rows.iter().map(|r| r[2].as_str()).collect();
+    assert_eq!(col, ["4", "adaptive", "adaptive-n"]);
+    for r in &rows {
+        assert!(r[2].parse::<Sims>().is_ok(), "old readers parse `{}`", r[2]);
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        report.contains("| original | adaptive (4-1, 4-2) | 1 |"),
+        "{report}"
+    );
+    assert!(
+        report.contains("| original | adaptive-n (4-1) | 1 |"),
+        "{report}"
+    );
+    assert!(report.contains("95% percentile-bootstrap"), "{report}");
+    assert!(!report.contains("min-max"), "{report}");
+    // Every figure that compares n_MCTS settings has both adaptive lines, labelled apart.
+    let both = "adaptive n_MCTS + tau (4-1, 4-2)";
+    let alone = "adaptive n_MCTS (4-1)";
+    for stem in [
+        "racecar-original-return",
+        "racecar-original-entropy",
+        "racecar-original-loss",
+        "racecar-original-adaptive",
+        "racecar-final-return",
+        "racecar-original-map-value",
+        "racecar-original-visited",
+    ] {
+        let text = svg(&dir, stem);
+        assert!(
+            text.contains(both) && text.contains(alone),
+            "{stem} lacks a kind"
+        );
+        assert!(!text.contains("min-max"), "{stem}");
+    }
+    // One map figure per kind for all three rows, with one colour bar; racecar's actions by name.
+    let value = svg(&dir, "racecar-original-map-value");
+    assert_eq!(value.matches("V(s) (predicted return)").count(), 1);
+    assert!(value.contains("n_MCTS = 4"));
+    for stem in ["racecar-original-map-argmax", "racecar-original-visited"] {
+        let text = svg(&dir, stem);
+        for name in [
+            "reverse, steer left",
+            "no throttle, straight",
+            "forward, steer right",
+        ] {
+            assert!(text.contains(name), "{stem} lacks `{name}`");
+        }
+        assert!(!text.contains("action 0"), "{stem}");
+    }
+    // `original` does not normalize: its root Q is plain root Q.
+    let q = svg(&dir, "racecar-root-q");
+    assert!(q.contains("root Q; band") && !q.contains("normalized"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn mean_band_is_the_bootstrap_interval_of_the_mean_over_seeds() {
+    // Ten seeds, each a constant k = 0..9 over x in [0, 10].
+    let runs: Vec<Vec<(f64, f64)>> = (0..10)
+        .map(|k| (0..=10).map(|x| (x as f64, k as f64)).collect())
+        .collect();
+    let s = figures::mean_band(&runs, 11);
+    assert_eq!(s.points.len(), 11);
+    assert_eq!(s.band.len(), 11);
+    let vals: Vec<f64> = (0..10).map(|k| k as f64).collect();
+    let want = grove::report::stats::bootstrap_mean_ci(
+        &vals,
+        figures::CI_LEVEL,
+        figures::CI_RESAMPLES,
+        figures::CI_SEED,
+    );
+    assert_eq!(figures::seed_ci(&vals), want);
+    for (&(x, m), &(bx, lo, hi)) in s.points.iter().zip(&s.band) {
+        assert_eq!(x, bx);
+        assert!((m - 4.5).abs() < 1e-12);
+        assert_eq!((lo, hi), want);
+        // Narrower than the min-max range (0, 9) and around the mean.
+        assert!(0.0 < lo && lo < m && m < hi && hi < 9.0, "{lo} {hi}");
+        assert!(hi - lo < 0.5 * 9.0, "{}", hi - lo);
+    }
+    // One seed: a line without a band.
+    let one = figures::mean_band(&runs[..1], 11);
+    assert_eq!(one.points.len(), 11);
+    assert!(one.band.is_empty());
+
+    // The legends say so.
+    let dir = tmp("band-legend");
+    std::fs::create_dir_all(&dir).unwrap();
+    let records: Vec<figures::RunRecords> = (0..10)
+        .map(|seed| figures::RunRecords {
+            env: "cartpole".into(),
+            variant: "chapter4".into(),
+            sims: Sims::Fixed(16),
+            seed,
+            axis: figures::TimeAxis::WallClock,
+            episodes: (0..30)
+                .map(|e| EpisodePoint {
+                    wall_s: e as f64,
+                    ret: (e + seed) as f64,
+                    entropy: 0.5,
+                    value_loss: 1.0,
+                    policy_loss: 0.5,
+                    ..EpisodePoint::default()
+                })
+                .collect(),
+            final_return: seed as f64,
+            sims_per_decision: 16.0,
+        })
+        .collect();
+    figures::episode_figures(&records, &dir).unwrap();
+    let text = std::fs::read_to_string(dir.join("cartpole-chapter4-return.svg")).unwrap();
+    assert!(text.contains("n_MCTS = 16 (mean, 95% CI of 10 seeds)"));
+    assert!(!text.contains("min-max"));
+    let text = std::fs::read_to_string(dir.join("cartpole-final-return.svg")).unwrap();
+    assert!(text.contains("95% CI bars") && !text.contains("min-max"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn maps_of_several_n_mcts_share_one_colour_scale_and_visited_panels_one_legend() {
+    use grove::report::figures::{MapRow, VisitedRow};
+    let grid = StateGrid {
+        x_label: "x (m)".into(),
+        y_label: "y (m)".into(),
+        x_range: (0.0, 1.0),
+        y_range: (0.0, 1.0),
+        nx: 4,
+        ny: 4,
+    };
+    let snap = |label: &str, v: f64| MapSnapshot {
+        label: label.into(),
+        value: vec![v; 16],
+        entropy: vec![v / 100.0; 16],
+        argmax: vec![1.0; 16],
+    };
+    // n = 4 in [0, 1], two snapshots; n = 64 in [100, 200], one.
+    let small = [snap("episode 10", 0.0), snap("final", 1.0)];
+    let large = [snap("final", 100.0), snap("final", 200.0)];
+    let rows = [
+        MapRow {
+            label: "n_MCTS = 4",
+            snaps: &small,
+        },
+        MapRow {
+            label: "n_MCTS = 64",
+            snaps: &large[..1],
+        },
+    ];
+    let actions: Vec<String> = ["left", "none", "right"].map(String::from).to_vec();
+    let specs = figures::map_specs("test", &grid, &rows, &actions);
+    for (_, fig) in &specs {
+        // Two rows of two columns in one figure, the missing snapshot an empty panel.
+        assert_eq!(fig.panels.len(), 4);
+        assert_eq!(fig.cols, 2);
+        assert!(fig.panels[3].values.is_empty());
+    }
+    assert_eq!(specs[0].0, "value");
+    assert_eq!(
+        grove::report::plot::heatmap_scale(&specs[0].1),
+        (0.0, 100.0)
+    );
+    assert_eq!(specs[0].1.panels[2].title, "n_MCTS = 64: final");
+    assert_eq!(specs[2].1.categories.as_deref(), Some(&actions[..]));
+
+    let visited = |n: usize| Visited {
+        obs: (0..n).map(|i| [i as f64 / n as f64, 0.5]).collect(),
+        action: (0..n).map(|i| (i % 3) as u32).collect(),
+        disagree: (0..n).map(|i| i % 2 == 0).collect(),
+    };
+    let (a, b) = (visited(10), visited(40));
+    let vrows = [
+        VisitedRow {
+            label: "n_MCTS = 4",
+            visited: &a,
+        },
+        VisitedRow {
+            label: "n_MCTS = 64",
+            visited: &b,
+        },
+    ];
+    let fig = figures::visited_spec("test", &grid, &vrows, &actions);
+    assert_eq!(fig.panels.len(), 2);
+    assert!(fig.panels[1].title.starts_with("n_MCTS = 64: 40 decisions"));
+    let names: Vec<&str> = fig.legend.iter().map(|e| e.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "search chose left",
+            "search chose none",
+            "search chose right",
+            "network argmax differs from the search"
+        ]
+    );
+    // The panels draw no legend of their own.
+    assert!(
+        fig.panels
+            .iter()
+            .all(|p| p.series.iter().all(|s| s.name.is_empty()))
+    );
+    let dir = tmp("shared-scale");
+    std::fs::create_dir_all(&dir).unwrap();
+    figures::map_rows_figures("test", &grid, &rows, &actions, &dir.join("m")).unwrap();
+    figures::visited_rows_figure("test", &grid, &vrows, &actions, &dir.join("v")).unwrap();
+    for stem in ["m-value", "m-entropy", "m-argmax", "v"] {
+        assert!(is_png(&dir.join(format!("{stem}.png"))), "{stem}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn root_q_says_normalized_only_for_runs_that_normalize() {
+    use grove::report::figures::RootQLabel;
+    use grove::search::QNorm;
+    let raw = RootQLabel::from("original, n_MCTS = 16");
+    assert_eq!(raw.y_label(), "root Q; band: +- exploration term");
+    let label = |q_norm, reward_norm| {
+        RootQLabel {
+            name: "x".into(),
+            q_norm,
+            reward_norm,
+        }
+        .y_label()
+    };
+    assert!(label(QNorm::Moments, false).contains("normalized by moments"));
+    assert!(label(QNorm::None, true).contains("normalized rewards"));
+    assert!(label(QNorm::MinMax, false).contains("min-max normalized"));
+    let both = label(QNorm::Moments, true);
+    assert!(both.contains("moments") && both.contains("normalized rewards"));
+}

@@ -1,14 +1,23 @@
-//! The thesis's figures, drawn from plain records (no training types): return, decision entropy
-//! and loss over time per n_MCTS (Figs. 4-2, 4-4, 4-5, and 3-2 to 3-7 per variant), final return
+//! The thesis's figures, drawn from plain records: return, decision entropy and loss over time
+//! per n_MCTS (Figs. 4-2, 4-4, 4-5, 4-11, and the panels of 3-2 to 3-7 per variant), final return
 //! against n_MCTS (Fig. 4-3), the adaptive-search diagnostics (Fig. 4-10), root Q with its
-//! exploration bound (Fig. 3-8), maps of the network over a 2-D state space (Figs. 4-6 to 4-8) and
-//! the visited states with search/network disagreements (Figs. 4-9, 4-13).
+//! exploration bound (Fig. 3-8), maps of the network over a 2-D state space, one row per n_MCTS
+//! (Figs. 4-6 to 4-8, 4-12) and the visited states with search/network disagreements, one panel
+//! per n_MCTS (Figs. 3-6, 4-9, 4-13).
 //!
-//! `sweep` loads run folders into these records; every function here writes `<stem>.png` and
-//! `<stem>.svg` and returns the paths.
+//! Every band and error bar is the 95% percentile-bootstrap interval of the mean across seeds
+//! ([`seed_ci`]); with one seed there is none. `sweep` loads run folders into these records (the
+//! only types from elsewhere are the sweep's n_MCTS setting [`Sims`] and the search's
+//! [`QNorm`]); every function here writes `<stem>.png` and `<stem>.svg` and returns the paths.
 
-use super::plot::{self, Chart, Heatmap, HeatmapFigure, Marker, PointSeries, ScatterChart, Series};
+use super::plot::{
+    self, Chart, Heatmap, HeatmapFigure, LegendEntry, Marker, PointSeries, ScatterChart,
+    ScatterPanels, Series,
+};
+use super::stats;
 use crate::error::Result;
+use crate::search::QNorm;
+use crate::sweep::Sims;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -52,10 +61,11 @@ pub struct EpisodePoint {
 pub struct RunRecords {
     /// Environment family, without the reward variant (`cartpole`).
     pub env: String,
-    /// `original`, `no-bias`, `parent-init`, `reward-norm`, `adaptive-norm`, `uct`.
+    /// `original`, `no-bias`, `parent-init`, `reward-norm`, `adaptive-norm`, `chapter4`, ...
     pub variant: String,
-    /// Fixed n_MCTS; `None`: adaptive (4-1).
-    pub sims: Option<u32>,
+    /// The n_MCTS setting: fixed, adaptive n_MCTS with adaptive temperature (4-1, 4-2), or
+    /// adaptive n_MCTS alone (4-1).
+    pub sims: Sims,
     pub seed: u64,
     pub axis: TimeAxis,
     pub episodes: Vec<EpisodePoint>,
@@ -78,11 +88,44 @@ impl RunRecords {
     }
 }
 
-/// `n_MCTS = 16` or `adaptive n_MCTS`.
-pub fn sims_label(sims: Option<u32>) -> String {
+/// The legend / title name of an n_MCTS setting: `n_MCTS = 16`, `adaptive n_MCTS + tau (4-1,
+/// 4-2)` or `adaptive n_MCTS (4-1)`.
+pub fn sims_label(sims: Sims) -> String {
     match sims {
-        Some(n) => format!("n_MCTS = {n}"),
-        None => "adaptive n_MCTS".into(),
+        Sims::Fixed(n) => format!("n_MCTS = {n}"),
+        Sims::Adaptive => "adaptive n_MCTS + tau (4-1, 4-2)".into(),
+        Sims::AdaptiveN => "adaptive n_MCTS (4-1)".into(),
+    }
+}
+
+/// The file-name part of an n_MCTS setting, as in cell folder names: `n16`, `adaptive`,
+/// `adaptive-n`.
+pub fn sims_slug(sims: Sims) -> String {
+    match sims {
+        Sims::Fixed(n) => format!("n{n}"),
+        other => other.to_string(),
+    }
+}
+
+/// Level of every interval around a mean over seeds (figure bands and bars, the report's column).
+pub const CI_LEVEL: f64 = 0.95;
+/// Bootstrap resamples per interval.
+pub const CI_RESAMPLES: usize = 1000;
+/// Seed of the bootstrap resampling: fixed, so a redraw gives the same figure.
+pub const CI_SEED: u64 = 0x5eed;
+
+/// The 95% percentile-bootstrap interval `(lo, hi)` of the mean of `x` (one value per seed):
+/// [`stats::bootstrap_mean_ci`] with [`CI_LEVEL`], [`CI_RESAMPLES`], [`CI_SEED`]. `(v, v)` for
+/// one value, NaN for none.
+pub fn seed_ci(x: &[f64]) -> (f64, f64) {
+    stats::bootstrap_mean_ci(x, CI_LEVEL, CI_RESAMPLES, CI_SEED)
+}
+
+/// What a line over `n` seeds shows, for legends: `mean, 95% CI of 10 seeds` (`seed 3` for one).
+fn seeds_legend(runs: &[&RunRecords]) -> String {
+    match runs {
+        [one] => format!("seed {}", one.seed),
+        _ => format!("mean, 95% CI of {} seeds", runs.len()),
     }
 }
 
@@ -101,8 +144,10 @@ pub fn running_mean(points: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// Mean over runs with a min-max band, on a grid of `grid` x values over the span all runs cover:
-/// at each x, every run whose records span x contributes its last value at or before x.
+/// Mean over runs with, as its band, the 95% bootstrap interval of that mean across runs
+/// ([`seed_ci`]), on a grid of `grid` x values over the span all runs cover. `runs[k]` is run k's
+/// `(x, y)` points sorted by x; at each grid x, every run whose records span x contributes its
+/// last value at or before x. With one run there is no band.
 pub fn mean_band(runs: &[Vec<(f64, f64)>], grid: usize) -> Series {
     // The span every run covers, so the mean never jumps where one run ends (the union if they
     // do not overlap).
@@ -139,26 +184,16 @@ pub fn mean_band(runs: &[Vec<(f64, f64)>], grid: usize) -> Series {
         if vals.is_empty() {
             continue;
         }
-        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-        let (mn, mx) = vals
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
-        s.points.push((x, mean));
+        s.points.push((x, stats::mean(&vals)));
         if runs.len() > 1 {
-            s.band.push((x, mn, mx));
+            let (ci_lo, ci_hi) = seed_ci(&vals);
+            s.band.push((x, ci_lo, ci_hi));
         }
     }
     s
 }
 
-/// Sorted sims settings: fixed ascending, adaptive last.
-fn sims_order(a: &Option<u32>) -> u64 {
-    a.map_or(u64::MAX, |n| n as u64)
-}
-
-/// Runs grouped by a key, groups in a stable order.
+/// Runs grouped by a key, groups in the key's order.
 fn group<'a, K: Ord + Clone>(
     runs: &[&'a RunRecords],
     key: impl Fn(&RunRecords) -> K,
@@ -172,8 +207,9 @@ fn group<'a, K: Ord + Clone>(
         .collect()
 }
 
-/// One series per group: the metric (finite values only, smoothed over `smooth` episodes) as mean
-/// over the group's runs with a min-max band.
+/// One series per group, named `<group name> (mean, 95% CI of N seeds)`: the metric (finite
+/// values only, smoothed over `smooth` episodes) as the mean over the group's runs with its
+/// bootstrap band ([`mean_band`], 120 grid points).
 fn metric_series(
     groups: &[(String, Vec<&RunRecords>)],
     metric: &dyn Fn(&EpisodePoint) -> f64,
@@ -196,14 +232,19 @@ fn metric_series(
                 .filter(|c| !c.is_empty())
                 .collect();
             let mut s = mean_band(&curves, 120);
-            s.name = if runs.len() > 1 {
-                format!("{name} (mean, min-max of {} seeds)", runs.len())
-            } else {
-                format!("{name} (seed {})", runs[0].seed)
-            };
+            s.name = format!("{name} ({})", seeds_legend(runs));
             s
         })
         .filter(|s| !s.points.is_empty())
+        .collect()
+}
+
+/// Runs grouped by n_MCTS setting (fixed ascending, then adaptive, then adaptive-n), each group
+/// named by [`sims_label`].
+fn by_sims<'a>(runs: &[&'a RunRecords]) -> Vec<(String, Vec<&'a RunRecords>)> {
+    group(runs, |r| r.sims)
+        .into_iter()
+        .map(|(s, rs)| (sims_label(s), rs))
         .collect()
 }
 
@@ -232,15 +273,11 @@ pub fn slug(s: &str) -> String {
         .join("-")
 }
 
-fn sims_slug(sims: Option<u32>) -> String {
-    sims.map_or("adaptive".into(), |n| format!("n{n}"))
-}
-
 /// The figures drawn from `episodes.csv` alone, for every environment among `runs`, into `out`:
-/// per variant, return / decision entropy / loss over time per n_MCTS (Figs. 4-2, 4-4, 4-5); with
-/// several variants, return over time per variant for each n_MCTS (Figs. 3-2 to 3-7); final return
-/// against n_MCTS (Fig. 4-3); and for adaptive runs the root-return variance, its baseline and
-/// n_adt (Fig. 4-10).
+/// per variant, return / decision entropy / loss over time per n_MCTS setting (Figs. 4-2, 4-4,
+/// 4-5; 4-11 with adaptive cells) and for adaptive runs the root-return variance, its baseline and
+/// n_adt (Fig. 4-10); with several variants, return over time per variant for each n_MCTS setting
+/// (the return panels of Figs. 3-2 to 3-7); final return against n_MCTS (Fig. 4-3).
 pub fn episode_figures(runs: &[RunRecords], out: &Path) -> Result<Vec<PathBuf>> {
     let mut files = vec![];
     let all: Vec<&RunRecords> = runs.iter().collect();
@@ -248,150 +285,177 @@ pub fn episode_figures(runs: &[RunRecords], out: &Path) -> Result<Vec<PathBuf>> 
         let axis = axis_of(&env_runs);
         let variants = group(&env_runs, |r| r.variant.clone());
         for (variant, vruns) in &variants {
-            let by_sims: Vec<(String, Vec<&RunRecords>)> =
-                group(vruns, |r| (sims_order(&r.sims), r.sims))
-                    .into_iter()
-                    .map(|((_, s), rs)| (sims_label(s), rs))
-                    .collect();
-            let stem = out.join(format!("{}-{}", slug(&env), slug(variant)));
-            files.extend(plot::line_chart(
-                &Chart {
-                    title: format!(
-                        "{env} ({variant}): return per episode (20-episode running mean)"
-                    ),
-                    x_label: axis.label().into(),
-                    y_label: "episode return (sum of rewards)".into(),
-                    series: metric_series(&by_sims, &|p| p.ret, 20),
-                },
-                &stem.with_file_name(format!("{}-return", file_name(&stem))),
-            )?);
-            files.extend(plot::line_chart(
-                &Chart {
-                    title: format!(
-                        "{env} ({variant}): mean decision entropy H(pi_hat) (20-episode mean)"
-                    ),
-                    x_label: axis.label().into(),
-                    y_label: "entropy of the search policy (nats)".into(),
-                    series: metric_series(&by_sims, &|p| p.entropy, 20),
-                },
-                &stem.with_file_name(format!("{}-entropy", file_name(&stem))),
-            )?);
-            let loss_panel = |title: &str, f: &dyn Fn(&EpisodePoint) -> f64| Chart {
-                title: title.into(),
-                x_label: axis.label().into(),
-                y_label: "loss per minibatch (mean over the epoch)".into(),
-                series: metric_series(&by_sims, f, 10),
-            };
-            files.extend(plot::line_panels(
-                &format!(
-                    "{env} ({variant}): training loss (2-14) after each episode (10-episode mean)"
-                ),
-                &[
-                    loss_panel("value loss (V - V_hat)^2", &|p| p.value_loss),
-                    loss_panel("policy loss: cross-entropy to pi_hat (nats)", &|p| {
-                        p.policy_loss
-                    }),
-                ],
-                2,
-                &stem.with_file_name(format!("{}-loss", file_name(&stem))),
-            )?);
-            let adaptive: Vec<&RunRecords> =
-                vruns.iter().copied().filter(|r| r.sims.is_none()).collect();
+            let what = format!("{env} ({variant})");
+            let stem = format!("{}-{}", slug(&env), slug(variant));
+            files.extend(over_time_figures(&what, axis, &by_sims(vruns), out, &stem)?);
+            let adaptive: Vec<&RunRecords> = vruns
+                .iter()
+                .copied()
+                .filter(|r| r.sims.fixed().is_none())
+                .collect();
             if !adaptive.is_empty() {
-                let one = vec![("adaptive".to_string(), adaptive.clone())];
-                let mut var = metric_series(&one, &|p| p.variance, 10);
-                let mut base = metric_series(&one, &|p| p.baseline, 10);
-                for s in var.iter_mut() {
-                    s.name = format!("root-return variance, {}", s.name);
-                }
-                for s in base.iter_mut() {
-                    s.name = format!("variance baseline, {}", s.name);
-                }
-                var.extend(base);
-                let panels = [
-                    Chart {
-                        title: "mean root-return variance and its baseline per episode".into(),
-                        x_label: axis.label().into(),
-                        y_label: "variance of root returns (return^2)".into(),
-                        series: var,
-                    },
-                    Chart {
-                        title: "mean extra simulations n_adt per decision".into(),
-                        x_label: axis.label().into(),
-                        y_label: "n_adt (simulations per decision)".into(),
-                        series: metric_series(&one, &|p| p.n_adt, 10),
-                    },
-                ];
-                files.extend(plot::line_panels(
-                    &format!(
-                        "{env} ({variant}): adaptive n_MCTS (4-1) over training (10-episode mean)"
-                    ),
-                    &panels,
-                    2,
-                    &stem.with_file_name(format!("{}-adaptive", file_name(&stem))),
+                files.extend(adaptive_figure(
+                    &what,
+                    axis,
+                    &by_sims(&adaptive),
+                    &out.join(format!("{stem}-adaptive")),
                 )?);
             }
         }
         if variants.len() > 1 {
-            for ((_, sims), sruns) in group(&env_runs, |r| (sims_order(&r.sims), r.sims)) {
-                let by_variant: Vec<(String, Vec<&RunRecords>)> =
-                    group(&sruns, |r| r.variant.clone());
-                files.extend(plot::line_chart(
-                    &Chart {
-                        title: format!(
-                            "{env}, {}: return per episode by tree policy (20-episode mean)",
-                            sims_label(sims)
-                        ),
-                        x_label: axis.label().into(),
-                        y_label: "episode return (sum of rewards)".into(),
-                        series: metric_series(&by_variant, &|p| p.ret, 20),
-                    },
-                    &out.join(format!(
-                        "{}-variants-{}-return",
-                        slug(&env),
-                        sims_slug(sims)
-                    )),
-                )?);
-            }
+            files.extend(variants_figures(&env, axis, &env_runs, out)?);
         }
         files.extend(final_return_figure(&env, &env_runs, out)?);
     }
     Ok(files)
 }
 
-fn file_name(p: &Path) -> String {
-    p.file_name()
-        .map(|f| f.to_string_lossy().into_owned())
-        .unwrap_or_default()
+/// Return, decision entropy and loss over time, one line per group (Figs. 4-2, 4-4, 4-5): as
+/// `<stem>-return`, `<stem>-entropy`, `<stem>-loss` in `out`.
+fn over_time_figures(
+    what: &str,
+    axis: TimeAxis,
+    groups: &[(String, Vec<&RunRecords>)],
+    out: &Path,
+    stem: &str,
+) -> Result<Vec<PathBuf>> {
+    let mut files = plot::line_chart(
+        &Chart {
+            title: format!("{what}: return per episode (20-episode running mean)"),
+            x_label: axis.label().into(),
+            y_label: "episode return (sum of rewards)".into(),
+            series: metric_series(groups, &|p| p.ret, 20),
+        },
+        &out.join(format!("{stem}-return")),
+    )?;
+    files.extend(plot::line_chart(
+        &Chart {
+            title: format!("{what}: mean decision entropy H(pi_hat) (20-episode mean)"),
+            x_label: axis.label().into(),
+            y_label: "entropy of the search policy (nats)".into(),
+            series: metric_series(groups, &|p| p.entropy, 20),
+        },
+        &out.join(format!("{stem}-entropy")),
+    )?);
+    let loss_panel = |title: &str, f: &dyn Fn(&EpisodePoint) -> f64| Chart {
+        title: title.into(),
+        x_label: axis.label().into(),
+        y_label: "loss per minibatch (mean over the epoch)".into(),
+        series: metric_series(groups, f, 10),
+    };
+    files.extend(plot::line_panels(
+        &format!("{what}: training loss (2-14) after each episode (10-episode mean)"),
+        &[
+            loss_panel("value loss (V - V_hat)^2", &|p| p.value_loss),
+            loss_panel("policy loss: cross-entropy to pi_hat (nats)", &|p| {
+                p.policy_loss
+            }),
+        ],
+        2,
+        &out.join(format!("{stem}-loss")),
+    )?);
+    Ok(files)
+}
+
+/// Fig. 4-10 for the adaptive groups of one variant: the mean root-return variance and its
+/// baseline per episode, and n_adt, one line per adaptive setting, as `stem`.
+fn adaptive_figure(
+    what: &str,
+    axis: TimeAxis,
+    groups: &[(String, Vec<&RunRecords>)],
+    stem: &Path,
+) -> Result<Vec<PathBuf>> {
+    let mut var = metric_series(groups, &|p| p.variance, 10);
+    let mut base = metric_series(groups, &|p| p.baseline, 10);
+    for s in var.iter_mut() {
+        s.name = format!("root-return variance, {}", s.name);
+    }
+    for s in base.iter_mut() {
+        s.name = format!("variance baseline, {}", s.name);
+    }
+    var.extend(base);
+    let panels = [
+        Chart {
+            title: "mean root-return variance and its baseline per episode".into(),
+            x_label: axis.label().into(),
+            y_label: "variance of root returns (return^2)".into(),
+            series: var,
+        },
+        Chart {
+            title: "mean extra simulations n_adt per decision".into(),
+            x_label: axis.label().into(),
+            y_label: "n_adt (simulations per decision)".into(),
+            series: metric_series(groups, &|p| p.n_adt, 10),
+        },
+    ];
+    plot::line_panels(
+        &format!("{what}: adaptive n_MCTS over training (10-episode mean)"),
+        &panels,
+        2,
+        stem,
+    )
+}
+
+/// With several variants, for each n_MCTS setting: return over time, one line per variant, as
+/// `<env>-variants-<sims>-return`.
+fn variants_figures(
+    env: &str,
+    axis: TimeAxis,
+    runs: &[&RunRecords],
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let mut files = vec![];
+    for (sims, sruns) in group(runs, |r| r.sims) {
+        let by_variant = group(&sruns, |r| r.variant.clone());
+        files.extend(plot::line_chart(
+            &Chart {
+                title: format!(
+                    "{env}, {}: return per episode by tree policy (20-episode mean)",
+                    sims_label(sims)
+                ),
+                x_label: axis.label().into(),
+                y_label: "episode return (sum of rewards)".into(),
+                series: metric_series(&by_variant, &|p| p.ret, 20),
+            },
+            &out.join(format!("{}-variants-{}-return", slug(env), sims_slug(sims))),
+        )?);
+    }
+    Ok(files)
+}
+
+/// The marker of an n_MCTS setting in Fig. 4-3: dots for fixed n_MCTS, a cross for adaptive
+/// n_MCTS + tau, a triangle for adaptive n_MCTS alone.
+fn sims_marker(sims: Sims) -> Marker {
+    match sims {
+        Sims::Fixed(_) => Marker::Circle,
+        Sims::Adaptive => Marker::Cross,
+        Sims::AdaptiveN => Marker::Triangle,
+    }
 }
 
 /// Fig. 4-3: final return (mean over the last 15% of the budget) against n_MCTS, per variant: the
-/// mean over seeds joined by a line, min-max bars, every seed as a faint dot; adaptive runs as
-/// crosses at the simulations per decision they actually used.
+/// mean over seeds joined by a line with 95% bootstrap bars ([`seed_ci`]; none for one seed),
+/// every seed as a faint dot; each adaptive setting as its own marker at the simulations per
+/// decision it used (mean over seeds).
 fn final_return_figure(env: &str, runs: &[&RunRecords], out: &Path) -> Result<Vec<PathBuf>> {
     let mut series = vec![];
     for (k, (variant, vruns)) in group(runs, |r| r.variant.clone()).into_iter().enumerate() {
         let color = palette(k);
+        let point = |name: String, marker, size, alpha| PointSeries {
+            name,
+            marker,
+            size,
+            color: Some(color),
+            alpha,
+            ..PointSeries::default()
+        };
         let mut mean = PointSeries {
-            name: format!("{variant}: mean over seeds, min-max bars"),
             line: true,
-            size: 5,
-            color: Some(color),
-            ..PointSeries::default()
+            ..point(String::new(), Marker::Circle, 5, 1.0)
         };
-        let mut seeds = PointSeries {
-            size: 3,
-            color: Some(color),
-            alpha: 0.35,
-            ..PointSeries::default()
-        };
-        let mut adaptive = PointSeries {
-            marker: Marker::Cross,
-            size: 7,
-            color: Some(color),
-            ..PointSeries::default()
-        };
-        for ((_, sims), cell) in group(&vruns, |r| (sims_order(&r.sims), r.sims)) {
+        let mut seeds = point(String::new(), Marker::Circle, 3, 0.35);
+        let mut adaptive = vec![];
+        for (sims, cell) in group(&vruns, |r| r.sims) {
             let vals: Vec<f64> = cell
                 .iter()
                 .map(|r| r.final_return)
@@ -400,35 +464,38 @@ fn final_return_figure(env: &str, runs: &[&RunRecords], out: &Path) -> Result<Ve
             if vals.is_empty() {
                 continue;
             }
-            let m = vals.iter().sum::<f64>() / vals.len() as f64;
-            let (lo, hi) = vals
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-            match sims {
+            let (x, target) = match sims.fixed() {
                 Some(n) => {
-                    let x = n as f64;
-                    mean.points.push((x, m));
-                    mean.errors.push((x, lo, hi));
-                    seeds.points.extend(vals.iter().map(|&v| (x, v)));
+                    seeds.points.extend(vals.iter().map(|&v| (n as f64, v)));
+                    mean.name = format!("{variant}: mean over seeds, 95% CI bars");
+                    (n as f64, &mut mean)
                 }
                 None => {
-                    let x =
-                        cell.iter().map(|r| r.sims_per_decision).sum::<f64>() / cell.len() as f64;
-                    adaptive.name =
-                        format!("{variant}: adaptive, at its mean simulations per decision");
-                    adaptive.points.push((x.max(1.0), m));
-                    adaptive.errors.push((x.max(1.0), lo, hi));
+                    adaptive.push(point(
+                        format!(
+                            "{variant}, {}: at its simulations per decision",
+                            sims_label(sims)
+                        ),
+                        sims_marker(sims),
+                        7,
+                        1.0,
+                    ));
+                    let spd: Vec<f64> = cell.iter().map(|r| r.sims_per_decision).collect();
+                    let x = stats::mean(&spd).max(1.0);
+                    (x, adaptive.last_mut().expect("just pushed"))
                 }
+            };
+            target.points.push((x, stats::mean(&vals)));
+            if vals.len() > 1 {
+                let (lo, hi) = seed_ci(&vals);
+                target.errors.push((x, lo, hi));
             }
         }
-        series.extend(
-            [mean, seeds, adaptive]
-                .into_iter()
-                .filter(|s| !s.points.is_empty()),
-        );
+        series.push(mean);
+        series.push(seeds);
+        series.extend(adaptive);
     }
+    series.retain(|s| !s.points.is_empty());
     let budget = if runs.iter().all(|r| r.axis == TimeAxis::WallClock) {
         "time"
     } else {
@@ -453,8 +520,9 @@ fn palette(k: usize) -> (u8, u8, u8) {
     (c.0, c.1, c.2)
 }
 
-/// The root of every decision of one logged episode: normalized Q and the exploration term per
-/// action (non-finite where the edge is unvisited under an unvisited-first policy).
+/// The root of every decision of one logged episode: Q as the tree policy sees it (normalized
+/// only where the run normalizes) and the exploration term per action (non-finite where the edge
+/// is unvisited under an unvisited-first policy).
 #[derive(Clone, Debug, Default)]
 pub struct RootQTrace {
     pub episode: u64,
@@ -464,7 +532,52 @@ pub struct RootQTrace {
     pub explore: Vec<Vec<f64>>,
 }
 
-fn root_q_panel(variant: &str, t: &RootQTrace, actions: &[String]) -> Chart {
+/// One row of Fig. 3-8: its name and how its root Q is scaled.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RootQLabel {
+    /// e.g. `original, n_MCTS = 16`.
+    pub name: String,
+    /// The search's Q normalization (`search.q_norm`).
+    pub q_norm: QNorm,
+    /// Trained on the environment's normalized reward (a `-norm` environment, A.1 / A.2).
+    pub reward_norm: bool,
+}
+
+impl From<&str> for RootQLabel {
+    /// A row whose Q is raw (no normalization of any kind).
+    fn from(name: &str) -> Self {
+        RootQLabel {
+            name: name.to_string(),
+            q_norm: QNorm::None,
+            reward_norm: false,
+        }
+    }
+}
+
+impl RootQLabel {
+    /// The y-axis label: `root Q`, with what normalizes it only where something does.
+    pub fn y_label(&self) -> String {
+        let how = match (self.q_norm, self.reward_norm) {
+            (QNorm::None, false) => String::new(),
+            (QNorm::None, true) => " (of normalized rewards)".into(),
+            (q, reward) => format!(
+                " ({}{})",
+                match q {
+                    QNorm::MinMax => "min-max normalized",
+                    _ => "normalized by moments",
+                },
+                if reward {
+                    ", of normalized rewards"
+                } else {
+                    ""
+                }
+            ),
+        };
+        format!("root Q{how}; band: +- exploration term")
+    }
+}
+
+fn root_q_panel(label: &RootQLabel, t: &RootQTrace, actions: &[String]) -> Chart {
     let cap = t
         .explore
         .iter()
@@ -495,27 +608,27 @@ fn root_q_panel(variant: &str, t: &RootQTrace, actions: &[String]) -> Chart {
         })
         .collect();
     Chart {
-        title: format!("{variant}: episode {}", t.episode),
+        title: format!("{}: episode {}", label.name, t.episode),
         x_label: "decision step in the episode".into(),
-        y_label: "root Q (normalized); band: +- exploration term".into(),
+        y_label: label.y_label(),
         series,
     }
 }
 
-/// Fig. 3-8: root Q (as the tree policy sees it, normalized where the variant normalizes) per
-/// action, with the band Q +- exploration term, over the steps of an early and a later episode,
-/// one row per variant.
+/// Fig. 3-8: root Q (as the tree policy sees it: normalized where the row's run normalizes, see
+/// [`RootQLabel`]) per action, with the band Q +- exploration term, over the steps of an early
+/// and a later episode, one row per variant.
 pub fn root_q_figure(
     env: &str,
-    rows: &[(String, RootQTrace, Option<RootQTrace>)],
+    rows: &[(RootQLabel, RootQTrace, Option<RootQTrace>)],
     actions: &[String],
     stem: &Path,
 ) -> Result<Vec<PathBuf>> {
     let mut panels = vec![];
-    for (variant, early, later) in rows {
-        panels.push(root_q_panel(variant, early, actions));
+    for (label, early, later) in rows {
+        panels.push(root_q_panel(label, early, actions));
         if let Some(l) = later {
-            panels.push(root_q_panel(variant, l, actions));
+            panels.push(root_q_panel(label, l, actions));
         }
     }
     let cols = if rows.iter().all(|r| r.2.is_some()) {
@@ -564,18 +677,38 @@ impl StateGrid {
     }
 }
 
-/// The network over a [`StateGrid`] at one weight snapshot.
+/// The network over a [`StateGrid`] at one weight snapshot; each vector holds one value per
+/// [`StateGrid::points`] entry (`nx * ny`, `y` outer).
 #[derive(Clone, Debug, Default)]
 pub struct MapSnapshot {
     /// e.g. `after episode 50`.
     pub label: String,
+    /// V(s) (predicted return).
     pub value: Vec<f64>,
+    /// H(pi(.|s)) (nats).
     pub entropy: Vec<f64>,
+    /// argmax_a pi(a|s), as the action index.
     pub argmax: Vec<f64>,
 }
 
-/// Figs. 4-6 to 4-8: the value, the policy entropy and the argmax action of the network over the
-/// state grid at each snapshot, as `<stem>-value`, `<stem>-entropy`, `<stem>-argmax`.
+/// One row of the map figures: a run's snapshots (the columns), named by what the rows vary
+/// (`n_MCTS = 16`; empty for a figure of one run).
+#[derive(Clone, Copy, Debug)]
+pub struct MapRow<'a> {
+    pub label: &'a str,
+    pub snaps: &'a [MapSnapshot],
+}
+
+/// `label: rest`, or `rest` alone for an empty label: a panel title.
+fn panel_title(label: &str, rest: &str) -> String {
+    if label.is_empty() {
+        rest.to_string()
+    } else {
+        format!("{label}: {rest}")
+    }
+}
+
+/// Figs. 4-6 to 4-8 for one run: [`map_rows_figures`] with one row.
 pub fn map_figures(
     what: &str,
     grid: &StateGrid,
@@ -583,62 +716,105 @@ pub fn map_figures(
     actions: &[String],
     stem: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let panels = |f: &dyn Fn(&MapSnapshot) -> &Vec<f64>| -> Vec<Heatmap> {
-        snaps
-            .iter()
-            .map(|s| Heatmap {
-                title: s.label.clone(),
-                x_range: grid.x_range,
-                y_range: grid.y_range,
-                nx: grid.nx,
-                ny: grid.ny,
-                values: f(s).clone(),
-            })
-            .collect()
-    };
+    map_rows_figures(what, grid, &[MapRow { label: "", snaps }], actions, stem)
+}
+
+/// Figs. 4-6 to 4-8 and 4-12: the value, the policy entropy and the argmax action of the network
+/// over the state grid ([`map_specs`]), as `<stem>-value`, `<stem>-entropy`, `<stem>-argmax`.
+pub fn map_rows_figures(
+    what: &str,
+    grid: &StateGrid,
+    rows: &[MapRow],
+    actions: &[String],
+    stem: &Path,
+) -> Result<Vec<PathBuf>> {
     let base = file_name(stem);
     let mut files = vec![];
-    let figs = [
-        (
-            "value",
-            format!("{what}: value head V(s) over the state space"),
-            "V(s) (predicted return)",
-            panels(&|s| &s.value),
-            None,
-        ),
-        (
-            "entropy",
-            format!("{what}: entropy of the policy head over the state space"),
-            "H(pi(.|s)) (nats)",
-            panels(&|s| &s.entropy),
-            None,
-        ),
-        (
-            "argmax",
-            format!("{what}: the policy head's most likely action"),
-            "argmax_a pi(a|s)",
-            panels(&|s| &s.argmax),
-            Some(actions.to_vec()),
-        ),
-    ];
-    for (suffix, title, value_label, panels, categories) in figs {
+    for (suffix, fig) in map_specs(what, grid, rows, actions) {
         files.extend(plot::heatmap_figure(
-            &HeatmapFigure {
-                title,
-                x_label: grid.x_label.clone(),
-                y_label: grid.y_label.clone(),
-                value_label: value_label.into(),
-                panels,
-                categories,
-                cols: 4,
-            },
+            &fig,
             &stem.with_file_name(format!("{base}-{suffix}")),
         )?);
     }
     Ok(files)
 }
 
-/// Visited states of the logged decisions of a run.
+/// The three map figures of [`map_rows_figures`], with the file suffix of each (`value`,
+/// `entropy`, `argmax`): one row per run (e.g. per n_MCTS) and one column per snapshot (rows with
+/// fewer snapshots padded with empty panels), so that each figure has one colour scale for all its
+/// panels, every row and snapshot, shown once; the argmax legend names `actions`.
+pub fn map_specs(
+    what: &str,
+    grid: &StateGrid,
+    rows: &[MapRow],
+    actions: &[String],
+) -> [(&'static str, HeatmapFigure); 3] {
+    let cols = rows.iter().map(|r| r.snaps.len()).max().unwrap_or(0).max(1);
+    // Row-major, rows padded to `cols` with empty panels.
+    let panels = |f: &dyn Fn(&MapSnapshot) -> &Vec<f64>| -> Vec<Heatmap> {
+        rows.iter()
+            .flat_map(|row| {
+                (0..cols).map(move |c| match row.snaps.get(c) {
+                    Some(s) => Heatmap {
+                        title: panel_title(row.label, &s.label),
+                        x_range: grid.x_range,
+                        y_range: grid.y_range,
+                        nx: grid.nx,
+                        ny: grid.ny,
+                        values: f(s).clone(),
+                    },
+                    None => Heatmap::default(),
+                })
+            })
+            .collect()
+    };
+    let fig = |title: String, value_label: &str, panels, categories| HeatmapFigure {
+        title,
+        x_label: grid.x_label.clone(),
+        y_label: grid.y_label.clone(),
+        value_label: value_label.into(),
+        panels,
+        categories,
+        cols,
+    };
+    [
+        (
+            "value",
+            fig(
+                format!("{what}: value head V(s) over the state space"),
+                "V(s) (predicted return)",
+                panels(&|s| &s.value),
+                None,
+            ),
+        ),
+        (
+            "entropy",
+            fig(
+                format!("{what}: entropy of the policy head over the state space"),
+                "H(pi(.|s)) (nats)",
+                panels(&|s| &s.entropy),
+                None,
+            ),
+        ),
+        (
+            "argmax",
+            fig(
+                format!("{what}: the policy head's most likely action"),
+                "argmax_a pi(a|s)",
+                panels(&|s| &s.argmax),
+                Some(actions.to_vec()),
+            ),
+        ),
+    ]
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Visited states of the logged decisions of a run: `obs[i]` the 2-D observation of decision i.
 #[derive(Clone, Debug, Default)]
 pub struct Visited {
     pub obs: Vec<[f64; 2]>,
@@ -648,8 +824,15 @@ pub struct Visited {
     pub disagree: Vec<bool>,
 }
 
-/// Figs. 4-9 and 4-13: the visited states coloured by the search's action, with the states where
-/// the network's argmax differs from the search's choice marked by black crosses.
+/// One panel of the visited-states figure: a run's visited states, named by what the panels vary
+/// (`n_MCTS = 16`; empty for a figure of one run).
+#[derive(Clone, Copy, Debug)]
+pub struct VisitedRow<'a> {
+    pub label: &'a str,
+    pub visited: &'a Visited,
+}
+
+/// Figs. 4-9 and 4-13 for one run: [`visited_rows_figure`] with one panel.
 pub fn visited_figure(
     what: &str,
     grid: &StateGrid,
@@ -657,14 +840,64 @@ pub fn visited_figure(
     actions: &[String],
     stem: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let n = visited.obs.len();
-    // At most about 30k points per figure (SVG size); every k-th decision.
-    let every = n.div_ceil(30_000).max(1);
-    let mut series: Vec<PointSeries> = actions
+    let rows = [VisitedRow { label: "", visited }];
+    visited_rows_figure(what, grid, &rows, actions, stem)
+}
+
+/// Figs. 3-6, 4-9 and 4-13: the visited states of each run ([`visited_spec`]), as `stem`.
+pub fn visited_rows_figure(
+    what: &str,
+    grid: &StateGrid,
+    rows: &[VisitedRow],
+    actions: &[String],
+    stem: &Path,
+) -> Result<Vec<PathBuf>> {
+    plot::scatter_panels(&visited_spec(what, grid, rows, actions), stem)
+}
+
+/// The visited states coloured by the search's action, with the states where the network's argmax
+/// differs from the search's choice marked by black crosses: one panel per run (e.g. per n_MCTS),
+/// all on the grid's axes with one colour per action, and one legend that names `actions`.
+pub fn visited_spec(
+    what: &str,
+    grid: &StateGrid,
+    rows: &[VisitedRow],
+    actions: &[String],
+) -> ScatterPanels {
+    let mut legend: Vec<LegendEntry> = actions
         .iter()
         .enumerate()
-        .map(|(a, name)| PointSeries {
+        .map(|(a, name)| LegendEntry {
             name: format!("search chose {name}"),
+            marker: Marker::Circle,
+            color: palette(a),
+        })
+        .collect();
+    legend.push(LegendEntry {
+        name: "network argmax differs from the search".into(),
+        marker: Marker::Cross,
+        color: (0, 0, 0),
+    });
+    ScatterPanels {
+        title: format!("{what}: visited states coloured by the search's action"),
+        panels: rows
+            .iter()
+            .map(|r| visited_panel(grid, r, actions.len()))
+            .collect(),
+        cols: rows.len().min(3),
+        legend,
+    }
+}
+
+/// One panel of [`visited_spec`]: the states by action (palette colour `a` for action a),
+/// the disagreements as crosses, and in the title the decisions and the share of disagreements. At most about 30k points
+/// (every k-th decision), for the SVG's size.
+fn visited_panel(grid: &StateGrid, row: &VisitedRow, num_actions: usize) -> ScatterChart {
+    let v = row.visited;
+    let n = v.obs.len();
+    let every = n.div_ceil(30_000).max(1);
+    let mut series: Vec<PointSeries> = (0..num_actions)
+        .map(|a| PointSeries {
             size: 2,
             color: Some(palette(a)),
             alpha: 0.45,
@@ -672,7 +905,6 @@ pub fn visited_figure(
         })
         .collect();
     let mut cross = PointSeries {
-        name: "network argmax differs from the search".into(),
         marker: Marker::Cross,
         size: 2,
         color: Some((0, 0, 0)),
@@ -681,27 +913,19 @@ pub fn visited_figure(
     };
     let mut disagreements = 0usize;
     for i in 0..n {
-        let p = (visited.obs[i][0], visited.obs[i][1]);
-        if visited.disagree[i] {
+        let p = (v.obs[i][0], v.obs[i][1]);
+        if v.disagree[i] {
             disagreements += 1;
             if i % every == 0 {
                 cross.points.push(p);
             }
         }
         if i % every == 0
-            && let Some(s) = series.get_mut(visited.action[i] as usize)
+            && let Some(s) = series.get_mut(v.action[i] as usize)
         {
             s.points.push(p);
         }
     }
-    series.retain(|s| !s.points.is_empty());
-    let pct = if n > 0 {
-        100.0 * disagreements as f64 / n as f64
-    } else {
-        0.0
-    };
-    cross.name =
-        format!("network argmax differs from the search ({disagreements} of {n}, {pct:.1}%)");
     series.push(cross);
     // Fix the axes to the map grid by two invisible corner points.
     series.push(PointSeries {
@@ -714,15 +938,20 @@ pub fn visited_figure(
         alpha: 0.01,
         ..PointSeries::default()
     });
-    plot::scatter_chart(
-        &ScatterChart {
-            title: format!("{what}: visited states ({n} decisions)"),
-            x_label: grid.x_label.clone(),
-            y_label: grid.y_label.clone(),
-            series,
-            log2_x: false,
-            log10_y: false,
-        },
-        stem,
-    )
+    let pct = if n > 0 {
+        100.0 * disagreements as f64 / n as f64
+    } else {
+        0.0
+    };
+    ScatterChart {
+        title: panel_title(
+            row.label,
+            &format!("{n} decisions, argmax differs at {pct:.1}%"),
+        ),
+        x_label: grid.x_label.clone(),
+        y_label: grid.y_label.clone(),
+        series,
+        log2_x: false,
+        log10_y: false,
+    }
 }

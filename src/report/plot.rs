@@ -1,8 +1,10 @@
-//! Line charts (with optional min-max bands) as PNG and SVG, with plotters and an embedded font
-//! (DejaVu Sans, `assets/`), so no system font is needed.
+//! Line charts (with optional shaded bands, e.g. confidence intervals), scatter / error-bar charts
+//! (alone or as panels with one shared legend) and heatmaps, as PNG and SVG, with plotters and an
+//! embedded font (DejaVu Sans, `assets/`), so no system font is needed.
 
 use crate::error::{Error, Result};
 use plotters::coord::types::RangedCoordf64;
+use plotters::element::ComposedElement;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -230,6 +232,48 @@ pub enum Marker {
     #[default]
     Circle,
     Cross,
+    Triangle,
+    Square,
+}
+
+/// A drawn legend marker: one filled outline and two strokes, in pixels around an anchor pixel.
+type Glyph<DB> = ComposedElement<
+    (i32, i32),
+    DB,
+    Polygon<(i32, i32)>,
+    ComposedElement<(i32, i32), DB, PathElement<(i32, i32)>, PathElement<(i32, i32)>>,
+>;
+
+/// A legend marker of radius `d` pixels anchored at the pixel `at`, in `color`: a
+/// filled circle (a 16-gon), triangle or square, or a cross of two strokes. One element type for
+/// every marker, so that one legend closure can draw any of them (the points of a series are
+/// drawn with plotters' own element per marker).
+fn glyph<DB: DrawingBackend>(
+    marker: Marker,
+    d: i32,
+    color: RGBAColor,
+    at: (i32, i32),
+) -> Glyph<DB> {
+    let df = d as f64;
+    let outline: Vec<(i32, i32)> = match marker {
+        Marker::Circle => (0..16)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / 16.0;
+                ((df * t.cos()).round() as i32, (df * t.sin()).round() as i32)
+            })
+            .collect(),
+        Marker::Triangle => vec![(0, -d - 1), (d + 1, d), (-d - 1, d)],
+        Marker::Square => vec![(-d, -d), (d, -d), (d, d), (-d, d)],
+        Marker::Cross => vec![(0, 0)],
+    };
+    let (a, b) = match marker {
+        Marker::Cross => (vec![(-d, -d), (d, d)], vec![(-d, d), (d, -d)]),
+        _ => (vec![(0, 0)], vec![(0, 0)]),
+    };
+    EmptyElement::at(at)
+        + Polygon::new(outline, color.filled())
+        + PathElement::new(a, color.stroke_width(2))
+        + PathElement::new(b, color.stroke_width(2))
 }
 
 /// Points `(x, y)`, optionally joined by a line, with optional vertical error bars `(x, lo, hi)`.
@@ -267,14 +311,103 @@ pub fn scatter_chart(chart: &ScatterChart, stem: &Path) -> Result<Vec<PathBuf>> 
     render(
         stem,
         (900, 560),
-        |r| draw_scatter(chart, r),
-        |r| draw_scatter(chart, r),
+        |r| draw_scatter(chart, r, 22),
+        |r| draw_scatter(chart, r, 22),
     )
 }
 
+/// One line of a legend drawn beside panels: a marker, its colour and what it means.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LegendEntry {
+    pub name: String,
+    pub marker: Marker,
+    pub color: (u8, u8, u8),
+}
+
+/// Scatter charts in a grid of `cols` columns under one title, with one legend beside the grid
+/// (`legend`, drawn once; give the panels' series no names, so that they draw none of their own).
+#[derive(Clone, Debug, Default)]
+pub struct ScatterPanels {
+    pub title: String,
+    pub panels: Vec<ScatterChart>,
+    pub cols: usize,
+    pub legend: Vec<LegendEntry>,
+}
+
+/// Pixel width of a side legend: its longest line (about 8 px per character at 14 px) plus the
+/// marker, at least 150.
+fn side_width(title: &str, entries: &[LegendEntry]) -> u32 {
+    let chars = entries
+        .iter()
+        .map(|e| e.name.chars().count() + 4)
+        .chain(std::iter::once(title.chars().count()))
+        .max()
+        .unwrap_or(0);
+    (20 + 8 * chars as u32).clamp(150, 420)
+}
+
+/// Draws `title` and below it one line per entry (its marker, then its name) in `area`.
+fn draw_side_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    entries: &[LegendEntry],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let style = ("sans-serif", 14).into_font();
+    area.draw(&Text::new(title.to_string(), (10, 40), style.clone()))?;
+    for (k, e) in entries.iter().enumerate() {
+        let y = 70 + 26 * k as i32;
+        let (r, g, b) = e.color;
+        area.draw(&glyph::<DB>(
+            e.marker,
+            7,
+            RGBColor(r, g, b).to_rgba(),
+            (19, y + 9),
+        ))?;
+        area.draw(&Text::new(e.name.clone(), (34, y + 2), style.clone()))?;
+    }
+    Ok(())
+}
+
+/// Writes a [`ScatterPanels`] to `<stem>.png` and `<stem>.svg`: 560 x 440 pixels per panel.
+pub fn scatter_panels(fig: &ScatterPanels, stem: &Path) -> Result<Vec<PathBuf>> {
+    let n = fig.panels.len().max(1);
+    let cols = fig.cols.clamp(1, n);
+    let rows = n.div_ceil(cols);
+    let side = side_width("", &fig.legend);
+    let size = (560 * cols as u32 + side, 440 * rows as u32 + 50);
+    fn body<DB: DrawingBackend>(
+        fig: &ScatterPanels,
+        (rows, cols, side): (usize, usize, u32),
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        let inner = root.titled(&fig.title, ("sans-serif", 22))?;
+        let (w, _) = inner.dim_in_pixel();
+        let (grid, legend) = inner.split_horizontally(w.saturating_sub(side));
+        for (chart, area) in fig.panels.iter().zip(grid.split_evenly((rows, cols))) {
+            draw_scatter(chart, &area, 15)?;
+        }
+        draw_side_legend(&legend, "", &fig.legend)
+    }
+    render(
+        stem,
+        size,
+        |r| body(fig, (rows, cols, side), r),
+        |r| body(fig, (rows, cols, side), r),
+    )
+}
+
+/// Draws one [`ScatterChart`] (title at `title_size` px, axes, error bars, markers, legend of the
+/// named series) into `root`.
 fn draw_scatter<DB: DrawingBackend>(
     chart: &ScatterChart,
     root: &DrawingArea<DB, plotters::coord::Shift>,
+    title_size: u32,
 ) -> DrawResult
 where
     DB::ErrorType: 'static,
@@ -316,7 +449,7 @@ where
         }
     }
     let mut ctx = ChartBuilder::on(root)
-        .caption(&chart.title, ("sans-serif", 22))
+        .caption(&chart.title, ("sans-serif", title_size))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(64)
@@ -403,32 +536,28 @@ where
                 base.stroke_width(2),
             ))?;
         }
+        // One element type per marker (not the legend's composite glyph): small SVGs.
         let pts = s
             .points
             .iter()
-            .filter(|p| p.0.is_finite() && p.1.is_finite());
-        let anno = match s.marker {
-            Marker::Circle => ctx.draw_series(
-                pts.map(|&(x, y)| Circle::new((tx(x), ty(y)), size, color.filled())),
-            )?,
-            Marker::Cross => ctx.draw_series(
-                pts.map(|&(x, y)| Cross::new((tx(x), ty(y)), size, color.stroke_width(2))),
-            )?,
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .map(|&(x, y)| (tx(x), ty(y)));
+        let marker = s.marker;
+        let anno = match marker {
+            Marker::Circle => ctx.draw_series(pts.map(|p| Circle::new(p, size, color.filled())))?,
+            Marker::Cross => {
+                ctx.draw_series(pts.map(|p| Cross::new(p, size, color.stroke_width(2))))?
+            }
+            Marker::Triangle => {
+                ctx.draw_series(pts.map(|p| TriangleMarker::new(p, size + 1, color.filled())))?
+            }
+            Marker::Square => ctx.draw_series(pts.map(|p| {
+                EmptyElement::at(p) + Rectangle::new([(-size, -size), (size, size)], color.filled())
+            }))?,
         };
         if !s.name.is_empty() {
-            let marker = s.marker;
-            anno.label(&s.name).legend(move |(x, y)| {
-                // One element type for both markers: a dot, or a cross of two strokes.
-                let (r, d) = if marker == Marker::Circle {
-                    (5, 0)
-                } else {
-                    (0, 5)
-                };
-                EmptyElement::at((x + 8, y))
-                    + Circle::new((0, 0), r, base.filled())
-                    + PathElement::new(vec![(-d, -d), (d, d)], base.stroke_width(2))
-                    + PathElement::new(vec![(-d, d), (d, -d)], base.stroke_width(2))
-            });
+            anno.label(&s.name)
+                .legend(move |(x, y)| glyph(marker, 5, base, (x + 8, y)));
         }
     }
     if chart.series.iter().any(|s| !s.name.is_empty()) {
@@ -438,7 +567,8 @@ where
 }
 
 /// One map: `values[iy * nx + ix]` at the cell centres of an `nx` x `ny` grid over
-/// `x_range` x `y_range` (NaN: left blank).
+/// `x_range` x `y_range` (NaN: left blank). A panel without values leaves its place in the grid
+/// empty (a row with fewer panels than the others).
 #[derive(Clone, Debug, Default)]
 pub struct Heatmap {
     pub title: String,
@@ -449,8 +579,9 @@ pub struct Heatmap {
     pub values: Vec<f64>,
 }
 
-/// Maps side by side on a shared colour scale (continuous, with a colour bar), or, with
-/// `categories`, integer values `0..k` drawn in palette colours with a legend of those names.
+/// Maps in a grid on one colour scale shared by every panel (continuous: one min and max over all
+/// panels, shown once as a colour bar), or, with `categories`, integer values `0..k` drawn in
+/// palette colours with one legend of those names.
 #[derive(Clone, Debug, Default)]
 pub struct HeatmapFigure {
     pub title: String,
@@ -485,7 +616,50 @@ pub fn viridis(t: f64) -> RGBColor {
     RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
 }
 
-/// Writes a [`HeatmapFigure`] to `<stem>.png` and `<stem>.svg`.
+/// The categories of a categorical [`HeatmapFigure`] as legend entries (palette colour `k` for
+/// value `k`).
+fn category_legend(names: &[String]) -> Vec<LegendEntry> {
+    names
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let c = Palette99::pick(k).to_rgba();
+            LegendEntry {
+                name: name.clone(),
+                marker: Marker::Square,
+                color: (c.0, c.1, c.2),
+            }
+        })
+        .collect()
+}
+
+/// Pixel width of a heatmap figure's side column (colour bar or category legend).
+fn heatmap_side(fig: &HeatmapFigure) -> u32 {
+    match &fig.categories {
+        None => 150,
+        Some(names) => side_width(&fig.value_label, &category_legend(names)),
+    }
+}
+
+/// The colour scale of a continuous [`HeatmapFigure`]: the min and max of every finite value of
+/// every panel ((0, 1) without any; widened to `lo + 1` when all are equal).
+pub fn heatmap_scale(fig: &HeatmapFigure) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &v in fig.panels.iter().flat_map(|p| &p.values) {
+        if v.is_finite() {
+            (lo, hi) = (lo.min(v), hi.max(v));
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi <= lo {
+        hi = lo + 1.0;
+    }
+    (lo, hi)
+}
+
+/// Writes a [`HeatmapFigure`] to `<stem>.png` and `<stem>.svg`: 420 x 400 pixels per panel.
 pub fn heatmap_figure(fig: &HeatmapFigure, stem: &Path) -> Result<Vec<PathBuf>> {
     let n = fig.panels.len().max(1);
     let cols = if fig.cols == 0 {
@@ -495,7 +669,10 @@ pub fn heatmap_figure(fig: &HeatmapFigure, stem: &Path) -> Result<Vec<PathBuf>> 
     };
     let rows = n.div_ceil(cols);
     // Wide enough for a long title even with one panel.
-    let size = ((420 * cols as u32 + 150).max(1100), 400 * rows as u32 + 50);
+    let size = (
+        (420 * cols as u32 + heatmap_side(fig)).max(1100),
+        400 * rows as u32 + 50,
+    );
     render(
         stem,
         size,
@@ -515,21 +692,8 @@ where
 {
     let inner = root.titled(&fig.title, ("sans-serif", 22))?;
     let (w, _) = inner.dim_in_pixel();
-    let (maps, side) = inner.split_horizontally(w.saturating_sub(150));
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in &fig.panels {
-        for &v in &p.values {
-            if v.is_finite() {
-                (lo, hi) = (lo.min(v), hi.max(v));
-            }
-        }
-    }
-    if !lo.is_finite() {
-        (lo, hi) = (0.0, 1.0);
-    }
-    if hi <= lo {
-        hi = lo + 1.0;
-    }
+    let (maps, side) = inner.split_horizontally(w.saturating_sub(heatmap_side(fig)));
+    let (lo, hi) = heatmap_scale(fig);
     let color_of = |v: f64| -> RGBAColor {
         match &fig.categories {
             Some(_) => Palette99::pick(v.max(0.0).round() as usize).to_rgba(),
@@ -537,10 +701,13 @@ where
         }
     };
     for (p, area) in fig.panels.iter().zip(maps.split_evenly((rows, cols))) {
+        if p.values.is_empty() {
+            continue;
+        }
         let (x0, x1) = p.x_range;
         let (y0, y1) = p.y_range;
         let mut ctx = ChartBuilder::on(&area)
-            .caption(&p.title, ("sans-serif", 16))
+            .caption(&p.title, ("sans-serif", 15))
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -595,18 +762,7 @@ where
                 )
             }))?;
         }
-        Some(names) => {
-            let style = ("sans-serif", 14).into_font();
-            side.draw(&Text::new(fig.value_label.clone(), (10, 40), style.clone()))?;
-            for (k, name) in names.iter().enumerate() {
-                let y = 70 + 26 * k as i32;
-                side.draw(&Rectangle::new(
-                    [(10, y), (28, y + 18)],
-                    Palette99::pick(k).filled(),
-                ))?;
-                side.draw(&Text::new(name.clone(), (34, y + 2), style.clone()))?;
-            }
-        }
+        Some(names) => draw_side_legend(&side, &fig.value_label, &category_legend(names))?,
     }
     Ok(())
 }

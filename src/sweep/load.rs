@@ -4,7 +4,8 @@
 use crate::error::{Error, Result};
 use crate::report::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Visited};
 use crate::report::read_csv;
-use crate::search::Simulations;
+use crate::search::{Simulations, Temperature};
+use crate::sweep::Sims;
 use crate::train::{Budget, Summary, TrainConfig};
 use serde::Deserialize;
 use std::io::BufRead;
@@ -26,8 +27,11 @@ pub fn read_summary(dir: &Path) -> Result<Option<Summary>> {
         .map_err(|e| Error::config(format!("{}: {e}", path.display())))
 }
 
-/// The environment family, the variant name and the fixed n_MCTS (None: adaptive) of a config.
-pub fn identify(cfg: &TrainConfig) -> (String, String, Option<u32>) {
+/// The environment family, the variant name and the n_MCTS setting of a config. Adaptive
+/// simulations (4-1) with the adaptive temperature (4-2) are [`Sims::Adaptive`] (a sweep's
+/// `adaptive` cell), with a fixed temperature [`Sims::AdaptiveN`] (`adaptive-n`); fixed
+/// simulations are [`Sims::Fixed`] whatever the temperature.
+pub fn identify(cfg: &TrainConfig) -> (String, String, Sims) {
     let norm = cfg.env.ends_with("-norm");
     let env = crate::env::lookup(&cfg.env)
         .map(|(s, _)| s.name.to_string())
@@ -38,9 +42,10 @@ pub fn identify(cfg: &TrainConfig) -> (String, String, Option<u32>) {
         p if norm => format!("{p}+reward-norm"),
         p => p.to_string(),
     };
-    let sims = match cfg.search.simulations {
-        Simulations::Fixed { n } => Some(n),
-        Simulations::Adaptive { .. } => None,
+    let sims = match (cfg.search.simulations, cfg.search.temperature) {
+        (Simulations::Fixed { n }, _) => Sims::Fixed(n),
+        (Simulations::Adaptive { .. }, Temperature::Adaptive { .. }) => Sims::Adaptive,
+        (Simulations::Adaptive { .. }, Temperature::Fixed { .. }) => Sims::AdaptiveN,
     };
     (env, variant, sims)
 }

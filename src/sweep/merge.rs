@@ -1,11 +1,11 @@
 //! `grove sweep merge DIR`: one row per finished cell in `results.csv`, the figures, and
 //! `report.md` (the command, the machine, the figures, and n_MCTS -> final return).
 
-use super::load;
+use super::{Sims, load};
 use crate::error::Result;
-use crate::report;
-use crate::report::figures::EpisodePoint;
-use std::collections::BTreeMap;
+use crate::report::figures::{self, EpisodePoint};
+use crate::report::{self, stats};
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -32,8 +32,12 @@ pub const RESULT_COLUMNS: &[&str] = &[
 pub struct CellResult {
     pub env: String,
     pub variant: String,
-    /// Fixed n_MCTS; `None`: adaptive.
+    /// The fixed n_MCTS, `n_mcts.fixed()`; `None` for both adaptive settings (kept for callers
+    /// that only tell fixed from adaptive).
     pub sims: Option<u32>,
+    /// The n_MCTS setting: fixed, `adaptive` (4-1 with the adaptive temperature 4-2) or
+    /// `adaptive-n` (4-1 alone); the `sims` column of `results.csv`.
+    pub n_mcts: Sims,
     pub seed: u64,
     pub episodes: u64,
     pub env_steps: u64,
@@ -56,7 +60,7 @@ impl CellResult {
         vec![
             self.env.clone(),
             self.variant.clone(),
-            self.sims.map_or("adaptive".into(), |n| n.to_string()),
+            self.n_mcts.to_string(),
             self.seed.to_string(),
             self.episodes.to_string(),
             self.env_steps.to_string(),
@@ -106,7 +110,8 @@ pub fn merge(dir: &Path) -> Result<Merged> {
         results.push(CellResult {
             env: rec.env.clone(),
             variant: rec.variant.clone(),
-            sims: rec.sims,
+            sims: rec.sims.fixed(),
+            n_mcts: rec.sims,
             seed: rec.seed,
             episodes: s.episodes,
             env_steps: s.env_steps,
@@ -134,18 +139,7 @@ pub fn merge(dir: &Path) -> Result<Merged> {
         });
     }
     results.sort_by(|a, b| {
-        (
-            &a.env,
-            &a.variant,
-            a.sims.map_or(u64::MAX, u64::from),
-            a.seed,
-        )
-            .cmp(&(
-                &b.env,
-                &b.variant,
-                b.sims.map_or(u64::MAX, u64::from),
-                b.seed,
-            ))
+        (&a.env, &a.variant, a.n_mcts, a.seed).cmp(&(&b.env, &b.variant, b.n_mcts, b.seed))
     });
     let mut csv = RESULT_COLUMNS.join(",");
     csv.push('\n');
@@ -175,18 +169,6 @@ pub fn merge(dir: &Path) -> Result<Merged> {
         results_csv,
         report_md,
     })
-}
-
-/// Mean and sample standard deviation (0 for one value).
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, sd)
 }
 
 /// Writes `dir/report.md`: the command, the machine, a table per environment of n_MCTS -> final
@@ -234,126 +216,376 @@ pub fn write_report(
         },
         100.0 * load::FINAL_SHARE
     );
+    let _ = writeln!(
+        md,
+        "Lines in the figures are means over seeds; their shaded bands and error bars, and the tables' interval column, are {:.0}% percentile-bootstrap intervals of the mean across seeds ({} resamples, fixed seed); a single seed has none. `adaptive` cells adapt n_MCTS (4-1) and the policy-target temperature (4-2), `adaptive-n` cells n_MCTS alone (4-1).\n",
+        100.0 * figures::CI_LEVEL,
+        figures::CI_RESAMPLES
+    );
     let mut by_env: BTreeMap<&str, Vec<&CellResult>> = BTreeMap::new();
     for r in results {
         by_env.entry(&r.env).or_default().push(r);
     }
     for (env, rows) in &by_env {
-        let _ = writeln!(md, "## {env}: n_MCTS -> final return\n");
-        let _ = writeln!(
-            md,
-            "| variant | n_MCTS | seeds | final return (mean ± std over seeds) | best mean of 20 (mean) | simulations per decision | episodes (mean) | time searching (mean) |"
-        );
-        let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
-        let mut groups: BTreeMap<(String, u64), Vec<&CellResult>> = BTreeMap::new();
-        for r in rows {
-            groups
-                .entry((r.variant.clone(), r.sims.map_or(u64::MAX, u64::from)))
-                .or_default()
-                .push(r);
-        }
-        type Row<'a> = (&'a (String, u64), &'a Vec<&'a CellResult>, f64, f64);
-        let stats: Vec<Row> = groups
-            .iter()
-            .map(|(k, v)| {
-                let fr: Vec<f64> = v.iter().map(|r| r.final_return).collect();
-                let (m, sd) = mean_std(&fr);
-                (k, v, m, sd)
-            })
-            .collect();
-        let best = stats
-            .iter()
-            .enumerate()
-            .filter(|s| s.1.2.is_finite())
-            .max_by(|a, b| a.1.2.total_cmp(&b.1.2))
-            .map(|(i, _)| i);
-        for (i, (k, v, m, sd)) in stats.iter().enumerate() {
-            let sims = if k.1 == u64::MAX {
-                "adaptive".to_string()
-            } else {
-                k.1.to_string()
-            };
-            let mean_of = |f: &dyn Fn(&CellResult) -> f64| {
-                v.iter().map(|r| f(r)).sum::<f64>() / v.len() as f64
-            };
-            let cell = format!("{m:.2} ± {sd:.2}");
-            let (cell, mark) = if Some(i) == best {
-                (format!("**{cell}**"), " ← best")
-            } else {
-                (cell, "")
-            };
-            let _ = writeln!(
-                md,
-                "| {} | {sims} | {} | {cell}{mark} | {:.2} | {:.1} | {:.1} | {:.0}% |",
-                k.0,
-                v.len(),
-                mean_of(&|r| r.best_mean20),
-                mean_of(&|r| r.sims_per_decision),
-                mean_of(&|r| r.episodes as f64),
-                100.0 * mean_of(&|r| r.search_share),
-            );
-        }
-        let _ = writeln!(md);
+        md.push_str(&final_return_table(env, rows));
     }
-    let pngs: Vec<&PathBuf> = figures
-        .iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "png"))
-        .collect();
-    if !pngs.is_empty() {
-        let _ = writeln!(md, "## Figures\n");
-        let _ = writeln!(
-            md,
-            "Every figure is also in `figures/` as SVG. Redraw them with `grove plot {}`.\n",
-            dir.display()
-        );
-        for p in pngs {
-            let rel = p.strip_prefix(dir).unwrap_or(p);
-            let rel = rel.to_string_lossy().replace('\\', "/");
-            let title = p
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let _ = writeln!(md, "### {}\n\n![{title}]({rel})\n", describe_figure(&title));
-        }
-    }
+    md.push_str(&figures_section(dir, results, figures));
     let path = dir.join("report.md");
     report::write_atomic(&path, md.as_bytes())?;
     Ok(path)
 }
 
-/// A heading for a figure file stem, naming the thesis figure it reproduces.
-fn describe_figure(stem: &str) -> String {
-    let is_map = stem
-        .split('-')
-        .any(|p| p.len() > 1 && p.starts_with('s') && p[1..].parse::<u64>().is_ok());
-    let what = if stem.ends_with("-final-return") {
-        "final return against n_MCTS (Fig. 4-3)"
-    } else if stem.contains("-variants-") {
-        "return over time by tree-policy variant (Figs. 3-2 to 3-7)"
-    } else if stem.ends_with("-return") {
-        "return over time per n_MCTS (Fig. 4-2)"
-    } else if stem.ends_with("-entropy") && !is_map {
-        "decision entropy over time (Fig. 4-4)"
-    } else if stem.ends_with("-loss") {
-        "training loss over time (Fig. 4-5)"
-    } else if stem.ends_with("-adaptive") {
-        "root-return variance, baseline and n_adt (Fig. 4-10)"
-    } else if stem.ends_with("-root-q") {
-        "root Q with its exploration bound (Fig. 3-8)"
-    } else if stem.ends_with("-value") {
-        "value map (Fig. 4-6)"
-    } else if stem.ends_with("-entropy") {
-        "policy-entropy map (Fig. 4-7)"
-    } else if stem.ends_with("-argmax") {
-        "argmax-action map (Fig. 4-8)"
-    } else if stem.ends_with("-visited") {
-        "visited states and search/network disagreements (Figs. 4-9, 4-13)"
-    } else {
-        ""
+/// The `n_MCTS` column of the report: `16`, `adaptive (4-1, 4-2)`, `adaptive-n (4-1)`.
+fn sims_cell(sims: Sims) -> String {
+    match sims {
+        Sims::Fixed(n) => n.to_string(),
+        Sims::Adaptive => "adaptive (4-1, 4-2)".into(),
+        Sims::AdaptiveN => "adaptive-n (4-1)".into(),
+    }
+}
+
+/// One environment's table: per (variant, n_MCTS setting), the final return over seeds (mean ±
+/// sample std, and its 95% bootstrap interval) with the best mean marked, and the means of the
+/// other columns.
+fn final_return_table(env: &str, rows: &[&CellResult]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "## {env}: n_MCTS -> final return\n");
+    let _ = writeln!(
+        md,
+        "| variant | n_MCTS | seeds | final return (mean ± std over seeds) | 95% CI of the mean | best mean of 20 (mean) | simulations per decision | episodes (mean) | time searching (mean) |"
+    );
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    let mut groups: BTreeMap<(&str, Sims), Vec<&CellResult>> = BTreeMap::new();
+    for r in rows {
+        groups
+            .entry((r.variant.as_str(), r.n_mcts))
+            .or_default()
+            .push(r);
+    }
+    let finals: Vec<Vec<f64>> = groups
+        .values()
+        .map(|v| v.iter().map(|r| r.final_return).collect())
+        .collect();
+    let means: Vec<f64> = finals.iter().map(|f| stats::mean(f)).collect();
+    let best = means
+        .iter()
+        .enumerate()
+        .filter(|m| m.1.is_finite())
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, _)| i);
+    for (i, (((variant, sims), v), fr)) in groups.iter().zip(&finals).enumerate() {
+        let mean_of = |f: &dyn Fn(&CellResult) -> f64| {
+            stats::mean(&v.iter().map(|r| f(r)).collect::<Vec<f64>>())
+        };
+        let m = means[i];
+        let (cell, ci) = if fr.len() > 1 {
+            let (lo, hi) = figures::seed_ci(fr);
+            (
+                format!("{m:.2} ± {:.2}", stats::sd(fr)),
+                format!("[{lo:.2}, {hi:.2}]"),
+            )
+        } else {
+            (format!("{m:.2}"), "-".into())
+        };
+        let (cell, mark) = if Some(i) == best {
+            (format!("**{cell}**"), " ← best")
+        } else {
+            (cell, "")
+        };
+        let _ = writeln!(
+            md,
+            "| {variant} | {} | {} | {cell}{mark} | {ci} | {:.2} | {:.1} | {:.1} | {:.0}% |",
+            sims_cell(*sims),
+            v.len(),
+            mean_of(&|r| r.best_mean20),
+            mean_of(&|r| r.sims_per_decision),
+            mean_of(&|r| r.episodes as f64),
+            100.0 * mean_of(&|r| r.search_share),
+        );
+    }
+    md.push('\n');
+    md
+}
+
+/// The report's figure section: each PNG under a heading that says what it shows and which
+/// thesis figure it reproduces.
+fn figures_section(dir: &Path, results: &[CellResult], figures: &[PathBuf]) -> String {
+    let mut md = String::new();
+    let pngs: Vec<&PathBuf> = figures
+        .iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    if pngs.is_empty() {
+        return md;
+    }
+    let _ = writeln!(md, "## Figures\n");
+    let _ = writeln!(
+        md,
+        "Every figure is also in `figures/` as SVG. Redraw them with `grove plot {}`.\n",
+        dir.display()
+    );
+    for p in pngs {
+        let rel = p.strip_prefix(dir).unwrap_or(p);
+        let rel = rel.to_string_lossy().replace('\\', "/");
+        let stem = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let heading = match describe_figure(&stem, results) {
+            Some(d) => format!("{stem}: {d}"),
+            None => stem.clone(),
+        };
+        let _ = writeln!(md, "### {heading}\n\n![{stem}]({rel})\n");
+    }
+    md
+}
+
+/// What the figure file `stem` shows and the thesis figure(s) it reproduces (docs/sweep.md's
+/// figure table), from the stem's environment, variant and kind and from which n_MCTS settings
+/// `results` has for that variant; `None` for a stem no figure function writes.
+fn describe_figure(stem: &str, results: &[CellResult]) -> Option<String> {
+    let (env, rest) = stem.split_once('-').unwrap_or((stem, ""));
+    let cells = |variant: &str, pick: fn(Sims) -> bool| {
+        results
+            .iter()
+            .any(|r| r.env == env && figures::slug(&r.variant) == variant && pick(r.n_mcts))
     };
-    if what.is_empty() {
-        stem.to_string()
+    let fixed = |v: &str| cells(v, |s| s.fixed().is_some());
+    let adaptive = |v: &str| cells(v, |s| s.fixed().is_none());
+    let variant_of = |suffix: &str| rest.strip_suffix(suffix).unwrap_or(rest).to_string();
+    let tree_sizes: BTreeSet<u32> = results
+        .iter()
+        .filter(|r| r.env == env)
+        .filter_map(|r| r.n_mcts.fixed())
+        .collect();
+    let described = if rest == "final-return" && tree_sizes.len() > 1 {
+        "final return against n_MCTS (Fig. 4-3)".to_string()
+    } else if rest == "final-return" {
+        "final return per variant at one n_MCTS (Fig. 4-3's measure; the thesis has no such figure)"
+            .to_string()
+    } else if rest == "root-q" {
+        format!(
+            "root Q with its exploration bound ({})",
+            on_env(env, "cartpole", "Fig. 3-8")
+        )
+    } else if rest.starts_with("variants-") {
+        "return over time by tree-policy variant (the return panels of Figs. 3-2 to 3-7, side by side)".into()
+    } else if let Some(kind) = ["-map-value", "-map-entropy", "-map-argmax"]
+        .into_iter()
+        .find(|k| rest.ends_with(k))
+    {
+        let v = variant_of(kind);
+        let what = match kind {
+            "-map-value" => "value map V(s) over training, one row per n_MCTS",
+            "-map-entropy" => "policy-entropy map H(pi(.|s)) over training, one row per n_MCTS",
+            _ => "argmax-action map over training, one row per n_MCTS",
+        };
+        format!(
+            "{what} ({})",
+            map_figures(env, &v, kind == "-map-argmax", fixed(&v), adaptive(&v))
+        )
+    } else if rest.ends_with("-visited") {
+        let v = variant_of("-visited");
+        format!(
+            "visited states and search/network disagreements, one panel per n_MCTS ({})",
+            visited_figures(env, &v)
+        )
+    } else if rest.ends_with("-adaptive") {
+        "root-return variance, baseline and n_adt (Fig. 4-10)".into()
+    } else if let Some((kind, panel, ch4)) = [
+        ("-return", "return", "Fig. 4-2"),
+        ("-entropy", "entropy", "Fig. 4-4"),
+        ("-loss", "loss", "Fig. 4-5"),
+    ]
+    .into_iter()
+    .find(|k| rest.ends_with(k.0))
+    {
+        let v = variant_of(kind);
+        let what = match panel {
+            "return" => "return over time per n_MCTS",
+            "entropy" => "decision entropy over time",
+            _ => "training loss over time",
+        };
+        let thesis = match chapter3_figure(env, &v, panel) {
+            Some(f) => f,
+            None if panel == "return" && adaptive(&v) => {
+                format!("{ch4}; fixed against adaptive n_MCTS: Fig. 4-11")
+            }
+            None => ch4.to_string(),
+        };
+        format!("{what} ({thesis})")
     } else {
-        format!("{stem}: {what}")
+        return None;
+    };
+    Some(described)
+}
+
+/// `figure` when `env` is the environment the thesis shows it for, else `as figure, which shows
+/// <that environment>`.
+fn on_env(env: &str, thesis_env: &str, figure: &str) -> String {
+    if env == thesis_env {
+        figure.to_string()
+    } else {
+        format!("as {figure}, which shows {thesis_env}")
+    }
+}
+
+/// Whether `variant` is one of the chapter-3 modifications (Figs. 3-2 to 3-7).
+fn is_chapter3(variant: &str) -> bool {
+    [
+        "original",
+        "no-bias",
+        "parent-init",
+        "reward-norm",
+        "adaptive-norm",
+    ]
+    .contains(&variant)
+}
+
+/// The chapter-3 figure whose `panel` (return, entropy, loss) a chapter-3 variant's over-time
+/// figure reproduces: Figs. 3-2 (original), 3-3 (no-bias), 3-4 (parent-init), 3-5 (reward-norm)
+/// and 3-7 (adaptive-norm) show cartpole, Fig. 3-6 the returns of reward-norm on mountain car.
+/// `None` for other variants (the chapter-4 figures).
+fn chapter3_figure(env: &str, variant: &str, panel: &str) -> Option<String> {
+    let fig = match variant {
+        "original" => "Fig. 3-2",
+        "no-bias" => "Fig. 3-3",
+        "parent-init" => "Fig. 3-4",
+        "reward-norm" if env == "mountaincar" && panel == "return" => {
+            return Some("Fig. 3-6".into());
+        }
+        "reward-norm" => "Fig. 3-5",
+        "adaptive-norm" => "Fig. 3-7",
+        _ => return None,
+    };
+    Some(on_env(env, "cartpole", &format!("{fig}, {panel} panel")))
+}
+
+/// The thesis figures a variant's state-space maps reproduce (the thesis maps chapter-4 runs on
+/// racecar and mountain car only): fixed-n_MCTS rows over training are Fig. 4-7 (racecar) and
+/// Fig. 4-8 (mountain car; value and entropy only), their last column (the final network) Fig. 4-6
+/// (racecar); adaptive rows Fig. 4-12.
+fn map_figures(env: &str, variant: &str, argmax: bool, fixed: bool, adaptive: bool) -> String {
+    let mut refs = vec![];
+    if !is_chapter3(variant) {
+        match (env, argmax, fixed) {
+            ("racecar", false, true) => refs.push("Fig. 4-7; last column: Fig. 4-6"),
+            ("racecar", true, true) => refs.push("last column: Fig. 4-6's action row"),
+            ("mountaincar", false, true) => refs.push("Fig. 4-8"),
+            _ => {}
+        }
+        if adaptive && (env == "racecar" || env == "mountaincar") {
+            refs.push("adaptive rows: Fig. 4-12");
+        }
+    }
+    if refs.is_empty() {
+        "no thesis figure: the thesis maps chapter-4 runs on racecar and mountain car".into()
+    } else {
+        refs.join("; ")
+    }
+}
+
+/// The thesis figures a variant's visited-states figure reproduces: Fig. 3-6 (mountain car,
+/// reward-norm), Fig. 4-9 (mountain car, chapter 4), and for chapter-4 runs on mountain car and
+/// racecar the trajectories with the disagreement marks of Fig. 4-13 (there over the entropy map).
+fn visited_figures(env: &str, variant: &str) -> String {
+    let mut refs = vec![];
+    let two_d = env == "mountaincar" || env == "racecar";
+    if env == "mountaincar" && variant == "reward-norm" {
+        refs.push("Fig. 3-6");
+    }
+    if env == "mountaincar" && !is_chapter3(variant) {
+        refs.push("Fig. 4-9");
+    }
+    if two_d && !is_chapter3(variant) {
+        refs.push("trajectories and disagreement marks as in Fig. 4-13");
+    }
+    if refs.is_empty() {
+        "no thesis figure for this variant".into()
+    } else {
+        refs.join("; ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cell(env: &str, variant: &str, n_mcts: Sims) -> CellResult {
+        CellResult {
+            env: env.into(),
+            variant: variant.into(),
+            sims: n_mcts.fixed(),
+            n_mcts,
+            seed: 0,
+            episodes: 1,
+            env_steps: 1,
+            simulations: 1,
+            elapsed_s: 1.0,
+            sims_per_decision: 1.0,
+            final_return: 0.0,
+            best_mean20: 0.0,
+            mean_last20: 0.0,
+            cell: String::new(),
+            search_share: 1.0,
+        }
+    }
+
+    /// The figure numbers follow the thesis's captions (`docs/sweep.md`'s figure table).
+    #[test]
+    fn figure_headings_name_the_thesis_figures() {
+        let results = [
+            cell("mountaincar", "chapter4", Sims::Fixed(16)),
+            cell("mountaincar", "chapter4", Sims::Adaptive),
+            cell("racecar", "chapter4", Sims::Fixed(16)),
+            cell("cartpole", "chapter4", Sims::Fixed(16)),
+            cell("cartpole", "original", Sims::Fixed(16)),
+            cell("mountaincar", "reward-norm", Sims::Fixed(32)),
+        ];
+        let d = |stem: &str| describe_figure(stem, &results).unwrap_or_default();
+        let cases = [
+            ("cartpole-chapter4-return", "(Fig. 4-2)"),
+            (
+                "mountaincar-chapter4-return",
+                "Fig. 4-2; fixed against adaptive n_MCTS: Fig. 4-11",
+            ),
+            ("cartpole-chapter4-entropy", "(Fig. 4-4)"),
+            ("cartpole-chapter4-loss", "(Fig. 4-5)"),
+            ("mountaincar-final-return", "against n_MCTS (Fig. 4-3)"),
+            ("cartpole-final-return", "the thesis has no such figure"),
+            ("mountaincar-chapter4-adaptive", "(Fig. 4-10)"),
+            ("cartpole-original-return", "(Fig. 3-2, return panel)"),
+            ("cartpole-original-entropy", "(Fig. 3-2, entropy panel)"),
+            ("mountaincar-reward-norm-return", "(Fig. 3-6)"),
+            ("mountaincar-reward-norm-visited", "(Fig. 3-6)"),
+            ("cartpole-root-q", "(Fig. 3-8)"),
+            ("mountaincar-root-q", "as Fig. 3-8, which shows cartpole"),
+            (
+                "racecar-chapter4-map-value",
+                "Fig. 4-7; last column: Fig. 4-6",
+            ),
+            (
+                "mountaincar-chapter4-map-entropy",
+                "Fig. 4-8; adaptive rows: Fig. 4-12",
+            ),
+            (
+                "mountaincar-chapter4-map-argmax",
+                "(adaptive rows: Fig. 4-12)",
+            ),
+            ("mountaincar-chapter4-visited", "Fig. 4-9; trajectories"),
+            ("mountaincar-reward-norm-map-value", "no thesis figure"),
+        ];
+        for (stem, want) in cases {
+            assert!(d(stem).contains(want), "{stem}: {}", d(stem));
+        }
+        // Entropy over time is not the entropy map, nor is the map a value/entropy/argmax triple
+        // of Figs. 4-6 to 4-8 in that order.
+        assert!(!d("cartpole-chapter4-entropy").contains("map"));
+        assert!(!d("mountaincar-chapter4-map-value").contains("4-6"));
+        assert!(!d("mountaincar-chapter4-map-argmax").contains("4-8"));
+        assert!(describe_figure("cartpole-something-else", &results).is_none());
     }
 }

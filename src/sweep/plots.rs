@@ -1,8 +1,11 @@
 //! `grove plot DIR`: every figure of a run folder or a sweep folder, into `DIR/figures/`.
 
+use super::Sims;
 use super::load::{self, DecisionData};
 use crate::error::Result;
-use crate::report::figures::{MapSnapshot, RunRecords, StateGrid};
+use crate::report::figures::{
+    MapRow, MapSnapshot, RootQLabel, RootQTrace, RunRecords, StateGrid, Visited, VisitedRow,
+};
 use crate::report::{self, figures};
 use crate::train::{self, TrainConfig};
 use std::collections::BTreeMap;
@@ -23,7 +26,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         .collect();
     let out = dir.join("figures");
     report::create_dir(&out)?;
-    let mut runs: Vec<(PathBuf, TrainConfig, RunRecords)> = vec![];
+    let mut runs: Vec<Run> = vec![];
     for d in dirs {
         let (cfg, rec) = load::load_run(&d)?;
         runs.push((d, cfg, rec));
@@ -33,132 +36,219 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     }
     let records: Vec<RunRecords> = runs.iter().map(|r| r.2.clone()).collect();
     let mut files = figures::episode_figures(&records, &out)?;
-    // One representative run per (env, variant, sims): the lowest seed.
-    let mut reps: BTreeMap<(String, String, u64), usize> = BTreeMap::new();
-    for (i, (_, _, r)) in runs.iter().enumerate() {
-        let key = (
-            r.env.clone(),
-            r.variant.clone(),
-            r.sims.map_or(u64::MAX, u64::from),
-        );
-        let e = reps.entry(key).or_insert(i);
-        if runs[*e].2.seed > r.seed {
-            *e = i;
-        }
-    }
-    let mut decisions: BTreeMap<usize, DecisionData> = BTreeMap::new();
-    let mut envs: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-    for ((env, _, _), &i) in &reps {
-        envs.entry(env.clone()).or_default().push(i);
-    }
-    for (env, idx) in &envs {
-        let actions = action_names(env, &runs[idx[0]].1);
-        // Fig. 3-8, per variant: the run at the middle fixed n_MCTS (adaptive if none).
-        let mut by_variant: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        for &i in idx {
-            by_variant
-                .entry(runs[i].2.variant.clone())
-                .or_default()
-                .push(i);
-        }
+    let mut decisions = Decisions::default();
+    for (env, variants) in representatives(&runs) {
+        let actions = action_names(&env, &runs[variants[0].1[0]].1);
         let mut rows = vec![];
-        for (variant, mut members) in by_variant {
-            members.sort_by_key(|&i| runs[i].2.sims.map_or(u64::MAX, u64::from));
-            let fixed: Vec<usize> = members
-                .iter()
-                .copied()
-                .filter(|&i| runs[i].2.sims.is_some())
-                .collect();
-            let pick = if fixed.is_empty() {
-                members[0]
-            } else {
-                fixed[(fixed.len() - 1) / 2]
-            };
-            let data = load::read_decisions(&runs[pick].0)?;
-            if let Some(early) = data.early.clone() {
-                rows.push((
-                    format!("{variant}, {}", runs[pick].2.sims_label()),
-                    early,
-                    data.later.clone(),
-                ));
+        for (_, members) in &variants {
+            if let Some(row) = root_q_row(&runs, members, &mut decisions)? {
+                rows.push(row);
             }
-            decisions.insert(pick, data);
         }
         if !rows.is_empty() {
             files.extend(figures::root_q_figure(
-                env,
+                &env,
                 &rows,
                 &actions,
-                &out.join(format!("{}-root-q", figures::slug(env))),
+                &out.join(format!("{}-root-q", figures::slug(&env))),
             )?);
         }
-        // Figs. 4-6 to 4-9, 4-13 for 2-D observation spaces.
-        for &i in idx {
-            let (d, cfg, rec) = &runs[i];
-            let envi = train::make_env(cfg)?;
-            if envi.obs_size() != 2 {
-                continue;
+        if train::make_env(&runs[variants[0].1[0]].1)?.obs_size() == 2 {
+            for (variant, members) in &variants {
+                let stem = out.join(format!(
+                    "{}-{}",
+                    figures::slug(&env),
+                    figures::slug(variant)
+                ));
+                files.extend(state_figures(
+                    &runs,
+                    members,
+                    &mut decisions,
+                    &actions,
+                    &stem,
+                )?);
             }
-            let data = match decisions.remove(&i) {
-                Some(x) => x,
-                None => load::read_decisions(d)?,
-            };
-            let grid = state_grid(env, &data);
-            let what = format!(
-                "{env} ({}, {}, seed {})",
-                rec.variant,
-                rec.sims_label(),
-                rec.seed
-            );
-            let stem = out.join(format!(
-                "{}-{}-{}-s{}",
-                figures::slug(env),
-                figures::slug(&rec.variant),
-                rec.sims.map_or("adaptive".to_string(), |n| format!("n{n}")),
-                rec.seed
-            ));
-            let snaps = map_snapshots(d, cfg, &grid)?;
-            if !snaps.is_empty() {
-                files.extend(figures::map_figures(&what, &grid, &snaps, &actions, &stem)?);
-            }
-            files.extend(figures::visited_figure(
-                &what,
-                &grid,
-                &data.visited,
-                &actions,
-                &stem.with_file_name(format!(
-                    "{}-visited",
-                    stem.file_name()
-                        .map(|f| f.to_string_lossy().into_owned())
-                        .unwrap_or_default()
-                )),
-            )?);
         }
     }
     Ok(files)
 }
 
-/// Names of the actions, for legends.
+/// A loaded run: its folder, config and records.
+type Run = (PathBuf, TrainConfig, RunRecords);
+
+/// The decision records read so far, by index into the runs.
+#[derive(Default)]
+struct Decisions(BTreeMap<usize, DecisionData>);
+
+impl Decisions {
+    /// Run `i`'s decisions, read on first use.
+    fn get(&mut self, runs: &[Run], i: usize) -> Result<&DecisionData> {
+        if let std::collections::btree_map::Entry::Vacant(e) = self.0.entry(i) {
+            e.insert(load::read_decisions(&runs[i].0)?);
+        }
+        Ok(&self.0[&i])
+    }
+}
+
+/// One representative run per (environment, variant, n_MCTS setting), the lowest seed: per
+/// environment, per variant, the indices into `runs` in n_MCTS order (fixed ascending, then
+/// adaptive, then adaptive-n).
+fn representatives(runs: &[Run]) -> BTreeMap<String, Vec<(String, Vec<usize>)>> {
+    let mut reps: BTreeMap<(String, String, Sims), usize> = BTreeMap::new();
+    for (i, (_, _, r)) in runs.iter().enumerate() {
+        let e = reps
+            .entry((r.env.clone(), r.variant.clone(), r.sims))
+            .or_insert(i);
+        if runs[*e].2.seed > r.seed {
+            *e = i;
+        }
+    }
+    let mut out: BTreeMap<String, Vec<(String, Vec<usize>)>> = BTreeMap::new();
+    for ((env, variant, _), i) in reps {
+        let variants = out.entry(env).or_default();
+        match variants.last_mut() {
+            Some((v, members)) if *v == variant => members.push(i),
+            _ => variants.push((variant, vec![i])),
+        }
+    }
+    out
+}
+
+/// Fig. 3-8's row for one variant: the run at the middle fixed n_MCTS (the first setting if none
+/// is fixed) among `members` (in n_MCTS order), labelled with how its Q is normalized; `None`
+/// without logged decisions.
+fn root_q_row(
+    runs: &[Run],
+    members: &[usize],
+    decisions: &mut Decisions,
+) -> Result<Option<(RootQLabel, RootQTrace, Option<RootQTrace>)>> {
+    let fixed: Vec<usize> = members
+        .iter()
+        .copied()
+        .filter(|&i| runs[i].2.sims.fixed().is_some())
+        .collect();
+    let pick = if fixed.is_empty() {
+        members[0]
+    } else {
+        fixed[(fixed.len() - 1) / 2]
+    };
+    let (_, cfg, rec) = &runs[pick];
+    let label = RootQLabel {
+        name: format!("{}, {}", rec.variant, rec.sims_label()),
+        q_norm: cfg.search.q_norm,
+        reward_norm: cfg.env.ends_with("-norm"),
+    };
+    let data = decisions.get(runs, pick)?;
+    Ok(data
+        .early
+        .clone()
+        .map(|early| (label, early, data.later.clone())))
+}
+
+/// The state-space figures of one variant of a 2-D environment (Figs. 3-6, 4-6 to 4-9, 4-12,
+/// 4-13): the maps as `<stem>-map-value`, `-map-entropy`, `-map-argmax` and the visited states as
+/// `<stem>-visited`, one row (maps) or panel (visited) per n_MCTS setting of `members`, all on
+/// one state grid covering every member's visited states.
+fn state_figures(
+    runs: &[Run],
+    members: &[usize],
+    decisions: &mut Decisions,
+    actions: &[String],
+    stem: &Path,
+) -> Result<Vec<PathBuf>> {
+    let rec0 = &runs[members[0]].2;
+    let same_seed = members.iter().all(|&i| runs[i].2.seed == rec0.seed);
+    let what = if same_seed {
+        format!("{} ({}, seed {})", rec0.env, rec0.variant, rec0.seed)
+    } else {
+        format!(
+            "{} ({}, lowest seed of each n_MCTS)",
+            rec0.env, rec0.variant
+        )
+    };
+    let labels: Vec<String> = members
+        .iter()
+        .map(|&i| {
+            let r = &runs[i].2;
+            if same_seed {
+                r.sims_label()
+            } else {
+                format!("{} (seed {})", r.sims_label(), r.seed)
+            }
+        })
+        .collect();
+    for &i in members {
+        decisions.get(runs, i)?;
+    }
+    let visited: Vec<&Visited> = members.iter().map(|i| &decisions.0[i].visited).collect();
+    let grid = state_grid(&rec0.env, &visited);
+    let mut snaps = vec![];
+    for &i in members {
+        snaps.push(map_snapshots(&runs[i].0, &runs[i].1, &grid)?);
+    }
+    let map_rows: Vec<MapRow> = labels
+        .iter()
+        .zip(&snaps)
+        .filter(|(_, s)| !s.is_empty())
+        .map(|(label, snaps)| MapRow { label, snaps })
+        .collect();
+    let base = stem
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut files = vec![];
+    if !map_rows.is_empty() {
+        files.extend(figures::map_rows_figures(
+            &what,
+            &grid,
+            &map_rows,
+            actions,
+            &stem.with_file_name(format!("{base}-map")),
+        )?);
+    }
+    let visited_rows: Vec<VisitedRow> = labels
+        .iter()
+        .zip(&visited)
+        .map(|(label, visited)| VisitedRow { label, visited })
+        .collect();
+    files.extend(figures::visited_rows_figure(
+        &what,
+        &grid,
+        &visited_rows,
+        actions,
+        &stem.with_file_name(format!("{base}-visited")),
+    )?);
+    Ok(files)
+}
+
+/// Names of the actions, for legends: the environments' documented action tables (racecar:
+/// `action = throttle_index * 3 + steer_index`, throttle (reverse, none, forward), steering
+/// (left, straight, right); see `env::racecar`); `action k` for an environment without one.
 fn action_names(env: &str, cfg: &TrainConfig) -> Vec<String> {
     let a = train::make_env(cfg).map_or(0, |e| e.num_actions());
-    let named: &[&str] = match env {
-        "cartpole" => &["push left", "push right"],
-        "mountaincar" => &["push left", "no push", "push right"],
-        "acrobot" => &["torque -1", "torque 0", "torque +1"],
-        _ => &[],
+    let named: Vec<String> = match env {
+        "cartpole" => vec!["push left".into(), "push right".into()],
+        "mountaincar" => vec!["push left".into(), "no push".into(), "push right".into()],
+        "acrobot" => vec!["torque -1".into(), "torque 0".into(), "torque +1".into()],
+        "racecar" => ["reverse", "no throttle", "forward"]
+            .iter()
+            .flat_map(|t| {
+                ["steer left", "straight", "steer right"]
+                    .iter()
+                    .map(move |s| format!("{t}, {s}"))
+            })
+            .collect(),
+        _ => vec![],
     };
     (0..a)
-        .map(|k| {
-            named
-                .get(k)
-                .map_or(format!("action {k}"), |s| s.to_string())
-        })
+        .map(|k| named.get(k).cloned().unwrap_or(format!("action {k}")))
         .collect()
 }
 
 /// The observation axes of a 2-D environment and the region the maps cover: the environment's
-/// state space where known (mountain car), widened to every visited state.
-fn state_grid(env: &str, data: &DecisionData) -> StateGrid {
+/// state space where known (mountain car), widened to every state in `visited` (the runs the
+/// figures compare), so that they share one grid.
+fn state_grid(env: &str, visited: &[&Visited]) -> StateGrid {
     let (x_label, y_label, known) = match env {
         "mountaincar" => (
             "car position (m)",
@@ -174,7 +264,8 @@ fn state_grid(env: &str, data: &DecisionData) -> StateGrid {
     };
     let mut xr = (f64::INFINITY, f64::NEG_INFINITY);
     let mut yr = xr;
-    for p in &data.visited.obs {
+    let obs = || visited.iter().flat_map(|v| &v.obs);
+    for p in obs() {
         if p[0].is_finite() && p[1].is_finite() {
             xr = (xr.0.min(p[0]), xr.1.max(p[0]));
             yr = (yr.0.min(p[1]), yr.1.max(p[1]));
@@ -190,7 +281,7 @@ fn state_grid(env: &str, data: &DecisionData) -> StateGrid {
         ((-1.0, 1.0), (-1.0, 1.0))
     };
     if let Some((kx, ky)) = known {
-        if data.visited.obs.is_empty() {
+        if obs().next().is_none() {
             (xr, yr) = (kx, ky);
         } else {
             xr = (xr.0.min(kx.0), xr.1.max(kx.1));
@@ -225,16 +316,12 @@ fn map_snapshots(dir: &Path, cfg: &TrainConfig, grid: &StateGrid) -> Result<Vec<
             })
             .collect();
         snaps.sort();
-        files.extend(
-            snaps
-                .into_iter()
-                .map(|(n, p)| (format!("after episode {n}"), p)),
-        );
+        files.extend(snaps.into_iter().map(|(n, p)| (format!("episode {n}"), p)));
     }
     let last = dir.join("weights.safetensors");
     if last.is_file() {
         let episodes = load::read_summary(dir)?.map_or(0, |s| s.episodes);
-        files.push((format!("final weights (episode {episodes})"), last));
+        files.push((format!("final (episode {episodes})"), last));
     }
     if files.is_empty() {
         return Ok(vec![]);

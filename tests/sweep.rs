@@ -6,6 +6,15 @@ use grove::train::Budget;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// Options that run every cell of a sweep, `jobs` at a time, in grid order.
+fn every_cell(jobs: usize) -> RunOptions {
+    RunOptions {
+        jobs,
+        only: None,
+        shuffle: None,
+    }
+}
+
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("grove-sweep-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -131,17 +140,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         };
         events.lock().unwrap().push(tag);
     };
-    let out = sweep::run(
-        &s,
-        &dir,
-        &RunOptions {
-            jobs: 2,
-            only: None,
-            shuffle: None,
-        },
-        &record,
-    )
-    .unwrap();
+    let out = sweep::run(&s, &dir, &every_cell(2), &record).unwrap();
     assert_eq!((out.ran, out.skipped), (2, 0), "{:?}", out.failed);
     assert!(out.failed.is_empty());
     {
@@ -212,17 +211,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         .iter()
         .map(|c| mtime(&sweep::cell_dir(&dir, c).join("summary.json")))
         .collect();
-    let again = sweep::run(
-        &s,
-        &dir,
-        &RunOptions {
-            jobs: 2,
-            only: None,
-            shuffle: None,
-        },
-        &quiet,
-    )
-    .unwrap();
+    let again = sweep::run(&s, &dir, &every_cell(2), &quiet).unwrap();
     assert_eq!((again.ran, again.skipped), (0, 2));
     for (c, t) in cells.iter().zip(summaries) {
         assert_eq!(mtime(&sweep::cell_dir(&dir, c).join("summary.json")), t);
@@ -230,17 +219,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
     // The same folder with other settings is refused rather than mixed.
     let mut other = s.clone();
     other.budget = Budget::Simulations(4000);
-    let err = sweep::run(
-        &other,
-        &dir,
-        &RunOptions {
-            jobs: 1,
-            only: None,
-            shuffle: None,
-        },
-        &quiet,
-    )
-    .unwrap_err();
+    let err = sweep::run(&other, &dir, &every_cell(1), &quiet).unwrap_err();
     assert!(err.to_string().contains("different settings"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -287,17 +266,7 @@ fn a_killed_sweep_resumes_and_completes() {
     std::fs::write(c1.join("stale-file"), b"x").unwrap();
     let t0 = mtime(&sweep::cell_dir(&dir, &cells[0]).join("summary.json"));
 
-    let resumed = sweep::run(
-        &s,
-        &dir,
-        &RunOptions {
-            jobs: 2,
-            only: None,
-            shuffle: None,
-        },
-        &quiet,
-    )
-    .unwrap();
+    let resumed = sweep::run(&s, &dir, &every_cell(2), &quiet).unwrap();
     assert_eq!((resumed.ran, resumed.skipped), (1, 1));
     assert_eq!(
         mtime(&sweep::cell_dir(&dir, &cells[0]).join("summary.json")),
@@ -533,17 +502,7 @@ fn adaptive_and_adaptive_n_cells_stay_apart_and_racecar_figures_name_actions() {
     let mut s = spec(&["4", "adaptive", "adaptive-n"], &[0]);
     s.envs = vec!["racecar".into()];
     s.variants = vec![Variant::Original];
-    let out = sweep::run(
-        &s,
-        &dir,
-        &RunOptions {
-            jobs: 2,
-            only: None,
-            shuffle: None,
-        },
-        &quiet,
-    )
-    .unwrap();
+    let out = sweep::run(&s, &dir, &every_cell(2), &quiet).unwrap();
     assert!(out.failed.is_empty(), "{:?}", out.failed);
     let merged = sweep::merge(&dir).unwrap();
     // Two adaptive kinds, two rows, in grid order; `sims` keeps telling fixed from adaptive.

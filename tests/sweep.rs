@@ -403,7 +403,7 @@ fn cli_runs_cells_one_by_one_then_merges_and_plots() {
     ];
     let listed = grove(&[&base[..], &["--list"]].concat());
     assert!(listed.contains("2 cells"), "{listed}");
-    assert!(listed.contains("cartpole-adaptive-norm-n8-s0"), "{listed}");
+    assert!(listed.contains("cartpole-chapter4-n8-s0"), "{listed}");
     for k in ["0", "1"] {
         let text = grove(&[&base[..], &["--cell", k]].concat());
         assert!(text.contains("1 cell(s) run"), "{text}");
@@ -414,12 +414,10 @@ fn cli_runs_cells_one_by_one_then_merges_and_plots() {
     assert_eq!(rows.len(), 2);
     assert!(is_png(&out.join("figures/cartpole-final-return.png")));
     // `grove plot` on a single run folder.
-    let run = out.join("cells/cartpole-adaptive-norm-n4-s0");
+    let run = out.join("cells/cartpole-chapter4-n4-s0");
     let text = grove(&["plot", run.to_str().unwrap()]);
     assert!(text.contains("figure files"), "{text}");
-    assert!(is_png(
-        &run.join("figures/cartpole-adaptive-norm-return.png")
-    ));
+    assert!(is_png(&run.join("figures/cartpole-chapter4-return.png")));
     // The whole sweep again: both skipped, merged at the end.
     let text = grove(&base);
     assert!(text.contains("0 cell(s) run, 2 skipped"), "{text}");

@@ -131,7 +131,8 @@ struct TrainArgs {
     /// Environment (see `grove envs`), e.g. cartpole or mountaincar-norm.
     #[arg(long, default_value = "cartpole")]
     env: String,
-    /// Search preset: original, no-bias, parent-init, thesis, uct.
+    /// Search preset: original, no-bias, parent-init, reward-norm (with a -norm env),
+    /// adaptive-norm, chapter4 (alias thesis), grove, uct.
     #[arg(long, default_value = "thesis")]
     preset: String,
     /// A TOML file overriding any part of the resolved config (preset < file < flags).
@@ -539,8 +540,8 @@ mod sweep_cli {
         #[arg(long)]
         adaptive: bool,
         /// Tree-policy variants, comma-separated: original, no-bias, parent-init, reward-norm,
-        /// adaptive-norm (= the `thesis` preset).
-        #[arg(long, value_delimiter = ',', default_value = "adaptive-norm")]
+        /// adaptive-norm, chapter4 (= the `thesis` preset).
+        #[arg(long, value_delimiter = ',', default_value = "chapter4")]
         variants: Vec<Variant>,
         /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (`0,3,7`).
         #[arg(long, default_value = "3")]

@@ -185,9 +185,14 @@ pub struct Summary {
     /// regime; the rest went to training and bookkeeping.
     #[serde(default, deserialize_with = "f64_or_nan")]
     pub search_share: f64,
-    /// Who ran the training steps.
-    #[serde(default)]
+    /// Who ran the training steps (summaries written before the field existed: candle, the only
+    /// trainer then).
+    #[serde(default = "candle_trainer")]
     pub trainer: TrainerKind,
+}
+
+fn candle_trainer() -> TrainerKind {
+    TrainerKind::Candle
 }
 
 /// An f64 that JSON wrote as `null` (serde_json writes NaN so) reads back as NaN.

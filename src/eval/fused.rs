@@ -91,9 +91,9 @@ impl FusedForward {
         let mut bh = p[5].clone();
         bh.push(p[7][0]);
         self.packed = Packed {
-            w1t: transpose(&p[0], h, o),
+            w1t: transposed(&p[0], h, o),
             b1: p[1].clone(),
-            w2t: transpose(&p[2], h, h),
+            w2t: transposed(&p[2], h, h),
             b2: p[3].clone(),
             wht,
             bh,
@@ -140,15 +140,83 @@ impl FusedForward {
     }
 }
 
-/// `[rows, cols]` -> `[cols, rows]`.
-fn transpose(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0.0; m.len()];
+/// `t [cols, rows] = w [rows, cols]^T`: 8 x 8 tiles transposed in AVX registers where the CPU
+/// has AVX, the edges (and other CPUs) element by element.
+/// `[rows, cols]` -> a new `[cols, rows]`.
+fn transposed(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = Vec::new();
+    transpose_into(m, rows, cols, &mut t);
+    t
+}
+
+pub(super) fn transpose_into(w: &[f32], rows: usize, cols: usize, t: &mut Vec<f32>) {
+    t.resize(rows * cols, 0.0);
+    assert!(w.len() == rows * cols);
+    let (mut rt, mut ct) = (0, 0);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        (rt, ct) = (rows / 8 * 8, cols / 8 * 8);
+        // SAFETY: AVX is present; the tiles cover rows < rt <= rows, cols < ct <= cols of slices
+        // of exactly rows * cols values (asserted above, resized).
+        unsafe { transpose_tiles_avx(w, rows, cols, rt, ct, t) };
+    }
     for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = m[r * cols + c];
+        let c_from = if r < rt { ct } else { 0 };
+        for c in c_from..cols {
+            t[c * rows + r] = w[r * cols + c];
         }
     }
-    t
+}
+
+/// The 8 x 8 tiles of rows `0..rt` and columns `0..ct` (multiples of 8) of [`transpose_into`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose_tiles_avx(
+    w: &[f32],
+    rows: usize,
+    cols: usize,
+    rt: usize,
+    ct: usize,
+    t: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    // Column tiles outside: the 8 rows of t being written fill up line by line.
+    for c0 in (0..ct).step_by(8) {
+        for r0 in (0..rt).step_by(8) {
+            // SAFETY: r0 + 8 <= rows and c0 + 8 <= cols, so every row slice read and every
+            // column slice written lies inside its matrix.
+            unsafe {
+                let ld = |k: usize| _mm256_loadu_ps(w.as_ptr().add((r0 + k) * cols + c0));
+                let (r0v, r1, r2, r3, r4, r5, r6, r7) =
+                    (ld(0), ld(1), ld(2), ld(3), ld(4), ld(5), ld(6), ld(7));
+                let (t0, t1) = (_mm256_unpacklo_ps(r0v, r1), _mm256_unpackhi_ps(r0v, r1));
+                let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+                let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+                let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+                let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let out = [
+                    _mm256_permute2f128_ps::<0x20>(s0, s4),
+                    _mm256_permute2f128_ps::<0x20>(s1, s5),
+                    _mm256_permute2f128_ps::<0x20>(s2, s6),
+                    _mm256_permute2f128_ps::<0x20>(s3, s7),
+                    _mm256_permute2f128_ps::<0x31>(s0, s4),
+                    _mm256_permute2f128_ps::<0x31>(s1, s5),
+                    _mm256_permute2f128_ps::<0x31>(s2, s6),
+                    _mm256_permute2f128_ps::<0x31>(s3, s7),
+                ];
+                for (k, v) in out.into_iter().enumerate() {
+                    _mm256_storeu_ps(t.as_mut_ptr().add((c0 + k) * rows + r0), v);
+                }
+            }
+        }
+    }
 }
 
 /// The forward of one chunk of `R = v.len()` rows.

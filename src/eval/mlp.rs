@@ -71,6 +71,21 @@ pub struct Loss {
     pub policy: f32,
 }
 
+impl Loss {
+    /// The loss itself, or an error naming both parts where either is not finite (checked before
+    /// any optimizer step, so the parameters stay as they were).
+    pub fn check_finite(self) -> Result<Self> {
+        if self.value.is_finite() && self.policy.is_finite() {
+            Ok(self)
+        } else {
+            Err(Error::NonFinite(format!(
+                "training loss is not finite (value {}, policy {})",
+                self.value, self.policy
+            )))
+        }
+    }
+}
+
 impl Mlp {
     /// A network with PyTorch's default initialization, `U(-1/sqrt(fan_in), 1/sqrt(fan_in))` for
     /// weights and biases, drawn from `seed`.

@@ -746,14 +746,8 @@ impl Trainer {
             let parts = match &mut self.fused {
                 Some(fused) => fused.step(&mut self.adam, &obs, &pi, &v),
                 None => self.net.loss(&obs, &pi, &v).and_then(|(loss, parts)| {
-                    if parts.value.is_finite() && parts.policy.is_finite() {
-                        self.adam.step(&self.net, &loss).map(|()| parts)
-                    } else {
-                        Err(Error::NonFinite(format!(
-                            "training loss is not finite (value {}, policy {})",
-                            parts.value, parts.policy
-                        )))
-                    }
+                    let parts = parts.check_finite()?;
+                    self.adam.step(&self.net, &loss).map(|()| parts)
                 }),
             }
             .map_err(|e| match e {

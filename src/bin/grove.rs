@@ -303,12 +303,7 @@ fn reproduce_cmd(
     };
     let e = reproduce::Experiment::parse(&text, &origin)?;
     if report_only {
-        for g in &e.groups {
-            if out.join(&g.name).is_dir() {
-                grove::sweep::merge(&out.join(&g.name))?;
-            }
-        }
-        let path = reproduce::report(&e, out, quick)?;
+        let path = reproduce::rereport(&e, out, quick)?;
         println!("report: {}", path.display());
         return Ok(());
     }

@@ -50,6 +50,15 @@ pub fn identify(cfg: &TrainConfig) -> (String, String, Sims) {
     (env, variant, sims)
 }
 
+/// Where in the budget an episode ended, as a fraction: of the seconds (time budgets) or of the
+/// simulations (simulation budgets).
+pub fn budget_position(budget: Budget, p: &EpisodePoint) -> f64 {
+    match budget {
+        Budget::Seconds(s) => p.wall_s / s,
+        Budget::Simulations(n) => p.cum_sims / n as f64,
+    }
+}
+
 /// The mean return over the last [`FINAL_SHARE`] of the budget: episodes that ended after
 /// 85% of the seconds (time budgets) or of the simulations (simulation budgets); the last episode
 /// if none did. NaN without episodes.
@@ -59,10 +68,7 @@ pub fn final_return(budget: Budget, episodes: &[EpisodePoint]) -> f64 {
     };
     let tail: Vec<f64> = episodes
         .iter()
-        .filter(|p| match budget {
-            Budget::Seconds(s) => p.wall_s >= (1.0 - FINAL_SHARE) * s,
-            Budget::Simulations(n) => p.cum_sims >= (1.0 - FINAL_SHARE) * n as f64,
-        })
+        .filter(|p| budget_position(budget, p) >= 1.0 - FINAL_SHARE)
         .map(|p| p.ret)
         .collect();
     if tail.is_empty() {

@@ -103,6 +103,10 @@ impl Experiment {
                 "{origin}: quick_scale must lie in (0, 1] and resamples be at least 100"
             )));
         }
+        // Every group must make a grid before its arms can be named.
+        for g in &e.groups {
+            g.spec(&e, false)?.cells()?;
+        }
         let arms = e.arms();
         for c in &e.comparisons {
             for arm in [&c.a, &c.b] {
@@ -125,19 +129,21 @@ impl Experiment {
                 )));
             }
         }
-        for g in &e.groups {
-            g.spec(&e, false)?.cells()?;
-        }
         Ok(e)
     }
 
-    /// Every arm, `group/variant/sims`.
+    /// Every arm, `group/variant/sims` (n_MCTS written as [`super::Sims`] displays it).
     pub fn arms(&self) -> Vec<String> {
         let mut out = vec![];
         for g in &self.groups {
-            for v in &g.variants {
-                for s in &g.sims {
-                    out.push(format!("{}/{v}/{s}", g.name));
+            for cell in g
+                .spec(self, false)
+                .and_then(|s| s.cells())
+                .unwrap_or_default()
+            {
+                let key = arm_key(g, &cell);
+                if !out.contains(&key) {
+                    out.push(key);
                 }
             }
         }
@@ -211,6 +217,17 @@ pub fn run(
     Ok(path)
 }
 
+/// Redraws every group's figures and tables from its finished cells and rewrites the report
+/// (`grove reproduce --report-only`).
+pub fn rereport(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
+    for g in &e.groups {
+        if out.join(&g.name).is_dir() {
+            super::merge(&out.join(&g.name))?;
+        }
+    }
+    report(e, out, quick)
+}
+
 /// The scores of one arm's seeds, with what else the report shows of its cells.
 #[derive(Clone, Debug, Default)]
 struct Arm {
@@ -221,27 +238,29 @@ struct Arm {
     levelled: Vec<bool>,
     /// Finished cells without a finished episode (no score).
     unscored: usize,
+    /// 95% bootstrap interval of the mean score.
+    ci: (f64, f64),
 }
 
-/// Reads every finished cell of every group.
-fn load_arms(e: &Experiment, out: &Path) -> Result<BTreeMap<String, Arm>> {
+/// The arm key of a cell of group `g`: `group/variant/sims`.
+fn arm_key(g: &Group, cell: &super::Cell) -> String {
+    format!("{}/{}/{}", g.name, cell.variant, cell.sims)
+}
+
+/// Reads every finished cell of every group (the cells of the group's sweep, in its folder).
+fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String, Arm>> {
     let mut arms: BTreeMap<String, Arm> = BTreeMap::new();
     for g in &e.groups {
         let gdir = out.join(&g.name);
-        for dir in load::run_dirs(&gdir)? {
+        for cell in g.spec(e, quick)?.cells()? {
+            let dir = super::cell_dir(&gdir, &cell);
             let Some(summary) = load::read_summary(&dir)? else {
                 continue;
             };
             let cfg = crate::train::TrainConfig::read_run(&dir)?;
-            let name = dir.file_name().map(|n| n.to_string_lossy().to_string());
-            // `<env>-<variant>-<sims>-s<seed>`: the variant and sims from the folder name, which
-            // tells `adaptive` from `adaptive-n`.
-            let Some(arm) = name.as_deref().and_then(|n| arm_of(g, n)) else {
-                continue;
-            };
             let eps = load::read_episodes(&dir)?;
             let score = load::final_return(cfg.budget, &eps);
-            let a = arms.entry(arm).or_default();
+            let a = arms.entry(arm_key(g, &cell)).or_default();
             if !score.is_finite() {
                 // No episode finished within the budget: no score to test.
                 a.unscored += 1;
@@ -256,27 +275,10 @@ fn load_arms(e: &Experiment, out: &Path) -> Result<BTreeMap<String, Arm>> {
                 .push(score - earlier <= 0.05 * (hi - lo).max(1e-9));
         }
     }
-    Ok(arms)
-}
-
-/// `group/variant/sims` of a cell folder name of group `g`.
-fn arm_of(g: &Group, folder: &str) -> Option<String> {
-    for v in &g.variants {
-        for s in &g.sims {
-            let sims = match s.parse::<u32>() {
-                Ok(n) => format!("n{n}"),
-                Err(_) => s.clone(),
-            };
-            let prefix = format!("{}-{v}-{sims}-s", g.env);
-            if folder
-                .strip_prefix(&prefix)
-                .is_some_and(|seed| seed.parse::<u64>().is_ok())
-            {
-                return Some(format!("{}/{v}/{s}", g.name));
-            }
-        }
+    for a in arms.values_mut() {
+        a.ci = stats::bootstrap_mean_ci(&a.scores, 0.95, e.resamples, 7);
     }
-    None
+    Ok(arms)
 }
 
 /// The mean return of the episodes between `from` and `to` (fractions of the budget).
@@ -286,13 +288,9 @@ fn window_mean(
     from: f64,
     to: f64,
 ) -> f64 {
-    let pos = |p: &crate::report::figures::EpisodePoint| match budget {
-        Budget::Seconds(s) => p.wall_s / s,
-        Budget::Simulations(n) => p.cum_sims / n as f64,
-    };
     let w: Vec<f64> = eps
         .iter()
-        .filter(|p| (from..to).contains(&pos(p)))
+        .filter(|p| (from..to).contains(&load::budget_position(budget, p)))
         .map(|p| p.ret)
         .collect();
     stats::mean(&w)
@@ -322,7 +320,7 @@ pub struct Tested {
 
 /// Writes `report.md`, `comparisons.csv` and `arms.csv` from the finished cells under `out`.
 pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
-    let arms = load_arms(e, out)?;
+    let arms = load_arms(e, out, quick)?;
     let seed = 0xb007_u64;
     let mut tested: Vec<Tested> = vec![];
     for c in &e.comparisons {
@@ -400,7 +398,7 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
                 .replace("contradicted", "does not hold");
         }
     }
-    write_tables(out, &arms, &tested, e)?;
+    write_tables(out, &arms, &tested)?;
     let path = out.join("report.md");
     report::write_atomic(&path, render(e, &arms, &tested, quick).as_bytes())?;
     Ok(path)
@@ -426,12 +424,7 @@ fn verdict(c: &Comparison, t: &Tested) -> String {
     }
 }
 
-fn write_tables(
-    out: &Path,
-    arms: &BTreeMap<String, Arm>,
-    tested: &[Tested],
-    e: &Experiment,
-) -> Result<()> {
+fn write_tables(out: &Path, arms: &BTreeMap<String, Arm>, tested: &[Tested]) -> Result<()> {
     let mut csv =
         String::from("claim,a,b,test,n_a,n_b,mean_a,mean_b,effect,lo,hi,p,p_adj,verdict\n");
     for t in tested {
@@ -458,7 +451,7 @@ fn write_tables(
     report::write_atomic(&out.join("comparisons.csv"), csv.as_bytes())?;
     let mut csv = String::from("arm,seeds,mean,lo95,hi95,sd,levelled,search_share\n");
     for (name, a) in arms {
-        let (lo, hi) = stats::bootstrap_mean_ci(&a.scores, 0.95, e.resamples, 7);
+        let (lo, hi) = a.ci;
         writeln!(
             csv,
             "{name},{},{:.4},{:.4},{:.4},{:.4},{},{:.3}",
@@ -511,7 +504,7 @@ fn render(e: &Experiment, arms: &BTreeMap<String, Arm>, tested: &[Tested], quick
         "\n## Arms\n\n| arm | seeds scored | mean | 95% CI | sd | levelled off | search share |\n|---|---|---|---|---|---|---|"
     );
     for (name, a) in arms {
-        let (lo, hi) = stats::bootstrap_mean_ci(&a.scores, 0.95, e.resamples, 7);
+        let (lo, hi) = a.ci;
         let _ = writeln!(
             md,
             "| {name} | {}{} | {:.2} | [{lo:.2}, {hi:.2}] | {:.2} | {}/{} | {:.0}% |",

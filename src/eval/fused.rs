@@ -16,6 +16,7 @@
 //! Why: candle's forward allocates a tensor per op, adds the bias in a second pass and applies ELU
 //! with a scalar `expf` on one thread; at h = 256 that was most of a wave's time.
 
+use super::chains::{Init, chain_matmul};
 use super::mlp::{Activation, Mlp, MlpShape};
 use crate::error::{Result, check_len};
 use rayon::prelude::*;
@@ -277,7 +278,13 @@ pub(super) fn dense(
     b: &[f32],
     par: gemm::Parallelism,
 ) {
-    for row in y[..x.rows * b.len()].chunks_exact_mut(b.len()) {
+    let n = b.len();
+    if x.rows == 1 && w.cs == 1 && w.rs == n {
+        // One row (the search's one leaf): gemm's per-call setup outweighs the product; the
+        // chain from the bias is gemm's own order for one row, so the bits are the same.
+        return chain_matmul(y, x, w.data, n, Init::Chain(b));
+    }
+    for row in y[..x.rows * n].chunks_exact_mut(n) {
         row.copy_from_slice(b);
     }
     matmul(y, x, w, true, par);
@@ -317,8 +324,14 @@ impl<'a> MatRef<'a> {
         }
     }
 
+    /// Element (r, c).
+    #[inline(always)]
+    pub fn get(&self, r: usize, c: usize) -> f32 {
+        self.data[r * self.rs + c * self.cs]
+    }
+
     /// Whether every element lies inside `data`.
-    fn in_bounds(&self) -> bool {
+    pub fn in_bounds(&self) -> bool {
         self.rows == 0
             || self.cols == 0
             || (self.rows - 1) * self.rs + (self.cols - 1) * self.cs < self.data.len()

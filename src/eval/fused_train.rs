@@ -14,7 +14,8 @@
 //! Shapes follow candle's parameter layout (`W [out, in]`, [`PARAM_NAMES`] order), so the
 //! parameters and the Adam moments move between this kernel and [`Mlp`] unchanged and a checkpoint
 //! of either trainer resumes under the other. The `h x h`, `h x O` products are `gemm` calls on
-//! strided views (no transposed copies); the head products (A + 1 <= 10 columns) are dot products
+//! strided views (no transposed copies), except `a1 W2^T`, a [`chain_matmul`] with the minibatch in
+//! the SIMD lanes; the head products (A + 1 <= 10 columns) are dot products
 //! and axpys that vectorize. candle's autograd over [`Mlp::loss`] is the oracle (`tests/train.rs`:
 //! loss, gradients and weights after 1 and 200 steps).
 //!
@@ -23,6 +24,7 @@
 //!
 //! [`PARAM_NAMES`]: super::mlp::PARAM_NAMES
 
+use super::chains::{Init, chain_matmul};
 use super::fused::{MatRef, activate, dense, matmul, transpose_into};
 use super::mlp::{Activation, Adam, Loss, Mlp, MlpShape};
 use crate::error::{Error, Result, check_len};
@@ -55,11 +57,16 @@ struct Scratch {
     /// `[M, h]` gradients with respect to z2 and z1.
     dz2: Vec<f32>,
     dz1: Vec<f32>,
-    /// `[h, h]` W2^T: the forward reads W2 by columns, which `gemm` would otherwise pack (a
-    /// strided gather, a quarter of a step at h = 256) on every call; a register-tiled transpose
-    /// costs a third of that.
-    w2t: Vec<f32>,
+    /// `[h, L]` a1^T and `[h, L]` (W2 a1^T), L = M rounded up to [`LANES`] (zero columns past
+    /// M): `z2 = a1 W2^T` reads W2 by columns, so it is computed transposed, with W2 the
+    /// row-major left operand of [`chain_matmul`] (`gemm` would pack a transposed W2 per step,
+    /// a fifth of the step at h = 256; a1 is 16 times smaller).
+    a1t: Vec<f32>,
+    z2t: Vec<f32>,
 }
+
+/// Minibatch rows per SIMD block of [`chain_matmul`]'s right operand.
+const LANES: usize = 16;
 
 /// The fused trainer of one network shape: its own copy of the parameters (synced with an
 /// [`Mlp`] by [`FusedTrainer::pull`] and [`FusedTrainer::push`]), their gradients and scratch.
@@ -168,9 +175,41 @@ impl FusedTrainer {
         dense(&mut s.z1, MatRef::row_major(obs, m, o), w1t, &p[B1], par);
         s.a1.copy_from_slice(&s.z1);
         activate(activation, &mut s.a1);
-        transpose_into(&p[W2], h, h, &mut s.w2t);
-        let w2t = MatRef::row_major(&s.w2t, h, h);
-        dense(&mut s.z2, MatRef::row_major(&s.a1, m, h), w2t, &p[B2], par);
+        let lanes = m.div_ceil(LANES) * LANES;
+        if lanes == m {
+            transpose_into(&s.a1, m, h, &mut s.a1t);
+        } else {
+            s.a1t.clear();
+            s.a1t.resize(h * lanes, 0.0);
+            for (i, row) in s.a1.chunks_exact(h).enumerate() {
+                for (j, &x) in row.iter().enumerate() {
+                    s.a1t[j * lanes + i] = x;
+                }
+            }
+        }
+        s.z2t.resize(h * lanes, 0.0);
+        let w2 = MatRef::row_major(&p[W2], h, h);
+        // z2 = b2 + (a1 W2^T) in `gemm`'s orders (the same bits as before this kernel): the bias
+        // added last, or for one row (an epoch's last minibatch can be one) the chain from it.
+        let init = if m == 1 {
+            Init::Rows(&p[B2])
+        } else {
+            Init::Zero
+        };
+        chain_matmul(&mut s.z2t, w2, &s.a1t, lanes, init);
+        if lanes == m {
+            transpose_into(&s.z2t, h, m, &mut s.z2);
+            for row in s.z2.chunks_exact_mut(h) {
+                row.iter_mut().zip(&p[B2]).for_each(|(z, &b)| *z += b);
+            }
+        } else {
+            for (i, row) in s.z2.chunks_exact_mut(h).enumerate() {
+                for (j, (z, &b)) in row.iter_mut().zip(&p[B2]).enumerate() {
+                    let t = s.z2t[j * lanes + i];
+                    *z = if m == 1 { t } else { b + t };
+                }
+            }
+        }
         s.a2.copy_from_slice(&s.z2);
         activate(activation, &mut s.a2);
         for (i, row) in s.a2.chunks_exact(h).enumerate() {

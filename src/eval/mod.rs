@@ -4,6 +4,7 @@
 //! `uniform` and `rollout` need no network, so plain MCTS runs without one; the candle MLP comes
 //! through the same trait.
 
+mod chains;
 pub mod fused;
 pub mod fused_train;
 pub mod mlp;

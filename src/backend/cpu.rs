@@ -188,7 +188,11 @@ impl CpuBackend {
         let mut profile = self.profile;
         let inputs = evaluator.inputs();
         let started = std::time::Instant::now();
-        let out = pool.install(|| {
+        // One range of trees (B <= `per`): the search runs on the calling thread, because handing
+        // it to the pool costs two thread switches per decision and wakes the idle workers (a
+        // tenth of a one-tree training run's time went to the scheduler).
+        let serial = b <= per;
+        let mut run = || {
             let timed = |slot: Option<&mut f64>, since: std::time::Instant| {
                 if let Some(slot) = slot {
                     *slot += since.elapsed().as_secs_f64();
@@ -231,7 +235,8 @@ impl CpuBackend {
                 search::finish_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg, results, t);
             }
             Ok(())
-        });
+        };
+        let out = if serial { run() } else { pool.install(run) };
         if let (Some(p), Some(before)) = (profile.as_mut(), self.profile) {
             p.close_search(before, started.elapsed().as_secs_f64());
         }
@@ -303,15 +308,24 @@ fn wave(
     let shape = forest.shape();
     let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
     // Runs `f` on every range of trees in parallel; true if it returned true for any range.
+    // (One range: on this thread, see `CpuBackend::search`.)
+    let serial = shape.trees <= per;
     let mut ranges = |f: &(dyn Fn(&mut Trees, &mut StatsChunk, &mut Slots) -> bool + Sync)| {
-        forest
+        let parts: Vec<_> = forest
             .trees_mut()
             .chunks(per)
-            .into_par_iter()
+            .into_iter()
             .zip(stats.chunks_mut(per))
             .zip(ws.slots(per, s, o, a))
-            .map(|((mut trees, mut st), mut sl)| f(&mut trees, &mut st, &mut sl))
-            .reduce(|| false, |x, y| x | y)
+            .collect();
+        let run = |((mut trees, mut st), mut sl): ((Trees, StatsChunk), Slots)| {
+            f(&mut trees, &mut st, &mut sl)
+        };
+        if serial {
+            parts.into_iter().map(run).fold(false, |x, y| x | y)
+        } else {
+            parts.into_par_iter().map(run).reduce(|| false, |x, y| x | y)
+        }
     };
     let Some(times) = profile else {
         return ranges(&|trees, st, sl| {

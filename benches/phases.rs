@@ -41,7 +41,7 @@ fn phases(c: &mut Criterion) {
     let mut roots = vec![0.0; B * s];
     env.reset(0, &mut roots).unwrap();
     planner.plan(&roots).unwrap();
-    let mut forest = planner.forest().clone();
+    let mut forest = planner.forest().unwrap().into_owned();
     let mut stats = planner.stats().clone();
 
     let mut group = c.benchmark_group("phase/cartpole/B=1024");

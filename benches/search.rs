@@ -53,7 +53,8 @@ fn sims_per_sec(sims: u64, min_secs: f64, mut run: impl FnMut()) -> f64 {
 }
 
 fn gpu_vs_cpu() {
-    use grove::backend::gpu::{AdapterChoice, GpuContext, GpuEvaluator, GpuSearch, INSTALL_HINT};
+    use grove::Backend;
+    use grove::backend::gpu::{AdapterChoice, GpuContext, INSTALL_HINT};
     use grove::eval::{Activation, Mlp, MlpShape};
     let ctx = match GpuContext::new(AdapterChoice::Auto) {
         Ok(c) => Arc::new(c),
@@ -85,16 +86,15 @@ fn gpu_vs_cpu() {
             let mut roots = vec![0.0; b * env.state_size()];
             env.reset(0, &mut roots).unwrap();
             let keys: Vec<u64> = (0..b as u64).collect();
-            let (cpu_eval, gpu_eval): (Box<dyn grove::Evaluator>, GpuEvaluator) = match evaluator {
-                "uniform" => (Box::new(UniformEvaluator), GpuEvaluator::Uniform),
-                _ => (Box::new(mlp.clone()), GpuEvaluator::Mlp(shape)),
+            let make = || -> Box<dyn grove::Evaluator> {
+                match evaluator {
+                    "uniform" => Box::new(UniformEvaluator),
+                    _ => Box::new(mlp.clone()),
+                }
             };
-            let mut cpu =
-                Planner::with_keys(env.clone(), cpu_eval, cfg.clone(), keys.clone(), 0).unwrap();
-            let mut gpu = GpuSearch::new(ctx.clone(), env.clone(), gpu_eval, cfg, keys).unwrap();
-            if evaluator == "mlp" {
-                gpu.set_weights(&mlp).unwrap();
-            }
+            let [mut cpu, mut gpu] = [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {
+                Planner::on(backend, env.clone(), make(), cfg.clone(), keys.clone(), 0).unwrap()
+            });
             let sims = (b as u64) * n as u64;
             let c = sims_per_sec(sims, 1.0, || {
                 cpu.plan(&roots).unwrap();

@@ -7,11 +7,13 @@
 //! `sims_per_s` = B x n_MCTS / median seconds: simulations summed over trees, per second of wall
 //! clock.
 
+use crate::backend::ExecutorInfo;
 use crate::backend::gpu::AdapterChoice;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Activation, Mlp, MlpShape};
-use crate::planner::{BackendChoice, EvalSpec, Searcher};
+use crate::eval::{Evaluator, UniformEvaluator};
+use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};
 use crate::search::{SearchConfig, Simulations};
 use serde::Serialize;
@@ -204,20 +206,22 @@ fn case(
         simulations: Simulations::Fixed { n },
         ..SearchConfig::preset(&spec.preset)?
     };
-    let eval = mlp.map_or(EvalSpec::Uniform, |m| EvalSpec::Mlp(m.clone()));
+    let evaluator: Box<dyn Evaluator> = match mlp {
+        Some(m) => Box::new(m.clone()),
+        None => Box::new(UniformEvaluator),
+    };
     let keys: Vec<u64> = (0..b as u64).collect();
-    let (mut searcher, _) = Searcher::new(
-        backend,
-        spec.adapter,
+    let mut searcher = Planner::on(
+        Backend::from_choice(backend, spec.adapter),
         env.clone(),
-        eval,
+        evaluator,
         cfg,
         keys,
         spec.threads,
     )?;
-    let (backend_name, adapter, threads) = match &searcher {
-        Searcher::Cpu(p) => ("cpu", None, p.threads()),
-        Searcher::Gpu(g) => ("gpu", Some(g.context().adapter.name.clone()), 0),
+    let (backend_name, adapter, threads) = match searcher.executor() {
+        ExecutorInfo::Cpu { threads } => ("cpu", None, threads),
+        ExecutorInfo::Gpu { adapter } => ("gpu", Some(adapter), 0),
     };
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(0, &mut roots)?;

@@ -41,6 +41,13 @@ pub enum Error {
     #[error("network error: {0}")]
     Network(String),
 
+    /// The GPU device was lost, ran out of memory, or failed a readback. The search state on the
+    /// device is gone; a new planner (or the CPU backend) starts over from the roots.
+    #[error(
+        "GPU device error: {0}; create the planner again, or use the CPU backend (`--backend cpu`)"
+    )]
+    Device(String),
+
     /// Reading or writing a file failed.
     #[error("{context}: {source}")]
     Io {
@@ -54,6 +61,11 @@ impl Error {
     /// Shorthand for a configuration error.
     pub fn config(msg: impl Into<String>) -> Self {
         Error::Config(msg.into())
+    }
+
+    /// Shorthand for a device error.
+    pub fn device(msg: impl Into<String>) -> Self {
+        Error::Device(msg.into())
     }
 
     /// Wraps an I/O error with the path or action that failed.

@@ -3,8 +3,9 @@
 //! Layers, each depending only on those below it (see `DESIGN.md`):
 //! - [`sweep`]: n_MCTS x variant x seed grids of training runs, resumable, and their figures;
 //! - [`train`]: the AlphaZero loop under a budget, replay memory, Table A-1 presets;
-//! - [`planner`]: batched planning as a library call, on either backend ([`planner::Searcher`]);
-//! - [`backend`]: executors of the search phases (CPU: rayon; GPU: WGSL passes on wgpu);
+//! - [`planner`]: batched planning as a library call ([`Planner`]), on either executor ([`Backend`]);
+//! - [`backend`]: the executors of the search phases behind one trait ([`backend::Executor`]:
+//!   CPU, rayon; GPU, WGSL passes on wgpu);
 //! - [`search`]: the algorithm, per tree (tree policies, backup, statistics, adaptive search);
 //! - [`forest`]: struct-of-arrays storage of B trees;
 //! - [`env`]: batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
@@ -25,10 +26,15 @@ pub mod search;
 pub mod sweep;
 pub mod train;
 
+/// The README's code blocks, compiled and run as doctests (so the README cannot drift from the API).
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
 pub use env::{BatchEnv, EnvOptions, RewardVariant};
 pub use error::{Error, Result};
 pub use eval::Evaluator;
-pub use planner::Planner;
+pub use planner::{Backend, Planner, Transition};
 pub use search::SearchConfig;
 
 /// Sets up the CPU thread count once, before any pool starts: candle 0.11 reads `RAYON_NUM_THREADS`

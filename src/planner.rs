@@ -1,53 +1,101 @@
 //! Batched planning as a library call: an environment, an evaluator and a search config; B root
 //! states in, one action, a policy and the root statistics per root out.
 //!
-//! ```no_run
+//! ```
 //! use grove::{Planner, env, eval::RolloutEvaluator, search::SearchConfig};
 //! use std::sync::Arc;
 //! let env: Arc<dyn grove::BatchEnv> = Arc::from(env::make("cartpole")?);
 //! let eval = RolloutEvaluator::new(env.clone(), 50, 1.0, 0);
-//! let mut planner = Planner::new(env.clone(), Box::new(eval), SearchConfig::preset("uct")?, 1024)?;
-//! let mut roots = vec![0.0; 1024 * env.state_size()];
+//! let mut planner = Planner::new(env.clone(), Box::new(eval), SearchConfig::preset("uct")?, 64)?;
+//! let mut roots = vec![0.0; 64 * env.state_size()];
 //! env.reset(0, &mut roots)?;
 //! let results = planner.plan(&roots)?;
 //! println!("tree 0 takes action {}", results.action[0]);
+//! let step = planner.advance(&results.action)?; // tree reuse: the subtrees stay
+//! println!("tree 0 got reward {}", step.rewards[0]);
 //! # Ok::<(), grove::Error>(())
 //! ```
 
-use crate::backend::CpuBackend;
+use crate::backend::gpu::{AdapterChoice, GpuContext, GpuExecutor};
+use crate::backend::{CpuExecutor, Executor, ExecutorInfo, PhaseTimes, Step};
 use crate::env::{BatchEnv, check_actions};
 use crate::error::{Error, Result, check_len};
 use crate::eval::Evaluator;
 use crate::forest::{Forest, Shape};
 use crate::search::{ForestStats, Results, SearchConfig};
+use std::borrow::Cow;
 use std::sync::Arc;
 
-/// B trees searched together, kept between decisions when tree reuse is on.
+/// Where a planner's searches run.
+#[derive(Clone, Debug, Default)]
+pub enum Backend {
+    /// The rayon executor (`backend::cpu`).
+    #[default]
+    Cpu,
+    /// The wgpu executor on the adapter `adapter` picks; an error if none is usable, or if the
+    /// environment or the evaluator has no WGSL form.
+    Gpu {
+        /// Which adapter (hardware, software, or the best there is).
+        adapter: AdapterChoice,
+    },
+    /// The wgpu executor on a device already open (one device shared by several planners).
+    Device(Arc<GpuContext>),
+    /// The GPU executor where it can run this search (an adapter `adapter` allows, where
+    /// `AdapterChoice::Auto` means a hardware one; the environment and the evaluator have WGSL
+    /// forms), else the CPU executor; [`Planner::backend_note`] says which and why.
+    Auto {
+        /// Which adapters count (`Auto`: hardware only).
+        adapter: AdapterChoice,
+    },
+}
+
+impl Backend {
+    /// The backend a config names: `backend` (`cpu`, `gpu`, `auto`) with `adapter`.
+    pub fn from_choice(backend: BackendChoice, adapter: AdapterChoice) -> Self {
+        match backend {
+            BackendChoice::Cpu => Backend::Cpu,
+            BackendChoice::Gpu => Backend::Gpu { adapter },
+            BackendChoice::Auto => Backend::Auto { adapter },
+        }
+    }
+}
+
+/// B trees searched together, kept between decisions when tree reuse is on, on either executor
+/// (see [`Backend`]): the same calls and, for the same trees and keys, the same results.
+///
+/// The planner owns what both executors share: the argument checks, the per-tree statistics
+/// (`[B]`: normalizer, variance baseline, decision count) and the results; the executor owns the
+/// forest and runs steps 1 to 4 of the search (`search/`).
 pub struct Planner {
     env: Arc<dyn BatchEnv>,
     evaluator: Box<dyn Evaluator>,
     config: SearchConfig,
-    forest: Forest,
+    shape: Shape,
     stats: ForestStats,
-    backend: CpuBackend,
+    executor: Box<dyn Executor>,
+    note: String,
     results: Results,
     roots_set: bool,
-    // [B, S], [B], [B] buffers of `advance`.
-    next: Vec<f32>,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
+    step: Step,
 }
 
-/// What [`Planner::advance`] stepped: `next_states` `[B, S]`, `rewards` and `terminated` `[B]`.
+/// What [`Planner::advance`] stepped: `next_states` `[B, S]`, `rewards`, `terminated` and
+/// `reused` `[B]` (whether the tree kept the subtree under the action).
 #[derive(Debug)]
 pub struct Transition<'a> {
+    /// `[B, S]` the states after the actions.
     pub next_states: &'a [f32],
+    /// `[B]` the rewards of the actions.
     pub rewards: &'a [f32],
+    /// `[B]` whether the episode ended there.
     pub terminated: &'a [bool],
+    /// `[B]` whether the tree kept its subtree (tree reuse, and the edge had been expanded).
+    pub reused: &'a [bool],
 }
 
 impl Planner {
-    /// A planner for `trees` roots, with tree stream keys `0..trees` and one CPU thread per core.
+    /// A planner for `trees` roots on the CPU, with tree stream keys `0..trees` and one thread
+    /// per core.
     pub fn new(
         env: Arc<dyn BatchEnv>,
         evaluator: Box<dyn Evaluator>,
@@ -66,6 +114,19 @@ impl Planner {
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<Self> {
+        Self::on(Backend::Cpu, env, evaluator, config, keys, threads)
+    }
+
+    /// A planner on `backend`, one tree per key of `keys`; `threads` is the CPU executor's thread
+    /// count (0: one per core; the GPU executor ignores it).
+    pub fn on(
+        backend: Backend,
+        env: Arc<dyn BatchEnv>,
+        evaluator: Box<dyn Evaluator>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
         config.validate()?;
         let b = keys.len();
         if b == 0 {
@@ -77,66 +138,97 @@ impl Planner {
             actions: env.num_actions(),
             state_size: env.state_size(),
         };
-        let cells = shape
-            .trees
-            .checked_mul(shape.capacity)
-            .and_then(|x| x.checked_mul(shape.actions.max(shape.state_size)));
-        if cells.is_none_or(|c| c > (1usize << 34)) {
-            return Err(Error::config(format!(
-                "B x N x max(A, S) = {} x {} x {} is too large for memory; lower the number of trees or `capacity`",
-                shape.trees,
-                shape.capacity,
-                shape.actions.max(shape.state_size)
-            )));
-        }
-        let stats = ForestStats::new(keys, shape.actions, &config);
+        let cpu = |why: Option<String>| -> Result<(Box<dyn Executor>, String)> {
+            let exec = CpuExecutor::new(env.clone(), config.clone(), shape, threads)?;
+            let note = match why {
+                None => exec.info().to_string(),
+                Some(why) => format!("{} ({why})", exec.info()),
+            };
+            Ok((Box::new(exec), note))
+        };
+        let gpu = |ctx: Arc<GpuContext>| -> Result<(Box<dyn Executor>, String)> {
+            let exec = GpuExecutor::new(ctx, env.clone(), evaluator.as_ref(), config.clone(), b)?;
+            let note = exec.info().to_string();
+            Ok((Box::new(exec), note))
+        };
+        let (executor, note) = match backend {
+            Backend::Cpu => cpu(None)?,
+            Backend::Gpu { adapter } => gpu(Arc::new(GpuContext::new(adapter)?))?,
+            Backend::Device(ctx) => gpu(ctx)?,
+            Backend::Auto { adapter } => {
+                let want = if adapter == AdapterChoice::Auto {
+                    AdapterChoice::Hardware
+                } else {
+                    adapter
+                };
+                match GpuContext::new(want).and_then(|ctx| gpu(Arc::new(ctx))) {
+                    Ok(found) => found,
+                    Err(e) => cpu(Some(format!("auto: {e}")))?,
+                }
+            }
+        };
         Ok(Planner {
+            stats: ForestStats::new(keys, shape.actions, &config),
             results: Results::new(b, shape.actions),
-            forest: Forest::new(shape),
-            stats,
-            backend: CpuBackend::new(threads)?,
+            step: Step::new(b, shape.state_size),
             env,
             evaluator,
             config,
+            shape,
+            executor,
+            note,
             roots_set: false,
-            next: vec![0.0; b * shape.state_size],
-            rewards: vec![0.0; b],
-            terminated: vec![false; b],
         })
     }
 
     /// B.
     pub fn trees(&self) -> usize {
-        self.forest.shape().trees
+        self.shape.trees
     }
 
-    /// CPU threads of the search.
-    pub fn threads(&self) -> usize {
-        self.backend.threads()
+    /// Which executor runs the searches.
+    pub fn executor(&self) -> ExecutorInfo {
+        self.executor.info()
     }
 
-    /// Turns phase timing on (from zero) or off; see [`CpuBackend::set_profiling`].
+    /// A sentence naming the executor, and for [`Backend::Auto`] on the CPU why no GPU was used.
+    pub fn backend_note(&self) -> &str {
+        &self.note
+    }
+
+    /// Turns phase timing on (from zero) or off. Profiled searches run their phases apart (on
+    /// the CPU three passes instead of one fused pass; on the GPU one submission per kernel), so
+    /// they run a little slower.
     pub fn set_profiling(&mut self, on: bool) {
-        self.backend.set_profiling(on);
+        self.executor.set_profiling(on);
     }
 
     /// Seconds per phase since profiling was turned on.
-    pub fn phase_times(&self) -> Option<crate::backend::PhaseTimes> {
-        self.backend.phase_times()
+    pub fn phase_times(&self) -> Option<PhaseTimes> {
+        self.executor.phase_times()
     }
 
+    /// The environment.
     pub fn env(&self) -> &Arc<dyn BatchEnv> {
         &self.env
     }
 
+    /// The search config.
     pub fn config(&self) -> &SearchConfig {
         &self.config
     }
 
-    pub fn forest(&self) -> &Forest {
-        &self.forest
+    /// The forest's shape: B trees of N nodes, A actions, S state values.
+    pub fn shape(&self) -> Shape {
+        self.shape
     }
 
+    /// The forest as it is now (from the GPU executor: a copy read back from the device).
+    pub fn forest(&self) -> Result<Cow<'_, Forest>> {
+        self.executor.forest()
+    }
+
+    /// Per-tree statistics.
     pub fn stats(&self) -> &ForestStats {
         &self.stats
     }
@@ -146,18 +238,13 @@ impl Planner {
         &mut self.stats
     }
 
-    /// Tree `t`'s root state (S values).
-    pub fn root_state(&self, t: usize) -> &[f32] {
-        let (n, s) = (self.forest.shape().capacity, self.env.state_size());
-        &self.forest.state()[t * n * s..t * n * s + s]
-    }
-
     /// The results of the last search.
     pub fn results(&self) -> &Results {
         &self.results
     }
 
-    /// The evaluator, e.g. to update a network's weights between searches.
+    /// The evaluator, e.g. to update a network's weights between searches (the GPU executor
+    /// copies an MLP's weights to the device when their generation changed).
     pub fn evaluator_mut(&mut self) -> &mut dyn Evaluator {
         self.evaluator.as_mut()
     }
@@ -165,38 +252,39 @@ impl Planner {
     /// Replaces every tree by a fresh root with the given state (`[B, S]`). Per-tree statistics
     /// (normalizer, variance baseline, decision count) carry on.
     pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
-        self.forest.reset_roots(states)?;
+        self.shape.check_roots(states)?;
+        self.executor.reset_roots(states)?;
         self.roots_set = true;
         Ok(())
     }
 
     /// Replaces tree `t` by a fresh root with `state` (S values), e.g. when its episode ends.
     pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
-        self.forest.shape().check_tree_root(t, state)?;
-        self.forest.trees_mut().tree(t).reset(state);
-        Ok(())
+        self.shape.check_tree_root(t, state)?;
+        self.executor.reset_tree(t, state)
     }
 
-    /// One search of every tree from its current root.
-    pub fn search(&mut self) -> Result<&Results> {
+    /// One search of every tree from its current root; returns its results (also kept, see
+    /// [`Planner::results`]).
+    pub fn search(&mut self) -> Result<Results> {
         if !self.roots_set {
             return Err(Error::config(
                 "no root states: call `set_roots` (or `plan`) before `search`",
             ));
         }
-        self.backend.search(
-            &mut self.forest,
-            &mut self.stats,
-            &self.config,
-            self.env.as_ref(),
-            self.evaluator.as_mut(),
-            &mut self.results,
-        )?;
-        Ok(&self.results)
+        let out = self
+            .executor
+            .search(&mut self.stats, self.evaluator.as_mut(), &mut self.results);
+        if out.is_err() {
+            // The trees are mid-search: a search needs fresh roots first.
+            self.roots_set = false;
+        }
+        out?;
+        Ok(self.results.clone())
     }
 
     /// Fresh roots from `states` (`[B, S]`), then one search.
-    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
+    pub fn plan(&mut self, states: &[f32]) -> Result<Results> {
         self.set_roots(states)?;
         self.search()
     }
@@ -205,7 +293,7 @@ impl Planner {
     /// and with tree reuse keeps the subtree under each action as the new tree (a fresh root where
     /// the edge was never expanded). Returns the transition.
     pub fn advance(&mut self, actions: &[u32]) -> Result<Transition<'_>> {
-        let (b, s) = (self.trees(), self.env.state_size());
+        let b = self.trees();
         check_len(
             "advance actions",
             || format!("[B] = [{b}]"),
@@ -213,28 +301,17 @@ impl Planner {
             actions.len(),
         )?;
         check_actions(self.env.as_ref(), actions)?;
-        let n = self.forest.shape().capacity;
-        let roots: Vec<f32> = (0..b)
-            .flat_map(|t| self.forest.state()[t * n * s..t * n * s + s].to_vec())
-            .collect();
-        self.env.step(
-            &roots,
-            actions,
-            &mut self.next,
-            &mut self.rewards,
-            &mut self.terminated,
-        )?;
-        let mut trees = self.forest.trees_mut();
-        for (t, &a) in actions.iter().enumerate() {
-            let mut tree = trees.tree(t);
-            if !(self.config.tree_reuse && tree.reroot(a as usize)) {
-                tree.reset(&self.next[t * s..(t + 1) * s]);
-            }
+        if !self.roots_set {
+            return Err(Error::config(
+                "no root states: call `set_roots` (or `plan`) before `advance`",
+            ));
         }
+        self.executor.advance(actions, &mut self.step)?;
         Ok(Transition {
-            next_states: &self.next,
-            rewards: &self.rewards,
-            terminated: &self.terminated,
+            next_states: &self.step.next_states,
+            rewards: &self.step.rewards,
+            terminated: &self.step.terminated,
+            reused: &self.step.reused,
         })
     }
 }
@@ -266,175 +343,67 @@ impl std::str::FromStr for BackendChoice {
     }
 }
 
-/// The leaf evaluator of a [`Searcher`], in a form both executors can run.
-#[derive(Clone, Debug)]
+/// Transitional: the old two-executor front end, kept only until `train/` moves to [`Planner`].
+#[doc(hidden)]
 pub enum EvalSpec {
-    /// Uniform priors, value 0.
     Uniform,
-    /// The two-headed network (on the GPU: its weights copied to the device).
     Mlp(crate::eval::Mlp),
 }
 
-/// A batched search on either executor: the same calls, the same results.
-pub enum Searcher {
-    Cpu(Box<Planner>),
-    Gpu(Box<crate::backend::gpu::GpuSearch>),
+/// Transitional, see [`EvalSpec`].
+#[doc(hidden)]
+pub struct Searcher(pub Planner);
+
+impl std::ops::Deref for Searcher {
+    type Target = Planner;
+    fn deref(&self) -> &Planner {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Searcher {
+    fn deref_mut(&mut self) -> &mut Planner {
+        &mut self.0
+    }
 }
 
 impl Searcher {
-    /// A searcher on the chosen backend; returns it with a sentence saying what was chosen (for
-    /// `auto`: which adapter, or that it fell back to the CPU and why).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         backend: BackendChoice,
-        adapter: crate::backend::gpu::AdapterChoice,
+        adapter: AdapterChoice,
         env: Arc<dyn BatchEnv>,
         eval: EvalSpec,
         config: SearchConfig,
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<(Self, String)> {
-        use crate::backend::gpu::{AdapterChoice, GpuContext, GpuEvaluator, GpuSearch};
-        let cpu = |why: String| -> Result<(Self, String)> {
-            let evaluator: Box<dyn Evaluator> = match &eval {
-                EvalSpec::Uniform => Box::new(crate::eval::UniformEvaluator),
-                EvalSpec::Mlp(m) => Box::new(m.clone()),
-            };
-            let p = Planner::with_keys(
-                env.clone(),
-                evaluator,
-                config.clone(),
-                keys.clone(),
-                threads,
-            )?;
-            Ok((Searcher::Cpu(Box::new(p)), why))
+        let evaluator: Box<dyn Evaluator> = match eval {
+            EvalSpec::Uniform => Box::new(crate::eval::UniformEvaluator),
+            EvalSpec::Mlp(m) => Box::new(m),
         };
-        let gpu = |ctx: GpuContext| -> Result<(Self, String)> {
-            let name = ctx.adapter.to_string();
-            let ev = match &eval {
-                EvalSpec::Uniform => GpuEvaluator::Uniform,
-                EvalSpec::Mlp(m) => GpuEvaluator::Mlp(m.shape()),
-            };
-            let mut g =
-                GpuSearch::new(Arc::new(ctx), env.clone(), ev, config.clone(), keys.clone())?;
-            if let EvalSpec::Mlp(m) = &eval {
-                g.set_weights(m)?;
-            }
-            Ok((Searcher::Gpu(Box::new(g)), format!("GPU backend on {name}")))
-        };
-        match backend {
-            BackendChoice::Cpu => cpu("CPU backend".into()),
-            BackendChoice::Gpu => gpu(GpuContext::new(adapter)?),
-            BackendChoice::Auto => {
-                let want = if adapter == AdapterChoice::Auto {
-                    AdapterChoice::Hardware
-                } else {
-                    adapter
-                };
-                match GpuContext::new(want) {
-                    Ok(ctx) => gpu(ctx),
-                    Err(e) => cpu(format!("CPU backend (auto: no usable GPU adapter: {e})")),
-                }
-            }
-        }
+        let p = Planner::on(
+            Backend::from_choice(backend, adapter),
+            env,
+            evaluator,
+            config,
+            keys,
+            threads,
+        )?;
+        let note = p.backend_note().to_string();
+        Ok((Searcher(p), note))
     }
 
-    /// B.
-    pub fn trees(&self) -> usize {
-        match self {
-            Searcher::Cpu(p) => p.trees(),
-            Searcher::Gpu(g) => g.trees(),
-        }
-    }
-
-    /// Turns phase timing on (from zero) or off, on either backend.
-    pub fn set_profiling(&mut self, on: bool) {
-        match self {
-            Searcher::Cpu(p) => p.set_profiling(on),
-            Searcher::Gpu(g) => g.set_profiling(on),
-        }
-    }
-
-    /// Seconds per phase since profiling was turned on.
-    pub fn phase_times(&self) -> Option<crate::backend::PhaseTimes> {
-        match self {
-            Searcher::Cpu(p) => p.phase_times(),
-            Searcher::Gpu(g) => g.phase_times(),
-        }
-    }
-
-    /// `plan`: set the roots `[B, S]`, then search.
-    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
-        self.set_roots(states)?;
-        self.search()
-    }
-
-    pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
-        match self {
-            Searcher::Cpu(p) => p.set_roots(states),
-            Searcher::Gpu(g) => g.set_roots(states),
-        }
-    }
-
-    pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
-        match self {
-            Searcher::Cpu(p) => p.reset_tree(t, state),
-            Searcher::Gpu(g) => g.reset_tree(t, state),
-        }
-    }
-
-    pub fn search(&mut self) -> Result<&Results> {
-        match self {
-            Searcher::Cpu(p) => p.search(),
-            Searcher::Gpu(g) => g.search(),
-        }
-    }
-
-    pub fn results(&self) -> &Results {
-        match self {
-            Searcher::Cpu(p) => p.results(),
-            Searcher::Gpu(g) => g.results(),
-        }
-    }
-
-    pub fn stats(&self) -> &ForestStats {
-        match self {
-            Searcher::Cpu(p) => p.stats(),
-            Searcher::Gpu(g) => g.stats(),
-        }
-    }
-
-    pub fn stats_mut(&mut self) -> &mut ForestStats {
-        match self {
-            Searcher::Cpu(p) => p.stats_mut(),
-            Searcher::Gpu(g) => g.stats_mut(),
-        }
-    }
-
-    /// Takes `actions` from every root (tree reuse as configured); returns `(next_states [B, S],
-    /// rewards [B], terminated [B])`.
     pub fn advance(&mut self, actions: &[u32]) -> Result<(Vec<f32>, Vec<f32>, Vec<bool>)> {
-        match self {
-            Searcher::Cpu(p) => {
-                let t = p.advance(actions)?;
-                Ok((
-                    t.next_states.to_vec(),
-                    t.rewards.to_vec(),
-                    t.terminated.to_vec(),
-                ))
-            }
-            Searcher::Gpu(g) => {
-                let t = g.advance(actions)?;
-                Ok((t.next_states, t.rewards, t.terminated))
-            }
-        }
+        let t = self.0.advance(actions)?;
+        Ok((
+            t.next_states.to_vec(),
+            t.rewards.to_vec(),
+            t.terminated.to_vec(),
+        ))
     }
 
-    /// After a training step: the GPU backend copies the network's weights to the device (the CPU
-    /// backend's evaluator shares them already).
-    pub fn weights_changed(&mut self, net: &crate::eval::Mlp) -> Result<()> {
-        match self {
-            Searcher::Cpu(_) => Ok(()),
-            Searcher::Gpu(g) => g.set_weights(net),
-        }
+    pub fn weights_changed(&mut self, _net: &crate::eval::Mlp) -> Result<()> {
+        Ok(())
     }
 }

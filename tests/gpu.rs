@@ -1,13 +1,36 @@
 //! GPU backend tests on whatever adapter wgpu finds (Mesa llvmpipe in CI). Without an adapter they
 //! fail when the variable CI is set and otherwise print that they were skipped.
 
+use grove::backend::ExecutorInfo;
 use grove::backend::gpu::{
-    AdapterChoice, GpuContext, GpuEvaluator, GpuSearch, INSTALL_HINT, envs, list_adapters,
+    AdapterChoice, GpuContext, GpuExecutor, INSTALL_HINT, envs, list_adapters,
 };
-use grove::eval::{Activation, Mlp, MlpShape, UniformEvaluator};
+use grove::eval::{Activation, Evaluator, Mlp, MlpShape, UniformEvaluator};
 use grove::search::{SearchConfig, Simulations};
-use grove::{BatchEnv, Planner, env};
+use grove::{Backend, BatchEnv, Planner, env};
 use std::sync::{Arc, OnceLock};
+
+/// The same search on both executors: `[CPU planner (1 thread), GPU planner on ctx]`, each with
+/// its own evaluator from `evaluator` and the same tree keys.
+fn on_both(
+    ctx: &Arc<GpuContext>,
+    env: &Arc<dyn BatchEnv>,
+    evaluator: impl Fn() -> Box<dyn Evaluator>,
+    cfg: &SearchConfig,
+    keys: &[u64],
+) -> [Planner; 2] {
+    [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {
+        Planner::on(
+            backend,
+            env.clone(),
+            evaluator(),
+            cfg.clone(),
+            keys.to_vec(),
+            1,
+        )
+        .unwrap()
+    })
+}
 
 /// The device (one per test binary), or None (test skipped) where no adapter exists and CI is unset.
 fn context() -> Option<Arc<GpuContext>> {
@@ -239,21 +262,14 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(3, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
-    let mut cpu = Planner::with_keys(
-        env.clone(),
-        Box::new(UniformEvaluator),
-        cfg.clone(),
-        keys.clone(),
-        1,
-    )
-    .unwrap();
-    let mut gpu = GpuSearch::new(ctx, env.clone(), GpuEvaluator::Uniform, cfg, keys).unwrap();
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+    assert!(matches!(gpu.executor(), ExecutorInfo::Gpu { .. }));
     cpu.set_roots(&roots).unwrap();
     gpu.set_roots(&roots).unwrap();
     let a = env.num_actions();
     for d in 0..decisions {
-        let c = cpu.search().unwrap().clone();
-        let g = gpu.search().unwrap().clone();
+        let c = cpu.search().unwrap();
+        let g = gpu.search().unwrap();
         let mut differ = 0;
         for t in 0..b {
             let (cv, gv) = (&c.visits[t * a..(t + 1) * a], &g.visits[t * a..(t + 1) * a]);
@@ -289,7 +305,7 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
         let actions = c.action.clone();
         let cpu_next = cpu.advance(&actions).unwrap().next_states.to_vec();
         let tr = gpu.advance(&actions).unwrap();
-        for (x, y) in cpu_next.iter().zip(&tr.next_states) {
+        for (x, y) in cpu_next.iter().zip(tr.next_states) {
             assert!((x - y).abs() <= 1e-5);
         }
     }
@@ -349,15 +365,7 @@ fn mlp_pass_matches_candle() {
         let mut values = vec![0.0; l];
         mlp.predict(&obs, &mut priors, &mut values).unwrap();
         let cfg = SearchConfig::preset("thesis").unwrap();
-        let mut gpu = GpuSearch::new(
-            ctx.clone(),
-            env.clone(),
-            GpuEvaluator::Mlp(shape),
-            cfg,
-            (0..l as u64).collect(),
-        )
-        .unwrap();
-        gpu.set_weights(&mlp).unwrap();
+        let mut gpu = GpuExecutor::new(ctx.clone(), env.clone(), &mlp, cfg, l).unwrap();
         let (gp, gv) = gpu.evaluate_on_device(&obs).unwrap();
         let mut worst = 0.0f32;
         for (x, y) in priors.iter().zip(&gp).chain(values.iter().zip(&gv)) {
@@ -376,10 +384,17 @@ fn too_many_nodes_error_names_the_largest_forest() {
         capacity: 1 << 30,
         ..SearchConfig::preset("thesis").unwrap()
     };
-    let err = GpuSearch::new(ctx, env, GpuEvaluator::Uniform, cfg, (0..64).collect())
-        .err()
-        .expect("too large")
-        .to_string();
+    let err = Planner::on(
+        Backend::Device(ctx),
+        env,
+        Box::new(UniformEvaluator),
+        cfg,
+        (0..64).collect(),
+        0,
+    )
+    .err()
+    .expect("too large")
+    .to_string();
     assert!(err.contains("B x N may be at most"), "{err}");
 }
 
@@ -514,20 +529,11 @@ fn adaptive_search_matches_cpu() {
                 .collect()
         };
         let keys: Vec<u64> = (0..b as u64).collect();
-        let mut cpu = Planner::with_keys(
-            env.clone(),
-            Box::new(UniformEvaluator),
-            cfg.clone(),
-            keys.clone(),
-            1,
-        )
-        .unwrap();
-        let mut gpu =
-            GpuSearch::new(ctx.clone(), env.clone(), GpuEvaluator::Uniform, cfg, keys).unwrap();
+        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
         let mut extended = 0;
         for d in 0..4 {
-            let c = cpu.plan(&roots(d)).unwrap().clone();
-            let g = gpu.plan(&roots(d)).unwrap().clone();
+            let c = cpu.plan(&roots(d)).unwrap();
+            let g = gpu.plan(&roots(d)).unwrap();
             assert_eq!(c.visits, g.visits, "{baseline:?} decision {d}");
             assert_eq!(c.n_adt, g.n_adt, "{baseline:?} decision {d}");
             assert_eq!(c.simulations, g.simulations);
@@ -561,18 +567,9 @@ fn mlp_search_matches_cpu_at_b256() {
     let mut roots = vec![0.0; b * 4];
     env.reset(4, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
-    let mut cpu = Planner::with_keys(
-        env.clone(),
-        Box::new(mlp.clone()),
-        cfg.clone(),
-        keys.clone(),
-        1,
-    )
-    .unwrap();
-    let mut gpu = GpuSearch::new(ctx, env.clone(), GpuEvaluator::Mlp(shape), cfg, keys).unwrap();
-    gpu.set_weights(&mlp).unwrap();
-    let c = cpu.plan(&roots).unwrap().clone();
-    let g = gpu.plan(&roots).unwrap().clone();
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
+    let c = cpu.plan(&roots).unwrap();
+    let g = gpu.plan(&roots).unwrap();
     let same = (0..b)
         .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
         .count();

@@ -142,7 +142,7 @@ fn original_on_mountain_car_expands_every_root_child() {
     env.reset(0, &mut roots).unwrap();
     let mut p = planner(env, config("original", 32), 16);
     p.plan(&roots).unwrap();
-    let f = p.forest();
+    let f = p.forest().unwrap();
     let n = f.shape().capacity;
     for t in 0..16 {
         // Breadth-first: a non-terminal node visited v times has expanded min(v - 1, A) children
@@ -292,10 +292,10 @@ fn tree_reuse_keeps_the_child_counts() {
     env.reset(1, &mut roots).unwrap();
     let mut p = planner(env, config("thesis", 64), 4);
     p.plan(&roots).unwrap();
-    let n = p.forest().shape().capacity;
+    let n = p.forest().unwrap().shape().capacity;
     let before: Vec<(u32, Vec<u32>)> = (0..4)
         .map(|t| {
-            let f = p.forest();
+            let f = p.forest().unwrap();
             let a = p.results().action[t] as usize;
             let child = f.child()[t * n * 3 + a] as usize;
             let visits = f.node_visits()[t * n + child];
@@ -306,16 +306,18 @@ fn tree_reuse_keeps_the_child_counts() {
     let actions = p.results().action.clone();
     p.advance(&actions).unwrap();
     for (t, (visits, edges)) in before.into_iter().enumerate() {
-        let f = p.forest();
+        let f = p.forest().unwrap();
         assert_eq!(f.node_visits()[t * n], visits);
         assert_eq!(&f.edge_visits()[t * n * 3..t * n * 3 + 3], &edges[..]);
         assert_eq!(f.parent()[t * n], NONE);
     }
     // The next search adds exactly its simulations to the carried-over root visits.
-    let carried: Vec<u32> = (0..4).map(|t| p.forest().node_visits()[t * n]).collect();
+    let carried: Vec<u32> = (0..4)
+        .map(|t| p.forest().unwrap().node_visits()[t * n])
+        .collect();
     p.search().unwrap();
     for (t, c) in carried.into_iter().enumerate() {
-        assert_eq!(p.forest().node_visits()[t * n], c + 64);
+        assert_eq!(p.forest().unwrap().node_visits()[t * n], c + 64);
         assert_eq!(p.results().tree(t).visits.iter().sum::<u32>() + 1, c + 64);
     }
 }
@@ -335,7 +337,7 @@ fn thousand_step_episode_reclaims_capacity() {
     env.reset(2, &mut roots).unwrap();
     let mut p = planner(env, config("thesis", 32), 2);
     p.set_roots(&roots).unwrap();
-    let cap = p.forest().shape().capacity as u32;
+    let cap = p.forest().unwrap().shape().capacity as u32;
     for step in 0..1000 {
         let res = p.search().unwrap();
         assert!(

@@ -82,13 +82,13 @@ proptest! {
         // tree has overflowed, a child created later starts behind its edge's count.
         let mut overflowed = vec![false; trees];
         for decision in 0..decisions {
-            let n = p.forest().shape().capacity;
+            let n = p.forest().unwrap().shape().capacity;
             let before: Vec<u32> = (0..trees)
-                .map(|t| p.forest().edge_visits()[t * n * a..t * n * a + a].iter().sum())
+                .map(|t| p.forest().unwrap().edge_visits()[t * n * a..t * n * a + a].iter().sum())
                 .collect();
-            let root_before: Vec<u32> = (0..trees).map(|t| p.forest().node_visits()[t * n].max(1)).collect();
+            let root_before: Vec<u32> = (0..trees).map(|t| p.forest().unwrap().node_visits()[t * n].max(1)).collect();
             p.search().unwrap();
-            let (res, f) = (p.results().clone(), p.forest());
+            let (res, f) = (p.results().clone(), p.forest().unwrap());
             for t in 0..trees {
                 let r = res.tree(t);
                 prop_assert_eq!(r.simulations, sims);

@@ -10,7 +10,7 @@
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
 
-use super::PhaseTimes;
+use super::{Executor, ExecutorInfo, PhaseTimes, Step};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves};
@@ -21,7 +21,119 @@ use crate::search::{
     self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand,
 };
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::sync::Arc;
+
+/// The CPU [`Executor`]: the forest in host memory and a [`CpuBackend`] that searches it.
+pub struct CpuExecutor {
+    env: Arc<dyn BatchEnv>,
+    config: SearchConfig,
+    forest: Forest,
+    backend: CpuBackend,
+}
+
+impl CpuExecutor {
+    /// A forest of `shape` for `env`, searched with `config` on `threads` threads (0: one per
+    /// core); an error, before anything is allocated, if the forest cannot fit in memory.
+    pub fn new(
+        env: Arc<dyn BatchEnv>,
+        config: SearchConfig,
+        shape: crate::forest::Shape,
+        threads: usize,
+    ) -> Result<Self> {
+        let cells = shape
+            .trees
+            .checked_mul(shape.capacity)
+            .and_then(|x| x.checked_mul(shape.actions.max(shape.state_size)));
+        if cells.is_none_or(|c| c > (1usize << 34)) {
+            return Err(Error::config(format!(
+                "B x N x max(A, S) = {} x {} x {} is too large for memory; lower the number of trees or `capacity`",
+                shape.trees,
+                shape.capacity,
+                shape.actions.max(shape.state_size)
+            )));
+        }
+        Ok(CpuExecutor {
+            forest: Forest::new(shape),
+            backend: CpuBackend::new(threads)?,
+            env,
+            config,
+        })
+    }
+}
+
+impl Executor for CpuExecutor {
+    fn info(&self) -> ExecutorInfo {
+        ExecutorInfo::Cpu {
+            threads: self.backend.threads(),
+        }
+    }
+
+    fn reset_roots(&mut self, states: &[f32]) -> Result<()> {
+        self.forest.reset_roots(states)
+    }
+
+    fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        self.forest.trees_mut().tree(t).reset(state);
+        Ok(())
+    }
+
+    fn search(
+        &mut self,
+        stats: &mut ForestStats,
+        evaluator: &mut dyn Evaluator,
+        results: &mut Results,
+    ) -> Result<()> {
+        self.backend.search(
+            &mut self.forest,
+            stats,
+            &self.config,
+            self.env.as_ref(),
+            evaluator,
+            results,
+        )
+    }
+
+    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
+        let shape = self.forest.shape();
+        let (n, s) = (shape.capacity, shape.state_size);
+        let roots: Vec<f32> = (0..shape.trees)
+            .flat_map(|t| {
+                self.forest.state()[t * n * s..t * n * s + s]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        self.env.step(
+            &roots,
+            actions,
+            &mut out.next_states,
+            &mut out.rewards,
+            &mut out.terminated,
+        )?;
+        let mut trees = self.forest.trees_mut();
+        for (t, &a) in actions.iter().enumerate() {
+            let mut tree = trees.tree(t);
+            out.reused[t] = self.config.tree_reuse && tree.reroot(a as usize);
+            if !out.reused[t] {
+                tree.reset(&out.next_states[t * s..(t + 1) * s]);
+            }
+        }
+        Ok(())
+    }
+
+    fn forest(&self) -> Result<Cow<'_, Forest>> {
+        Ok(Cow::Borrowed(&self.forest))
+    }
+
+    fn set_profiling(&mut self, on: bool) {
+        self.backend.set_profiling(on);
+    }
+
+    fn phase_times(&self) -> Option<PhaseTimes> {
+        self.backend.phase_times()
+    }
+}
 
 /// Runs searches on the CPU with a thread pool of its own.
 pub struct CpuBackend {
@@ -324,7 +436,10 @@ fn wave(
         if serial {
             parts.into_iter().map(run).fold(false, |x, y| x | y)
         } else {
-            parts.into_par_iter().map(run).reduce(|| false, |x, y| x | y)
+            parts
+                .into_par_iter()
+                .map(run)
+                .reduce(|| false, |x, y| x | y)
         }
     };
     let Some(times) = profile else {

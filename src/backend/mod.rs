@@ -1,10 +1,105 @@
-//! Executors of the search phases over the forest layout. `cpu` runs them as rayon loops over
-//! ranges of trees with one batched evaluator call per simulation wave.
+//! Executors of the search phases over the forest layout: [`cpu`] runs them as rayon loops over
+//! ranges of trees with one batched evaluator call per simulation wave, [`gpu`] as WGSL compute
+//! passes over all trees. Both implement [`Executor`], the one interface [`crate::Planner`]
+//! drives; the algorithm itself is written once, in `search/`.
 
 pub mod cpu;
 pub mod gpu;
 
-pub use cpu::CpuBackend;
+pub use cpu::{CpuBackend, CpuExecutor};
+
+use crate::error::Result;
+use crate::eval::Evaluator;
+use crate::forest::Forest;
+use crate::search::{ForestStats, Results};
+use std::borrow::Cow;
+
+/// One executor of the search over a forest of B trees: it owns the forest (on the host or on a
+/// device); the planner owns the per-tree statistics and checks every argument before it calls
+/// in (shapes, actions, that roots were set), so an executor may assume them.
+pub trait Executor: Send {
+    /// Which executor this is, for records and for `grove bench`.
+    fn info(&self) -> ExecutorInfo;
+
+    /// Replaces every tree by a fresh root from `states` (`[B, S]`).
+    fn reset_roots(&mut self, states: &[f32]) -> Result<()>;
+
+    /// Replaces tree `t` by a fresh root from `state` (`[S]`).
+    fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()>;
+
+    /// One search of every tree from its current root: steps 1 to 4 of the algorithm (`search/`),
+    /// with `stats` (`[B]` per-tree statistics) updated and `results` (`[B]`, `[B, A]` rows)
+    /// written. On error the trees are left mid-search: reset their roots before searching again.
+    fn search(
+        &mut self,
+        stats: &mut ForestStats,
+        evaluator: &mut dyn Evaluator,
+        results: &mut Results,
+    ) -> Result<()>;
+
+    /// Takes `actions` (`[B]`, valid) from every root: steps the environment and, with tree reuse,
+    /// keeps the subtree under each action (a fresh root where the edge was never expanded).
+    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()>;
+
+    /// The forest as it is now (from the GPU: a copy downloaded for tests and debugging).
+    fn forest(&self) -> Result<Cow<'_, Forest>>;
+
+    /// Turns phase timing on (from zero) or off.
+    fn set_profiling(&mut self, on: bool);
+
+    /// Seconds per phase since profiling was turned on.
+    fn phase_times(&self) -> Option<PhaseTimes>;
+}
+
+/// What [`Executor::advance`] writes: `next_states` `[B, S]`, `rewards` `[B]`, `terminated` `[B]`,
+/// and `reused` `[B]` (the tree kept the subtree under the action).
+#[derive(Clone, Debug, Default)]
+pub struct Step {
+    /// `[B, S]` the states after the actions.
+    pub next_states: Vec<f32>,
+    /// `[B]` the rewards of the actions.
+    pub rewards: Vec<f32>,
+    /// `[B]` whether the episode ended there.
+    pub terminated: Vec<bool>,
+    /// `[B]` whether the tree kept its subtree (tree reuse, and the edge had been expanded).
+    pub reused: Vec<bool>,
+}
+
+impl Step {
+    /// Buffers for `trees` trees of state size `s`.
+    pub fn new(trees: usize, s: usize) -> Self {
+        Step {
+            next_states: vec![0.0; trees * s],
+            rewards: vec![0.0; trees],
+            terminated: vec![false; trees],
+            reused: vec![false; trees],
+        }
+    }
+}
+
+/// Which executor runs a planner's searches.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ExecutorInfo {
+    /// The rayon executor with this many worker threads.
+    Cpu {
+        /// Worker threads of its pool.
+        threads: usize,
+    },
+    /// The wgpu executor on this adapter.
+    Gpu {
+        /// The adapter's name as wgpu reports it.
+        adapter: String,
+    },
+}
+
+impl std::fmt::Display for ExecutorInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ExecutorInfo::Cpu { threads } => write!(f, "CPU backend ({threads} threads)"),
+            ExecutorInfo::Gpu { adapter } => write!(f, "GPU backend on {adapter}"),
+        }
+    }
+}
 
 /// Seconds spent in each phase of the searches run while profiling was on (summed over searches;
 /// wall clock of the whole forest, so the parts add up to the search time).

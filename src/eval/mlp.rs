@@ -279,6 +279,10 @@ impl Evaluator for Mlp {
         "mlp"
     }
 
+    fn device(&self) -> Option<super::DeviceEvaluator<'_>> {
+        Some(super::DeviceEvaluator::Mlp(self))
+    }
+
     fn inputs(&self) -> super::Inputs {
         super::Inputs {
             states: false,

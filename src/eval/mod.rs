@@ -55,6 +55,16 @@ impl Inputs {
     };
 }
 
+/// An evaluator's shader on the GPU executor (`shaders/evaluate.wgsl`).
+#[derive(Clone, Copy, Debug)]
+pub enum DeviceEvaluator<'a> {
+    /// pi = 1/A, V = 0 ([`UniformEvaluator`]).
+    Uniform,
+    /// The two-headed MLP with this network's weights, copied to the device again whenever its
+    /// generation ([`Mlp::generation`]) changes.
+    Mlp(&'a Mlp),
+}
+
 /// Evaluates batches of leaves.
 pub trait Evaluator: Send {
     /// A short name for records (`uniform`, `rollout`, `mlp`).
@@ -63,6 +73,12 @@ pub trait Evaluator: Send {
     /// What `evaluate` reads; by default the states and the observations.
     fn inputs(&self) -> Inputs {
         Inputs::ALL
+    }
+
+    /// The evaluator's form on the GPU executor, if it has a shader there (the default: none, so
+    /// a planner with `Backend::Gpu` refuses it and `Backend::Auto` runs it on the CPU).
+    fn device(&self) -> Option<DeviceEvaluator<'_>> {
+        None
     }
 
     /// Writes `priors` (`[L, A]`, each row a distribution) and `values` (`[L]`) for `leaves`.

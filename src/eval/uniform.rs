@@ -12,6 +12,10 @@ impl Evaluator for UniformEvaluator {
         "uniform"
     }
 
+    fn device(&self) -> Option<super::DeviceEvaluator<'_>> {
+        Some(super::DeviceEvaluator::Uniform)
+    }
+
     fn inputs(&self) -> super::Inputs {
         super::Inputs {
             states: false,

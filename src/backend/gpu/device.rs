@@ -261,13 +261,13 @@ impl GpuContext {
         });
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::config(format!("GPU device lost while waiting: {e}")))?;
+            .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
         rx.recv()
-            .map_err(|_| Error::config("GPU readback was cancelled"))?
-            .map_err(|e| Error::config(format!("GPU readback failed: {e}")))?;
+            .map_err(|_| Error::device("the readback was cancelled"))?
+            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
         let view = staging
             .get_mapped_range(..)
-            .map_err(|e| Error::config(format!("GPU readback failed: {e}")))?;
+            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
         let mut out = Vec::with_capacity(buffers.len());
         let mut offset = 0usize;
         for b in buffers {

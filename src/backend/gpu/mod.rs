@@ -6,8 +6,8 @@
 //! - [`envs`]: the WGSL environments and a batch-step kernel for parity tests;
 //! - [`buffers`]: the forest and per-tree buffers, their shapes, and the shared bind group;
 //! - [`pipelines`]: one compute pipeline per kernel, built from `shaders/*.wgsl`;
-//! - [`search`]: the driver ([`GpuSearch`]): begin, n x (select, expand, evaluate, backup), summary;
-//!   tree reuse (`advance`) on the device.
+//! - [`search`]: the driver ([`GpuExecutor`], the GPU [`crate::backend::Executor`]): begin,
+//!   n x (select, expand, evaluate, backup), summary; tree reuse (`advance`) on the device.
 //!
 //! Per simulation, for all B trees: `select` walks each tree by the policy of `search::policy`;
 //! `expand` steps the WGSL environment and allocates the child; `evaluate_uniform`/`evaluate_mlp`
@@ -23,4 +23,4 @@ pub mod pipelines;
 pub mod search;
 
 pub use device::{AdapterChoice, AdapterSummary, GpuContext, INSTALL_HINT, list_adapters};
-pub use search::{DeviceTransition, GpuEvaluator, GpuSearch};
+pub use search::GpuExecutor;

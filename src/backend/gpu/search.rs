@@ -6,27 +6,28 @@
 //! functions as the CPU backend, and the normalizer and decision count are updated as
 //! `search::finish_search` does.
 
-use super::super::PhaseTimes;
+use super::super::{Executor, ExecutorInfo, PhaseTimes, Step};
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
 use super::pipelines::{Kernel, Pipelines, dispatch};
-use crate::env::{BatchEnv, check_actions};
+use crate::env::BatchEnv;
 use crate::error::{Error, Result, check_len};
-use crate::eval::{Activation, Mlp, MlpShape};
+use crate::eval::{Activation, DeviceEvaluator, Evaluator, Mlp, MlpShape};
 use crate::forest::{Forest, Shape};
 use crate::search::{
     self, Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations,
     TieBreak,
 };
+use std::borrow::Cow;
 use std::sync::Arc;
 
-/// The evaluator of the device's evaluate pass.
+/// The evaluator of the device's evaluate pass (from [`Evaluator::device`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum GpuEvaluator {
+enum GpuEvaluator {
     /// pi = 1/A, V = 0 (`eval::UniformEvaluator`).
     Uniform,
-    /// The two-headed MLP; weights come from [`GpuSearch::set_weights`].
+    /// The two-headed MLP; its weights are uploaded whenever the network's generation changes.
     Mlp(MlpShape),
 }
 
@@ -45,52 +46,50 @@ impl GpuEvaluator {
     }
 }
 
-/// What [`GpuSearch::advance`] stepped: `next_states` `[B, S]`, `rewards` and `terminated` `[B]`,
-/// and which trees kept their subtree.
-#[derive(Clone, Debug, Default)]
-pub struct DeviceTransition {
-    pub next_states: Vec<f32>,
-    pub rewards: Vec<f32>,
-    pub terminated: Vec<bool>,
-    pub reused: Vec<bool>,
-}
-
-/// B trees searched on the device (the GPU counterpart of `grove::Planner`).
-pub struct GpuSearch {
+/// The GPU [`Executor`]: B trees searched on the device, the forest kept there between searches.
+pub struct GpuExecutor {
     ctx: Arc<GpuContext>,
     env: Arc<dyn BatchEnv>,
     cfg: SearchConfig,
     evaluator: GpuEvaluator,
     bufs: Buffers,
     pipes: Pipelines,
-    stats: ForestStats,
-    results: Results,
     params: Params,
     trees: Vec<TreeGpu>,
-    roots_set: bool,
-    weights_set: bool,
+    /// The generation of the network whose weights are on the device (`Mlp::generation`).
+    weights: Option<u64>,
     /// Phase times while profiling (`set_profiling`).
     profile: Option<PhaseTimes>,
 }
 
-impl GpuSearch {
-    /// Buffers and pipelines for `keys.len()` trees of `env` searched with `cfg` and `evaluator`.
-    /// Errors name what the GPU backend does not run yet, what does not fit the adapter, and a
-    /// shader that fails to compile.
+impl GpuExecutor {
+    /// Buffers and pipelines for `trees` trees of `env` searched with `cfg` and `evaluator` (its
+    /// [`Evaluator::device`] form; an MLP's weights are uploaded here). Errors name what the GPU
+    /// backend does not run yet, what does not fit the adapter, and a shader that fails to compile.
     pub fn new(
         ctx: Arc<GpuContext>,
         env: Arc<dyn BatchEnv>,
-        evaluator: GpuEvaluator,
+        evaluator: &dyn Evaluator,
         cfg: SearchConfig,
-        keys: Vec<u64>,
+        trees: usize,
     ) -> Result<Self> {
         cfg.validate()?;
-        let b = keys.len();
+        let b = trees;
         if b == 0 {
             return Err(Error::config(
                 "a GPU search needs at least one tree (B >= 1)",
             ));
         }
+        let (evaluator, mlp) = match evaluator.device() {
+            Some(DeviceEvaluator::Uniform) => (GpuEvaluator::Uniform, None),
+            Some(DeviceEvaluator::Mlp(m)) => (GpuEvaluator::Mlp(m.shape()), Some(m)),
+            None => {
+                return Err(Error::config(format!(
+                    "evaluator `{}` has no GPU shader (only `uniform` and `mlp` do); use the CPU backend, or `auto`, which picks it",
+                    evaluator.name()
+                )));
+            }
+        };
         if cfg.tie_break == TieBreak::Random {
             return Err(Error::config(
                 "tie_break = random is not supported by the GPU backend yet; use `lowest` or the CPU backend",
@@ -170,11 +169,9 @@ impl GpuSearch {
         let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &Kernel::SEARCH)?;
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
-        Ok(GpuSearch {
-            stats: ForestStats::new(keys, shape.actions, &cfg),
-            results: Results::new(b, shape.actions),
+        let mut g = GpuExecutor {
             trees: vec![TreeGpu::default(); b],
-            weights_set: evaluator == GpuEvaluator::Uniform,
+            weights: None,
             ctx,
             env,
             cfg,
@@ -182,9 +179,12 @@ impl GpuSearch {
             bufs,
             pipes,
             params,
-            roots_set: false,
             profile: None,
-        })
+        };
+        if let Some(m) = mlp {
+            g.set_weights(m)?;
+        }
+        Ok(g)
     }
 
     pub fn trees(&self) -> usize {
@@ -203,26 +203,12 @@ impl GpuSearch {
         &self.cfg
     }
 
-    /// Per-tree statistics (normalizer, baseline, decisions), kept on the host.
-    pub fn stats(&self) -> &ForestStats {
-        &self.stats
-    }
-
-    pub fn stats_mut(&mut self) -> &mut ForestStats {
-        &mut self.stats
-    }
-
-    /// The results of the last search.
-    pub fn results(&self) -> &Results {
-        &self.results
-    }
-
-    /// Copies the network's parameters (candle `Mlp::flat_params`) to the device, e.g. after
-    /// every training step.
+    /// Copies the network's parameters (candle `Mlp::flat_params`) to the device. A search does
+    /// this itself whenever the evaluator's generation changed (after training steps).
     pub fn set_weights(&mut self, mlp: &Mlp) -> Result<()> {
         let GpuEvaluator::Mlp(shape) = self.evaluator else {
             return Err(Error::config(
-                "this GPU search uses the uniform evaluator; create it with GpuEvaluator::Mlp",
+                "this GPU search uses the uniform evaluator; create it with the network as its evaluator",
             ));
         };
         if mlp.shape() != shape {
@@ -235,29 +221,25 @@ impl GpuSearch {
         self.ctx
             .queue
             .write_buffer(&self.bufs.weights, 0, bytemuck::cast_slice(&flat));
-        self.weights_set = true;
+        self.weights = Some(mlp.generation());
         Ok(())
     }
 
-    /// Replaces every tree by a fresh root with the given state (`[B, S]`); statistics carry on.
-    pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
-        self.bufs.shape.check_roots(states)?;
-        let mask = vec![true; self.trees()];
-        self.reset_masked(states, &mask);
-        self.roots_set = true;
-        Ok(())
-    }
-
-    /// Replaces tree `t` by a fresh root with `state` (S values).
-    pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
-        self.bufs.shape.check_tree_root(t, state)?;
-        let (b, s) = (self.trees(), self.env.state_size());
-        let mut states = vec![0.0; b * s];
-        states[t * s..(t + 1) * s].copy_from_slice(state);
-        let mut mask = vec![false; b];
-        mask[t] = true;
-        self.reset_masked(&states, &mask);
-        Ok(())
+    /// Uploads the evaluator's weights if they changed since the last upload.
+    fn sync_weights(&mut self, evaluator: &dyn Evaluator) -> Result<()> {
+        match (self.evaluator, evaluator.device()) {
+            (GpuEvaluator::Uniform, Some(DeviceEvaluator::Uniform)) => Ok(()),
+            (GpuEvaluator::Mlp(_), Some(DeviceEvaluator::Mlp(m))) => {
+                if self.weights != Some(m.generation()) {
+                    self.set_weights(m)?;
+                }
+                Ok(())
+            }
+            _ => Err(Error::config(format!(
+                "the GPU search was built for another evaluator than `{}`",
+                evaluator.name()
+            ))),
+        }
     }
 
     fn reset_masked(&mut self, states: &[f32], mask: &[bool]) {
@@ -280,40 +262,19 @@ impl GpuSearch {
         q.submit([enc.finish()]);
     }
 
-    /// Fresh roots from `states`, then one search.
-    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
-        self.set_roots(states)?;
-        self.search()
-    }
-
-    /// Turns phase timing on (from zero) or off. A profiled search submits each kernel on its own
-    /// and waits for it, so it runs slower than an unprofiled one (one submission per search).
-    pub fn set_profiling(&mut self, on: bool) {
-        self.profile = on.then(PhaseTimes::default);
-    }
-
-    /// The phase times accumulated since profiling was turned on.
-    pub fn phase_times(&self) -> Option<PhaseTimes> {
-        self.profile
-    }
-
     /// One search of every tree from its current root, all simulations in one submission.
-    pub fn search(&mut self) -> Result<&Results> {
-        if !self.roots_set {
-            return Err(Error::config(
-                "no root states: call `set_roots` (or `plan`) before `search`",
-            ));
-        }
-        if !self.weights_set {
-            return Err(Error::config(
-                "the GPU MLP has no weights yet: call `set_weights` before `search`",
-            ));
-        }
+    fn run_search(
+        &mut self,
+        stats: &mut ForestStats,
+        evaluator: &mut dyn Evaluator,
+        res: &mut Results,
+    ) -> Result<()> {
+        self.sync_weights(evaluator)?;
         let cfg = &self.cfg;
         let b = self.trees();
         let a = self.bufs.shape.actions;
         // Step 1 (begin_search), the host half: c, the normalizer and the simulation target.
-        for (stat, tr) in self.stats.trees.iter_mut().zip(self.trees.iter_mut()) {
+        for (stat, tr) in stats.trees.iter_mut().zip(self.trees.iter_mut()) {
             search::begin_stat(stat, cfg);
             let (shift, inv_scale) = match cfg.q_norm {
                 QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
@@ -366,7 +327,7 @@ impl GpuSearch {
                 ctx.queue.submit([enc.finish()]);
                 ctx.device
                     .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| Error::config(format!("GPU device lost while waiting: {e}")))?;
+                    .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
                 let dt = t0.elapsed().as_secs_f64();
                 match k {
                     Kernel::Select => times.select += dt,
@@ -394,14 +355,13 @@ impl GpuSearch {
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
         let row = 5 * a + 1;
-        let res = &mut self.results;
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
         }
         for t in 0..b {
             let o = &out[t * row..(t + 1) * row];
             let d = &dev[t];
-            let stat = &mut self.stats.trees[t];
+            let stat = &mut stats.trees[t];
             // Step 3/4 (end_of_phase, finish_search), the host half.
             stat.sims_done = d.sims_done;
             stat.return_mean = d.return_mean;
@@ -416,7 +376,7 @@ impl GpuSearch {
                 stat.baseline_count = d.baseline_count;
                 stat.sims_wanted = d.sims_wanted;
             }
-            let tau = search::temperature(&mut self.stats.tree_mut(t), cfg);
+            let tau = search::temperature(&mut stats.tree_mut(t), cfg);
             for k in 0..a {
                 res.visits[t * a + k] = o[k] as u32;
                 res.q[t * a + k] = o[a + k];
@@ -424,29 +384,22 @@ impl GpuSearch {
                 res.explore[t * a + k] = o[3 * a + k];
                 res.prior[t * a + k] = o[4 * a + k];
             }
-            let stat = &mut self.stats.trees[t];
+            let stat = &mut stats.trees[t];
             res.finish_row(t, stat, cfg, tau, o[5 * a], next_free[t]);
             search::end_decision(stat, cfg);
         }
         if let (Some(p), Some(before)) = (self.profile.as_mut(), profiled_before) {
             p.close_search(before, started.elapsed().as_secs_f64());
         }
-        Ok(&self.results)
+        Ok(())
     }
 
     /// Takes `actions` (`[B]`) from every root on the device: steps the environment there and, with
     /// tree reuse, keeps the subtree under each action (a fresh root where it was never expanded).
     /// Reads back the transition (`[B, S]` and `[B]`) only.
-    pub fn advance(&mut self, actions: &[u32]) -> Result<DeviceTransition> {
+    fn run_advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
         let b = self.trees();
         let s = self.env.state_size();
-        check_len(
-            "advance actions",
-            || format!("[B] = [{b}]"),
-            b,
-            actions.len(),
-        )?;
-        check_actions(self.env.as_ref(), actions)?;
         for (tr, &a) in self.trees.iter_mut().zip(actions) {
             *tr = TreeGpu {
                 active: self.cfg.tree_reuse as u32,
@@ -465,12 +418,14 @@ impl GpuSearch {
         }
         let data = ctx.submit_and_read(enc, &[&self.bufs.leaf_state, &self.bufs.trees])?;
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
-        Ok(DeviceTransition {
-            next_states: bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s].to_vec(),
-            rewards: dev.iter().map(|d| d.leaf_reward).collect(),
-            terminated: dev.iter().map(|d| d.leaf_done != 0).collect(),
-            reused: dev.iter().map(|d| d.leaf_kind == 1).collect(),
-        })
+        out.next_states
+            .copy_from_slice(&bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s]);
+        for (t, d) in dev.iter().enumerate() {
+            out.rewards[t] = d.leaf_reward;
+            out.terminated[t] = d.leaf_done != 0;
+            out.reused[t] = d.leaf_kind == 1;
+        }
+        Ok(())
     }
 
     /// The evaluate kernel: uniform; the MLP one thread per tree for h <= 128 (fastest on software
@@ -505,11 +460,6 @@ impl GpuSearch {
             b * o,
             obs.len(),
         )?;
-        if !self.weights_set {
-            return Err(Error::config(
-                "the GPU MLP has no weights yet: call `set_weights` first",
-            ));
-        }
         for tr in self.trees.iter_mut() {
             *tr = TreeGpu {
                 leaf_eval: 1,
@@ -534,9 +484,56 @@ impl GpuSearch {
             bytemuck::cast_slice::<u8, f32>(&data[1])[..b].to_vec(),
         ))
     }
+}
 
-    /// The device's forest, copied to the host (tests and debugging).
-    pub fn download_forest(&self) -> Result<Forest> {
-        self.bufs.download(&self.ctx)
+impl Executor for GpuExecutor {
+    fn info(&self) -> ExecutorInfo {
+        ExecutorInfo::Gpu {
+            adapter: self.ctx.adapter.name.clone(),
+        }
+    }
+
+    fn reset_roots(&mut self, states: &[f32]) -> Result<()> {
+        let mask = vec![true; self.trees()];
+        self.reset_masked(states, &mask);
+        Ok(())
+    }
+
+    fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
+        let (b, s) = (self.trees(), self.env.state_size());
+        let mut states = vec![0.0; b * s];
+        states[t * s..(t + 1) * s].copy_from_slice(state);
+        let mut mask = vec![false; b];
+        mask[t] = true;
+        self.reset_masked(&states, &mask);
+        Ok(())
+    }
+
+    fn search(
+        &mut self,
+        stats: &mut ForestStats,
+        evaluator: &mut dyn Evaluator,
+        results: &mut Results,
+    ) -> Result<()> {
+        self.run_search(stats, evaluator, results)
+    }
+
+    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
+        self.run_advance(actions, out)
+    }
+
+    /// The device's forest, copied to the host.
+    fn forest(&self) -> Result<Cow<'_, Forest>> {
+        Ok(Cow::Owned(self.bufs.download(&self.ctx)?))
+    }
+
+    /// A profiled search submits each kernel on its own and waits for it, so it runs slower than
+    /// an unprofiled one (one submission per search).
+    fn set_profiling(&mut self, on: bool) {
+        self.profile = on.then(PhaseTimes::default);
+    }
+
+    fn phase_times(&self) -> Option<PhaseTimes> {
+        self.profile
     }
 }

@@ -65,6 +65,13 @@ impl BatchEnv for CartPole {
         self.reward
     }
 
+    fn wgsl(&self) -> Option<super::WgslEnv> {
+        Some(super::WgslEnv::from_static(
+            include_str!("../../shaders/envs/cartpole.wgsl"),
+            "cartpole",
+        ))
+    }
+
     fn reset_unchecked(&self, seed: u64, states: &mut [f32]) {
         for (b, s) in states.chunks_exact_mut(4).enumerate() {
             for (k, v) in s.iter_mut().enumerate() {

@@ -42,6 +42,37 @@ impl RewardVariant {
     }
 }
 
+/// An environment's WGSL twin: what the GPU executor compiles into every phase shader after
+/// `shaders/common.wgsl` and `shaders/envs/math.wgsl` (`sin_cos`, `wrap_angle`, `clip`).
+///
+/// `source` defines, for `p` = `prefix`,
+///
+/// ```text
+/// fn <p>_step(s: State, a: u32, norm: bool) -> Step   // one decision; `norm`: the -norm rewards
+/// fn <p>_observe(s: State) -> State                   // the observation, in the first O slots
+/// ```
+///
+/// where `State` is `array<f32, 8>` (the first S slots used) and `Step` is `struct { next: State,
+/// reward: f32, done: bool }`. Names of its own should start with the prefix, so they cannot meet
+/// grove's. The built-ins' sources are `shaders/envs/*.wgsl`; `examples/custom_env.rs` writes one.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WgslEnv {
+    /// The WGSL functions (and any constants and helpers they need).
+    pub source: std::borrow::Cow<'static, str>,
+    /// The prefix of `<prefix>_step` and `<prefix>_observe`.
+    pub prefix: std::borrow::Cow<'static, str>,
+}
+
+impl WgslEnv {
+    /// A twin from static source, as the built-ins give it.
+    pub const fn from_static(source: &'static str, prefix: &'static str) -> Self {
+        WgslEnv {
+            source: std::borrow::Cow::Borrowed(source),
+            prefix: std::borrow::Cow::Borrowed(prefix),
+        }
+    }
+}
+
 /// A batch of B environments that share one model. Implementations are stateless: the state lives in
 /// the caller's arrays (the forest), so one instance serves any number of trees and threads.
 pub trait BatchEnv: Send + Sync {
@@ -72,6 +103,12 @@ pub trait BatchEnv: Send + Sync {
         rewards: &mut [f32],
         terminated: &mut [bool],
     );
+
+    /// The environment's WGSL twin for the GPU executor, or `None` (the default): then a planner
+    /// on `Backend::Gpu` refuses the environment and `Backend::Auto` searches it on the CPU.
+    fn wgsl(&self) -> Option<WgslEnv> {
+        None
+    }
 
     /// Writes the observations (`[B, O]`) of `states` (`[B, S]`). Default: the state itself (O = S).
     fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {

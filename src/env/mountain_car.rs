@@ -73,6 +73,13 @@ impl BatchEnv for MountainCar {
         self.reward
     }
 
+    fn wgsl(&self) -> Option<super::WgslEnv> {
+        Some(super::WgslEnv::from_static(
+            include_str!("../../shaders/envs/mountain_car.wgsl"),
+            "mountain_car",
+        ))
+    }
+
     fn reset_unchecked(&self, seed: u64, states: &mut [f32]) {
         for (b, s) in states.chunks_exact_mut(2).enumerate() {
             s[0] = rng::uniform_in(seed, b as u64, 0, RESET_LOW, RESET_HIGH);

@@ -140,6 +140,13 @@ impl BatchEnv for Racecar {
         self.reward
     }
 
+    fn wgsl(&self) -> Option<super::WgslEnv> {
+        Some(super::WgslEnv::from_static(
+            include_str!("../../shaders/envs/racecar.wgsl"),
+            "racecar",
+        ))
+    }
+
     fn reset_unchecked(&self, seed: u64, states: &mut [f32]) {
         for (b, s) in states.chunks_exact_mut(2).enumerate() {
             let dist = rng::uniform_in(seed, b as u64, 0, GOAL_MIN_DIST, GOAL_MAX_DIST);

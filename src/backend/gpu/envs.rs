@@ -1,40 +1,34 @@
-//! The WGSL environments: one function per environment (`shaders/envs/*.wgsl`), each the twin of a
-//! Rust environment of `grove::env`, and a batch-step kernel (`step_batch` in `shaders/expand.wgsl`)
+//! The WGSL environments: each environment that has one gives its WGSL twin ([`BatchEnv::wgsl`];
+//! the built-ins' are `shaders/envs/*.wgsl`), glued here into the phase shaders, and a batch-step kernel (`step_batch` in `shaders/expand.wgsl`)
 //! that steps B given states on the device, for parity tests against the Rust step.
 
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::pipelines::{Kernel, Pipelines, dispatch};
-use crate::env::{BatchEnv, RewardVariant};
+use crate::env::{BatchEnv, RewardVariant, WgslEnv};
 use crate::error::{Error, Result};
 use crate::forest::Shape;
 
 /// `sin_cos`, `wrap_angle`, `clip`: shared by the environment shaders.
 pub const MATH_WGSL: &str = include_str!("../../../shaders/envs/math.wgsl");
-pub const CARTPOLE_WGSL: &str = include_str!("../../../shaders/envs/cartpole.wgsl");
-pub const MOUNTAIN_CAR_WGSL: &str = include_str!("../../../shaders/envs/mountain_car.wgsl");
-pub const ACROBOT_WGSL: &str = include_str!("../../../shaders/envs/acrobot.wgsl");
-pub const RACECAR_WGSL: &str = include_str!("../../../shaders/envs/racecar.wgsl");
 
-/// The WGSL of environment `env` and the prefix of its functions (`<prefix>_step`,
-/// `<prefix>_observe`), or an error naming the environments the GPU backend has.
-pub fn env_source(env: &dyn BatchEnv) -> Result<(&'static str, &'static str)> {
-    let base = env.name().trim_end_matches("-norm");
-    match base {
-        "cartpole" => Ok((CARTPOLE_WGSL, "cartpole")),
-        "mountaincar" => Ok((MOUNTAIN_CAR_WGSL, "mountain_car")),
-        "acrobot" => Ok((ACROBOT_WGSL, "acrobot")),
-        "racecar" => Ok((RACECAR_WGSL, "racecar")),
-        other => Err(Error::config(format!(
-            "environment `{other}` has no WGSL version yet; the GPU backend runs: cartpole, mountaincar, acrobot, racecar"
-        ))),
-    }
+/// The WGSL twin of `env` ([`BatchEnv::wgsl`]), or an error saying that it has none.
+pub fn env_source(env: &dyn BatchEnv) -> Result<WgslEnv> {
+    env.wgsl().ok_or_else(|| {
+        Error::config(format!(
+            "environment `{}` has no WGSL step (`BatchEnv::wgsl`), so the GPU backend cannot run it; use the CPU backend, or `auto`, which picks it",
+            env.name()
+        ))
+    })
 }
 
 /// The environment part of every phase shader: the math helpers, the environment, and
 /// `env_step(s, a) -> Step` / `env_observe(s) -> State` bound to it and its reward variant.
 pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
-    let (src, prefix) = env_source(env)?;
+    let WgslEnv {
+        source: src,
+        prefix,
+    } = env_source(env)?;
     if env.state_size() > 8 || env.obs_size() > 8 {
         return Err(Error::config(format!(
             "environment `{}` has S = {} and O = {}; the GPU backend allows at most 8 each",

@@ -4,11 +4,26 @@
 //!
 //! B actors play B environments at once, one tree each, their leaves evaluated in one batch;
 //! B = 1 is the thesis's setting.
+//!
+//! This module is the loop itself ([`Trainer`]: starting, resuming, the steps of [`Trainer::run`],
+//! the training epoch); the actors' episodes are in `actor`, the records in `records`, the
+//! checkpoint and weights files in `checkpoint`, run folder names in `names` and playing a trained
+//! agent in `evaluate`.
 
+mod actor;
+mod checkpoint;
 pub mod config;
+mod evaluate;
+mod names;
+mod records;
 pub mod replay;
 
 pub use config::{Budget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
+pub use evaluate::evaluate;
+pub use names::describe_sims;
+pub use records::{
+    DecisionRecord, EPISODE_COLUMNS, EpisodeRecord, Progress, Summary, TimeSplit, mean_last,
+};
 pub use replay::Replay;
 
 use crate::backend::gpu::AdapterChoice;
@@ -16,229 +31,16 @@ use crate::env::{self, BatchEnv, EnvOptions};
 use crate::error::{Error, Result};
 use crate::eval::FusedTrainer;
 use crate::eval::mlp::{Adam, Loss, Mlp, MlpShape};
-use crate::planner::{EvalSpec, Planner, Searcher};
-use crate::report::{self, CsvWriter, JsonlWriter, plot};
+use crate::planner::{Backend, Planner};
+use crate::report::{self, CsvWriter, JsonlWriter};
 use crate::rng;
-use crate::search::TreeStat;
-use candle_core::{Device, Tensor};
-use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+use crate::search::Results;
+use actor::Actor;
+use checkpoint::Checkpoint;
+use records::{DECISIONS_JSONL, EPISODES_CSV, SUMMARY_JSON};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
-
-/// Columns of `episodes.csv` (wall_s is the only one that depends on the machine's speed).
-pub const EPISODE_COLUMNS: &[&str] = &[
-    "episode",
-    "actor",
-    "wall_s",
-    "env_steps",
-    "return",
-    "length",
-    "mean_entropy",
-    "mean_value_loss",
-    "mean_policy_loss",
-    "simulations",
-    "mean_n_adt",
-    "mean_root_variance",
-    "mean_variance_baseline",
-    "raw_return",
-    "search_s",
-    "train_s",
-    "other_s",
-];
-
-/// One finished episode (a row of `episodes.csv`).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct EpisodeRecord {
-    pub episode: u64,
-    pub actor: usize,
-    /// Seconds since the run began (resumed runs continue the count).
-    pub wall_s: f64,
-    /// Real environment steps of the run so far, this episode included.
-    pub env_steps: u64,
-    /// The return in the rewards the agent trains on (for `-norm` environments, the normalized ones).
-    pub ret: f64,
-    pub length: usize,
-    /// Mean H(pi_hat) over the episode's decisions (nats).
-    pub mean_entropy: f64,
-    /// Loss (2-14) parts of the training epoch that followed the episode (NaN if none ran).
-    pub value_loss: f64,
-    pub policy_loss: f64,
-    /// Simulations searched during the episode.
-    pub simulations: u64,
-    pub mean_n_adt: f64,
-    pub mean_root_variance: f64,
-    pub mean_baseline: f64,
-    /// The return in the environment's own rewards (Gymnasium's, or the racecar's distance): equal
-    /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale.
-    pub raw_return: f64,
-    /// Where the run's wall-clock went since the previous row (see [`TimeSplit`]).
-    pub time: TimeSplit,
-}
-
-/// Where wall-clock seconds went: in [`Searcher::search`] (the simulations, the root evaluation
-/// included), in training (the epochs and handing the new weights to the search), and the rest
-/// (the real environment step, tree reuse, records, checkpoints). In `episodes.csv` each row holds
-/// the seconds since the previous row, so the columns sum to the run's time; `summary.json` holds
-/// the totals.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TimeSplit {
-    pub search_s: f64,
-    pub train_s: f64,
-    pub other_s: f64,
-}
-
-impl TimeSplit {
-    /// The fraction of the time spent searching (NaN for none at all).
-    pub fn search_share(&self) -> f64 {
-        self.search_s / (self.search_s + self.train_s + self.other_s)
-    }
-
-    fn minus(&self, earlier: &TimeSplit) -> TimeSplit {
-        TimeSplit {
-            search_s: self.search_s - earlier.search_s,
-            train_s: self.train_s - earlier.train_s,
-            other_s: self.other_s - earlier.other_s,
-        }
-    }
-}
-
-impl EpisodeRecord {
-    fn fields(&self) -> Vec<String> {
-        vec![
-            self.episode.to_string(),
-            self.actor.to_string(),
-            format!("{:.3}", self.wall_s),
-            self.env_steps.to_string(),
-            format!("{}", self.ret),
-            self.length.to_string(),
-            format!("{:.6}", self.mean_entropy),
-            format!("{:.6}", self.value_loss),
-            format!("{:.6}", self.policy_loss),
-            self.simulations.to_string(),
-            format!("{:.3}", self.mean_n_adt),
-            format!("{:.6}", self.mean_root_variance),
-            format!("{:.6}", self.mean_baseline),
-            format!("{}", self.raw_return),
-            format!("{:.4}", self.time.search_s),
-            format!("{:.4}", self.time.train_s),
-            format!("{:.4}", self.time.other_s),
-        ]
-    }
-}
-
-/// One decision, as logged to `decisions.jsonl` (the diagnostics of Figs. 3-8, 4-9, 4-10, 4-13).
-#[derive(Clone, Debug, Serialize)]
-pub struct DecisionRecord<'a> {
-    pub episode: u64,
-    pub step: usize,
-    pub actor: usize,
-    pub obs: &'a [f32],
-    pub action: u32,
-    pub pi_hat: &'a [f32],
-    pub q: &'a [f32],
-    pub q_norm: &'a [f32],
-    pub explore: &'a [f32],
-    pub root_value: f32,
-    pub root_variance: f32,
-    pub baseline: f32,
-    pub n_adt: u32,
-    pub simulations: u32,
-    /// argmax of the network's prior at the root: where it differs from `action`, search and
-    /// network disagree (Fig. 4-13).
-    pub net_argmax: u32,
-}
-
-/// What the progress callback sees after every finished episode.
-#[derive(Clone, Debug)]
-pub struct Progress {
-    pub episodes: u64,
-    pub last_return: f64,
-    /// Mean return of the last 20 episodes.
-    pub mean20: f64,
-    pub simulations: u64,
-    pub elapsed_s: f64,
-    /// Simulations per second since the run (or resume) began.
-    pub sims_per_s: f64,
-    /// Fraction of the budget spent, in [0, 1].
-    pub spent: f64,
-}
-
-/// The end of a run.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Summary {
-    pub run_dir: PathBuf,
-    pub episodes: u64,
-    pub env_steps: u64,
-    pub simulations: u64,
-    pub elapsed_s: f64,
-    /// Mean return of the last 20 episodes (or of all, if fewer; NaN, written `null`, for none).
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub mean_last20: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub best_mean20: f64,
-    /// Where the whole run's time went (resumed runs: all sessions together).
-    #[serde(default)]
-    pub time: TimeSplit,
-    /// `time.search_s` over the run's time: near 1, the run is in the thesis's search-dominated
-    /// regime; the rest went to training and bookkeeping.
-    #[serde(default, deserialize_with = "f64_or_nan")]
-    pub search_share: f64,
-    /// Who ran the training steps (summaries written before the field existed: candle, the only
-    /// trainer then).
-    #[serde(default = "candle_trainer")]
-    pub trainer: TrainerKind,
-}
-
-fn candle_trainer() -> TrainerKind {
-    TrainerKind::Candle
-}
-
-/// An f64 that JSON wrote as `null` (serde_json writes NaN so) reads back as NaN.
-fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// The counters a checkpoint keeps (with the weights, optimizer and replay in safetensors).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-struct Checkpoint {
-    episodes: u64,
-    next_episode_id: u64,
-    env_steps: u64,
-    simulations: u64,
-    elapsed_s: f64,
-    epochs: u64,
-    decision_lines: u64,
-    replay_head: usize,
-    replay_pushed: u64,
-    stats: Vec<TreeStat>,
-    returns: Vec<f64>,
-    /// Search and training seconds so far, and the split at the last recorded row.
-    #[serde(default)]
-    search_s: f64,
-    #[serde(default)]
-    train_s: f64,
-    #[serde(default)]
-    recorded: TimeSplit,
-}
-
-/// An episode in progress on one actor.
-#[derive(Clone, Debug, Default)]
-struct Actor {
-    episode_id: u64,
-    obs: Vec<f32>,
-    policy: Vec<f32>,
-    root_value: Vec<f32>,
-    rewards: Vec<f32>,
-    /// Sum of the raw rewards (see `EpisodeRecord::raw_return`).
-    raw_return: f64,
-    entropy: f64,
-    simulations: u64,
-    n_adt: f64,
-    variance: f64,
-    baseline: f64,
-}
 
 /// A training run: its config, network, optimizer, replay, planner and records.
 pub struct Trainer {
@@ -249,7 +51,7 @@ pub struct Trainer {
     /// The fused training step (`net.trainer = fused`), holding its own copy of the parameters
     /// during an epoch; `None` trains with candle.
     fused: Option<FusedTrainer>,
-    searcher: Searcher,
+    searcher: Planner,
     /// `[B, S]` the actors' current root states.
     roots: Vec<f32>,
     /// Which backend (and adapter) runs the search, in words.
@@ -264,8 +66,10 @@ pub struct Trainer {
     env_steps: u64,
     simulations: u64,
     epochs: u64,
+    /// Seconds of the run's earlier sessions (0 for a new run).
     elapsed_before: f64,
     returns: Vec<f64>,
+    /// (seconds since the run began, return) of every recorded episode, for `returns.png`.
     wall_points: Vec<(f64, f64)>,
     /// The raw-reward twin of a `-norm` environment (same dynamics), stepped beside it to record
     /// raw returns; `None` when the environment's rewards are raw already.
@@ -305,12 +109,88 @@ pub fn make_net(cfg: &TrainConfig, env: &dyn BatchEnv) -> Result<Mlp> {
     )
 }
 
+/// The search over the actors' B trees (tree t keyed by [`actor::tree_key`]) that evaluates its
+/// leaves with `net`, and which backend runs it, in words.
+fn make_searcher(
+    cfg: &TrainConfig,
+    env: &Arc<dyn BatchEnv>,
+    net: &Mlp,
+) -> Result<(Planner, String)> {
+    let b = cfg.actors;
+    let keys: Vec<u64> = (0..b as u64)
+        .map(|t| actor::tree_key(cfg.seed, t))
+        .collect();
+    let mut search = cfg.search.clone();
+    search.seed = cfg.seed;
+    let adapter = AdapterChoice::parse(&cfg.adapter)?;
+    // The planner's evaluator is a clone of `net`: it sees every training step (the GPU executor
+    // uploads the weights when their generation changes).
+    let planner = Planner::on(
+        Backend::from_choice(cfg.backend, adapter),
+        env.clone(),
+        Box::new(net.clone()),
+        search,
+        keys,
+        cfg.threads,
+    )?;
+    let note = planner.backend_note().to_string();
+    Ok((planner, note))
+}
+
+/// Seconds since `t0`.
+fn secs_since(t0: Instant) -> f64 {
+    t0.elapsed().as_secs_f64()
+}
+
+/// The clock of one session of a run (one call of [`Trainer::run`]).
+struct Clock {
+    start: Instant,
+    /// Seconds of the run's earlier sessions.
+    before_s: f64,
+}
+
+impl Clock {
+    fn start(before_s: f64) -> Self {
+        Clock {
+            start: Instant::now(),
+            before_s,
+        }
+    }
+
+    /// Seconds since the run began (all sessions).
+    fn elapsed_s(&self) -> f64 {
+        self.before_s + secs_since(self.start)
+    }
+
+    /// Seconds since this session began.
+    fn session_s(&self) -> f64 {
+        secs_since(self.start)
+    }
+}
+
+/// What one call of [`Trainer::run`] carries from step to step.
+struct Session {
+    clock: Clock,
+    /// The run's simulations when the session began (for the rate in [`Progress`]).
+    sims_at_start: u64,
+    /// Episodes finished since the last training epoch, whose losses it fills in.
+    finished: Vec<EpisodeRecord>,
+    /// Episodes finished since the last training epoch.
+    since_train: usize,
+    /// Episodes recorded since the last checkpoint.
+    since_checkpoint: usize,
+    /// The best 20-episode mean return once there are 20 episodes (-inf before).
+    best_mean20: f64,
+    /// `[O]` one actor's observation.
+    obs: Vec<f32>,
+}
+
 impl Trainer {
     /// A new run in a fresh folder under `out` named after the config and the time; returns it
     /// ready to [`Trainer::run`].
     pub fn new(cfg: TrainConfig, out: &Path) -> Result<Self> {
         cfg.validate()?;
-        let run_dir = unique_dir(out, &run_name(&cfg))?;
+        let run_dir = names::unique_dir(out, &names::run_name(&cfg))?;
         Self::new_in(cfg, &run_dir)
     }
 
@@ -319,8 +199,24 @@ impl Trainer {
     pub fn new_in(cfg: TrainConfig, run_dir: &Path) -> Result<Self> {
         cfg.validate()?;
         report::create_dir(run_dir)?;
-        for stale in ["summary.json", "checkpoint.json", "checkpoint.safetensors"] {
-            let _ = std::fs::remove_file(run_dir.join(stale));
+        for stale in [
+            SUMMARY_JSON,
+            checkpoint::CHECKPOINT_JSON,
+            checkpoint::CHECKPOINT_TENSORS,
+        ] {
+            let path = run_dir.join(stale);
+            match std::fs::remove_file(&path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(Error::io(
+                        format!(
+                            "removing {} of an earlier run: remove it by hand or pick another folder",
+                            path.display()
+                        ),
+                        e,
+                    ));
+                }
+                _ => {}
+            }
         }
         report::write_atomic(&run_dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
         Self::open(cfg, run_dir.to_path_buf(), None)
@@ -330,57 +226,46 @@ impl Trainer {
     pub fn resume(run_dir: &Path) -> Result<Self> {
         let cfg = TrainConfig::read_run(run_dir)?;
         cfg.validate()?;
-        let ck_path = run_dir.join("checkpoint.json");
-        let ck_text = std::fs::read_to_string(&ck_path).map_err(|e| {
-            Error::io(
-                format!(
-                    "reading {}: the run has no checkpoint to resume from",
-                    ck_path.display()
-                ),
-                e,
-            )
-        })?;
-        let ck: Checkpoint = serde_json::from_str(&ck_text)
-            .map_err(|e| Error::config(format!("{}: {e}", ck_path.display())))?;
+        let ck = Checkpoint::read(run_dir)?;
         Self::open(cfg, run_dir.to_path_buf(), Some(ck))
     }
 
+    /// Builds the run in `run_dir`: fresh, or with `ck` restored from the folder's checkpoint (its
+    /// records cut back to what the checkpoint counted).
     fn open(cfg: TrainConfig, run_dir: PathBuf, ck: Option<Checkpoint>) -> Result<Self> {
         crate::init_threads(cfg.threads);
         let env = make_env(&cfg)?;
         let net = make_net(&cfg, env.as_ref())?;
         let mut adam = Adam::new(net.vars(), cfg.net.lr, cfg.net.eps)?;
-        let b = cfg.actors;
-        let keys: Vec<u64> = (0..b as u64)
-            .map(|t| rng::mix64(cfg.seed.wrapping_mul(1000).wrapping_add(t)))
-            .collect();
-        let mut search = cfg.search.clone();
-        search.seed = cfg.seed;
-        let s_size = env.state_size();
-        let adapter = AdapterChoice::parse(&cfg.adapter)?;
-        let (searcher, backend_note) = Searcher::new(
-            cfg.backend,
-            adapter,
-            env.clone(),
-            EvalSpec::Mlp(net.clone()),
-            search,
-            keys,
-            cfg.threads,
-        )?;
+        let (b, s_size) = (cfg.actors, env.state_size());
+        let (searcher, backend_note) = make_searcher(&cfg, &env, &net)?;
         let mut replay = Replay::new(cfg.replay_size, env.obs_size(), env.num_actions());
+        let fused = if cfg.net.trainer == TrainerKind::Fused {
+            Some(FusedTrainer::new(&net, cfg.net.train_threads)?)
+        } else {
+            None
+        };
+        let raw_env = match env::lookup(&cfg.env)? {
+            (spec, env::RewardVariant::Norm) => Some(make_env_named(spec.name, &cfg)?),
+            _ => None,
+        };
+        if let Some(ck) = &ck {
+            ck.restore(&run_dir, &net, &mut adam, &mut replay)?;
+            records::cut_to_checkpoint(&run_dir, ck.episodes, ck.decision_lines)?;
+        }
         let resumed = ck.is_some();
         let mut t = Trainer {
-            episodes_csv: CsvWriter::open(&run_dir.join("episodes.csv"), EPISODE_COLUMNS, resumed)?,
-            decisions: JsonlWriter::open(&run_dir.join("decisions.jsonl"), resumed)?,
+            episodes_csv: CsvWriter::open(&run_dir.join(EPISODES_CSV), EPISODE_COLUMNS, resumed)?,
+            decisions: JsonlWriter::open(&run_dir.join(DECISIONS_JSONL), resumed)?,
             cfg,
             env,
             net,
-            adam: adam.clone(),
-            fused: None,
+            adam,
+            fused,
             searcher,
             roots: vec![0.0; b * s_size],
             backend_note,
-            replay: replay.clone(),
+            replay,
             run_dir,
             actors: vec![Actor::default(); b],
             episodes: 0,
@@ -391,69 +276,37 @@ impl Trainer {
             elapsed_before: 0.0,
             returns: vec![],
             wall_points: vec![],
-            raw_env: None,
+            raw_env,
             search_s: 0.0,
             train_s: 0.0,
             recorded: TimeSplit::default(),
         };
-        if t.cfg.net.trainer == TrainerKind::Fused {
-            t.fused = Some(FusedTrainer::new(&t.net, t.cfg.net.train_threads)?);
-        }
-        if let (spec, env::RewardVariant::Norm) = env::lookup(&t.cfg.env)? {
-            t.raw_env = Some(make_env_named(spec.name, &t.cfg)?);
-        }
         if let Some(ck) = ck {
-            let st = candle_core::safetensors::load(
-                t.run_dir.join("checkpoint.safetensors"),
-                &Device::Cpu,
-            )?;
-            t.net.load(&t.run_dir.join("checkpoint.safetensors"))?;
-            adam = Adam::new(t.net.vars(), t.cfg.net.lr, t.cfg.net.eps)?;
-            adam.load_state(&st)?;
-            let get = |k: &str| -> Result<Vec<f32>> {
-                Ok(st
-                    .get(k)
-                    .map(|x| x.flatten_all().and_then(|x| x.to_vec1::<f32>()))
-                    .transpose()?
-                    .unwrap_or_default())
-            };
-            replay.restore(
-                get("replay.obs")?,
-                get("replay.policy")?,
-                get("replay.value")?,
-                ck.replay_head,
-                ck.replay_pushed,
-            );
-            t.adam = adam;
-            t.replay = replay;
-            t.episodes = ck.episodes;
-            t.next_episode_id = ck.next_episode_id;
-            t.env_steps = ck.env_steps;
-            t.simulations = ck.simulations;
-            t.epochs = ck.epochs;
-            t.elapsed_before = ck.elapsed_s;
-            t.returns = ck.returns;
-            t.search_s = ck.search_s;
-            t.train_s = ck.train_s;
-            t.recorded = ck.recorded;
-            report::truncate_csv(&t.run_dir.join("episodes.csv"), ck.episodes as usize)?;
-            truncate_lines(&t.run_dir.join("decisions.jsonl"), ck.decision_lines)?;
-            t.episodes_csv =
-                CsvWriter::open(&t.run_dir.join("episodes.csv"), EPISODE_COLUMNS, true)?;
-            t.decisions = JsonlWriter::open(&t.run_dir.join("decisions.jsonl"), true)?;
-            t.decisions.lines = ck.decision_lines;
-            t.searcher.weights_changed(&t.net)?;
-            let stats = t.searcher.stats_mut();
-            for (dst, src) in stats.trees.iter_mut().zip(ck.stats) {
-                *dst = src;
-            }
-            let (_, rows) = report::read_csv(&t.run_dir.join("episodes.csv"))?;
-            t.wall_points = rows
-                .iter()
-                .filter_map(|r| Some((r.get(2)?.parse().ok()?, r.get(4)?.parse().ok()?)))
-                .collect();
+            t.continue_from(ck)?;
         }
         Ok(t)
+    }
+
+    /// Takes over a checkpoint's counters and tree statistics (its tensors are restored already),
+    /// and the returns plot's points from the cut `episodes.csv`.
+    fn continue_from(&mut self, ck: Checkpoint) -> Result<()> {
+        self.episodes = ck.episodes;
+        self.next_episode_id = ck.next_episode_id;
+        self.env_steps = ck.env_steps;
+        self.simulations = ck.simulations;
+        self.epochs = ck.epochs;
+        self.elapsed_before = ck.elapsed_s;
+        self.returns = ck.returns;
+        self.search_s = ck.search_s;
+        self.train_s = ck.train_s;
+        self.recorded = ck.recorded;
+        self.decisions.lines = ck.decision_lines;
+        let stats = self.searcher.stats_mut();
+        for (dst, src) in stats.trees.iter_mut().zip(ck.stats) {
+            *dst = src;
+        }
+        self.wall_points = records::read_wall_points(&self.run_dir)?;
+        Ok(())
     }
 
     pub fn run_dir(&self) -> &Path {
@@ -477,152 +330,169 @@ impl Trainer {
     /// Runs until the budget is spent; `on_episode` sees the progress after every finished episode.
     /// Records are written as it goes; on error the records so far and the last checkpoint stay.
     pub fn run(&mut self, mut on_episode: impl FnMut(&Progress)) -> Result<Summary> {
-        let start = Instant::now();
-        let sims_at_start = self.simulations;
+        let mut s = Session {
+            clock: Clock::start(self.elapsed_before),
+            sims_at_start: self.simulations,
+            finished: vec![],
+            since_train: 0,
+            since_checkpoint: 0,
+            best_mean20: f64::NEG_INFINITY,
+            obs: vec![0.0f32; self.env.obs_size()],
+        };
+        self.start_actors()?;
+        loop {
+            if self.spent(s.clock.elapsed_s()) >= 1.0 {
+                break;
+            }
+            let res = self.search()?;
+            self.take_decisions(&res, &mut s.obs)?;
+            self.step_envs(&res, &mut s)?;
+            if s.since_train >= self.cfg.train_every && !s.finished.is_empty() {
+                s.since_train = 0;
+                let loss = self.train_step(&s)?;
+                self.record_trained(&mut s, loss, &mut on_episode)?;
+                if self.cfg.checkpoint_every > 0 && s.since_checkpoint >= self.cfg.checkpoint_every
+                {
+                    s.since_checkpoint = 0;
+                    self.checkpoint(s.clock.elapsed_s(), true)?;
+                }
+            }
+        }
+        self.finish_run(s)
+    }
+
+    /// Fresh episodes on every actor, their start states the search's roots.
+    fn start_actors(&mut self) -> Result<()> {
         let (b, s) = (self.cfg.actors, self.env.state_size());
-        let limit = self.env.episode_limit();
-        // Fresh episodes on every actor.
         let mut roots = vec![0.0f32; b * s];
         for t in 0..b {
-            let id = self.start_episode(t);
-            self.env.reset(
-                rng::mix64(self.cfg.seed ^ id.wrapping_mul(0x9e37)),
-                &mut roots[t * s..(t + 1) * s],
-            )?;
+            self.start_episode(t, &mut roots[t * s..(t + 1) * s])?;
         }
         self.searcher.set_roots(&roots)?;
         self.roots = roots;
-        let mut obs = vec![0.0f32; self.env.obs_size()];
-        let mut finished: Vec<EpisodeRecord> = vec![];
-        let mut since_train = 0usize;
-        let mut since_checkpoint = 0usize;
-        let mut best_mean20 = f64::NEG_INFINITY;
-        loop {
-            let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
-            if self.spent(elapsed) >= 1.0 {
-                break;
+        Ok(())
+    }
+
+    /// One search over every actor's tree (timed as search); its results.
+    fn search(&mut self) -> Result<Results> {
+        let (episode_ctx, step_ctx) = (self.actors[0].episode_id, self.actors[0].steps());
+        let t0 = Instant::now();
+        let res = self
+            .searcher
+            .search()
+            .map_err(|e| with_context(e, episode_ctx, step_ctx))?;
+        self.search_s += secs_since(t0);
+        Ok(res)
+    }
+
+    /// Every actor takes the search's decision: counted, logged to `decisions.jsonl` (episodes 0 to
+    /// 4 and every `log_decisions_every`-th) and added to its episode; `obs` `[O]` is scratch.
+    fn take_decisions(&mut self, res: &Results, obs: &mut [f32]) -> Result<()> {
+        let s = self.env.state_size();
+        for t in 0..self.cfg.actors {
+            self.env.observe(&self.roots[t * s..(t + 1) * s], obs)?;
+            let r = res.tree(t);
+            self.simulations += r.simulations as u64;
+            let every = self.cfg.log_decisions_every as u64;
+            let id = self.actors[t].episode_id;
+            if every > 0 && (id < 5 || id.is_multiple_of(every)) {
+                let step = self.actors[t].steps();
+                self.decisions
+                    .write(&DecisionRecord::new(id, step, t, obs, &r))?;
             }
-            let (episode_ctx, step_ctx) = (self.actors[0].episode_id, self.actors[0].rewards.len());
-            let t0 = Instant::now();
-            self.searcher
-                .search()
-                .map_err(|e| with_context(e, episode_ctx, step_ctx))?;
-            self.search_s += t0.elapsed().as_secs_f64();
-            let res = self.searcher.results().clone();
-            for t in 0..b {
-                self.env
-                    .observe(&self.roots[t * s..(t + 1) * s], &mut obs)?;
-                let r = res.tree(t);
-                self.simulations += r.simulations as u64;
-                let every = self.cfg.log_decisions_every as u64;
-                let id = self.actors[t].episode_id;
-                let log = every > 0 && (id < 5 || id.is_multiple_of(every));
-                if log {
-                    let net_argmax = argmax(&r.prior);
-                    self.decisions.write(&DecisionRecord {
-                        episode: self.actors[t].episode_id,
-                        step: self.actors[t].rewards.len(),
-                        actor: t,
-                        obs: &obs,
-                        action: r.action,
-                        pi_hat: &r.policy,
-                        q: &r.q,
-                        q_norm: &r.q_norm,
-                        explore: &r.explore,
-                        root_value: r.root_value,
-                        root_variance: r.return_var,
-                        baseline: r.baseline,
-                        n_adt: r.n_adt,
-                        simulations: r.simulations,
-                        net_argmax,
-                    })?;
-                }
-                let a = &mut self.actors[t];
-                a.obs.extend_from_slice(&obs);
-                a.policy.extend_from_slice(&r.policy);
-                a.root_value.push(r.root_value);
-                a.entropy += r.entropy as f64;
-                a.simulations += r.simulations as u64;
-                a.n_adt += r.n_adt as f64;
-                a.variance += r.return_var as f64;
-                a.baseline += r.baseline as f64;
-            }
-            let raw_rewards = match &self.raw_env {
-                Some(raw) => {
-                    let (mut next, mut r, mut done) =
-                        (self.roots.clone(), vec![0.0; b], vec![false; b]);
-                    raw.step(&self.roots, &res.action, &mut next, &mut r, &mut done)?;
-                    Some(r)
-                }
-                None => None,
-            };
-            let (next_states, rewards, terminated) = self.searcher.advance(&res.action)?;
-            self.roots.copy_from_slice(&next_states);
-            self.env_steps += b as u64;
-            for t in 0..b {
-                self.actors[t].rewards.push(rewards[t]);
-                self.actors[t].raw_return +=
-                    raw_rewards.as_ref().map_or(rewards[t], |r| r[t]) as f64;
-                let len = self.actors[t].rewards.len();
-                if terminated[t] || len >= limit {
-                    let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
-                    finished.push(self.finish_episode(t, elapsed));
-                    let id = self.start_episode(t);
-                    let mut state = vec![0.0f32; s];
-                    self.env.reset(
-                        rng::mix64(self.cfg.seed ^ id.wrapping_mul(0x9e37)),
-                        &mut state,
-                    )?;
-                    self.searcher.reset_tree(t, &state)?;
-                    self.roots[t * s..(t + 1) * s].copy_from_slice(&state);
-                    since_train += 1;
-                }
-            }
-            if since_train >= self.cfg.train_every && !finished.is_empty() {
-                since_train = 0;
-                let t0 = Instant::now();
-                let loss = self.train_epoch(finished.last().map_or(0, |r| r.episode))?;
-                self.searcher.weights_changed(&self.net)?;
-                self.train_s += t0.elapsed().as_secs_f64();
-                let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
-                for mut rec in finished.drain(..) {
-                    if let Some(l) = loss {
-                        rec.value_loss = l.value as f64;
-                        rec.policy_loss = l.policy as f64;
-                    }
-                    self.record_episode(&mut rec, elapsed)?;
-                    since_checkpoint += 1;
-                    let mean20 = mean_last(&self.returns, 20);
-                    if self.returns.len() >= 20 {
-                        best_mean20 = best_mean20.max(mean20);
-                    }
-                    let run_s = start.elapsed().as_secs_f64().max(1e-9);
-                    on_episode(&Progress {
-                        episodes: self.episodes,
-                        last_return: rec.ret,
-                        mean20,
-                        simulations: self.simulations,
-                        elapsed_s: elapsed,
-                        sims_per_s: (self.simulations - sims_at_start) as f64 / run_s,
-                        spent: self.spent(elapsed).min(1.0),
-                    });
-                }
-                if self.cfg.checkpoint_every > 0 && since_checkpoint >= self.cfg.checkpoint_every {
-                    since_checkpoint = 0;
-                    let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
-                    self.checkpoint(elapsed, true)?;
-                }
+            self.actors[t].push_decision(obs, &r);
+        }
+        Ok(())
+    }
+
+    /// The real step of every environment with the search's actions; actors whose episode ended
+    /// (terminated or at the episode limit) move it to `s.finished` and start the next.
+    fn step_envs(&mut self, res: &Results, s: &mut Session) -> Result<()> {
+        let b = self.cfg.actors;
+        let raw_rewards = self.raw_rewards(&res.action)?;
+        let step = self.searcher.advance(&res.action)?;
+        self.roots.copy_from_slice(step.next_states);
+        let (rewards, terminated) = (step.rewards.to_vec(), step.terminated.to_vec());
+        self.env_steps += b as u64;
+        let limit = self.env.episode_limit();
+        for t in 0..b {
+            let raw = raw_rewards.as_ref().map_or(rewards[t], |r| r[t]);
+            self.actors[t].push_reward(rewards[t], raw);
+            if terminated[t] || self.actors[t].steps() >= limit {
+                let rec = self.restart_actor(t, s.clock.elapsed_s())?;
+                s.finished.push(rec);
+                s.since_train += 1;
             }
         }
-        // Episodes that finished but await training are recorded without a loss.
-        let elapsed = self.elapsed_before + start.elapsed().as_secs_f64();
-        for mut rec in std::mem::take(&mut finished) {
+        Ok(())
+    }
+
+    /// `[B]` the raw rewards of `actions` `[B]` from the current roots, for a `-norm` environment
+    /// (its raw twin stepped aside); `None` when the rewards are raw already.
+    fn raw_rewards(&self, actions: &[u32]) -> Result<Option<Vec<f32>>> {
+        let Some(raw) = &self.raw_env else {
+            return Ok(None);
+        };
+        let b = self.cfg.actors;
+        let (mut next, mut r, mut done) = (self.roots.clone(), vec![0.0; b], vec![false; b]);
+        raw.step(&self.roots, actions, &mut next, &mut r, &mut done)?;
+        Ok(Some(r))
+    }
+
+    /// One training epoch after the finished episodes (timed as training; the search sees the
+    /// new weights through the network's generation); `None` if the replay holds less than a
+    /// minibatch.
+    fn train_step(&mut self, s: &Session) -> Result<Option<Loss>> {
+        let t0 = Instant::now();
+        let loss = self.train_epoch(s.finished.last().map_or(0, |r| r.episode))?;
+        self.train_s += secs_since(t0);
+        Ok(loss)
+    }
+
+    /// Records the finished episodes with the epoch's `loss` and shows each to `on_episode`.
+    fn record_trained(
+        &mut self,
+        s: &mut Session,
+        loss: Option<Loss>,
+        on_episode: &mut impl FnMut(&Progress),
+    ) -> Result<()> {
+        let elapsed = s.clock.elapsed_s();
+        for mut rec in s.finished.drain(..) {
+            if let Some(l) = loss {
+                rec.value_loss = l.value as f64;
+                rec.policy_loss = l.policy as f64;
+            }
+            self.record_episode(&mut rec, elapsed)?;
+            s.since_checkpoint += 1;
+            let mean20 = mean_last(&self.returns, 20);
+            if self.returns.len() >= 20 {
+                s.best_mean20 = s.best_mean20.max(mean20);
+            }
+            let run_s = s.clock.session_s().max(1e-9);
+            on_episode(&Progress {
+                episodes: self.episodes,
+                last_return: rec.ret,
+                mean20,
+                simulations: self.simulations,
+                elapsed_s: elapsed,
+                sims_per_s: (self.simulations - s.sims_at_start) as f64 / run_s,
+                spent: self.spent(elapsed).min(1.0),
+            });
+        }
+        Ok(())
+    }
+
+    /// The end of the budget: the episodes that finished but await training are recorded without a
+    /// loss, then the last checkpoint, `weights.safetensors`, `returns.png` and `summary.json`.
+    fn finish_run(&mut self, mut s: Session) -> Result<Summary> {
+        let elapsed = s.clock.elapsed_s();
+        for mut rec in std::mem::take(&mut s.finished) {
             self.record_episode(&mut rec, elapsed)?;
         }
         self.decisions.flush()?;
         self.checkpoint(elapsed, false)?;
-        self.net.save(&self.run_dir.join("weights.safetensors"))?;
-        self.plot_returns()?;
+        checkpoint::save_weights(&self.run_dir, &self.net)?;
+        records::plot_returns(&self.cfg, &self.run_dir, &self.wall_points)?;
         let summary = Summary {
             run_dir: self.run_dir.clone(),
             episodes: self.episodes,
@@ -630,8 +500,8 @@ impl Trainer {
             simulations: self.simulations,
             elapsed_s: elapsed,
             mean_last20: mean_last(&self.returns, 20),
-            best_mean20: if best_mean20.is_finite() {
-                best_mean20
+            best_mean20: if s.best_mean20.is_finite() {
+                s.best_mean20
             } else {
                 mean_last(&self.returns, 20)
             },
@@ -639,71 +509,15 @@ impl Trainer {
             search_share: self.time_split(elapsed).search_share(),
             trainer: self.cfg.net.trainer,
         };
-        let json =
-            serde_json::to_string_pretty(&summary).map_err(|e| Error::config(e.to_string()))?;
-        report::write_atomic(&self.run_dir.join("summary.json"), json.as_bytes())?;
+        summary.write()?;
         Ok(summary)
     }
 
-    /// Fraction of the budget spent.
+    /// Fraction of the budget spent at `elapsed` seconds since the run began.
     fn spent(&self, elapsed: f64) -> f64 {
         match self.cfg.budget {
             Budget::Seconds(s) => elapsed / s,
             Budget::Simulations(n) => self.simulations as f64 / n as f64,
-        }
-    }
-
-    fn start_episode(&mut self, t: usize) -> u64 {
-        let id = self.next_episode_id;
-        self.next_episode_id += 1;
-        self.actors[t] = Actor {
-            episode_id: id,
-            ..Actor::default()
-        };
-        id
-    }
-
-    /// Moves actor t's finished episode into the replay memory and returns its record (losses NaN
-    /// until the following training epoch fills them in).
-    fn finish_episode(&mut self, t: usize, elapsed: f64) -> EpisodeRecord {
-        let (o, a) = (self.env.obs_size(), self.env.num_actions());
-        let gamma = self.cfg.search.gamma as f64;
-        let actor = std::mem::take(&mut self.actors[t]);
-        let len = actor.rewards.len();
-        let mut targets = actor.root_value.clone();
-        if self.cfg.value_target == ValueTarget::EpisodeReturn {
-            let mut g = 0.0f64;
-            for k in (0..len).rev() {
-                g = actor.rewards[k] as f64 + gamma * g;
-                targets[k] = g as f32;
-            }
-        }
-        for ((obs, pi), &v) in actor
-            .obs
-            .chunks_exact(o)
-            .zip(actor.policy.chunks_exact(a))
-            .zip(&targets)
-        {
-            self.replay.push(obs, pi, v);
-        }
-        let ret: f64 = actor.rewards.iter().map(|&r| r as f64).sum();
-        let n = len.max(1) as f64;
-        EpisodeRecord {
-            episode: actor.episode_id,
-            actor: t,
-            wall_s: elapsed,
-            env_steps: self.env_steps,
-            ret,
-            raw_return: actor.raw_return,
-            length: len,
-            mean_entropy: actor.entropy / n,
-            value_loss: f64::NAN,
-            policy_loss: f64::NAN,
-            simulations: actor.simulations,
-            mean_n_adt: actor.n_adt / n,
-            mean_root_variance: actor.variance / n,
-            mean_baseline: actor.baseline / n,
-            time: TimeSplit::default(),
         }
     }
 
@@ -736,6 +550,7 @@ impl Trainer {
         }
         let order = self.replay.shuffled(self.cfg.seed, self.epochs);
         self.epochs += 1;
+        // Minibatch buffers `[m, O]`, `[m, A]`, `[m]`.
         let (mut obs, mut pi, mut v) = (vec![], vec![], vec![]);
         let (mut sum_v, mut sum_p, mut batches) = (0.0f64, 0.0f64, 0usize);
         if let Some(fused) = &mut self.fused {
@@ -770,34 +585,12 @@ impl Trainer {
         }))
     }
 
-    /// Writes `checkpoint.safetensors` (weights, Adam moments, replay) and `checkpoint.json`, and with
-    /// `snapshot` a copy of the weights under `weights/` named by episode (for the value maps).
+    /// Writes the checkpoint (see [`Checkpoint::write`]) at `elapsed` seconds since the run began,
+    /// and with `snapshot` a copy of the weights under `weights/` named by episode (for the value
+    /// maps).
     fn checkpoint(&mut self, elapsed: f64, snapshot: bool) -> Result<()> {
         self.decisions.flush()?;
-        let mut map: HashMap<String, Tensor> = self.adam.state()?;
-        for (name, var) in crate::eval::mlp::PARAM_NAMES.iter().zip(self.net.vars()) {
-            map.insert(name.to_string(), var.as_tensor().clone());
-        }
-        let (obs, pol, val, head, pushed) = self.replay.parts();
-        let dev = Device::Cpu;
-        if !val.is_empty() {
-            map.insert(
-                "replay.obs".into(),
-                Tensor::from_slice(obs, obs.len(), &dev)?,
-            );
-            map.insert(
-                "replay.policy".into(),
-                Tensor::from_slice(pol, pol.len(), &dev)?,
-            );
-            map.insert(
-                "replay.value".into(),
-                Tensor::from_slice(val, val.len(), &dev)?,
-            );
-        }
-        let tmp = self.run_dir.join("checkpoint.safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, self.run_dir.join("checkpoint.safetensors"))
-            .map_err(|e| Error::io("saving the checkpoint", e))?;
+        let (_, _, _, head, pushed) = self.replay.parts();
         let ck = Checkpoint {
             episodes: self.episodes,
             next_episode_id: self.next_episode_id,
@@ -814,213 +607,18 @@ impl Trainer {
             train_s: self.train_s,
             recorded: self.recorded,
         };
-        let json = serde_json::to_string(&ck).map_err(|e| Error::config(e.to_string()))?;
-        report::write_atomic(&self.run_dir.join("checkpoint.json"), json.as_bytes())?;
+        ck.write(&self.run_dir, &self.net, &self.adam, &self.replay)?;
         if snapshot {
-            let dir = self.run_dir.join("weights");
-            report::create_dir(&dir)?;
-            self.net
-                .save(&dir.join(format!("episode-{:06}.safetensors", self.episodes)))?;
+            checkpoint::save_snapshot(&self.run_dir, &self.net, self.episodes)?;
         }
-        Ok(())
-    }
-
-    /// `returns.png` / `.svg`: return of every episode against wall time, with a 20-episode mean.
-    fn plot_returns(&self) -> Result<()> {
-        let raw = self.wall_points.clone();
-        let mut smooth = vec![];
-        for i in 0..raw.len() {
-            let lo = i.saturating_sub(19);
-            let m = raw[lo..=i].iter().map(|p| p.1).sum::<f64>() / (i + 1 - lo) as f64;
-            smooth.push((raw[i].0, m));
-        }
-        let chart = plot::Chart {
-            title: format!(
-                "{}: return per episode ({}, {})",
-                self.cfg.env,
-                self.cfg.preset,
-                describe_sims(&self.cfg)
-            ),
-            x_label: "wall-clock time (s)".into(),
-            y_label: "episode return".into(),
-            series: vec![
-                plot::Series {
-                    name: "episode".into(),
-                    points: raw,
-                    band: vec![],
-                },
-                plot::Series {
-                    name: "mean of last 20".into(),
-                    points: smooth,
-                    band: vec![],
-                },
-            ],
-        };
-        plot::line_chart(&chart, &self.run_dir.join("returns"))?;
         Ok(())
     }
 }
 
-/// Plays `episodes` episodes with the trained network of `run_dir` (search + network, no training,
-/// c at the end of its schedule) and returns their returns.
-pub fn evaluate(run_dir: &Path, episodes: usize, seed: u64) -> Result<Vec<f64>> {
-    let cfg = TrainConfig::read_run(run_dir)?;
-    if episodes == 0 {
-        return Err(Error::config("--episodes must be at least 1"));
-    }
-    crate::init_threads(cfg.threads);
-    let env = make_env(&cfg)?;
-    let net = make_net(&cfg, env.as_ref())?;
-    net.load(&run_dir.join("weights.safetensors"))?;
-    let mut search = cfg.search.clone();
-    search.c = crate::search::CSchedule::constant(cfg.search.c.c_min);
-    search.root_noise = None;
-    let keys: Vec<u64> = (0..episodes as u64)
-        .map(|k| rng::mix64(seed ^ (k + 1)))
-        .collect();
-    let mut planner = Planner::with_keys(env.clone(), Box::new(net), search, keys, cfg.threads)?;
-    // Carry the trained normalizer over, so Q is scaled as it was at the end of training.
-    if let Ok(ck) = std::fs::read_to_string(run_dir.join("checkpoint.json"))
-        && let Ok(ck) = serde_json::from_str::<Checkpoint>(&ck)
-        && let Some(st) = ck.stats.first()
-    {
-        for dst in planner.stats_mut().trees.iter_mut() {
-            *dst = TreeStat {
-                key: dst.key,
-                ..*st
-            };
-        }
-    }
-    let s = env.state_size();
-    let mut roots = vec![0.0f32; episodes * s];
-    for k in 0..episodes {
-        env.reset(
-            rng::mix64(seed ^ 0xe5a1 ^ k as u64),
-            &mut roots[k * s..(k + 1) * s],
-        )?;
-    }
-    planner.set_roots(&roots)?;
-    let mut returns = vec![0.0f64; episodes];
-    let mut done = vec![false; episodes];
-    for _ in 0..env.episode_limit() {
-        planner.search()?;
-        let actions = planner.results().action.clone();
-        let tr = planner.advance(&actions)?;
-        for k in 0..episodes {
-            if !done[k] {
-                returns[k] += tr.rewards[k] as f64;
-                done[k] = tr.terminated[k];
-            }
-        }
-        if done.iter().all(|&d| d) {
-            break;
-        }
-    }
-    Ok(returns)
-}
-
+/// Adds the episode and step to a non-finite error of the search.
 fn with_context(e: Error, episode: u64, step: usize) -> Error {
     match e {
         Error::NonFinite(m) => Error::NonFinite(format!("{m} (episode {episode}, step {step})")),
         other => other,
     }
-}
-
-fn argmax(x: &[f32]) -> u32 {
-    let mut best = 0;
-    for (i, &v) in x.iter().enumerate() {
-        if v > x[best] {
-            best = i;
-        }
-    }
-    best as u32
-}
-
-/// The mean of the last `k` values (all of them if fewer; NaN for none).
-pub fn mean_last(x: &[f64], k: usize) -> f64 {
-    if x.is_empty() {
-        return f64::NAN;
-    }
-    let tail = &x[x.len().saturating_sub(k)..];
-    tail.iter().sum::<f64>() / tail.len() as f64
-}
-
-/// `n32` or `adaptive`.
-pub fn describe_sims(cfg: &TrainConfig) -> String {
-    match cfg.search.simulations {
-        crate::search::Simulations::Fixed { n } => format!("n_MCTS = {n}"),
-        crate::search::Simulations::Adaptive {
-            n_base,
-            n_min,
-            n_max,
-            ..
-        } => format!("adaptive {n_base}/{n_min}/{n_max}"),
-    }
-}
-
-fn run_name(cfg: &TrainConfig) -> String {
-    let sims = match cfg.search.simulations {
-        crate::search::Simulations::Fixed { n } => format!("n{n}"),
-        crate::search::Simulations::Adaptive { .. } => "adaptive".into(),
-    };
-    format!(
-        "{}-{}-{}-s{}-{}",
-        cfg.env,
-        cfg.preset,
-        sims,
-        cfg.seed,
-        timestamp()
-    )
-}
-
-/// `YYYYmmdd-HHMMSS` in UTC.
-fn timestamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs()) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + (m <= 2) as i64;
-    format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
-/// `out/name`, or `out/name-2`, ... if taken; created.
-fn unique_dir(out: &Path, name: &str) -> Result<PathBuf> {
-    report::create_dir(out)?;
-    let mut dir = out.join(name);
-    let mut k = 2;
-    while dir.exists() {
-        dir = out.join(format!("{name}-{k}"));
-        k += 1;
-    }
-    report::create_dir(&dir)?;
-    Ok(dir)
-}
-
-/// Keeps the first `lines` lines of a text file.
-fn truncate_lines(path: &Path, lines: u64) -> Result<()> {
-    if !path.exists() {
-        return Ok(());
-    }
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
-    let kept: String = text
-        .lines()
-        .take(lines as usize)
-        .flat_map(|l| [l, "\n"])
-        .collect();
-    report::write_atomic(path, kept.as_bytes())
 }

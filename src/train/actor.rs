@@ -1,0 +1,144 @@
+//! One actor's episode: what it gathers decision by decision, how an episode starts (its seeded
+//! start state) and how it ends (its samples into the replay memory, its row for `episodes.csv`),
+//! and the seed formulas of the actors' trees and episodes.
+
+use super::Trainer;
+use super::config::ValueTarget;
+use super::records::{EpisodeRecord, TimeSplit};
+use crate::error::Result;
+use crate::rng;
+use crate::search::TreeResult;
+
+/// The stream key of actor `t`'s search tree in a run seeded `seed`.
+pub(super) fn tree_key(seed: u64, t: u64) -> u64 {
+    rng::mix64(seed.wrapping_mul(1000).wrapping_add(t))
+}
+
+/// The seed of episode `id`'s start state in a run seeded `seed` (ids count the run's episodes
+/// over all actors, in the order they start).
+pub(super) fn episode_seed(seed: u64, id: u64) -> u64 {
+    rng::mix64(seed ^ id.wrapping_mul(0x9e37))
+}
+
+/// An episode in progress on one actor; T is its decisions so far.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Actor {
+    pub(super) episode_id: u64,
+    /// `[T, O]` the observation at each decision.
+    obs: Vec<f32>,
+    /// `[T, A]` pi_hat at each decision.
+    policy: Vec<f32>,
+    /// `[T]` the root value V_hat at each decision.
+    root_value: Vec<f32>,
+    /// `[T]` the (trained-on) reward of each step.
+    rewards: Vec<f32>,
+    /// Sum of the raw rewards (see `EpisodeRecord::raw_return`).
+    raw_return: f64,
+    /// Sums over the decisions: H(pi_hat) (nats), simulations, additional simulations (4-1), root
+    /// return variance and variance baseline.
+    entropy: f64,
+    simulations: u64,
+    n_adt: f64,
+    variance: f64,
+    baseline: f64,
+}
+
+impl Actor {
+    /// Steps taken in the episode so far.
+    pub(super) fn steps(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Adds one decision: the observation `obs` `[O]` and the search's result `r` for this actor.
+    pub(super) fn push_decision(&mut self, obs: &[f32], r: &TreeResult) {
+        self.obs.extend_from_slice(obs);
+        self.policy.extend_from_slice(&r.policy);
+        self.root_value.push(r.root_value);
+        self.entropy += r.entropy as f64;
+        self.simulations += r.simulations as u64;
+        self.n_adt += r.n_adt as f64;
+        self.variance += r.return_var as f64;
+        self.baseline += r.baseline as f64;
+    }
+
+    /// Adds the step that followed the last decision: its reward and its raw reward.
+    pub(super) fn push_reward(&mut self, reward: f32, raw_reward: f32) {
+        self.rewards.push(reward);
+        self.raw_return += raw_reward as f64;
+    }
+
+    /// `[T]` the value targets: the root values, or the discounted returns from each step.
+    fn value_targets(&self, target: ValueTarget, gamma: f64) -> Vec<f32> {
+        let mut targets = self.root_value.clone();
+        if target == ValueTarget::EpisodeReturn {
+            let mut g = 0.0f64;
+            for k in (0..self.rewards.len()).rev() {
+                g = self.rewards[k] as f64 + gamma * g;
+                targets[k] = g as f32;
+            }
+        }
+        targets
+    }
+}
+
+impl Trainer {
+    /// Starts the run's next episode on actor `t`, writing its start state into `state` `[S]`.
+    pub(super) fn start_episode(&mut self, t: usize, state: &mut [f32]) -> Result<()> {
+        let id = self.next_episode_id;
+        self.next_episode_id += 1;
+        self.actors[t] = Actor {
+            episode_id: id,
+            ..Actor::default()
+        };
+        self.env.reset(episode_seed(self.cfg.seed, id), state)
+    }
+
+    /// Moves actor t's finished episode into the replay memory and returns its record (losses NaN
+    /// until the following training epoch fills them in); `wall_s` is the seconds since the run
+    /// began.
+    pub(super) fn finish_episode(&mut self, t: usize, wall_s: f64) -> EpisodeRecord {
+        let (o, a) = (self.env.obs_size(), self.env.num_actions());
+        let gamma = self.cfg.search.gamma as f64;
+        let actor = std::mem::take(&mut self.actors[t]);
+        let len = actor.rewards.len();
+        let targets = actor.value_targets(self.cfg.value_target, gamma);
+        for ((obs, pi), &v) in actor
+            .obs
+            .chunks_exact(o)
+            .zip(actor.policy.chunks_exact(a))
+            .zip(&targets)
+        {
+            self.replay.push(obs, pi, v);
+        }
+        let ret: f64 = actor.rewards.iter().map(|&r| r as f64).sum();
+        let n = len.max(1) as f64;
+        EpisodeRecord {
+            episode: actor.episode_id,
+            actor: t,
+            wall_s,
+            env_steps: self.env_steps,
+            ret,
+            raw_return: actor.raw_return,
+            length: len,
+            mean_entropy: actor.entropy / n,
+            value_loss: f64::NAN,
+            policy_loss: f64::NAN,
+            simulations: actor.simulations,
+            mean_n_adt: actor.n_adt / n,
+            mean_root_variance: actor.variance / n,
+            mean_baseline: actor.baseline / n,
+            time: TimeSplit::default(),
+        }
+    }
+
+    /// Ends actor t's episode (see [`Trainer::finish_episode`]) and starts the next one in its tree.
+    pub(super) fn restart_actor(&mut self, t: usize, wall_s: f64) -> Result<EpisodeRecord> {
+        let rec = self.finish_episode(t, wall_s);
+        let s = self.env.state_size();
+        let mut state = vec![0.0f32; s];
+        self.start_episode(t, &mut state)?;
+        self.searcher.reset_tree(t, &state)?;
+        self.roots[t * s..(t + 1) * s].copy_from_slice(&state);
+        Ok(rec)
+    }
+}

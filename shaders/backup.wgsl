@@ -14,7 +14,7 @@
 fn update_edge(t: u32, e: u32, g: f32) {
     edge_visits[e] += 1u;
     edge_value_sum[e] += g;
-    if P.q_norm == 2u {
+    if P.q_norm == Q_NORM_MIN_MAX {
         let q = edge_value_sum[e] / f32(edge_visits[e]);
         trees[t].q_min = min(trees[t].q_min, q);
         trees[t].q_max = max(trees[t].q_max, q);
@@ -35,7 +35,7 @@ fn end_of_phase(t: u32) {
     let count = trees[t].baseline_count + 1u;
     trees[t].baseline_count = count;
     var roll = trees[t].baseline;
-    if P.baseline_kind == 0u {
+    if P.baseline_kind == BASELINE_ALL_HISTORY {
         roll = roll + (v - roll) / f32(count);
     } else if count == 1u {
         roll = v;
@@ -64,7 +64,7 @@ fn end_of_phase(t: u32) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn backup(@builtin(global_invocation_id) gid: vec3<u32>,
           @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);

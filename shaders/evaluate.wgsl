@@ -11,7 +11,7 @@
 // (row-major, so W[j, i] is at j * cols + i). One workgroup of 64 threads per tree; h <= 1024,
 // A + 1 <= 16.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn evaluate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
                     @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -33,14 +33,14 @@ fn evaluate_uniform_tree(t: u32) {
 const H_MAX: u32 = 1024u;
 var<workgroup> h1: array<f32, 1024>;
 var<workgroup> h2: array<f32, 1024>;
-var<workgroup> partial: array<f32, 1024>; // [16 outputs, 64 threads]
+var<workgroup> partial: array<f32, 16u * WORKGROUP>; // [16 outputs, WORKGROUP threads]
 var<workgroup> wflag: u32;
 
 fn activate(x: f32) -> f32 {
-    if P.activation == 0u {
+    if P.activation == ACT_ELU {
         return select(exp(x) - 1.0, x, x >= 0.0);
     }
-    if P.activation == 1u {
+    if P.activation == ACT_RELU {
         return max(x, 0.0);
     }
     return tanh(x);
@@ -68,7 +68,7 @@ fn store_heads(t: u32, raw: array<f32, 16>, bp: u32, bv: u32) {
     eval_value[t] = heads[a] + weights[bv];
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
                 @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
@@ -94,7 +94,7 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     let bp = wp + a * h;
     let wv = bp + a;
     let bv = wv + h;
-    for (var j = lid; j < h; j += 64u) {
+    for (var j = lid; j < h; j += WORKGROUP) {
         var acc = 0.0;
         for (var i = 0u; i < o; i++) {
             acc += weights[w1 + j * o + i] * leaf_obs[t * o + i];
@@ -102,7 +102,7 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
         h1[j] = activate(acc + weights[b1 + j]);
     }
     workgroupBarrier();
-    for (var j = lid; j < h; j += 64u) {
+    for (var j = lid; j < h; j += WORKGROUP) {
         var acc = 0.0;
         for (var i = 0u; i < h; i++) {
             acc += weights[w2 + j * h + i] * h1[i];
@@ -117,18 +117,18 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
             row = wv;
         }
         var acc = 0.0;
-        for (var j = lid; j < h; j += 64u) {
+        for (var j = lid; j < h; j += WORKGROUP) {
             acc += weights[row + j] * h2[j];
         }
-        partial[k * 64u + lid] = acc;
+        partial[k * WORKGROUP + lid] = acc;
     }
     workgroupBarrier();
     if lid == 0u {
         var heads: array<f32, 16>;
         for (var k = 0u; k <= a; k++) {
             var s = 0.0;
-            for (var i = 0u; i < 64u; i++) {
-                s += partial[k * 64u + i];
+            for (var i = 0u; i < WORKGROUP; i++) {
+                s += partial[k * WORKGROUP + i];
             }
             heads[k] = s;
         }
@@ -141,7 +141,7 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
 // (what a software adapter runs fastest). Same equations as evaluate_mlp.
 const H_ROWS: u32 = 256u;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
                      @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);

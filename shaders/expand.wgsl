@@ -26,7 +26,7 @@ fn store_obs(t: u32, s: State) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn expand(@builtin(global_invocation_id) gid: vec3<u32>,
           @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -72,7 +72,7 @@ fn expand_tree(t: u32) {
     trees[t].leaf_eval = u32(!step.done);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
                 @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -88,7 +88,7 @@ fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn step_batch(@builtin(global_invocation_id) gid: vec3<u32>,
               @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);

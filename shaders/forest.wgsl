@@ -1,13 +1,13 @@
 // forest.wgsl: storage operations of `grove::forest`, one thread per tree.
 //
-// reset_roots: where trees[t].running = 1 (the host's mask), the tree becomes one unevaluated root
+// reset_roots: where trees[t].reset = 1 (the host's mask), the tree becomes one unevaluated root
 // with state leaf_state[t] (`Trees::reset`: nodes [0, next_free) cleared, next_free = 1).
 //
 // advance: s' = env_step(s(root), trees[t].leaf_action) into leaf_state, leaf_reward and
-// leaf_done; then, where trees[t].running = 1 (tree reuse on), the subtree under
+// leaf_done; then, where trees[t].reuse = 1 (tree reuse on), the subtree under
 // that action becomes the tree (`Trees::reroot`: kept nodes keep their creation order, so one
 // forward pass copies in place; remap [B, N] maps old to new indices), else, or where that edge
-// has no child, a fresh root with s'. trees[t].leaf_kind is set to 1 where the tree was reused.
+// has no child, a fresh root with s'. trees[t].reused says which it was.
 
 fn clear_nodes(t: u32, lo: u32, hi: u32) {
     let base = t * P.n;
@@ -36,11 +36,11 @@ fn reset_tree(t: u32) {
     next_free[t] = 1u;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn reset_roots(@builtin(global_invocation_id) gid: vec3<u32>,
                @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t >= P.b || trees[t].running == 0u {
+    if t >= P.b || trees[t].reset == 0u {
         return;
     }
     reset_tree(t);
@@ -113,7 +113,7 @@ fn reroot(t: u32, a: u32) -> bool {
     return true;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn advance(@builtin(global_invocation_id) gid: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -133,11 +133,11 @@ fn advance(@builtin(global_invocation_id) gid: vec3<u32>,
     trees[t].leaf_reward = step.reward;
     trees[t].leaf_done = u32(step.done);
     var reused = false;
-    if trees[t].running != 0u {
+    if trees[t].reuse != 0u {
         reused = reroot(t, a);
     }
     if !reused {
         reset_tree(t);
     }
-    trees[t].leaf_kind = u32(reused);
+    trees[t].reused = u32(reused);
 }

@@ -13,7 +13,7 @@ fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
     let ln_ns = ln_u(n_s);
     let sqrt_ns = sqrt_u(n_s);
     var q_init = 0.0;
-    if P.q_init == 1u {
+    if P.q_init == Q_INIT_PARENT {
         q_init = mean_value(g);
     }
     let c = trees[t].c;
@@ -45,7 +45,7 @@ fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
     return best;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn select_leaf(@builtin(global_invocation_id) gid: vec3<u32>,
                @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);

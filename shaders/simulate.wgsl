@@ -12,7 +12,7 @@
 // (The same loop over the body of `evaluate_mlp_rows` gave wrong values on llvmpipe, cause not
 // found, so the MLP keeps one dispatch per phase.)
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn simulate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
                     @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);

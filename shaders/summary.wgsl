@@ -11,7 +11,7 @@
 // [2A, 3A) normalized Q, [3A, 4A) the exploration term (+inf where infinite), [4A, 5A) the root
 // prior, [5A] the root's mean value V_hat. The host derives the action, pi_hat (2-13) and entropy.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
          @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -41,7 +41,7 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
     trees[t].q_max = hi;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP)
 fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
            @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
@@ -57,7 +57,7 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
     let sqrt_ns = sqrt_u(n_s);
     let v = mean_value(g);
     var q_init = 0.0;
-    if P.q_init == 1u {
+    if P.q_init == Q_INIT_PARENT {
         q_init = v;
     }
     for (var k = 0u; k < a; k++) {

@@ -1,139 +1,61 @@
-//! The forest and per-tree buffers on the device, their shapes, and the one bind group every pass
-//! shares (the binding numbers of `shaders/common.wgsl`).
-//!
-//! | binding | buffer | shape | type |
-//! | --- | --- | --- | --- |
-//! | 0 | params | one [`Params`] | uniform |
-//! | 1 | state | [B, N, S] | f32 |
-//! | 2 | parent | [B, N] | i32 (-1 at the root) |
-//! | 3 | action_from_parent | [B, N] | u32 |
-//! | 4 | node_visits | [B, N] | u32 |
-//! | 5 | raw_value | [B, N] | f32 |
-//! | 6 | terminal | [B, N] | u32 |
-//! | 7 | child | [B, N, A] | i32 (-1 unexpanded) |
-//! | 8 | prior | [B, N, A] | f32 |
-//! | 9 | reward | [B, N, A] | f32 |
-//! | 10 | edge_visits | [B, N, A] | u32 |
-//! | 11 | edge_value_sum | [B, N, A] | f32 |
-//! | 12 | next_free | [B] | u32 |
-//! | 13 | trees | [B] [`TreeGpu`] | struct |
-//! | 14 | leaf_state | [B, S] | f32 (the expanded/advanced next state; reset input) |
-//! | 15 | leaf_obs | [B, O] | f32 (the evaluator's input) |
-//! | 16 | eval_prior | [B, A] | f32 |
-//! | 17 | eval_value | [B] | f32 |
-//! | 18 | tables | [2, T] | f32: ln n and sqrt n for n < T, as the host computes them |
-//! | 19 | out | [B, 5A + 1] | f32: the root summary (see `shaders/summary.wgsl`) |
-//! | 20 | weights | [W] | f32: MLP parameters, `eval::mlp::PARAM_NAMES` order |
-//! | 21 | remap | [B, N] | i32: reroot scratch |
+//! The buffers of [`super::layout`] on the device, and the one bind group every pass shares:
+//! binding 0 the uniform [`Params`], binding `i + 1` the storage buffer of row `i` of
+//! [`STORAGE`] (shapes and element types are declared there, once).
 
 use super::device::GpuContext;
+use super::layout::{Dim, Dims};
+pub use super::layout::{Params, STORAGE, Storage, TABLE_LEN, TreeGpu};
 use crate::error::{Error, Result};
-use crate::forest::{Forest, NONE, Shape};
-use bytemuck::{Pod, Zeroable};
+use crate::forest::{Forest, Shape};
+use bytemuck::Pod;
 
-/// Storage buffers in the bind group (bindings 1..=21).
-pub const STORAGE_BUFFERS: u32 = 21;
+/// Storage buffers in the bind group (bindings 1..=STORAGE_BUFFERS).
+pub const STORAGE_BUFFERS: u32 = STORAGE.len() as u32;
 
-/// Entries of each of the ln and sqrt tables.
-pub const TABLE_LEN: usize = 1 << 16;
-
-/// The uniform block of every pass (`struct Params` in `shaders/common.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-pub struct Params {
-    pub b: u32,
-    pub n: u32,
-    pub a: u32,
-    pub s: u32,
-    pub o: u32,
-    pub formula: u32,
-    pub bias: u32,
-    pub q_init: u32,
-    pub q_norm: u32,
-    pub max_depth: u32,
-    pub gamma: f32,
-    pub uniform_prior: f32,
-    pub inf: f32,
-    pub hidden: u32,
-    pub activation: u32,
-    pub table_len: u32,
-    pub adaptive: u32,
-    pub n_min: u32,
-    pub n_max: u32,
-    pub baseline_kind: u32,
-    pub baseline_rate: f32,
-    pub reward_norm: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-}
-
-/// One tree's record on the device (`struct Tree` in `shaders/common.wgsl`): the GPU mirror of the
-/// in-search fields of `search::TreeStat`, plus the current leaf.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct TreeGpu {
-    pub c: f32,
-    pub shift: f32,
-    pub inv_scale: f32,
-    pub sims_wanted: u32,
-    pub sims_done: u32,
-    pub return_mean: f32,
-    pub return_m2: f32,
-    pub q_min: f32,
-    pub q_max: f32,
-    pub overflow: u32,
-    pub active: u32,
-    pub leaf_node: u32,
-    pub leaf_action: u32,
-    pub leaf_kind: u32,
-    pub leaf_child: i32,
-    pub leaf_done: u32,
-    pub leaf_eval: u32,
-    pub leaf_reward: f32,
-    pub base_done: u32,
-    pub n_adt: u32,
-    pub variance: f32,
-    pub variance_ratio: f32,
-    pub baseline: f32,
-    pub baseline_count: u32,
-}
-
-/// The device-resident forest and scratch buffers, with the bind group over all of them.
+/// The device-resident forest and scratch buffers (deref to [`Storage`] for each one by name),
+/// with the bind group over all of them.
 pub struct Buffers {
+    /// B, N, A, S.
     pub shape: Shape,
+    /// O.
     pub obs: usize,
+    /// The uniform [`Params`].
     pub params: wgpu::Buffer,
-    pub state: wgpu::Buffer,
-    pub parent: wgpu::Buffer,
-    pub action_from_parent: wgpu::Buffer,
-    pub node_visits: wgpu::Buffer,
-    pub raw_value: wgpu::Buffer,
-    pub terminal: wgpu::Buffer,
-    pub child: wgpu::Buffer,
-    pub prior: wgpu::Buffer,
-    pub reward: wgpu::Buffer,
-    pub edge_visits: wgpu::Buffer,
-    pub edge_value_sum: wgpu::Buffer,
-    pub next_free: wgpu::Buffer,
-    pub trees: wgpu::Buffer,
-    pub leaf_state: wgpu::Buffer,
-    pub leaf_obs: wgpu::Buffer,
-    pub eval_prior: wgpu::Buffer,
-    pub eval_value: wgpu::Buffer,
-    pub tables: wgpu::Buffer,
-    pub out: wgpu::Buffer,
-    pub weights: wgpu::Buffer,
-    pub remap: wgpu::Buffer,
+    /// Every storage buffer of the schema.
+    pub storage: Storage,
+    /// The layout of `bind_group`.
     pub layout: wgpu::BindGroupLayout,
+    /// Binding 0 `params`, then the storage buffers in schema order.
     pub bind_group: wgpu::BindGroup,
 }
 
-/// The largest number of f32/u32 cells of one buffer: `B * N * max(A, S)` (and the [B, 5A + 1]
-/// summary).
-fn largest_cells(shape: Shape) -> u64 {
-    let (b, n) = (shape.trees as u64, shape.capacity as u64);
-    let per = shape.actions.max(shape.state_size) as u64;
-    (b * n * per).max(b * (5 * shape.actions as u64 + 1))
+impl std::ops::Deref for Buffers {
+    type Target = Storage;
+    fn deref(&self) -> &Storage {
+        &self.storage
+    }
+}
+
+/// The dimensions of a forest of `shape` with O = `obs` and `weights` network parameters.
+fn dims(shape: Shape, obs: usize, weights: usize) -> Dims {
+    Dims {
+        b: shape.trees,
+        n: shape.capacity,
+        a: shape.actions,
+        s: shape.state_size,
+        o: obs,
+        w: weights,
+    }
+}
+
+/// Bytes of the largest storage buffer (a `[B, N, max(A, S)]` array in practice).
+fn largest_bytes(d: &Dims) -> u64 {
+    STORAGE
+        .iter()
+        .filter(|b| b.shape != [Dim::W])
+        .map(|b| (d.len(b.shape) * b.elem_bytes) as u64)
+        .max()
+        .unwrap_or(0)
 }
 
 /// Checks that the forest fits the device's buffer limits; the error names the largest B x N.
@@ -143,7 +65,7 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> 
         .max_storage_buffer_binding_size
         .min(ctx.limits.max_buffer_size);
     let per = 4 * shape.actions.max(shape.state_size) as u64;
-    let bytes = 4 * largest_cells(shape);
+    let bytes = largest_bytes(&dims(shape, 1, weights));
     if bytes > limit {
         return Err(Error::config(format!(
             "B x N = {} x {} = {} nodes is too large for GPU adapter {}: its largest storage buffer is {} bytes, and a node takes {} bytes in the [B, N, {}] arrays, so B x N may be at most {}; lower the number of trees or `capacity`, or use the CPU backend",
@@ -171,7 +93,7 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> 
             ctx.adapter.name
         )));
     }
-    let groups = (shape.trees as u64).div_ceil(64);
+    let groups = (shape.trees as u64).div_ceil(super::layout::WORKGROUP as u64);
     let max_groups = ctx.limits.max_compute_workgroups_per_dimension as u64;
     if groups > max_groups * max_groups {
         return Err(Error::config(format!(
@@ -187,12 +109,6 @@ impl Buffers {
     /// weight buffer of `weights` floats (at least one).
     pub fn new(ctx: &GpuContext, shape: Shape, obs: usize, weights: usize) -> Result<Self> {
         check_fits(ctx, shape, weights)?;
-        let Shape {
-            trees: b,
-            capacity: n,
-            actions: a,
-            state_size: s,
-        } = shape;
         let mut tables = vec![0f32; 2 * TABLE_LEN];
         for i in 0..TABLE_LEN {
             tables[i] = (i as f32).ln();
@@ -221,53 +137,18 @@ impl Buffers {
                 entries: &layout_entries,
             });
         let params = ctx.uniform("params", &Params::default());
-        let state = ctx.storage("state", &vec![0f32; b * n * s]);
-        let parent = ctx.storage("parent", &vec![NONE; b * n]);
-        let action_from_parent = ctx.storage("action_from_parent", &vec![0u32; b * n]);
-        let node_visits = ctx.storage("node_visits", &vec![0u32; b * n]);
-        let raw_value = ctx.storage("raw_value", &vec![0f32; b * n]);
-        let terminal = ctx.storage("terminal", &vec![0u32; b * n]);
-        let child = ctx.storage("child", &vec![NONE; b * n * a]);
-        let prior = ctx.storage("prior", &vec![0f32; b * n * a]);
-        let reward = ctx.storage("reward", &vec![0f32; b * n * a]);
-        let edge_visits = ctx.storage("edge_visits", &vec![0u32; b * n * a]);
-        let edge_value_sum = ctx.storage("edge_value_sum", &vec![0f32; b * n * a]);
-        let next_free = ctx.storage("next_free", &vec![1u32; b]);
-        let trees = ctx.storage("trees", &vec![TreeGpu::default(); b]);
-        let leaf_state = ctx.storage("leaf_state", &vec![0f32; b * s]);
-        let leaf_obs = ctx.storage("leaf_obs", &vec![0f32; b * obs]);
-        let eval_prior = ctx.storage("eval_prior", &vec![0f32; b * a]);
-        let eval_value = ctx.storage("eval_value", &vec![0f32; b]);
-        let tables = ctx.storage("tables", &tables);
-        let out = ctx.storage("out", &vec![0f32; b * (5 * a + 1)]);
-        let weights = ctx.storage("weights", &vec![0f32; weights.max(1)]);
-        let remap = ctx.storage("remap", &vec![NONE; b * n]);
-        let all = [
-            &params,
-            &state,
-            &parent,
-            &action_from_parent,
-            &node_visits,
-            &raw_value,
-            &terminal,
-            &child,
-            &prior,
-            &reward,
-            &edge_visits,
-            &edge_value_sum,
-            &next_free,
-            &trees,
-            &leaf_state,
-            &leaf_obs,
-            &eval_prior,
-            &eval_value,
-            &tables,
-            &out,
-            &weights,
-            &remap,
-        ];
+        let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let storage = Storage::create(ctx, &dims(shape, obs, weights));
+        if let Some(e) = pollster::block_on(oom.pop()) {
+            return Err(Error::device(format!(
+                "out of device memory for a forest of B x N = {} x {} nodes: {e}; lower the number of trees or `capacity`",
+                shape.trees, shape.capacity
+            )));
+        }
+        ctx.queue
+            .write_buffer(&storage.tables, 0, bytemuck::cast_slice(&tables));
+        let all = std::iter::once(&params).chain(storage.in_binding_order());
         let entries: Vec<wgpu::BindGroupEntry> = all
-            .iter()
             .enumerate()
             .map(|(i, buf)| wgpu::BindGroupEntry {
                 binding: i as u32,
@@ -283,27 +164,7 @@ impl Buffers {
             shape,
             obs,
             params,
-            state,
-            parent,
-            action_from_parent,
-            node_visits,
-            raw_value,
-            terminal,
-            child,
-            prior,
-            reward,
-            edge_visits,
-            edge_value_sum,
-            next_free,
-            trees,
-            leaf_state,
-            leaf_obs,
-            eval_prior,
-            eval_value,
-            tables,
-            out,
-            weights,
-            remap,
+            storage,
             layout,
             bind_group,
         })

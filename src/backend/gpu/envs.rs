@@ -4,6 +4,7 @@
 
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
+use super::layout::S_MAX;
 use super::pipelines::{Kernel, Pipelines, dispatch};
 use crate::env::{BatchEnv, RewardVariant, WgslEnv};
 use crate::error::{Error, Result};
@@ -29,9 +30,9 @@ pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
         source: src,
         prefix,
     } = env_source(env)?;
-    if env.state_size() > 8 || env.obs_size() > 8 {
+    if env.state_size() > S_MAX || env.obs_size() > S_MAX {
         return Err(Error::config(format!(
-            "environment `{}` has S = {} and O = {}; the GPU backend allows at most 8 each",
+            "environment `{}` has S = {} and O = {}; the GPU backend allows at most {S_MAX} each",
             env.name(),
             env.state_size(),
             env.obs_size()

@@ -19,6 +19,7 @@
 pub mod buffers;
 pub mod device;
 pub mod envs;
+pub mod layout;
 pub mod pipelines;
 pub mod search;
 

@@ -1,5 +1,7 @@
 //! One compute pipeline per kernel, all sharing the forest's bind group layout. Each phase shader
-//! is compiled as `common.wgsl` + the environment (see [`super::envs::env_glue`]) + the phase file.
+//! is compiled as the layout's generated prelude ([`super::layout::wgsl_prelude`]: constants,
+//! codes, structs, bindings) + `common.wgsl` + the environment (see [`super::envs::env_glue`]) +
+//! the phase file.
 
 use super::buffers::Buffers;
 use super::device::GpuContext;
@@ -63,7 +65,7 @@ impl Kernel {
         }
     }
 
-    /// Workgroups of 64 threads per tree (false: one workgroup per tree).
+    /// Workgroups of `WORKGROUP` threads, one thread per tree (false: one workgroup per tree).
     fn per_thread(self) -> bool {
         self != Kernel::EvaluateMlp
     }
@@ -98,6 +100,7 @@ impl Pipelines {
         kernels: &[Kernel],
     ) -> Result<Self> {
         let glue = env_glue(env)?;
+        let prelude = super::layout::wgsl_prelude();
         let layout = ctx
             .device
             .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -110,7 +113,7 @@ impl Pipelines {
         for &k in kernels {
             let (file, parts, entry) = k.source();
             if !modules.contains_key(file) {
-                let full = format!("{COMMON_WGSL}\n{glue}\n{}", parts.join("\n"));
+                let full = format!("{prelude}\n{COMMON_WGSL}\n{glue}\n{}", parts.join("\n"));
                 let name = format!("shaders/{file} (with {})", env.name());
                 modules.insert(file, ctx.shader(&name, &full)?);
             }
@@ -150,7 +153,7 @@ pub fn dispatch(
 ) {
     pass.set_pipeline(pipes.get(k));
     let groups = if k.per_thread() {
-        b.div_ceil(64) as u32
+        b.div_ceil(super::layout::WORKGROUP as usize) as u32
     } else {
         b as u32
     };

@@ -10,6 +10,7 @@ use super::super::{Executor, ExecutorInfo, PhaseTimes, Step};
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
+use super::layout as code;
 use super::pipelines::{Kernel, Pipelines, dispatch};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result, check_len};
@@ -116,13 +117,19 @@ impl GpuExecutor {
             state_size: env.state_size(),
         };
         let mut params = env_params(env.as_ref(), shape);
-        params.formula = (cfg.formula == Formula::AlphaZero) as u32;
+        params.formula = match cfg.formula {
+            Formula::Uct => code::FORMULA_UCT,
+            Formula::AlphaZero => code::FORMULA_ALPHA_ZERO,
+        };
         params.bias = cfg.exploration_bias as u32;
-        params.q_init = (cfg.q_init == QInit::ParentValue) as u32;
+        params.q_init = match cfg.q_init {
+            QInit::Zero => code::Q_INIT_ZERO,
+            QInit::ParentValue => code::Q_INIT_PARENT,
+        };
         params.q_norm = match cfg.q_norm {
-            QNorm::None => 0,
-            QNorm::Moments => 1,
-            QNorm::MinMax => 2,
+            QNorm::None => code::Q_NORM_NONE,
+            QNorm::Moments => code::Q_NORM_MOMENTS,
+            QNorm::MinMax => code::Q_NORM_MIN_MAX,
         };
         params.max_depth = cfg.max_depth;
         params.gamma = cfg.gamma;
@@ -137,8 +144,8 @@ impl GpuExecutor {
             params.n_min = n_min;
             params.n_max = n_max;
             (params.baseline_kind, params.baseline_rate) = match baseline {
-                Baseline::Exponential { rate } => (1, rate),
-                _ => (0, 0.0),
+                Baseline::Exponential { rate } => (code::BASELINE_EXPONENTIAL, rate),
+                _ => (code::BASELINE_ALL_HISTORY, 0.0),
             };
         }
         if let GpuEvaluator::Mlp(m) = evaluator {
@@ -160,9 +167,9 @@ impl GpuExecutor {
             }
             params.hidden = m.hidden as u32;
             params.activation = match m.activation {
-                Activation::Elu => 0,
-                Activation::Relu => 1,
-                Activation::Tanh => 2,
+                Activation::Elu => code::ACT_ELU,
+                Activation::Relu => code::ACT_RELU,
+                Activation::Tanh => code::ACT_TANH,
             };
         }
         let bufs = Buffers::new(&ctx, shape, env.obs_size(), evaluator.weights())?;
@@ -246,7 +253,7 @@ impl GpuExecutor {
         let b = self.trees();
         for (tr, &m) in self.trees.iter_mut().zip(mask) {
             *tr = TreeGpu {
-                active: m as u32,
+                reset: m as u32,
                 ..TreeGpu::default()
             };
         }
@@ -402,7 +409,7 @@ impl GpuExecutor {
         let s = self.env.state_size();
         for (tr, &a) in self.trees.iter_mut().zip(actions) {
             *tr = TreeGpu {
-                active: self.cfg.tree_reuse as u32,
+                reuse: self.cfg.tree_reuse as u32,
                 leaf_action: a,
                 ..TreeGpu::default()
             };
@@ -423,7 +430,7 @@ impl GpuExecutor {
         for (t, d) in dev.iter().enumerate() {
             out.rewards[t] = d.leaf_reward;
             out.terminated[t] = d.leaf_done != 0;
-            out.reused[t] = d.leaf_kind == 1;
+            out.reused[t] = d.reused != 0;
         }
         Ok(())
     }

@@ -1,0 +1,478 @@
+//! The device layout, declared once: the uniform block ([`Params`]), the per-tree record
+//! ([`TreeGpu`]), every storage buffer with its element type and shape ([`STORAGE`]), and the
+//! named codes and constants the shaders compare against. From these declarations come the Rust
+//! structs, the buffers and the bind-group layout ([`super::buffers`]) and the WGSL prelude every
+//! phase shader starts with ([`wgsl_prelude`]), so adding a field or a buffer is one line here and
+//! Rust and WGSL cannot disagree (`tests` below checks the WGSL offsets with naga).
+//!
+//! Shapes use B trees, N nodes per tree, A actions, S state values, O observation values, T table
+//! entries and W network parameters; node arrays are indexed `[t * N + node]`, edge arrays
+//! `[(t * N + node) * A + a]`, states `[(t * N + node) * S + k]`, exactly as
+//! [`crate::forest::Forest`] on the CPU.
+
+use std::fmt::Write;
+
+/// Threads per workgroup of every one-thread-per-tree kernel (and of the MLP kernel's rows).
+pub const WORKGROUP: u32 = 64;
+
+/// The largest S and O the shaders hold (`alias State = array<f32, S_MAX>`).
+pub const S_MAX: usize = 8;
+
+/// Entries of each of the ln and sqrt tables (T).
+pub const TABLE_LEN: usize = 1 << 16;
+
+/// Declares `pub const NAME: u32` codes and the table [`CODES`] the WGSL prelude writes them from.
+macro_rules! codes {
+    ($( $(#[doc = $doc:literal])* $name:ident = $v:literal ),+ $(,)?) => {
+        $( $(#[doc = $doc])* pub const $name: u32 = $v; )+
+        /// Every code, as the WGSL prelude declares it.
+        pub const CODES: &[(&str, u32)] = &[ $( (stringify!($name), $v) ),+ ];
+    };
+}
+
+codes! {
+    /// `Params::formula`: UCT (2-12).
+    FORMULA_UCT = 0,
+    /// `Params::formula`: UCT-alpha0, (2-15) or (3-3).
+    FORMULA_ALPHA_ZERO = 1,
+    /// `Params::q_init`: unvisited edges start at Q = 0.
+    Q_INIT_ZERO = 0,
+    /// `Params::q_init`: at the parent's mean value (3-2-1).
+    Q_INIT_PARENT = 1,
+    /// `Params::q_norm`: no normalization.
+    Q_NORM_NONE = 0,
+    /// `Params::q_norm`: moments (3-8), shift and scale from the host per tree.
+    Q_NORM_MOMENTS = 1,
+    /// `Params::q_norm`: min-max over this search's backed-up Q.
+    Q_NORM_MIN_MAX = 2,
+    /// `Params::activation`: ELU.
+    ACT_ELU = 0,
+    /// `Params::activation`: ReLU.
+    ACT_RELU = 1,
+    /// `Params::activation`: tanh.
+    ACT_TANH = 2,
+    /// `Params::baseline_kind`: the mean of every variance so far (4-1).
+    BASELINE_ALL_HISTORY = 0,
+    /// `Params::baseline_kind`: an exponential average at `baseline_rate`.
+    BASELINE_EXPONENTIAL = 1,
+    /// `Tree::leaf_kind`: the walk stopped at an unexpanded edge.
+    KIND_EXPAND = 0,
+    /// `Tree::leaf_kind`: at a terminal node.
+    KIND_TERMINAL = 1,
+    /// `Tree::leaf_kind`: at the depth limit.
+    KIND_DEPTH = 2,
+}
+
+/// A `#[repr(C)]` struct of 4-byte scalars shared with WGSL: the Rust struct, its WGSL
+/// declaration (`WGSL`, the doc comments as WGSL comments) and its field offsets (`offsets`).
+macro_rules! device_struct {
+    (
+        $(#[doc = $sdoc:literal])*
+        $name:ident as $wgsl:literal {
+            $( $(#[doc = $fdoc:literal])* $field:ident : $ty:ident ),* $(,)?
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+        pub struct $name {
+            $( $(#[doc = $fdoc])* pub $field: $ty, )*
+        }
+
+        impl $name {
+            /// The WGSL declaration of this struct.
+            pub const WGSL: &'static str = concat!(
+                "struct ", $wgsl, " {\n",
+                $( "    ", stringify!($field), ": ", stringify!($ty), ", //", $($fdoc,)* "\n", )*
+                "}\n"
+            );
+
+            /// `(field, byte offset)` in declaration order.
+            pub fn offsets() -> Vec<(&'static str, usize)> {
+                vec![$( (stringify!($field), std::mem::offset_of!($name, $field)) ),*]
+            }
+        }
+    };
+}
+
+device_struct! {
+    /// The uniform block of every pass: the search configuration (`P` in WGSL).
+    Params as "Params" {
+        /// B
+        b: u32,
+        /// N
+        n: u32,
+        /// A
+        a: u32,
+        /// S
+        s: u32,
+        /// O
+        o: u32,
+        /// FORMULA_UCT or FORMULA_ALPHA_ZERO
+        formula: u32,
+        /// 1: the "+ 1" of (2-15); 0: (3-3)
+        bias: u32,
+        /// Q_INIT_ZERO or Q_INIT_PARENT
+        q_init: u32,
+        /// Q_NORM_NONE, Q_NORM_MOMENTS or Q_NORM_MIN_MAX
+        q_norm: u32,
+        /// deepest edge count walked below the root
+        max_depth: u32,
+        /// discount
+        gamma: f32,
+        /// 1 / A, rounded on the host
+        uniform_prior: f32,
+        /// +infinity (WGSL has no literal for it)
+        inf: f32,
+        /// MLP h
+        hidden: u32,
+        /// ACT_ELU, ACT_RELU or ACT_TANH
+        activation: u32,
+        /// T: entries of each table in `tables`
+        table_len: u32,
+        /// 1: adaptive n_MCTS (4-1) decided on the device
+        adaptive: u32,
+        /// n_min of (4-1)
+        n_min: u32,
+        /// n_max of (4-1)
+        n_max: u32,
+        /// BASELINE_ALL_HISTORY or BASELINE_EXPONENTIAL
+        baseline_kind: u32,
+        /// the exponential baseline's rate
+        baseline_rate: f32,
+        /// 1: the environment's normalized reward variant
+        reward_norm: u32,
+        /// 1: Dirichlet root noise from `root_noise` mixed into the root priors this search
+        noise: u32,
+        /// the noise's weight: prior = (1 - f) prior + f eta
+        noise_fraction: f32,
+    }
+}
+
+device_struct! {
+    /// One tree's record on the device (`trees[t]` in WGSL): the GPU mirror of the in-search
+    /// fields of `search::TreeStat`, the current leaf, and the host's per-tree switches.
+    TreeGpu as "Tree" {
+        /// exploration constant of this search
+        c: f32,
+        /// Q normalization (Q - shift) * inv_scale; min-max recomputes it
+        shift: f32,
+        /// see shift
+        inv_scale: f32,
+        /// simulations to run in this search (n_MCTS, or n_base then + n_adt)
+        sims_wanted: u32,
+        /// simulations done in this search
+        sims_done: u32,
+        /// Welford mean of this search's root returns R_i
+        return_mean: f32,
+        /// Welford M2 of the same
+        return_m2: f32,
+        /// min-max normalization: smallest Q backed up this search
+        q_min: f32,
+        /// min-max normalization: largest Q backed up this search
+        q_max: f32,
+        /// simulations that found the tree full
+        overflow: u32,
+        /// 1 while this simulation runs in this tree (select sets it)
+        running: u32,
+        /// the walk's end node (select -> expand -> backup)
+        leaf_node: u32,
+        /// the walk's edge (or the action `advance` takes)
+        leaf_action: u32,
+        /// KIND_EXPAND, KIND_TERMINAL or KIND_DEPTH
+        leaf_kind: u32,
+        /// the node expand created, -1 when none
+        leaf_child: i32,
+        /// the expanded (or advanced) step terminated
+        leaf_done: u32,
+        /// 1: evaluate leaf_obs (new non-terminal leaf, or an unevaluated root)
+        leaf_eval: u32,
+        /// reward of the expanded (or advanced) step
+        leaf_reward: f32,
+        /// adaptive: the n_base phase is over, n_adt decided
+        base_done: u32,
+        /// adaptive: extra simulations granted (4-1)
+        n_adt: u32,
+        /// R~_t (4-1)
+        variance: f32,
+        /// R~_t / R~_roll
+        variance_ratio: f32,
+        /// R~_roll
+        baseline: f32,
+        /// how many variances R~_roll has seen
+        baseline_count: u32,
+        /// host: 1 where reset_roots replaces the tree by a fresh root
+        reset: u32,
+        /// host: 1 where advance keeps the subtree under the action (tree reuse)
+        reuse: u32,
+        /// advance: 1 where the tree kept its subtree
+        reused: u32,
+    }
+}
+
+/// A dimension of a buffer's shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dim {
+    /// Trees.
+    B,
+    /// Nodes per tree.
+    N,
+    /// Actions.
+    A,
+    /// State values.
+    S,
+    /// Observation values.
+    O,
+    /// Two actions' worth (`[B, 2A]`: a value and a saved copy).
+    A2,
+    /// Both tables: 2 T.
+    T2,
+    /// Network parameters.
+    W,
+    /// A root summary row: 5 A + 1.
+    Summary,
+}
+
+/// The sizes the dimensions stand for, for one forest.
+#[derive(Clone, Copy, Debug)]
+pub struct Dims {
+    /// B, N, A, S, O.
+    pub b: usize,
+    /// N
+    pub n: usize,
+    /// A
+    pub a: usize,
+    /// S
+    pub s: usize,
+    /// O
+    pub o: usize,
+    /// W (at least 1: a buffer may not be empty)
+    pub w: usize,
+}
+
+impl Dims {
+    /// The number of elements of a buffer of `shape`.
+    pub fn len(&self, shape: &[Dim]) -> usize {
+        shape
+            .iter()
+            .map(|d| match d {
+                Dim::B => self.b,
+                Dim::N => self.n,
+                Dim::A => self.a,
+                Dim::S => self.s,
+                Dim::O => self.o,
+                Dim::A2 => 2 * self.a,
+                Dim::T2 => 2 * TABLE_LEN,
+                Dim::W => self.w.max(1),
+                Dim::Summary => 5 * self.a + 1,
+            })
+            .product()
+    }
+}
+
+/// An element type of a storage buffer, with its WGSL name.
+pub trait DeviceElem: bytemuck::Pod {
+    /// The type's name in WGSL.
+    const WGSL: &'static str;
+}
+
+impl DeviceElem for f32 {
+    const WGSL: &'static str = "f32";
+}
+impl DeviceElem for u32 {
+    const WGSL: &'static str = "u32";
+}
+impl DeviceElem for i32 {
+    const WGSL: &'static str = "i32";
+}
+impl DeviceElem for TreeGpu {
+    const WGSL: &'static str = "Tree";
+}
+
+/// One storage buffer of the schema.
+#[derive(Clone, Copy, Debug)]
+pub struct BufferSpec {
+    /// Its name, in Rust and in WGSL.
+    pub name: &'static str,
+    /// The WGSL element type.
+    pub elem: &'static str,
+    /// Bytes per element.
+    pub elem_bytes: usize,
+    /// Its shape.
+    pub shape: &'static [Dim],
+    /// What it holds.
+    pub doc: &'static str,
+}
+
+/// The storage buffers: a struct with one `wgpu::Buffer` per line, the table [`STORAGE`] (binding
+/// `i + 1` for row `i`; binding 0 is the uniform [`Params`]), and their creation.
+macro_rules! storage_buffers {
+    ($( $(#[doc = $doc:literal])* $name:ident : $elem:ty [$($dim:ident),+] = $init:expr ),+ $(,)?) => {
+        /// The storage buffers on the device, in binding order (see [`STORAGE`]).
+        pub struct Storage {
+            $( $(#[doc = $doc])* pub $name: wgpu::Buffer, )+
+        }
+
+        /// Every storage buffer, in binding order from 1.
+        pub const STORAGE: &[BufferSpec] = &[$(
+            BufferSpec {
+                name: stringify!($name),
+                elem: <$elem as DeviceElem>::WGSL,
+                elem_bytes: std::mem::size_of::<$elem>(),
+                shape: &[$(Dim::$dim),+],
+                doc: concat!($($doc),*),
+            },
+        )+];
+
+        impl Storage {
+            /// Every buffer of `dims`, filled with its initial value.
+            pub fn create(ctx: &super::device::GpuContext, dims: &Dims) -> Self {
+                Storage {
+                    $( $name: ctx.storage::<$elem>(
+                        stringify!($name),
+                        &vec![$init; dims.len(&[$(Dim::$dim),+])],
+                    ), )+
+                }
+            }
+
+            /// The buffers in binding order (binding `i + 1`).
+            pub fn in_binding_order(&self) -> Vec<&wgpu::Buffer> {
+                vec![$( &self.$name ),+]
+            }
+        }
+    };
+}
+
+storage_buffers! {
+    /// the node states
+    state: f32 [B, N, S] = 0.0,
+    /// the parent node (-1 at the root)
+    parent: i32 [B, N] = crate::forest::NONE,
+    /// the action that led here from the parent
+    action_from_parent: u32 [B, N] = 0,
+    /// n(s)
+    node_visits: u32 [B, N] = 0,
+    /// the evaluator's V(s)
+    raw_value: f32 [B, N] = 0.0,
+    /// 1 where the node is terminal
+    terminal: u32 [B, N] = 0,
+    /// the child under each edge (-1 unexpanded)
+    child: i32 [B, N, A] = crate::forest::NONE,
+    /// pi(a|s)
+    prior: f32 [B, N, A] = 0.0,
+    /// r(s, a)
+    reward: f32 [B, N, A] = 0.0,
+    /// n(s, a)
+    edge_visits: u32 [B, N, A] = 0,
+    /// W(s, a)
+    edge_value_sum: f32 [B, N, A] = 0.0,
+    /// the next unused node of each tree
+    next_free: u32 [B] = 1,
+    /// the per-tree records
+    trees: TreeGpu [B] = TreeGpu::default(),
+    /// the expanded (or advanced) next state; the input of reset_roots
+    leaf_state: f32 [B, S] = 0.0,
+    /// the evaluator's input
+    leaf_obs: f32 [B, O] = 0.0,
+    /// the evaluator's priors
+    eval_prior: f32 [B, A] = 0.0,
+    /// the evaluator's values
+    eval_value: f32 [B] = 0.0,
+    /// ln n and sqrt n for n < T, as the host computes them
+    tables: f32 [T2] = 0.0,
+    /// the root summary (see shaders/summary.wgsl)
+    out: f32 [B, Summary] = 0.0,
+    /// MLP parameters, eval::mlp::PARAM_NAMES order
+    weights: f32 [W] = 0.0,
+    /// reroot scratch
+    remap: i32 [B, N] = crate::forest::NONE,
+    /// Dirichlet root noise eta [B, A] (from the host), then the saved root priors [B, A]
+    root_noise: f32 [B, A2] = 0.0,
+}
+
+/// What every phase shader starts with: the constants and codes, [`Params`], [`TreeGpu`] (as
+/// `Tree`), and the bindings of [`STORAGE`]; then `shaders/common.wgsl` follows.
+pub fn wgsl_prelude() -> String {
+    let mut s = String::from(
+        "// Generated from src/backend/gpu/layout.rs (the one declaration of the device layout).\n",
+    );
+    let _ = writeln!(s, "const WORKGROUP: u32 = {WORKGROUP}u;");
+    let _ = writeln!(s, "const S_MAX: u32 = {S_MAX}u;");
+    let _ = writeln!(s, "alias State = array<f32, {S_MAX}>;");
+    for (name, v) in CODES {
+        let _ = writeln!(s, "const {name}: u32 = {v}u;");
+    }
+    s.push_str(Params::WGSL);
+    s.push_str(TreeGpu::WGSL);
+    s.push_str("@group(0) @binding(0) var<uniform> P: Params;\n");
+    for (i, b) in STORAGE.iter().enumerate() {
+        let shape: Vec<String> = b.shape.iter().map(|d| format!("{d:?}")).collect();
+        let _ = writeln!(
+            s,
+            "@group(0) @binding({}) var<storage, read_write> {}: array<{}>; // [{}]{}",
+            i + 1,
+            b.name,
+            b.elem,
+            shape.join(", "),
+            b.doc
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// naga's layout of the generated WGSL against Rust's `#[repr(C)]`, field by field, and the
+    /// struct sizes (the array stride of `trees`).
+    #[test]
+    fn wgsl_and_rust_agree_on_every_offset() {
+        let src = format!(
+            "{}\n@compute @workgroup_size(1) fn main() {{ let x = P.b + trees[0].sims_done; }}",
+            wgsl_prelude()
+        );
+        let module = naga::front::wgsl::parse_str(&src).expect("the prelude parses");
+        let mut layouter = naga::proc::Layouter::default();
+        layouter
+            .update(module.to_ctx())
+            .expect("the prelude lays out");
+        type Fields = Vec<(&'static str, usize)>;
+        let rust: [(&str, Fields, usize); 2] = [
+            ("Params", Params::offsets(), std::mem::size_of::<Params>()),
+            ("Tree", TreeGpu::offsets(), std::mem::size_of::<TreeGpu>()),
+        ];
+        for (name, fields, size) in rust {
+            let (handle, ty) = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap_or_else(|| panic!("struct {name} in the prelude"));
+            let naga::TypeInner::Struct { members, span } = &ty.inner else {
+                panic!("{name} is a struct");
+            };
+            assert_eq!(members.len(), fields.len(), "{name}: field count");
+            for (m, (field, offset)) in members.iter().zip(&fields) {
+                assert_eq!(m.name.as_deref(), Some(*field), "{name}: field order");
+                assert_eq!(m.offset as usize, *offset, "{name}.{field}: offset");
+            }
+            assert_eq!(*span as usize, size, "{name}: size");
+            assert_eq!(layouter[handle].size as usize, size, "{name}: stride");
+        }
+        // Params is a uniform block: its size must be a multiple of 16 bytes.
+        assert_eq!(std::mem::size_of::<Params>() % 16, 0);
+    }
+
+    #[test]
+    fn every_binding_is_declared_once_in_order() {
+        let prelude = wgsl_prelude();
+        for (i, b) in STORAGE.iter().enumerate() {
+            let decl = format!("@binding({}) var<storage, read_write> {}:", i + 1, b.name);
+            assert_eq!(prelude.matches(&decl).count(), 1, "{decl}");
+        }
+        let mut names: Vec<&str> = STORAGE.iter().map(|b| b.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), STORAGE.len(), "buffer names are unique");
+    }
+}

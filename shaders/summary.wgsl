@@ -27,6 +27,16 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
         node_visits[g] = 1u;
         trees[t].leaf_eval = 0u;
     }
+    // Dirichlet root noise (the host drew eta into root_noise[t, 0..A)): prior = (1 - f) prior +
+    // f eta, the original kept in root_noise[t, A..2A) for `summary` (search::begin_search).
+    if P.noise != 0u {
+        let row = t * 2u * P.a;
+        for (var k = 0u; k < P.a; k++) {
+            let p = prior[g * P.a + k];
+            root_noise[row + P.a + k] = p;
+            prior[g * P.a + k] = (1.0 - P.noise_fraction) * p + P.noise_fraction * root_noise[row + k];
+        }
+    }
     var lo = P.inf;
     var hi = -P.inf;
     for (var k = 0u; k < P.a; k++) {
@@ -51,6 +61,12 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
     let a = P.a;
     let row = t * (5u * a + 1u);
     let g = t * P.n;
+    // The root priors without this search's noise (search::finish_search restores them too).
+    if P.noise != 0u {
+        for (var k = 0u; k < a; k++) {
+            prior[g * a + k] = root_noise[t * 2u * a + a + k];
+        }
+    }
     let norm = normalization(t);
     let n_s = node_visits[g];
     let ln_ns = ln_u(n_s);

@@ -253,12 +253,25 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
 /// Root visit counts of one CPU and one GPU search from the same roots, then `decisions - 1` more
 /// after taking the CPU's action on both (tree reuse on the device).
 fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize) {
+    compare_uniform_with(name, preset, b, n, decisions, |_| {});
+}
+
+/// [`compare_uniform`] with the preset's config changed by `tweak` first.
+fn compare_uniform_with(
+    name: &str,
+    preset: &str,
+    b: usize,
+    n: u32,
+    decisions: usize,
+    tweak: impl Fn(&mut SearchConfig),
+) {
     let Some(ctx) = context() else { return };
     let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
-    let cfg = SearchConfig {
+    let mut cfg = SearchConfig {
         simulations: Simulations::Fixed { n },
         ..SearchConfig::preset(preset).unwrap()
     };
+    tweak(&mut cfg);
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(3, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
@@ -317,6 +330,20 @@ fn compare_uniform_presets(family: &str) {
         compare_uniform(family, preset, 64, 32, 3);
     }
     compare_uniform(&format!("{family}-norm"), "thesis", 64, 32, 3);
+}
+
+/// Dirichlet root noise: drawn on the host for both executors, mixed and restored on the device.
+#[test]
+fn root_noise_search_matches_cpu() {
+    for preset in ["thesis", "original"] {
+        compare_uniform_with("cartpole", preset, 64, 32, 3, |cfg| {
+            cfg.root_noise = Some(grove::search::RootNoise {
+                alpha: 0.3,
+                fraction: 0.25,
+            });
+            cfg.seed = 5;
+        });
+    }
 }
 
 #[test]

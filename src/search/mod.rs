@@ -67,18 +67,34 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
             stat.q_max = stat.q_max.max(q);
         }
     }
-    if let Some(noise) = cfg.root_noise {
+    if let Some(eta) = root_noise(stat, cfg, a) {
         s.saved_prior.copy_from_slice(&tree.prior[..a]);
-        let mut draw = rng::Stream::new(
-            cfg.seed ^ 0xd1e7,
-            stat.key.wrapping_mul(1 << 20) ^ stat.decisions as u64,
-        );
-        let mut eta = vec![0.0f32; a];
-        draw.dirichlet(noise.alpha as f64, &mut eta);
+        let fraction = cfg.root_noise.map_or(0.0, |n| n.fraction);
         for (p, e) in tree.prior[..a].iter_mut().zip(eta) {
-            *p = (1.0 - noise.fraction) * *p + noise.fraction * e;
+            *p = mix_noise(*p, e, fraction);
         }
     }
+}
+
+/// This search's Dirichlet root noise eta `[A]` for the tree of `stat` (`None` without
+/// `root_noise`): one stream per (tree key, decision), so a tree draws the same noise in any batch
+/// and on either executor (the GPU executor uploads it; `shaders/summary.wgsl` `begin` mixes it).
+pub fn root_noise(stat: &TreeStat, cfg: &SearchConfig, a: usize) -> Option<Vec<f32>> {
+    let noise = cfg.root_noise?;
+    let mut draw = rng::Stream::new(
+        cfg.seed ^ 0xd1e7,
+        stat.key.wrapping_mul(1 << 20) ^ stat.decisions as u64,
+    );
+    let mut eta = vec![0.0f32; a];
+    draw.dirichlet(noise.alpha as f64, &mut eta);
+    Some(eta)
+}
+
+/// The root prior with noise: `(1 - fraction) p + fraction eta` (in this operation order on both
+/// executors).
+#[inline]
+pub fn mix_noise(p: f32, eta: f32, fraction: f32) -> f32 {
+    (1.0 - fraction) * p + fraction * eta
 }
 
 /// The tree still has simulations to run in this search.

@@ -96,11 +96,6 @@ impl GpuExecutor {
                 "tie_break = random is not supported by the GPU backend yet; use `lowest` or the CPU backend",
             ));
         }
-        if cfg.root_noise.is_some() {
-            return Err(Error::config(
-                "root_noise is not supported by the GPU backend yet; use the CPU backend",
-            ));
-        }
         if let Simulations::Adaptive {
             baseline: Baseline::Window { .. },
             ..
@@ -132,6 +127,10 @@ impl GpuExecutor {
             QNorm::MinMax => code::Q_NORM_MIN_MAX,
         };
         params.max_depth = cfg.max_depth;
+        if let Some(noise) = cfg.root_noise {
+            params.noise = 1;
+            params.noise_fraction = noise.fraction;
+        }
         params.gamma = cfg.gamma;
         if let Simulations::Adaptive {
             n_min,
@@ -299,6 +298,18 @@ impl GpuExecutor {
                 q_max: f32::NEG_INFINITY,
                 ..TreeGpu::default()
             };
+        }
+        // The root noise of this search, drawn on the host as the CPU draws it (`begin` mixes it
+        // into the root priors and `summary` restores them): rows [eta (A), saved prior (A)].
+        if cfg.root_noise.is_some() {
+            let mut rows = vec![0.0f32; b * 2 * a];
+            for (t, stat) in stats.trees.iter().enumerate() {
+                let eta = search::root_noise(stat, cfg, a).unwrap_or_default();
+                rows[t * 2 * a..t * 2 * a + a].copy_from_slice(&eta);
+            }
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.root_noise, 0, bytemuck::cast_slice(&rows));
         }
         let eval = self.eval_kernel();
         let started = std::time::Instant::now();

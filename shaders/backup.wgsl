@@ -8,7 +8,7 @@
 // W(p, a) += G, n(p) += 1. The final G is the root return R_i, folded into the Welford
 // accumulators: n = sims_done + 1, d = R - mean, mean += d / n, M2 += d (R - mean).
 // With adaptive n_MCTS (4-1), when a tree finishes its n_base simulations: R~_t = M2 / n, the
-// baseline update (all-history or exponential), ratio = R~_t / R~_roll, and
+// baseline update (all-history, window or exponential), ratio = R~_t / R~_roll, and
 // n_adt = clamp(round(n_min ratio), n_min, n_max) more simulations where n_min ratio > n_min.
 
 fn update_edge(t: u32, e: u32, g: f32) {
@@ -37,6 +37,17 @@ fn end_of_phase(t: u32) {
     var roll = trees[t].baseline;
     if P.baseline_kind == BASELINE_ALL_HISTORY {
         roll = roll + (v - roll) / f32(count);
+    } else if P.baseline_kind == BASELINE_WINDOW {
+        // The mean of the last K variances, v in the ring's next slot, summed in slot order
+        // (the host updates its ring the same way after the search).
+        let k = P.window_k;
+        let slot = (count - 1u) % k;
+        let filled = min(count, k);
+        var sum = 0.0;
+        for (var i = 0u; i < filled; i++) {
+            sum += select(window[t * k + i], v, i == slot);
+        }
+        roll = sum / f32(filled);
     } else if count == 1u {
         roll = v;
     } else {

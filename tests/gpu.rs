@@ -533,6 +533,7 @@ fn adaptive_search_matches_cpu() {
     for baseline in [
         grove::search::Baseline::AllHistory,
         grove::search::Baseline::Exponential { rate: 0.3 },
+        grove::search::Baseline::Window { k: 3 },
     ] {
         let cfg = SearchConfig {
             simulations: Simulations::Adaptive {

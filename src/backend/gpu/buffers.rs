@@ -36,8 +36,9 @@ impl std::ops::Deref for Buffers {
     }
 }
 
-/// The dimensions of a forest of `shape` with O = `obs` and `weights` network parameters.
-fn dims(shape: Shape, obs: usize, weights: usize) -> Dims {
+/// The dimensions of a forest of `shape` with O = `obs`, `weights` network parameters and a
+/// window baseline of `window` variances.
+fn dims(shape: Shape, obs: usize, weights: usize, window: usize) -> Dims {
     Dims {
         b: shape.trees,
         n: shape.capacity,
@@ -45,6 +46,7 @@ fn dims(shape: Shape, obs: usize, weights: usize) -> Dims {
         s: shape.state_size,
         o: obs,
         w: weights,
+        k: window,
     }
 }
 
@@ -65,7 +67,7 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> 
         .max_storage_buffer_binding_size
         .min(ctx.limits.max_buffer_size);
     let per = 4 * shape.actions.max(shape.state_size) as u64;
-    let bytes = largest_bytes(&dims(shape, 1, weights));
+    let bytes = largest_bytes(&dims(shape, 1, weights, 1));
     if bytes > limit {
         return Err(Error::config(format!(
             "B x N = {} x {} = {} nodes is too large for GPU adapter {}: its largest storage buffer is {} bytes, and a node takes {} bytes in the [B, N, {}] arrays, so B x N may be at most {}; lower the number of trees or `capacity`, or use the CPU backend",
@@ -105,9 +107,16 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> 
 }
 
 impl Buffers {
-    /// Buffers for `shape` (every tree one unevaluated root with zero state), O = `obs`, and a
-    /// weight buffer of `weights` floats (at least one).
-    pub fn new(ctx: &GpuContext, shape: Shape, obs: usize, weights: usize) -> Result<Self> {
+    /// Buffers for `shape` (every tree one unevaluated root with zero state), O = `obs`, a
+    /// weight buffer of `weights` floats and a window ring of `window` variances per tree (each
+    /// at least one).
+    pub fn new(
+        ctx: &GpuContext,
+        shape: Shape,
+        obs: usize,
+        weights: usize,
+        window: usize,
+    ) -> Result<Self> {
         check_fits(ctx, shape, weights)?;
         let mut tables = vec![0f32; 2 * TABLE_LEN];
         for i in 0..TABLE_LEN {
@@ -138,7 +147,7 @@ impl Buffers {
             });
         let params = ctx.uniform("params", &Params::default());
         let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let storage = Storage::create(ctx, &dims(shape, obs, weights));
+        let storage = Storage::create(ctx, &dims(shape, obs, weights, window));
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(Error::device(format!(
                 "out of device memory for a forest of B x N = {} x {} nodes: {e}; lower the number of trees or `capacity`",

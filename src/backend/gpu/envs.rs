@@ -96,7 +96,7 @@ pub fn step_and_observe_on_device(
         actions: env.num_actions(),
         state_size: s,
     };
-    let bufs = Buffers::new(ctx, shape, env.obs_size(), 1)?;
+    let bufs = Buffers::new(ctx, shape, env.obs_size(), 1, 1)?;
     let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch])?;
     ctx.queue
         .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&env_params(env, shape)));

@@ -55,6 +55,8 @@ codes! {
     BASELINE_ALL_HISTORY = 0,
     /// `Params::baseline_kind`: an exponential average at `baseline_rate`.
     BASELINE_EXPONENTIAL = 1,
+    /// `Params::baseline_kind`: the mean of the last `window_k` variances (`window`).
+    BASELINE_WINDOW = 2,
     /// `Tree::leaf_kind`: the walk stopped at an unexpanded edge.
     KIND_EXPAND = 0,
     /// `Tree::leaf_kind`: at a terminal node.
@@ -136,7 +138,7 @@ device_struct! {
         n_min: u32,
         /// n_max of (4-1)
         n_max: u32,
-        /// BASELINE_ALL_HISTORY or BASELINE_EXPONENTIAL
+        /// BASELINE_ALL_HISTORY, BASELINE_EXPONENTIAL or BASELINE_WINDOW
         baseline_kind: u32,
         /// the exponential baseline's rate
         baseline_rate: f32,
@@ -146,6 +148,14 @@ device_struct! {
         noise: u32,
         /// the noise's weight: prior = (1 - f) prior + f eta
         noise_fraction: f32,
+        /// K: variances in the window baseline's ring (1 without one)
+        window_k: u32,
+        /// (uniform blocks are whole multiples of 16 bytes)
+        pad0: u32,
+        /// (padding)
+        pad1: u32,
+        /// (padding)
+        pad2: u32,
     }
 }
 
@@ -229,6 +239,8 @@ pub enum Dim {
     T2,
     /// Network parameters.
     W,
+    /// Variances in a window baseline's ring (at least 1).
+    K,
     /// A root summary row: 5 A + 1.
     Summary,
 }
@@ -248,6 +260,8 @@ pub struct Dims {
     pub o: usize,
     /// W (at least 1: a buffer may not be empty)
     pub w: usize,
+    /// K (at least 1)
+    pub k: usize,
 }
 
 impl Dims {
@@ -264,6 +278,7 @@ impl Dims {
                 Dim::A2 => 2 * self.a,
                 Dim::T2 => 2 * TABLE_LEN,
                 Dim::W => self.w.max(1),
+                Dim::K => self.k.max(1),
                 Dim::Summary => 5 * self.a + 1,
             })
             .product()
@@ -388,6 +403,8 @@ storage_buffers! {
     remap: i32 [B, N] = crate::forest::NONE,
     /// Dirichlet root noise eta [B, A] (from the host), then the saved root priors [B, A]
     root_noise: f32 [B, A2] = 0.0,
+    /// the window baseline's ring of past variances (from the host, which updates its copy)
+    window: f32 [B, K] = 0.0,
 }
 
 /// What every phase shader starts with: the constants and codes, [`Params`], [`TreeGpu`] (as

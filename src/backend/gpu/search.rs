@@ -96,15 +96,6 @@ impl GpuExecutor {
                 "tie_break = random is not supported by the GPU backend yet; use `lowest` or the CPU backend",
             ));
         }
-        if let Simulations::Adaptive {
-            baseline: Baseline::Window { .. },
-            ..
-        } = cfg.simulations
-        {
-            return Err(Error::config(
-                "adaptive simulations with a window baseline are not supported by the GPU backend yet; use `all-history` or `exponential`",
-            ));
-        }
         let shape = Shape {
             trees: b,
             capacity: cfg.resolved_capacity(),
@@ -144,7 +135,11 @@ impl GpuExecutor {
             params.n_max = n_max;
             (params.baseline_kind, params.baseline_rate) = match baseline {
                 Baseline::Exponential { rate } => (code::BASELINE_EXPONENTIAL, rate),
-                _ => (code::BASELINE_ALL_HISTORY, 0.0),
+                Baseline::Window { k } => {
+                    params.window_k = k;
+                    (code::BASELINE_WINDOW, 0.0)
+                }
+                Baseline::AllHistory => (code::BASELINE_ALL_HISTORY, 0.0),
             };
         }
         if let GpuEvaluator::Mlp(m) = evaluator {
@@ -171,7 +166,8 @@ impl GpuExecutor {
                 Activation::Tanh => code::ACT_TANH,
             };
         }
-        let bufs = Buffers::new(&ctx, shape, env.obs_size(), evaluator.weights())?;
+        let window = params.window_k.max(1) as usize;
+        let bufs = Buffers::new(&ctx, shape, env.obs_size(), evaluator.weights(), window)?;
         let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &Kernel::SEARCH)?;
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
@@ -311,6 +307,12 @@ impl GpuExecutor {
                 .queue
                 .write_buffer(&self.bufs.root_noise, 0, bytemuck::cast_slice(&rows));
         }
+        // The window baseline's rings (the device reads them; the host keeps them, below).
+        if self.params.baseline_kind == code::BASELINE_WINDOW {
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.window, 0, bytemuck::cast_slice(&stats.window));
+        }
         let eval = self.eval_kernel();
         let started = std::time::Instant::now();
         let profiled_before = self.profile;
@@ -386,6 +388,13 @@ impl GpuExecutor {
             stat.return_m2 = d.return_m2;
             stat.overflow = d.overflow;
             if self.params.adaptive == 1 {
+                // The device's baseline update put this search's variance in the ring's next
+                // slot (search::stats::update_baseline); the host's copy of the ring follows.
+                let k = stats.window_len;
+                if k > 0 && d.baseline_count > stat.baseline_count {
+                    let slot = (d.baseline_count as usize - 1) % k;
+                    stats.window[t * k + slot] = d.variance;
+                }
                 stat.base_done = d.base_done != 0;
                 stat.variance = d.variance;
                 stat.variance_ratio = d.variance_ratio;

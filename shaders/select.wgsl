@@ -4,11 +4,12 @@
 //   value, 3-2-1),
 // until an unexpanded edge (kind expand), a terminal node, or max_depth. Edges with an infinite
 // bonus (unvisited under UCT and 3-3) rank above every finite score, the highest prior first; ties
-// go to the lowest action (TieBreak::Lowest), as `search::policy::TreePolicy::choose`.
+// go to the lowest action (TieBreak::Lowest) or, with P.tie_random, to a seeded reservoir draw, as
+// `search::policy::TreePolicy::choose` (the same counter, rng.wgsl the same hash).
 // Writes trees[t].running and the leaf (node, action, kind).
 
-// The action the policy takes at global node g of tree t.
-fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
+// The action the policy takes at global node g of tree t, at `depth` below the root.
+fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
     let n_s = node_visits[g];
     let ln_ns = ln_u(n_s);
     let sqrt_ns = sqrt_u(n_s);
@@ -20,6 +21,10 @@ fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
     var best = 0u;
     var best_tier = 0u;
     var best_val = 0.0;
+    var ties = 0u;
+    // counter = (((decisions << 32 | sims_done) * 1024 + depth) * 64 + k) mod 2^64.
+    let sim = rng_shl64(vec2<u32>(trees[t].sims_done, trees[t].decisions), 16u);
+    let rng_base = vec2<u32>(trees[t].rng_lo, trees[t].rng_hi);
     for (var k = 0u; k < P.a; k++) {
         let e = g * P.a + k;
         let n_sa = edge_visits[e];
@@ -40,6 +45,16 @@ fn choose(t: u32, g: u32, norm: vec2<f32>) -> u32 {
             best = k;
             best_tier = tier;
             best_val = val;
+            ties = 1u;
+        } else if tier == best_tier && val == best_val {
+            ties += 1u;
+            // Reservoir sampling: the k-th tied action replaces the choice with probability 1/k.
+            if P.tie_random != 0u {
+                let counter = rng_add64(sim, vec2<u32>(depth * 64u + k, 0u));
+                if rng_below(rng_base, counter, ties) == 0u {
+                    best = k;
+                }
+            }
         }
     }
     return best;
@@ -75,7 +90,7 @@ fn select_tree(t: u32) {
             trees[t].leaf_kind = KIND_DEPTH;
             break;
         }
-        let a = choose(t, g, norm);
+        let a = choose(t, g, norm, depth);
         let next = child[g * P.a + a];
         if next == NONE {
             trees[t].leaf_kind = KIND_EXPAND;

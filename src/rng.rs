@@ -15,9 +15,22 @@ pub fn mix64(mut z: u64) -> u64 {
 /// 64 random bits for `(seed, stream, counter)`.
 #[inline]
 pub fn bits(seed: u64, stream: u64, counter: u64) -> u64 {
+    bits_from(stream_base(seed, stream), counter)
+}
+
+/// The half of [`bits`] that depends on `(seed, stream)` only: `bits(seed, stream, c) ==
+/// bits_from(stream_base(seed, stream), c)`. The GPU executor uploads it per tree and computes
+/// [`bits_from`] in WGSL (`shaders/rng.wgsl`).
+#[inline]
+pub fn stream_base(seed: u64, stream: u64) -> u64 {
     let a = mix64(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let b = mix64(a ^ stream.wrapping_mul(0xd1b5_4a32_d192_ed03));
-    mix64(b ^ counter.wrapping_mul(0x8cb9_2ba7_2f3d_8dd7))
+    mix64(a ^ stream.wrapping_mul(0xd1b5_4a32_d192_ed03))
+}
+
+/// The counter half of [`bits`].
+#[inline]
+pub fn bits_from(base: u64, counter: u64) -> u64 {
+    mix64(base ^ counter.wrapping_mul(0x8cb9_2ba7_2f3d_8dd7))
 }
 
 /// Uniform f32 in [0, 1) (24 random mantissa bits).
@@ -47,6 +60,7 @@ pub struct Stream {
 }
 
 impl Stream {
+    /// A generator for `stream` under `seed`, at counter 0.
     pub fn new(seed: u64, stream: u64) -> Self {
         Stream {
             seed,
@@ -55,6 +69,7 @@ impl Stream {
         }
     }
 
+    /// The next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
         self.counter += 1;

@@ -346,6 +346,22 @@ fn root_noise_search_matches_cpu() {
     }
 }
 
+/// TieBreak::Random: the device draws the CPU's numbers (`shaders/rng.wgsl`, the same counter).
+/// With uniform priors every unvisited edge ties, so nearly every selection draws.
+#[test]
+fn random_tie_breaks_match_cpu() {
+    for (name, preset) in [
+        ("cartpole", "thesis"),
+        ("cartpole", "uct"),
+        ("acrobot", "original"),
+    ] {
+        compare_uniform_with(name, preset, 64, 32, 3, |cfg| {
+            cfg.tie_break = grove::search::TieBreak::Random;
+            cfg.seed = 11;
+        });
+    }
+}
+
 #[test]
 fn uniform_search_matches_cpu_cartpole() {
     compare_uniform_presets("cartpole");

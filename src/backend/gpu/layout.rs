@@ -150,8 +150,8 @@ device_struct! {
         noise_fraction: f32,
         /// K: variances in the window baseline's ring (1 without one)
         window_k: u32,
-        /// (uniform blocks are whole multiples of 16 bytes)
-        pad0: u32,
+        /// 1: ties between equal scores are broken by a seeded draw (TieBreak::Random)
+        tie_random: u32,
         /// (padding)
         pad1: u32,
         /// (padding)
@@ -217,6 +217,12 @@ device_struct! {
         reuse: u32,
         /// advance: 1 where the tree kept its subtree
         reused: u32,
+        /// host: this decision's index (the high half of the tie-break counter)
+        decisions: u32,
+        /// host: rng::stream_base(seed, key), low 32 bits (random tie-breaks)
+        rng_lo: u32,
+        /// host: the same, high 32 bits
+        rng_hi: u32,
     }
 }
 

@@ -11,6 +11,7 @@ use crate::error::Result;
 use std::collections::HashMap;
 
 pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
+pub const RNG_WGSL: &str = include_str!("../../../shaders/rng.wgsl");
 pub const SELECT_WGSL: &str = include_str!("../../../shaders/select.wgsl");
 pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
 pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
@@ -113,7 +114,10 @@ impl Pipelines {
         for &k in kernels {
             let (file, parts, entry) = k.source();
             if !modules.contains_key(file) {
-                let full = format!("{prelude}\n{COMMON_WGSL}\n{glue}\n{}", parts.join("\n"));
+                let full = format!(
+                    "{prelude}\n{COMMON_WGSL}\n{RNG_WGSL}\n{glue}\n{}",
+                    parts.join("\n")
+                );
                 let name = format!("shaders/{file} (with {})", env.name());
                 modules.insert(file, ctx.shader(&name, &full)?);
             }

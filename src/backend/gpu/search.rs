@@ -91,11 +91,6 @@ impl GpuExecutor {
                 )));
             }
         };
-        if cfg.tie_break == TieBreak::Random {
-            return Err(Error::config(
-                "tie_break = random is not supported by the GPU backend yet; use `lowest` or the CPU backend",
-            ));
-        }
         let shape = Shape {
             trees: b,
             capacity: cfg.resolved_capacity(),
@@ -118,6 +113,7 @@ impl GpuExecutor {
             QNorm::MinMax => code::Q_NORM_MIN_MAX,
         };
         params.max_depth = cfg.max_depth;
+        params.tie_random = (cfg.tie_break == TieBreak::Random) as u32;
         if let Some(noise) = cfg.root_noise {
             params.noise = 1;
             params.noise_fraction = noise.fraction;
@@ -278,6 +274,7 @@ impl GpuExecutor {
         // Step 1 (begin_search), the host half: c, the normalizer and the simulation target.
         for (stat, tr) in stats.trees.iter_mut().zip(self.trees.iter_mut()) {
             search::begin_stat(stat, cfg);
+            let base = crate::rng::stream_base(cfg.seed, stat.key);
             let (shift, inv_scale) = match cfg.q_norm {
                 QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
                 _ => (0.0, 1.0),
@@ -292,6 +289,9 @@ impl GpuExecutor {
                 baseline_count: stat.baseline_count,
                 q_min: f32::INFINITY,
                 q_max: f32::NEG_INFINITY,
+                decisions: stat.decisions,
+                rng_lo: base as u32,
+                rng_hi: (base >> 32) as u32,
                 ..TreeGpu::default()
             };
         }

@@ -81,7 +81,12 @@ fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     }
     let g = t * P.n;
     if node_visits[g] == 0u {
-        store_obs(t, load_state(g));
+        let s = load_state(g);
+        store_obs(t, s);
+        // The root state too, for a host evaluator that reads states (a rollout).
+        for (var k = 0u; k < P.s; k++) {
+            leaf_state[t * P.s + k] = s[k];
+        }
         trees[t].leaf_eval = 1u;
     } else {
         trees[t].leaf_eval = 0u;

@@ -33,7 +33,8 @@ pub enum Backend {
     #[default]
     Cpu,
     /// The wgpu executor on the adapter `adapter` picks; an error if none is usable, or if the
-    /// environment or the evaluator has no WGSL form.
+    /// environment has no WGSL form. An evaluator without a shader ([`Evaluator::device`]) is
+    /// run on the host: each simulation's leaves are read back, evaluated and written again.
     Gpu {
         /// Which adapter (hardware, software, or the best there is).
         adapter: AdapterChoice,
@@ -161,9 +162,17 @@ impl Planner {
                 } else {
                     adapter
                 };
-                match GpuContext::new(want).and_then(|ctx| gpu(Arc::new(ctx))) {
-                    Ok(found) => found,
-                    Err(e) => cpu(Some(format!("auto: {e}")))?,
+                if evaluator.device().is_none() {
+                    // The GPU would evaluate it on the host with a round trip per simulation.
+                    cpu(Some(format!(
+                        "auto: evaluator `{}` has no GPU shader",
+                        evaluator.name()
+                    )))?
+                } else {
+                    match GpuContext::new(want).and_then(|ctx| gpu(Arc::new(ctx))) {
+                        Ok(found) => found,
+                        Err(e) => cpu(Some(format!("auto: {e}")))?,
+                    }
                 }
             }
         };

@@ -346,6 +346,55 @@ fn root_noise_search_matches_cpu() {
     }
 }
 
+/// An evaluator without a shader (a random rollout, which reads states and draws from the leaf
+/// keys) runs on the host for the GPU search: the same keys and states give the same values, so
+/// the visit counts are the CPU's, decision after decision with tree reuse.
+#[test]
+fn host_evaluated_rollouts_match_cpu() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 16 },
+        ..SearchConfig::preset("uct").unwrap()
+    };
+    let b = 32;
+    let mut roots = vec![0.0; b * 4];
+    env.reset(8, &mut roots).unwrap();
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let rollout = || -> Box<dyn Evaluator> {
+        Box::new(grove::eval::RolloutEvaluator::new(env.clone(), 20, 1.0, 3))
+    };
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, rollout, &cfg, &keys);
+    assert!(matches!(gpu.executor(), ExecutorInfo::Gpu { .. }));
+    cpu.set_roots(&roots).unwrap();
+    gpu.set_roots(&roots).unwrap();
+    for d in 0..3 {
+        let c = cpu.search().unwrap();
+        let g = gpu.search().unwrap();
+        assert_eq!(c.visits, g.visits, "decision {d}");
+        assert_eq!(c.root_value, g.root_value, "decision {d}");
+        cpu.advance(&c.action).unwrap();
+        gpu.advance(&c.action).unwrap();
+    }
+    // Auto does not pick the GPU for it (a round trip per simulation).
+    let auto = Planner::on(
+        Backend::Auto {
+            adapter: AdapterChoice::Auto,
+        },
+        env.clone(),
+        rollout(),
+        cfg,
+        keys,
+        1,
+    )
+    .unwrap();
+    assert!(
+        auto.backend_note().contains("no GPU shader"),
+        "{}",
+        auto.backend_note()
+    );
+}
+
 /// TieBreak::Random: the device draws the CPU's numbers (`shaders/rng.wgsl`, the same counter).
 /// With uniform priors every unvisited edge ties, so nearly every selection draws.
 #[test]

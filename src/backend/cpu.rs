@@ -13,12 +13,11 @@
 use super::{Executor, ExecutorInfo, PhaseTimes, Step};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
-use crate::eval::{Evaluator, Inputs, Leaves};
+use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
 use crate::forest::{Forest, Trees};
-use crate::rng;
 use crate::search::stats::StatsChunk;
 use crate::search::{
-    self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand,
+    self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand, leaf_key,
 };
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -385,7 +384,9 @@ fn evaluate_roots(
         ));
     }
     run_evaluator(env, evaluator, ws, a, fresh.len())?;
-    check_finite(evaluator.name(), ws, a, |i| (fresh[i], "root".to_string()))?;
+    check_outputs(evaluator.name(), &ws.eval_priors, &ws.eval_values, a, |i| {
+        (fresh[i], "root".to_string())
+    })?;
     let mut trees = forest.trees_mut();
     for (i, &t) in fresh.iter().enumerate() {
         let mut tree = trees.tree(t);
@@ -603,7 +604,7 @@ fn evaluate_leaves(
     run_evaluator_on_gathered(evaluator, ws, a, l)?;
     let slots = &ws.eval_slots;
     let keys = &ws.key;
-    check_finite(evaluator.name(), ws, a, |i| {
+    check_outputs(evaluator.name(), &ws.eval_priors, &ws.eval_values, a, |i| {
         let t = slots[i] as usize;
         (t, format!("leaf key {:#x}", keys[t]))
     })?;
@@ -644,33 +645,8 @@ fn run_evaluator_on_gathered(
     evaluator.evaluate(leaves, &mut ws.eval_priors, &mut ws.eval_values)
 }
 
-/// A clear error for the first non-finite or negative output, naming the tree and leaf.
-fn check_finite(
-    name: &str,
-    ws: &Workspace,
-    a: usize,
-    which: impl Fn(usize) -> (usize, String),
-) -> Result<()> {
-    for (i, &v) in ws.eval_values.iter().enumerate() {
-        let p = &ws.eval_priors[i * a..(i + 1) * a];
-        if !v.is_finite() || p.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            let (tree, leaf) = which(i);
-            return Err(Error::NonFinite(format!(
-                "evaluator `{name}` returned value {v} and priors {p:?} for tree {tree} ({leaf}); priors must be finite and >= 0 and values finite: check the network's weights and inputs"
-            )));
-        }
-    }
-    Ok(())
-}
-
 /// A counter unique per simulation of a tree: `(decision, simulation)`.
 #[inline]
 fn sim_counter(stat: &search::TreeStat) -> u64 {
     ((stat.decisions as u64) << 32) | stat.sims_done as u64
-}
-
-/// The stream key of a leaf, for randomized evaluators.
-#[inline]
-fn leaf_key(tree_key: u64, decision: u32, sim: u32) -> u64 {
-    rng::mix64(tree_key ^ rng::mix64(((decision as u64) << 32) | sim as u64))
 }

@@ -4,6 +4,7 @@
 //! drives; the algorithm itself is written once, in `search/`.
 
 pub mod cpu;
+#[allow(missing_docs)] // documented with the layout schema rewrite
 pub mod gpu;
 
 pub use cpu::{CpuBackend, CpuExecutor};
@@ -118,6 +119,7 @@ pub struct PhaseTimes {
 }
 
 impl PhaseTimes {
+    /// Seconds in all phases together.
     pub fn total(&self) -> f64 {
         self.select + self.expand + self.evaluate + self.backup + self.other
     }

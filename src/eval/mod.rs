@@ -31,10 +31,12 @@ pub struct Leaves<'a> {
 }
 
 impl Leaves<'_> {
+    /// L: the number of leaves.
     pub fn len(&self) -> usize {
         self.keys.len()
     }
 
+    /// No leaves in this wave.
     pub fn is_empty(&self) -> bool {
         self.keys.is_empty()
     }
@@ -44,15 +46,40 @@ impl Leaves<'_> {
 /// only these: the others arrive as empty slices.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Inputs {
+    /// The evaluator reads `states` (`[L, S]`).
     pub states: bool,
+    /// The evaluator reads `obs` (`[L, O]`).
     pub obs: bool,
 }
 
 impl Inputs {
+    /// Both the states and the observations.
     pub const ALL: Inputs = Inputs {
         states: true,
         obs: true,
     };
+}
+
+/// The executors' check of an evaluator's outputs, `priors` `[L, A]` and `values` `[L]`: a clear
+/// error for the first row with a non-finite value or a non-finite or negative prior, naming the
+/// evaluator and (by `which(row)`) the tree and leaf.
+pub fn check_outputs(
+    name: &str,
+    priors: &[f32],
+    values: &[f32],
+    a: usize,
+    which: impl Fn(usize) -> (usize, String),
+) -> Result<()> {
+    for (i, &v) in values.iter().enumerate() {
+        let p = &priors[i * a..(i + 1) * a];
+        if !v.is_finite() || p.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            let (tree, leaf) = which(i);
+            return Err(crate::error::Error::NonFinite(format!(
+                "evaluator `{name}` returned value {v} and priors {p:?} for tree {tree} ({leaf}); priors must be finite and >= 0 and values finite: check the network's weights and inputs"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// An evaluator's shader on the GPU executor (`shaders/evaluate.wgsl`).
@@ -76,7 +103,8 @@ pub trait Evaluator: Send {
     }
 
     /// The evaluator's form on the GPU executor, if it has a shader there (the default: none, so
-    /// a planner with `Backend::Gpu` refuses it and `Backend::Auto` runs it on the CPU).
+    /// the GPU executor reads each wave's leaves back and calls [`Evaluator::evaluate`] on the
+    /// host, and `Backend::Auto` prefers the CPU executor).
     fn device(&self) -> Option<DeviceEvaluator<'_>> {
         None
     }

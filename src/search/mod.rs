@@ -97,6 +97,14 @@ pub fn mix_noise(p: f32, eta: f32, fraction: f32) -> f32 {
     (1.0 - fraction) * p + fraction * eta
 }
 
+/// The stream key of a leaf for randomized evaluators ([`crate::eval::Leaves::keys`]): unique per
+/// (tree key, decision, simulation), `sim = u32::MAX` for the root's own evaluation, so a tree's
+/// evaluations do not depend on its batch or its executor.
+#[inline]
+pub fn leaf_key(tree_key: u64, decision: u32, sim: u32) -> u64 {
+    rng::mix64(tree_key ^ rng::mix64(((decision as u64) << 32) | sim as u64))
+}
+
 /// The tree still has simulations to run in this search.
 #[inline]
 pub fn wants_simulation(stat: &TreeStat) -> bool {

@@ -30,13 +30,26 @@ enum GpuEvaluator {
     Uniform,
     /// The two-headed MLP; its weights are uploaded whenever the network's generation changes.
     Mlp(MlpShape),
+    /// An evaluator without a shader, run on the host: each wave's leaves are read back,
+    /// evaluated, and their outputs written to the device (one round trip per simulation).
+    Host,
+}
+
+/// One step of a search's schedule on the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Op {
+    /// A kernel over all trees.
+    Run(Kernel),
+    /// The host evaluates the flagged leaves (`Tree::leaf_eval`) of simulation `Some(i)`, or the
+    /// unevaluated roots (`None`).
+    HostEval(Option<u32>),
 }
 
 impl GpuEvaluator {
     /// Floats of the weight buffer.
     fn weights(&self) -> usize {
         match *self {
-            GpuEvaluator::Uniform => 1,
+            GpuEvaluator::Uniform | GpuEvaluator::Host => 1,
             GpuEvaluator::Mlp(MlpShape {
                 obs: o,
                 hidden: h,
@@ -84,12 +97,7 @@ impl GpuExecutor {
         let (evaluator, mlp) = match evaluator.device() {
             Some(DeviceEvaluator::Uniform) => (GpuEvaluator::Uniform, None),
             Some(DeviceEvaluator::Mlp(m)) => (GpuEvaluator::Mlp(m.shape()), Some(m)),
-            None => {
-                return Err(Error::config(format!(
-                    "evaluator `{}` has no GPU shader (only `uniform` and `mlp` do); use the CPU backend, or `auto`, which picks it",
-                    evaluator.name()
-                )));
-            }
+            None => (GpuEvaluator::Host, None),
         };
         let shape = Shape {
             trees: b,
@@ -227,6 +235,7 @@ impl GpuExecutor {
     fn sync_weights(&mut self, evaluator: &dyn Evaluator) -> Result<()> {
         match (self.evaluator, evaluator.device()) {
             (GpuEvaluator::Uniform, Some(DeviceEvaluator::Uniform)) => Ok(()),
+            (GpuEvaluator::Host, None) => Ok(()),
             (GpuEvaluator::Mlp(_), Some(DeviceEvaluator::Mlp(m))) => {
                 if self.weights != Some(m.generation()) {
                     self.set_weights(m)?;
@@ -313,58 +322,87 @@ impl GpuExecutor {
                 .queue
                 .write_buffer(&self.bufs.window, 0, bytemuck::cast_slice(&stats.window));
         }
-        let eval = self.eval_kernel();
         let started = std::time::Instant::now();
         let profiled_before = self.profile;
-        let ctx = &self.ctx;
+        let ctx = self.ctx.clone();
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         // The whole search as one kernel sequence: with the uniform evaluator, every simulation in
         // one `simulate.wgsl` dispatch; else (and when profiling, to time the phases apart) one
-        // dispatch per phase and simulation.
-        let mut schedule = vec![Kernel::RootPrepare, eval, Kernel::Begin];
+        // dispatch per phase and simulation. A host evaluator splits it into one submission per
+        // simulation.
+        let eval = |sim: Option<u32>| match self.eval_kernel() {
+            Some(k) => Op::Run(k),
+            None => Op::HostEval(sim),
+        };
+        let mut schedule = vec![
+            Op::Run(Kernel::RootPrepare),
+            eval(None),
+            Op::Run(Kernel::Begin),
+        ];
         match (self.simulate_kernel(), self.profile.is_some()) {
-            (Some(k), false) => schedule.push(k),
+            (Some(k), false) => schedule.push(Op::Run(k)),
             _ => {
-                for _ in 0..cfg.simulations.max_per_search() {
-                    schedule.extend([Kernel::Select, Kernel::Expand, eval, Kernel::Backup]);
+                for i in 0..cfg.simulations.max_per_search() {
+                    schedule.extend([
+                        Op::Run(Kernel::Select),
+                        Op::Run(Kernel::Expand),
+                        eval(Some(i)),
+                        Op::Run(Kernel::Backup),
+                    ]);
                 }
             }
         }
-        schedule.push(Kernel::Summary);
+        schedule.push(Op::Run(Kernel::Summary));
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        if let Some(times) = self.profile.as_mut() {
-            // One submission per kernel, waited for and timed: slower than one submission, but it
-            // says where the time goes.
-            for &k in &schedule {
-                let t0 = std::time::Instant::now();
-                let mut enc = ctx.device.create_command_encoder(&Default::default());
-                {
-                    let mut pass = enc.begin_compute_pass(&Default::default());
-                    pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-                    dispatch(&mut pass, &self.pipes, k, b, ctx);
+        let mut pending = Vec::new();
+        for &op in &schedule {
+            let k = match op {
+                Op::Run(k) => k,
+                Op::HostEval(sim) => {
+                    let t0 = std::time::Instant::now();
+                    let done = std::mem::replace(
+                        &mut enc,
+                        ctx.device.create_command_encoder(&Default::default()),
+                    );
+                    self.record(done, &pending);
+                    pending.clear();
+                    self.evaluate_on_host(evaluator, stats, sim)?;
+                    if let Some(times) = self.profile.as_mut() {
+                        times.evaluate += t0.elapsed().as_secs_f64();
+                    }
+                    continue;
                 }
-                ctx.queue.submit([enc.finish()]);
-                ctx.device
-                    .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
-                let dt = t0.elapsed().as_secs_f64();
-                match k {
-                    Kernel::Select => times.select += dt,
-                    Kernel::Expand => times.expand += dt,
-                    Kernel::Backup => times.backup += dt,
-                    Kernel::RootPrepare
-                    | Kernel::EvaluateUniform
-                    | Kernel::EvaluateMlp
-                    | Kernel::EvaluateMlpRows => times.evaluate += dt,
-                    _ => times.other += dt,
-                }
+            };
+            if self.profile.is_none() {
+                pending.push(k);
+                continue;
             }
-        } else {
+            // Profiling: one submission per kernel, waited for and timed (slower than one
+            // submission, but it says where the time goes).
+            let t0 = std::time::Instant::now();
+            self.record(ctx.device.create_command_encoder(&Default::default()), &[k]);
+            ctx.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
+            let dt = t0.elapsed().as_secs_f64();
+            let times = self.profile.as_mut().expect("profiling");
+            match k {
+                Kernel::Select => times.select += dt,
+                Kernel::Expand => times.expand += dt,
+                Kernel::Backup => times.backup += dt,
+                Kernel::RootPrepare
+                | Kernel::EvaluateUniform
+                | Kernel::EvaluateMlp
+                | Kernel::EvaluateMlpRows => times.evaluate += dt,
+                _ => times.other += dt,
+            }
+        }
+        {
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            for &k in &schedule {
-                dispatch(&mut pass, &self.pipes, k, b, ctx);
+            for &k in &pending {
+                dispatch(&mut pass, &self.pipes, k, b, &ctx);
             }
         }
         let data = ctx.submit_and_read(
@@ -461,19 +499,103 @@ impl GpuExecutor {
     /// only, see there).
     fn simulate_kernel(&self) -> Option<Kernel> {
         match self.eval_kernel() {
-            Kernel::EvaluateUniform => Some(Kernel::SimulateUniform),
+            Some(Kernel::EvaluateUniform) => Some(Kernel::SimulateUniform),
             _ => None,
         }
     }
 
-    fn eval_kernel(&self) -> Kernel {
+    /// The evaluate kernel, `None` for a host evaluator.
+    fn eval_kernel(&self) -> Option<Kernel> {
         match self.evaluator {
-            GpuEvaluator::Uniform => Kernel::EvaluateUniform,
+            GpuEvaluator::Uniform => Some(Kernel::EvaluateUniform),
             // The one-thread-per-tree kernel is 2.3x faster on llvmpipe at h = 256, but its values
             // there are wrong (256-float private arrays; `tests/gpu.rs` mlp_pass_matches_candle).
-            GpuEvaluator::Mlp(m) if m.hidden <= 128 => Kernel::EvaluateMlpRows,
-            GpuEvaluator::Mlp(_) => Kernel::EvaluateMlp,
+            GpuEvaluator::Mlp(m) if m.hidden <= 128 => Some(Kernel::EvaluateMlpRows),
+            GpuEvaluator::Mlp(_) => Some(Kernel::EvaluateMlp),
+            GpuEvaluator::Host => None,
         }
+    }
+
+    /// Records `kernels` into `enc` (one pass) and submits it.
+    fn record(&self, mut enc: wgpu::CommandEncoder, kernels: &[Kernel]) {
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            for &k in kernels {
+                dispatch(&mut pass, &self.pipes, k, self.trees(), &self.ctx);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// The host half of an evaluate pass: reads the trees' leaf flags, observations and states
+    /// back, evaluates the flagged leaves (of simulation `sim`, or the roots) in one call with the
+    /// CPU executor's stream keys, checks the outputs as it does, and writes them to `eval_prior`
+    /// `[B, A]` and `eval_value` `[B]`.
+    fn evaluate_on_host(
+        &self,
+        evaluator: &mut dyn Evaluator,
+        stats: &ForestStats,
+        sim: Option<u32>,
+    ) -> Result<()> {
+        let (b, a, s, o) = (
+            self.trees(),
+            self.bufs.shape.actions,
+            self.bufs.shape.state_size,
+            self.bufs.obs,
+        );
+        let enc = self.ctx.device.create_command_encoder(&Default::default());
+        let data = self.ctx.submit_and_read(
+            enc,
+            &[&self.bufs.trees, &self.bufs.leaf_obs, &self.bufs.leaf_state],
+        )?;
+        let dev: &[TreeGpu] = bytemuck::cast_slice(&data[0]);
+        let obs_all: &[f32] = bytemuck::cast_slice(&data[1]);
+        let states_all: &[f32] = bytemuck::cast_slice(&data[2]);
+        let flagged: Vec<usize> = (0..b).filter(|&t| dev[t].leaf_eval != 0).collect();
+        if flagged.is_empty() {
+            return Ok(());
+        }
+        let inputs = evaluator.inputs();
+        let (mut obs, mut states, mut keys) = (Vec::new(), Vec::new(), Vec::new());
+        for &t in &flagged {
+            if inputs.obs {
+                obs.extend_from_slice(&obs_all[t * o..(t + 1) * o]);
+            }
+            if inputs.states {
+                states.extend_from_slice(&states_all[t * s..(t + 1) * s]);
+            }
+            let stat = &stats.trees[t];
+            keys.push(search::leaf_key(
+                stat.key,
+                stat.decisions,
+                sim.unwrap_or(u32::MAX),
+            ));
+        }
+        let l = flagged.len();
+        let (mut priors, mut values) = (vec![0.0; l * a], vec![0.0; l]);
+        let leaves = crate::eval::Leaves {
+            states: &states,
+            obs: &obs,
+            keys: &keys,
+        };
+        evaluator.evaluate(leaves, &mut priors, &mut values)?;
+        crate::eval::check_outputs(evaluator.name(), &priors, &values, a, |i| {
+            let leaf = match sim {
+                None => "root".to_string(),
+                Some(i) => format!("leaf of simulation {i}"),
+            };
+            (flagged[i], leaf)
+        })?;
+        let (mut all_priors, mut all_values) = (vec![0.0f32; b * a], vec![0.0f32; b]);
+        for (i, &t) in flagged.iter().enumerate() {
+            all_priors[t * a..(t + 1) * a].copy_from_slice(&priors[i * a..(i + 1) * a]);
+            all_values[t] = values[i];
+        }
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.eval_prior, 0, bytemuck::cast_slice(&all_priors));
+        q.write_buffer(&self.bufs.eval_value, 0, bytemuck::cast_slice(&all_values));
+        Ok(())
     }
 
     /// The evaluate pass alone on `obs` (`[B, O]`, one row per tree): `(priors [B, A], values [B])`.
@@ -498,7 +620,11 @@ impl GpuExecutor {
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         ctx.queue
             .write_buffer(&self.bufs.leaf_obs, 0, bytemuck::cast_slice(obs));
-        let eval = self.eval_kernel();
+        let Some(eval) = self.eval_kernel() else {
+            return Err(Error::config(
+                "this GPU search evaluates on the host; it has no evaluate pass of its own",
+            ));
+        };
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());

@@ -134,10 +134,9 @@ pub fn compare(
     gpu.set_roots(&roots)?;
     let (mut cpu_visits, mut gpu_visits) = (Vec::new(), Vec::new());
     for _ in 0..decisions {
-        let c = cpu.search()?;
-        let g = gpu.search()?;
+        let c = cpu.search()?.clone();
+        gpu_visits.push(gpu.search()?.visits.clone());
         cpu_visits.push(c.visits.clone());
-        gpu_visits.push(g.visits);
         let done = cpu.advance(&c.action)?.terminated.to_vec();
         gpu.advance(&c.action)?;
         // Ended episodes start again from fresh roots on both.

@@ -46,13 +46,19 @@ impl std::str::FromStr for NetKind {
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchSpec {
+    /// Environment name (as `grove envs` lists them).
     pub env: String,
+    /// B values: trees searched together, one case each.
     pub batches: Vec<usize>,
+    /// n_MCTS values: simulations per tree per search, one case each.
     pub sims: Vec<u32>,
+    /// Leaf evaluators, one case each.
     pub nets: Vec<NetKind>,
     /// h of the MLP.
     pub hidden: usize,
+    /// Backends, one case each.
     pub backends: Vec<BackendChoice>,
+    /// Which wgpu adapter the GPU backend takes.
     pub adapter: AdapterChoice,
     /// Timed searches per case (the median is reported).
     pub repeats: usize,
@@ -108,11 +114,13 @@ pub struct BenchRow {
     pub backend: String,
     /// The wgpu adapter (GPU backend), or `null`.
     pub adapter: Option<String>,
+    /// Environment name.
     pub env: String,
     /// B: trees searched together.
     pub batch: usize,
     /// n_MCTS: simulations per tree.
     pub sims: u32,
+    /// `uniform` or `mlp`.
     pub net: String,
     /// h (0 for `uniform`).
     pub hidden: usize,
@@ -120,16 +128,23 @@ pub struct BenchRow {
     pub threads: usize,
     /// B x n_MCTS / median_s.
     pub sims_per_s: f64,
-    /// Seconds per search: median, fastest and slowest of `repeats`.
+    /// Median seconds of one timed search over the `repeats`.
     pub median_s: f64,
+    /// Fastest of the timed searches, in seconds.
     pub min_s: f64,
+    /// Slowest of the timed searches, in seconds.
     pub max_s: f64,
+    /// Timed searches (the median is over these).
     pub repeats: usize,
-    /// Shares of the profiled search's time (sum to 1 with `other`).
+    /// Share of select (tree policy) in the profiled search's time; the five shares sum to 1.
     pub select: f64,
+    /// Share of expand (environment steps and new nodes).
     pub expand: f64,
+    /// Share of evaluate (evaluator calls with gather and scatter).
     pub evaluate: f64,
+    /// Share of backup.
     pub backup: f64,
+    /// Share of everything else (steps 1 and 4, uploads, readbacks).
     pub other: f64,
     /// FLOP of one MLP forward row (2 per multiply-add), 0 for `uniform`.
     pub flop_per_leaf: usize,

@@ -7,14 +7,23 @@ use thiserror::Error;
 pub enum Error {
     /// An environment name that is not in the registry.
     #[error("unknown environment `{name}`; valid names: {valid}")]
-    UnknownEnv { name: String, valid: String },
+    UnknownEnv {
+        /// The name asked for.
+        name: String,
+        /// The registry's names, comma-separated.
+        valid: String,
+    },
 
     /// A slice passed to a batched call has the wrong length.
     #[error("{what}: expected {expected} values ({shape}), got {got}")]
     Shape {
+        /// The array (e.g. `root state`).
         what: &'static str,
+        /// Its shape in symbols and numbers (e.g. `[S] = [4]`).
         shape: String,
+        /// The length that shape asks for.
         expected: usize,
+        /// The length passed.
         got: usize,
     },
 
@@ -23,9 +32,13 @@ pub enum Error {
         "invalid action {action} for tree/env {index}: `{env}` has {num_actions} actions (0..{num_actions})"
     )]
     InvalidAction {
+        /// The environment's name.
         env: String,
+        /// The tree (or environment) the action was for.
         index: usize,
+        /// The action passed.
         action: u32,
+        /// A, the environment's number of actions.
         num_actions: usize,
     },
 
@@ -51,7 +64,9 @@ pub enum Error {
     /// Reading or writing a file failed.
     #[error("{context}: {source}")]
     Io {
+        /// What was being done, with the path (e.g. `reading runs/x/config.toml`).
         context: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
@@ -83,7 +98,7 @@ impl From<candle_core::Error> for Error {
     }
 }
 
-/// `Result` with grove's [`Error`].
+/// `Result` with grove's [`Error`](enum@Error).
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// Checks that `got == expected`, else returns a [`Error::Shape`] naming the array and its shape.

@@ -53,9 +53,11 @@ impl Shape {
 /// start at the range's first tree; the shapes below are for `len` trees.
 #[derive(Debug)]
 pub struct Trees<'a> {
-    /// N, A, S of the forest.
+    /// N: nodes per tree.
     pub capacity: usize,
+    /// A: actions per node.
     pub actions: usize,
+    /// S: f32 values per environment state.
     pub state_size: usize,
     /// Index of the first tree of this range in the forest.
     pub first: usize,
@@ -135,6 +137,7 @@ impl Forest {
         f
     }
 
+    /// B, N, A and S of this forest.
     pub fn shape(&self) -> Shape {
         self.shape
     }
@@ -191,39 +194,51 @@ impl Forest {
     }
 
     // Read-only views of the arrays (shapes as in [`Trees`]), for results, tests and upload.
+    /// `[B, N, S]` environment state of each node.
     pub fn state(&self) -> &[f32] {
         &self.state
     }
+    /// `[B, N]` parent node index, [`NONE`] at a root.
     pub fn parent(&self) -> &[i32] {
         &self.parent
     }
+    /// `[B, N]` the action on the edge from the parent.
     pub fn action_from_parent(&self) -> &[u32] {
         &self.action_from_parent
     }
+    /// `[B, N]` simulations that passed through the node, its creation included.
     pub fn node_visits(&self) -> &[u32] {
         &self.node_visits
     }
+    /// `[B, N]` V(s) from the evaluator when the node was created (0 at terminals).
     pub fn raw_value(&self) -> &[f32] {
         &self.raw_value
     }
+    /// `[B, N]` 1 where the environment terminated on entering the node.
     pub fn terminal(&self) -> &[u32] {
         &self.terminal
     }
+    /// `[B, N, A]` child node index, [`NONE`] while the edge is unexpanded.
     pub fn child(&self) -> &[i32] {
         &self.child
     }
+    /// `[B, N, A]` pi(a|s), the evaluator's prior.
     pub fn prior(&self) -> &[f32] {
         &self.prior
     }
+    /// `[B, N, A]` r(s, a) from the environment step along the edge.
     pub fn reward(&self) -> &[f32] {
         &self.reward
     }
+    /// `[B, N, A]` n(s, a): visits of the edge.
     pub fn edge_visits(&self) -> &[u32] {
         &self.edge_visits
     }
+    /// `[B, N, A]` W(s, a): the sum of the returns backed up through the edge.
     pub fn edge_value_sum(&self) -> &[f32] {
         &self.edge_value_sum
     }
+    /// `[B]` the next free node index of each tree (= nodes in use).
     pub fn next_free(&self) -> &[u32] {
         &self.next_free
     }
@@ -235,6 +250,7 @@ impl<'a> Trees<'a> {
         self.next_free.len()
     }
 
+    /// No trees in this range.
     pub fn is_empty(&self) -> bool {
         self.next_free.is_empty()
     }

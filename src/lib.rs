@@ -1,6 +1,6 @@
 //! grove: AlphaZero-style Monte Carlo tree search over many independent trees at once.
 //!
-//! Layers, each depending only on those below it (see `DESIGN.md`):
+//! Layers, each depending only on those below it (see `docs/design.md`):
 //! - [`sweep`]: n_MCTS x variant x seed grids of training runs, resumable, and their figures;
 //! - [`train`]: the AlphaZero loop under a budget, replay memory, Table A-1 presets;
 //! - [`planner`]: batched planning as a library call ([`Planner`]), on either executor ([`Backend`]);
@@ -8,10 +8,12 @@
 //!   CPU, rayon; GPU, WGSL passes on wgpu);
 //! - [`search`]: the algorithm, per tree (tree policies, backup, statistics, adaptive search);
 //! - [`forest`]: struct-of-arrays storage of B trees;
-//! - [`env`]: batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
+//! - [`env`](mod@env): batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
 //! - [`eval`]: leaf evaluators (uniform, rollout, the candle MLP);
 //! - [`report`]: CSV/JSONL records and plots;
 //! - [`rng`], [`error`]: counter-based random numbers and the one error type.
+
+#![deny(missing_docs)]
 
 pub mod backend;
 pub mod bench;
@@ -30,6 +32,11 @@ pub mod train;
 #[cfg(doctest)]
 #[doc = include_str!("../README.md")]
 pub struct ReadmeDoctests;
+
+/// docs/design.md's code blocks, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../docs/design.md")]
+pub struct DesignDoctests;
 
 pub use env::{BatchEnv, EnvOptions, RewardVariant};
 pub use error::{Error, Result};

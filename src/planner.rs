@@ -11,7 +11,8 @@
 //! env.reset(0, &mut roots)?;
 //! let results = planner.plan(&roots)?;
 //! println!("tree 0 takes action {}", results.action[0]);
-//! let step = planner.advance(&results.action)?; // tree reuse: the subtrees stay
+//! let actions = results.action.clone(); // `results` borrows the planner until here
+//! let step = planner.advance(&actions)?; // tree reuse: the subtrees stay
 //! println!("tree 0 got reward {}", step.rewards[0]);
 //! # Ok::<(), grove::Error>(())
 //! ```
@@ -273,9 +274,9 @@ impl Planner {
         self.executor.reset_tree(t, state)
     }
 
-    /// One search of every tree from its current root; returns its results (also kept, see
-    /// [`Planner::results`]).
-    pub fn search(&mut self) -> Result<Results> {
+    /// One search of every tree from its current root; returns its results (kept until the next
+    /// search, see [`Planner::results`]; clone what must outlive a call of [`Planner::advance`]).
+    pub fn search(&mut self) -> Result<&Results> {
         if !self.roots_set {
             return Err(Error::config(
                 "no root states: call `set_roots` (or `plan`) before `search`",
@@ -289,11 +290,11 @@ impl Planner {
             self.roots_set = false;
         }
         out?;
-        Ok(self.results.clone())
+        Ok(&self.results)
     }
 
     /// Fresh roots from `states` (`[B, S]`), then one search.
-    pub fn plan(&mut self, states: &[f32]) -> Result<Results> {
+    pub fn plan(&mut self, states: &[f32]) -> Result<&Results> {
         self.set_roots(states)?;
         self.search()
     }

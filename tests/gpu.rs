@@ -281,8 +281,8 @@ fn compare_uniform_with(
     gpu.set_roots(&roots).unwrap();
     let a = env.num_actions();
     for d in 0..decisions {
-        let c = cpu.search().unwrap();
-        let g = gpu.search().unwrap();
+        let c = cpu.search().unwrap().clone();
+        let g = gpu.search().unwrap().clone();
         let mut differ = 0;
         for t in 0..b {
             let (cv, gv) = (&c.visits[t * a..(t + 1) * a], &g.visits[t * a..(t + 1) * a]);
@@ -369,8 +369,8 @@ fn host_evaluated_rollouts_match_cpu() {
     cpu.set_roots(&roots).unwrap();
     gpu.set_roots(&roots).unwrap();
     for d in 0..3 {
-        let c = cpu.search().unwrap();
-        let g = gpu.search().unwrap();
+        let c = cpu.search().unwrap().clone();
+        let g = gpu.search().unwrap().clone();
         assert_eq!(c.visits, g.visits, "decision {d}");
         assert_eq!(c.root_value, g.root_value, "decision {d}");
         cpu.advance(&c.action).unwrap();
@@ -625,8 +625,8 @@ fn adaptive_search_matches_cpu() {
         let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
         let mut extended = 0;
         for d in 0..4 {
-            let c = cpu.plan(&roots(d)).unwrap();
-            let g = gpu.plan(&roots(d)).unwrap();
+            let c = cpu.plan(&roots(d)).unwrap().clone();
+            let g = gpu.plan(&roots(d)).unwrap().clone();
             assert_eq!(c.visits, g.visits, "{baseline:?} decision {d}");
             assert_eq!(c.n_adt, g.n_adt, "{baseline:?} decision {d}");
             assert_eq!(c.simulations, g.simulations);
@@ -661,8 +661,8 @@ fn mlp_search_matches_cpu_at_b256() {
     env.reset(4, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
     let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
-    let c = cpu.plan(&roots).unwrap();
-    let g = gpu.plan(&roots).unwrap();
+    let c = cpu.plan(&roots).unwrap().clone();
+    let g = gpu.plan(&roots).unwrap().clone();
     let same = (0..b)
         .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
         .count();

@@ -4,7 +4,6 @@
 //! drives; the algorithm itself is written once, in `search/`.
 
 pub mod cpu;
-#[allow(missing_docs)] // documented with the layout schema rewrite
 pub mod gpu;
 
 pub use cpu::{CpuBackend, CpuExecutor};

@@ -12,9 +12,10 @@
 //! component with derivative 0). Then both angles are wrapped into [-pi, pi] with Gymnasium's
 //! while-loops and the velocities clipped to +-4 pi and +-9 pi rad/s.
 //!
-//! Every multiply-add here is unfused ([`mad`], [`sin_cos_unfused`]), as llvmpipe computes the WGSL
-//! twin (`shaders/envs/acrobot.wgsl`): the largest one-step difference on 10,000 random states fell
-//! from about 1e-3 rad/s (fused here) to 1e-4 (`tests/gpu.rs`).
+//! Every multiply-add here is unfused ([`mad`], [`sin_cos_unfused`](super::math::sin_cos_unfused)),
+//! as llvmpipe computes the WGSL twin (`shaders/envs/acrobot.wgsl`): the largest one-step
+//! difference on 10,000 random states fell from about 1e-3 rad/s (fused here) to 1e-4
+//! (`tests/gpu.rs`).
 //!
 //! Gymnasium integrates in f64; grove in f32, which keeps one step within 2e-5 of Gymnasium on the
 //! reference trajectories (`tests/gym_parity.rs`; angles compared modulo 2 pi, because a state
@@ -26,7 +27,9 @@ use super::math::{clip, mad, sin_cos_unfused as sin_cos, wrap_angle, wrap_angle_
 use super::{BatchEnv, EnvOptions, RewardVariant, step_lanes};
 use crate::rng;
 
+/// One line on the task and its source (`grove envs`).
 pub const DESCRIPTION: &str = "Gymnasium Acrobot-v1: swing a two-link pendulum's tip above a line (book dynamics, RK4 of 0.2 s)";
+/// What the raw and normalized rewards are (`grove envs`).
 pub const REWARDS: &str = "raw: -1 per step, 0 on reaching the goal (Gymnasium); \
      norm (grove's analogue of A.2): -0.005 per step, +1 on reaching the goal";
 
@@ -42,8 +45,9 @@ const LINK_COM_POS_2: f32 = 0.5;
 const LINK_MOI: f32 = 1.0;
 /// Gravity (m/s^2), a local constant of Gymnasium's `_dsdt`.
 const GRAVITY: f32 = 9.8;
-/// Velocity limits (rad/s), applied after the step.
+/// Velocity limit of dtheta1 (rad/s), applied after the step.
 pub const MAX_VEL_1: f32 = 4.0 * PI;
+/// Velocity limit of dtheta2 (rad/s), applied after the step.
 pub const MAX_VEL_2: f32 = 9.0 * PI;
 /// Torque of actions 0, 1, 2 (N m): `AVAIL_TORQUE[a] = a - 1`.
 const TORQUE_STEP: f32 = 1.0;
@@ -83,6 +87,8 @@ pub struct Acrobot {
 }
 
 impl Acrobot {
+    /// Acrobot with the `reward` variant (name `acrobot` or `acrobot-norm`) and `options`' episode
+    /// limit.
     pub fn new(reward: RewardVariant, options: EnvOptions) -> Self {
         Acrobot {
             name: format!("acrobot{}", reward.suffix()),

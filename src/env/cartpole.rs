@@ -7,8 +7,10 @@ use super::math::{fma, sin_cos};
 use super::{BLOCK, BatchEnv, EnvOptions, RewardVariant, step_rows};
 use crate::rng;
 
+/// One line on the task and its source (`grove envs`).
 pub const DESCRIPTION: &str =
     "Gymnasium CartPole-v1: balance a pole on a cart (Euler, 0.02 s per step)";
+/// What the raw and normalized rewards are (`grove envs`).
 pub const REWARDS: &str =
     "raw: +1 per step (Gymnasium); norm (A.1): +0.005 per step, -1 on failure";
 
@@ -21,8 +23,9 @@ const INV_TOTAL_MASS: f32 = 1.0 / TOTAL_MASS; // 1/kg
 const POLEMASS_LENGTH: f32 = MASS_POLE * HALF_LENGTH;
 const FORCE_MAG: f32 = 10.0; // N
 const TAU: f32 = 0.02; // s per step
-/// Failure bounds (strict inequalities on the new state).
+/// Failure bound on the cart position `|x|` (m; strict inequality on the new state).
 pub const X_THRESHOLD: f32 = 2.4; // m
+/// Failure bound on the pole angle `|theta|` (rad, 12 degrees; strict inequality on the new state).
 pub const THETA_THRESHOLD: f32 = 12.0 * 2.0 * std::f32::consts::PI / 360.0; // rad
 /// Default episode limit: 200 decisions, as in the thesis (Gymnasium's v1 uses 500).
 pub const DEFAULT_LIMIT: usize = 200;
@@ -36,6 +39,8 @@ pub struct CartPole {
 }
 
 impl CartPole {
+    /// CartPole with the `reward` variant (name `cartpole` or `cartpole-norm`) and `options`'
+    /// episode limit.
     pub fn new(reward: RewardVariant, options: EnvOptions) -> Self {
         CartPole {
             name: format!("cartpole{}", reward.suffix()),

@@ -10,8 +10,10 @@ use super::math::{clip, cos, fma};
 use super::{BLOCK, BatchEnv, EnvOptions, RewardVariant, step_lanes};
 use crate::rng;
 
+/// One line on the task and its source (`grove envs`).
 pub const DESCRIPTION: &str =
     "Gymnasium MountainCar-v0: drive an underpowered car up a hill (-1 per step until the goal)";
+/// What the raw and normalized rewards are (`grove envs`).
 pub const REWARDS: &str =
     "raw: -1 per step (Gymnasium); norm (A.2): -0.005 per step, +1 on reaching the goal";
 
@@ -44,6 +46,8 @@ pub struct MountainCar {
 }
 
 impl MountainCar {
+    /// MountainCar with the `reward` variant (name `mountaincar` or `mountaincar-norm`) and
+    /// `options`' episode limit.
     pub fn new(reward: RewardVariant, options: EnvOptions) -> Self {
         MountainCar {
             name: format!("mountaincar{}", reward.suffix()),

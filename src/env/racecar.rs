@@ -43,8 +43,10 @@ use super::math::{fma, sin_cos};
 use super::{BLOCK, BatchEnv, BlockKernel, EnvOptions, RewardVariant, step_blocks};
 use crate::rng;
 
+/// One line on the task and its source (`grove envs`).
 pub const DESCRIPTION: &str = "Racecar to a goal: kinematic bicycle stand-in for the thesis's PyBullet \
      MIT racecar (9 actions, 20 decisions of 50 x 0.01 s)";
+/// What the raw and normalized rewards are (`grove envs`).
 pub const REWARDS: &str = "raw: minus the distance to the goal after each decision (m); \
      norm (grove's own): raw / (20 x 7 m), an episode's return roughly in [-1, 0]";
 
@@ -60,8 +62,10 @@ pub const DT: f32 = 0.01;
 pub const SUBSTEPS: usize = 50;
 /// Default episode limit (decisions).
 pub const DEFAULT_LIMIT: usize = 20;
-/// Reset: goal distance ~ U(GOAL_MIN_DIST, GOAL_MAX_DIST) (m), bearing ~ U(-pi, pi).
+/// Reset: the smallest goal distance (m); distance ~ U(GOAL_MIN_DIST, GOAL_MAX_DIST), bearing ~
+/// U(-pi, pi).
 pub const GOAL_MIN_DIST: f32 = 5.0;
+/// Reset: the largest goal distance (m).
 pub const GOAL_MAX_DIST: f32 = 7.0;
 /// The norm variant divides the raw reward by this (m): 20 decisions x 7 m.
 pub const NORM_SCALE: f32 = DEFAULT_LIMIT as f32 * GOAL_MAX_DIST;
@@ -110,6 +114,8 @@ pub struct Racecar {
 }
 
 impl Racecar {
+    /// The racecar with the `reward` variant (name `racecar` or `racecar-norm`) and `options`'
+    /// episode limit.
     pub fn new(reward: RewardVariant, options: EnvOptions) -> Self {
         Racecar {
             name: format!("racecar{}", reward.suffix()),

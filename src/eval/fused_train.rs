@@ -14,8 +14,8 @@
 //! Shapes follow candle's parameter layout (`W [out, in]`, [`PARAM_NAMES`] order), so the
 //! parameters and the Adam moments move between this kernel and [`Mlp`] unchanged and a checkpoint
 //! of either trainer resumes under the other. The `h x h`, `h x O` products are `gemm` calls on
-//! strided views (no transposed copies), except `a1 W2^T`, a [`chain_matmul`] with the minibatch in
-//! the SIMD lanes; the head products (A + 1 <= 10 columns) are dot products
+//! strided views (no transposed copies), except `a1 W2^T`, a `chains::chain_matmul` with the
+//! minibatch in the SIMD lanes; the head products (A + 1 <= 10 columns) are dot products
 //! and axpys that vectorize. candle's autograd over [`Mlp::loss`] is the oracle (`tests/train.rs`:
 //! loss, gradients and weights after 1 and 200 steps).
 //!

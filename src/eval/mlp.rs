@@ -16,8 +16,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Activation {
+    /// ELU with alpha = 1: `x` for `x > 0`, else `exp(x) - 1` (the default).
     Elu,
+    /// ReLU: `max(x, 0)`.
     Relu,
+    /// tanh.
     Tanh,
 }
 
@@ -30,6 +33,7 @@ pub struct MlpShape {
     pub hidden: usize,
     /// A: policy logits.
     pub actions: usize,
+    /// The hidden layers' nonlinearity.
     pub activation: Activation,
 }
 
@@ -130,6 +134,7 @@ impl Mlp {
         })
     }
 
+    /// O, h, A and the activation of this network.
     pub fn shape(&self) -> MlpShape {
         self.shape
     }
@@ -313,9 +318,13 @@ impl Evaluator for Mlp {
 /// each allocating), so its moments mean the same under either and checkpoints move between them.
 #[derive(Clone, Debug)]
 pub struct Adam {
+    /// Learning rate.
     pub lr: f64,
+    /// Decay of the first moment (0.9).
     pub beta1: f64,
+    /// Decay of the second moment (0.999).
     pub beta2: f64,
+    /// Added to the denominator's square root.
     pub eps: f64,
     /// Steps taken.
     pub t: u64,
@@ -460,11 +469,17 @@ fn all_finite(x: &[f32]) -> bool {
 /// `c2 = 1 / (1 - b2^t)`.
 #[derive(Clone, Copy, Debug)]
 pub struct AdamStep {
+    /// b1: decay of the first moment.
     pub b1: f32,
+    /// b2: decay of the second moment.
     pub b2: f32,
+    /// c1 = 1 / (1 - b1^t): the first moment's bias correction.
     pub c1: f32,
+    /// c2 = 1 / (1 - b2^t): the second moment's bias correction.
     pub c2: f32,
+    /// Learning rate.
     pub lr: f32,
+    /// eps, added to `sqrt(c2 v)`.
     pub eps: f32,
 }
 

@@ -31,6 +31,7 @@ pub enum TimeAxis {
 }
 
 impl TimeAxis {
+    /// The axis label, with units.
     pub fn label(self) -> &'static str {
         match self {
             TimeAxis::WallClock => "wall-clock time (s)",
@@ -42,17 +43,24 @@ impl TimeAxis {
 /// One finished episode of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EpisodePoint {
+    /// Seconds since the run began at the end of this episode.
     pub wall_s: f64,
     /// Simulations of the run up to the end of this episode.
     pub cum_sims: f64,
+    /// The episode's return (`episodes.csv`'s `raw_return` where it has one, so `-norm` variants
+    /// share one scale).
     pub ret: f64,
     /// Mean H(pi_hat) of the episode's decisions (nats).
     pub entropy: f64,
-    /// Loss (2-14) parts of the epoch after the episode (NaN if none ran).
+    /// The value part of loss (2-14) in the epoch after the episode (NaN if none ran).
     pub value_loss: f64,
+    /// The policy part of loss (2-14) in the same epoch (NaN if none ran).
     pub policy_loss: f64,
+    /// Mean n_adt (4-1) over the episode's decisions.
     pub n_adt: f64,
+    /// Mean variance of the root returns over the episode's decisions.
     pub variance: f64,
+    /// Mean variance baseline R~_roll (4-1) over the episode's decisions.
     pub baseline: f64,
 }
 
@@ -66,8 +74,11 @@ pub struct RunRecords {
     /// The n_MCTS setting: fixed, adaptive n_MCTS with adaptive temperature (4-1, 4-2), or
     /// adaptive n_MCTS alone (4-1).
     pub sims: Sims,
+    /// The run's seed.
     pub seed: u64,
+    /// What the over-time figures put on the x axis.
     pub axis: TimeAxis,
+    /// The run's episodes, in the order they finished.
     pub episodes: Vec<EpisodePoint>,
     /// Mean return over the last 15% of the budget.
     pub final_return: f64,
@@ -76,6 +87,7 @@ pub struct RunRecords {
 }
 
 impl RunRecords {
+    /// The legend / title name of the run's n_MCTS setting ([`sims_label`]).
     pub fn sims_label(&self) -> String {
         sims_label(self.sims)
     }
@@ -525,10 +537,14 @@ fn palette(k: usize) -> (u8, u8, u8) {
 /// is unvisited under an unvisited-first policy).
 #[derive(Clone, Debug, Default)]
 pub struct RootQTrace {
+    /// The episode the decisions belong to.
     pub episode: u64,
+    /// `[steps]` each decision's step index within the episode.
     pub steps: Vec<f64>,
-    /// `[step][action]`
+    /// `[step][action]` root Q as the tree policy saw it.
     pub q_norm: Vec<Vec<f64>>,
+    /// `[step][action]` the exploration term (non-finite where the edge is unvisited under an
+    /// unvisited-first policy).
     pub explore: Vec<Vec<f64>>,
 }
 
@@ -649,11 +665,17 @@ pub fn root_q_figure(
 /// Labels of a 2-D observation space (with units) and the grid the maps cover.
 #[derive(Clone, Debug)]
 pub struct StateGrid {
+    /// x-axis label, with units.
     pub x_label: String,
+    /// y-axis label, with units.
     pub y_label: String,
+    /// `(min, max)` of x the grid spans.
     pub x_range: (f64, f64),
+    /// `(min, max)` of y the grid spans.
     pub y_range: (f64, f64),
+    /// Cells along x.
     pub nx: usize,
+    /// Cells along y.
     pub ny: usize,
 }
 
@@ -695,7 +717,9 @@ pub struct MapSnapshot {
 /// (`n_MCTS = 16`; empty for a figure of one run).
 #[derive(Clone, Copy, Debug)]
 pub struct MapRow<'a> {
+    /// The row's name (empty for a figure of one run).
     pub label: &'a str,
+    /// `[columns]` the run's snapshots, one panel each.
     pub snaps: &'a [MapSnapshot],
 }
 
@@ -817,6 +841,7 @@ fn file_name(p: &Path) -> String {
 /// Visited states of the logged decisions of a run: `obs[i]` the 2-D observation of decision i.
 #[derive(Clone, Debug, Default)]
 pub struct Visited {
+    /// `[decisions]` the 2-D observation of each decision.
     pub obs: Vec<[f64; 2]>,
     /// The search's action.
     pub action: Vec<u32>,
@@ -828,7 +853,9 @@ pub struct Visited {
 /// (`n_MCTS = 16`; empty for a figure of one run).
 #[derive(Clone, Copy, Debug)]
 pub struct VisitedRow<'a> {
+    /// The panel's name (empty for a figure of one run).
     pub label: &'a str,
+    /// The run's visited states.
     pub visited: &'a Visited,
 }
 

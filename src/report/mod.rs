@@ -110,14 +110,18 @@ pub fn truncate_csv(path: &Path, rows: usize) -> Result<()> {
     write_atomic(path, format!("{}\n", kept.join("\n")).as_bytes())
 }
 
-/// A JSON-lines file, one serde value per line, flushed per line.
+/// A JSON-lines file, one serde value per line (buffered: [`JsonlWriter::flush`] writes the
+/// lines out).
 pub struct JsonlWriter {
     path: PathBuf,
     out: BufWriter<File>,
+    /// Lines written through this writer (a resumed run sets it to the file's line count, so it
+    /// counts the file's lines).
     pub lines: u64,
 }
 
 impl JsonlWriter {
+    /// Opens `path` for writing, appended to (`append`) or truncated; creates the file if needed.
     pub fn open(path: &Path, append: bool) -> Result<Self> {
         let file = OpenOptions::new()
             .create(true)
@@ -133,6 +137,7 @@ impl JsonlWriter {
         })
     }
 
+    /// Writes `value` as one JSON line (buffered; [`JsonlWriter::flush`] writes it out).
     pub fn write<T: serde::Serialize>(&mut self, value: &T) -> Result<()> {
         let line = serde_json::to_string(value)
             .map_err(|e| Error::config(format!("serializing a record: {e}")))?;
@@ -141,6 +146,7 @@ impl JsonlWriter {
             .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
     }
 
+    /// Writes the buffered lines to the file.
     pub fn flush(&mut self) -> Result<()> {
         self.out
             .flush()

@@ -22,17 +22,24 @@ fn register_font() {
 /// One line: `(x, y)` points, and optionally a band `(x, lo, hi)` drawn shaded behind it.
 #[derive(Clone, Debug, Default)]
 pub struct Series {
+    /// Legend text (empty: not in the legend).
     pub name: String,
+    /// `(x, y)` points, joined in the order given.
     pub points: Vec<(f64, f64)>,
+    /// `(x, lo, hi)` band edges, shaded behind the line (empty: no band).
     pub band: Vec<(f64, f64, f64)>,
 }
 
 /// A chart: title, axis labels (with units), series.
 #[derive(Clone, Debug, Default)]
 pub struct Chart {
+    /// Title above the chart.
     pub title: String,
+    /// x-axis label, with units.
     pub x_label: String,
+    /// y-axis label, with units.
     pub y_label: String,
+    /// The lines, coloured by their index in the palette.
     pub series: Vec<Series>,
 }
 
@@ -229,10 +236,14 @@ pub fn line_panels(
 /// How a point is drawn.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Marker {
+    /// A filled circle.
     #[default]
     Circle,
+    /// A cross of two strokes.
     Cross,
+    /// A filled triangle.
     Triangle,
+    /// A filled square.
     Square,
 }
 
@@ -279,11 +290,15 @@ fn glyph<DB: DrawingBackend>(
 /// Points `(x, y)`, optionally joined by a line, with optional vertical error bars `(x, lo, hi)`.
 #[derive(Clone, Debug, Default)]
 pub struct PointSeries {
+    /// Legend text (empty: not in the legend).
     pub name: String,
+    /// `(x, y)` points.
     pub points: Vec<(f64, f64)>,
+    /// `(x, lo, hi)` vertical error bars (empty: none).
     pub errors: Vec<(f64, f64, f64)>,
     /// Join the points in the order given.
     pub line: bool,
+    /// How the points are drawn.
     pub marker: Marker,
     /// Marker radius in pixels.
     pub size: u32,
@@ -296,9 +311,13 @@ pub struct PointSeries {
 /// A scatter / error-bar chart.
 #[derive(Clone, Debug, Default)]
 pub struct ScatterChart {
+    /// Title above the chart.
     pub title: String,
+    /// x-axis label, with units.
     pub x_label: String,
+    /// y-axis label, with units.
     pub y_label: String,
+    /// The point series, coloured by their index in the palette unless they name a colour.
     pub series: Vec<PointSeries>,
     /// Plot x on a log2 axis (x must be positive; ticks are labelled with the values 2^k).
     pub log2_x: bool,
@@ -319,8 +338,11 @@ pub fn scatter_chart(chart: &ScatterChart, stem: &Path) -> Result<Vec<PathBuf>> 
 /// One line of a legend drawn beside panels: a marker, its colour and what it means.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LegendEntry {
+    /// What the marker means.
     pub name: String,
+    /// The marker drawn.
     pub marker: Marker,
+    /// Its colour, RGB.
     pub color: (u8, u8, u8),
 }
 
@@ -328,9 +350,13 @@ pub struct LegendEntry {
 /// (`legend`, drawn once; give the panels' series no names, so that they draw none of their own).
 #[derive(Clone, Debug, Default)]
 pub struct ScatterPanels {
+    /// Title above the grid.
     pub title: String,
+    /// The charts, row by row.
     pub panels: Vec<ScatterChart>,
+    /// Grid columns.
     pub cols: usize,
+    /// The one legend beside the grid.
     pub legend: Vec<LegendEntry>,
 }
 
@@ -571,11 +597,17 @@ where
 /// empty (a row with fewer panels than the others).
 #[derive(Clone, Debug, Default)]
 pub struct Heatmap {
+    /// Title above the map.
     pub title: String,
+    /// `(min, max)` of x the grid spans.
     pub x_range: (f64, f64),
+    /// `(min, max)` of y the grid spans.
     pub y_range: (f64, f64),
+    /// Cells along x.
     pub nx: usize,
+    /// Cells along y.
     pub ny: usize,
+    /// `[ny, nx]` the cell values (NaN: blank; empty: no map in this place of the grid).
     pub values: Vec<f64>,
 }
 
@@ -584,12 +616,18 @@ pub struct Heatmap {
 /// palette colours with one legend of those names.
 #[derive(Clone, Debug, Default)]
 pub struct HeatmapFigure {
+    /// Title above the grid.
     pub title: String,
+    /// x-axis label, with units.
     pub x_label: String,
+    /// y-axis label, with units.
     pub y_label: String,
     /// What the colour means, with units (the colour bar's label).
     pub value_label: String,
+    /// The maps, row by row.
     pub panels: Vec<Heatmap>,
+    /// `Some(names)`: the values are category indices `0..k` drawn in palette colours with these
+    /// names in one legend; `None`: a continuous colour scale.
     pub categories: Option<Vec<String>>,
     /// Grid columns.
     pub cols: usize,

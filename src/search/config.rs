@@ -79,9 +79,15 @@ pub enum Baseline {
     /// Mean over every decision so far, as in the thesis (lags, Fig. 4-10).
     AllHistory,
     /// Mean over the last `k` decisions.
-    Window { k: u32 },
+    Window {
+        /// Decisions in the window.
+        k: u32,
+    },
     /// Exponential average with weight `rate` on the newest variance.
-    Exponential { rate: f32 },
+    Exponential {
+        /// Weight of the newest variance, in (0, 1].
+        rate: f32,
+    },
 }
 
 /// How many simulations each search runs.
@@ -89,13 +95,20 @@ pub enum Baseline {
 #[serde(rename_all = "kebab-case", tag = "kind")]
 pub enum Simulations {
     /// A fixed n_MCTS.
-    Fixed { n: u32 },
+    Fixed {
+        /// n_MCTS: simulations per search.
+        n: u32,
+    },
     /// Adaptive (4-1): `n_base`, then `n_adt = clamp(n_min * ratio, n_min, n_max)` more where
     /// `n_min * ratio` exceeds `n_min`.
     Adaptive {
+        /// Simulations of the first phase, whose root-return variance R~_t is measured.
         n_base: u32,
+        /// The least n_adt.
         n_min: u32,
+        /// The most n_adt.
         n_max: u32,
+        /// What the variance is compared against (R~_roll).
         baseline: Baseline,
     },
 }
@@ -115,10 +128,16 @@ impl Simulations {
 #[serde(rename_all = "kebab-case", tag = "kind")]
 pub enum Temperature {
     /// A fixed tau (1: proportional to counts; larger: sharper).
-    Fixed { tau: f32 },
+    Fixed {
+        /// tau, the exponent on the visit counts.
+        tau: f32,
+    },
     /// tau = exp(1 - r) where the variance ratio r < 1, else 1 (4-2); `baseline` is used when the
     /// simulations are fixed (adaptive simulations bring their own).
-    Adaptive { baseline: Baseline },
+    Adaptive {
+        /// The variance baseline used with fixed simulations.
+        baseline: Baseline,
+    },
 }
 
 /// Dirichlet noise mixed into the root priors at the start of each search (AlphaZero; off by default).
@@ -145,10 +164,13 @@ pub enum TieBreak {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SearchConfig {
+    /// The exploration formula (UCT 2-12, or UCT-alpha0 2-15).
     pub formula: Formula,
     /// The `+ 1` in the denominator of (2-15); `false` is (3-3). Ignored by `Uct`.
     pub exploration_bias: bool,
+    /// Q of unvisited edges: zero or the parent's value (3-2-1).
     pub q_init: QInit,
+    /// How Q is scaled before the exploration term (raw, moments 3-8, min-max).
     pub q_norm: QNorm,
     /// Step size beta of the moment updates (3-5, 3-6).
     pub beta: f32,
@@ -158,6 +180,7 @@ pub struct SearchConfig {
     /// `W = 1 - (1 - beta)^t` (see `search::stats`); `false`: (3-5)-(3-7) as written, from
     /// `mu_0 = 0`, `nu_0 = eta`.
     pub bias_correction: bool,
+    /// The exploration constant c over decisions (Table A-1's c decay).
     pub c: CSchedule,
     /// Discount gamma of the backed-up returns.
     pub gamma: f32,
@@ -167,11 +190,15 @@ pub struct SearchConfig {
     pub capacity: u32,
     /// Keep the subtree under the chosen action for the next decision.
     pub tree_reuse: bool,
+    /// Dirichlet noise on the root priors; `None` (the default) for none.
     pub root_noise: Option<RootNoise>,
+    /// How equal scores and equal visit counts are broken.
     pub tie_break: TieBreak,
     /// Seeds tie-breaking, root noise and randomized evaluators.
     pub seed: u64,
+    /// Simulations per search: fixed n_MCTS or adaptive (4-1).
     pub simulations: Simulations,
+    /// The exponent tau of the policy target: fixed or adaptive (4-2).
     pub temperature: Temperature,
 }
 

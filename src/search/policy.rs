@@ -32,9 +32,11 @@ pub enum LeafKind {
 /// The end of one simulation's walk, consumed by expand and backup.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Leaf {
+    /// The node the walk ended at (index within its tree).
     pub node: u32,
     /// The edge to expand (meaningful for `LeafKind::Expand`).
     pub action: u32,
+    /// Why the walk ended there.
     pub kind: LeafKind,
     /// Edges between the root and `node`.
     pub depth: u32,
@@ -43,18 +45,25 @@ pub struct Leaf {
 /// The policy's parameters for one tree at one moment of its search.
 #[derive(Clone, Copy, Debug)]
 pub struct TreePolicy {
+    /// The exploration formula.
     pub formula: Formula,
+    /// The `+ 1` of (2-15); `false` is (3-3).
     pub exploration_bias: bool,
+    /// The Q of unvisited edges (3-2-1).
     pub q_init: QInit,
     /// Exploration constant c of this search.
     pub c: f32,
-    /// Q normalization `(Q - shift) * inv_scale`.
+    /// Q normalization `(Q - shift) * inv_scale`: the shift.
     pub shift: f32,
+    /// Q normalization: the factor after the shift.
     pub inv_scale: f32,
+    /// Depth (edges below the root) at which a walk stops and the node is valued by its V(s).
     pub max_depth: u32,
+    /// How tied scores are broken.
     pub tie_break: TieBreak,
-    /// Random stream for ties: `(seed, tree key)`.
+    /// Random stream for ties: the seed.
     pub seed: u64,
+    /// Random stream for ties: the tree's key.
     pub key: u64,
 }
 

@@ -10,7 +10,9 @@ use serde::Serialize;
 /// Results of one search over B trees with A actions. Row t of a `[B, A]` array is tree t.
 #[derive(Clone, Debug, Default)]
 pub struct Results {
+    /// B: trees.
     pub trees: usize,
+    /// A: actions per node.
     pub actions: usize,
     /// `[B]` the action taken: most root visits (ties by the tie-break rule).
     pub action: Vec<u32>,
@@ -18,8 +20,9 @@ pub struct Results {
     pub policy: Vec<f32>,
     /// `[B, A]` root visit counts n(root, a), what reuse carried over included.
     pub visits: Vec<u32>,
-    /// `[B, A]` root Q (the initial value where unvisited), raw and normalized.
+    /// `[B, A]` root Q, raw (the initial value where unvisited).
     pub q: Vec<f32>,
+    /// `[B, A]` root Q normalized as the tree policy saw it (`(Q - shift) * inv_scale`).
     pub q_norm: Vec<f32>,
     /// `[B, A]` exploration term per root action at the end of the search (+inf where unvisited
     /// under UCT or (3-3)); `q_norm + explore` is the upper bound of Fig. 3-8.
@@ -28,18 +31,23 @@ pub struct Results {
     pub prior: Vec<f32>,
     /// `[B]` root mean value estimate V_hat (the value target).
     pub root_value: Vec<f32>,
-    /// `[B]` mean and variance of this search's root returns R_i.
+    /// `[B]` mean of this search's root returns R_i.
     pub return_mean: Vec<f32>,
+    /// `[B]` population variance of this search's root returns R_i.
     pub return_var: Vec<f32>,
     /// `[B]` simulations run by this search.
     pub simulations: Vec<u32>,
-    /// `[B]` additional simulations of (4-1) (0 when none), R~_t, R~_roll and their ratio.
+    /// `[B]` additional simulations of (4-1) (0 when none).
     pub n_adt: Vec<u32>,
+    /// `[B]` R~_t, the root-return variance of (4-1).
     pub variance: Vec<f32>,
+    /// `[B]` R~_roll, the variance baseline.
     pub baseline: Vec<f32>,
+    /// `[B]` R~_t / R~_roll.
     pub variance_ratio: Vec<f32>,
-    /// `[B]` tau and c used.
+    /// `[B]` tau used for the policy target.
     pub tau: Vec<f32>,
+    /// `[B]` c used by this search.
     pub c: Vec<f32>,
     /// `[B]` H(pi_hat) in nats.
     pub entropy: Vec<f32>,
@@ -52,25 +60,45 @@ pub struct Results {
 /// One tree's row of [`Results`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TreeResult {
+    /// The action taken ([`Results::action`]).
     pub action: u32,
+    /// `[A]` policy target pi_hat (2-13).
     pub policy: Vec<f32>,
+    /// `[A]` root visit counts.
     pub visits: Vec<u32>,
+    /// `[A]` root Q, raw.
     pub q: Vec<f32>,
+    /// `[A]` root Q, normalized.
     pub q_norm: Vec<f32>,
+    /// `[A]` exploration term per root action.
     pub explore: Vec<f32>,
+    /// `[A]` the evaluator's root prior.
     pub prior: Vec<f32>,
+    /// Root mean value estimate V_hat.
     pub root_value: f32,
+    /// Mean of the root returns R_i.
     pub return_mean: f32,
+    /// Population variance of the root returns R_i.
     pub return_var: f32,
+    /// Simulations run.
     pub simulations: u32,
+    /// Additional simulations of (4-1).
     pub n_adt: u32,
+    /// R~_t (4-1).
     pub variance: f32,
+    /// R~_roll (4-1).
     pub baseline: f32,
+    /// R~_t / R~_roll.
     pub variance_ratio: f32,
+    /// tau used.
     pub tau: f32,
+    /// c used.
     pub c: f32,
+    /// H(pi_hat) in nats.
     pub entropy: f32,
+    /// Simulations that found the tree full.
     pub overflow: u32,
+    /// Nodes in the tree after the search.
     pub tree_nodes: u32,
 }
 

@@ -13,26 +13,32 @@ pub struct TreeStat {
     pub key: u64,
     /// t: decisions finished by this tree (drives the c schedule and the moments' bias correction).
     pub decisions: u32,
-    /// `sum_i w_i R_i` and `sum_i w_i R_i^2`: exponential moments of the per-decision mean root return
-    /// with weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
-    /// [`TreeStat::normalizer`]).
+    /// `sum_i w_i R_i`: exponential first moment of the per-decision mean root return R_i with
+    /// weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
+    /// [`TreeStat::normalizer`]; updated by (3-5)).
     pub moment1: f32,
+    /// `sum_i w_i R_i^2`: the second moment, with the same weights (3-6).
     pub moment2: f32,
-    /// Variance baseline R~_roll (4-1) and how many variances it has seen.
+    /// Variance baseline R~_roll (4-1).
     pub baseline: f32,
+    /// How many variances the baseline has seen.
     pub baseline_count: u32,
 
     // ----- the search in progress -----
     /// c for this search (from the schedule at `decisions`).
     pub c: f32,
-    /// `(mu, sigma)` of the moment normalizer for this search (fixed while it runs).
+    /// mu of the moment normalizer for this search (3-7; fixed while it runs).
     pub norm_mu: f32,
+    /// sigma of the moment normalizer for this search (3-7; fixed while it runs, at least 1e-6).
     pub norm_sigma: f32,
-    /// Simulations to run and run so far in this search.
+    /// Simulations to run in this search (n_MCTS, or n_base plus n_adt when adaptive).
     pub sims_wanted: u32,
+    /// Simulations run so far in this search.
     pub sims_done: u32,
-    /// Welford accumulators over this search's root returns R_i: mean and sum of squared deviations.
+    /// Welford accumulator over this search's root returns R_i: their mean.
     pub return_mean: f32,
+    /// Welford accumulator over this search's root returns R_i: the sum of squared deviations from
+    /// the mean.
     pub return_m2: f32,
     /// R~_t (4-1): variance of the first n_base root returns (adaptive simulations) or of all of them
     /// (fixed simulations with adaptive temperature); 0 when neither is adaptive.
@@ -41,8 +47,10 @@ pub struct TreeStat {
     pub variance_ratio: f32,
     /// Additional simulations granted by (4-1) this search (0 when none).
     pub n_adt: u32,
-    /// Min and max of the Q values backed up this search (min-max normalization).
+    /// Min of the edge Q values of this search: the root's visited edges at its start and every
+    /// edge a backup updates (min-max normalization; +inf before any).
     pub q_min: f32,
+    /// Max of the same Q values as `q_min` (-inf before any).
     pub q_max: f32,
     /// Simulations of this search that found the tree full and stored no node.
     pub overflow: u32,
@@ -51,6 +59,7 @@ pub struct TreeStat {
 }
 
 impl TreeStat {
+    /// Statistics of a tree that has made no decision yet, drawing from stream `key`.
     pub fn new(key: u64) -> Self {
         TreeStat {
             key,
@@ -130,10 +139,15 @@ impl TreeStat {
 /// (empty otherwise), and the clean root priors `[B, A]` kept while root noise is mixed in.
 #[derive(Clone, Debug)]
 pub struct ForestStats {
+    /// `[B]` each tree's statistics.
     pub trees: Vec<TreeStat>,
+    /// `[B, k]` each tree's ring of its last k variances (window baseline; empty otherwise).
     pub window: Vec<f32>,
+    /// k: variances per window (0 without a window baseline).
     pub window_len: usize,
+    /// `[B, A]` the root priors without noise, kept while root noise is mixed in.
     pub saved_prior: Vec<f32>,
+    /// A: actions per node.
     pub actions: usize,
 }
 
@@ -193,15 +207,21 @@ impl ForestStats {
 
 /// One tree's statistics with its window and saved prior.
 pub struct TreeStatMut<'a> {
+    /// The tree's statistics.
     pub stat: &'a mut TreeStat,
+    /// `[k]` its ring of past variances (empty without a window baseline).
     pub window: &'a mut [f32],
+    /// `[A]` its root prior without noise.
     pub saved_prior: &'a mut [f32],
 }
 
 /// A range of trees' statistics (see [`ForestStats::chunks_mut`]).
 pub struct StatsChunk<'a> {
+    /// `[len]` the range's statistics.
     pub trees: &'a mut [TreeStat],
+    /// `[len, k]` their rings of past variances (empty without a window baseline).
     pub window: &'a mut [f32],
+    /// `[len, A]` their root priors without noise.
     pub saved_prior: &'a mut [f32],
     window_len: usize,
     actions: usize,

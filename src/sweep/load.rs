@@ -190,15 +190,22 @@ pub fn run_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
 /// The part of a `decisions.jsonl` line the figures need.
 #[derive(Clone, Debug, Deserialize)]
 pub struct DecisionLine {
+    /// The episode's id.
     pub episode: u64,
+    /// The decision's index in the episode.
     pub step: usize,
+    /// The actor that made it (0 in files written before the field existed).
     #[serde(default)]
     pub actor: usize,
+    /// `[O]` the root observation.
     pub obs: Vec<f32>,
+    /// The action taken.
     pub action: u32,
-    /// JSON has no infinity: unvisited edges' bounds come back as null.
+    /// `[A]` root Q, normalized (JSON has no infinity or NaN: those come back as null).
     pub q_norm: Vec<Option<f32>>,
+    /// `[A]` the exploration term per root action (an unvisited edge's +inf comes back as null).
     pub explore: Vec<Option<f32>>,
+    /// The argmax of the network's root prior.
     pub net_argmax: u32,
 }
 
@@ -220,8 +227,12 @@ pub fn for_each_decision(dir: &Path, mut f: impl FnMut(DecisionLine)) -> Result<
 /// What the decision figures need from one run: the root traces of its first and last logged
 /// episode (actor 0), and its visited 2-D states.
 pub struct DecisionData {
+    /// Actor 0's first logged episode.
     pub early: Option<RootQTrace>,
+    /// Actor 0's last logged episode after the first (the one before it where the last was cut
+    /// short by the end of the budget).
     pub later: Option<RootQTrace>,
+    /// The visited states of every logged decision (environments with a 2-D observation only).
     pub visited: Visited,
 }
 

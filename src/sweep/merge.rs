@@ -30,7 +30,9 @@ pub const RESULT_COLUMNS: &[&str] = &[
 /// One finished cell (a row of `results.csv`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellResult {
+    /// Environment family (`cartpole`).
     pub env: String,
+    /// The tree-policy variant's name.
     pub variant: String,
     /// The fixed n_MCTS, `n_mcts.fixed()`; `None` for both adaptive settings (kept for callers
     /// that only tell fixed from adaptive).
@@ -38,15 +40,25 @@ pub struct CellResult {
     /// The n_MCTS setting: fixed, `adaptive` (4-1 with the adaptive temperature 4-2) or
     /// `adaptive-n` (4-1 alone); the `sims` column of `results.csv`.
     pub n_mcts: Sims,
+    /// The run's seed.
     pub seed: u64,
+    /// Episodes finished.
     pub episodes: u64,
+    /// Real environment steps taken.
     pub env_steps: u64,
+    /// Simulations searched, over all trees.
     pub simulations: u64,
+    /// Seconds the run took.
     pub elapsed_s: f64,
+    /// Simulations per decision actually searched (total simulations / decisions).
     pub sims_per_decision: f64,
     /// Mean return over the last 15% of the budget.
     pub final_return: f64,
+    /// The best mean of 20 consecutive returns (raw rewards, from `episodes.csv`; the summary's
+    /// value where the file has no episodes).
     pub best_mean20: f64,
+    /// The mean of the last 20 returns (raw rewards, from `episodes.csv`; the summary's value where
+    /// the file has no episodes).
     pub mean_last20: f64,
     /// The cell's folder name.
     pub cell: String,
@@ -79,11 +91,15 @@ impl CellResult {
 /// What [`merge`] found and wrote.
 #[derive(Clone, Debug, Default)]
 pub struct Merged {
+    /// One row per finished cell, sorted by environment, variant, n_MCTS and seed.
     pub results: Vec<CellResult>,
     /// Cells of the sweep's grid (from `sweep.toml`) without a finished folder.
     pub missing: Vec<String>,
+    /// The figures drawn (PNG and SVG).
     pub figures: Vec<PathBuf>,
+    /// The path of `results.csv`.
     pub results_csv: PathBuf,
+    /// The path of `report.md`.
     pub report_md: PathBuf,
 }
 

@@ -5,7 +5,7 @@
 //! Resumable: a cell is finished when its `summary.json` exists (the trainer writes it atomically,
 //! last); rerunning a sweep skips finished cells and reruns an unfinished cell folder from scratch,
 //! so a killed sweep loses only the cells in progress. One cell can run alone (`only`, the CLI's
-//! `--cell K`, e.g. one task of a Slurm job array) and [`merge`] collects the folders afterwards:
+//! `--cell K`, e.g. one task of a Slurm job array) and [`merge()`] collects the folders afterwards:
 //! `results.csv`, the figures (`figures/`) and `report.md`.
 //!
 //! Default grids (`default_grid`): cartpole 4, 8, 16, 32, 64; mountaincar and racecar 16, 32, 64,
@@ -62,6 +62,7 @@ pub const VARIANTS: [Variant; 6] = [
 ];
 
 impl Variant {
+    /// The variant's name, as in cell folders and on the command line (`no-bias`, ...).
     pub fn name(self) -> &'static str {
         match self {
             Variant::Original => "original",
@@ -109,6 +110,7 @@ impl FromStr for Variant {
 /// Simulations per decision of a cell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Sims {
+    /// A fixed n_MCTS.
     Fixed(u32),
     /// Adaptive n_MCTS (4-1) with the environment's Table A-1 values, and the adaptive
     /// temperature (4-2), as Fig. 4-11 runs them (`adaptive`).
@@ -118,6 +120,7 @@ pub enum Sims {
 }
 
 impl Sims {
+    /// The fixed n_MCTS, or `None` for the adaptive settings.
     pub fn fixed(self) -> Option<u32> {
         match self {
             Sims::Fixed(n) => Some(n),
@@ -178,12 +181,16 @@ pub struct SweepSpec {
     /// n_MCTS values (and/or `adaptive`); empty: each environment's [`default_grid`].
     #[serde(default)]
     pub sims: Vec<String>,
+    /// The tree-policy variants.
     pub variants: Vec<Variant>,
+    /// Seeds, one cell each per environment x n_MCTS x variant.
     pub seeds: Vec<u64>,
+    /// Every cell's budget: wall-clock seconds or simulations.
     pub budget: Budget,
     /// CPU threads per cell (0: cores / jobs, at least 1).
     #[serde(default)]
     pub threads: usize,
+    /// Decisions per episode for every cell; `None`: each environment's default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episode_limit: Option<usize>,
     /// A TOML document applied to every cell's preset before the grid's own settings.
@@ -196,9 +203,13 @@ pub struct SweepSpec {
 pub struct Cell {
     /// Position in [`SweepSpec::cells`] (what `--cell K` names).
     pub index: usize,
+    /// Environment family (`cartpole`).
     pub env: String,
+    /// The n_MCTS setting.
     pub sims: Sims,
+    /// The tree-policy variant.
     pub variant: Variant,
+    /// The run's seed.
     pub seed: u64,
 }
 
@@ -322,28 +333,42 @@ pub struct RunOptions {
 pub enum Event<'a> {
     /// Before any cell runs: the cells to run now and those already finished.
     Plan {
+        /// Cells to run now.
         todo: usize,
+        /// Cells already finished (skipped).
         finished: usize,
     },
     /// A finished cell that is not run again.
     Skipped {
+        /// The finished cell.
         cell: &'a Cell,
     },
+    /// A cell begins to run.
     Started {
+        /// The cell.
         cell: &'a Cell,
     },
     /// After every episode of a running cell: the fraction of its budget spent.
     Progress {
+        /// The cell.
         cell: &'a Cell,
+        /// Fraction of its budget spent, in [0, 1].
         spent: f64,
+        /// Mean return of its last 20 episodes.
         mean20: f64,
     },
+    /// A cell finished and wrote its `summary.json`.
     Finished {
+        /// The cell.
         cell: &'a Cell,
+        /// Its summary.
         summary: &'a Summary,
     },
+    /// A cell failed (the others still run).
     Failed {
+        /// The cell.
         cell: &'a Cell,
+        /// The error, as text.
         error: &'a str,
     },
 }
@@ -351,7 +376,9 @@ pub enum Event<'a> {
 /// The end of [`run`].
 #[derive(Clone, Debug, Default)]
 pub struct Outcome {
+    /// Cells that ran to the end now.
     pub ran: usize,
+    /// Cells skipped as already finished.
     pub skipped: usize,
     /// `(cell name, error)` of the cells that failed (the others still ran).
     pub failed: Vec<(String, String)>,
@@ -359,7 +386,7 @@ pub struct Outcome {
 
 /// Runs the cells of `spec` that are not finished into `dir` (writing `sweep.toml` there), up to
 /// `opts.jobs` at a time, each on its own thread. A failing cell does not stop the others; see
-/// [`Outcome::failed`]. Does not merge: call [`merge`] when every cell is done.
+/// [`Outcome::failed`]. Does not merge: call [`merge()`] when every cell is done.
 pub fn run(
     spec: &SweepSpec,
     dir: &Path,

@@ -1,7 +1,7 @@
 //! `grove reproduce`: the thesis's experiments as one declared experiment file. The file names
 //! every group of cells (a sweep: environment, variants, n_MCTS, seeds, budget) and every
 //! comparison to test, before any run; [`run`] runs the groups (each group's cells in a shuffled
-//! order, resumably), merges each group's figures, and [`report`] writes `report.md`,
+//! order, resumably), merges each group's figures, and [`report()`] writes `report.md`,
 //! `comparisons.csv` and `arms.csv` with intervals and p-values.
 //!
 //! The score of a run is the mean raw return over the last 15% of its budget (Fig. 4-3's
@@ -23,16 +23,20 @@ pub const THESIS: &str = include_str!("../../docs/results/reproduce.toml");
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
+    /// The report's title.
     pub title: String,
-    /// Seeds per arm (every group), and the `--quick` count.
+    /// Seeds per arm (every group; at least 2).
     pub seeds: u64,
+    /// Seeds per arm under `--quick` (at least 2).
     pub quick_seeds: u64,
     /// `--quick` multiplies every simulation budget by this (and divides wall-clock budgets).
     pub quick_scale: f64,
     /// Bootstrap resamples for the intervals.
     pub resamples: usize,
+    /// The groups of cells (`[[group]]` tables).
     #[serde(rename = "group")]
     pub groups: Vec<Group>,
+    /// The declared comparisons (`[[comparison]]` tables).
     #[serde(rename = "comparison", default)]
     pub comparisons: Vec<Comparison>,
 }
@@ -41,13 +45,17 @@ pub struct Experiment {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Group {
+    /// The group's name: its sweep folder and the first part of its arms' names.
     pub name: String,
     /// What the group reproduces (figure numbers), for the report.
     pub about: String,
+    /// Environment family (`cartpole`).
     pub env: String,
+    /// The tree-policy variants.
     pub variants: Vec<Variant>,
     /// n_MCTS values: counts, `adaptive` (4-1 with 4-2), `adaptive-n` (4-1 alone).
     pub sims: Vec<String>,
+    /// Every cell's budget (scaled under `--quick`).
     pub budget: Budget,
     /// A TOML document applied to every cell's preset (grove's own options, e.g. another value
     /// target); the group's name says what it changes.
@@ -73,15 +81,20 @@ pub enum Test {
 pub struct Comparison {
     /// The thesis's claim, in words (with its figure).
     pub claim: String,
+    /// Arm `a`: `group/variant/sims`.
     pub a: String,
+    /// Arm `b`: `group/variant/sims`.
     pub b: String,
+    /// The test.
     pub test: Test,
     /// Holm correction runs within a family; the family `grove` marks grove's own claims (its
     /// verdicts say "holds", not "reproduced").
     #[serde(default)]
     pub family: String,
+    /// The equivalence margin on the score (needed by `equivalence`).
     #[serde(default)]
     pub margin: Option<f64>,
+    /// The score a seed must exceed to count as a success (needed by `fisher`).
     #[serde(default)]
     pub threshold: Option<f64>,
     /// The direction the thesis claims: `a>b`, `a<b` or `a=b` (for the verdict).
@@ -299,22 +312,35 @@ fn window_mean(
 /// One tested comparison, as written to `comparisons.csv`.
 #[derive(Clone, Debug, Serialize)]
 pub struct Tested {
+    /// The comparison's claim.
     pub claim: String,
+    /// Arm `a`.
     pub a: String,
+    /// Arm `b`.
     pub b: String,
+    /// The test.
     pub test: Test,
+    /// Seeds with a score in arm `a`.
     pub n_a: usize,
+    /// Seeds with a score in arm `b`.
     pub n_b: usize,
+    /// Mean score of arm `a` (Fisher: its success share).
     pub mean_a: f64,
+    /// Mean score of arm `b` (Fisher: its success share).
     pub mean_b: f64,
     /// mean(a) - mean(b) (Fisher: success share of a minus b).
     pub effect: f64,
-    /// 95% interval of the effect (bootstrap; equivalence: the 90% Welch interval).
+    /// Lower end of the effect's 95% interval (bootstrap; equivalence: the 90% Welch interval;
+    /// Fisher: NaN).
     pub lo: f64,
+    /// Upper end of that interval.
     pub hi: f64,
+    /// The test's p-value (NaN with fewer than 2 seeds in an arm).
     pub p: f64,
     /// Holm-adjusted within the family (difference tests; others: = p).
     pub p_adj: f64,
+    /// The verdict: reproduced, not reproduced, contradicted, not decided or not run (`holds` /
+    /// `does not hold` in the `grove` family).
     pub verdict: String,
 }
 

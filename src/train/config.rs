@@ -12,7 +12,9 @@ use std::str::FromStr;
 /// simulations over all trees (reproducible on a noisy machine).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Budget {
+    /// Wall-clock seconds.
     Seconds(f64),
+    /// Simulations summed over all trees.
     Simulations(u64),
 }
 
@@ -93,6 +95,7 @@ pub enum ValueTarget {
 pub struct NetConfig {
     /// h1 = h2.
     pub hidden: usize,
+    /// The hidden layers' nonlinearity (ELU in Table A-1).
     pub activation: Activation,
     /// Adam learning rate alpha.
     pub lr: f64,
@@ -158,7 +161,10 @@ pub struct TrainConfig {
     pub episode_limit: Option<usize>,
     /// The search preset the `search` table started from (for records).
     pub preset: String,
+    /// When the run stops: wall-clock seconds or total simulations.
     pub budget: Budget,
+    /// The run's seed: episode resets, network initialization, tree keys, the search's seed and the
+    /// replay shuffles all derive from it.
     pub seed: u64,
     /// Actors: environments played in parallel, one tree each (1 = the thesis).
     pub actors: usize,
@@ -166,6 +172,7 @@ pub struct TrainConfig {
     pub train_every: usize,
     /// Replay memory size (FIFO).
     pub replay_size: usize,
+    /// What V_hat is: the root's value after the search (the thesis) or the episode's return.
     pub value_target: ValueTarget,
     /// Save a checkpoint every this many episodes (and always at the end).
     pub checkpoint_every: usize,
@@ -181,7 +188,9 @@ pub struct TrainConfig {
     /// wgpu adapter for the GPU backend: `auto`, `hardware` or `software`.
     #[serde(default = "default_adapter")]
     pub adapter: String,
+    /// The network and its optimizer (Table A-1).
     pub net: NetConfig,
+    /// The search settings (the `search` table, starting from `preset`).
     pub search: SearchConfig,
 }
 

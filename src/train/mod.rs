@@ -309,10 +309,12 @@ impl Trainer {
         Ok(())
     }
 
+    /// The run folder (`config.toml`, `episodes.csv`, weights and checkpoints).
     pub fn run_dir(&self) -> &Path {
         &self.run_dir
     }
 
+    /// The resolved configuration of this run.
     pub fn config(&self) -> &TrainConfig {
         &self.cfg
     }
@@ -380,7 +382,8 @@ impl Trainer {
         let res = self
             .searcher
             .search()
-            .map_err(|e| with_context(e, episode_ctx, step_ctx))?;
+            .map_err(|e| with_context(e, episode_ctx, step_ctx))?
+            .clone();
         self.search_s += secs_since(t0);
         Ok(res)
     }

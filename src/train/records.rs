@@ -39,7 +39,9 @@ pub const EPISODE_COLUMNS: &[&str] = &[
 /// One finished episode (a row of `episodes.csv`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EpisodeRecord {
+    /// The episode's id: episodes are numbered from 0 in the order they start.
     pub episode: u64,
+    /// The actor (tree) that played it.
     pub actor: usize,
     /// Seconds since the run began (resumed runs continue the count).
     pub wall_s: f64,
@@ -47,16 +49,22 @@ pub struct EpisodeRecord {
     pub env_steps: u64,
     /// The return in the rewards the agent trains on (for `-norm` environments, the normalized ones).
     pub ret: f64,
+    /// Decisions (environment steps) in the episode.
     pub length: usize,
     /// Mean H(pi_hat) over the episode's decisions (nats).
     pub mean_entropy: f64,
-    /// Loss (2-14) parts of the training epoch that followed the episode (NaN if none ran).
+    /// The value part of loss (2-14) in the training epoch that followed the episode (NaN if none
+    /// ran).
     pub value_loss: f64,
+    /// The policy part of loss (2-14) in the same epoch (NaN if none ran).
     pub policy_loss: f64,
     /// Simulations searched during the episode.
     pub simulations: u64,
+    /// Mean over the episode's decisions of n_adt, the additional simulations of (4-1).
     pub mean_n_adt: f64,
+    /// Mean over the episode's decisions of the variance of the root returns R_i of each search.
     pub mean_root_variance: f64,
+    /// Mean over the episode's decisions of the variance baseline R~_roll (4-1).
     pub mean_baseline: f64,
     /// The return in the environment's own rewards (Gymnasium's, or the racecar's distance): equal
     /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale.
@@ -72,8 +80,11 @@ pub struct EpisodeRecord {
 /// run's time; `summary.json` holds the totals.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TimeSplit {
+    /// Seconds in searches.
     pub search_s: f64,
+    /// Seconds in training.
     pub train_s: f64,
+    /// Seconds in everything else.
     pub other_s: f64,
 }
 
@@ -121,19 +132,33 @@ impl EpisodeRecord {
 /// One decision, as logged to `decisions.jsonl` (the diagnostics of Figs. 3-8, 4-9, 4-10, 4-13).
 #[derive(Clone, Debug, Serialize)]
 pub struct DecisionRecord<'a> {
+    /// The episode's id.
     pub episode: u64,
+    /// The decision's index in the episode (0 first).
     pub step: usize,
+    /// The actor (tree) that made it.
     pub actor: usize,
+    /// `[O]` the observation at the root.
     pub obs: &'a [f32],
+    /// The action taken.
     pub action: u32,
+    /// `[A]` the policy target pi_hat (2-13).
     pub pi_hat: &'a [f32],
+    /// `[A]` root Q, raw.
     pub q: &'a [f32],
+    /// `[A]` root Q, normalized as the tree policy saw it.
     pub q_norm: &'a [f32],
+    /// `[A]` the exploration term per root action at the end of the search.
     pub explore: &'a [f32],
+    /// The root's mean value estimate V_hat.
     pub root_value: f32,
+    /// The variance of the search's root returns R_i.
     pub root_variance: f32,
+    /// The variance baseline R~_roll (4-1).
     pub baseline: f32,
+    /// Additional simulations of (4-1) (0 when none).
     pub n_adt: u32,
+    /// Simulations the search ran.
     pub simulations: u32,
     /// argmax of the network's prior at the root: where it differs from `action`, search and
     /// network disagree (Fig. 4-13).
@@ -184,11 +209,15 @@ fn argmax(x: &[f32]) -> u32 {
 /// What the progress callback sees after every finished episode.
 #[derive(Clone, Debug)]
 pub struct Progress {
+    /// Episodes finished so far.
     pub episodes: u64,
+    /// The return of the episode just finished.
     pub last_return: f64,
     /// Mean return of the last 20 episodes.
     pub mean20: f64,
+    /// Simulations searched so far, over all trees.
     pub simulations: u64,
+    /// Seconds since the run began (resumed runs continue the count).
     pub elapsed_s: f64,
     /// Simulations per second since the run (or resume) began.
     pub sims_per_s: f64,
@@ -199,14 +228,21 @@ pub struct Progress {
 /// The end of a run.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Summary {
+    /// The run folder.
     pub run_dir: PathBuf,
+    /// Episodes finished.
     pub episodes: u64,
+    /// Real environment steps taken.
     pub env_steps: u64,
+    /// Simulations searched, over all trees.
     pub simulations: u64,
+    /// Seconds the run took (resumed runs: all sessions together).
     pub elapsed_s: f64,
     /// Mean return of the last 20 episodes (or of all, if fewer; NaN, written `null`, for none).
     #[serde(deserialize_with = "f64_or_nan")]
     pub mean_last20: f64,
+    /// The highest mean of 20 consecutive returns seen after an episode of this session
+    /// (`mean_last20` when fewer than 20 episodes had finished).
     #[serde(deserialize_with = "f64_or_nan")]
     pub best_mean20: f64,
     /// Where the whole run's time went (resumed runs: all sessions together).

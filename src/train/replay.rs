@@ -17,6 +17,8 @@ pub struct Replay {
 }
 
 impl Replay {
+    /// An empty memory for at most `capacity` samples of observation size O = `obs_size` and A =
+    /// `actions` actions.
     pub fn new(capacity: usize, obs_size: usize, actions: usize) -> Self {
         Replay {
             capacity,
@@ -35,6 +37,7 @@ impl Replay {
         self.value.len()
     }
 
+    /// No sample held yet.
     pub fn is_empty(&self) -> bool {
         self.value.is_empty()
     }

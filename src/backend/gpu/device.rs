@@ -38,15 +38,23 @@ impl AdapterChoice {
 /// One adapter as `grove info` lists it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct AdapterSummary {
+    /// The adapter's name as the driver reports it (e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`).
     pub name: String,
+    /// The graphics API wgpu reaches it through (`Vulkan`, `Metal`, `Dx12`, `Gl`).
     pub backend: String,
     /// `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Cpu` (software) or `Other`.
     pub device_type: String,
+    /// The driver's name and version.
     pub driver: String,
+    /// The largest storage buffer one binding may see, bytes.
     pub max_storage_buffer_binding_size: u64,
+    /// The largest buffer, bytes.
     pub max_buffer_size: u64,
+    /// Storage buffers one shader stage may bind (grove's search needs `STORAGE_BUFFERS`).
     pub max_storage_buffers_per_shader_stage: u32,
+    /// Threads per workgroup.
     pub max_compute_invocations_per_workgroup: u32,
+    /// Workgroups per dispatch dimension.
     pub max_compute_workgroups_per_dimension: u32,
     /// A software implementation (device type `Cpu`).
     pub software: bool,
@@ -129,9 +137,13 @@ fn pick(all: &[wgpu::Adapter], choice: AdapterChoice) -> Option<usize> {
 
 /// A wgpu device and queue, requested with the adapter's own limits.
 pub struct GpuContext {
+    /// The logical device.
     pub device: wgpu::Device,
+    /// Its queue (one for everything grove submits).
     pub queue: wgpu::Queue,
+    /// Which adapter it is.
     pub adapter: AdapterSummary,
+    /// The limits the device was requested with (the adapter's own).
     pub limits: wgpu::Limits,
 }
 

@@ -10,30 +10,51 @@ use crate::env::BatchEnv;
 use crate::error::Result;
 use std::collections::HashMap;
 
+/// `shaders/common.wgsl`: the helpers every pass shares.
 pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
+/// `shaders/rng.wgsl`: `grove::rng`'s hash in 32-bit WGSL.
 pub const RNG_WGSL: &str = include_str!("../../../shaders/rng.wgsl");
+/// `shaders/select.wgsl`: step 1, the tree policy's walk.
 pub const SELECT_WGSL: &str = include_str!("../../../shaders/select.wgsl");
+/// `shaders/expand.wgsl`: step 2, the environment step and the new node.
 pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
+/// `shaders/evaluate.wgsl`: step 3, the uniform evaluator and the MLP.
 pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
+/// `shaders/backup.wgsl`: step 4, the backup and adaptive n_MCTS (4-1).
 pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
+/// `shaders/summary.wgsl`: a search's first and last passes.
 pub const SUMMARY_WGSL: &str = include_str!("../../../shaders/summary.wgsl");
+/// `shaders/forest.wgsl`: reset and tree reuse.
 pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
+/// `shaders/simulate.wgsl`: every simulation of a search in one dispatch.
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
 
 /// Every kernel grove dispatches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
+    /// `select_leaf`: every tree walks to its leaf.
     Select,
+    /// `expand`: the leaf edges' environment step and new nodes.
     Expand,
+    /// `root_prepare`: flags and observes the roots that need an evaluation.
     RootPrepare,
+    /// `step_batch`: one environment step of B given states (parity tests).
     StepBatch,
+    /// `evaluate_uniform`: pi = 1/A, V = 0.
     EvaluateUniform,
+    /// `evaluate_mlp`: the MLP, one workgroup per tree.
     EvaluateMlp,
+    /// `evaluate_mlp_rows`: the MLP, one thread per tree (h <= 128).
     EvaluateMlpRows,
+    /// `backup`: the value up the path; adaptive n_MCTS at the end of the n_base phase.
     Backup,
+    /// `begin`: stores root evaluations, mixes root noise, starts min-max extremes.
     Begin,
+    /// `summary`: the root summary row of every tree.
     Summary,
+    /// `reset_roots`: fresh roots where the host's mask says.
     ResetRoots,
+    /// `advance`: the root step and tree reuse.
     Advance,
     /// Every simulation of a search in one dispatch (`simulate.wgsl`), uniform evaluator.
     SimulateUniform,
@@ -71,6 +92,7 @@ impl Kernel {
         self != Kernel::EvaluateMlp
     }
 
+    /// The kernels a search may dispatch (compiled when a GPU executor is made).
     pub const SEARCH: [Kernel; 12] = [
         Kernel::Select,
         Kernel::Expand,
@@ -142,6 +164,7 @@ impl Pipelines {
         Ok(Pipelines { map })
     }
 
+    /// The pipeline of kernel `k` (compiled by `new`).
     pub fn get(&self, k: Kernel) -> &wgpu::ComputePipeline {
         &self.map[&k]
     }

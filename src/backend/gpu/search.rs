@@ -193,18 +193,22 @@ impl GpuExecutor {
         Ok(g)
     }
 
+    /// B.
     pub fn trees(&self) -> usize {
         self.bufs.shape.trees
     }
 
+    /// The forest's shape on the device.
     pub fn shape(&self) -> Shape {
         self.bufs.shape
     }
 
+    /// The device it runs on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
     }
 
+    /// The search config it was built for.
     pub fn config(&self) -> &SearchConfig {
         &self.cfg
     }

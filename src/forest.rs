@@ -6,6 +6,9 @@
 //! allocated in creation order, so a parent's index is always below its children's.
 //!
 //! Storage knows no policy: it allocates, links, resets and compacts; `search` decides what to store.
+//!
+//! The arrays are declared once, in `forest_arrays!` below; [`Forest`] and [`Trees`] are built
+//! from that list, and so are the GPU executor's buffers (`backend/gpu/layout.rs`).
 
 use crate::error::{Error, Result, check_len};
 
@@ -49,137 +52,195 @@ impl Shape {
     }
 }
 
-/// A contiguous range of trees of a [`Forest`] (or the whole forest), borrowed mutably. The slices
-/// start at the range's first tree; the shapes below are for `len` trees.
-#[derive(Debug)]
-pub struct Trees<'a> {
-    /// N: nodes per tree.
-    pub capacity: usize,
-    /// A: actions per node.
-    pub actions: usize,
-    /// S: f32 values per environment state.
-    pub state_size: usize,
-    /// Index of the first tree of this range in the forest.
-    pub first: usize,
-    /// `[len, N, S]` environment state of each node.
-    pub state: &'a mut [f32],
-    /// `[len, N]` parent node index, [`NONE`] at the root.
-    pub parent: &'a mut [i32],
-    /// `[len, N]` the action on the edge from the parent.
-    pub action_from_parent: &'a mut [u32],
-    /// `[len, N]` simulations that passed through the node, its creation included.
-    pub node_visits: &'a mut [u32],
-    /// `[len, N]` V(s) from the evaluator when the node was created (0 at terminals).
-    pub raw_value: &'a mut [f32],
-    /// `[len, N]` 1 where the environment terminated on entering the node.
-    pub terminal: &'a mut [u32],
-    /// `[len, N, A]` child node index, [`NONE`] while the edge is unexpanded.
-    pub child: &'a mut [i32],
-    /// `[len, N, A]` pi(a|s), the evaluator's prior.
-    pub prior: &'a mut [f32],
-    /// `[len, N, A]` r(s, a) from the environment step along the edge.
-    pub reward: &'a mut [f32],
-    /// `[len, N, A]` n(s, a).
-    pub edge_visits: &'a mut [u32],
-    /// `[len, N, A]` W(s, a): the sum of the returns backed up through the edge.
-    pub edge_value_sum: &'a mut [f32],
-    /// `[len]` the next free node index (= nodes in use).
-    pub next_free: &'a mut [u32],
-    /// `[len, N]` scratch for compaction (old index -> new index).
-    pub remap: &'a mut [i32],
+/// The forest's arrays, declared once: `name: element [shape] = initial value`, each with its doc.
+/// Shapes start with B; the rest (N, A, S) is one tree's part. `forest_arrays!(m { more })` calls
+/// `m! { <these arrays>, more }`: [`Forest`] and [`Trees`] are built from it here, and the GPU
+/// executor's buffers from it and its own arrays (`backend/gpu/layout.rs`), so a new search array
+/// is one line here.
+macro_rules! forest_arrays {
+    ($callback:ident { $($more:tt)* }) => {
+        $callback! {
+            /// `[B, N, S]` environment state of each node.
+            state: f32 [B, N, S] = 0.0,
+            /// `[B, N]` parent node index, [`NONE`](crate::forest::NONE) at the root.
+            parent: i32 [B, N] = $crate::forest::NONE,
+            /// `[B, N]` the action on the edge from the parent.
+            action_from_parent: u32 [B, N] = 0,
+            /// `[B, N]` n(s): simulations that passed through the node, its creation included.
+            node_visits: u32 [B, N] = 0,
+            /// `[B, N]` V(s) from the evaluator when the node was created (0 at terminals).
+            raw_value: f32 [B, N] = 0.0,
+            /// `[B, N]` 1 where the environment terminated on entering the node.
+            terminal: u32 [B, N] = 0,
+            /// `[B, N, A]` child node index, [`NONE`](crate::forest::NONE) while the edge is
+            /// unexpanded.
+            child: i32 [B, N, A] = $crate::forest::NONE,
+            /// `[B, N, A]` pi(a|s), the evaluator's prior.
+            prior: f32 [B, N, A] = 0.0,
+            /// `[B, N, A]` r(s, a) from the environment step along the edge.
+            reward: f32 [B, N, A] = 0.0,
+            /// `[B, N, A]` n(s, a): visits of the edge.
+            edge_visits: u32 [B, N, A] = 0,
+            /// `[B, N, A]` W(s, a): the sum of the returns backed up through the edge.
+            edge_value_sum: f32 [B, N, A] = 0.0,
+            /// `[B]` the next free node index of each tree (= nodes in use).
+            next_free: u32 [B] = 1,
+            /// `[B, N]` scratch for compaction (old index -> new index).
+            remap: i32 [B, N] = $crate::forest::NONE,
+            $($more)*
+        }
+    };
+}
+pub(crate) use forest_arrays;
+
+/// One axis of a tree's part of an array.
+#[derive(Clone, Copy, Debug)]
+enum Axis {
+    N,
+    A,
+    S,
 }
 
-/// The whole forest, owning its arrays. See the module docs for the layout.
-#[derive(Clone, Debug)]
-pub struct Forest {
-    shape: Shape,
-    state: Vec<f32>,
-    parent: Vec<i32>,
-    action_from_parent: Vec<u32>,
-    node_visits: Vec<u32>,
-    raw_value: Vec<f32>,
-    terminal: Vec<u32>,
-    child: Vec<i32>,
-    prior: Vec<f32>,
-    reward: Vec<f32>,
-    edge_visits: Vec<u32>,
-    edge_value_sum: Vec<f32>,
-    next_free: Vec<u32>,
-    remap: Vec<i32>,
+/// Elements of one tree's part of an array of per-tree shape `axes`.
+#[inline(always)]
+fn per_tree(n: usize, a: usize, s: usize, axes: &[Axis]) -> usize {
+    axes.iter()
+        .map(|x| match x {
+            Axis::N => n,
+            Axis::A => a,
+            Axis::S => s,
+        })
+        .product()
 }
+
+/// [`Forest`] (owning), [`Trees`] (a borrowed range) and their array plumbing, from
+/// [`forest_arrays`].
+macro_rules! define_forest {
+    ($( $(#[doc = $doc:literal])* $name:ident : $ty:ty [B $(, $axis:ident)*] = $init:expr ),+ $(,)?) => {
+        /// A contiguous range of trees of a [`Forest`] (or the whole forest), borrowed mutably. The
+        /// slices start at the range's first tree; their shapes are the forest's with `len` trees
+        /// in place of B.
+        #[derive(Debug)]
+        pub struct Trees<'a> {
+            /// N: nodes per tree.
+            pub capacity: usize,
+            /// A: actions per node.
+            pub actions: usize,
+            /// S: f32 values per environment state.
+            pub state_size: usize,
+            /// Index of the first tree of this range in the forest.
+            pub first: usize,
+            $( $(#[doc = $doc])* pub $name: &'a mut [$ty], )+
+        }
+
+        /// The whole forest, owning its arrays. See the module docs for the layout.
+        #[derive(Clone, Debug)]
+        pub struct Forest {
+            shape: Shape,
+            $( $name: Vec<$ty>, )+
+        }
+
+        impl Forest {
+            /// The names of the forest's arrays, in declaration order.
+            pub const ARRAYS: &'static [&'static str] = &[$(stringify!($name)),+];
+
+            /// An empty forest: every tree holds one root node with zero state, unevaluated (0
+            /// visits).
+            pub fn new(shape: Shape) -> Self {
+                let (b, n, a, s) = (shape.trees, shape.capacity, shape.actions, shape.state_size);
+                Forest {
+                    shape,
+                    $( $name: vec![$init; b * per_tree(n, a, s, &[$(Axis::$axis),*])], )+
+                }
+            }
+
+            /// Bytes held by the forest's arrays.
+            pub fn bytes(&self) -> usize {
+                0 $( + self.$name.len() * std::mem::size_of::<$ty>() )+
+            }
+
+            /// All trees, mutably.
+            pub fn trees_mut(&mut self) -> Trees<'_> {
+                Trees {
+                    capacity: self.shape.capacity,
+                    actions: self.shape.actions,
+                    state_size: self.shape.state_size,
+                    first: 0,
+                    $( $name: &mut self.$name, )+
+                }
+            }
+
+            $( $(#[doc = $doc])* pub fn $name(&self) -> &[$ty] { &self.$name } )+
+
+            /// The bytes of array `name` (one of [`Forest::ARRAYS`]), e.g. to fill it from a
+            /// device buffer.
+            pub fn array_bytes_mut(&mut self, name: &str) -> Option<&mut [u8]> {
+                match name {
+                    $( stringify!($name) => Some(bytemuck::cast_slice_mut(&mut self.$name)), )+
+                    _ => None,
+                }
+            }
+        }
+
+        impl<'a> Trees<'a> {
+            /// A shorter-lived borrow of the same range.
+            pub fn reborrow(&mut self) -> Trees<'_> {
+                Trees {
+                    capacity: self.capacity,
+                    actions: self.actions,
+                    state_size: self.state_size,
+                    first: self.first,
+                    $( $name: self.$name, )+
+                }
+            }
+
+            /// Splits into trees `[0, k)` and `[k, len)` (k <= len).
+            pub fn split_at(self, k: usize) -> (Trees<'a>, Trees<'a>) {
+                let (n, a, s) = (self.capacity, self.actions, self.state_size);
+                $( let $name = self.$name.split_at_mut(k * per_tree(n, a, s, &[$(Axis::$axis),*])); )+
+                let left = Trees {
+                    capacity: n,
+                    actions: a,
+                    state_size: s,
+                    first: self.first,
+                    $( $name: $name.0, )+
+                };
+                let right = Trees {
+                    capacity: n,
+                    actions: a,
+                    state_size: s,
+                    first: self.first + k,
+                    $( $name: $name.1, )+
+                };
+                (left, right)
+            }
+
+            /// Tree `t` of this range alone (a range of length 1). One bounds check per array:
+            /// this sits on the hot path of every phase.
+            #[inline]
+            pub fn tree(&mut self, t: usize) -> Trees<'_> {
+                let (n, a, s) = (self.capacity, self.actions, self.state_size);
+                Trees {
+                    capacity: n,
+                    actions: a,
+                    state_size: s,
+                    first: self.first + t,
+                    $( $name: {
+                        let len = per_tree(n, a, s, &[$(Axis::$axis),*]);
+                        &mut self.$name[t * len..(t + 1) * len]
+                    }, )+
+                }
+            }
+        }
+    };
+}
+
+forest_arrays!(define_forest {});
 
 impl Forest {
-    /// An empty forest: every tree holds one root node with zero state, unevaluated (0 visits).
-    pub fn new(shape: Shape) -> Self {
-        let Shape {
-            trees: b,
-            capacity: n,
-            actions: a,
-            state_size: s,
-        } = shape;
-        let mut f = Forest {
-            shape,
-            state: vec![0.0; b * n * s],
-            parent: vec![NONE; b * n],
-            action_from_parent: vec![0; b * n],
-            node_visits: vec![0; b * n],
-            raw_value: vec![0.0; b * n],
-            terminal: vec![0; b * n],
-            child: vec![NONE; b * n * a],
-            prior: vec![0.0; b * n * a],
-            reward: vec![0.0; b * n * a],
-            edge_visits: vec![0; b * n * a],
-            edge_value_sum: vec![0.0; b * n * a],
-            next_free: vec![1; b],
-            remap: vec![NONE; b * n],
-        };
-        f.next_free.fill(1);
-        f
-    }
-
     /// B, N, A and S of this forest.
     pub fn shape(&self) -> Shape {
         self.shape
-    }
-
-    /// Bytes held by the forest's arrays.
-    pub fn bytes(&self) -> usize {
-        let Shape {
-            trees: b,
-            capacity: n,
-            actions: a,
-            state_size: s,
-        } = self.shape;
-        4 * (b * n * s + b * n * 6 + b * n * a * 5 + b)
-    }
-
-    /// All trees, mutably.
-    pub fn trees_mut(&mut self) -> Trees<'_> {
-        let Shape {
-            capacity,
-            actions,
-            state_size,
-            ..
-        } = self.shape;
-        Trees {
-            capacity,
-            actions,
-            state_size,
-            first: 0,
-            state: &mut self.state,
-            parent: &mut self.parent,
-            action_from_parent: &mut self.action_from_parent,
-            node_visits: &mut self.node_visits,
-            raw_value: &mut self.raw_value,
-            terminal: &mut self.terminal,
-            child: &mut self.child,
-            prior: &mut self.prior,
-            reward: &mut self.reward,
-            edge_visits: &mut self.edge_visits,
-            edge_value_sum: &mut self.edge_value_sum,
-            next_free: &mut self.next_free,
-            remap: &mut self.remap,
-        }
     }
 
     /// Replaces every tree by a single unevaluated root with the given state (`[B, S]`).
@@ -192,56 +253,6 @@ impl Forest {
         }
         Ok(())
     }
-
-    // Read-only views of the arrays (shapes as in [`Trees`]), for results, tests and upload.
-    /// `[B, N, S]` environment state of each node.
-    pub fn state(&self) -> &[f32] {
-        &self.state
-    }
-    /// `[B, N]` parent node index, [`NONE`] at a root.
-    pub fn parent(&self) -> &[i32] {
-        &self.parent
-    }
-    /// `[B, N]` the action on the edge from the parent.
-    pub fn action_from_parent(&self) -> &[u32] {
-        &self.action_from_parent
-    }
-    /// `[B, N]` simulations that passed through the node, its creation included.
-    pub fn node_visits(&self) -> &[u32] {
-        &self.node_visits
-    }
-    /// `[B, N]` V(s) from the evaluator when the node was created (0 at terminals).
-    pub fn raw_value(&self) -> &[f32] {
-        &self.raw_value
-    }
-    /// `[B, N]` 1 where the environment terminated on entering the node.
-    pub fn terminal(&self) -> &[u32] {
-        &self.terminal
-    }
-    /// `[B, N, A]` child node index, [`NONE`] while the edge is unexpanded.
-    pub fn child(&self) -> &[i32] {
-        &self.child
-    }
-    /// `[B, N, A]` pi(a|s), the evaluator's prior.
-    pub fn prior(&self) -> &[f32] {
-        &self.prior
-    }
-    /// `[B, N, A]` r(s, a) from the environment step along the edge.
-    pub fn reward(&self) -> &[f32] {
-        &self.reward
-    }
-    /// `[B, N, A]` n(s, a): visits of the edge.
-    pub fn edge_visits(&self) -> &[u32] {
-        &self.edge_visits
-    }
-    /// `[B, N, A]` W(s, a): the sum of the returns backed up through the edge.
-    pub fn edge_value_sum(&self) -> &[f32] {
-        &self.edge_value_sum
-    }
-    /// `[B]` the next free node index of each tree (= nodes in use).
-    pub fn next_free(&self) -> &[u32] {
-        &self.next_free
-    }
 }
 
 impl<'a> Trees<'a> {
@@ -253,87 +264,6 @@ impl<'a> Trees<'a> {
     /// No trees in this range.
     pub fn is_empty(&self) -> bool {
         self.next_free.is_empty()
-    }
-
-    /// A shorter-lived borrow of the same range.
-    pub fn reborrow(&mut self) -> Trees<'_> {
-        Trees {
-            capacity: self.capacity,
-            actions: self.actions,
-            state_size: self.state_size,
-            first: self.first,
-            state: self.state,
-            parent: self.parent,
-            action_from_parent: self.action_from_parent,
-            node_visits: self.node_visits,
-            raw_value: self.raw_value,
-            terminal: self.terminal,
-            child: self.child,
-            prior: self.prior,
-            reward: self.reward,
-            edge_visits: self.edge_visits,
-            edge_value_sum: self.edge_value_sum,
-            next_free: self.next_free,
-            remap: self.remap,
-        }
-    }
-
-    /// Splits into trees `[0, k)` and `[k, len)` (k <= len).
-    pub fn split_at(self, k: usize) -> (Trees<'a>, Trees<'a>) {
-        let (n, a, s) = (self.capacity, self.actions, self.state_size);
-        let (state, state_r) = self.state.split_at_mut(k * n * s);
-        let (parent, parent_r) = self.parent.split_at_mut(k * n);
-        let (action_from_parent, action_from_parent_r) =
-            self.action_from_parent.split_at_mut(k * n);
-        let (node_visits, node_visits_r) = self.node_visits.split_at_mut(k * n);
-        let (raw_value, raw_value_r) = self.raw_value.split_at_mut(k * n);
-        let (terminal, terminal_r) = self.terminal.split_at_mut(k * n);
-        let (child, child_r) = self.child.split_at_mut(k * n * a);
-        let (prior, prior_r) = self.prior.split_at_mut(k * n * a);
-        let (reward, reward_r) = self.reward.split_at_mut(k * n * a);
-        let (edge_visits, edge_visits_r) = self.edge_visits.split_at_mut(k * n * a);
-        let (edge_value_sum, edge_value_sum_r) = self.edge_value_sum.split_at_mut(k * n * a);
-        let (next_free, next_free_r) = self.next_free.split_at_mut(k);
-        let (remap, remap_r) = self.remap.split_at_mut(k * n);
-        let left = Trees {
-            capacity: n,
-            actions: a,
-            state_size: s,
-            first: self.first,
-            state,
-            parent,
-            action_from_parent,
-            node_visits,
-            raw_value,
-            terminal,
-            child,
-            prior,
-            reward,
-            edge_visits,
-            edge_value_sum,
-            next_free,
-            remap,
-        };
-        let right = Trees {
-            capacity: n,
-            actions: a,
-            state_size: s,
-            first: self.first + k,
-            state: state_r,
-            parent: parent_r,
-            action_from_parent: action_from_parent_r,
-            node_visits: node_visits_r,
-            raw_value: raw_value_r,
-            terminal: terminal_r,
-            child: child_r,
-            prior: prior_r,
-            reward: reward_r,
-            edge_visits: edge_visits_r,
-            edge_value_sum: edge_value_sum_r,
-            next_free: next_free_r,
-            remap: remap_r,
-        };
-        (left, right)
     }
 
     /// Splits into consecutive ranges of at most `per` trees (the last may be shorter).
@@ -350,33 +280,6 @@ impl<'a> Trees<'a> {
             out.push(rest);
         }
         out
-    }
-
-    /// Tree `t` of this range alone (a range of length 1). One bounds check per array: this sits on
-    /// the hot path of every phase.
-    #[inline]
-    pub fn tree(&mut self, t: usize) -> Trees<'_> {
-        let (n, a, s) = (self.capacity, self.actions, self.state_size);
-        let (node, edge) = (t * n..(t + 1) * n, t * n * a..(t + 1) * n * a);
-        Trees {
-            capacity: n,
-            actions: a,
-            state_size: s,
-            first: self.first + t,
-            state: &mut self.state[t * n * s..(t + 1) * n * s],
-            parent: &mut self.parent[node.clone()],
-            action_from_parent: &mut self.action_from_parent[node.clone()],
-            node_visits: &mut self.node_visits[node.clone()],
-            raw_value: &mut self.raw_value[node.clone()],
-            terminal: &mut self.terminal[node.clone()],
-            child: &mut self.child[edge.clone()],
-            prior: &mut self.prior[edge.clone()],
-            reward: &mut self.reward[edge.clone()],
-            edge_visits: &mut self.edge_visits[edge.clone()],
-            edge_value_sum: &mut self.edge_value_sum[edge],
-            next_free: &mut self.next_free[t..t + 1],
-            remap: &mut self.remap[node],
-        }
     }
 
     // ----- single-tree operations: `self` must be a range of one tree (see [`Trees::tree`]) -----

@@ -7,7 +7,6 @@ use super::layout::{Dim, Dims};
 pub use super::layout::{Params, STORAGE, Storage, TABLE_LEN, TreeGpu};
 use crate::error::{Error, Result};
 use crate::forest::{Forest, Shape};
-use bytemuck::Pod;
 
 /// Storage buffers in the bind group (bindings 1..=STORAGE_BUFFERS).
 pub const STORAGE_BUFFERS: u32 = STORAGE.len() as u32;
@@ -179,41 +178,25 @@ impl Buffers {
         })
     }
 
-    /// The whole forest, copied back to the host (for tests and debugging; a search never needs it).
+    /// The whole forest, copied back to the host (for tests and debugging; a search never needs it):
+    /// every array of [`Forest::ARRAYS`] from the buffer of the same name.
     pub fn download(&self, ctx: &GpuContext) -> Result<Forest> {
         let enc = ctx.device.create_command_encoder(&Default::default());
-        let bufs = [
-            &self.state,
-            &self.parent,
-            &self.action_from_parent,
-            &self.node_visits,
-            &self.raw_value,
-            &self.terminal,
-            &self.child,
-            &self.prior,
-            &self.reward,
-            &self.edge_visits,
-            &self.edge_value_sum,
-            &self.next_free,
-        ];
+        let bufs: Vec<&wgpu::Buffer> = Forest::ARRAYS
+            .iter()
+            .map(|name| {
+                self.storage
+                    .by_name(name)
+                    .expect("every forest array is a buffer")
+            })
+            .collect();
         let data = ctx.submit_and_read(enc, &bufs)?;
         let mut forest = Forest::new(self.shape);
-        let t = forest.trees_mut();
-        fn copy<T: Pod>(dst: &mut [T], src: &[u8]) {
-            dst.copy_from_slice(&bytemuck::cast_slice::<u8, T>(src)[..dst.len()]);
+        for (name, bytes) in Forest::ARRAYS.iter().zip(&data) {
+            let dst = forest.array_bytes_mut(name).expect("a forest array");
+            let n = dst.len();
+            dst.copy_from_slice(&bytes[..n]);
         }
-        copy(t.state, &data[0]);
-        copy(t.parent, &data[1]);
-        copy(t.action_from_parent, &data[2]);
-        copy(t.node_visits, &data[3]);
-        copy(t.raw_value, &data[4]);
-        copy(t.terminal, &data[5]);
-        copy(t.child, &data[6]);
-        copy(t.prior, &data[7]);
-        copy(t.reward, &data[8]);
-        copy(t.edge_visits, &data[9]);
-        copy(t.edge_value_sum, &data[10]);
-        copy(t.next_free, &data[11]);
         Ok(forest)
     }
 }

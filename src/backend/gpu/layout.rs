@@ -360,35 +360,21 @@ macro_rules! storage_buffers {
             pub fn in_binding_order(&self) -> Vec<&wgpu::Buffer> {
                 vec![$( &self.$name ),+]
             }
+
+            /// The buffer called `name`.
+            pub fn by_name(&self, name: &str) -> Option<&wgpu::Buffer> {
+                match name {
+                    $( stringify!($name) => Some(&self.$name), )+
+                    _ => None,
+                }
+            }
         }
     };
 }
 
-storage_buffers! {
-    /// the node states
-    state: f32 [B, N, S] = 0.0,
-    /// the parent node (-1 at the root)
-    parent: i32 [B, N] = crate::forest::NONE,
-    /// the action that led here from the parent
-    action_from_parent: u32 [B, N] = 0,
-    /// n(s)
-    node_visits: u32 [B, N] = 0,
-    /// the evaluator's V(s)
-    raw_value: f32 [B, N] = 0.0,
-    /// 1 where the node is terminal
-    terminal: u32 [B, N] = 0,
-    /// the child under each edge (-1 unexpanded)
-    child: i32 [B, N, A] = crate::forest::NONE,
-    /// pi(a|s)
-    prior: f32 [B, N, A] = 0.0,
-    /// r(s, a)
-    reward: f32 [B, N, A] = 0.0,
-    /// n(s, a)
-    edge_visits: u32 [B, N, A] = 0,
-    /// W(s, a)
-    edge_value_sum: f32 [B, N, A] = 0.0,
-    /// the next unused node of each tree
-    next_free: u32 [B] = 1,
+// The forest's arrays (declared once, in `forest.rs`, with the CPU executor's forest), then the
+// device's own.
+crate::forest::forest_arrays!(storage_buffers {
     /// the per-tree records
     trees: TreeGpu [B] = TreeGpu::default(),
     /// the expanded (or advanced) next state; the input of reset_roots
@@ -405,13 +391,11 @@ storage_buffers! {
     out: f32 [B, Summary] = 0.0,
     /// MLP parameters, eval::mlp::PARAM_NAMES order
     weights: f32 [W] = 0.0,
-    /// reroot scratch
-    remap: i32 [B, N] = crate::forest::NONE,
     /// Dirichlet root noise eta [B, A] (from the host), then the saved root priors [B, A]
     root_noise: f32 [B, A2] = 0.0,
     /// the window baseline's ring of past variances (from the host, which updates its copy)
     window: f32 [B, K] = 0.0,
-}
+});
 
 /// What every phase shader starts with: the constants and codes, [`Params`], [`TreeGpu`] (as
 /// `Tree`), and the bindings of [`STORAGE`]; then `shaders/common.wgsl` follows.

@@ -8,8 +8,9 @@
 //   pi = softmax(logits) = exp(l - max l) / sum exp(l - max l);
 // act: ELU (x >= 0 ? x : exp(x) - 1), ReLU or tanh. `weights` holds candle's parameters flat in
 // `PARAM_NAMES` order: W1 [h, O], b1 [h], W2 [h, h], b2 [h], Wp [A, h], bp [A], wv [1, h], bv [1]
-// (row-major, so W[j, i] is at j * cols + i). One workgroup of 64 threads per tree; h <= 1024,
-// A + 1 <= 16.
+// (row-major, so W[j, i] is at j * cols + i; offsets from `mlp_offsets()`, generated from
+// layout.rs). One workgroup of WORKGROUP threads per tree; h <= MLP_HIDDEN_MAX,
+// A + 1 <= MLP_OUTPUTS_MAX.
 
 @compute @workgroup_size(WORKGROUP)
 fn evaluate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -30,10 +31,9 @@ fn evaluate_uniform_tree(t: u32) {
     eval_value[t] = 0.0;
 }
 
-const H_MAX: u32 = 1024u;
-var<workgroup> h1: array<f32, 1024>;
-var<workgroup> h2: array<f32, 1024>;
-var<workgroup> partial: array<f32, 16u * WORKGROUP>; // [16 outputs, WORKGROUP threads]
+var<workgroup> h1: array<f32, MLP_HIDDEN_MAX>;
+var<workgroup> h2: array<f32, MLP_HIDDEN_MAX>;
+var<workgroup> partial: array<f32, MLP_OUTPUTS_MAX * WORKGROUP>; // [outputs, WORKGROUP threads]
 var<workgroup> wflag: u32;
 
 fn activate(x: f32) -> f32 {
@@ -49,7 +49,7 @@ fn activate(x: f32) -> f32 {
 // The end of both MLP kernels for tree t: `raw` holds the A policy logits and then the value, all
 // without their biases (weights at bp and bv); adds them and writes eval_prior[t] = softmax(logits)
 // and eval_value[t].
-fn store_heads(t: u32, raw: array<f32, 16>, bp: u32, bv: u32) {
+fn store_heads(t: u32, raw: array<f32, MLP_OUTPUTS_MAX>, bp: u32, bv: u32) {
     let a = P.a;
     var heads = raw;
     var m = -P.inf;
@@ -86,14 +86,15 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     let o = P.o;
     let h = P.hidden;
     let a = P.a;
-    let w1 = 0u;
-    let b1 = w1 + h * o;
-    let w2 = b1 + h;
-    let b2 = w2 + h * h;
-    let wp = b2 + h;
-    let bp = wp + a * h;
-    let wv = bp + a;
-    let bv = wv + h;
+    let m = mlp_offsets();
+    let w1 = m.w1;
+    let b1 = m.b1;
+    let w2 = m.w2;
+    let b2 = m.b2;
+    let wp = m.wp;
+    let bp = m.bp;
+    let wv = m.wv;
+    let bv = m.bv;
     for (var j = lid; j < h; j += WORKGROUP) {
         var acc = 0.0;
         for (var i = 0u; i < o; i++) {
@@ -124,7 +125,7 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     }
     workgroupBarrier();
     if lid == 0u {
-        var heads: array<f32, 16>;
+        var heads: array<f32, MLP_OUTPUTS_MAX>;
         for (var k = 0u; k <= a; k++) {
             var s = 0.0;
             for (var i = 0u; i < WORKGROUP; i++) {
@@ -136,10 +137,9 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     }
 }
 
-// evaluate_mlp_rows: the same network, one thread per tree (the host uses it for h <= 128): h1 in registers/private
+// evaluate_mlp_rows: the same network, one thread per tree (for h <= MLP_ROWS_HIDDEN_MAX): h1 in registers/private
 // memory, then each h2 unit is folded straight into the heads, so no workgroup memory or barriers
 // (what a software adapter runs fastest). Same equations as evaluate_mlp.
-const H_ROWS: u32 = 256u;
 
 @compute @workgroup_size(WORKGROUP)
 fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -151,18 +151,20 @@ fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
     let o = P.o;
     let h = P.hidden;
     let a = P.a;
-    let b1 = h * o;
-    let w2 = b1 + h;
-    let b2 = w2 + h * h;
-    let wp = b2 + h;
-    let bp = wp + a * h;
-    let wv = bp + a;
-    let bv = wv + h;
-    var x: array<f32, 8>;
+    let m = mlp_offsets();
+    let w1 = m.w1;
+    let b1 = m.b1;
+    let w2 = m.w2;
+    let b2 = m.b2;
+    let wp = m.wp;
+    let bp = m.bp;
+    let wv = m.wv;
+    let bv = m.bv;
+    var x: State;
     for (var i = 0u; i < o; i++) {
         x[i] = leaf_obs[t * o + i];
     }
-    var z1: array<f32, 256>;
+    var z1: array<f32, MLP_ROWS_HIDDEN_MAX>;
     for (var j = 0u; j < h; j++) {
         var acc = 0.0;
         for (var i = 0u; i < o; i++) {
@@ -170,7 +172,7 @@ fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
         }
         z1[j] = activate(acc + weights[b1 + j]);
     }
-    var heads: array<f32, 16>;
+    var heads: array<f32, MLP_OUTPUTS_MAX>;
     for (var j = 0u; j < h; j++) {
         var acc = 0.0;
         for (var i = 0u; i < h; i++) {

@@ -163,9 +163,10 @@ impl BatchEnv for Racecar {
                 -std::f32::consts::PI,
                 std::f32::consts::PI,
             );
+            // The goal in the car's frame: `dist` along the unit vector at `bearing`.
             let (sin, cos) = sin_cos(bearing);
-            s[0] = dist * cos;
-            s[1] = dist * sin;
+            let goal = glam::Vec2::new(cos, sin) * dist;
+            s.copy_from_slice(&goal.to_array());
         }
     }
 

@@ -21,6 +21,92 @@ pub const S_MAX: usize = 8;
 /// Entries of each of the ln and sqrt tables (T).
 pub const TABLE_LEN: usize = 1 << 16;
 
+/// The MLP pass's widest hidden layer (its workgroup arrays hold one layer).
+pub const MLP_HIDDEN_MAX: usize = 1024;
+
+/// The MLP pass's most outputs, A policy logits and the value (its `heads` array).
+pub const MLP_OUTPUTS_MAX: usize = 16;
+
+/// The widest hidden layer the one-thread-per-tree MLP kernel takes (its private `z1` array);
+/// wider networks run one workgroup per tree.
+pub const MLP_ROWS_HIDDEN_MAX: usize = 128;
+
+/// One dimension of an MLP parameter in the weight buffer.
+#[derive(Clone, Copy, Debug)]
+pub enum MlpDim {
+    /// O, the observation size.
+    O,
+    /// h, the hidden width.
+    H,
+    /// A, the actions.
+    A,
+    /// 1.
+    One,
+}
+
+/// The MLP's parameters in the device's weight buffer, in `eval::mlp::PARAM_NAMES` order
+/// (candle's layout, `W [out, in]`): the WGSL name of each one's offset, and its rows and columns.
+pub const MLP_PARAMS: &[(&str, MlpDim, MlpDim)] = &[
+    ("w1", MlpDim::H, MlpDim::O),
+    ("b1", MlpDim::H, MlpDim::One),
+    ("w2", MlpDim::H, MlpDim::H),
+    ("b2", MlpDim::H, MlpDim::One),
+    ("wp", MlpDim::A, MlpDim::H),
+    ("bp", MlpDim::A, MlpDim::One),
+    ("wv", MlpDim::One, MlpDim::H),
+    ("bv", MlpDim::One, MlpDim::One),
+];
+
+/// Floats of the weight buffer for a network of O = `o`, hidden width `h` and A = `a`.
+pub fn mlp_weights(o: usize, h: usize, a: usize) -> usize {
+    let size = |d: MlpDim| match d {
+        MlpDim::O => o,
+        MlpDim::H => h,
+        MlpDim::A => a,
+        MlpDim::One => 1,
+    };
+    MLP_PARAMS.iter().map(|&(_, r, c)| size(r) * size(c)).sum()
+}
+
+/// `struct MlpOffsets` and `fn mlp_offsets()`: each parameter's offset in `weights`, from `P`.
+fn mlp_offsets_wgsl() -> String {
+    let wgsl = |d: MlpDim| match d {
+        MlpDim::O => "P.o",
+        MlpDim::H => "P.hidden",
+        MlpDim::A => "P.a",
+        MlpDim::One => "1u",
+    };
+    let mut s = String::from(
+        "struct MlpOffsets {
+",
+    );
+    for (name, _, _) in MLP_PARAMS {
+        let _ = writeln!(s, "    {name}: u32,");
+    }
+    s.push_str(
+        "}
+fn mlp_offsets() -> MlpOffsets {
+    var m: MlpOffsets;
+    var at = 0u;
+",
+    );
+    for &(name, r, c) in MLP_PARAMS {
+        let _ = writeln!(
+            s,
+            "    m.{name} = at;
+    at += {} * {};",
+            wgsl(r),
+            wgsl(c)
+        );
+    }
+    s.push_str(
+        "    return m;
+}
+",
+    );
+    s
+}
+
 /// Declares `pub const NAME: u32` codes and the table [`CODES`] the WGSL prelude writes them from.
 macro_rules! codes {
     ($( $(#[doc = $doc:literal])* $name:ident = $v:literal ),+ $(,)?) => {
@@ -406,12 +492,19 @@ pub fn wgsl_prelude() -> String {
     let _ = writeln!(s, "const WORKGROUP: u32 = {WORKGROUP}u;");
     let _ = writeln!(s, "const S_MAX: u32 = {S_MAX}u;");
     let _ = writeln!(s, "alias State = array<f32, {S_MAX}>;");
+    let _ = writeln!(s, "const MLP_HIDDEN_MAX: u32 = {MLP_HIDDEN_MAX}u;");
+    let _ = writeln!(s, "const MLP_OUTPUTS_MAX: u32 = {MLP_OUTPUTS_MAX}u;");
+    let _ = writeln!(
+        s,
+        "const MLP_ROWS_HIDDEN_MAX: u32 = {MLP_ROWS_HIDDEN_MAX}u;"
+    );
     for (name, v) in CODES {
         let _ = writeln!(s, "const {name}: u32 = {v}u;");
     }
     s.push_str(Params::WGSL);
     s.push_str(TreeGpu::WGSL);
     s.push_str("@group(0) @binding(0) var<uniform> P: Params;\n");
+    s.push_str(&mlp_offsets_wgsl());
     for (i, b) in STORAGE.iter().enumerate() {
         let shape: Vec<String> = b.shape.iter().map(|d| format!("{d:?}")).collect();
         let _ = writeln!(
@@ -468,6 +561,33 @@ mod tests {
         }
         // Params is a uniform block: its size must be a multiple of 16 bytes.
         assert_eq!(std::mem::size_of::<Params>() % 16, 0);
+    }
+
+    /// The weight buffer's layout is the candle network's flat parameters, tensor by tensor.
+    #[test]
+    fn mlp_params_follow_the_network() {
+        use crate::eval::{Activation, Mlp, MlpShape};
+        let shape = MlpShape {
+            obs: 6,
+            hidden: 5,
+            actions: 3,
+            activation: Activation::Elu,
+        };
+        let flat = Mlp::new(shape, 1).unwrap().flat_params().unwrap();
+        assert_eq!(flat.len(), MLP_PARAMS.len());
+        let size = |d: MlpDim| match d {
+            MlpDim::O => 6,
+            MlpDim::H => 5,
+            MlpDim::A => 3,
+            MlpDim::One => 1,
+        };
+        for (p, &(name, r, c)) in flat.iter().zip(MLP_PARAMS) {
+            assert_eq!(p.len(), size(r) * size(c), "{name}");
+        }
+        assert_eq!(
+            mlp_weights(6, 5, 3),
+            flat.iter().map(Vec::len).sum::<usize>()
+        );
     }
 
     #[test]

@@ -50,12 +50,7 @@ impl GpuEvaluator {
     fn weights(&self) -> usize {
         match *self {
             GpuEvaluator::Uniform | GpuEvaluator::Host => 1,
-            GpuEvaluator::Mlp(MlpShape {
-                obs: o,
-                hidden: h,
-                actions: a,
-                ..
-            }) => o * h + h + h * h + h + a * h + a + h + 1,
+            GpuEvaluator::Mlp(m) => code::mlp_weights(m.obs, m.hidden, m.actions),
         }
     }
 }
@@ -157,10 +152,13 @@ impl GpuExecutor {
                     shape.actions
                 )));
             }
-            if m.hidden > 1024 || m.actions + 1 > 16 {
+            if m.hidden > code::MLP_HIDDEN_MAX || m.actions + 1 > code::MLP_OUTPUTS_MAX {
                 return Err(Error::config(format!(
-                    "the GPU MLP pass allows hidden <= 1024 and A <= 15 (got hidden = {}, A = {})",
-                    m.hidden, m.actions
+                    "the GPU MLP pass allows hidden <= {} and A <= {} (got hidden = {}, A = {})",
+                    code::MLP_HIDDEN_MAX,
+                    code::MLP_OUTPUTS_MAX - 1,
+                    m.hidden,
+                    m.actions
                 )));
             }
             params.hidden = m.hidden as u32;
@@ -514,7 +512,9 @@ impl GpuExecutor {
             GpuEvaluator::Uniform => Some(Kernel::EvaluateUniform),
             // The one-thread-per-tree kernel is 2.3x faster on llvmpipe at h = 256, but its values
             // there are wrong (256-float private arrays; `tests/gpu.rs` mlp_pass_matches_candle).
-            GpuEvaluator::Mlp(m) if m.hidden <= 128 => Some(Kernel::EvaluateMlpRows),
+            GpuEvaluator::Mlp(m) if m.hidden <= code::MLP_ROWS_HIDDEN_MAX => {
+                Some(Kernel::EvaluateMlpRows)
+            }
             GpuEvaluator::Mlp(_) => Some(Kernel::EvaluateMlp),
             GpuEvaluator::Host => None,
         }

@@ -87,35 +87,27 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
     let h = P.hidden;
     let a = P.a;
     let m = mlp_offsets();
-    let w1 = m.w1;
-    let b1 = m.b1;
-    let w2 = m.w2;
-    let b2 = m.b2;
-    let wp = m.wp;
-    let bp = m.bp;
-    let wv = m.wv;
-    let bv = m.bv;
     for (var j = lid; j < h; j += WORKGROUP) {
         var acc = 0.0;
         for (var i = 0u; i < o; i++) {
-            acc += weights[w1 + j * o + i] * leaf_obs[t * o + i];
+            acc += weights[m.w1 + j * o + i] * leaf_obs[t * o + i];
         }
-        h1[j] = activate(acc + weights[b1 + j]);
+        h1[j] = activate(acc + weights[m.b1 + j]);
     }
     workgroupBarrier();
     for (var j = lid; j < h; j += WORKGROUP) {
         var acc = 0.0;
         for (var i = 0u; i < h; i++) {
-            acc += weights[w2 + j * h + i] * h1[i];
+            acc += weights[m.w2 + j * h + i] * h1[i];
         }
-        h2[j] = activate(acc + weights[b2 + j]);
+        h2[j] = activate(acc + weights[m.b2 + j]);
     }
     workgroupBarrier();
     // Heads: output k < A is logit k, k = A the value; thread lid sums rows lid, lid + 64, ...
     for (var k = 0u; k <= a; k++) {
-        var row = wp + k * h;
+        var row = m.wp + k * h;
         if k == a {
-            row = wv;
+            row = m.wv;
         }
         var acc = 0.0;
         for (var j = lid; j < h; j += WORKGROUP) {
@@ -133,7 +125,7 @@ fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
             }
             heads[k] = s;
         }
-        store_heads(t, heads, bp, bv);
+        store_heads(t, heads, m.bp, m.bv);
     }
 }
 
@@ -152,14 +144,6 @@ fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
     let h = P.hidden;
     let a = P.a;
     let m = mlp_offsets();
-    let w1 = m.w1;
-    let b1 = m.b1;
-    let w2 = m.w2;
-    let b2 = m.b2;
-    let wp = m.wp;
-    let bp = m.bp;
-    let wv = m.wv;
-    let bv = m.bv;
     var x: State;
     for (var i = 0u; i < o; i++) {
         x[i] = leaf_obs[t * o + i];
@@ -170,19 +154,19 @@ fn evaluate_mlp_rows(@builtin(global_invocation_id) gid: vec3<u32>,
         for (var i = 0u; i < o; i++) {
             acc += weights[j * o + i] * x[i];
         }
-        z1[j] = activate(acc + weights[b1 + j]);
+        z1[j] = activate(acc + weights[m.b1 + j]);
     }
     var heads: array<f32, MLP_OUTPUTS_MAX>;
     for (var j = 0u; j < h; j++) {
         var acc = 0.0;
         for (var i = 0u; i < h; i++) {
-            acc += weights[w2 + j * h + i] * z1[i];
+            acc += weights[m.w2 + j * h + i] * z1[i];
         }
-        let u = activate(acc + weights[b2 + j]);
+        let u = activate(acc + weights[m.b2 + j]);
         for (var k = 0u; k < a; k++) {
-            heads[k] += weights[wp + k * h + j] * u;
+            heads[k] += weights[m.wp + k * h + j] * u;
         }
-        heads[a] += weights[wv + j] * u;
+        heads[a] += weights[m.wv + j] * u;
     }
-    store_heads(t, heads, bp, bv);
+    store_heads(t, heads, m.bp, m.bv);
 }

@@ -38,10 +38,11 @@ pub struct ReadmeDoctests;
 #[doc = include_str!("../docs/design.md")]
 pub struct DesignDoctests;
 
+pub use backend::Transition;
 pub use env::{BatchEnv, EnvOptions, RewardVariant};
 pub use error::{Error, Result};
 pub use eval::Evaluator;
-pub use planner::{Backend, Planner, Transition};
+pub use planner::{Backend, Planner};
 pub use search::SearchConfig;
 
 /// Sets up the CPU thread count once, before any pool starts: candle 0.11 reads `RAYON_NUM_THREADS`

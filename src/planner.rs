@@ -18,7 +18,7 @@
 //! ```
 
 use crate::backend::gpu::{AdapterChoice, GpuContext, GpuExecutor};
-use crate::backend::{CpuExecutor, Executor, ExecutorInfo, PhaseTimes, Step};
+use crate::backend::{CpuExecutor, Executor, ExecutorInfo, PhaseTimes, Transition};
 use crate::env::{BatchEnv, check_actions};
 use crate::error::{Error, Result, check_len};
 use crate::eval::Evaluator;
@@ -78,21 +78,7 @@ pub struct Planner {
     note: String,
     results: Results,
     roots_set: bool,
-    step: Step,
-}
-
-/// What [`Planner::advance`] stepped: `next_states` `[B, S]`, `rewards`, `terminated` and
-/// `reused` `[B]` (whether the tree kept the subtree under the action).
-#[derive(Debug)]
-pub struct Transition<'a> {
-    /// `[B, S]` the states after the actions.
-    pub next_states: &'a [f32],
-    /// `[B]` the rewards of the actions.
-    pub rewards: &'a [f32],
-    /// `[B]` whether the episode ended there.
-    pub terminated: &'a [bool],
-    /// `[B]` whether the tree kept its subtree (tree reuse, and the edge had been expanded).
-    pub reused: &'a [bool],
+    step: Transition,
 }
 
 impl Planner {
@@ -180,7 +166,7 @@ impl Planner {
         Ok(Planner {
             stats: ForestStats::new(keys, shape.actions, &config),
             results: Results::new(b, shape.actions),
-            step: Step::new(b, shape.state_size),
+            step: Transition::new(b, shape.state_size),
             env,
             evaluator,
             config,
@@ -302,7 +288,7 @@ impl Planner {
     /// Takes `actions` (`[B]`, usually `results().action`) from every root: steps the environment,
     /// and with tree reuse keeps the subtree under each action as the new tree (a fresh root where
     /// the edge was never expanded). Returns the transition.
-    pub fn advance(&mut self, actions: &[u32]) -> Result<Transition<'_>> {
+    pub fn advance(&mut self, actions: &[u32]) -> Result<&Transition> {
         let b = self.trees();
         check_len(
             "advance actions",
@@ -317,12 +303,7 @@ impl Planner {
             ));
         }
         self.executor.advance(actions, &mut self.step)?;
-        Ok(Transition {
-            next_states: &self.step.next_states,
-            rewards: &self.step.rewards,
-            terminated: &self.step.terminated,
-            reused: &self.step.reused,
-        })
+        Ok(&self.step)
     }
 }
 

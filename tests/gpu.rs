@@ -318,7 +318,7 @@ fn compare_uniform_with(
         let actions = c.action.clone();
         let cpu_next = cpu.advance(&actions).unwrap().next_states.to_vec();
         let tr = gpu.advance(&actions).unwrap();
-        for (x, y) in cpu_next.iter().zip(tr.next_states) {
+        for (x, y) in cpu_next.iter().zip(&tr.next_states) {
             assert!((x - y).abs() <= 1e-5);
         }
     }

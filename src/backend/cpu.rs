@@ -10,7 +10,7 @@
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
 
-use super::{Executor, ExecutorInfo, PhaseTimes, Step};
+use super::{Executor, ExecutorInfo, PhaseTimes, Transition};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
@@ -93,7 +93,7 @@ impl Executor for CpuExecutor {
         )
     }
 
-    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
+    fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
         let shape = self.forest.shape();
         let (n, s) = (shape.capacity, shape.state_size);
         let roots: Vec<f32> = (0..shape.trees)

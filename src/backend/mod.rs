@@ -39,7 +39,7 @@ pub trait Executor: Send {
 
     /// Takes `actions` (`[B]`, valid) from every root: steps the environment and, with tree reuse,
     /// keeps the subtree under each action (a fresh root where the edge was never expanded).
-    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()>;
+    fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()>;
 
     /// The forest as it is now (from the GPU: a copy downloaded for tests and debugging).
     fn forest(&self) -> Result<Cow<'_, Forest>>;
@@ -51,10 +51,11 @@ pub trait Executor: Send {
     fn phase_times(&self) -> Option<PhaseTimes>;
 }
 
-/// What [`Executor::advance`] writes: `next_states` `[B, S]`, `rewards` `[B]`, `terminated` `[B]`,
-/// and `reused` `[B]` (the tree kept the subtree under the action).
+/// One step of every root (what [`Executor::advance`] writes and [`crate::Planner::advance`]
+/// returns): `next_states` `[B, S]`, `rewards` `[B]`, `terminated` `[B]`, and `reused` `[B]` (the
+/// tree kept the subtree under the action).
 #[derive(Clone, Debug, Default)]
-pub struct Step {
+pub struct Transition {
     /// `[B, S]` the states after the actions.
     pub next_states: Vec<f32>,
     /// `[B]` the rewards of the actions.
@@ -65,10 +66,10 @@ pub struct Step {
     pub reused: Vec<bool>,
 }
 
-impl Step {
+impl Transition {
     /// Buffers for `trees` trees of state size `s`.
     pub fn new(trees: usize, s: usize) -> Self {
-        Step {
+        Transition {
             next_states: vec![0.0; trees * s],
             rewards: vec![0.0; trees],
             terminated: vec![false; trees],

@@ -414,7 +414,7 @@ impl Trainer {
         let b = self.cfg.actors;
         let raw_rewards = self.raw_rewards(&res.action)?;
         let step = self.searcher.advance(&res.action)?;
-        self.roots.copy_from_slice(step.next_states);
+        self.roots.copy_from_slice(&step.next_states);
         let (rewards, terminated) = (step.rewards.to_vec(), step.terminated.to_vec());
         self.env_steps += b as u64;
         let limit = self.env.episode_limit();

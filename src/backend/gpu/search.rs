@@ -6,7 +6,7 @@
 //! functions as the CPU backend, and the normalizer and decision count are updated as
 //! `search::finish_search` does.
 
-use super::super::{Executor, ExecutorInfo, PhaseTimes, Step};
+use super::super::{Executor, ExecutorInfo, PhaseTimes, Transition};
 use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
@@ -464,7 +464,7 @@ impl GpuExecutor {
     /// Takes `actions` (`[B]`) from every root on the device: steps the environment there and, with
     /// tree reuse, keeps the subtree under each action (a fresh root where it was never expanded).
     /// Reads back the transition (`[B, S]` and `[B]`) only.
-    fn run_advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
+    fn run_advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
         let b = self.trees();
         let s = self.env.state_size();
         for (tr, &a) in self.trees.iter_mut().zip(actions) {
@@ -675,7 +675,7 @@ impl Executor for GpuExecutor {
         self.run_search(stats, evaluator, results)
     }
 
-    fn advance(&mut self, actions: &[u32], out: &mut Step) -> Result<()> {
+    fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
         self.run_advance(actions, out)
     }
 

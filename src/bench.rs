@@ -33,7 +33,8 @@ pub enum NetKind {
 impl std::str::FromStr for NetKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
+        crate::error::check_name("network", s)?;
+        match s.to_ascii_lowercase().as_str() {
             "uniform" => Ok(NetKind::Uniform),
             "mlp" => Ok(NetKind::Mlp),
             other => Err(Error::config(format!(

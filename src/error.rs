@@ -98,6 +98,22 @@ impl From<candle_core::Error> for Error {
     }
 }
 
+/// Checks that a name a user gave (an environment, preset, variant, backend ...) has no
+/// surrounding whitespace and is not empty: names are matched exactly, and they end up in folder
+/// names. `what` names the kind in the error.
+pub fn check_name(what: &str, name: &str) -> Result<()> {
+    if name.is_empty() {
+        return Err(Error::config(format!("empty {what} name")));
+    }
+    if name.trim() != name {
+        return Err(Error::config(format!(
+            "{what} name `{name}` has surrounding whitespace; write `{}`",
+            name.trim()
+        )));
+    }
+    Ok(())
+}
+
 /// `Result` with grove's [`Error`](enum@Error).
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 

@@ -156,7 +156,16 @@ macro_rules! define_forest {
 
             /// Bytes held by the forest's arrays.
             pub fn bytes(&self) -> usize {
-                0 $( + self.$name.len() * std::mem::size_of::<$ty>() )+
+                Self::bytes_for(self.shape)
+            }
+
+            /// Bytes a forest of `shape` holds, computed without allocating it (so a size can be
+            /// refused before it is tried).
+            pub fn bytes_for(shape: Shape) -> usize {
+                let (b, n, a, s) = (shape.trees, shape.capacity, shape.actions, shape.state_size);
+                0 $( + b
+                    .saturating_mul(per_tree(n, a, s, &[$(Axis::$axis),*]))
+                    .saturating_mul(std::mem::size_of::<$ty>()) )+
             }
 
             /// All trees, mutably.

@@ -323,7 +323,8 @@ pub enum BackendChoice {
 impl std::str::FromStr for BackendChoice {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
+        crate::error::check_name("backend", s)?;
+        match s.to_ascii_lowercase().as_str() {
             "cpu" => Ok(BackendChoice::Cpu),
             "gpu" => Ok(BackendChoice::Gpu),
             "auto" => Ok(BackendChoice::Auto),

@@ -186,6 +186,9 @@ struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Check the config and print it resolved, with the memory the run would need; run nothing.
+    #[arg(long)]
+    dry_run: bool,
 }
 
 fn main() -> ExitCode {
@@ -448,6 +451,17 @@ fn resolve(args: &TrainArgs) -> grove::Result<TrainConfig> {
 }
 
 fn train_cmd(args: TrainArgs) -> grove::Result<()> {
+    if args.dry_run {
+        let cfg = resolve(&args)?;
+        cfg.validate()?;
+        print!("{}", cfg.to_toml()?);
+        let mem = cfg.memory_estimate()?;
+        println!(
+            "# memory: about {} ({mem})",
+            grove::train::config::human_bytes(mem.total())
+        );
+        return Ok(());
+    }
     let mut trainer = match &args.resume {
         Some(dir) => train::Trainer::resume(dir)?,
         None => train::Trainer::new(resolve(&args)?, &args.out)?,

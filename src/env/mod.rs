@@ -414,7 +414,8 @@ pub fn names() -> Vec<String> {
 /// Splits a name into its registry entry and reward variant. Accepts Gymnasium ids too
 /// (`CartPole-v1`, `MountainCar-v0`, `Acrobot-v1`) and `_` for `-`.
 pub fn lookup(name: &str) -> Result<(&'static EnvSpec, RewardVariant)> {
-    let lower = name.trim().to_ascii_lowercase().replace('_', "");
+    crate::error::check_name("environment", name)?;
+    let lower = name.to_ascii_lowercase().replace('_', "");
     let (base, variant) = match lower.strip_suffix("-norm") {
         Some(b) => (b, RewardVariant::Norm),
         None => (lower.as_str(), RewardVariant::Raw),

@@ -96,8 +96,8 @@ impl fmt::Display for Variant {
 impl FromStr for Variant {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        let t = s.trim();
-        let t = if t == "thesis" { "chapter4" } else { t };
+        crate::error::check_name("variant", s)?;
+        let t = if s == "thesis" { "chapter4" } else { s };
         VARIANTS.into_iter().find(|v| v.name() == t).ok_or_else(|| {
             Error::config(format!(
                 "unknown variant `{s}`; variants: {}",

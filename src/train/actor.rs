@@ -86,6 +86,16 @@ impl Trainer {
     pub(super) fn start_episode(&mut self, t: usize, state: &mut [f32]) -> Result<()> {
         let id = self.next_episode_id;
         self.next_episode_id += 1;
+        self.start_episode_with(t, id, state)
+    }
+
+    /// Starts episode `id` on actor `t` (a new one, or one a checkpoint had in progress).
+    pub(super) fn start_episode_with(
+        &mut self,
+        t: usize,
+        id: u64,
+        state: &mut [f32],
+    ) -> Result<()> {
         self.actors[t] = Actor {
             episode_id: id,
             ..Actor::default()

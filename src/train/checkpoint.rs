@@ -36,6 +36,10 @@ const DAMAGED: &str = "the checkpoint is damaged or does not fit the run's confi
 pub(super) struct Checkpoint {
     pub(super) episodes: u64,
     pub(super) next_episode_id: u64,
+    /// `[B]` the episode each actor had started when the checkpoint was written; a resumed run
+    /// starts them again, with the same ids and start states (absent in older checkpoints).
+    #[serde(default)]
+    pub(super) actor_episodes: Vec<u64>,
     pub(super) env_steps: u64,
     pub(super) simulations: u64,
     /// Seconds since the run began (all sessions).
@@ -46,6 +50,10 @@ pub(super) struct Checkpoint {
     pub(super) replay_pushed: u64,
     /// `[B]` each tree's statistics (the Q normalizer among them).
     pub(super) stats: Vec<TreeStat>,
+    /// `[B, K]` the window baseline's rings of past variances (empty without one; absent in
+    /// checkpoints written before it was saved).
+    #[serde(default)]
+    pub(super) window: Vec<f32>,
     pub(super) returns: Vec<f64>,
     /// Search and training seconds so far, and the split at the last recorded row.
     #[serde(default)]

@@ -176,6 +176,10 @@ pub struct TrainConfig {
     pub value_target: ValueTarget,
     /// Save a checkpoint every this many episodes (and always at the end).
     pub checkpoint_every: usize,
+    /// Also save one whenever this many seconds of wall-clock have passed since the last (0: only
+    /// by episodes), so a killed run loses at most about this much work.
+    #[serde(default = "default_checkpoint_seconds")]
+    pub checkpoint_every_s: f64,
     /// Log every decision of the first 5 episodes and of every this many episodes after them to
     /// `decisions.jsonl` (0: none). About 330 bytes per decision: every episode of a 300 s CartPole
     /// run would be 40 MB.
@@ -251,6 +255,7 @@ impl TrainConfig {
             replay_size: 5000,
             value_target: ValueTarget::RootValue,
             checkpoint_every: 50,
+            checkpoint_every_s: default_checkpoint_seconds(),
             log_decisions_every: 10,
             threads: 0,
             backend: crate::planner::BackendChoice::Cpu,
@@ -357,8 +362,153 @@ impl TrainConfig {
         if self.episode_limit == Some(0) {
             return bad("episode_limit must be at least 1".into());
         }
+        if !(self.checkpoint_every_s.is_finite() && self.checkpoint_every_s >= 0.0) {
+            return bad(format!(
+                "checkpoint_every_s = {} must be a number of seconds >= 0",
+                self.checkpoint_every_s
+            ));
+        }
+        self.check_sizes()?;
         Ok(())
     }
+
+    /// Every size a user can give against a sane maximum, and the memory they need together
+    /// against the memory this machine has: checked before anything is allocated or spawned.
+    fn check_sizes(&self) -> Result<()> {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let max_threads = (64 * cores).min(4096);
+        let limits: [(&str, usize, usize); 7] = [
+            ("actors", self.actors, 1 << 16),
+            ("threads", self.threads, max_threads),
+            ("net.train_threads", self.net.train_threads, max_threads),
+            ("net.hidden", self.net.hidden, 1 << 14),
+            ("net.batch_size", self.net.batch_size, 1 << 20),
+            ("replay_size", self.replay_size, 1 << 28),
+            (
+                "n_MCTS (simulations per search)",
+                self.search.simulations.max_per_search() as usize,
+                1 << 20,
+            ),
+        ];
+        for (what, value, max) in limits {
+            if value > max {
+                return Err(Error::config(format!(
+                    "{what} = {value} is above the limit of {max}; lower it"
+                )));
+            }
+        }
+        let need = self.memory_estimate()?;
+        if let Some(have) = available_memory() {
+            // Leave a quarter for the system, the allocator and what the estimate leaves out.
+            if need.total() > have / 4 * 3 {
+                return Err(Error::config(format!(
+                    "this run needs about {} of memory ({need}) but {} is available; lower actors, capacity, net.hidden or replay_size",
+                    human_bytes(need.total()),
+                    human_bytes(have)
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// What the run will hold in memory, estimated from the config alone (`grove train
+    /// --dry-run` prints it).
+    pub fn memory_estimate(&self) -> Result<MemoryEstimate> {
+        let env = crate::env::make(&self.env)?;
+        let (o, a, s) = (env.obs_size(), env.num_actions(), env.state_size());
+        let h = self.net.hidden;
+        let shape = crate::forest::Shape {
+            trees: self.actors,
+            capacity: self.search.resolved_capacity(),
+            actions: a,
+            state_size: s,
+        };
+        let forest = crate::forest::Forest::bytes_for(shape);
+        // Parameters: o h + h + h h + h + a h + a + h + 1.
+        let params = o * h + h + h.saturating_mul(h) + h + a * h + a + h + 1;
+        // The weights, Adam's two moments, the gradients and the fused trainer's copies of the
+        // weights and gradients; candle holds one more copy of each during a step.
+        let network = params.saturating_mul(4 * 7);
+        // The trainer's [M, h] activations (8 arrays) and the forward's [128, h] chunks.
+        let scratch = self
+            .net
+            .batch_size
+            .saturating_mul(h)
+            .saturating_mul(4 * 8)
+            .saturating_add(128usize.saturating_mul(h).saturating_mul(4 * 3 * 2));
+        let replay = self.replay_size.saturating_mul(4 * (o + a + 1));
+        Ok(MemoryEstimate {
+            forest,
+            network,
+            scratch,
+            replay,
+        })
+    }
+}
+
+/// Bytes a run holds, by part (see [`TrainConfig::memory_estimate`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryEstimate {
+    /// The actors' search trees (`Forest::bytes_for`).
+    pub forest: usize,
+    /// The network's weights, Adam moments and gradients.
+    pub network: usize,
+    /// Activations of the training step and of the search's forward.
+    pub scratch: usize,
+    /// The replay memory's observations, policy and value targets.
+    pub replay: usize,
+}
+
+impl MemoryEstimate {
+    /// The sum of the parts, bytes.
+    pub fn total(&self) -> usize {
+        self.forest
+            .saturating_add(self.network)
+            .saturating_add(self.scratch)
+            .saturating_add(self.replay)
+    }
+}
+
+impl std::fmt::Display for MemoryEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "trees {}, network {}, activations {}, replay {}",
+            human_bytes(self.forest),
+            human_bytes(self.network),
+            human_bytes(self.scratch),
+            human_bytes(self.replay)
+        )
+    }
+}
+
+/// `1.5 GiB`, `12.0 MiB`, `640 B`.
+pub fn human_bytes(b: usize) -> String {
+    let units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
+    let mut x = b as f64;
+    let mut u = 0;
+    while x >= 1024.0 && u + 1 < units.len() {
+        x /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{b} B")
+    } else {
+        format!("{x:.1} {}", units[u])
+    }
+}
+
+/// Memory available to new allocations, bytes (`MemAvailable` of /proc/meminfo; `None` where
+/// that cannot be read, and then no memory check is made).
+fn available_memory() -> Option<usize> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+fn default_checkpoint_seconds() -> f64 {
+    30.0
 }
 
 fn default_adapter() -> String {

@@ -63,6 +63,9 @@ pub struct Trainer {
     actors: Vec<Actor>,
     episodes: u64,
     next_episode_id: u64,
+    /// Episode ids the actors start with when the run resumes (a checkpoint's in-progress
+    /// episodes); empty for a fresh run.
+    restart_ids: Vec<u64>,
     env_steps: u64,
     simulations: u64,
     epochs: u64,
@@ -179,6 +182,8 @@ struct Session {
     since_train: usize,
     /// Episodes recorded since the last checkpoint.
     since_checkpoint: usize,
+    /// When the last checkpoint was written (run seconds, `Clock::elapsed_s`).
+    checkpointed_at: f64,
     /// The best 20-episode mean return once there are 20 episodes (-inf before).
     best_mean20: f64,
     /// `[O]` one actor's observation.
@@ -219,7 +224,10 @@ impl Trainer {
             }
         }
         report::write_atomic(&run_dir.join("config.toml"), cfg.to_toml()?.as_bytes())?;
-        Self::open(cfg, run_dir.to_path_buf(), None)
+        let mut t = Self::open(cfg, run_dir.to_path_buf(), None)?;
+        // A checkpoint of the start, so a run killed before its first regular one resumes too.
+        t.checkpoint(0.0, false)?;
+        Ok(t)
     }
 
     /// Continues the run in `run_dir` from its last checkpoint (config from its `config.toml`).
@@ -270,6 +278,7 @@ impl Trainer {
             actors: vec![Actor::default(); b],
             episodes: 0,
             next_episode_id: 0,
+            restart_ids: Vec::new(),
             env_steps: 0,
             simulations: 0,
             epochs: 0,
@@ -292,6 +301,9 @@ impl Trainer {
     fn continue_from(&mut self, ck: Checkpoint) -> Result<()> {
         self.episodes = ck.episodes;
         self.next_episode_id = ck.next_episode_id;
+        if ck.actor_episodes.len() == self.cfg.actors {
+            self.restart_ids = ck.actor_episodes.clone();
+        }
         self.env_steps = ck.env_steps;
         self.simulations = ck.simulations;
         self.epochs = ck.epochs;
@@ -304,6 +316,16 @@ impl Trainer {
         let stats = self.searcher.stats_mut();
         for (dst, src) in stats.trees.iter_mut().zip(ck.stats) {
             *dst = src;
+        }
+        if ck.window.len() == stats.window.len() {
+            stats.window.copy_from_slice(&ck.window);
+        } else if !ck.window.is_empty() {
+            return Err(Error::config(format!(
+                "{}: the checkpoint's window baseline holds {} variances, this config's {}: resume with the run's own config.toml",
+                self.run_dir.display(),
+                ck.window.len(),
+                stats.window.len()
+            )));
         }
         self.wall_points = records::read_wall_points(&self.run_dir)?;
         Ok(())
@@ -338,6 +360,7 @@ impl Trainer {
             finished: vec![],
             since_train: 0,
             since_checkpoint: 0,
+            checkpointed_at: 0.0,
             best_mean20: f64::NEG_INFINITY,
             obs: vec![0.0f32; self.env.obs_size()],
         };
@@ -353,10 +376,16 @@ impl Trainer {
                 s.since_train = 0;
                 let loss = self.train_step(&s)?;
                 self.record_trained(&mut s, loss, &mut on_episode)?;
-                if self.cfg.checkpoint_every > 0 && s.since_checkpoint >= self.cfg.checkpoint_every
-                {
+                let now = s.clock.elapsed_s();
+                let by_episodes = self.cfg.checkpoint_every > 0
+                    && s.since_checkpoint >= self.cfg.checkpoint_every;
+                let by_time = self.cfg.checkpoint_every_s > 0.0
+                    && now - s.checkpointed_at >= self.cfg.checkpoint_every_s;
+                if by_episodes || by_time {
                     s.since_checkpoint = 0;
-                    self.checkpoint(s.clock.elapsed_s(), true)?;
+                    s.checkpointed_at = now;
+                    // Weight snapshots (for the value maps) stay on the episode schedule.
+                    self.checkpoint(now, by_episodes)?;
                 }
             }
         }
@@ -367,8 +396,14 @@ impl Trainer {
     fn start_actors(&mut self) -> Result<()> {
         let (b, s) = (self.cfg.actors, self.env.state_size());
         let mut roots = vec![0.0f32; b * s];
+        let restart = std::mem::take(&mut self.restart_ids);
         for t in 0..b {
-            self.start_episode(t, &mut roots[t * s..(t + 1) * s])?;
+            let state = &mut roots[t * s..(t + 1) * s];
+            match restart.get(t) {
+                // Resumed: the episodes in progress at the checkpoint start again.
+                Some(&id) => self.start_episode_with(t, id, state)?,
+                None => self.start_episode(t, state)?,
+            }
         }
         self.searcher.set_roots(&roots)?;
         self.roots = roots;
@@ -597,6 +632,7 @@ impl Trainer {
         let ck = Checkpoint {
             episodes: self.episodes,
             next_episode_id: self.next_episode_id,
+            actor_episodes: self.actors.iter().map(|a| a.episode_id).collect(),
             env_steps: self.env_steps,
             simulations: self.simulations,
             elapsed_s: elapsed,
@@ -605,6 +641,7 @@ impl Trainer {
             replay_head: head,
             replay_pushed: pushed,
             stats: self.searcher.stats().trees.clone(),
+            window: self.searcher.stats().window.clone(),
             returns: self.returns.clone(),
             search_s: self.search_s,
             train_s: self.train_s,

@@ -24,7 +24,8 @@ pub enum AdapterChoice {
 impl AdapterChoice {
     /// Parses `auto`, `hardware` (or `gpu`) and `software` (or `cpu`, `fallback`).
     pub fn parse(s: &str) -> Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
+        crate::error::check_name("adapter", s)?;
+        match s.to_ascii_lowercase().as_str() {
             "auto" => Ok(AdapterChoice::Auto),
             "hardware" | "gpu" => Ok(AdapterChoice::Hardware),
             "software" | "cpu" | "fallback" => Ok(AdapterChoice::Software),

@@ -179,3 +179,64 @@ fn sizes_and_names_are_refused_before_anything_runs() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Two `grove sweep`s started at once on one folder (a resubmitted array while the old tasks
+/// still run) split the cells: each cell runs once, and results.csv agrees with the cell folders.
+#[test]
+fn concurrent_sweeps_on_one_folder_run_every_cell_once() {
+    let out = tmp("concurrent");
+    let sweep = || {
+        grove()
+            .args([
+                "sweep", "--env", "cartpole", "--n-mcts", "8,16", "--seeds", "2",
+            ])
+            .args(["--budget", "40000sims", "--jobs", "1", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (sweep(), sweep());
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    for o in [&a, &b] {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let done = |o: &std::process::Output| -> Vec<String> {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .chain(String::from_utf8_lossy(&o.stderr).lines())
+            .filter_map(|l| l.strip_prefix("done   "))
+            .map(|l| l.split_whitespace().next().unwrap().to_string())
+            .collect()
+    };
+    let (da, db) = (done(&a), done(&b));
+    assert!(
+        !da.is_empty() && !db.is_empty(),
+        "both sweeps should have run cells: {da:?} {db:?}"
+    );
+    let mut ran: Vec<String> = da.into_iter().chain(db).collect();
+    ran.sort();
+    let n = ran.len();
+    ran.dedup();
+    assert_eq!(n, 4, "cells run in total (some twice?): {ran:?}");
+    assert_eq!(ran.len(), 4, "distinct cells run: {ran:?}");
+    // results.csv against each cell folder's own records.
+    let results = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mut lines = results.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (cell_col, episodes_col) = (col("cell"), col("episodes"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4, "{results}");
+    for r in rows {
+        let cell = out.join("cells").join(r[cell_col]);
+        let recorded = std::fs::read_to_string(cell.join("episodes.csv"))
+            .unwrap()
+            .lines()
+            .count()
+            - 1;
+        assert_eq!(r[episodes_col], recorded.to_string(), "{}", r[cell_col]);
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}

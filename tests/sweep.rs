@@ -133,6 +133,7 @@ fn two_cell_sweep_finishes_merges_plots_and_a_rerun_skips_both() {
         let tag = match e {
             Event::Plan { todo, finished } => format!("plan {todo} {finished}"),
             Event::Skipped { cell } => format!("skip {}", cell.index),
+            Event::Busy { cell } => format!("busy {}", cell.index),
             Event::Started { cell } => format!("start {}", cell.index),
             Event::Progress { .. } => return,
             Event::Finished { cell, .. } => format!("done {}", cell.index),

@@ -739,6 +739,13 @@ mod sweep_cli {
                     }
                 }
                 Event::Skipped { .. } => {}
+                Event::Busy { cell } => say(
+                    &bar,
+                    format!(
+                        "busy   {:<40} another process is running it (its lock is held); left to it",
+                        cell.name()
+                    ),
+                ),
                 Event::Started { cell } => {
                     st.1.insert(cell.index, 0.0);
                 }
@@ -783,9 +790,10 @@ mod sweep_cli {
         )?;
         bar.finish_and_clear();
         println!(
-            "{} cell(s) run, {} skipped (finished before), {} failed",
+            "{} cell(s) run, {} skipped (finished before), {} left to another process, {} failed",
             outcome.ran,
             outcome.skipped,
+            outcome.busy,
             outcome.failed.len()
         );
         if a.cell.is_some() {

@@ -343,6 +343,11 @@ pub enum Event<'a> {
         /// The finished cell.
         cell: &'a Cell,
     },
+    /// A cell another process is running now (its lock is held), left to it.
+    Busy {
+        /// The cell.
+        cell: &'a Cell,
+    },
     /// A cell begins to run.
     Started {
         /// The cell.
@@ -380,6 +385,8 @@ pub struct Outcome {
     pub ran: usize,
     /// Cells skipped as already finished.
     pub skipped: usize,
+    /// Cells left to another process that was running them (their lock was held).
+    pub busy: usize,
     /// `(cell name, error)` of the cells that failed (the others still ran).
     pub failed: Vec<(String, String)>,
 }
@@ -437,6 +444,11 @@ pub fn run(
         on_event(&Event::Skipped { cell });
     }
     let next = AtomicUsize::new(0);
+    let (ran, busy, late) = (
+        AtomicUsize::new(0),
+        AtomicUsize::new(0),
+        AtomicUsize::new(0),
+    );
     let failed = Mutex::new(Vec::<(String, String)>::new());
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(todo.len()) {
@@ -446,12 +458,43 @@ pub fn run(
                     let Some((cell, cfg)) = todo.get(i) else {
                         break;
                     };
+                    // One writer per cell: another process (a second sweep on this folder, a
+                    // resubmitted array task) may hold it; the OS drops the lock if it dies.
+                    let lock = match lock_cell(dir, cell) {
+                        Ok(Some(lock)) => lock,
+                        Ok(None) => {
+                            busy.fetch_add(1, Ordering::SeqCst);
+                            on_event(&Event::Busy { cell });
+                            continue;
+                        }
+                        Err(e) => {
+                            let msg = e.to_string();
+                            on_event(&Event::Failed { cell, error: &msg });
+                            failed
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .push((cell.name(), msg));
+                            continue;
+                        }
+                    };
+                    if is_finished(&cell_dir(dir, cell)) {
+                        // Finished by another process since this one looked.
+                        late.fetch_add(1, Ordering::SeqCst);
+                        on_event(&Event::Skipped { cell });
+                        drop(lock);
+                        continue;
+                    }
                     on_event(&Event::Started { cell });
-                    match run_cell(cell, cfg.clone(), &cell_dir(dir, cell), on_event) {
-                        Ok(summary) => on_event(&Event::Finished {
-                            cell,
-                            summary: &summary,
-                        }),
+                    let result = run_cell(cell, cfg.clone(), &cell_dir(dir, cell), on_event);
+                    drop(lock);
+                    match result {
+                        Ok(summary) => {
+                            ran.fetch_add(1, Ordering::SeqCst);
+                            on_event(&Event::Finished {
+                                cell,
+                                summary: &summary,
+                            })
+                        }
                         Err(e) => {
                             let msg = e.to_string();
                             on_event(&Event::Failed { cell, error: &msg });
@@ -467,10 +510,31 @@ pub fn run(
     });
     let failed = failed.into_inner().unwrap_or_else(|p| p.into_inner());
     Ok(Outcome {
-        ran: todo.len() - failed.len(),
-        skipped: finished.len(),
+        ran: ran.into_inner(),
+        skipped: finished.len() + late.into_inner(),
+        busy: busy.into_inner(),
         failed,
     })
+}
+
+/// Takes cell `cell`'s lock (`cells/<name>.lock`, an exclusive advisory lock held while the cell
+/// runs and released by the OS when its process ends, killed or not); `None` if another process
+/// holds it.
+fn lock_cell(dir: &Path, cell: &Cell) -> Result<Option<std::fs::File>> {
+    let path = dir.join("cells").join(format!("{}.lock", cell.name()));
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| Error::io(format!("opening the cell lock {}", path.display()), e))?;
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(Error::io(format!("locking {}", path.display()), e))
+        }
+    }
 }
 
 /// One cell from scratch: an unfinished folder left by a killed sweep is removed first.

@@ -85,10 +85,14 @@ impl Error {
 
     /// Wraps an I/O error with the path or action that failed.
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
-        Error::Io {
-            context: context.into(),
-            source,
+        let mut context = context.into();
+        // ENOSPC: say so, and what to do (the previous good file is kept; see write_atomic).
+        if source.kind() == std::io::ErrorKind::StorageFull || source.raw_os_error() == Some(28) {
+            context.push_str(
+                " (the disk is full: free space or write to another folder, then resume)",
+            );
         }
+        Error::Io { context, source }
     }
 }
 

@@ -240,3 +240,150 @@ fn concurrent_sweeps_on_one_folder_run_every_cell_once() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A write that fails (here an injected "no space left") keeps the previous file whole, leaves no
+/// temporary file, and says that the disk is full; so does a record writer on `/dev/full`.
+#[test]
+fn a_failed_write_keeps_the_previous_file_and_says_the_disk_is_full() {
+    let dir = tmp("diskfull");
+    let path = dir.join("checkpoint.json");
+    std::fs::write(&path, "{\"good\": true}").unwrap();
+    let err = grove::report::write_atomic_with(&path, |f| {
+        use std::io::Write;
+        f.write_all(b"{\"half")?;
+        Err(std::io::Error::from(std::io::ErrorKind::StorageFull))
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("the disk is full"), "{err}");
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), "{\"good\": true}");
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert_eq!(left.len(), 1, "a temporary file was left behind");
+    if Path::new("/dev/full").exists() {
+        let err = grove::report::CsvWriter::open(Path::new("/dev/full"), &["a", "b"], false)
+            .and_then(|mut w| w.row(&["1".into(), "2".into()]))
+            .map(|_| ())
+            .expect_err("writing to /dev/full fails")
+            .to_string();
+        assert!(err.contains("the disk is full"), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Corrupt, truncated and foreign files in a run folder and a sweep folder: every command that
+/// reads them fails with an error naming the file, never a panic.
+#[test]
+fn corrupt_files_give_clear_errors() {
+    let base = tmp("corrupt");
+    let out = base.join("run");
+    let o = grove()
+        .args([
+            "train", "--env", "cartpole", "--budget", "4000sims", "--quiet", "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let good = run_dir(&out);
+    // Each case: the file, what to do to it, the command, and a word the error must contain.
+    type Damage = fn(&Path);
+    let truncate: Damage = |p| {
+        let b = std::fs::read(p).unwrap();
+        std::fs::write(p, &b[..b.len() / 2]).unwrap();
+    };
+    let garbage: Damage = |p| std::fs::write(p, "\u{0}\u{1}not what grove wrote {[").unwrap();
+    let foreign: Damage = |p| std::fs::write(p, "{\"model\": \"someone else's\"}").unwrap();
+    let nan_weights: Damage = |p| {
+        let mut map = candle_core::safetensors::load(p, &candle_core::Device::Cpu).unwrap();
+        let w = map.get("l1.weight").unwrap();
+        let n = w.elem_count();
+        let bad = candle_core::Tensor::from_vec(vec![f32::NAN; n], w.shape(), w.device()).unwrap();
+        map.insert("l1.weight".into(), bad);
+        candle_core::safetensors::save(&map, p).unwrap();
+    };
+    let wrong_shape: Damage = |p| {
+        let mut map = candle_core::safetensors::load(p, &candle_core::Device::Cpu).unwrap();
+        let bad =
+            candle_core::Tensor::zeros((3, 3), candle_core::DType::F32, &candle_core::Device::Cpu)
+                .unwrap();
+        map.insert("l2.weight".into(), bad);
+        candle_core::safetensors::save(&map, p).unwrap();
+    };
+    let cases: [(&str, Damage, &str, &str); 9] = [
+        ("checkpoint.json", truncate, "resume", "checkpoint.json"),
+        ("checkpoint.json", garbage, "resume", "checkpoint.json"),
+        ("checkpoint.json", foreign, "resume", "checkpoint.json"),
+        ("checkpoint.safetensors", truncate, "resume", "checkpoint"),
+        ("checkpoint.safetensors", wrong_shape, "resume", "l2.weight"),
+        ("config.toml", garbage, "resume", "config.toml"),
+        (
+            "weights.safetensors",
+            truncate,
+            "eval",
+            "weights.safetensors",
+        ),
+        ("weights.safetensors", nan_weights, "eval", "finite"),
+        ("weights.safetensors", wrong_shape, "eval", "l2.weight"),
+    ];
+    for (i, (file, damage, command, want)) in cases.into_iter().enumerate() {
+        let dir = base.join(format!("case{i}"));
+        copy_dir(&good, &dir);
+        damage(&dir.join(file));
+        let o = match command {
+            "resume" => grove()
+                .args(["train", "--quiet", "--resume"])
+                .arg(&dir)
+                .output(),
+            _ => grove()
+                .args(["eval"])
+                .arg(&dir)
+                .args(["--episodes", "2"])
+                .output(),
+        }
+        .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{file} ({i}): {command} succeeded");
+        assert!(!err.contains("panicked"), "{file} ({i}): a panic: {err}");
+        assert!(
+            err.contains("error:") && err.contains(want),
+            "{file} ({i}): {err}"
+        );
+        eprintln!("{file} ({i}, {command}): {}", err.trim());
+    }
+    // A sweep folder's sweep.toml and results.csv.
+    let sweep = base.join("sweep");
+    let o = grove()
+        .args([
+            "sweep", "--env", "cartpole", "--n-mcts", "4", "--seeds", "1",
+        ])
+        .args(["--budget", "3000sims", "--out"])
+        .arg(&sweep)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for (file, damage) in [("sweep.toml", garbage), ("results.csv", garbage)] {
+        let dir = base.join(format!("sweep-{file}"));
+        copy_dir(&sweep, &dir);
+        damage(&dir.join(file));
+        let o = grove().args(["sweep", "merge"]).arg(&dir).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked"), "{file}: a panic: {err}");
+        if !o.status.success() {
+            assert!(err.contains(file), "{file}: {err}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}

@@ -13,10 +13,27 @@ use std::path::{Path, PathBuf};
 /// sees half a file. The temporary file is this process's own, so processes writing the same path
 /// at once (the tasks of a Slurm array) do not write into each other's.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] with the contents written by `write` into the temporary file: where `write`
+/// (or the disk) fails, the temporary file is removed and `path` keeps its previous contents.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> std::io::Result<()>,
+) -> Result<()> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    let written = File::create(&tmp).and_then(|mut f| {
+        write(&mut f)?;
+        f.sync_data()
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(format!("writing {}", path.display()), e));
+    }
     std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
         Error::io(
             format!("renaming {} to {}", tmp.display(), path.display()),
             e,

@@ -110,10 +110,11 @@ impl Checkpoint {
                 Tensor::from_slice(val, val.len(), &dev)?,
             );
         }
-        let tmp = run_dir.join("checkpoint.safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, run_dir.join(CHECKPOINT_TENSORS))
-            .map_err(|e| Error::io("saving the checkpoint", e))?;
+        // Serialized in memory, then written atomically: a failed write (a full disk) keeps the
+        // previous checkpoint whole.
+        let bytes = safetensors::serialize(&map, None)
+            .map_err(|e| Error::Network(format!("serializing the checkpoint: {e}")))?;
+        report::write_atomic(&run_dir.join(CHECKPOINT_TENSORS), &bytes)?;
         let json = serde_json::to_string(self).map_err(|e| Error::config(e.to_string()))?;
         report::write_atomic(&run_dir.join(CHECKPOINT_JSON), json.as_bytes())
     }

@@ -387,3 +387,78 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+/// A run on a real, small disk (a 1.2 MiB tmpfs) that fills up: `grove train` stops with "the disk
+/// is full", the last good checkpoint is whole, and once the disk is larger `--resume` finishes
+/// the run. Needs root (mount); skipped with a message elsewhere.
+#[test]
+fn a_run_on_a_full_disk_stops_cleanly_and_resumes_when_there_is_room() {
+    let mnt = tmp("tmpfs");
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=1200k", "tmpfs"])
+        .arg(&mnt)
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !mounted {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    }
+    let umount = || {
+        let _ = Command::new("umount").arg(&mnt).status();
+    };
+    let cfg = std::env::temp_dir().join(format!("grove-tmpfs-{}.toml", std::process::id()));
+    std::fs::write(
+        &cfg,
+        "checkpoint_every = 1000\ncheckpoint_every_s = 0.2\nlog_decisions_every = 0\n",
+    )
+    .unwrap();
+    let o = grove()
+        .args([
+            "train",
+            "--env",
+            "cartpole",
+            "--budget",
+            "200000sims",
+            "--quiet",
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&mnt)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let dir = run_dir(&mnt);
+    let resumed = if o.status.success() {
+        None
+    } else {
+        // Room again: the same folder, a larger disk.
+        let _ = Command::new("mount")
+            .args(["-o", "remount,size=64m"])
+            .arg(&mnt)
+            .status();
+        Some(
+            grove()
+                .args(["train", "--quiet", "--resume"])
+                .arg(&dir)
+                .output()
+                .unwrap(),
+        )
+    };
+    let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default();
+    umount();
+    let _ = std::fs::remove_file(&cfg);
+    assert!(
+        !o.status.success(),
+        "the run fit in 1.2 MiB; make the disk smaller"
+    );
+    assert!(err.contains("the disk is full"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let resumed = resumed.unwrap();
+    assert!(
+        resumed.status.success(),
+        "resume after the disk grew: {}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert!(summary.contains("\"simulations\": 200000"), "{summary}");
+}

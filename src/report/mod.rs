@@ -225,3 +225,73 @@ pub fn machine() -> String {
     ));
     s
 }
+
+/// JSON for f32 fields that may be infinite or NaN (JSON numbers cannot be): finite values as
+/// numbers, the others as the strings `"inf"`, `"-inf"` and `"NaN"`; `null` (what serde_json
+/// wrote for them before) reads as NaN. For `#[serde(with = "crate::report::json_f32")]`.
+pub mod json_f32 {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// Writes `x` as a number, or as `"inf"`, `"-inf"` or `"NaN"`.
+    pub fn serialize<S: Serializer>(x: &f32, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f32(*x)
+        } else if x.is_nan() {
+            s.serialize_str("NaN")
+        } else if *x > 0.0 {
+            s.serialize_str("inf")
+        } else {
+            s.serialize_str("-inf")
+        }
+    }
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Num(f32),
+        Text(String),
+        Null(()),
+    }
+
+    /// Reads what [`serialize`] writes (and `null` as NaN).
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+        match Repr::deserialize(d)? {
+            Repr::Num(x) => Ok(x),
+            Repr::Null(()) => Ok(f32::NAN),
+            Repr::Text(t) => match t.as_str() {
+                "inf" => Ok(f32::INFINITY),
+                "-inf" => Ok(f32::NEG_INFINITY),
+                "NaN" => Ok(f32::NAN),
+                other => Err(serde::de::Error::custom(format!(
+                    "`{other}` is not a number (expected a number, \"inf\", \"-inf\" or \"NaN\")"
+                ))),
+            },
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+        struct S {
+            #[serde(with = "super")]
+            x: f32,
+        }
+
+        #[test]
+        fn every_f32_goes_through_json_and_back() {
+            for x in [0.0, -1.5, 3.4e38, f32::INFINITY, f32::NEG_INFINITY] {
+                let text = serde_json::to_string(&S { x }).unwrap();
+                assert_eq!(serde_json::from_str::<S>(&text).unwrap(), S { x }, "{text}");
+            }
+            let nan: S =
+                serde_json::from_str(&serde_json::to_string(&S { x: f32::NAN }).unwrap()).unwrap();
+            assert!(nan.x.is_nan());
+            assert!(
+                serde_json::from_str::<S>("{\"x\": null}")
+                    .unwrap()
+                    .x
+                    .is_nan()
+            );
+        }
+    }
+}

@@ -16,41 +16,53 @@ pub struct TreeStat {
     /// `sum_i w_i R_i`: exponential first moment of the per-decision mean root return R_i with
     /// weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
     /// [`TreeStat::normalizer`]; updated by (3-5)).
+    #[serde(with = "crate::report::json_f32")]
     pub moment1: f32,
     /// `sum_i w_i R_i^2`: the second moment, with the same weights (3-6).
+    #[serde(with = "crate::report::json_f32")]
     pub moment2: f32,
     /// Variance baseline R~_roll (4-1).
+    #[serde(with = "crate::report::json_f32")]
     pub baseline: f32,
     /// How many variances the baseline has seen.
     pub baseline_count: u32,
 
     // ----- the search in progress -----
     /// c for this search (from the schedule at `decisions`).
+    #[serde(with = "crate::report::json_f32")]
     pub c: f32,
     /// mu of the moment normalizer for this search (3-7; fixed while it runs).
+    #[serde(with = "crate::report::json_f32")]
     pub norm_mu: f32,
     /// sigma of the moment normalizer for this search (3-7; fixed while it runs, at least 1e-6).
+    #[serde(with = "crate::report::json_f32")]
     pub norm_sigma: f32,
     /// Simulations to run in this search (n_MCTS, or n_base plus n_adt when adaptive).
     pub sims_wanted: u32,
     /// Simulations run so far in this search.
     pub sims_done: u32,
     /// Welford accumulator over this search's root returns R_i: their mean.
+    #[serde(with = "crate::report::json_f32")]
     pub return_mean: f32,
     /// Welford accumulator over this search's root returns R_i: the sum of squared deviations from
     /// the mean.
+    #[serde(with = "crate::report::json_f32")]
     pub return_m2: f32,
     /// R~_t (4-1): variance of the first n_base root returns (adaptive simulations) or of all of them
     /// (fixed simulations with adaptive temperature); 0 when neither is adaptive.
+    #[serde(with = "crate::report::json_f32")]
     pub variance: f32,
     /// R~_t / R~_roll after this decision's baseline update (1 when no baseline).
+    #[serde(with = "crate::report::json_f32")]
     pub variance_ratio: f32,
     /// Additional simulations granted by (4-1) this search (0 when none).
     pub n_adt: u32,
     /// Min of the edge Q values of this search: the root's visited edges at its start and every
     /// edge a backup updates (min-max normalization; +inf before any).
+    #[serde(with = "crate::report::json_f32")]
     pub q_min: f32,
     /// Max of the same Q values as `q_min` (-inf before any).
+    #[serde(with = "crate::report::json_f32")]
     pub q_max: f32,
     /// Simulations of this search that found the tree full and stored no node.
     pub overflow: u32,

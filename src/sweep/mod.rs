@@ -450,6 +450,15 @@ pub fn run(
         AtomicUsize::new(0),
     );
     let failed = Mutex::new(Vec::<(String, String)>::new());
+    // A failed cell: reported, and remembered for the outcome; the other cells go on.
+    let fail = |cell: &Cell, e: Error| {
+        let msg = e.to_string();
+        on_event(&Event::Failed { cell, error: &msg });
+        failed
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((cell.name(), msg));
+    };
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(todo.len()) {
             scope.spawn(|| {
@@ -468,12 +477,7 @@ pub fn run(
                             continue;
                         }
                         Err(e) => {
-                            let msg = e.to_string();
-                            on_event(&Event::Failed { cell, error: &msg });
-                            failed
-                                .lock()
-                                .unwrap_or_else(|p| p.into_inner())
-                                .push((cell.name(), msg));
+                            fail(cell, e);
                             continue;
                         }
                     };
@@ -495,14 +499,7 @@ pub fn run(
                                 summary: &summary,
                             })
                         }
-                        Err(e) => {
-                            let msg = e.to_string();
-                            on_event(&Event::Failed { cell, error: &msg });
-                            failed
-                                .lock()
-                                .unwrap_or_else(|p| p.into_inner())
-                                .push((cell.name(), msg));
-                        }
+                        Err(e) => fail(cell, e),
                     }
                 }
             });

@@ -252,7 +252,6 @@ impl GpuExecutor {
     }
 
     fn reset_masked(&mut self, states: &[f32], mask: &[bool]) {
-        let b = self.trees();
         for (tr, &m) in self.trees.iter_mut().zip(mask) {
             *tr = TreeGpu {
                 reset: m as u32,
@@ -262,13 +261,8 @@ impl GpuExecutor {
         let q = &self.ctx.queue;
         q.write_buffer(&self.bufs.leaf_state, 0, bytemuck::cast_slice(states));
         q.write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            dispatch(&mut pass, &self.pipes, Kernel::ResetRoots, b, &self.ctx);
-        }
-        q.submit([enc.finish()]);
+        let enc = self.ctx.device.create_command_encoder(&Default::default());
+        self.record(enc, &[Kernel::ResetRoots]);
     }
 
     /// One search of every tree from its current root, all simulations in one submission.
@@ -400,13 +394,7 @@ impl GpuExecutor {
                 _ => times.other += dt,
             }
         }
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            for &k in &pending {
-                dispatch(&mut pass, &self.pipes, k, b, &ctx);
-            }
-        }
+        self.encode(&mut enc, &pending);
         let data = ctx.submit_and_read(
             enc,
             &[&self.bufs.out, &self.bufs.trees, &self.bufs.next_free],
@@ -478,11 +466,7 @@ impl GpuExecutor {
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            dispatch(&mut pass, &self.pipes, Kernel::Advance, b, ctx);
-        }
+        self.encode(&mut enc, &[Kernel::Advance]);
         let data = ctx.submit_and_read(enc, &[&self.bufs.leaf_state, &self.bufs.trees])?;
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         out.next_states
@@ -520,15 +504,19 @@ impl GpuExecutor {
         }
     }
 
-    /// Records `kernels` into `enc` (one pass) and submits it.
-    fn record(&self, mut enc: wgpu::CommandEncoder, kernels: &[Kernel]) {
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            for &k in kernels {
-                dispatch(&mut pass, &self.pipes, k, self.trees(), &self.ctx);
-            }
+    /// Records `kernels` over all trees into `enc`, as one compute pass with the forest's bind
+    /// group.
+    fn encode(&self, enc: &mut wgpu::CommandEncoder, kernels: &[Kernel]) {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+        for &k in kernels {
+            dispatch(&mut pass, &self.pipes, k, self.trees(), &self.ctx);
         }
+    }
+
+    /// [`GpuExecutor::encode`], then submits `enc`.
+    fn record(&self, mut enc: wgpu::CommandEncoder, kernels: &[Kernel]) {
+        self.encode(&mut enc, kernels);
         self.ctx.queue.submit([enc.finish()]);
     }
 
@@ -548,19 +536,32 @@ impl GpuExecutor {
             self.bufs.shape.state_size,
             self.bufs.obs,
         );
+        // The leaf flags, and only the inputs the evaluator reads.
+        let inputs = evaluator.inputs();
+        let mut wanted = vec![&self.bufs.trees];
+        if inputs.obs {
+            wanted.push(&self.bufs.leaf_obs);
+        }
+        if inputs.states {
+            wanted.push(&self.bufs.leaf_state);
+        }
         let enc = self.ctx.device.create_command_encoder(&Default::default());
-        let data = self.ctx.submit_and_read(
-            enc,
-            &[&self.bufs.trees, &self.bufs.leaf_obs, &self.bufs.leaf_state],
-        )?;
+        let data = self.ctx.submit_and_read(enc, &wanted)?;
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[0]);
-        let obs_all: &[f32] = bytemuck::cast_slice(&data[1]);
-        let states_all: &[f32] = bytemuck::cast_slice(&data[2]);
+        let obs_all: &[f32] = if inputs.obs {
+            bytemuck::cast_slice(&data[1])
+        } else {
+            &[]
+        };
+        let states_all: &[f32] = if inputs.states {
+            bytemuck::cast_slice(data.last().expect("the states were read"))
+        } else {
+            &[]
+        };
         let flagged: Vec<usize> = (0..b).filter(|&t| dev[t].leaf_eval != 0).collect();
         if flagged.is_empty() {
             return Ok(());
         }
-        let inputs = evaluator.inputs();
         let (mut obs, mut states, mut keys) = (Vec::new(), Vec::new(), Vec::new());
         for &t in &flagged {
             if inputs.obs {
@@ -630,11 +631,7 @@ impl GpuExecutor {
             ));
         };
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
-            dispatch(&mut pass, &self.pipes, eval, b, ctx);
-        }
+        self.encode(&mut enc, &[eval]);
         let data = ctx.submit_and_read(enc, &[&self.bufs.eval_prior, &self.bufs.eval_value])?;
         Ok((
             bytemuck::cast_slice::<u8, f32>(&data[0])[..b * a].to_vec(),

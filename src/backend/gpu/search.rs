@@ -196,21 +196,6 @@ impl GpuExecutor {
         self.bufs.shape.trees
     }
 
-    /// The forest's shape on the device.
-    pub fn shape(&self) -> Shape {
-        self.bufs.shape
-    }
-
-    /// The device it runs on.
-    pub fn context(&self) -> &Arc<GpuContext> {
-        &self.ctx
-    }
-
-    /// The search config it was built for.
-    pub fn config(&self) -> &SearchConfig {
-        &self.cfg
-    }
-
     /// Copies the network's parameters (candle `Mlp::flat_params`) to the device. A search does
     /// this itself whenever the evaluator's generation changed (after training steps).
     pub fn set_weights(&mut self, mlp: &Mlp) -> Result<()> {

@@ -8,7 +8,8 @@
 //! pass, tree by tree (`wave_range`): one pass over memory and one fork-join per wave.
 //!
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
-//! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries.
+//! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries; a
+//! forest of one range (B <= 8) runs on the calling thread instead, without the pool.
 
 use super::{Executor, ExecutorInfo, PhaseTimes, Transition};
 use crate::env::BatchEnv;

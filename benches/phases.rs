@@ -13,7 +13,7 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use grove::eval::{Activation, Leaves, Mlp, MlpShape, UniformEvaluator};
-use grove::search::{SearchConfig, Simulations, TreePolicy, backup};
+use grove::search::{SearchConfig, Simulations, TreePolicy, backup, gumbel::RootPlan};
 use grove::{BatchEnv, Evaluator, Planner, env};
 use std::sync::Arc;
 
@@ -54,7 +54,7 @@ fn phases(c: &mut Criterion) {
             let mut trees = forest.trees_mut();
             for t in 0..B {
                 let stat = &stats.trees[t];
-                leaves.push(TreePolicy::new(&cfg, stat).select(&trees.tree(t), 1));
+                leaves.push(TreePolicy::new(&cfg, stat).select(&trees.tree(t), 1, RootPlan::NONE));
             }
         })
     });

@@ -9,7 +9,8 @@
 // accumulators: n = sims_done + 1, d = R - mean, mean += d / n, M2 += d (R - mean).
 // With adaptive n_MCTS (4-1), when a tree finishes its n_base simulations: R~_t = M2 / n, the
 // baseline update (all-history, window or exponential), ratio = R~_t / R~_roll, and
-// n_adt = clamp(round(n_min ratio), n_min, n_max) more simulations where n_min ratio > n_min.
+// n_adt = clamp(round(n_min ratio), n_min, n_max) more simulations where n_min ratio > n_min; a
+// Gumbel search then starts its second Sequential Halving phase (root_noise[t, A..2A) = n(root, .)).
 
 fn update_edge(t: u32, e: u32, g: f32) {
     edge_visits[e] += 1u;
@@ -72,6 +73,13 @@ fn end_of_phase(t: u32) {
         let extra = u32(r);
         trees[t].n_adt = extra;
         trees[t].sims_wanted += extra;
+        // A Gumbel search's second Sequential Halving phase starts from the root's visits now.
+        if P.formula == FORMULA_GUMBEL && extra > 0u {
+            let g = t * P.n;
+            for (var k = 0u; k < P.a; k++) {
+                root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[g * P.a + k]);
+            }
+        }
     }
 }
 

@@ -7,9 +7,26 @@
 // go to the lowest action (TieBreak::Lowest) or, with P.tie_random, to a seeded reservoir draw, as
 // `search::policy::TreePolicy::choose` (the same counter, rng.wgsl the same hash).
 // Writes trees[t].running and the leaf (node, action, kind).
+// FORMULA_GUMBEL replaces the score: Sequential Halving at the root and eq. 14 below it
+// (gumbel.wgsl).
+
+// The first simulation of the tree's Sequential Halving phase (`search::policy::phase_begin`).
+fn phase_begin(t: u32) -> u32 {
+    if P.adaptive == 1u && trees[t].base_done != 0u {
+        return min(P.n_base, trees[t].sims_done);
+    }
+    return 0u;
+}
 
 // The action the policy takes at global node g of tree t, at `depth` below the root.
 fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
+    if P.formula == FORMULA_GUMBEL {
+        if depth == 0u {
+            let begin = phase_begin(t);
+            return gumbel_root(t, g, trees[t].sims_done - begin, trees[t].sims_wanted - begin);
+        }
+        return gumbel_interior(g);
+    }
     let n_s = node_visits[g];
     let ln_ns = ln_u(n_s);
     let sqrt_ns = sqrt_u(n_s);

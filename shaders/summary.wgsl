@@ -4,12 +4,15 @@
 // root_prepare flagged (prior[root, :] = eval_prior[t], raw_value = eval_value, n(root) = 1), and
 // starts the min-max extremes from the root's visited edges (reuse carries Q values over):
 // q_min = min_a Q(root, a), q_max = max_a Q(root, a) over n(root, a) > 0. The host has written c,
-// shift, inv_scale, sims_wanted and zeroed accumulators.
+// shift, inv_scale, sims_wanted and zeroed accumulators. A Gumbel search keeps the root's visit
+// counts, where Sequential Halving's phase begins, in root_noise[t, A..2A).
 //
-// summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 5A + 1]):
+// summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 6A + 2]):
 // [0, A) n(root, a) (as f32, exact below 2^24), [A, 2A) Q (the initial value where unvisited),
 // [2A, 3A) normalized Q, [3A, 4A) the exploration term (+inf where infinite), [4A, 5A) the root
-// prior, [5A] the root's mean value V_hat. The host derives the action, pi_hat (2-13) and entropy.
+// prior, [5A] the root's mean value V_hat, [5A + 1] its network value V(root), [5A + 2, 6A + 2)
+// (Gumbel) the root's visits at the phase start. The host derives the action, pi_hat (2-13) or
+// Gumbel's improved policy, and the entropy.
 
 @compute @workgroup_size(WORKGROUP)
 fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -37,6 +40,11 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
             prior[g * P.a + k] = (1.0 - P.noise_fraction) * p + P.noise_fraction * root_noise[row + k];
         }
     }
+    if P.formula == FORMULA_GUMBEL {
+        for (var k = 0u; k < P.a; k++) {
+            root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[g * P.a + k]);
+        }
+    }
     var lo = P.inf;
     var hi = -P.inf;
     for (var k = 0u; k < P.a; k++) {
@@ -59,7 +67,7 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         return;
     }
     let a = P.a;
-    let row = t * (5u * a + 1u);
+    let row = t * (6u * a + 2u);
     let g = t * P.n;
     // The root priors without this search's noise (search::finish_search restores them too).
     if P.noise != 0u {
@@ -95,4 +103,8 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         out[row + 4u * a + k] = p;
     }
     out[row + 5u * a] = v;
+    out[row + 5u * a + 1u] = raw_value[g];
+    for (var k = 0u; k < a; k++) {
+        out[row + 5u * a + 2u + k] = root_noise[t * 2u * a + a + k];
+    }
 }

@@ -309,10 +309,23 @@ fn compare_uniform_with(
                 close(c.return_mean[t], g.return_mean[t], 1e-4),
                 "{name} {preset} tree {t}: return"
             );
+            // Gumbel's sigma rescales Q by the node's min-max width times 50 + max n, so the
+            // dynamics' last-ulp differences (racecar's continuous rewards, see `tolerance`) grow
+            // by that factor in sigma and in the improved policy; visit counts stay exact.
+            let gumbel = cfg.formula == grove::search::Formula::Gumbel;
             for k in 0..a {
                 let (x, y) = (c.q_norm[t * a + k], g.q_norm[t * a + k]);
-                assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{x} {y}");
-                assert_eq!(c.policy[t * a + k], g.policy[t * a + k]);
+                let tol = if gumbel { 1e-2 } else { 1e-4 };
+                assert!(
+                    (x - y).abs() <= tol * x.abs().max(1.0),
+                    "{name} {preset} tree {t}: {x} {y}"
+                );
+                let (x, y) = (c.policy[t * a + k], g.policy[t * a + k]);
+                if gumbel {
+                    assert!((x - y).abs() <= 1e-2 * x.max(1e-3), "{name}: {x} {y}");
+                } else {
+                    assert_eq!(x, y);
+                }
             }
         }
         let actions = c.action.clone();
@@ -674,4 +687,135 @@ fn mlp_search_matches_cpu_at_b256() {
     );
     assert!(same * 100 >= 99 * b, "{same} of {b}");
     assert!(worst <= 1e-3, "{worst}");
+}
+
+/// The Gumbel search on both executors: the host draws the noise for both, the device computes
+/// completed Q, sigma and the improved policy's weights with `shaders/gumbel.wgsl`'s exp and ln
+/// (Cephes in plain IEEE arithmetic, like `search::gumbel`), so the visit counts are the CPU's
+/// exactly, decision after decision with tree reuse, on 2, 3 and 9 actions.
+#[test]
+fn gumbel_search_matches_cpu() {
+    for name in ["cartpole", "acrobot", "racecar", "mountaincar"] {
+        compare_uniform_with(name, "gumbel", 64, 32, 3, |cfg| cfg.seed = 7);
+    }
+    // Without noise every tie goes to the lowest action on both; few simulations (n < m) too.
+    compare_uniform_with("racecar", "gumbel", 63, 5, 2, |cfg| {
+        cfg.gumbel.noise_scale = 0.0;
+    });
+    compare_uniform_with("acrobot", "gumbel", 65, 2, 3, |cfg| {
+        cfg.gumbel.max_considered = 2;
+        cfg.seed = 3;
+    });
+}
+
+/// Gumbel with adaptive n_MCTS (4-1): the second Sequential Halving phase begins on the device
+/// (`backup.wgsl` end_of_phase) where the CPU begins it (`search::end_of_phase`).
+#[test]
+fn gumbel_adaptive_search_matches_cpu() {
+    compare_uniform_with("cartpole-norm", "gumbel", 64, 12, 4, |cfg| {
+        cfg.simulations = Simulations::Adaptive {
+            n_base: 12,
+            n_min: 6,
+            n_max: 24,
+            baseline: grove::search::Baseline::Exponential { rate: 0.5 },
+        };
+        cfg.seed = 2;
+    });
+}
+
+/// `shaders/gumbel.wgsl`'s exp and ln give `search::gumbel::exp` and `ln` bit for bit on this
+/// adapter (the software adapter does not fuse; a hardware one may differ by an ulp, reported).
+#[test]
+fn gumbel_exp_and_ln_match_the_host_bit_for_bit() {
+    let Some(ctx) = context() else { return };
+    use grove::backend::gpu::layout::{STORAGE, wgsl_prelude};
+    use grove::backend::gpu::pipelines::GUMBEL_WGSL;
+    let binding = |name: &str| 1 + STORAGE.iter().position(|b| b.name == name).unwrap() as u32;
+    let src = format!(
+        "{}\n{GUMBEL_WGSL}\n{}",
+        wgsl_prelude(),
+        r#"
+@compute @workgroup_size(64)
+fn probe(@builtin(global_invocation_id) id: vec3<u32>) {
+    let n = arrayLength(&weights) / 2u;
+    let i = id.x;
+    if i >= n { return; }
+    out[i] = gumbel_exp(weights[i]);
+    out[n + i] = gumbel_ln(weights[n + i]);
+}
+"#
+    );
+    let n = 1 << 15;
+    let mut input = vec![0f32; 2 * n];
+    for i in 0..n {
+        let u = i as f32 / n as f32;
+        input[i] = -90.0 + 100.0 * u; // exp: both clamps and the range used (sigma - max <= 0)
+        input[n + i] = f32::MIN_POSITIVE * (1.0 + 1e4 * u).powi(9) * 1e2; // ln: 1e-36 to 1
+    }
+    input[n] = 0.0;
+    let module = ctx.shader("gumbel probe", &src).unwrap();
+    let pipe = ctx
+        .device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: None,
+            layout: None,
+            module: &module,
+            entry_point: Some("probe"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+    let (inp, out) = (
+        ctx.storage("in", &input),
+        ctx.storage("out", &vec![0f32; 2 * n]),
+    );
+    let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipe.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: binding("weights"),
+                resource: inp.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: binding("out"),
+                resource: out.as_entire_binding(),
+            },
+        ],
+    });
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
+    }
+    let data = ctx.submit_and_read(enc, &[&out]).unwrap();
+    let o: &[f32] = bytemuck::cast_slice(&data[0]);
+    use grove::search::gumbel::{exp, ln};
+    let exp_off = (0..n)
+        .filter(|&i| o[i].to_bits() != exp(input[i]).to_bits())
+        .count();
+    let ln_off = (0..n)
+        .filter(|&i| o[n + i].to_bits() != ln(input[n + i]).to_bits())
+        .count();
+    for i in (0..n)
+        .filter(|&i| o[i].to_bits() != exp(input[i]).to_bits())
+        .take(5)
+    {
+        eprintln!(
+            "exp({:e}): device {:e}, host {:e}",
+            input[i],
+            o[i],
+            exp(input[i])
+        );
+    }
+    eprintln!(
+        "gumbel exp: {exp_off} of {n} differ; ln: {ln_off} of {n} differ ({})",
+        ctx.adapter.name
+    );
+    if ctx.adapter.software {
+        assert_eq!((exp_off, ln_off), (0, 0));
+    } else {
+        assert!(exp_off + ln_off <= 2 * n / 100, "more than 1% differ");
+    }
 }

@@ -12,7 +12,11 @@ use std::sync::Arc;
 
 fn config_strategy() -> impl Strategy<Value = SearchConfig> {
     (
-        prop_oneof![Just(Formula::Uct), Just(Formula::AlphaZero)],
+        prop_oneof![
+            Just(Formula::Uct),
+            Just(Formula::AlphaZero),
+            Just(Formula::Gumbel)
+        ],
         any::<bool>(),
         prop_oneof![Just(QInit::Zero), Just(QInit::ParentValue)],
         prop_oneof![Just(QNorm::None), Just(QNorm::Moments), Just(QNorm::MinMax)],
@@ -87,6 +91,7 @@ proptest! {
                 .map(|t| p.forest().unwrap().edge_visits()[t * n * a..t * n * a + a].iter().sum())
                 .collect();
             let root_before: Vec<u32> = (0..trees).map(|t| p.forest().unwrap().node_visits()[t * n].max(1)).collect();
+            let edges_before: Vec<u32> = p.forest().unwrap().edge_visits().to_vec();
             p.search().unwrap();
             let (res, f) = (p.results().clone(), p.forest().unwrap());
             for t in 0..trees {
@@ -104,7 +109,13 @@ proptest! {
                 let sum: f32 = r.policy.iter().sum();
                 prop_assert!((sum - 1.0).abs() < 1e-5, "pi_hat sums to {}", sum);
                 prop_assert!(r.policy.iter().all(|&x| x >= 0.0));
-                prop_assert!(r.visits[r.action as usize] == *r.visits.iter().max().unwrap());
+                if cfg.formula == Formula::Gumbel {
+                    // Sequential Halving's survivor: most visited in this search (reuse aside).
+                    let this: Vec<u32> = (0..a).map(|k| r.visits[k] - edges_before[t * n * a + k]).collect();
+                    prop_assert!(this[r.action as usize] == *this.iter().max().unwrap(), "{:?}", this);
+                } else {
+                    prop_assert!(r.visits[r.action as usize] == *r.visits.iter().max().unwrap());
+                }
                 // Each edge's visits equal its child's; nodes count their edges and their creation.
                 let mut depth = vec![0u32; used];
                 for node in 0..used {

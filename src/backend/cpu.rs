@@ -508,7 +508,7 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &Search
             track,
         );
         if !search::wants_simulation(stat.stat) {
-            search::end_of_phase(&mut stat, cfg);
+            search::end_of_phase(&tree, &mut stat, cfg);
         }
     }
 }
@@ -527,7 +527,7 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &Search
         }
         any = true;
         let tree = trees.tree(t);
-        let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat));
+        let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat), st.root_plan(t));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
         sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(leaf.node as usize));

@@ -16,6 +16,38 @@ pub enum Formula {
     /// Prior-weighted UCT-alpha0 (2-15): `Q + c * pi(a|s) * sqrt(n(s)) / (n(s,a) + 1)`; with
     /// `exploration_bias = false` the `+ 1` goes (3-3) and unvisited edges are taken first.
     AlphaZero,
+    /// Gumbel planning (Danihelka et al., ICLR 2022; `search::gumbel`): Sequential Halving over
+    /// Gumbel-Top-m actions at the root, `argmax pi'(a) - n(s,a) / (1 + sum_b n(s,b))` below it,
+    /// and the improved policy `pi' = softmax(logits + sigma(completed Q))` as the policy target.
+    /// Ignores `exploration_bias`, `q_init`, `q_norm` (for selection), `c` and `temperature`.
+    Gumbel,
+}
+
+/// The constants of the Gumbel tree policy ([`Formula::Gumbel`]); the defaults are the paper's
+/// (and mctx's `gumbel_muzero_policy`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GumbelParams {
+    /// m_max: most actions sampled at the root by Gumbel-Top-k (m = min(A, m_max)); paper: 16.
+    pub max_considered: u32,
+    /// c_visit of `sigma(q) = (c_visit + max_b n(b)) * c_scale * q` (paper: 50).
+    pub c_visit: f32,
+    /// c_scale of sigma (paper: 1).
+    pub c_scale: f32,
+    /// Scale of the root's Gumbel(0, 1) noise g; 0 makes the search deterministic (tests, and
+    /// evaluation without exploration).
+    pub noise_scale: f32,
+}
+
+impl Default for GumbelParams {
+    fn default() -> Self {
+        GumbelParams {
+            max_considered: 16,
+            c_visit: 50.0,
+            c_scale: 1.0,
+            noise_scale: 1.0,
+        }
+    }
 }
 
 /// The value an unvisited edge's Q starts from (3-2-1).
@@ -164,8 +196,10 @@ pub enum TieBreak {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SearchConfig {
-    /// The exploration formula (UCT 2-12, or UCT-alpha0 2-15).
+    /// The tree policy's formula (UCT 2-12, UCT-alpha0 2-15, or Gumbel).
     pub formula: Formula,
+    /// The constants of [`Formula::Gumbel`] (unused by the other formulas).
+    pub gumbel: GumbelParams,
     /// The `+ 1` in the denominator of (2-15); `false` is (3-3). Ignored by `Uct`.
     pub exploration_bias: bool,
     /// Q of unvisited edges: zero or the parent's value (3-2-1).
@@ -219,6 +253,7 @@ pub const PRESETS: &[&str] = &[
     "thesis",
     "grove",
     "uct",
+    "gumbel",
 ];
 
 impl SearchConfig {
@@ -239,10 +274,14 @@ impl SearchConfig {
     ///   per Table A-1, and no normalization where Table A-1 gives no beta (MountainCar);
     /// - `grove`: grove's own combination, not the thesis's: no exploration bias, unvisited edges
     ///   first (so the Q init never decides), bias-corrected moments;
-    /// - `uct`: classic UCT (2-12) with zero init and raw Q.
+    /// - `uct`: classic UCT (2-12) with zero init and raw Q;
+    /// - `gumbel`: not the thesis's: Gumbel planning ([`Formula::Gumbel`], the paper's constants)
+    ///   with the thesis's reward handling of `chapter4` (the return normalizer's moments, the
+    ///   environment's reward variant, root-value targets, tree reuse).
     pub fn preset(name: &str) -> Result<Self> {
         let original = SearchConfig {
             formula: Formula::AlphaZero,
+            gumbel: GumbelParams::default(),
             exploration_bias: true,
             q_init: QInit::Zero,
             q_norm: QNorm::None,
@@ -289,6 +328,12 @@ impl SearchConfig {
             "uct" => SearchConfig {
                 formula: Formula::Uct,
                 exploration_bias: false,
+                ..original
+            },
+            "gumbel" => SearchConfig {
+                formula: Formula::Gumbel,
+                q_init: QInit::ParentValue,
+                q_norm: QNorm::Moments,
                 ..original
             },
             other => {
@@ -370,6 +415,34 @@ impl SearchConfig {
                 "root_noise needs alpha > 0 and fraction in [0, 1] (got alpha = {}, fraction = {})",
                 noise.alpha, noise.fraction
             ));
+        }
+        if self.formula == Formula::Gumbel {
+            let g = self.gumbel;
+            if g.max_considered == 0 {
+                return bad("gumbel.max_considered must be at least 1".into());
+            }
+            if !(g.c_visit.is_finite() && g.c_visit >= 0.0) {
+                return bad(format!("gumbel.c_visit = {} must be >= 0", g.c_visit));
+            }
+            if !(g.c_scale.is_finite() && g.c_scale > 0.0) {
+                return bad(format!("gumbel.c_scale = {} must be > 0", g.c_scale));
+            }
+            if !(g.noise_scale.is_finite() && g.noise_scale >= 0.0) {
+                return bad(format!(
+                    "gumbel.noise_scale = {} must be >= 0",
+                    g.noise_scale
+                ));
+            }
+            if self.temperature != (Temperature::Fixed { tau: 1.0 }) {
+                return bad(
+                    "temperature does not apply to formula = \"gumbel\" (its policy target is the improved policy, not visit counts): use temperature = { kind = \"fixed\", tau = 1.0 }".into(),
+                );
+            }
+            if self.root_noise.is_some() {
+                return bad(
+                    "root_noise (Dirichlet) and formula = \"gumbel\" do not combine: Gumbel planning explores with its own root noise (gumbel.noise_scale); remove root_noise".into(),
+                );
+            }
         }
         let n = self.resolved_capacity();
         if n < 2 {

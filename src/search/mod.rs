@@ -17,13 +17,14 @@
 pub mod backup;
 pub mod config;
 pub mod expand;
+pub mod gumbel;
 pub mod policy;
 pub mod results;
 pub mod stats;
 
 pub use config::{
-    Baseline, CSchedule, Formula, QInit, QNorm, RootNoise, SearchConfig, Simulations, Temperature,
-    TieBreak,
+    Baseline, CSchedule, Formula, GumbelParams, QInit, QNorm, RootNoise, SearchConfig, Simulations,
+    Temperature, TieBreak,
 };
 pub use policy::{Leaf, LeafKind, TreePolicy};
 pub use results::{Results, TreeResult};
@@ -66,6 +67,10 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
             stat.q_min = stat.q_min.min(q);
             stat.q_max = stat.q_max.max(q);
         }
+    }
+    if cfg.formula == Formula::Gumbel {
+        gumbel::noise(stat, cfg.seed, cfg.gumbel.noise_scale, s.gumbel);
+        s.phase_start.copy_from_slice(&tree.edge_visits[..a]);
     }
     if let Some(eta) = root_noise(stat, cfg, a) {
         s.saved_prior.copy_from_slice(&tree.prior[..a]);
@@ -112,9 +117,10 @@ pub fn wants_simulation(stat: &TreeStat) -> bool {
 }
 
 /// Step 3: called when a tree has run `sims_wanted`. With adaptive simulations and the n_base phase
-/// just over, computes R~_t, updates the baseline and grants n_adt more (4-1). Returns `true` when
-/// the tree has more simulations to run.
-pub fn end_of_phase(s: &mut TreeStatMut, cfg: &SearchConfig) -> bool {
+/// just over, computes R~_t, updates the baseline and grants n_adt more (4-1); a Gumbel search
+/// then starts a new Sequential Halving phase from the root's visits now. Returns `true` when the
+/// tree has more simulations to run.
+pub fn end_of_phase(tree: &Trees, s: &mut TreeStatMut, cfg: &SearchConfig) -> bool {
     let stat = &mut *s.stat;
     if let Simulations::Adaptive {
         n_min,
@@ -131,6 +137,10 @@ pub fn end_of_phase(s: &mut TreeStatMut, cfg: &SearchConfig) -> bool {
         let (_, extra) = stats::adaptive_simulations(stat.variance_ratio, n_min, n_max);
         stat.n_adt = extra;
         stat.sims_wanted += extra;
+        if extra > 0 && cfg.formula == Formula::Gumbel {
+            s.phase_start
+                .copy_from_slice(&tree.edge_visits[..tree.actions]);
+        }
         return extra > 0;
     }
     false
@@ -174,6 +184,10 @@ pub fn finish_search(
     if cfg.root_noise.is_some() {
         tree.prior[..a].copy_from_slice(s.saved_prior);
     }
-    results.summarize(t, tree, s.stat, cfg, tau);
+    let plan = gumbel::RootPlan {
+        noise: s.gumbel,
+        phase_start: s.phase_start,
+    };
+    results.summarize(t, tree, s.stat, cfg, tau, plan);
     end_decision(s.stat, cfg);
 }

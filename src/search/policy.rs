@@ -11,8 +11,12 @@
 //!
 //! n(s) is the node's visit count, its creation included: `1 + sum_a n(s, a)` at any node that is
 //! selected from (as in mctx), so the first choice at a fresh node already sees its priors.
+//!
+//! `Formula::Gumbel` replaces the score: Sequential Halving at the root and eq. 14 below it
+//! (`search::gumbel`).
 
-use super::config::{Formula, QInit, QNorm, SearchConfig, TieBreak};
+use super::config::{Formula, GumbelParams, QInit, QNorm, SearchConfig, Simulations, TieBreak};
+use super::gumbel::{self, Edge, RootPlan};
 use super::stats::TreeStat;
 use crate::forest::{NONE, Trees};
 use crate::rng;
@@ -65,11 +69,18 @@ pub struct TreePolicy {
     pub seed: u64,
     /// Random stream for ties: the tree's key.
     pub key: u64,
+    /// The Gumbel policy's constants (`Formula::Gumbel`).
+    pub gumbel: GumbelParams,
+    /// Gumbel: this simulation's index within the Sequential Halving phase.
+    pub phase_sim: u32,
+    /// Gumbel: the phase's simulations (n_MCTS, or n_base and then n_adt when adaptive).
+    pub phase_len: u32,
 }
 
 impl TreePolicy {
     /// The policy of `stat`'s tree now: c of this search and the current normalization.
     pub fn new(cfg: &SearchConfig, stat: &TreeStat) -> Self {
+        let phase_begin = phase_begin(cfg, stat);
         let (shift, inv_scale) = match cfg.q_norm {
             QNorm::None => (0.0, 1.0),
             QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
@@ -92,6 +103,9 @@ impl TreePolicy {
             tie_break: cfg.tie_break,
             seed: cfg.seed,
             key: stat.key,
+            gumbel: cfg.gumbel,
+            phase_sim: stat.sims_done - phase_begin,
+            phase_len: stat.sims_wanted.saturating_sub(phase_begin),
         }
     }
 
@@ -137,6 +151,8 @@ impl TreePolicy {
                     self.c * (node.ln_ns / n_sa as f32).sqrt()
                 }
             }
+            // Gumbel's scores are not Q + bonus; `Results` reports its own terms.
+            Formula::Gumbel => 0.0,
             Formula::AlphaZero => {
                 if self.exploration_bias {
                     self.c * prior * node.sqrt_ns / (n_sa as f32 + 1.0)
@@ -151,8 +167,25 @@ impl TreePolicy {
     }
 
     /// The action the policy takes at expanded, non-terminal `node`. `counter` picks the random
-    /// stream position for ties.
-    pub fn choose(&self, tree: &Trees, node: usize, counter: u64) -> usize {
+    /// stream position for ties; `plan` is the root's Gumbel state (unused by other formulas).
+    pub fn choose(&self, tree: &Trees, node: usize, counter: u64, plan: RootPlan) -> usize {
+        if self.formula == Formula::Gumbel {
+            let edge = |k| gumbel_edge(tree, node, k);
+            let v_hat = tree.raw_value[node];
+            return if node == 0 {
+                gumbel::root_choice(
+                    tree.actions,
+                    edge,
+                    v_hat,
+                    &self.gumbel,
+                    plan,
+                    self.phase_sim,
+                    self.phase_len,
+                )
+            } else {
+                gumbel::interior_choice(tree.actions, edge, v_hat, &self.gumbel)
+            };
+        }
         let a_count = tree.actions;
         let base = node * a_count;
         let terms = NodeTerms::new(tree.node_visits[node], self.formula);
@@ -194,8 +227,9 @@ impl TreePolicy {
     }
 
     /// Phase 1 for one tree: walk from the root by the tree policy to an unexpanded edge, a terminal
-    /// node, or the depth limit. `counter` is unique per simulation of this tree.
-    pub fn select(&self, tree: &Trees, counter: u64) -> Leaf {
+    /// node, or the depth limit. `counter` is unique per simulation of this tree; `plan` is the
+    /// root's Gumbel state ([`RootPlan::NONE`] for other formulas).
+    pub fn select(&self, tree: &Trees, counter: u64, plan: RootPlan) -> Leaf {
         let mut node = 0usize;
         let mut depth = 0u32;
         loop {
@@ -219,6 +253,7 @@ impl TreePolicy {
                 tree,
                 node,
                 counter.wrapping_mul(1024).wrapping_add(depth as u64),
+                plan,
             );
             let child = tree.child[node * tree.actions + a];
             if child == NONE {
@@ -232,6 +267,31 @@ impl TreePolicy {
             node = child as usize;
             depth += 1;
         }
+    }
+}
+
+/// The first simulation of the current Sequential Halving phase: n_base once adaptive n_MCTS (4-1)
+/// has decided n_adt, else 0.
+pub fn phase_begin(cfg: &SearchConfig, stat: &TreeStat) -> u32 {
+    match cfg.simulations {
+        Simulations::Adaptive { n_base, .. } if stat.base_done => n_base.min(stat.sims_done),
+        _ => 0,
+    }
+}
+
+/// Edge `k` of `node` as the Gumbel formulas read it.
+#[inline]
+pub fn gumbel_edge(tree: &Trees, node: usize, k: usize) -> Edge {
+    let e = node * tree.actions + k;
+    let visits = tree.edge_visits[e];
+    Edge {
+        visits,
+        q: if visits > 0 {
+            tree.edge_value_sum[e] / visits as f32
+        } else {
+            0.0
+        },
+        prior: tree.prior[e],
     }
 }
 

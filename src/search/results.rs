@@ -1,6 +1,7 @@
 //! Per-tree results of a search (the root summary), stored as flat arrays `[B]` and `[B, A]`.
 
-use super::config::{SearchConfig, TieBreak};
+use super::config::{Formula, SearchConfig, TieBreak};
+use super::gumbel::{self, Edge, RootPlan};
 use super::policy::{TreePolicy, mean_value};
 use super::stats::TreeStat;
 use crate::forest::Trees;
@@ -14,21 +15,28 @@ pub struct Results {
     pub trees: usize,
     /// A: actions per node.
     pub actions: usize,
-    /// `[B]` the action taken: most root visits (ties by the tie-break rule).
+    /// `[B]` the action taken: most root visits (ties by the tie-break rule); Gumbel: Sequential
+    /// Halving's survivor.
     pub action: Vec<u32>,
-    /// `[B, A]` policy target pi_hat = n^tau / sum n^tau (2-13).
+    /// `[B, A]` policy target pi_hat = n^tau / sum n^tau (2-13); Gumbel: the improved policy
+    /// softmax(logits + sigma(completed Q)).
     pub policy: Vec<f32>,
     /// `[B, A]` root visit counts n(root, a), what reuse carried over included.
     pub visits: Vec<u32>,
-    /// `[B, A]` root Q, raw (the initial value where unvisited).
+    /// `[B, A]` root Q, raw (the initial value where unvisited; Gumbel: the completed Q, v_mix
+    /// where unvisited).
     pub q: Vec<f32>,
-    /// `[B, A]` root Q normalized as the tree policy saw it (`(Q - shift) * inv_scale`).
+    /// `[B, A]` root Q normalized as the tree policy saw it (`(Q - shift) * inv_scale`; Gumbel:
+    /// sigma of the completed Q).
     pub q_norm: Vec<f32>,
     /// `[B, A]` exploration term per root action at the end of the search (+inf where unvisited
-    /// under UCT or (3-3)); `q_norm + explore` is the upper bound of Fig. 3-8.
+    /// under UCT or (3-3)); `q_norm + explore` is the upper bound of Fig. 3-8. Gumbel: `g + ln pi`,
+    /// so `q_norm + explore` is Sequential Halving's score.
     pub explore: Vec<f32>,
     /// `[B, A]` the evaluator's root prior (its argmax is the network's choice).
     pub prior: Vec<f32>,
+    /// `[B]` the evaluator's value of the root, V(root).
+    pub network_value: Vec<f32>,
     /// `[B]` root mean value estimate V_hat (the value target).
     pub root_value: Vec<f32>,
     /// `[B]` mean of this search's root returns R_i.
@@ -74,6 +82,8 @@ pub struct TreeResult {
     pub explore: Vec<f32>,
     /// `[A]` the evaluator's root prior.
     pub prior: Vec<f32>,
+    /// The evaluator's value of the root.
+    pub network_value: f32,
     /// Root mean value estimate V_hat.
     pub root_value: f32,
     /// Mean of the root returns R_i.
@@ -116,6 +126,7 @@ impl Results {
             q_norm: vec![0.0; ba],
             explore: vec![0.0; ba],
             prior: vec![0.0; ba],
+            network_value: vec![0.0; trees],
             root_value: vec![0.0; trees],
             return_mean: vec![0.0; trees],
             return_var: vec![0.0; trees],
@@ -143,6 +154,7 @@ impl Results {
             q_norm: self.q_norm[r.clone()].to_vec(),
             explore: self.explore[r.clone()].to_vec(),
             prior: self.prior[r].to_vec(),
+            network_value: self.network_value[t],
             root_value: self.root_value[t],
             return_mean: self.return_mean[t],
             return_var: self.return_var[t],
@@ -159,7 +171,8 @@ impl Results {
         }
     }
 
-    /// Writes tree `t`'s root summary from its tree (a single-tree range) and statistics.
+    /// Writes tree `t`'s root summary from its tree (a single-tree range), statistics and, for
+    /// Gumbel, its root plan.
     pub fn summarize(
         &mut self,
         t: usize,
@@ -167,6 +180,7 @@ impl Results {
         stat: &TreeStat,
         cfg: &SearchConfig,
         tau: f32,
+        plan: RootPlan,
     ) {
         let a = self.actions;
         let policy = TreePolicy::new(cfg, stat);
@@ -181,11 +195,22 @@ impl Results {
             self.explore[t * a + k] = u;
             self.prior[t * a + k] = p;
         }
-        self.finish_row(t, stat, cfg, tau, mean_value(tree, 0), tree.next_free[0]);
+        self.network_value[t] = tree.raw_value[0];
+        self.finish_row(
+            t,
+            stat,
+            cfg,
+            tau,
+            mean_value(tree, 0),
+            tree.next_free[0],
+            plan,
+        );
     }
 
-    /// The rest of row `t` once its per-action arrays (visits, Q, ..., prior) are written: the action,
-    /// pi_hat (2-13), its entropy, and the tree's statistics. Shared by every executor.
+    /// The rest of row `t` once its per-action arrays (visits, Q, ..., prior) and `network_value`
+    /// are written: the action, pi_hat (2-13) or Gumbel's improved policy, its entropy, and the
+    /// tree's statistics. Shared by every executor.
+    #[allow(clippy::too_many_arguments)]
     pub fn finish_row(
         &mut self,
         t: usize,
@@ -194,13 +219,18 @@ impl Results {
         tau: f32,
         root_value: f32,
         nodes: u32,
+        plan: RootPlan,
     ) {
         let row = t * self.actions..(t + 1) * self.actions;
-        let visits = &self.visits[row.clone()];
-        self.action[t] = most_visited(visits, cfg.tie_break, cfg.seed, stat.key, stat.decisions);
-        let pi = &mut self.policy[row];
-        policy_target(visits, tau, pi);
-        self.entropy[t] = entropy(pi);
+        if cfg.formula == Formula::Gumbel {
+            self.gumbel_row(t, cfg, plan);
+        } else {
+            let visits = &self.visits[row.clone()];
+            self.action[t] =
+                most_visited(visits, cfg.tie_break, cfg.seed, stat.key, stat.decisions);
+            policy_target(visits, tau, &mut self.policy[row.clone()]);
+        }
+        self.entropy[t] = entropy(&self.policy[row]);
         self.root_value[t] = root_value;
         self.return_mean[t] = stat.return_mean;
         self.return_var[t] = stat.return_variance();
@@ -213,6 +243,45 @@ impl Results {
         self.c[t] = stat.c;
         self.overflow[t] = stat.overflow;
         self.tree_nodes[t] = nodes;
+    }
+}
+
+impl Results {
+    /// Row `t` of a Gumbel search, from its visits, raw Q (read where visited), priors and network
+    /// value: the survivor, the improved policy, and the completed Q, sigma and `g + ln pi` in place
+    /// of Q, normalized Q and the exploration term.
+    fn gumbel_row(&mut self, t: usize, cfg: &SearchConfig, plan: RootPlan) {
+        let a = self.actions;
+        let row = t * a..(t + 1) * a;
+        let (p, v_hat) = (&cfg.gumbel, self.network_value[t]);
+        let (visits, q, prior) = (
+            &self.visits[row.clone()],
+            &self.q[row.clone()],
+            &self.prior[row.clone()],
+        );
+        let edge = |k: usize| Edge {
+            visits: visits[k],
+            q: q[k],
+            prior: prior[k],
+        };
+        self.action[t] = gumbel::chosen_action(a, edge, v_hat, p, plan);
+        gumbel::improved_policy(edge, v_hat, p, &mut self.policy[row]);
+        let c = gumbel::Completed::new(a, edge, v_hat, p);
+        for k in 0..a {
+            let e = edge(k);
+            let i = t * a + k;
+            self.q_norm[i] = c.sigma(e);
+            self.explore[i] = plan.g(k) + gumbel::logit(e.prior);
+        }
+        for k in 0..a {
+            let i = t * a + k;
+            let e = Edge {
+                visits: self.visits[i],
+                q: self.q[i],
+                prior: self.prior[i],
+            };
+            self.q[i] = c.completed(e);
+        }
     }
 }
 

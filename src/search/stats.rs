@@ -159,8 +159,32 @@ pub struct ForestStats {
     pub window_len: usize,
     /// `[B, A]` the root priors without noise, kept while root noise is mixed in.
     pub saved_prior: Vec<f32>,
+    /// `[B, A]` this search's scaled Gumbel noise g (`Formula::Gumbel`; empty otherwise).
+    pub gumbel: Vec<f32>,
+    /// `[B, A]` the root's visit counts when this search's Sequential Halving phase began
+    /// (`Formula::Gumbel`; empty otherwise).
+    pub phase_start: Vec<u32>,
     /// A: actions per node.
     pub actions: usize,
+}
+
+/// `v` in ranges of `per` rows of `width` values, as many ranges as `rows` trees make (empty
+/// slices when `v` is empty: an array the configuration does not use).
+fn row_chunks<T>(v: &mut [T], rows: usize, per: usize, width: usize) -> Vec<&mut [T]> {
+    if v.is_empty() {
+        (0..rows.div_ceil(per)).map(|_| &mut [][..]).collect()
+    } else {
+        v.chunks_mut(per * width).collect()
+    }
+}
+
+/// Row `t` of `width` values of `v` (empty when `v` is).
+fn row<T>(v: &mut [T], t: usize, width: usize) -> &mut [T] {
+    if v.is_empty() {
+        &mut []
+    } else {
+        &mut v[t * width..(t + 1) * width]
+    }
 }
 
 impl ForestStats {
@@ -171,9 +195,16 @@ impl ForestStats {
             Some(Baseline::Window { k }) => k as usize,
             _ => 0,
         };
+        let gumbel_len = if cfg.formula == super::Formula::Gumbel {
+            trees.len() * actions
+        } else {
+            0
+        };
         ForestStats {
             window: vec![0.0; trees.len() * window_len],
             saved_prior: vec![0.0; trees.len() * actions],
+            gumbel: vec![0.0; gumbel_len],
+            phase_start: vec![0; gumbel_len],
             trees,
             window_len,
             actions,
@@ -181,43 +212,44 @@ impl ForestStats {
     }
 
     /// Tree `t`'s statistics, window of past variances (`[k]`, a ring indexed by
-    /// `(baseline_count - 1) % k`) and saved root prior (`[A]`).
+    /// `(baseline_count - 1) % k`), saved root prior (`[A]`) and Gumbel root state (`[A]` each).
     pub fn tree_mut(&mut self, t: usize) -> TreeStatMut<'_> {
         let (k, a) = (self.window_len, self.actions);
         TreeStatMut {
             stat: &mut self.trees[t],
-            window: &mut self.window[t * k..(t + 1) * k],
-            saved_prior: &mut self.saved_prior[t * a..(t + 1) * a],
+            window: row(&mut self.window, t, k),
+            saved_prior: row(&mut self.saved_prior, t, a),
+            gumbel: row(&mut self.gumbel, t, a),
+            phase_start: row(&mut self.phase_start, t, a),
         }
     }
 
     /// Splits into ranges of at most `per` trees, matching `Trees::chunks(per)`.
     pub fn chunks_mut(&mut self, per: usize) -> Vec<StatsChunk<'_>> {
         let per = per.max(1);
-        let (k, a) = (self.window_len, self.actions);
-        let windows: Vec<&mut [f32]> = if k == 0 {
-            (0..self.trees.len().div_ceil(per))
-                .map(|_| &mut [][..])
-                .collect()
-        } else {
-            self.window.chunks_mut(per * k).collect()
-        };
+        let (b, k, a) = (self.trees.len(), self.window_len, self.actions);
         self.trees
             .chunks_mut(per)
-            .zip(windows)
-            .zip(self.saved_prior.chunks_mut(per * a))
-            .map(|((trees, window), saved_prior)| StatsChunk {
-                trees,
-                window,
-                saved_prior,
-                window_len: k,
-                actions: a,
-            })
+            .zip(row_chunks(&mut self.window, b, per, k))
+            .zip(row_chunks(&mut self.saved_prior, b, per, a))
+            .zip(row_chunks(&mut self.gumbel, b, per, a))
+            .zip(row_chunks(&mut self.phase_start, b, per, a))
+            .map(
+                |((((trees, window), saved_prior), gumbel), phase_start)| StatsChunk {
+                    trees,
+                    window,
+                    saved_prior,
+                    gumbel,
+                    phase_start,
+                    window_len: k,
+                    actions: a,
+                },
+            )
             .collect()
     }
 }
 
-/// One tree's statistics with its window and saved prior.
+/// One tree's statistics with its window, saved prior and Gumbel root state.
 pub struct TreeStatMut<'a> {
     /// The tree's statistics.
     pub stat: &'a mut TreeStat,
@@ -225,6 +257,11 @@ pub struct TreeStatMut<'a> {
     pub window: &'a mut [f32],
     /// `[A]` its root prior without noise.
     pub saved_prior: &'a mut [f32],
+    /// `[A]` this search's scaled Gumbel noise (empty unless `Formula::Gumbel`).
+    pub gumbel: &'a mut [f32],
+    /// `[A]` the root's visits at the start of the Sequential Halving phase (empty unless
+    /// `Formula::Gumbel`).
+    pub phase_start: &'a mut [u32],
 }
 
 /// A range of trees' statistics (see [`ForestStats::chunks_mut`]).
@@ -235,6 +272,10 @@ pub struct StatsChunk<'a> {
     pub window: &'a mut [f32],
     /// `[len, A]` their root priors without noise.
     pub saved_prior: &'a mut [f32],
+    /// `[len, A]` their Gumbel noise (empty unless `Formula::Gumbel`).
+    pub gumbel: &'a mut [f32],
+    /// `[len, A]` their roots' visits at the phase start (empty unless `Formula::Gumbel`).
+    pub phase_start: &'a mut [u32],
     window_len: usize,
     actions: usize,
 }
@@ -245,8 +286,23 @@ impl StatsChunk<'_> {
         let (k, a) = (self.window_len, self.actions);
         TreeStatMut {
             stat: &mut self.trees[t],
-            window: &mut self.window[t * k..(t + 1) * k],
-            saved_prior: &mut self.saved_prior[t * a..(t + 1) * a],
+            window: row(self.window, t, k),
+            saved_prior: row(self.saved_prior, t, a),
+            gumbel: row(self.gumbel, t, a),
+            phase_start: row(self.phase_start, t, a),
+        }
+    }
+
+    /// Tree `t`'s Gumbel root plan (empty slices unless `Formula::Gumbel`).
+    pub fn root_plan(&self, t: usize) -> super::gumbel::RootPlan<'_> {
+        let r = if self.gumbel.is_empty() {
+            0..0
+        } else {
+            t * self.actions..(t + 1) * self.actions
+        };
+        super::gumbel::RootPlan {
+            noise: &self.gumbel[r.clone()],
+            phase_start: &self.phase_start[r],
         }
     }
 }

@@ -240,7 +240,7 @@ impl TrainConfig {
         search.simulations = Simulations::Fixed { n };
         search.beta = beta.unwrap_or(1e-3);
         // Table A-1 leaves beta empty for MountainCar: the chapter-4 runs there did not normalize.
-        if beta.is_none() && matches!(preset, "chapter4" | "thesis") {
+        if beta.is_none() && matches!(preset, "chapter4" | "thesis" | "gumbel") {
             search.q_norm = QNorm::None;
         }
         search.eta = eta;

@@ -121,6 +121,8 @@ codes! {
     FORMULA_UCT = 0,
     /// `Params::formula`: UCT-alpha0, (2-15) or (3-3).
     FORMULA_ALPHA_ZERO = 1,
+    /// `Params::formula`: Gumbel (`search::gumbel`, shaders/gumbel.wgsl).
+    FORMULA_GUMBEL = 2,
     /// `Params::q_init`: unvisited edges start at Q = 0.
     Q_INIT_ZERO = 0,
     /// `Params::q_init`: at the parent's mean value (3-2-1).
@@ -196,7 +198,7 @@ device_struct! {
         s: u32,
         /// O
         o: u32,
-        /// FORMULA_UCT or FORMULA_ALPHA_ZERO
+        /// FORMULA_UCT, FORMULA_ALPHA_ZERO or FORMULA_GUMBEL
         formula: u32,
         /// 1: the "+ 1" of (2-15); 0: (3-3)
         bias: u32,
@@ -238,6 +240,14 @@ device_struct! {
         window_k: u32,
         /// 1: ties between equal scores are broken by a seeded draw (TieBreak::Random)
         tie_random: u32,
+        /// Gumbel: m_max, the most root actions Sequential Halving considers
+        gumbel_m: u32,
+        /// Gumbel: c_visit of sigma
+        c_visit: f32,
+        /// Gumbel: c_scale of sigma
+        c_scale: f32,
+        /// n_base of (4-1): where a Gumbel search's second phase begins
+        n_base: u32,
         /// (padding)
         pad1: u32,
         /// (padding)
@@ -333,7 +343,7 @@ pub enum Dim {
     W,
     /// Variances in a window baseline's ring (at least 1).
     K,
-    /// A root summary row: 5 A + 1.
+    /// A root summary row: 6 A + 2.
     Summary,
 }
 
@@ -371,7 +381,7 @@ impl Dims {
                 Dim::T2 => 2 * TABLE_LEN,
                 Dim::W => self.w.max(1),
                 Dim::K => self.k.max(1),
-                Dim::Summary => 5 * self.a + 1,
+                Dim::Summary => 6 * self.a + 2,
             })
             .product()
     }
@@ -477,7 +487,8 @@ crate::forest::forest_arrays!(storage_buffers {
     out: f32 [B, Summary] = 0.0,
     /// MLP parameters, eval::mlp::PARAM_NAMES order
     weights: f32 [W] = 0.0,
-    /// Dirichlet root noise eta [B, A] (from the host), then the saved root priors [B, A]
+    /// Dirichlet root noise eta [B, A] (from the host), then the saved root priors [B, A]; Gumbel:
+    /// its noise g [B, A] (from the host), then the root's visits at the phase start [B, A]
     root_noise: f32 [B, A2] = 0.0,
     /// the window baseline's ring of past variances (from the host, which updates its copy)
     window: f32 [B, K] = 0.0,

@@ -16,6 +16,8 @@ pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
 pub const RNG_WGSL: &str = include_str!("../../../shaders/rng.wgsl");
 /// `shaders/select.wgsl`: step 1, the tree policy's walk.
 pub const SELECT_WGSL: &str = include_str!("../../../shaders/select.wgsl");
+/// `shaders/gumbel.wgsl`: the Gumbel tree policy (`search::gumbel`), used by select.
+pub const GUMBEL_WGSL: &str = include_str!("../../../shaders/gumbel.wgsl");
 /// `shaders/expand.wgsl`: step 2, the environment step and the new node.
 pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
 /// `shaders/evaluate.wgsl`: step 3, the uniform evaluator and the MLP.
@@ -64,6 +66,7 @@ impl Kernel {
     /// (shader file, its source files in order, entry point).
     fn source(self) -> (&'static str, &'static [&'static str], &'static str) {
         const SIMULATE: &[&str] = &[
+            GUMBEL_WGSL,
             SELECT_WGSL,
             EXPAND_WGSL,
             EVALUATE_WGSL,
@@ -71,7 +74,7 @@ impl Kernel {
             SIMULATE_WGSL,
         ];
         match self {
-            Kernel::Select => ("select.wgsl", &[SELECT_WGSL], "select_leaf"),
+            Kernel::Select => ("select.wgsl", &[GUMBEL_WGSL, SELECT_WGSL], "select_leaf"),
             Kernel::Expand => ("expand.wgsl", &[EXPAND_WGSL], "expand"),
             Kernel::RootPrepare => ("expand.wgsl", &[EXPAND_WGSL], "root_prepare"),
             Kernel::StepBatch => ("expand.wgsl", &[EXPAND_WGSL], "step_batch"),

@@ -18,7 +18,7 @@ use crate::eval::{Activation, DeviceEvaluator, Evaluator, Mlp, MlpShape};
 use crate::forest::{Forest, Shape};
 use crate::search::{
     self, Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations,
-    TieBreak,
+    TieBreak, gumbel,
 };
 use std::borrow::Cow;
 use std::sync::Arc;
@@ -104,7 +104,11 @@ impl GpuExecutor {
         params.formula = match cfg.formula {
             Formula::Uct => code::FORMULA_UCT,
             Formula::AlphaZero => code::FORMULA_ALPHA_ZERO,
+            Formula::Gumbel => code::FORMULA_GUMBEL,
         };
+        params.gumbel_m = cfg.gumbel.max_considered;
+        params.c_visit = cfg.gumbel.c_visit;
+        params.c_scale = cfg.gumbel.c_scale;
         params.bias = cfg.exploration_bias as u32;
         params.q_init = match cfg.q_init {
             QInit::Zero => code::Q_INIT_ZERO,
@@ -123,13 +127,14 @@ impl GpuExecutor {
         }
         params.gamma = cfg.gamma;
         if let Simulations::Adaptive {
+            n_base,
             n_min,
             n_max,
             baseline,
-            ..
         } = cfg.simulations
         {
             params.adaptive = 1;
+            params.n_base = n_base;
             params.n_min = n_min;
             params.n_max = n_max;
             (params.baseline_kind, params.baseline_rate) = match baseline {
@@ -287,11 +292,19 @@ impl GpuExecutor {
         }
         // The root noise of this search, drawn on the host as the CPU draws it (`begin` mixes it
         // into the root priors and `summary` restores them): rows [eta (A), saved prior (A)].
-        if cfg.root_noise.is_some() {
+        // A Gumbel search's noise g goes the same way (rows [g (A), phase-start visits (A)], the
+        // second half written by `begin`).
+        if cfg.root_noise.is_some() || cfg.formula == Formula::Gumbel {
             let mut rows = vec![0.0f32; b * 2 * a];
             for (t, stat) in stats.trees.iter().enumerate() {
-                let eta = search::root_noise(stat, cfg, a).unwrap_or_default();
-                rows[t * 2 * a..t * 2 * a + a].copy_from_slice(&eta);
+                let row = &mut rows[t * 2 * a..t * 2 * a + a];
+                if cfg.formula == Formula::Gumbel {
+                    let g = &mut stats.gumbel[t * a..(t + 1) * a];
+                    gumbel::noise(stat, cfg.seed, cfg.gumbel.noise_scale, g);
+                    row.copy_from_slice(g);
+                } else {
+                    row.copy_from_slice(&search::root_noise(stat, cfg, a).unwrap_or_default());
+                }
             }
             self.ctx
                 .queue
@@ -387,7 +400,7 @@ impl GpuExecutor {
         let out: &[f32] = bytemuck::cast_slice(&data[0]);
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
-        let row = 5 * a + 1;
+        let row = 6 * a + 2;
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
         }
@@ -424,9 +437,17 @@ impl GpuExecutor {
                 res.explore[t * a + k] = o[3 * a + k];
                 res.prior[t * a + k] = o[4 * a + k];
             }
-            let stat = &mut stats.trees[t];
-            res.finish_row(t, stat, cfg, tau, o[5 * a], next_free[t]);
-            search::end_decision(stat, cfg);
+            res.network_value[t] = o[5 * a + 1];
+            let s = stats.tree_mut(t);
+            for (start, &v) in s.phase_start.iter_mut().zip(&o[5 * a + 2..6 * a + 2]) {
+                *start = v as u32;
+            }
+            let plan = gumbel::RootPlan {
+                noise: s.gumbel,
+                phase_start: s.phase_start,
+            };
+            res.finish_row(t, s.stat, cfg, tau, o[5 * a], next_free[t], plan);
+            search::end_decision(s.stat, cfg);
         }
         if let (Some(p), Some(before)) = (self.profile.as_mut(), profiled_before) {
             p.close_search(before, started.elapsed().as_secs_f64());

@@ -1,5 +1,5 @@
 //! `grove bench`: simulations per second of one search over B fresh roots, for every combination
-//! of backend x network x B x n_MCTS, with where the time goes (phase shares) and plots.
+//! of backend x preset x network x B x n_MCTS, with where the time goes (phase shares) and plots.
 //!
 //! A case is timed as: one warm-up search, then `repeats` timed searches (each over the same B fresh
 //! root states: `plan` resets the trees), then one more with phase profiling on (its phases run
@@ -65,15 +65,18 @@ pub struct BenchSpec {
     pub repeats: usize,
     /// CPU threads (0: one per core).
     pub threads: usize,
-    /// Search preset (`thesis` by default).
-    pub preset: String,
+    /// Search presets, one case each (`thesis` by default; e.g. `thesis,gumbel` compares the two in
+    /// one run).
+    pub presets: Vec<String>,
 }
 
 impl BenchSpec {
     /// Checks every value before any case runs.
     pub fn validate(&self) -> Result<()> {
         crate::env::lookup(&self.env)?;
-        SearchConfig::preset(&self.preset)?;
+        for p in &self.presets {
+            SearchConfig::preset(p)?;
+        }
         let empty = |what: &str| Error::config(format!("--{what} needs at least one value"));
         if self.batches.is_empty() {
             return Err(empty("batch"));
@@ -86,6 +89,9 @@ impl BenchSpec {
         }
         if self.backends.is_empty() {
             return Err(empty("backend"));
+        }
+        if self.presets.is_empty() {
+            return Err(empty("preset"));
         }
         if let Some(b) = self.batches.iter().find(|&&b| b == 0) {
             return Err(Error::config(format!("--batch {b}: B must be at least 1")));
@@ -102,9 +108,13 @@ impl BenchSpec {
         Ok(())
     }
 
-    /// Cases in the order they run: backend, network, B, n_MCTS.
+    /// Cases in the order they run: backend, preset, network, B, n_MCTS.
     pub fn cases(&self) -> usize {
-        self.backends.len() * self.nets.len() * self.batches.len() * self.sims.len()
+        self.backends.len()
+            * self.presets.len()
+            * self.nets.len()
+            * self.batches.len()
+            * self.sims.len()
     }
 }
 
@@ -117,6 +127,8 @@ pub struct BenchRow {
     pub adapter: Option<String>,
     /// Environment name.
     pub env: String,
+    /// The search preset.
+    pub preset: String,
     /// B: trees searched together.
     pub batch: usize,
     /// n_MCTS: simulations per tree.
@@ -170,7 +182,11 @@ pub fn run(
     let mut rows = Vec::new();
     let mut first_error = None;
     let mut done = 0;
-    for &backend in &spec.backends {
+    for (&backend, preset) in spec
+        .backends
+        .iter()
+        .flat_map(|b| spec.presets.iter().map(move |p| (b, p)))
+    {
         for &net in &spec.nets {
             let mlp = match net {
                 NetKind::Uniform => None,
@@ -186,7 +202,10 @@ pub fn run(
             };
             for &b in &spec.batches {
                 for &n in &spec.sims {
-                    let row = case(spec, &env, backend, mlp.as_ref(), b, n, &machine);
+                    crate::interrupt::check(|| {
+                        format!("bench stopped after {done} of {total} cases")
+                    })?;
+                    let row = case(spec, preset, &env, backend, mlp.as_ref(), b, n, &machine);
                     done += 1;
                     match row {
                         Ok(row) => {
@@ -209,8 +228,10 @@ pub fn run(
 }
 
 /// One case: warm-up, `repeats` timed searches, one profiled search.
+#[allow(clippy::too_many_arguments)]
 fn case(
     spec: &BenchSpec,
+    preset: &str,
     env: &Arc<dyn BatchEnv>,
     backend: BackendChoice,
     mlp: Option<&Mlp>,
@@ -220,7 +241,7 @@ fn case(
 ) -> Result<BenchRow> {
     let cfg = SearchConfig {
         simulations: Simulations::Fixed { n },
-        ..SearchConfig::preset(&spec.preset)?
+        ..SearchConfig::preset(preset)?
     };
     let evaluator: Box<dyn Evaluator> = match mlp {
         Some(m) => Box::new(m.clone()),
@@ -261,6 +282,7 @@ fn case(
         backend: backend_name.into(),
         adapter,
         env: spec.env.clone(),
+        preset: preset.to_string(),
         batch: b,
         sims: n,
         net: mlp.map_or("uniform", |_| "mlp").into(),
@@ -289,8 +311,9 @@ fn case(
 /// The rows as an aligned text table (one line per case).
 pub fn table(rows: &[BenchRow]) -> String {
     let mut out = format!(
-        "{:<4} {:<9} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
+        "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
         "be",
+        "preset",
         "net",
         "B",
         "n",
@@ -307,8 +330,9 @@ pub fn table(rows: &[BenchRow]) -> String {
     for r in rows {
         let net = net_label(r);
         out.push_str(&format!(
-            "{:<4} {:<9} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
+            "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
             r.backend,
+            r.preset,
             net,
             r.batch,
             r.sims,
@@ -342,7 +366,8 @@ fn si(x: f64) -> String {
 }
 
 /// Writes `dir/bench.jsonl` (one line per row) and `dir/bench.png` / `.svg` (simulations per
-/// second against B, one line per backend x network x n_MCTS, min-max bars); returns the files.
+/// second against B, one line per backend x preset x network x n_MCTS, min-max bars); returns the
+/// files.
 pub fn write_records(rows: &[BenchRow], dir: &Path) -> Result<Vec<PathBuf>> {
     report::create_dir(dir)?;
     let mut jsonl = String::new();
@@ -361,22 +386,29 @@ pub fn write_records(rows: &[BenchRow], dir: &Path) -> Result<Vec<PathBuf>> {
 
 fn plot_rows(rows: &[BenchRow], stem: &Path) -> Result<Vec<PathBuf>> {
     let mut series: Vec<plot::PointSeries> = Vec::new();
-    let mut keys: Vec<(String, String, u32)> = Vec::new();
+    let mut keys: Vec<(String, String, String, u32)> = Vec::new();
     for r in rows {
-        let key = (r.backend.clone(), net_label(r), r.sims);
+        let key = (r.backend.clone(), r.preset.clone(), net_label(r), r.sims);
         if !keys.contains(&key) {
             keys.push(key);
         }
     }
-    for (backend, net, n) in &keys {
+    let presets = keys.iter().any(|k| k.1 != keys[0].1);
+    for (backend, preset, net, n) in &keys {
         let mut pts: Vec<&BenchRow> = rows
             .iter()
-            .filter(|r| &r.backend == backend && &net_label(r) == net && r.sims == *n)
+            .filter(|r| {
+                &r.backend == backend && &r.preset == preset && &net_label(r) == net && r.sims == *n
+            })
             .collect();
         pts.sort_by_key(|r| r.batch);
         let sims = |r: &BenchRow, s: f64| r.batch as f64 * r.sims as f64 / s;
         series.push(plot::PointSeries {
-            name: format!("{backend} {net} n={n}"),
+            name: if presets {
+                format!("{backend} {preset} {net} n={n}")
+            } else {
+                format!("{backend} {net} n={n}")
+            },
             points: pts.iter().map(|r| (r.batch as f64, r.sims_per_s)).collect(),
             errors: pts
                 .iter()

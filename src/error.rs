@@ -61,6 +61,11 @@ pub enum Error {
     )]
     Device(String),
 
+    /// The call was stopped from outside ([`crate::interrupt::request`], e.g. Ctrl-C in the
+    /// Python bindings); the message says what stopped and what was kept.
+    #[error("interrupted: {0}")]
+    Interrupted(String),
+
     /// Reading or writing a file failed.
     #[error("{context}: {source}")]
     Io {

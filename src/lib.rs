@@ -11,7 +11,8 @@
 //! - [`env`](mod@env): batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
 //! - [`eval`]: leaf evaluators (uniform, rollout, the candle MLP);
 //! - [`report`]: CSV/JSONL records and plots;
-//! - [`rng`], [`error`]: counter-based random numbers and the one error type.
+//! - [`rng`], [`error`]: counter-based random numbers and the one error type;
+//! - [`interrupt`]: a stop request that training, sweeps and benches check (Ctrl-C in Python).
 
 #![deny(missing_docs)]
 
@@ -21,6 +22,7 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod forest;
+pub mod interrupt;
 pub mod planner;
 pub mod report;
 pub mod rng;

@@ -16,7 +16,7 @@ fn spec() -> BenchSpec {
         adapter: AdapterChoice::Auto,
         repeats: 3,
         threads: 1,
-        preset: "thesis".into(),
+        presets: vec!["thesis".into(), "gumbel".into()],
     }
 }
 
@@ -26,12 +26,13 @@ fn every_combination_gets_a_row_with_shares_and_records() {
     let mut seen = 0;
     let rows = bench::run(&spec, |done, total, row| {
         assert!(row.is_ok(), "{:?}", row.err());
-        assert_eq!(total, 8);
+        assert_eq!(total, 16);
         seen = done;
     })
     .unwrap();
-    assert_eq!(seen, 8);
-    assert_eq!(rows.len(), 8);
+    assert_eq!(seen, 16);
+    assert_eq!(rows.len(), 16);
+    assert_eq!(rows.iter().filter(|r| r.preset == "gumbel").count(), 8);
     for r in &rows {
         assert!(r.sims_per_s > 0.0 && r.median_s > 0.0, "{r:?}");
         assert!(r.min_s <= r.median_s && r.median_s <= r.max_s, "{r:?}");
@@ -48,19 +49,20 @@ fn every_combination_gets_a_row_with_shares_and_records() {
         }
     }
     let table = bench::table(&rows);
-    assert_eq!(table.lines().count(), 9, "{table}");
+    assert_eq!(table.lines().count(), 17, "{table}");
 
     let dir = std::env::temp_dir().join(format!("grove-test-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let files = bench::write_records(&rows, &dir).unwrap();
     let jsonl = std::fs::read_to_string(dir.join("bench.jsonl")).unwrap();
-    assert_eq!(jsonl.lines().count(), 8);
+    assert_eq!(jsonl.lines().count(), 16);
     for line in jsonl.lines() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         for key in [
             "backend",
             "adapter",
             "env",
+            "preset",
             "batch",
             "sims",
             "net",

@@ -115,9 +115,9 @@ struct BenchArgs {
     /// CPU threads (default: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
-    /// Search preset.
-    #[arg(long, default_value = "thesis")]
-    preset: String,
+    /// Search presets, comma-separated (e.g. thesis,gumbel: both in one run).
+    #[arg(long, value_delimiter = ',', default_value = "thesis")]
+    preset: Vec<String>,
     /// Print one JSON line per combination on stdout instead of the table.
     #[arg(long)]
     json: bool,
@@ -132,7 +132,7 @@ struct TrainArgs {
     #[arg(long, default_value = "cartpole")]
     env: String,
     /// Search preset: original, no-bias, parent-init, reward-norm (with a -norm env),
-    /// adaptive-norm, chapter4 (alias thesis), grove, uct.
+    /// adaptive-norm, chapter4 (alias thesis), grove, uct, gumbel (Gumbel planning, not the thesis's).
     #[arg(long, default_value = "thesis")]
     preset: String,
     /// A TOML file overriding any part of the resolved config (preset < file < flags).
@@ -363,7 +363,7 @@ fn bench_cmd(args: BenchArgs) -> grove::Result<()> {
         adapter: grove::backend::gpu::AdapterChoice::parse(&args.adapter)?,
         repeats: args.repeats,
         threads: args.threads,
-        preset: args.preset,
+        presets: args.preset,
     };
     spec.validate()?;
     let bar = ProgressBar::new(spec.cases() as u64);
@@ -549,7 +549,7 @@ mod sweep_cli {
         #[arg(long)]
         adaptive: bool,
         /// Tree-policy variants, comma-separated: original, no-bias, parent-init, reward-norm,
-        /// adaptive-norm, chapter4 (= the `thesis` preset).
+        /// adaptive-norm, chapter4 (= the `thesis` preset), gumbel (Gumbel planning, grove's).
         #[arg(long, value_delimiter = ',', default_value = "chapter4")]
         variants: Vec<Variant>,
         /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (`0,3,7`).

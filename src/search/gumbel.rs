@@ -80,6 +80,28 @@ pub fn noise(stat: &TreeStat, seed: u64, scale: f32, out: &mut [f32]) {
     }
 }
 
+/// The most edges a node's Gumbel formulas gather on the stack; wider nodes use the heap.
+pub const STACK_EDGES: usize = 16;
+
+/// Calls `f` with the node's `a` edges gathered once (`edge(k)` for k in 0..a): on the stack up to
+/// [`STACK_EDGES`], so the formulas read each Q once and allocate nothing.
+#[inline]
+pub fn with_edges<R>(a: usize, edge: impl Fn(usize) -> Edge, f: impl FnOnce(&[Edge]) -> R) -> R {
+    if a <= STACK_EDGES {
+        let mut buf = [Edge {
+            visits: 0,
+            q: 0.0,
+            prior: 0.0,
+        }; STACK_EDGES];
+        for (k, e) in buf[..a].iter_mut().enumerate() {
+            *e = edge(k);
+        }
+        f(&buf[..a])
+    } else {
+        f(&(0..a).map(edge).collect::<Vec<_>>())
+    }
+}
+
 /// The completed-Q transform of one node: `sigma(q_hat(a))` for each edge (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Completed {
@@ -87,6 +109,8 @@ pub struct Completed {
     pub v_mix: f32,
     /// The smallest completed value.
     pub lo: f32,
+    /// The largest completed value.
+    pub hi: f32,
     /// `max(max - min, RESCALE_EPSILON)` of the completed values.
     pub width: f32,
     /// `(c_visit + max_b N(b)) * c_scale`.
@@ -96,11 +120,10 @@ pub struct Completed {
 }
 
 impl Completed {
-    /// The transform of a node with `a` edges (`edge(k)` for k in 0..a) and network value `v_hat`.
-    pub fn new(a: usize, edge: impl Fn(usize) -> Edge, v_hat: f32, p: &GumbelParams) -> Self {
+    /// The transform of a node with edges `edges` (`[A]`) and network value `v_hat`.
+    pub fn new(edges: &[Edge], v_hat: f32, p: &GumbelParams) -> Self {
         let (mut n_sum, mut n_max, mut p_sum, mut pq_sum) = (0u32, 0u32, 0.0f32, 0.0f32);
-        for k in 0..a {
-            let e = edge(k);
+        for e in edges {
             if e.visits > 0 {
                 let pk = e.prior.max(f32::MIN_POSITIVE);
                 n_sum += e.visits;
@@ -112,8 +135,7 @@ impl Completed {
         let weighted = if n_sum > 0 { pq_sum / p_sum } else { 0.0 };
         let v_mix = (v_hat + n_sum as f32 * weighted) / (n_sum as f32 + 1.0);
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for k in 0..a {
-            let e = edge(k);
+        for e in edges {
             let q = if e.visits > 0 { e.q } else { v_mix };
             lo = lo.min(q);
             hi = hi.max(q);
@@ -121,6 +143,7 @@ impl Completed {
         Completed {
             v_mix,
             lo,
+            hi,
             width: (hi - lo).max(RESCALE_EPSILON),
             scale: (p.c_visit + n_max as f32) * p.c_scale,
             visits: 1 + n_sum,
@@ -136,70 +159,63 @@ impl Completed {
     /// sigma(q_hat(a)) (eq. 8 on the rescaled completed value).
     #[inline]
     pub fn sigma(&self, e: Edge) -> f32 {
-        self.scale * ((self.completed(e) - self.lo) / self.width)
+        self.rescaled(self.completed(e))
     }
 
-    /// The largest sigma of the node's edges (that of its largest completed value).
-    fn sigma_max(&self, a: usize, edge: &impl Fn(usize) -> Edge) -> f32 {
-        (0..a)
-            .map(|k| self.sigma(edge(k)))
-            .fold(f32::NEG_INFINITY, f32::max)
+    #[inline]
+    fn rescaled(&self, q: f32) -> f32 {
+        self.scale * ((q - self.lo) / self.width)
     }
 
-    /// The unnormalized improved policy `pi(a) exp(sigma(a) - max sigma)` and its sum over the node.
-    fn weights(&self, a: usize, edge: &impl Fn(usize) -> Edge) -> (f32, f32) {
-        let top = self.sigma_max(a, edge);
-        let sum = (0..a)
-            .map(|k| weight(edge(k), self, top))
-            .fold(0.0f32, |s, w| s + w);
-        (top, sum)
+    /// The largest sigma of the node: that of its largest completed value (rounding is monotone,
+    /// so this is bit for bit the maximum over the edges).
+    #[inline]
+    pub fn sigma_max(&self) -> f32 {
+        self.rescaled(self.hi)
+    }
+
+    /// `pi(a) exp(sigma(a) - max sigma)`: the improved policy before normalization.
+    #[inline]
+    pub fn weight(&self, e: Edge) -> f32 {
+        e.prior * exp(self.sigma(e) - self.sigma_max())
     }
 }
 
-/// `pi(a) exp(sigma(a) - top)`.
-#[inline]
-fn weight(e: Edge, c: &Completed, top: f32) -> f32 {
-    e.prior * exp(c.sigma(e) - top)
-}
-
-/// The improved policy pi' `[A]` (eq. 11) of a node, written into `out`; a node whose priors are
-/// all zero gets the uniform policy.
-pub fn improved_policy(
-    edge: impl Fn(usize) -> Edge,
-    v_hat: f32,
-    p: &GumbelParams,
-    out: &mut [f32],
-) {
-    let a = out.len();
-    let c = Completed::new(a, &edge, v_hat, p);
-    let (top, sum) = c.weights(a, &edge);
-    for (k, o) in out.iter_mut().enumerate() {
+/// The improved policy pi' `[A]` (eq. 11) of a node with edges `edges`, written into `out`; a node
+/// whose priors are all zero gets the uniform policy.
+pub fn improved_policy(edges: &[Edge], v_hat: f32, p: &GumbelParams, out: &mut [f32]) {
+    let c = Completed::new(edges, v_hat, p);
+    let mut sum = 0.0f32;
+    for (o, &e) in out.iter_mut().zip(edges) {
+        *o = c.weight(e);
+        sum += *o;
+    }
+    for o in out.iter_mut() {
         *o = if sum > 0.0 {
-            weight(edge(k), &c, top) / sum
+            *o / sum
         } else {
-            1.0 / a as f32
+            1.0 / edges.len() as f32
         };
     }
 }
 
 /// Interior selection (eq. 14): `argmax_a pi'(a) - N(a) / (1 + sum_b N(b))`, ties to the lowest a.
-pub fn interior_choice(
-    a: usize,
-    edge: impl Fn(usize) -> Edge,
-    v_hat: f32,
-    p: &GumbelParams,
-) -> usize {
-    let c = Completed::new(a, &edge, v_hat, p);
-    let (top, sum) = c.weights(a, &edge);
+pub fn interior_choice(edges: &[Edge], v_hat: f32, p: &GumbelParams) -> usize {
+    let c = Completed::new(edges, v_hat, p);
+    let mut w = [0.0f32; STACK_EDGES];
+    let mut sum = 0.0f32;
+    for (k, &e) in edges.iter().enumerate() {
+        let wk = c.weight(e);
+        if k < STACK_EDGES {
+            w[k] = wk;
+        }
+        sum += wk;
+    }
     let total = c.visits as f32;
     let mut best = (0usize, f32::NEG_INFINITY);
-    for k in 0..a {
-        let e = edge(k);
-        let pi = if sum > 0.0 {
-            weight(e, &c, top) / sum
-        } else {
-            0.0
-        };
+    for (k, &e) in edges.iter().enumerate() {
+        let wk = if k < STACK_EDGES { w[k] } else { c.weight(e) };
+        let pi = if sum > 0.0 { wk / sum } else { 0.0 };
         let score = pi - e.visits as f32 / total;
         if score > best.1 {
             best = (k, score);
@@ -253,27 +269,26 @@ pub fn root_score(e: Edge, g: f32, c: &Completed) -> f32 {
 /// The best-scored root action among those whose visits in this phase equal `target`; with no
 /// such action (or `target = None`), among those with the most visits in this phase.
 fn root_best(
-    a: usize,
-    edge: &impl Fn(usize) -> Edge,
+    edges: &[Edge],
     v_hat: f32,
     p: &GumbelParams,
     plan: RootPlan,
     target: Option<u32>,
 ) -> usize {
-    let c = Completed::new(a, edge, v_hat, p);
-    let phase = |k: usize| plan.in_phase(k, edge(k).visits);
-    let most = (0..a).map(phase).max().unwrap_or(0);
+    let c = Completed::new(edges, v_hat, p);
+    let phase = |k: usize| plan.in_phase(k, edges[k].visits);
+    let most = (0..edges.len()).map(phase).max().unwrap_or(0);
     let wanted = match target {
-        Some(v) if (0..a).any(|k| phase(k) == v) => v,
+        Some(v) if (0..edges.len()).any(|k| phase(k) == v) => v,
         _ => most,
     };
     let mut best = (0usize, f32::NEG_INFINITY);
     let mut found = false;
-    for k in 0..a {
+    for (k, &e) in edges.iter().enumerate() {
         if phase(k) != wanted {
             continue;
         }
-        let score = root_score(edge(k), plan.g(k), &c);
+        let score = root_score(e, plan.g(k), &c);
         if !found || score > best.1 {
             best = (k, score);
             found = true;
@@ -285,28 +300,21 @@ fn root_best(
 /// Root selection at simulation `i` (0-based) of a phase of `n`: Sequential Halving's candidate
 /// with the best `g + ln pi + sigma`.
 pub fn root_choice(
-    a: usize,
-    edge: impl Fn(usize) -> Edge,
+    edges: &[Edge],
     v_hat: f32,
     p: &GumbelParams,
     plan: RootPlan,
     i: u32,
     n: u32,
 ) -> usize {
-    let m = p.max_considered.min(a as u32);
-    root_best(a, &edge, v_hat, p, plan, Some(considered_visit(m, n, i)))
+    let m = p.max_considered.min(edges.len() as u32);
+    root_best(edges, v_hat, p, plan, Some(considered_visit(m, n, i)))
 }
 
 /// The action a Gumbel search takes: the best-scored of the root actions most visited in the last
 /// phase (Sequential Halving's survivor).
-pub fn chosen_action(
-    a: usize,
-    edge: impl Fn(usize) -> Edge,
-    v_hat: f32,
-    p: &GumbelParams,
-    plan: RootPlan,
-) -> u32 {
-    root_best(a, &edge, v_hat, p, plan, None) as u32
+pub fn chosen_action(edges: &[Edge], v_hat: f32, p: &GumbelParams, plan: RootPlan) -> u32 {
+    root_best(edges, v_hat, p, plan, None) as u32
 }
 
 /// ln 2's high part in Cephes' two-part split: 0.693359375 = 355/512, exact in f32 (clippy prints
@@ -317,9 +325,7 @@ const LN2_HI: f32 = 0.693_359_4;
 /// gives the same bits on a device that does not fuse. For x in [-80, 88.37]; below -80 it returns
 /// 0 (no subnormals, which devices may flush), above it +inf. Relative error below 2e-7.
 pub fn exp(x: f32) -> f32 {
-    if x.is_nan() {
-        return x;
-    }
+    // NaN falls through both tests and comes out NaN.
     if x < -80.0 {
         return 0.0;
     }
@@ -456,7 +462,7 @@ mod tests {
                 prior: 0.2,
             },
         ];
-        let c = Completed::new(3, |k| edges[k], 0.4, &params());
+        let c = Completed::new(&edges, 0.4, &params());
         // sum pi Q / sum pi over the visited = 0.5 / 0.8 = 0.625;
         // v_mix = (0.4 + 4 * 0.625) / 5 = 0.58.
         assert!((c.v_mix - 0.58).abs() < 1e-6, "{}", c.v_mix);
@@ -469,7 +475,7 @@ mod tests {
         assert!((c.sigma(edges[2]) - 53.0 * 0.58).abs() < 1e-4);
         // pi' = softmax(ln pi + sigma): computed in f64 from the same numbers.
         let mut pi = [0.0f32; 3];
-        improved_policy(|k| edges[k], 0.4, &params(), &mut pi);
+        improved_policy(&edges, 0.4, &params(), &mut pi);
         let logits = [0.5f64.ln() + 53.0, 0.3f64.ln(), 0.2f64.ln() + 53.0 * 0.58];
         let z: f64 = logits.iter().map(|l| l.exp()).sum();
         for k in 0..3 {
@@ -481,11 +487,11 @@ mod tests {
             q: 0.0,
             prior,
         });
-        let c = Completed::new(2, |k| fresh[k], -3.0, &params());
+        let c = Completed::new(&fresh, -3.0, &params());
         assert_eq!(c.v_mix, -3.0);
         assert_eq!(c.sigma(fresh[0]), 0.0);
         let mut pi = [0.0f32; 2];
-        improved_policy(|k| fresh[k], -3.0, &params(), &mut pi);
+        improved_policy(&fresh, -3.0, &params(), &mut pi);
         assert_eq!(pi, [0.25, 0.75]);
     }
 
@@ -498,7 +504,7 @@ mod tests {
             q: 0.0,
             prior,
         });
-        assert_eq!(interior_choice(2, |k| fresh[k], 0.0, &params()), 1);
+        assert_eq!(interior_choice(&fresh, 0.0, &params()), 1);
         // Action 1 visited twice with Q equal to v_hat: all completed values are equal, so
         // pi' = pi = (0.3, 0.7) and the scores are 0.3 - 0 and 0.7 - 2/3 = 0.033: action 0.
         let edges = [
@@ -509,7 +515,7 @@ mod tests {
                 prior: 0.7,
             },
         ];
-        assert_eq!(interior_choice(2, |k| edges[k], 0.5, &params()), 0);
+        assert_eq!(interior_choice(&edges, 0.5, &params()), 0);
     }
 
     /// Sequential Halving without noise on a 4-armed bandit whose Q values are known: the root picks
@@ -531,12 +537,14 @@ mod tests {
         let mut visits = [0u32; 4];
         let mut picks = Vec::new();
         for i in 0..16 {
-            let edge = |k: usize| Edge {
-                visits: visits[k],
-                q: q[k],
-                prior: prior[k],
-            };
-            let a = root_choice(4, edge, 0.0, &p, plan, i, 16);
+            let edges: Vec<Edge> = (0..4)
+                .map(|k| Edge {
+                    visits: visits[k],
+                    q: q[k],
+                    prior: prior[k],
+                })
+                .collect();
+            let a = root_choice(&edges, 0.0, &p, plan, i, 16);
             visits[a] += 1;
             picks.push(a);
         }
@@ -549,11 +557,13 @@ mod tests {
         // Round 2 keeps the better half, 1 and 2, and gives each 4 more visits, alternating.
         assert_eq!(&picks[8..], &[1, 2, 1, 2, 1, 2, 1, 2]);
         assert_eq!(visits, [2, 6, 6, 2]);
-        let edge = |k: usize| Edge {
-            visits: visits[k],
-            q: q[k],
-            prior: prior[k],
-        };
-        assert_eq!(chosen_action(4, edge, 0.0, &p, plan), 1);
+        let edges: Vec<Edge> = (0..4)
+            .map(|k| Edge {
+                visits: visits[k],
+                q: q[k],
+                prior: prior[k],
+            })
+            .collect();
+        assert_eq!(chosen_action(&edges, 0.0, &p, plan), 1);
     }
 }

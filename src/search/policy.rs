@@ -170,21 +170,25 @@ impl TreePolicy {
     /// stream position for ties; `plan` is the root's Gumbel state (unused by other formulas).
     pub fn choose(&self, tree: &Trees, node: usize, counter: u64, plan: RootPlan) -> usize {
         if self.formula == Formula::Gumbel {
-            let edge = |k| gumbel_edge(tree, node, k);
             let v_hat = tree.raw_value[node];
-            return if node == 0 {
-                gumbel::root_choice(
-                    tree.actions,
-                    edge,
-                    v_hat,
-                    &self.gumbel,
-                    plan,
-                    self.phase_sim,
-                    self.phase_len,
-                )
-            } else {
-                gumbel::interior_choice(tree.actions, edge, v_hat, &self.gumbel)
-            };
+            return gumbel::with_edges(
+                tree.actions,
+                |k| gumbel_edge(tree, node, k),
+                |edges| {
+                    if node == 0 {
+                        gumbel::root_choice(
+                            edges,
+                            v_hat,
+                            &self.gumbel,
+                            plan,
+                            self.phase_sim,
+                            self.phase_len,
+                        )
+                    } else {
+                        gumbel::interior_choice(edges, v_hat, &self.gumbel)
+                    }
+                },
+            );
         }
         let a_count = tree.actions;
         let base = node * a_count;

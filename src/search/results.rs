@@ -264,23 +264,25 @@ impl Results {
             q: q[k],
             prior: prior[k],
         };
-        self.action[t] = gumbel::chosen_action(a, edge, v_hat, p, plan);
-        gumbel::improved_policy(edge, v_hat, p, &mut self.policy[row]);
-        let c = gumbel::Completed::new(a, edge, v_hat, p);
-        for k in 0..a {
-            let e = edge(k);
-            let i = t * a + k;
-            self.q_norm[i] = c.sigma(e);
-            self.explore[i] = plan.g(k) + gumbel::logit(e.prior);
-        }
-        for k in 0..a {
-            let i = t * a + k;
+        let (policy, q_out) = (&mut self.policy[row.clone()], &mut self.q_norm[row.clone()]);
+        let (explore, action) = (&mut self.explore[row.clone()], &mut self.action[t]);
+        let completed = gumbel::with_edges(a, edge, |edges| {
+            *action = gumbel::chosen_action(edges, v_hat, p, plan);
+            gumbel::improved_policy(edges, v_hat, p, policy);
+            let c = gumbel::Completed::new(edges, v_hat, p);
+            for (k, &e) in edges.iter().enumerate() {
+                q_out[k] = c.sigma(e);
+                explore[k] = plan.g(k) + gumbel::logit(e.prior);
+            }
+            c
+        });
+        for k in row {
             let e = Edge {
-                visits: self.visits[i],
-                q: self.q[i],
-                prior: self.prior[i],
+                visits: self.visits[k],
+                q: self.q[k],
+                prior: self.prior[k],
             };
-            self.q[i] = c.completed(e);
+            self.q[k] = completed.completed(e);
         }
     }
 }

@@ -49,16 +49,20 @@ pub enum Variant {
     /// The chapter-4 algorithm (the `chapter4` preset): (3-8) with parent-value initialisation and
     /// Table A-1's c decay.
     Chapter4,
+    /// Not the thesis's: Gumbel planning (the `gumbel` preset, `search::gumbel`) with the chapter-4
+    /// reward handling, to ask whether it moves the best n_MCTS under a budget down.
+    Gumbel,
 }
 
-/// Every variant, in the order of the thesis.
-pub const VARIANTS: [Variant; 6] = [
+/// Every variant, in the order of the thesis, then grove's.
+pub const VARIANTS: [Variant; 7] = [
     Variant::Original,
     Variant::NoBias,
     Variant::ParentInit,
     Variant::RewardNorm,
     Variant::AdaptiveNorm,
     Variant::Chapter4,
+    Variant::Gumbel,
 ];
 
 impl Variant {
@@ -71,6 +75,7 @@ impl Variant {
             Variant::RewardNorm => "reward-norm",
             Variant::AdaptiveNorm => "adaptive-norm",
             Variant::Chapter4 => "chapter4",
+            Variant::Gumbel => "gumbel",
         }
     }
 
@@ -83,6 +88,7 @@ impl Variant {
             Variant::ParentInit => (env.to_string(), "parent-init"),
             Variant::AdaptiveNorm => (env.to_string(), "adaptive-norm"),
             Variant::Chapter4 => (env.to_string(), "chapter4"),
+            Variant::Gumbel => (env.to_string(), "gumbel"),
         }
     }
 }
@@ -463,6 +469,10 @@ pub fn run(
         for _ in 0..jobs.min(todo.len()) {
             scope.spawn(|| {
                 loop {
+                    // A stop request (crate::interrupt): no new cell starts.
+                    if crate::interrupt::requested() {
+                        break;
+                    }
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some((cell, cfg)) = todo.get(i) else {
                         break;

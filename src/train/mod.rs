@@ -369,6 +369,12 @@ impl Trainer {
             if self.spent(s.clock.elapsed_s()) >= 1.0 {
                 break;
             }
+            crate::interrupt::check(|| {
+                format!(
+                    "training stopped before its budget was spent; the records and the last checkpoint are in {0}: `grove train --resume {0}` continues",
+                    self.run_dir.display()
+                )
+            })?;
             let res = self.search()?;
             self.take_decisions(&res, &mut s.obs)?;
             self.step_envs(&res, &mut s)?;

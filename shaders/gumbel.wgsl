@@ -6,7 +6,8 @@
 //   completed Q: Q(a) where n(a) > 0, else
 //     v_mix = (V(s) + sum n * (sum_{visited} pi Q / sum_{visited} pi)) / (1 + sum n);
 //   sigma(a) = (c_visit + max n) * c_scale * (q_hat(a) - min q_hat) / max(max q_hat - min q_hat, 1e-8);
-//   pi'(a) = pi(a) exp(sigma(a) - max sigma) / sum_b pi(b) exp(sigma(b) - max sigma);
+//   pi'(a) = pi(a) exp(sigma(a) - max sigma) / sum_b pi(b) exp(sigma(b) - max sigma), max sigma
+//   being sigma of the largest completed value;
 //   below the root: argmax_a pi'(a) - n(a) / (1 + sum n) (eq. 14);
 //   at the root: Sequential Halving, candidates whose visits in this phase equal
 //   considered_visit(m, n, i), ranked by g(a) + ln pi(a) + sigma(a).
@@ -94,6 +95,7 @@ fn considered_visit(m: u32, n: u32, i: u32) -> u32 {
 struct Completed {
     v_mix: f32,
     lo: f32,
+    hi: f32,
     width: f32,
     scale: f32,
     visits: u32,
@@ -140,7 +142,11 @@ fn completed_of(g: u32) -> Completed {
         lo = min(lo, q);
         hi = max(hi, q);
     }
-    return Completed(v_mix, lo, max(hi - lo, 1e-8f), (P.c_visit + f32(n_max)) * P.c_scale, 1u + n_sum);
+    return Completed(v_mix, lo, hi, max(hi - lo, 1e-8f), (P.c_visit + f32(n_max)) * P.c_scale, 1u + n_sum);
+}
+
+fn gumbel_rescaled(c: Completed, q: f32) -> f32 {
+    return c.scale * ((q - c.lo) / c.width);
 }
 
 fn gumbel_sigma(c: Completed, e: u32) -> f32 {
@@ -148,35 +154,30 @@ fn gumbel_sigma(c: Completed, e: u32) -> f32 {
     if edge_visits[e] > 0u {
         q = edge_q(e);
     }
-    return c.scale * ((q - c.lo) / c.width);
+    return gumbel_rescaled(c, q);
 }
 
-// (max sigma, sum_b pi(b) exp(sigma(b) - max sigma)) at node g.
-fn gumbel_weights(c: Completed, g: u32) -> vec2<f32> {
-    var top = -P.inf;
-    for (var k = 0u; k < P.a; k++) {
-        top = max(top, gumbel_sigma(c, g * P.a + k));
-    }
-    var sum = 0.0f;
-    for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
-        sum = sum + prior[e] * gumbel_exp(gumbel_sigma(c, e) - top);
-    }
-    return vec2<f32>(top, sum);
+// pi(a) exp(sigma(a) - max sigma), max sigma = sigma of the largest completed value
+// (`Completed::weight`).
+fn gumbel_weight(c: Completed, e: u32) -> f32 {
+    return prior[e] * gumbel_exp(gumbel_sigma(c, e) - gumbel_rescaled(c, c.hi));
 }
 
 // Eq. 14 below the root (`search::gumbel::interior_choice`).
 fn gumbel_interior(g: u32) -> u32 {
     let c = completed_of(g);
-    let w = gumbel_weights(c, g);
+    var sum = 0.0f;
+    for (var k = 0u; k < P.a; k++) {
+        sum = sum + gumbel_weight(c, g * P.a + k);
+    }
     let total = f32(c.visits);
     var best = 0u;
-    var best_score = -P.inf;
+    var best_score = -bitcast<f32>(F32_INF_BITS);
     for (var k = 0u; k < P.a; k++) {
         let e = g * P.a + k;
         var pi = 0.0f;
-        if w.y > 0.0 {
-            pi = prior[e] * gumbel_exp(gumbel_sigma(c, e) - w.x) / w.y;
+        if sum > 0.0 {
+            pi = gumbel_weight(c, e) / sum;
         }
         let score = pi - f32(edge_visits[e]) / total;
         if score > best_score {

@@ -181,6 +181,14 @@ macro_rules! define_forest {
 
             $( $(#[doc = $doc])* pub fn $name(&self) -> &[$ty] { &self.$name } )+
 
+            /// The bytes of array `name` (one of [`Forest::ARRAYS`]), e.g. to upload it or save it.
+            pub fn array_bytes(&self, name: &str) -> Option<&[u8]> {
+                match name {
+                    $( stringify!($name) => Some(bytemuck::cast_slice(&self.$name)), )+
+                    _ => None,
+                }
+            }
+
             /// The bytes of array `name` (one of [`Forest::ARRAYS`]), e.g. to fill it from a
             /// device buffer.
             pub fn array_bytes_mut(&mut self, name: &str) -> Option<&mut [u8]> {

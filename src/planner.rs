@@ -254,6 +254,22 @@ impl Planner {
         Ok(())
     }
 
+    /// Replaces every tree by `forest`'s, e.g. a checkpoint's (`Planner::forest` of a planner of
+    /// the same shape): the next search continues from those trees as the saved planner would
+    /// have. The per-tree statistics are the caller's to restore ([`Planner::stats_mut`]).
+    pub fn load_forest(&mut self, forest: &Forest) -> Result<()> {
+        if forest.shape() != self.shape {
+            return Err(Error::config(format!(
+                "the forest to load has shape {:?}, this planner's is {:?}: load trees saved by a planner of the same trees, capacity, actions and state size",
+                forest.shape(),
+                self.shape
+            )));
+        }
+        self.executor.load_forest(forest)?;
+        self.roots_set = true;
+        Ok(())
+    }
+
     /// Replaces tree `t` by a fresh root with `state` (S values), e.g. when its episode ends.
     pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
         self.shape.check_tree_root(t, state)?;

@@ -92,17 +92,15 @@ fn sequential_halving_on_a_bandit_by_hand() {
     assert_eq!(r.action, [1]);
     // Completed Q: every arm visited, so Q itself; sigma = (50 + 3) (q - 0.2) / 0.8.
     assert_eq!(r.q, rewards);
-    for k in 0..3 {
-        let sigma = 53.0 * (rewards[k] as f64 - 0.2) / 0.8;
-        assert!((r.q_norm[k] as f64 - sigma).abs() < 1e-4, "{:?}", r.q_norm);
-    }
     // The improved policy: softmax(ln(1/3) + sigma), the 1/3 cancelling.
-    let logits: Vec<f64> = (0..3)
-        .map(|k| 53.0 * (rewards[k] as f64 - 0.2) / 0.8)
+    let sigma: Vec<f64> = rewards
+        .iter()
+        .map(|&q| 53.0 * (q as f64 - 0.2) / 0.8)
         .collect();
-    let z: f64 = logits.iter().map(|l| (l - 53.0).exp()).sum();
-    for k in 0..3 {
-        let want = (logits[k] - 53.0).exp() / z;
+    let z: f64 = sigma.iter().map(|l| (l - 53.0).exp()).sum();
+    for (k, s) in sigma.iter().enumerate() {
+        assert!((r.q_norm[k] as f64 - s).abs() < 1e-4, "{:?}", r.q_norm);
+        let want = (s - 53.0).exp() / z;
         assert!((r.policy[k] as f64 - want).abs() < 1e-6, "{:?}", r.policy);
     }
     assert_eq!(r.simulations, [6]);

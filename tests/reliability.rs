@@ -48,7 +48,20 @@ fn records(dir: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn killed_and_resumed_runs_write_what_an_uninterrupted_run_writes() {
-    let base = tmp("kill");
+    kill_and_resume(1);
+}
+
+/// With several actors a checkpoint falls in the middle of episodes: their decisions so far, their
+/// states and their trees are in it, so the resumed episodes go on exactly as they would have.
+#[test]
+fn killed_and_resumed_runs_with_three_actors_write_what_an_uninterrupted_run_writes() {
+    kill_and_resume(3);
+}
+
+/// Kills a `grove train` with `actors` actors at several moments and resumes it each time; its
+/// `episodes.csv` must equal an uninterrupted run's (timing columns aside).
+fn kill_and_resume(actors: usize) {
+    let base = tmp(&format!("kill-{actors}"));
     let cfg = base.join("fast-checkpoints.toml");
     std::fs::write(&cfg, "checkpoint_every = 1000\ncheckpoint_every_s = 0.3\n").unwrap();
     let args = |out: &Path| {
@@ -61,7 +74,9 @@ fn killed_and_resumed_runs_write_what_an_uninterrupted_run_writes() {
             "120000sims",
             "--seed",
             "5",
+            "--actors",
         ])
+        .arg(actors.to_string())
         .arg("--config")
         .arg(&cfg)
         .arg("--out")
@@ -325,9 +340,29 @@ fn corrupt_files_give_clear_errors() {
         ("weights.safetensors", nan_weights, "eval", "finite"),
         ("weights.safetensors", wrong_shape, "eval", "l2.weight"),
     ];
+    // The counters live in checkpoint.safetensors' header too (the copy a resume reads), so a
+    // damaged checkpoint.json alone does not stop a resume...
+    let dir = base.join("json-only");
+    copy_dir(&good, &dir);
+    garbage(&dir.join("checkpoint.json"));
+    let o = grove()
+        .args(["train", "--quiet", "--resume"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // ... and the checkpoint.json cases below are of a tensor file without that copy (an older
+    // run's), where checkpoint.json is what a resume reads.
+    let strip_counters = |p: &Path| {
+        let map = candle_core::safetensors::load(p, &candle_core::Device::Cpu).unwrap();
+        candle_core::safetensors::save(&map, p).unwrap();
+    };
     for (i, (file, damage, command, want)) in cases.into_iter().enumerate() {
         let dir = base.join(format!("case{i}"));
         copy_dir(&good, &dir);
+        if file == "checkpoint.json" {
+            strip_counters(&dir.join("checkpoint.safetensors"));
+        }
         damage(&dir.join(file));
         let o = match command {
             "resume" => grove()

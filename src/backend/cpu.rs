@@ -126,6 +126,11 @@ impl Executor for CpuExecutor {
         Ok(Cow::Borrowed(&self.forest))
     }
 
+    fn load_forest(&mut self, forest: &Forest) -> Result<()> {
+        self.forest.clone_from(forest);
+        Ok(())
+    }
+
     fn set_profiling(&mut self, on: bool) {
         self.backend.set_profiling(on);
     }

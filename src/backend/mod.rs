@@ -44,6 +44,10 @@ pub trait Executor: Send {
     /// The forest as it is now (from the GPU: a copy downloaded for tests and debugging).
     fn forest(&self) -> Result<Cow<'_, Forest>>;
 
+    /// Replaces every tree by `forest`'s (of this executor's shape, which the planner checked): a
+    /// checkpoint's trees, so that a resumed run continues its searches where they were.
+    fn load_forest(&mut self, forest: &Forest) -> Result<()>;
+
     /// Turns phase timing on (from zero) or off.
     fn set_profiling(&mut self, on: bool);
 

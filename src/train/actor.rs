@@ -8,6 +8,7 @@ use super::records::{EpisodeRecord, TimeSplit};
 use crate::error::Result;
 use crate::rng;
 use crate::search::TreeResult;
+use serde::{Deserialize, Serialize};
 
 /// The stream key of actor `t`'s search tree in a run seeded `seed`.
 pub(super) fn tree_key(seed: u64, t: u64) -> u64 {
@@ -43,7 +44,62 @@ pub(super) struct Actor {
     baseline: f64,
 }
 
+/// The scalars of an actor's episode in progress, as `checkpoint.json` keeps them (its
+/// per-decision arrays, `steps` rows each, go into `checkpoint.safetensors`; see
+/// [`Actor::arrays`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub(super) struct ActorTotals {
+    pub(super) episode_id: u64,
+    /// T: decisions (and steps) so far.
+    pub(super) steps: usize,
+    pub(super) raw_return: f64,
+    pub(super) entropy: f64,
+    pub(super) simulations: u64,
+    pub(super) n_adt: f64,
+    pub(super) variance: f64,
+    pub(super) baseline: f64,
+}
+
 impl Actor {
+    /// The scalars a checkpoint keeps.
+    pub(super) fn totals(&self) -> ActorTotals {
+        ActorTotals {
+            episode_id: self.episode_id,
+            steps: self.steps(),
+            raw_return: self.raw_return,
+            entropy: self.entropy,
+            simulations: self.simulations,
+            n_adt: self.n_adt,
+            variance: self.variance,
+            baseline: self.baseline,
+        }
+    }
+
+    /// The per-decision arrays a checkpoint keeps: observations `[T, O]`, policy targets `[T, A]`,
+    /// root values `[T]` and rewards `[T]` (between decisions, every actor has one reward per
+    /// decision).
+    pub(super) fn arrays(&self) -> [&[f32]; 4] {
+        [&self.obs, &self.policy, &self.root_value, &self.rewards]
+    }
+
+    /// An actor from a checkpoint's `totals` and `arrays` (in [`Actor::arrays`] order).
+    pub(super) fn from_parts(totals: &ActorTotals, arrays: [Vec<f32>; 4]) -> Self {
+        let [obs, policy, root_value, rewards] = arrays;
+        Actor {
+            episode_id: totals.episode_id,
+            obs,
+            policy,
+            root_value,
+            rewards,
+            raw_return: totals.raw_return,
+            entropy: totals.entropy,
+            simulations: totals.simulations,
+            n_adt: totals.n_adt,
+            variance: totals.variance,
+            baseline: totals.baseline,
+        }
+    }
+
     /// Steps taken in the episode so far.
     pub(super) fn steps(&self) -> usize {
         self.rewards.len()

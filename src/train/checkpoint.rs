@@ -4,10 +4,12 @@
 //! them in `train` goes through [`Checkpoint::read`] and [`load_weights`], whose errors name the file
 //! and what to do.
 
+use super::actor::{Actor, ActorTotals};
 use super::records::TimeSplit;
 use super::replay::Replay;
 use crate::error::{Error, Result};
 use crate::eval::mlp::{Adam, Mlp, PARAM_NAMES};
+use crate::forest::{Forest, Shape};
 use crate::report;
 use crate::search::TreeStat;
 use candle_core::{Device, Tensor};
@@ -25,6 +27,55 @@ pub(super) const WEIGHTS: &str = "weights.safetensors";
 const REPLAY_OBS: &str = "replay.obs";
 const REPLAY_POLICY: &str = "replay.policy";
 const REPLAY_VALUE: &str = "replay.value";
+/// The actors' episodes in progress, concatenated over actors (`[sum T, O]`, `[sum T, A]`,
+/// `[sum T]`, `[sum T]`), their current states `[B, S]`, and the forest's arrays as raw bytes
+/// (`forest.<array>`, little-endian, the layout of `grove::forest`).
+const ACTOR_ARRAYS: [&str; 4] = [
+    "actors.obs",
+    "actors.policy",
+    "actors.root_value",
+    "actors.rewards",
+];
+const ACTOR_ROOTS: &str = "actors.roots";
+/// The key of the counters (`checkpoint.json`'s text) in the tensor file's header metadata.
+const COUNTERS_KEY: &str = "grove.checkpoint";
+
+/// The counters in the header of the safetensors file `path` (`None` when the file is missing,
+/// unreadable or holds none: the caller falls back to `checkpoint.json`, whose errors say why).
+/// Reads only the header: 8 bytes of little-endian length, then that much JSON.
+fn header_counters(path: &Path) -> Option<String> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).ok()?;
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len).ok()?;
+    let n = u64::from_le_bytes(len);
+    if n > 100 << 20 {
+        return None;
+    }
+    let mut header = vec![0u8; n as usize];
+    file.read_exact(&mut header).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&header).ok()?;
+    v.get("__metadata__")?
+        .get(COUNTERS_KEY)?
+        .as_str()
+        .map(str::to_string)
+}
+const FOREST_PREFIX: &str = "forest.";
+
+/// What the actors had in progress at a checkpoint: their episodes so far, their states `[B, S]`
+/// and their search trees, so a resumed run continues every episode as an uninterrupted run would.
+pub(super) struct InProgress {
+    pub(super) actors: Vec<Actor>,
+    pub(super) roots: Vec<f32>,
+    pub(super) forest: Forest,
+}
+
+/// [`InProgress`] borrowed from a running trainer, for [`Checkpoint::write`].
+pub(super) struct InProgressRef<'a> {
+    pub(super) actors: &'a [Actor],
+    pub(super) roots: &'a [f32],
+    pub(super) forest: &'a Forest,
+}
 
 /// What to do about a checkpoint that cannot be read back.
 const DAMAGED: &str = "the checkpoint is damaged or does not fit the run's config.toml: restore \
@@ -40,6 +91,11 @@ pub(super) struct Checkpoint {
     /// starts them again, with the same ids and start states (absent in older checkpoints).
     #[serde(default)]
     pub(super) actor_episodes: Vec<u64>,
+    /// `[B]` the actors' episodes in progress (their arrays, states and trees are in the
+    /// safetensors file); empty before the actors started and in older checkpoints, whose
+    /// episodes in progress start again instead.
+    #[serde(default)]
+    pub(super) actors: Vec<ActorTotals>,
     pub(super) env_steps: u64,
     pub(super) simulations: u64,
     /// Seconds since the run began (all sessions).
@@ -65,8 +121,19 @@ pub(super) struct Checkpoint {
 }
 
 impl Checkpoint {
-    /// The one reader of a run's `checkpoint.json` (resuming and evaluating).
+    /// The one reader of a run's checkpoint counters (resuming and evaluating): the copy inside
+    /// `checkpoint.safetensors`'s header, which always matches its tensors (the two files are
+    /// renamed one after the other, so a kill between the renames leaves a new tensor file beside
+    /// the old `checkpoint.json`); `checkpoint.json` where the tensors hold none (older runs).
     pub(super) fn read(run_dir: &Path) -> Result<Checkpoint> {
+        if let Some(text) = header_counters(&run_dir.join(CHECKPOINT_TENSORS)) {
+            return serde_json::from_str(&text).map_err(|e| {
+                Error::config(format!(
+                    "{}: its counters: {e}; {DAMAGED}",
+                    run_dir.join(CHECKPOINT_TENSORS).display()
+                ))
+            });
+        }
         let path = run_dir.join(CHECKPOINT_JSON);
         let text = std::fs::read_to_string(&path).map_err(|e| {
             Error::io(
@@ -92,6 +159,7 @@ impl Checkpoint {
         net: &Mlp,
         adam: &Adam,
         replay: &Replay,
+        progress: Option<InProgressRef>,
     ) -> Result<()> {
         let mut map: HashMap<String, Tensor> = adam.state()?;
         for (name, var) in PARAM_NAMES.iter().zip(net.vars()) {
@@ -110,24 +178,55 @@ impl Checkpoint {
                 Tensor::from_slice(val, val.len(), &dev)?,
             );
         }
+        if let Some(p) = progress {
+            for (k, name) in ACTOR_ARRAYS.iter().enumerate() {
+                let flat: Vec<f32> = p
+                    .actors
+                    .iter()
+                    .flat_map(|a| a.arrays()[k])
+                    .copied()
+                    .collect();
+                if !flat.is_empty() {
+                    map.insert(
+                        name.to_string(),
+                        Tensor::from_slice(&flat, flat.len(), &dev)?,
+                    );
+                }
+            }
+            map.insert(
+                ACTOR_ROOTS.into(),
+                Tensor::from_slice(p.roots, p.roots.len(), &dev)?,
+            );
+            for name in Forest::ARRAYS {
+                let bytes = p.forest.array_bytes(name).expect("a forest array");
+                map.insert(
+                    format!("{FOREST_PREFIX}{name}"),
+                    Tensor::from_slice(bytes, bytes.len(), &dev)?,
+                );
+            }
+        }
         // Serialized in memory, then written atomically: a failed write (a full disk) keeps the
-        // previous checkpoint whole.
-        let bytes = safetensors::serialize(&map, None)
+        // previous checkpoint whole. The counters go into the tensor file's header too, so the
+        // one file a resume reads is always a whole checkpoint.
+        let json = serde_json::to_string(self).map_err(|e| Error::config(e.to_string()))?;
+        let meta = HashMap::from([(COUNTERS_KEY.to_string(), json.clone())]);
+        let bytes = safetensors::serialize(&map, Some(meta))
             .map_err(|e| Error::Network(format!("serializing the checkpoint: {e}")))?;
         report::write_atomic(&run_dir.join(CHECKPOINT_TENSORS), &bytes)?;
-        let json = serde_json::to_string(self).map_err(|e| Error::config(e.to_string()))?;
         report::write_atomic(&run_dir.join(CHECKPOINT_JSON), json.as_bytes())
     }
 
     /// Loads the rest of the checkpoint, `checkpoint.safetensors`, into `net`, `adam` and `replay`
-    /// (the replay's ring position from these counters).
+    /// (the replay's ring position from these counters); returns the actors' episodes in progress
+    /// with their states and trees (a forest of shape `fs`), when the checkpoint has them.
     pub(super) fn restore(
         &self,
         run_dir: &Path,
         net: &Mlp,
         adam: &mut Adam,
         replay: &mut Replay,
-    ) -> Result<()> {
+        fs: Shape,
+    ) -> Result<Option<InProgress>> {
         let path = run_dir.join(CHECKPOINT_TENSORS);
         let damaged =
             |what: String| Error::Network(format!("{}: {what}; {DAMAGED}", path.display()));
@@ -164,7 +263,78 @@ impl Checkpoint {
             )));
         }
         replay.restore(obs, policy, value, self.replay_head, self.replay_pushed);
-        Ok(())
+        if self.actors.is_empty() {
+            return Ok(None);
+        }
+        // The actors' arrays, cut into episodes by their step counts.
+        if self.actors.len() != fs.trees {
+            return Err(damaged(format!(
+                "{} actors in progress where the run has {}",
+                self.actors.len(),
+                fs.trees
+            )));
+        }
+        let widths = [net.shape().obs, fs.actions, 1, 1];
+        let mut flat: Vec<Vec<f32>> = Vec::new();
+        for name in ACTOR_ARRAYS {
+            flat.push(get(name)?);
+        }
+        let steps: usize = self.actors.iter().map(|a| a.steps).sum();
+        for (k, name) in ACTOR_ARRAYS.iter().enumerate() {
+            if flat[k].len() != steps * widths[k] {
+                return Err(damaged(format!(
+                    "`{name}` holds {} numbers, the actors' {steps} steps need {}",
+                    flat[k].len(),
+                    steps * widths[k]
+                )));
+            }
+        }
+        let mut at = [0usize; 4];
+        let actors = self
+            .actors
+            .iter()
+            .map(|totals| {
+                let arrays: [Vec<f32>; 4] = std::array::from_fn(|k| {
+                    let len = totals.steps * widths[k];
+                    let part = flat[k][at[k]..at[k] + len].to_vec();
+                    at[k] += len;
+                    part
+                });
+                Actor::from_parts(totals, arrays)
+            })
+            .collect();
+        let roots = get(ACTOR_ROOTS)?;
+        if roots.len() != fs.trees * fs.state_size {
+            return Err(damaged(format!(
+                "`{ACTOR_ROOTS}` holds {} numbers, [B, S] = [{}, {}] needs {}",
+                roots.len(),
+                fs.trees,
+                fs.state_size,
+                fs.trees * fs.state_size
+            )));
+        }
+        let mut forest = Forest::new(fs);
+        for name in Forest::ARRAYS {
+            let key = format!("{FOREST_PREFIX}{name}");
+            let bytes: Vec<u8> = match st.get(&key) {
+                Some(x) => x.flatten_all()?.to_vec1::<u8>()?,
+                None => return Err(damaged(format!("no `{key}`"))),
+            };
+            let dst = forest.array_bytes_mut(name).expect("a forest array");
+            if bytes.len() != dst.len() {
+                return Err(damaged(format!(
+                    "`{key}` holds {} bytes, a forest of {fs:?} needs {} (resume with the run's own config.toml)",
+                    bytes.len(),
+                    dst.len()
+                )));
+            }
+            dst.copy_from_slice(&bytes);
+        }
+        Ok(Some(InProgress {
+            actors,
+            roots,
+            forest,
+        }))
     }
 
     /// The first tree's statistics (the trained normalizer of Q), which evaluation carries over.

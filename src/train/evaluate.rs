@@ -59,6 +59,7 @@ pub fn evaluate(run_dir: &Path, episodes: usize, seed: u64) -> Result<Vec<f64>> 
     let mut returns = vec![0.0f64; episodes];
     let mut done = vec![false; episodes];
     for _ in 0..env.episode_limit() {
+        crate::interrupt::check(|| "evaluation stopped before its episodes ended".into())?;
         planner.search()?;
         let actions = planner.results().action.clone();
         let tr = planner.advance(&actions)?;

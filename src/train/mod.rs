@@ -36,7 +36,7 @@ use crate::report::{self, CsvWriter, JsonlWriter};
 use crate::rng;
 use crate::search::Results;
 use actor::Actor;
-use checkpoint::Checkpoint;
+use checkpoint::{Checkpoint, InProgress, InProgressRef};
 use records::{DECISIONS_JSONL, EPISODES_CSV, SUMMARY_JSON};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -63,9 +63,13 @@ pub struct Trainer {
     actors: Vec<Actor>,
     episodes: u64,
     next_episode_id: u64,
-    /// Episode ids the actors start with when the run resumes (a checkpoint's in-progress
-    /// episodes); empty for a fresh run.
+    /// Episode ids the actors start with when the run resumes from a checkpoint that has only
+    /// those of its in-progress episodes (older checkpoints); empty otherwise.
     restart_ids: Vec<u64>,
+    /// The actors' episodes, states and trees at the checkpoint a resumed run continues from.
+    in_progress: Option<InProgress>,
+    /// The actors have started their episodes (a checkpoint then saves them).
+    actors_started: bool,
     env_steps: u64,
     simulations: u64,
     epochs: u64,
@@ -257,8 +261,9 @@ impl Trainer {
             (spec, env::RewardVariant::Norm) => Some(make_env_named(spec.name, &cfg)?),
             _ => None,
         };
+        let mut in_progress = None;
         if let Some(ck) = &ck {
-            ck.restore(&run_dir, &net, &mut adam, &mut replay)?;
+            in_progress = ck.restore(&run_dir, &net, &mut adam, &mut replay, searcher.shape())?;
             records::cut_to_checkpoint(&run_dir, ck.episodes, ck.decision_lines)?;
         }
         let resumed = ck.is_some();
@@ -279,6 +284,8 @@ impl Trainer {
             episodes: 0,
             next_episode_id: 0,
             restart_ids: Vec::new(),
+            in_progress,
+            actors_started: false,
             env_steps: 0,
             simulations: 0,
             epochs: 0,
@@ -301,7 +308,7 @@ impl Trainer {
     fn continue_from(&mut self, ck: Checkpoint) -> Result<()> {
         self.episodes = ck.episodes;
         self.next_episode_id = ck.next_episode_id;
-        if ck.actor_episodes.len() == self.cfg.actors {
+        if ck.actor_episodes.len() == self.cfg.actors && self.in_progress.is_none() {
             self.restart_ids = ck.actor_episodes.clone();
         }
         self.env_steps = ck.env_steps;
@@ -398,8 +405,15 @@ impl Trainer {
         self.finish_run(s)
     }
 
-    /// Fresh episodes on every actor, their start states the search's roots.
+    /// Fresh episodes on every actor, their start states the search's roots; resumed, the
+    /// checkpoint's episodes in progress with their states and trees.
     fn start_actors(&mut self) -> Result<()> {
+        self.actors_started = true;
+        if let Some(p) = self.in_progress.take() {
+            self.actors = p.actors;
+            self.roots = p.roots;
+            return self.searcher.load_forest(&p.forest);
+        }
         let (b, s) = (self.cfg.actors, self.env.state_size());
         let mut roots = vec![0.0f32; b * s];
         let restart = std::mem::take(&mut self.restart_ids);
@@ -638,7 +652,17 @@ impl Trainer {
         let ck = Checkpoint {
             episodes: self.episodes,
             next_episode_id: self.next_episode_id,
-            actor_episodes: self.actors.iter().map(|a| a.episode_id).collect(),
+            // Before the actors start (the checkpoint at a run's start) nothing is in progress.
+            actor_episodes: if self.actors_started {
+                self.actors.iter().map(|a| a.episode_id).collect()
+            } else {
+                vec![]
+            },
+            actors: if self.actors_started {
+                self.actors.iter().map(|a| a.totals()).collect()
+            } else {
+                vec![]
+            },
             env_steps: self.env_steps,
             simulations: self.simulations,
             elapsed_s: elapsed,
@@ -653,7 +677,17 @@ impl Trainer {
             train_s: self.train_s,
             recorded: self.recorded,
         };
-        ck.write(&self.run_dir, &self.net, &self.adam, &self.replay)?;
+        let forest = if self.actors_started {
+            Some(self.searcher.forest()?.into_owned())
+        } else {
+            None
+        };
+        let progress = forest.as_ref().map(|forest| InProgressRef {
+            actors: &self.actors,
+            roots: &self.roots,
+            forest,
+        });
+        ck.write(&self.run_dir, &self.net, &self.adam, &self.replay, progress)?;
         if snapshot {
             checkpoint::save_snapshot(&self.run_dir, &self.net, self.episodes)?;
         }

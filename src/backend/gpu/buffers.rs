@@ -178,8 +178,21 @@ impl Buffers {
         })
     }
 
-    /// The whole forest, copied back to the host (for tests and debugging; a search never needs it):
-    /// every array of [`Forest::ARRAYS`] from the buffer of the same name.
+    /// Writes every array of [`Forest::ARRAYS`] of `forest` (of this shape) into the buffer of the
+    /// same name: a checkpoint's trees.
+    pub fn upload(&self, ctx: &GpuContext, forest: &Forest) {
+        for name in Forest::ARRAYS {
+            let buf = self
+                .storage
+                .by_name(name)
+                .expect("every forest array is a buffer");
+            let bytes = forest.array_bytes(name).expect("a forest array");
+            ctx.queue.write_buffer(buf, 0, bytes);
+        }
+    }
+
+    /// The whole forest, copied back to the host (for tests, debugging and checkpoints; a search
+    /// never needs it): every array of [`Forest::ARRAYS`] from the buffer of the same name.
     pub fn download(&self, ctx: &GpuContext) -> Result<Forest> {
         let enc = ctx.device.create_command_encoder(&Default::default());
         let bufs: Vec<&wgpu::Buffer> = Forest::ARRAYS

@@ -687,6 +687,12 @@ impl Executor for GpuExecutor {
         Ok(Cow::Owned(self.bufs.download(&self.ctx)?))
     }
 
+    /// Uploads every forest array into its buffer (the layout is the CPU's).
+    fn load_forest(&mut self, forest: &Forest) -> Result<()> {
+        self.bufs.upload(&self.ctx, forest);
+        Ok(())
+    }
+
     /// A profiled search submits each kernel on its own and waits for it, so it runs slower than
     /// an unprofiled one (one submission per search).
     fn set_profiling(&mut self, on: bool) {

@@ -8,7 +8,8 @@
 //!   any error);
 //! - [`crate::sweep::run`], before a cell starts: no new cell starts, running cells stop as above
 //!   (reported as failed cells; a rerun runs them again);
-//! - [`crate::bench::run`], before every case.
+//! - [`crate::bench::run`], before every case;
+//! - [`crate::train::evaluate()`], before every decision.
 //!
 //! Searches do not check it themselves: an evaluator that wants a search to stop returns
 //! [`Error::Interrupted`] from [`crate::Evaluator::evaluate`] (what the Python bindings' evaluators

@@ -513,6 +513,20 @@ fn shader_errors_name_the_shader() {
     assert!(err.contains("shaders/broken.wgsl"), "{err}");
 }
 
+/// A compute pipeline of `entry` in the probe shader `src`, with the layout its bindings imply.
+fn probe_pipeline(ctx: &GpuContext, name: &str, src: &str, entry: &str) -> wgpu::ComputePipeline {
+    let module = ctx.shader(name, src).unwrap();
+    ctx.device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: None,
+            layout: None,
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+}
+
 /// What exact parity with the CPU relies on: correctly rounded division and sqrt, and no fusing of
 /// `a * b + c` by the shader compiler (the fma counts are informational).
 #[test]
@@ -546,17 +560,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     let a: Vec<f32> = (0..n).map(|_| rnd() * 100.0 - 50.0).collect();
     let b: Vec<f32> = (0..n).map(|_| rnd() * 64.0 + 0.5).collect();
     let c: Vec<f32> = (0..n).map(|_| rnd() * 10.0 - 5.0).collect();
-    let module = ctx.shader("probe", src).unwrap();
-    let pipe = ctx
-        .device
-        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: None,
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+    let pipe = probe_pipeline(&ctx, "probe", src, "main");
     let bufs = [
         ctx.storage("a", &a),
         ctx.storage("b", &b),
@@ -753,17 +757,7 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {
         input[n + i] = f32::MIN_POSITIVE * (1.0 + 1e4 * u).powi(9) * 1e2; // ln: 1e-36 to 1
     }
     input[n] = 0.0;
-    let module = ctx.shader("gumbel probe", &src).unwrap();
-    let pipe = ctx
-        .device
-        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: None,
-            layout: None,
-            module: &module,
-            entry_point: Some("probe"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+    let pipe = probe_pipeline(&ctx, "gumbel probe", &src, "probe");
     let (inp, out) = (
         ctx.storage("in", &input),
         ctx.storage("out", &vec![0f32; 2 * n]),

@@ -534,17 +534,19 @@ mod tests {
         };
         let prior = [0.4f32, 0.3, 0.2, 0.1];
         let q = [0.1f32, 0.9, 0.5, 0.0];
-        let mut visits = [0u32; 4];
-        let mut picks = Vec::new();
-        for i in 0..16 {
-            let edges: Vec<Edge> = (0..4)
+        let edges = |visits: &[u32; 4]| -> Vec<Edge> {
+            (0..4)
                 .map(|k| Edge {
                     visits: visits[k],
                     q: q[k],
                     prior: prior[k],
                 })
-                .collect();
-            let a = root_choice(&edges, 0.0, &p, plan, i, 16);
+                .collect()
+        };
+        let mut visits = [0u32; 4];
+        let mut picks = Vec::new();
+        for i in 0..16 {
+            let a = root_choice(&edges(&visits), 0.0, &p, plan, i, 16);
             visits[a] += 1;
             picks.push(a);
         }
@@ -557,13 +559,6 @@ mod tests {
         // Round 2 keeps the better half, 1 and 2, and gives each 4 more visits, alternating.
         assert_eq!(&picks[8..], &[1, 2, 1, 2, 1, 2, 1, 2]);
         assert_eq!(visits, [2, 6, 6, 2]);
-        let edges: Vec<Edge> = (0..4)
-            .map(|k| Edge {
-                visits: visits[k],
-                q: q[k],
-                prior: prior[k],
-            })
-            .collect();
-        assert_eq!(chosen_action(&edges, 0.0, &p, plan), 1);
+        assert_eq!(chosen_action(&edges(&visits), 0.0, &p, plan), 1);
     }
 }

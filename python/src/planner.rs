@@ -1,0 +1,1192 @@
+//! `grove.Planner`: the one Rust `grove::Planner` behind a Python class, its results
+//! (`PlanResult`, `Transition`) and the network weights in and out (`read_weights`,
+//! `write_weights`).
+
+use crate::arrays::{self, vec1, vec2};
+use crate::evaluator::{ErrorSlot, Input, PyEvaluator, Watched};
+use crate::{IntoPy, to_py, watch};
+use grove::BatchEnv;
+use grove::backend::ExecutorInfo;
+use grove::backend::gpu::AdapterChoice;
+use grove::eval::mlp::PARAM_NAMES;
+use grove::eval::{Activation, Evaluator, Mlp, MlpShape, RolloutEvaluator, UniformEvaluator};
+use grove::planner::BackendChoice;
+use grove::search::{Results, SearchConfig};
+use numpy::PyArrayDyn;
+use numpy::ndarray::{ArrayD, IxDyn};
+use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyString};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+
+/// Searches of at least this many simulations (B x n) run on a helper thread so that Ctrl-C is
+/// seen while they run (`watch`); below it (about a millisecond) the thread would cost more than
+/// the wait.
+const LONG_SIMS: usize = 8192;
+/// The most trees one planner may hold.
+const MAX_TREES: usize = 1 << 24;
+/// The widest hidden layer (as `grove train` allows).
+const MAX_HIDDEN: usize = 1 << 14;
+
+/// What the planner's lock guards: the Rust planner and, for the built-in network, a handle on
+/// its parameters (a clone of the evaluator's `Mlp`: clones share them).
+struct Inner {
+    planner: grove::Planner,
+    mlp: Option<Mlp>,
+}
+
+/// Batched planning: B trees searched together, one per root state, on the CPU or a GPU.
+///
+/// Shapes: B trees, S state values, O observation values, A actions (``grove.envs()`` lists S,
+/// O and A per environment).
+///
+/// Arguments:
+///     env: an environment name (``"cartpole"``, ``"acrobot-norm"``, ``"CartPole-v1"``...) or a
+///         ``grove.VectorEnv`` from ``grove.make_vec`` (its environment and episode limit).
+///     preset: the search preset, one of ``grove.PRESETS`` (original, no-bias, parent-init,
+///         reward-norm, adaptive-norm, chapter4 = thesis, grove, uct, ...).
+///     trees: B (default: ``len(keys)``, or 1).
+///     simulations: n_MCTS per search (an int), or adaptive n_MCTS (4-1) as a dict
+///         ``{"kind": "adaptive", "n_base": 8, "n_min": 4, "n_max": 32, "baseline":
+///         {"kind": "all-history"}}``, which gives every tree its own budget per search.
+///     backend: ``"cpu"``, ``"gpu"`` (wgpu) or ``"auto"`` (a GPU where the environment and the
+///         evaluator have GPU forms, else the CPU; ``backend_note`` says which).
+///     evaluator: ``"uniform"`` (priors 1/A, value 0), ``"mlp"`` (the built-in two-headed
+///         network), ``"rollout"`` (random rollouts of ``rollout_depth`` steps), or a callable
+///         ``f(x) -> (priors, values)`` with ``x`` float32 ``[L, O]`` (observations; ``[L, S]``
+///         states with ``evaluator_input="states"``), priors ``[L, A]`` (rows are distributions)
+///         and values ``[L]``: called once per simulation wave with the new leaves of all trees.
+///         Default: ``"mlp"`` when ``weights`` is given, else ``"uniform"``.
+///     adapter: the wgpu adapter for the GPU backend: auto, hardware or software.
+///     hidden: the MLP's hidden width h (default: from ``weights``, else 256).
+///     activation: the MLP's nonlinearity: elu (default), relu or tanh.
+///     net_seed: seed of the MLP's initial weights (PyTorch's default initialization).
+///     weights: a weights file (``weights.safetensors``) or a run folder of ``grove.train``.
+///     keys: per-tree stream keys ``[B]`` (default ``0..B``): a tree searched with the same key
+///         gives the same results in any batch.
+///     seed: seeds tie-breaks, root noise and rollouts (the config's ``seed``).
+///     threads: CPU threads (0: one per core).
+///     config: a dict of search settings over the preset (any key of grove's ``SearchConfig``:
+///         ``{"tree_reuse": False, "c": {"c_max": 1.0, "c_min": 1.0, "decay_steps": 0},
+///         "root_noise": {"alpha": 0.3, "fraction": 0.25}, "gamma": 0.99, ...}``; unknown keys
+///         are errors). ``simulations`` and ``seed`` win over it.
+///     max_episode_steps: the environment's episode limit (default: the environment's).
+///
+/// Use: ``plan(states)`` searches from fresh roots ``[B, S]`` and returns a ``PlanResult``;
+/// ``advance(actions)`` takes one action per tree and, with tree reuse, keeps the chosen
+/// subtrees, so the next ``plan()`` (without states) continues from them.
+///
+/// The GIL is released while a search or a step runs; Ctrl-C stops a long search after its
+/// current wave (the trees then need fresh roots: call ``plan(states)``).
+#[pyclass(frozen, module = "grove", name = "Planner")]
+pub struct Planner {
+    inner: Mutex<Inner>,
+    error: ErrorSlot,
+    env_name: String,
+    preset: String,
+    evaluator_name: String,
+    python_evaluator: bool,
+    trees: usize,
+    actions: usize,
+    state_size: usize,
+    obs_size: usize,
+    max_sims: usize,
+    note: String,
+    executor: &'static str,
+    config_json: String,
+}
+
+/// Recursively overlays `over` on `base` (objects merge, other values replace), as
+/// `TrainConfig::with_toml` does for TOML.
+fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// The search config: the preset, `config` over it, then `simulations` and `seed`.
+fn search_config(
+    preset: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    simulations: Option<&Bound<'_, PyAny>>,
+    seed: Option<u64>,
+) -> PyResult<SearchConfig> {
+    let base = SearchConfig::preset(preset).py_err()?;
+    let json_err = |e: serde_json::Error| PyValueError::new_err(format!("search config: {e}"));
+    let mut value = serde_json::to_value(&base).map_err(json_err)?;
+    if let Some(c) = config.filter(|c| !c.is_none()) {
+        if !c.is_instance_of::<PyDict>() {
+            return Err(PyTypeError::new_err(format!(
+                "config must be a dict of search settings (e.g. {{\"tree_reuse\": False}}), got {}",
+                arrays::type_name(c)
+            )));
+        }
+        let over: serde_json::Value =
+            serde_json::from_str(&arrays::json_dumps(c, "config")?).map_err(json_err)?;
+        merge(&mut value, over);
+    }
+    if let Some(s) = simulations.filter(|s| !s.is_none()) {
+        let sims = if let Ok(n) = s.extract::<i64>() {
+            if !(1..=1 << 20).contains(&n) {
+                return Err(PyValueError::new_err(format!(
+                    "simulations = {n}: n_MCTS must be between 1 and {}",
+                    1 << 20
+                )));
+            }
+            serde_json::json!({"kind": "fixed", "n": n})
+        } else if s.is_instance_of::<PyDict>() {
+            serde_json::from_str(&arrays::json_dumps(s, "simulations")?).map_err(json_err)?
+        } else {
+            return Err(PyTypeError::new_err(format!(
+                "simulations must be an int (n_MCTS) or a dict such as {{\"kind\": \"adaptive\", \"n_base\": 8, \"n_min\": 4, \"n_max\": 32, \"baseline\": {{\"kind\": \"all-history\"}}}}; got {}",
+                arrays::type_name(s)
+            )));
+        };
+        value["simulations"] = sims;
+    }
+    if let Some(seed) = seed {
+        value["seed"] = serde_json::json!(seed);
+    }
+    let cfg: SearchConfig = serde_json::from_value(value).map_err(json_err)?;
+    cfg.validate().py_err()?;
+    if cfg.simulations.max_per_search() > 1 << 20 {
+        return Err(PyValueError::new_err(format!(
+            "{} simulations per search is above the limit of {}",
+            cfg.simulations.max_per_search(),
+            1 << 20
+        )));
+    }
+    Ok(cfg)
+}
+
+/// `MemAvailable` of /proc/meminfo, bytes.
+fn available_memory() -> Option<usize> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+/// Refuses a forest that cannot fit in memory before it is allocated.
+fn check_forest_memory(shape: grove::forest::Shape) -> PyResult<()> {
+    let need = grove::forest::Forest::bytes_for(shape);
+    if let Some(have) = available_memory()
+        && need > have / 4 * 3
+    {
+        return Err(PyValueError::new_err(format!(
+            "{} trees of {} nodes need about {} MiB but {} MiB are available; lower trees, \
+             simulations or config[\"capacity\"]",
+            shape.trees,
+            shape.capacity,
+            need >> 20,
+            have >> 20
+        )));
+    }
+    Ok(())
+}
+
+fn parse_activation(s: &str) -> PyResult<Activation> {
+    serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|_| {
+        PyValueError::new_err(format!(
+            "activation `{s}` is not known; valid: elu, relu, tanh"
+        ))
+    })
+}
+
+/// The weights file a `weights` argument names: the file itself, or a run folder's
+/// `weights.safetensors`; an error naming the fix if there is none.
+fn weights_file(path: &Path) -> PyResult<PathBuf> {
+    let file = if path.is_dir() {
+        path.join("weights.safetensors")
+    } else {
+        path.to_path_buf()
+    };
+    if !file.is_file() {
+        let hint = if path.is_dir() {
+            "; a run folder holds it once its budget is spent (`grove.train(resume=...)` finishes a run)"
+        } else {
+            ""
+        };
+        return Err(pyo3::exceptions::PyFileNotFoundError::new_err(format!(
+            "{}: no such weights file{hint}",
+            file.display()
+        )));
+    }
+    Ok(file)
+}
+
+/// The tensors of a safetensors file as f32.
+fn load_tensors(path: &Path) -> PyResult<HashMap<String, candle_core::Tensor>> {
+    candle_core::safetensors::load(path, &candle_core::Device::Cpu).map_err(|e| {
+        PyValueError::new_err(format!(
+            "{}: not a readable safetensors file: {e}",
+            path.display()
+        ))
+    })
+}
+
+/// The built-in network for `env`: shape and activation from `weights` (a run folder's
+/// config.toml, or the file's `l1.weight` `[h, O]`) where given, else from the arguments.
+fn make_mlp(
+    env: &dyn BatchEnv,
+    hidden: Option<usize>,
+    activation: Option<&str>,
+    net_seed: u64,
+    weights: Option<&Path>,
+) -> PyResult<Mlp> {
+    let mut act = match activation {
+        Some(a) => parse_activation(a)?,
+        None => Activation::Elu,
+    };
+    let mut h = hidden;
+    let file = match weights {
+        None => None,
+        Some(path) => {
+            let file = weights_file(path)?;
+            if path.is_dir() {
+                let cfg = grove::train::TrainConfig::read_run(path).py_err()?;
+                h = h.or(Some(cfg.net.hidden));
+                if activation.is_none() {
+                    act = cfg.net.activation;
+                }
+            }
+            let tensors = load_tensors(&file)?;
+            let l1 = tensors.get("l1.weight").ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "{}: no tensor `l1.weight`; grove's network files hold {}",
+                    file.display(),
+                    PARAM_NAMES.join(", ")
+                ))
+            })?;
+            let dims = l1.dims().to_vec();
+            if dims.len() != 2 || dims[1] != env.obs_size() {
+                return Err(PyValueError::new_err(format!(
+                    "{}: `l1.weight` has shape {dims:?}, a network for `{}` needs [h, O] = [h, {}]: \
+                     the weights are for another environment",
+                    file.display(),
+                    env.name(),
+                    env.obs_size()
+                )));
+            }
+            match h {
+                Some(h) if h != dims[0] => {
+                    return Err(PyValueError::new_err(format!(
+                        "hidden = {h} but {} holds a network with h = {}: leave hidden out",
+                        file.display(),
+                        dims[0]
+                    )));
+                }
+                _ => h = Some(dims[0]),
+            }
+            Some(file)
+        }
+    };
+    let hidden = h.unwrap_or(256);
+    if hidden == 0 || hidden > MAX_HIDDEN {
+        return Err(PyValueError::new_err(format!(
+            "hidden = {hidden} must be between 1 and {MAX_HIDDEN}"
+        )));
+    }
+    let mlp = Mlp::new(
+        MlpShape {
+            obs: env.obs_size(),
+            hidden,
+            actions: env.num_actions(),
+            activation: act,
+        },
+        net_seed,
+    )
+    .py_err()?;
+    if let Some(f) = file {
+        mlp.load(&f).py_err()?;
+    }
+    Ok(mlp)
+}
+
+/// The environment an `env` argument names: a name, or a `grove.VectorEnv` (its core's name and
+/// episode limit).
+fn resolve_env(
+    env: &Bound<'_, PyAny>,
+    max_episode_steps: Option<usize>,
+) -> PyResult<Arc<dyn BatchEnv>> {
+    let (name, limit) = if let Ok(name) = env.extract::<String>() {
+        (name, max_episode_steps)
+    } else if let Ok(core) = env.getattr("_core")
+        && let Ok(core) = core.cast::<crate::envs::VecEnvCore>()
+    {
+        let core = core.get();
+        (
+            core.env_name().to_string(),
+            max_episode_steps.or(Some(core.limit())),
+        )
+    } else {
+        return Err(PyTypeError::new_err(format!(
+            "env must be an environment name (see grove.envs()) or a grove.VectorEnv; got {}",
+            arrays::type_name(env)
+        )));
+    };
+    let e = grove::env::make_with(
+        &name,
+        grove::EnvOptions {
+            episode_limit: limit,
+        },
+    )
+    .py_err()?;
+    Ok(Arc::from(e))
+}
+
+impl Planner {
+    fn lock(&self) -> PyResult<MutexGuard<'_, Inner>> {
+        match self.inner.try_lock() {
+            Ok(g) => Ok(g),
+            Err(TryLockError::Poisoned(p)) => Ok(p.into_inner()),
+            Err(TryLockError::WouldBlock) => Err(PyRuntimeError::new_err(
+                "this Planner is busy with another call (from another thread, or from its own \
+                 evaluator): use one Planner per thread",
+            )),
+        }
+    }
+
+    /// The Python exception an evaluator raised during the last call, else `e` converted.
+    fn error_or(&self, e: grove::Error) -> PyErr {
+        let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+        slot.take().unwrap_or_else(|| to_py(e))
+    }
+
+    fn clear_error(&self) {
+        self.error.lock().unwrap_or_else(|p| p.into_inner()).take();
+    }
+
+    fn mlp<'a>(&self, inner: &'a Inner) -> PyResult<&'a Mlp> {
+        inner.mlp.as_ref().ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "this planner evaluates with `{}`, not the built-in network: create it with \
+                 evaluator=\"mlp\" (or weights=...)",
+                self.evaluator_name
+            ))
+        })
+    }
+}
+
+#[pymethods]
+impl Planner {
+    #[new]
+    #[pyo3(signature = (env, preset="thesis", trees=None, simulations=None, backend="cpu",
+        evaluator=None, *, adapter="auto", hidden=None, activation=None, net_seed=0, weights=None,
+        rollout_depth=50, evaluator_input="obs", keys=None, seed=None, threads=0, config=None,
+        max_episode_steps=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        env: &Bound<'_, PyAny>,
+        preset: &str,
+        trees: Option<usize>,
+        simulations: Option<&Bound<'_, PyAny>>,
+        backend: &str,
+        evaluator: Option<&Bound<'_, PyAny>>,
+        adapter: &str,
+        hidden: Option<usize>,
+        activation: Option<&str>,
+        net_seed: u64,
+        weights: Option<PathBuf>,
+        rollout_depth: usize,
+        evaluator_input: &str,
+        keys: Option<Vec<u64>>,
+        seed: Option<u64>,
+        threads: usize,
+        config: Option<&Bound<'_, PyAny>>,
+        max_episode_steps: Option<usize>,
+    ) -> PyResult<Self> {
+        let env = resolve_env(env, max_episode_steps)?;
+        let cfg = search_config(preset, config, simulations, seed)?;
+        let keys = match (keys, trees) {
+            (Some(k), Some(b)) if k.len() != b => {
+                return Err(PyValueError::new_err(format!(
+                    "keys has {} entries but trees = {b}: give one key per tree",
+                    k.len()
+                )));
+            }
+            (Some(k), _) => k,
+            (None, b) => (0..b.unwrap_or(1) as u64).collect(),
+        };
+        let b = keys.len();
+        if b == 0 || b > MAX_TREES {
+            return Err(PyValueError::new_err(format!(
+                "trees = {b} must be between 1 and {MAX_TREES}"
+            )));
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if threads > (64 * cores).min(4096) {
+            return Err(PyValueError::new_err(format!(
+                "threads = {threads} is above the limit of {}",
+                (64 * cores).min(4096)
+            )));
+        }
+        let shape = grove::forest::Shape {
+            trees: b,
+            capacity: cfg.resolved_capacity(),
+            actions: env.num_actions(),
+            state_size: env.state_size(),
+        };
+        check_forest_memory(shape)?;
+        let backend = grove::Backend::from_choice(
+            backend.parse::<BackendChoice>().py_err()?,
+            AdapterChoice::parse(adapter).py_err()?,
+        );
+        let error: ErrorSlot = Arc::new(Mutex::new(None));
+        let choice: Option<&Bound<'_, PyAny>> = evaluator.filter(|e| !e.is_none());
+        let name = match choice {
+            None if weights.is_some() => Some("mlp".to_string()),
+            None => Some("uniform".to_string()),
+            Some(e) => e.extract::<String>().ok(),
+        };
+        let input = Input::parse(evaluator_input)?;
+        if let (Some(n), Some(_)) = (name.as_deref(), &weights)
+            && n != "mlp"
+        {
+            return Err(PyValueError::new_err(format!(
+                "weights= loads the built-in network, but evaluator = \"{n}\": use \
+                 evaluator=\"mlp\" (or leave evaluator out)"
+            )));
+        }
+        let (eval, mlp, python): (Box<dyn Evaluator>, Option<Mlp>, bool) = match name.as_deref() {
+            Some("uniform") => (Box::new(Watched(Box::new(UniformEvaluator))), None, false),
+            Some("mlp") => {
+                let mlp = make_mlp(
+                    env.as_ref(),
+                    hidden,
+                    activation,
+                    net_seed,
+                    weights.as_deref(),
+                )?;
+                (Box::new(Watched(Box::new(mlp.clone()))), Some(mlp), false)
+            }
+            Some("rollout") => {
+                if rollout_depth == 0 || rollout_depth > 1 << 20 {
+                    return Err(PyValueError::new_err(format!(
+                        "rollout_depth = {rollout_depth} must be between 1 and {}",
+                        1 << 20
+                    )));
+                }
+                let r = RolloutEvaluator::new(env.clone(), rollout_depth, cfg.gamma, cfg.seed);
+                (Box::new(Watched(Box::new(r))), None, false)
+            }
+            Some(other) => {
+                return Err(PyValueError::new_err(format!(
+                    "evaluator `{other}` is not known; valid: \"uniform\", \"mlp\", \"rollout\", \
+                     or a callable f(obs [L, O]) -> (priors [L, A], values [L])"
+                )));
+            }
+            None => {
+                let f = choice.ok_or_else(|| PyTypeError::new_err("no evaluator"))?;
+                if !f.is_callable() {
+                    return Err(PyTypeError::new_err(format!(
+                        "evaluator must be \"uniform\", \"mlp\", \"rollout\" or a callable \
+                         f(obs [L, O]) -> (priors [L, A], values [L]); got {}",
+                        arrays::type_name(f)
+                    )));
+                }
+                if weights.is_some() {
+                    return Err(PyValueError::new_err(
+                        "weights= loads the built-in network; a Python evaluator brings its own",
+                    ));
+                }
+                let label = f
+                    .getattr("__qualname__")
+                    .or_else(|_| f.get_type().getattr("__qualname__"))
+                    .and_then(|n| n.extract::<String>())
+                    .unwrap_or_else(|_| "python".into());
+                let cols = match input {
+                    Input::Obs => env.obs_size(),
+                    Input::States => env.state_size(),
+                };
+                let pe = PyEvaluator::new(
+                    f.clone().unbind(),
+                    format!("python:{label}"),
+                    input,
+                    cols,
+                    env.num_actions(),
+                    error.clone(),
+                );
+                (Box::new(pe), None, true)
+            }
+        };
+        let evaluator_name = eval.name().to_string();
+        let config_json = serde_json::to_string(&cfg)
+            .map_err(|e| PyValueError::new_err(format!("search config: {e}")))?;
+        let max_sims = cfg.simulations.max_per_search() as usize;
+        let planner = py
+            .detach(|| grove::Planner::on(backend, env.clone(), eval, cfg, keys, threads))
+            .py_err()?;
+        let executor = match planner.executor() {
+            ExecutorInfo::Cpu { .. } => "cpu",
+            ExecutorInfo::Gpu { .. } => "gpu",
+        };
+        Ok(Planner {
+            note: planner.backend_note().to_string(),
+            executor,
+            inner: Mutex::new(Inner { planner, mlp }),
+            error,
+            env_name: env.name().to_string(),
+            preset: preset.to_string(),
+            evaluator_name,
+            python_evaluator: python,
+            trees: b,
+            actions: env.num_actions(),
+            state_size: env.state_size(),
+            obs_size: env.obs_size(),
+            max_sims,
+            config_json,
+        })
+    }
+
+    /// plan(states=None) -> PlanResult
+    ///
+    /// One search of every tree. With ``states`` (float32 ``[B, S]``), every tree first becomes a
+    /// fresh root with that state; without, the search continues from the current roots (after
+    /// ``advance``, the reused subtrees). Per-tree statistics (the return normalizer, the
+    /// variance baseline, the decision count behind the c schedule) carry on across calls.
+    ///
+    /// An exception raised by a Python evaluator is raised here, unchanged; the trees are then
+    /// mid-search, so the next call must pass ``states``.
+    #[pyo3(signature = (states=None))]
+    fn plan(&self, py: Python<'_>, states: Option<&Bound<'_, PyAny>>) -> PyResult<PlanResult> {
+        let roots = match states.filter(|s| !s.is_none()) {
+            Some(s) => Some(arrays::f32_matrix(
+                s,
+                "states",
+                "[B, S]",
+                Some(self.trees),
+                self.state_size,
+            )?),
+            None => None,
+        };
+        let slice = match &roots {
+            Some(r) => Some(
+                r.as_slice()
+                    .map_err(|e| PyValueError::new_err(e.to_string()))?,
+            ),
+            None => None,
+        };
+        let mut guard = self.lock()?;
+        let inner = &mut *guard;
+        self.clear_error();
+        let long = self.python_evaluator || self.trees.saturating_mul(self.max_sims) >= LONG_SIMS;
+        let out = watch::run(py, long, || -> grove::Result<Results> {
+            let r = match slice {
+                Some(s) => inner.planner.plan(s)?,
+                None => inner.planner.search()?,
+            };
+            Ok(r.clone())
+        })?;
+        let results = out.map_err(|e| self.error_or(e))?;
+        Ok(PlanResult::new(results))
+    }
+
+    /// advance(actions, reset_mask=None, reset_states=None) -> Transition
+    ///
+    /// Takes ``actions`` (integers ``[B]``, usually ``result.action``) from every root: steps the
+    /// environment and, with tree reuse (on in every preset), keeps the subtree under each action
+    /// as the tree's new root (a fresh root where that edge was never expanded). Then every tree
+    /// with ``reset_mask[t]`` true (bool ``[B]``) becomes a fresh root with ``reset_states[t]``
+    /// (float32 ``[B, S]``; rows where the mask is false are ignored), e.g. where an episode
+    /// ended. Returns the step taken (before those resets). Follow it with ``plan()``.
+    #[pyo3(signature = (actions, reset_mask=None, reset_states=None))]
+    fn advance(
+        &self,
+        py: Python<'_>,
+        actions: &Bound<'_, PyAny>,
+        reset_mask: Option<&Bound<'_, PyAny>>,
+        reset_states: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Transition> {
+        let (b, s) = (self.trees, self.state_size);
+        let acts = arrays::index_vector(actions, "actions", b, self.actions, "tree")?;
+        let mask = match reset_mask.filter(|m| !m.is_none()) {
+            Some(m) => Some(arrays::bool_vector(m, "reset_mask", b)?),
+            None => None,
+        };
+        let fresh = match reset_states.filter(|m| !m.is_none()) {
+            Some(x) => Some(arrays::f32_matrix(x, "reset_states", "[B, S]", Some(b), s)?),
+            None => None,
+        };
+        if mask.is_some() != fresh.is_some() {
+            return Err(PyValueError::new_err(
+                "reset_mask and reset_states go together: reset_mask (bool [B]) says which trees \
+                 start again, reset_states (float32 [B, S]) their fresh root states",
+            ));
+        }
+        let fresh_slice = match &fresh {
+            Some(f) => Some(
+                f.as_slice()
+                    .map_err(|e| PyValueError::new_err(e.to_string()))?,
+            ),
+            None => None,
+        };
+        let mut guard = self.lock()?;
+        let inner = &mut *guard;
+        let tr = py
+            .detach(|| -> grove::Result<grove::Transition> {
+                let tr = inner.planner.advance(&acts)?.clone();
+                if let (Some(m), Some(f)) = (&mask, fresh_slice) {
+                    for (t, _) in m.iter().enumerate().filter(|(_, on)| **on) {
+                        inner.planner.reset_tree(t, &f[t * s..(t + 1) * s])?;
+                    }
+                }
+                Ok(tr)
+            })
+            .py_err()?;
+        Transition::new(py, tr, b, s)
+    }
+
+    /// set_roots(states, mask=None)
+    ///
+    /// Makes every tree (or, with ``mask`` bool ``[B]``, the trees where it is true) a fresh root
+    /// with its row of ``states`` (float32 ``[B, S]``), without searching. ``plan(states)`` is
+    /// ``set_roots(states)`` then ``plan()``.
+    #[pyo3(signature = (states, mask=None))]
+    fn set_roots(
+        &self,
+        py: Python<'_>,
+        states: &Bound<'_, PyAny>,
+        mask: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let (b, s) = (self.trees, self.state_size);
+        let roots = arrays::f32_matrix(states, "states", "[B, S]", Some(b), s)?;
+        let slice = roots
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let mask = match mask.filter(|m| !m.is_none()) {
+            Some(m) => Some(arrays::bool_vector(m, "mask", b)?),
+            None => None,
+        };
+        let mut guard = self.lock()?;
+        let inner = &mut *guard;
+        py.detach(|| -> grove::Result<()> {
+            match &mask {
+                None => inner.planner.set_roots(slice),
+                Some(m) => {
+                    for (t, _) in m.iter().enumerate().filter(|(_, on)| **on) {
+                        inner.planner.reset_tree(t, &slice[t * s..(t + 1) * s])?;
+                    }
+                    Ok(())
+                }
+            }
+        })
+        .py_err()
+    }
+
+    /// load_weights(path)
+    ///
+    /// Loads the built-in network's parameters from a weights file (``weights.safetensors``, or
+    /// a snapshot under ``weights/``) or a run folder (its ``weights.safetensors``). The shapes
+    /// must match this planner's network (same environment and hidden width).
+    fn load_weights(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let guard = self.lock()?;
+        let mlp = self.mlp(&guard)?;
+        let file = weights_file(&path)?;
+        py.detach(|| mlp.load(&file)).py_err()
+    }
+
+    /// weights() -> dict[str, numpy.ndarray]
+    ///
+    /// The built-in network's parameters, float32, named as in grove's weights files (PyTorch's
+    /// ``nn.Linear`` layout, ``weight [out, in]``): ``l1.weight [h, O]``, ``l1.bias [h]``,
+    /// ``l2.weight [h, h]``, ``l2.bias [h]``, ``policy.weight [A, h]``, ``policy.bias [A]``,
+    /// ``value.weight [1, h]``, ``value.bias [1]``. The network is ``x -> act(l1) -> act(l2)``,
+    /// then softmax of ``policy`` (priors) and ``value`` (V).
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let guard = self.lock()?;
+        let mlp = self.mlp(&guard)?;
+        let flat = mlp.flat_params().py_err()?;
+        let out = PyDict::new(py);
+        for ((name, var), values) in PARAM_NAMES.iter().zip(mlp.vars()).zip(flat) {
+            let a = ArrayD::from_shape_vec(IxDyn(var.dims()), values)
+                .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))?;
+            out.set_item(*name, PyArrayDyn::from_owned_array(py, a))?;
+        }
+        Ok(out)
+    }
+
+    /// set_weights(weights)
+    ///
+    /// Replaces the built-in network's parameters by ``weights``, a dict with the eight arrays
+    /// that ``weights()`` returns (any float dtype or array-like, e.g. a PyTorch ``state_dict``
+    /// converted with ``.numpy()``), of exactly those shapes.
+    fn set_weights(&self, weights: &Bound<'_, PyAny>) -> PyResult<()> {
+        let guard = self.lock()?;
+        let mlp = self.mlp(&guard)?;
+        let mut params = Vec::with_capacity(PARAM_NAMES.len());
+        for (name, var) in PARAM_NAMES.iter().zip(mlp.vars()) {
+            let dims = var.dims().to_vec();
+            let item = weights.get_item(*name).map_err(|_| {
+                PyKeyError::new_err(format!(
+                    "weights has no `{name}` (shape {dims:?}); it needs {}",
+                    PARAM_NAMES.join(", ")
+                ))
+            })?;
+            let mut v = vec![0.0f32; var.elem_count()];
+            let symbols = format!("{dims:?}");
+            arrays::copy_float_output(&item, name, &symbols, &dims, &mut v)?;
+            params.push(v);
+        }
+        mlp.set_flat_params(&params).py_err()
+    }
+
+    /// set_profiling(on)
+    ///
+    /// Turns phase timing on (from zero) or off; profiled searches run a little slower.
+    fn set_profiling(&self, on: bool) -> PyResult<()> {
+        self.lock()?.planner.set_profiling(on);
+        Ok(())
+    }
+
+    /// phase_times() -> dict | None
+    ///
+    /// Seconds per phase (select, expand, evaluate, backup, other) since profiling was turned on.
+    fn phase_times<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(t) = self.lock()?.planner.phase_times() else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("select", t.select)?;
+        d.set_item("expand", t.expand)?;
+        d.set_item("evaluate", t.evaluate)?;
+        d.set_item("backup", t.backup)?;
+        d.set_item("other", t.other)?;
+        Ok(Some(d))
+    }
+
+    /// B: trees searched together.
+    #[getter]
+    fn trees(&self) -> usize {
+        self.trees
+    }
+
+    /// A: actions per node.
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.actions
+    }
+
+    /// S: values per environment state.
+    #[getter]
+    fn state_size(&self) -> usize {
+        self.state_size
+    }
+
+    /// O: values per observation (what a network sees).
+    #[getter]
+    fn obs_size(&self) -> usize {
+        self.obs_size
+    }
+
+    /// The environment's registry name (``cartpole``, ``acrobot-norm``...).
+    #[getter]
+    fn env(&self) -> &str {
+        &self.env_name
+    }
+
+    /// The search preset the planner started from.
+    #[getter]
+    fn preset(&self) -> &str {
+        &self.preset
+    }
+
+    /// The evaluator's name (``uniform``, ``mlp``, ``rollout``, ``python:<callable>``).
+    #[getter]
+    fn evaluator(&self) -> &str {
+        &self.evaluator_name
+    }
+
+    /// ``"cpu"`` or ``"gpu"``: which executor runs the searches.
+    #[getter]
+    fn executor(&self) -> &str {
+        self.executor
+    }
+
+    /// A sentence naming the executor (threads or adapter) and, for backend="auto" on the CPU,
+    /// why no GPU was used.
+    #[getter]
+    fn backend_note(&self) -> &str {
+        &self.note
+    }
+
+    /// The most simulations one search runs per tree (n_MCTS, or n_base + n_max when adaptive).
+    #[getter]
+    fn simulations(&self) -> usize {
+        self.max_sims
+    }
+
+    /// The resolved search config as a dict (the keys ``config=`` accepts).
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        arrays::json_loads(py, &self.config_json)
+    }
+
+    /// Decisions each tree has finished, int64 ``[B]`` (what drives the c schedule).
+    #[getter]
+    fn decisions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let guard = self.lock()?;
+        let d: Vec<i64> = guard
+            .planner
+            .stats()
+            .trees
+            .iter()
+            .map(|t| t.decisions as i64)
+            .collect();
+        Ok(vec1(py, d))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Planner(env={:?}, preset={:?}, trees={}, simulations={}, evaluator={:?}, executor={:?})",
+            self.env_name,
+            self.preset,
+            self.trees,
+            self.max_sims,
+            self.evaluator_name,
+            self.executor
+        )
+    }
+}
+
+/// The results of one search over B trees with A actions (``Planner.plan``). Arrays are made on
+/// first access and kept; row ``t`` of every array is tree ``t``.
+///
+/// Headline fields: ``action`` int64 ``[B]`` (the most visited root action), ``policy`` float32
+/// ``[B, A]`` (the policy target pi_hat (2-13)), ``root_value`` float32 ``[B]`` (the root's mean
+/// value estimate V_hat), ``visit_counts`` int64 ``[B, A]`` (root visit counts, reused
+/// subtrees' visits included), ``q`` float32 ``[B, A]`` (root Q, raw).
+#[pyclass(frozen, module = "grove", name = "PlanResult")]
+pub struct PlanResult {
+    r: Results,
+    cache: [PyOnceLock<Py<PyAny>>; 20],
+}
+
+impl PlanResult {
+    fn new(r: Results) -> Self {
+        PlanResult {
+            r,
+            cache: std::array::from_fn(|_| PyOnceLock::new()),
+        }
+    }
+
+    fn cached<'py>(
+        &self,
+        py: Python<'py>,
+        slot: usize,
+        make: impl FnOnce() -> PyResult<Bound<'py, PyAny>>,
+    ) -> PyResult<Py<PyAny>> {
+        self.cache[slot]
+            .get_or_try_init(py, || make().map(Bound::unbind))
+            .map(|o| o.clone_ref(py))
+    }
+
+    fn rows_f32(&self, py: Python<'_>, slot: usize, v: &[f32]) -> PyResult<Py<PyAny>> {
+        self.cached(py, slot, || Ok(vec1(py, v.to_vec())))
+    }
+
+    fn rows_u32(&self, py: Python<'_>, slot: usize, v: &[u32]) -> PyResult<Py<PyAny>> {
+        self.cached(py, slot, || {
+            Ok(vec1(py, v.iter().map(|&x| x as i64).collect()))
+        })
+    }
+
+    fn table_f32(&self, py: Python<'_>, slot: usize, v: &[f32]) -> PyResult<Py<PyAny>> {
+        self.cached(py, slot, || {
+            vec2(py, v.to_vec(), self.r.trees, self.r.actions)
+        })
+    }
+}
+
+#[pymethods]
+impl PlanResult {
+    /// int64 ``[B]``: the action taken, the most root visits (ties by the tie-break rule).
+    #[getter]
+    fn action(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_u32(py, 0, &self.r.action)
+    }
+
+    /// float32 ``[B, A]``: the policy target pi_hat = n^tau / sum n^tau (2-13).
+    #[getter]
+    fn policy(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.table_f32(py, 1, &self.r.policy)
+    }
+
+    /// float32 ``[B]``: the root's mean value estimate V_hat (the value target).
+    #[getter]
+    fn root_value(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 2, &self.r.root_value)
+    }
+
+    /// int64 ``[B, A]``: root visit counts n(root, a), what tree reuse carried over included.
+    #[getter]
+    fn visit_counts(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.cached(py, 3, || {
+            let v: Vec<i64> = self.r.visits.iter().map(|&x| x as i64).collect();
+            vec2(py, v, self.r.trees, self.r.actions)
+        })
+    }
+
+    /// float32 ``[B, A]``: root Q, raw (the initial value where unvisited).
+    #[getter]
+    fn q(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.table_f32(py, 4, &self.r.q)
+    }
+
+    /// float32 ``[B, A]``: root Q normalized as the tree policy saw it.
+    #[getter]
+    fn q_norm(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.table_f32(py, 5, &self.r.q_norm)
+    }
+
+    /// float32 ``[B, A]``: the exploration term per root action at the end of the search (inf
+    /// where unvisited under UCT or (3-3)).
+    #[getter]
+    fn explore(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.table_f32(py, 6, &self.r.explore)
+    }
+
+    /// float32 ``[B, A]``: the evaluator's root prior.
+    #[getter]
+    fn prior(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.table_f32(py, 7, &self.r.prior)
+    }
+
+    /// float32 ``[B]``: mean of this search's root returns R_i.
+    #[getter]
+    fn return_mean(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 8, &self.r.return_mean)
+    }
+
+    /// float32 ``[B]``: population variance of this search's root returns R_i.
+    #[getter]
+    fn return_var(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 9, &self.r.return_var)
+    }
+
+    /// int64 ``[B]``: simulations this search ran per tree (differs per tree with adaptive
+    /// n_MCTS).
+    #[getter]
+    fn simulations(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_u32(py, 10, &self.r.simulations)
+    }
+
+    /// int64 ``[B]``: additional simulations of (4-1) (0 when none).
+    #[getter]
+    fn n_adt(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_u32(py, 11, &self.r.n_adt)
+    }
+
+    /// float32 ``[B]``: R~_t, the root-return variance of (4-1).
+    #[getter]
+    fn variance(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 12, &self.r.variance)
+    }
+
+    /// float32 ``[B]``: R~_roll, the variance baseline.
+    #[getter]
+    fn baseline(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 13, &self.r.baseline)
+    }
+
+    /// float32 ``[B]``: R~_t / R~_roll.
+    #[getter]
+    fn variance_ratio(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 14, &self.r.variance_ratio)
+    }
+
+    /// float32 ``[B]``: tau used for the policy target.
+    #[getter]
+    fn tau(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 15, &self.r.tau)
+    }
+
+    /// float32 ``[B]``: the exploration constant c of this search.
+    #[getter]
+    fn c(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 16, &self.r.c)
+    }
+
+    /// float32 ``[B]``: H(pi_hat) in nats.
+    #[getter]
+    fn entropy(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_f32(py, 17, &self.r.entropy)
+    }
+
+    /// int64 ``[B]``: simulations that found the tree full.
+    #[getter]
+    fn overflow(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_u32(py, 18, &self.r.overflow)
+    }
+
+    /// int64 ``[B]``: nodes in the tree after the search.
+    #[getter]
+    fn tree_nodes(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        self.rows_u32(py, 19, &self.r.tree_nodes)
+    }
+
+    /// B.
+    #[getter]
+    fn trees(&self) -> usize {
+        self.r.trees
+    }
+
+    /// A.
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.r.actions
+    }
+
+    /// tree(t) -> dict: tree ``t``'s row of every field, as Python numbers and lists.
+    fn tree<'py>(&self, py: Python<'py>, t: usize) -> PyResult<Bound<'py, PyAny>> {
+        if t >= self.r.trees {
+            return Err(pyo3::exceptions::PyIndexError::new_err(format!(
+                "tree {t} is out of range: this result has {} trees",
+                self.r.trees
+            )));
+        }
+        let r = self.r.tree(t);
+        let d = PyDict::new(py);
+        d.set_item("action", r.action)?;
+        d.set_item("policy", r.policy)?;
+        d.set_item("visit_counts", r.visits)?;
+        d.set_item("q", r.q)?;
+        d.set_item("q_norm", r.q_norm)?;
+        d.set_item("explore", r.explore)?;
+        d.set_item("prior", r.prior)?;
+        d.set_item("root_value", r.root_value)?;
+        d.set_item("return_mean", r.return_mean)?;
+        d.set_item("return_var", r.return_var)?;
+        d.set_item("simulations", r.simulations)?;
+        d.set_item("n_adt", r.n_adt)?;
+        d.set_item("variance", r.variance)?;
+        d.set_item("baseline", r.baseline)?;
+        d.set_item("variance_ratio", r.variance_ratio)?;
+        d.set_item("tau", r.tau)?;
+        d.set_item("c", r.c)?;
+        d.set_item("entropy", r.entropy)?;
+        d.set_item("overflow", r.overflow)?;
+        d.set_item("tree_nodes", r.tree_nodes)?;
+        Ok(d.into_any())
+    }
+
+    fn __len__(&self) -> usize {
+        self.r.trees
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "PlanResult(trees={}, num_actions={}; fields: action, policy, root_value, visit_counts, q, ...)",
+            self.r.trees, self.r.actions
+        )
+    }
+}
+
+/// One step of every root (``Planner.advance``): ``next_states`` float32 ``[B, S]``, ``rewards``
+/// float32 ``[B]``, ``terminated`` bool ``[B]`` (the episode ended there), ``reused`` bool
+/// ``[B]`` (the tree kept the subtree under the action).
+#[pyclass(frozen, module = "grove", name = "Transition")]
+pub struct Transition {
+    /// float32 ``[B, S]``: the states after the actions.
+    #[pyo3(get)]
+    next_states: Py<PyAny>,
+    /// float32 ``[B]``: the rewards of the actions.
+    #[pyo3(get)]
+    rewards: Py<PyAny>,
+    /// bool ``[B]``: the episode ended there.
+    #[pyo3(get)]
+    terminated: Py<PyAny>,
+    /// bool ``[B]``: the tree kept its subtree (tree reuse, and the edge had been expanded).
+    #[pyo3(get)]
+    reused: Py<PyAny>,
+}
+
+impl Transition {
+    fn new(py: Python<'_>, tr: grove::Transition, b: usize, s: usize) -> PyResult<Self> {
+        Ok(Transition {
+            next_states: vec2(py, tr.next_states, b, s)?.unbind(),
+            rewards: vec1(py, tr.rewards).unbind(),
+            terminated: vec1(py, tr.terminated).unbind(),
+            reused: vec1(py, tr.reused).unbind(),
+        })
+    }
+}
+
+#[pymethods]
+impl Transition {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let b = self
+            .rewards
+            .bind(py)
+            .len()
+            .map_or_else(|_| "?".into(), |n| n.to_string());
+        format!("Transition(trees={b}; fields: next_states, rewards, terminated, reused)")
+    }
+}
+
+/// read_weights(path) -> dict[str, numpy.ndarray]
+///
+/// The tensors of a safetensors file (a run's ``weights.safetensors``, or one written by
+/// ``write_weights``), as float32 arrays by name. For grove's network these are the eight arrays
+/// of ``Planner.weights()``.
+#[pyfunction]
+pub fn read_weights<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let file = weights_file(&path)?;
+    let tensors = load_tensors(&file)?;
+    let out = PyDict::new(py);
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    for name in names {
+        let t = &tensors[name];
+        let values: Vec<f32> = t
+            .to_dtype(candle_core::DType::F32)
+            .and_then(|t| t.flatten_all())
+            .and_then(|t| t.to_vec1::<f32>())
+            .map_err(|e| PyValueError::new_err(format!("{}: `{name}`: {e}", file.display())))?;
+        let a = ArrayD::from_shape_vec(IxDyn(t.dims()), values)
+            .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))?;
+        out.set_item(PyString::new(py, name), PyArrayDyn::from_owned_array(py, a))?;
+    }
+    Ok(out)
+}
+
+/// write_weights(path, weights)
+///
+/// Writes a dict of float arrays (name -> array of any shape) as a safetensors file, e.g. a
+/// network trained in PyTorch under grove's names (see ``Planner.weights()``) for
+/// ``Planner(weights=path)``.
+#[pyfunction]
+pub fn write_weights(path: PathBuf, weights: &Bound<'_, PyDict>) -> PyResult<()> {
+    let mut map: HashMap<String, candle_core::Tensor> = HashMap::new();
+    for (k, v) in weights.iter() {
+        let name: String = k
+            .extract()
+            .map_err(|_| PyTypeError::new_err("weights' keys must be strings"))?;
+        let shape: Vec<usize> = arrays::numpy(v.py())?
+            .call_method1("shape", (&v,))?
+            .extract()?;
+        let mut values = vec![0.0f32; shape.iter().product()];
+        let symbols = format!("{shape:?}");
+        arrays::copy_float_output(&v, &name, &symbols, &shape, &mut values)?;
+        let t = candle_core::Tensor::from_vec(values, shape, &candle_core::Device::Cpu)
+            .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))?;
+        map.insert(name, t);
+    }
+    candle_core::safetensors::save(&map, &path).map_err(|e| {
+        pyo3::exceptions::PyOSError::new_err(format!("writing {}: {e}", path.display()))
+    })
+}

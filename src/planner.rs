@@ -254,6 +254,25 @@ impl Planner {
         Ok(())
     }
 
+    /// Gives every tree its own simulations per search (`[B]`): `budgets[t]` replaces the config's
+    /// n_MCTS (or n_base when adaptive) for tree t from the next search on; 0 gives the tree the
+    /// config's back. The forest's capacity stays sized from the config, so a budget far above it
+    /// counts simulations that found the tree full (`Results::overflow`): raise `capacity` then.
+    pub fn set_budgets(&mut self, budgets: &[u32]) -> Result<()> {
+        let b = self.trees();
+        check_len("budgets", || format!("[B] = [{b}]"), b, budgets.len())?;
+        const MOST: u32 = 1 << 24;
+        if let Some((t, n)) = budgets.iter().enumerate().find(|(_, n)| **n > MOST) {
+            return Err(Error::config(format!(
+                "budget {n} for tree {t} is above the limit of {MOST} simulations per search"
+            )));
+        }
+        for (stat, &n) in self.stats.trees.iter_mut().zip(budgets) {
+            stat.budget = n;
+        }
+        Ok(())
+    }
+
     /// Replaces every tree by `forest`'s, e.g. a checkpoint's (`Planner::forest` of a planner of
     /// the same shape): the next search continues from those trees as the saved planner would
     /// have. The per-tree statistics are the caller's to restore ([`Planner::stats_mut`]).

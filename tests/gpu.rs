@@ -813,3 +813,33 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {
         assert!(exp_off + ln_off <= 2 * n / 100, "more than 1% differ");
     }
 }
+
+/// Per-tree budgets on the GPU executor: the passes run for the largest budget and each tree stops
+/// at its own, as on the CPU.
+#[test]
+fn per_tree_budgets_match_cpu() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("acrobot").unwrap());
+    for preset in ["thesis", "gumbel"] {
+        let cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 8 },
+            ..SearchConfig::preset(preset).unwrap()
+        };
+        let b = 65;
+        let mut roots = vec![0.0; b * env.state_size()];
+        env.reset(2, &mut roots).unwrap();
+        let keys: Vec<u64> = (0..b as u64).collect();
+        let budgets: Vec<u32> = (0..b as u32).map(|t| t % 5 * 7).collect();
+        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+        cpu.set_budgets(&budgets).unwrap();
+        gpu.set_budgets(&budgets).unwrap();
+        for d in 0..2 {
+            let c = cpu.plan(&roots).unwrap().clone();
+            let g = gpu.plan(&roots).unwrap().clone();
+            assert_eq!(c.simulations, g.simulations, "{preset} decision {d}");
+            assert_eq!(c.visits, g.visits, "{preset} decision {d}");
+            assert_eq!(c.simulations[1], 7);
+            assert_eq!(c.simulations[0], 8);
+        }
+    }
+}

@@ -521,3 +521,41 @@ fn unused_variants_compile() {
         "unknown keys are errors"
     );
 }
+
+/// Per-tree budgets: each tree runs its own number of simulations (0: the config's), with either
+/// tree policy, and a tree's search does not depend on its neighbours' budgets.
+#[test]
+fn per_tree_budgets_set_each_trees_simulations() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let mut roots = vec![0.0; 5 * 4];
+    env.reset(1, &mut roots).unwrap();
+    for preset in ["thesis", "gumbel"] {
+        let mut p = planner(env.clone(), config(preset, 16), 5);
+        p.set_budgets(&[1, 0, 7, 40, 3]).unwrap();
+        let r = p.plan(&roots).unwrap().clone();
+        assert_eq!(r.simulations, [1, 16, 7, 40, 3], "{preset}");
+        for t in 0..5 {
+            let visits: u32 = r.visits[t * 2..t * 2 + 2].iter().sum();
+            assert_eq!(visits, r.simulations[t], "{preset} tree {t}");
+        }
+        // Tree 3 alone, with its budget as the config's n_MCTS, searches alike.
+        let mut alone = Planner::with_keys(
+            env.clone(),
+            Box::new(UniformEvaluator),
+            config(preset, 40),
+            vec![3],
+            1,
+        )
+        .unwrap();
+        let a = alone.plan(&roots[12..16]).unwrap();
+        assert_eq!(a.visits, r.visits[6..8], "{preset}");
+        // The budgets carry over; zeros give the config's back.
+        p.set_budgets(&[0; 5]).unwrap();
+        assert_eq!(p.plan(&roots).unwrap().simulations, [16; 5]);
+    }
+    let mut p = planner(env, config("thesis", 16), 5);
+    let err = p.set_budgets(&[1, 2]).unwrap_err().to_string();
+    assert!(err.contains("budgets") && err.contains("[5]"), "{err}");
+    let err = p.set_budgets(&[u32::MAX; 5]).unwrap_err().to_string();
+    assert!(err.contains("limit"), "{err}");
+}

@@ -144,6 +144,8 @@ class Planner:
         """Takes actions [B]; tree reuse keeps the chosen subtrees; masked trees restart."""
     def set_roots(self, states: npt.ArrayLike, mask: Optional[npt.ArrayLike] = None) -> None:
         """Fresh roots from states float32 [B, S] (only where ``mask`` is true, if given)."""
+    def set_budgets(self, budgets: npt.ArrayLike) -> None:
+        """Each tree's own simulations per search, integers [B] (0: the planner's)."""
     def load_weights(self, path: PathLike) -> None:
         """The built-in network's parameters from a weights file or a run folder."""
     def weights(self) -> Dict[str, F32]:

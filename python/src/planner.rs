@@ -688,6 +688,19 @@ impl Planner {
         .py_err()
     }
 
+    /// set_budgets(budgets)
+    ///
+    /// Gives every tree its own simulations per search: ``budgets`` (integers ``[B]``) replaces
+    /// the planner's ``simulations`` (n_MCTS, or n_base when adaptive) for tree t from the next
+    /// search on; 0 gives a tree the planner's back. The trees' capacity stays sized from
+    /// ``simulations``: raise ``capacity`` (``config={"capacity": N}``) for budgets far above it.
+    fn set_budgets(&self, py: Python<'_>, budgets: &Bound<'_, PyAny>) -> PyResult<()> {
+        let n = arrays::index_vector(budgets, "budgets", self.trees, (1 << 24) + 1, "tree")?;
+        let mut guard = self.lock()?;
+        let inner = &mut *guard;
+        py.detach(|| inner.planner.set_budgets(&n)).py_err()
+    }
+
     /// load_weights(path)
     ///
     /// Loads the built-in network's parameters from a weights file (``weights.safetensors``, or

@@ -329,6 +329,22 @@ def test_adaptive_simulations_give_per_tree_budgets():
     assert p.simulations == 40 and len(seen) > 1
 
 
+def test_set_budgets_gives_each_tree_its_own_simulations():
+    states = roots("cartpole", 4, seed=3)
+    for preset in ["thesis", "gumbel"]:
+        p = grove.Planner("cartpole", preset=preset, trees=4, simulations=16)
+        p.set_budgets(np.array([2, 0, 9, 40]))
+        r = p.plan(states)
+        assert r.simulations.tolist() == [2, 16, 9, 40]
+        assert r.visit_counts.sum(axis=1).tolist() == [2, 16, 9, 40]
+        p.set_budgets([0, 0, 0, 0])
+        assert p.plan(states).simulations.tolist() == [16] * 4
+    with pytest.raises(ValueError, match=r"budgets"):
+        p.set_budgets(np.array([1, 2]))
+    with pytest.raises(ValueError, match=r"budgets\[0\] = -1"):
+        p.set_budgets(np.array([-1, 0, 0, 0]))
+
+
 def test_the_gil_is_released_during_plan():
     """A second Python thread runs while a search is in progress."""
     p = grove.Planner("cartpole", trees=256, simulations=64, evaluator="rollout",

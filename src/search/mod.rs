@@ -47,9 +47,10 @@ pub fn begin_stat(stat: &mut TreeStat, cfg: &SearchConfig) {
     stat.n_adt = 0;
     stat.overflow = 0;
     stat.base_done = false;
-    stat.sims_wanted = match cfg.simulations {
-        Simulations::Fixed { n } => n,
-        Simulations::Adaptive { n_base, .. } => n_base,
+    stat.sims_wanted = match (stat.budget, cfg.simulations) {
+        (0, Simulations::Fixed { n }) => n,
+        (0, Simulations::Adaptive { n_base, .. }) => n_base,
+        (own, _) => own,
     };
     stat.q_min = f32::INFINITY;
     stat.q_max = f32::NEG_INFINITY;
@@ -108,6 +109,24 @@ pub fn mix_noise(p: f32, eta: f32, fraction: f32) -> f32 {
 #[inline]
 pub fn leaf_key(tree_key: u64, decision: u32, sim: u32) -> u64 {
     rng::mix64(tree_key ^ rng::mix64(((decision as u64) << 32) | sim as u64))
+}
+
+/// The most simulations any tree of `stats` can run in one search: its budget (or the config's
+/// n_MCTS or n_base), plus n_max when adaptive. An executor that plans its passes ahead (the GPU's)
+/// runs this many.
+pub fn max_simulations(stats: &ForestStats, cfg: &SearchConfig) -> u32 {
+    let extra = match cfg.simulations {
+        Simulations::Fixed { .. } => 0,
+        Simulations::Adaptive { n_max, .. } => n_max,
+    };
+    let base = cfg.simulations.max_per_search() - extra;
+    stats
+        .trees
+        .iter()
+        .map(|s| if s.budget > 0 { s.budget } else { base })
+        .max()
+        .unwrap_or(base)
+        + extra
 }
 
 /// The tree still has simulations to run in this search.

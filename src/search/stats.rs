@@ -26,6 +26,10 @@ pub struct TreeStat {
     pub baseline: f32,
     /// How many variances the baseline has seen.
     pub baseline_count: u32,
+    /// This tree's own simulations per search, in place of the config's n_MCTS (or n_base when
+    /// adaptive); 0 takes the config's ([`crate::Planner::set_budgets`]).
+    #[serde(default)]
+    pub budget: u32,
 
     // ----- the search in progress -----
     /// c for this search (from the schedule at `decisions`).
@@ -80,6 +84,7 @@ impl TreeStat {
             moment2: 0.0,
             baseline: 0.0,
             baseline_count: 0,
+            budget: 0,
             c: 0.0,
             norm_mu: 0.0,
             norm_sigma: 1.0,

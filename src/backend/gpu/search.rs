@@ -337,7 +337,7 @@ impl GpuExecutor {
         match (self.simulate_kernel(), self.profile.is_some()) {
             (Some(k), false) => schedule.push(Op::Run(k)),
             _ => {
-                for i in 0..cfg.simulations.max_per_search() {
+                for i in 0..search::max_simulations(stats, cfg) {
                     schedule.extend([
                         Op::Run(Kernel::Select),
                         Op::Run(Kernel::Expand),

@@ -123,6 +123,34 @@ pub fn f32_matrix<'py>(
         .map_err(|e| PyValueError::new_err(format!("{what}: {e}")))
 }
 
+/// Checks that `arr` is a `[n]` vector whose dtype kind is one of `kinds` (numpy's `dtype.kind`);
+/// errors name `what`, the `expected` form and, for a wrong dtype, `dtype_hint`.
+fn check_vector(
+    arr: &Bound<'_, PyUntypedArray>,
+    what: &str,
+    n: usize,
+    kinds: &[u8],
+    expected: &dyn Fn() -> String,
+    dtype_hint: &str,
+) -> PyResult<()> {
+    let dtype = arr.dtype();
+    if !kinds.contains(&dtype.kind()) {
+        return Err(PyValueError::new_err(format!(
+            "{what} must be an array {}; got dtype {}{dtype_hint}",
+            expected(),
+            dtype_text(&dtype)
+        )));
+    }
+    if arr.shape() != [n] {
+        return Err(PyValueError::new_err(format!(
+            "{what} must be an array {}; got shape {}",
+            expected(),
+            shape_text(arr)
+        )));
+    }
+    Ok(())
+}
+
 /// A `[n]` vector of non-negative integers (any integer dtype) as `u32`, each below `bound`;
 /// `index_name` names an entry in errors (`tree`, `env`).
 pub fn index_vector(
@@ -134,21 +162,7 @@ pub fn index_vector(
 ) -> PyResult<Vec<u32>> {
     let expected = || format!("of integers with shape [{n}]");
     let arr = as_array(obj, None, what, &expected)?;
-    let dtype = arr.dtype();
-    if !matches!(dtype.kind(), b'i' | b'u') {
-        return Err(PyValueError::new_err(format!(
-            "{what} must be an array {}; got dtype {}",
-            expected(),
-            dtype_text(&dtype)
-        )));
-    }
-    if arr.shape() != [n] {
-        return Err(PyValueError::new_err(format!(
-            "{what} must be an array {}; got shape {}",
-            expected(),
-            shape_text(&arr)
-        )));
-    }
+    check_vector(&arr, what, n, b"iu", &expected, "")?;
     let wide = arr.call_method1("astype", ("int64",))?;
     let wide = wide
         .cast_into::<PyArray1<i64>>()
@@ -173,21 +187,8 @@ pub fn index_vector(
 pub fn bool_vector(obj: &Bound<'_, PyAny>, what: &str, n: usize) -> PyResult<Vec<bool>> {
     let expected = || format!("of bool with shape [{n}]");
     let arr = as_array(obj, Some("bool"), what, &expected)?;
-    let dtype = arr.dtype();
-    if dtype.kind() != b'b' {
-        return Err(PyValueError::new_err(format!(
-            "{what} must be an array {}; got dtype {}: pass `{what}.astype(bool)`",
-            expected(),
-            dtype_text(&dtype)
-        )));
-    }
-    if arr.shape() != [n] {
-        return Err(PyValueError::new_err(format!(
-            "{what} must be an array {}; got shape {}",
-            expected(),
-            shape_text(&arr)
-        )));
-    }
+    let hint = format!(": pass `{what}.astype(bool)`");
+    check_vector(&arr, what, n, b"b", &expected, &hint)?;
     arr.call_method0("tolist")?.extract::<Vec<bool>>()
 }
 

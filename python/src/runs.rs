@@ -359,16 +359,9 @@ pub fn run_sweep(
         grove::interrupt::clear();
         return Err(cb);
     }
-    if !outcome.failed.is_empty() {
+    if let Some(failed) = outcome.failures() {
         return Err(PyRuntimeError::new_err(format!(
-            "{} cell(s) failed (the others finished; rerun to retry them): {}",
-            outcome.failed.len(),
-            outcome
-                .failed
-                .iter()
-                .map(|(c, e)| format!("{c}: {e}"))
-                .collect::<Vec<_>>()
-                .join("; ")
+            "{failed} (the others finished; rerun to retry them)"
         )));
     }
     let mut summary = serde_json::json!({

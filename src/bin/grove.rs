@@ -804,19 +804,9 @@ mod sweep_cli {
         } else {
             print_merged(&sweep::merge(&a.out)?);
         }
-        if outcome.failed.is_empty() {
-            Ok(())
-        } else {
-            Err(grove::Error::config(format!(
-                "{} cell(s) failed: {}",
-                outcome.failed.len(),
-                outcome
-                    .failed
-                    .iter()
-                    .map(|(c, e)| format!("{c}: {e}"))
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            )))
+        match outcome.failures() {
+            None => Ok(()),
+            Some(failed) => Err(grove::Error::config(failed)),
         }
     }
 

@@ -397,6 +397,25 @@ pub struct Outcome {
     pub failed: Vec<(String, String)>,
 }
 
+impl Outcome {
+    /// `N cell(s) failed: name: error; ...`, or `None` when none failed.
+    pub fn failures(&self) -> Option<String> {
+        if self.failed.is_empty() {
+            return None;
+        }
+        let each: Vec<String> = self
+            .failed
+            .iter()
+            .map(|(c, e)| format!("{c}: {e}"))
+            .collect();
+        Some(format!(
+            "{} cell(s) failed: {}",
+            self.failed.len(),
+            each.join("; ")
+        ))
+    }
+}
+
 /// Runs the cells of `spec` that are not finished into `dir` (writing `sweep.toml` there), up to
 /// `opts.jobs` at a time, each on its own thread. A failing cell does not stop the others; see
 /// [`Outcome::failed`]. Does not merge: call [`merge()`] when every cell is done.

@@ -146,6 +146,9 @@ pub struct GpuContext {
     pub adapter: AdapterSummary,
     /// The limits the device was requested with (the adapter's own).
     pub limits: wgpu::Limits,
+    /// The readback buffer of [`GpuContext::submit_and_read`], kept between calls (made again
+    /// only when a readback needs more room).
+    staging: std::sync::Mutex<Option<wgpu::Buffer>>,
 }
 
 impl fmt::Debug for GpuContext {
@@ -197,6 +200,7 @@ impl GpuContext {
             device,
             queue,
             adapter: summary,
+            staging: std::sync::Mutex::new(None),
             limits,
         })
     }
@@ -256,12 +260,18 @@ impl GpuContext {
         buffers: &[&wgpu::Buffer],
     ) -> Result<Vec<Vec<u8>>> {
         let total: u64 = buffers.iter().map(|b| b.size()).sum();
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("grove readback"),
-            size: total.max(4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        // One staging buffer for the context, grown when a readback needs more (a search reads
+        // back the same buffers every time, so after the first it is never made again).
+        let mut slot = self.staging.lock().unwrap_or_else(|p| p.into_inner());
+        let staging = match slot.take() {
+            Some(b) if b.size() >= total => b,
+            _ => self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("grove readback"),
+                size: total.max(4),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        };
         let mut offset = 0;
         for b in buffers {
             encoder.copy_buffer_to_buffer(b, 0, &staging, offset, b.size());
@@ -269,7 +279,7 @@ impl GpuContext {
         }
         self.queue.submit([encoder.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        staging.map_async(wgpu::MapMode::Read, ..total.max(4), move |r| {
             let _ = tx.send(r);
         });
         self.device
@@ -279,7 +289,7 @@ impl GpuContext {
             .map_err(|_| Error::device("the readback was cancelled"))?
             .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
         let view = staging
-            .get_mapped_range(..)
+            .get_mapped_range(..total.max(4))
             .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
         let mut out = Vec::with_capacity(buffers.len());
         let mut offset = 0usize;
@@ -290,6 +300,7 @@ impl GpuContext {
         }
         drop(view);
         staging.unmap();
+        *slot = Some(staging);
         Ok(out)
     }
 }

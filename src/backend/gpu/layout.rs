@@ -18,6 +18,11 @@ pub const WORKGROUP: u32 = 64;
 /// The largest S and O the shaders hold (`alias State = array<f32, S_MAX>`).
 pub const S_MAX: usize = 8;
 
+/// Simulations one `simulate.wgsl` dispatch runs at most: a whole search in one dispatch can
+/// outlast the watchdog of a GPU that also drives a display (about 2 s on Windows and macOS), so
+/// the search is cut into dispatches of this many simulations.
+pub const SIM_CHUNK: u32 = 16;
+
 /// Entries of each of the ln and sqrt tables (T).
 pub const TABLE_LEN: usize = 1 << 16;
 
@@ -248,8 +253,8 @@ device_struct! {
         c_scale: f32,
         /// n_base of (4-1): where a Gumbel search's second phase begins
         n_base: u32,
-        /// (padding)
-        pad1: u32,
+        /// simulations one dispatch of simulate.wgsl runs at most (SIM_CHUNK)
+        sim_chunk: u32,
         /// (padding)
         pad2: u32,
     }

@@ -28,7 +28,7 @@ pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
 pub const SUMMARY_WGSL: &str = include_str!("../../../shaders/summary.wgsl");
 /// `shaders/forest.wgsl`: reset and tree reuse.
 pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
-/// `shaders/simulate.wgsl`: every simulation of a search in one dispatch.
+/// `shaders/simulate.wgsl`: up to `SIM_CHUNK` simulations of a search in one dispatch.
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
 
 /// Every kernel grove dispatches.
@@ -58,7 +58,8 @@ pub enum Kernel {
     ResetRoots,
     /// `advance`: the root step and tree reuse.
     Advance,
-    /// Every simulation of a search in one dispatch (`simulate.wgsl`), uniform evaluator.
+    /// Up to `SIM_CHUNK` simulations of a search in one dispatch (`simulate.wgsl`), uniform
+    /// evaluator.
     SimulateUniform,
 }
 

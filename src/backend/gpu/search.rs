@@ -1,8 +1,10 @@
 //! The GPU search driver: the forest stays on the device between searches (tree reuse included);
 //! per search the host uploads each tree's constants (c from the schedule and the normalizer, exactly
 //! as `search::begin_search` computes them), records every simulation into one command encoder
-//! (with the uniform evaluator as one dispatch, `shaders/simulate.wgsl`), submits once, and reads back only the root summary `[B, 5A + 1]`, the per-tree records `[B]` and
-//! `next_free` `[B]`. The action, pi_hat (2-13) and entropy are derived on the host with the same
+//! (with the uniform evaluator as dispatches of `SIM_CHUNK` simulations each, `shaders/simulate.wgsl`),
+//! submits once, and reads back only the root summary `[B, 6A + 2]`, the per-tree records `[B]` and
+//! `next_free` `[B]`. The action, pi_hat (2-13) or Gumbel's improved policy, and the entropy are
+//! derived on the host with the same
 //! functions as the CPU backend, and the normalizer and decision count are updated as
 //! `search::finish_search` does.
 
@@ -107,6 +109,7 @@ impl GpuExecutor {
             Formula::Gumbel => code::FORMULA_GUMBEL,
         };
         params.gumbel_m = cfg.gumbel.max_considered;
+        params.sim_chunk = code::SIM_CHUNK;
         params.c_visit = cfg.gumbel.c_visit;
         params.c_scale = cfg.gumbel.c_scale;
         params.bias = cfg.exploration_bias as u32;
@@ -321,8 +324,8 @@ impl GpuExecutor {
         let ctx = self.ctx.clone();
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
-        // The whole search as one kernel sequence: with the uniform evaluator, every simulation in
-        // one `simulate.wgsl` dispatch; else (and when profiling, to time the phases apart) one
+        // The whole search as one kernel sequence: with the uniform evaluator, `simulate.wgsl`
+        // dispatches of SIM_CHUNK simulations each (enough for the largest target); else (and when profiling, to time the phases apart) one
         // dispatch per phase and simulation. A host evaluator splits it into one submission per
         // simulation.
         let eval = |sim: Option<u32>| match self.eval_kernel() {
@@ -334,10 +337,15 @@ impl GpuExecutor {
             eval(None),
             Op::Run(Kernel::Begin),
         ];
+        let sims = search::max_simulations(stats, cfg);
         match (self.simulate_kernel(), self.profile.is_some()) {
-            (Some(k), false) => schedule.push(Op::Run(k)),
+            (Some(k), false) => {
+                for _ in 0..sims.div_ceil(code::SIM_CHUNK).max(1) {
+                    schedule.push(Op::Run(k));
+                }
+            }
             _ => {
-                for i in 0..search::max_simulations(stats, cfg) {
+                for i in 0..sims {
                     schedule.extend([
                         Op::Run(Kernel::Select),
                         Op::Run(Kernel::Expand),
@@ -487,7 +495,7 @@ impl GpuExecutor {
 
     /// The evaluate kernel: uniform; the MLP one thread per tree for h <= 128 (fastest on software
     /// adapters and fine on GPUs at these sizes), else one workgroup per tree.
-    /// The one-dispatch search loop for this evaluator, if it has one (`simulate.wgsl`; uniform
+    /// The simulation loop in a kernel for this evaluator, if it has one (`simulate.wgsl`; uniform
     /// only, see there).
     fn simulate_kernel(&self) -> Option<Kernel> {
         match self.eval_kernel() {

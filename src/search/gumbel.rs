@@ -181,10 +181,9 @@ impl Completed {
     }
 }
 
-/// The improved policy pi' `[A]` (eq. 11) of a node with edges `edges`, written into `out`; a node
-/// whose priors are all zero gets the uniform policy.
-pub fn improved_policy(edges: &[Edge], v_hat: f32, p: &GumbelParams, out: &mut [f32]) {
-    let c = Completed::new(edges, v_hat, p);
+/// The improved policy pi' `[A]` (eq. 11) of a node with edges `edges` and their completed-Q
+/// transform `c`, written into `out`; a node whose priors are all zero gets the uniform policy.
+pub fn improved_policy(edges: &[Edge], c: &Completed, out: &mut [f32]) {
     let mut sum = 0.0f32;
     for (o, &e) in out.iter_mut().zip(edges) {
         *o = c.weight(e);
@@ -267,15 +266,9 @@ pub fn root_score(e: Edge, g: f32, c: &Completed) -> f32 {
 }
 
 /// The best-scored root action among those whose visits in this phase equal `target`; with no
-/// such action (or `target = None`), among those with the most visits in this phase.
-fn root_best(
-    edges: &[Edge],
-    v_hat: f32,
-    p: &GumbelParams,
-    plan: RootPlan,
-    target: Option<u32>,
-) -> usize {
-    let c = Completed::new(edges, v_hat, p);
+/// such action (or `target = None`), among those with the most visits in this phase. `c` is the
+/// root's completed-Q transform.
+fn root_best(edges: &[Edge], c: &Completed, plan: RootPlan, target: Option<u32>) -> usize {
     let phase = |k: usize| plan.in_phase(k, edges[k].visits);
     let most = (0..edges.len()).map(phase).max().unwrap_or(0);
     let wanted = match target {
@@ -288,7 +281,7 @@ fn root_best(
         if phase(k) != wanted {
             continue;
         }
-        let score = root_score(e, plan.g(k), &c);
+        let score = root_score(e, plan.g(k), c);
         if !found || score > best.1 {
             best = (k, score);
             found = true;
@@ -308,13 +301,14 @@ pub fn root_choice(
     n: u32,
 ) -> usize {
     let m = p.max_considered.min(edges.len() as u32);
-    root_best(edges, v_hat, p, plan, Some(considered_visit(m, n, i)))
+    let c = Completed::new(edges, v_hat, p);
+    root_best(edges, &c, plan, Some(considered_visit(m, n, i)))
 }
 
 /// The action a Gumbel search takes: the best-scored of the root actions most visited in the last
-/// phase (Sequential Halving's survivor).
-pub fn chosen_action(edges: &[Edge], v_hat: f32, p: &GumbelParams, plan: RootPlan) -> u32 {
-    root_best(edges, v_hat, p, plan, None) as u32
+/// phase (Sequential Halving's survivor); `c` is the root's completed-Q transform.
+pub fn chosen_action(edges: &[Edge], c: &Completed, plan: RootPlan) -> u32 {
+    root_best(edges, c, plan, None) as u32
 }
 
 /// ln 2's high part in Cephes' two-part split: 0.693359375 = 355/512, exact in f32 (clippy prints
@@ -475,7 +469,7 @@ mod tests {
         assert!((c.sigma(edges[2]) - 53.0 * 0.58).abs() < 1e-4);
         // pi' = softmax(ln pi + sigma): computed in f64 from the same numbers.
         let mut pi = [0.0f32; 3];
-        improved_policy(&edges, 0.4, &params(), &mut pi);
+        improved_policy(&edges, &c, &mut pi);
         let logits = [0.5f64.ln() + 53.0, 0.3f64.ln(), 0.2f64.ln() + 53.0 * 0.58];
         let z: f64 = logits.iter().map(|l| l.exp()).sum();
         for k in 0..3 {
@@ -491,7 +485,7 @@ mod tests {
         assert_eq!(c.v_mix, -3.0);
         assert_eq!(c.sigma(fresh[0]), 0.0);
         let mut pi = [0.0f32; 2];
-        improved_policy(&fresh, -3.0, &params(), &mut pi);
+        improved_policy(&fresh, &c, &mut pi);
         assert_eq!(pi, [0.25, 0.75]);
     }
 
@@ -559,6 +553,10 @@ mod tests {
         // Round 2 keeps the better half, 1 and 2, and gives each 4 more visits, alternating.
         assert_eq!(&picks[8..], &[1, 2, 1, 2, 1, 2, 1, 2]);
         assert_eq!(visits, [2, 6, 6, 2]);
-        assert_eq!(chosen_action(&edges(&visits), 0.0, &p, plan), 1);
+        let last = edges(&visits);
+        assert_eq!(
+            chosen_action(&last, &Completed::new(&last, 0.0, &p), plan),
+            1
+        );
     }
 }

@@ -267,9 +267,9 @@ impl Results {
         let (policy, q_out) = (&mut self.policy[row.clone()], &mut self.q_norm[row.clone()]);
         let (explore, action) = (&mut self.explore[row.clone()], &mut self.action[t]);
         let completed = gumbel::with_edges(a, edge, |edges| {
-            *action = gumbel::chosen_action(edges, v_hat, p, plan);
-            gumbel::improved_policy(edges, v_hat, p, policy);
             let c = gumbel::Completed::new(edges, v_hat, p);
+            *action = gumbel::chosen_action(edges, &c, plan);
+            gumbel::improved_policy(edges, &c, policy);
             for (k, &e) in edges.iter().enumerate() {
                 q_out[k] = c.sigma(e);
                 explore[k] = plan.g(k) + gumbel::logit(e.prior);

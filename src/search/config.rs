@@ -148,9 +148,24 @@ pub enum Simulations {
 impl Simulations {
     /// The most simulations one search can run.
     pub fn max_per_search(&self) -> u32 {
+        self.first_phase(0) + self.extension_max()
+    }
+
+    /// The simulations of a search's first phase for a tree with per-tree `budget`: the budget
+    /// when it is not 0, else n_MCTS (or n_base when adaptive).
+    pub fn first_phase(&self, budget: u32) -> u32 {
+        match (budget, *self) {
+            (0, Simulations::Fixed { n }) => n,
+            (0, Simulations::Adaptive { n_base, .. }) => n_base,
+            (own, _) => own,
+        }
+    }
+
+    /// The most simulations (4-1) can add after the first phase: n_max, or 0 when fixed.
+    pub fn extension_max(&self) -> u32 {
         match *self {
-            Simulations::Fixed { n } => n,
-            Simulations::Adaptive { n_base, n_max, .. } => n_base + n_max,
+            Simulations::Fixed { .. } => 0,
+            Simulations::Adaptive { n_max, .. } => n_max,
         }
     }
 }

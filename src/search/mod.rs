@@ -47,11 +47,7 @@ pub fn begin_stat(stat: &mut TreeStat, cfg: &SearchConfig) {
     stat.n_adt = 0;
     stat.overflow = 0;
     stat.base_done = false;
-    stat.sims_wanted = match (stat.budget, cfg.simulations) {
-        (0, Simulations::Fixed { n }) => n,
-        (0, Simulations::Adaptive { n_base, .. }) => n_base,
-        (own, _) => own,
-    };
+    stat.sims_wanted = cfg.simulations.first_phase(stat.budget);
     stat.q_min = f32::INFINITY;
     stat.q_max = f32::NEG_INFINITY;
 }
@@ -115,18 +111,9 @@ pub fn leaf_key(tree_key: u64, decision: u32, sim: u32) -> u64 {
 /// n_MCTS or n_base), plus n_max when adaptive. An executor that plans its passes ahead (the GPU's)
 /// runs this many.
 pub fn max_simulations(stats: &ForestStats, cfg: &SearchConfig) -> u32 {
-    let extra = match cfg.simulations {
-        Simulations::Fixed { .. } => 0,
-        Simulations::Adaptive { n_max, .. } => n_max,
-    };
-    let base = cfg.simulations.max_per_search() - extra;
-    stats
-        .trees
-        .iter()
-        .map(|s| if s.budget > 0 { s.budget } else { base })
-        .max()
-        .unwrap_or(base)
-        + extra
+    let sims = cfg.simulations;
+    let first = stats.trees.iter().map(|s| sims.first_phase(s.budget)).max();
+    first.unwrap_or_else(|| sims.first_phase(0)) + sims.extension_max()
 }
 
 /// The tree still has simulations to run in this search.

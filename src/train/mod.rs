@@ -649,20 +649,17 @@ impl Trainer {
     fn checkpoint(&mut self, elapsed: f64, snapshot: bool) -> Result<()> {
         self.decisions.flush()?;
         let (_, _, _, head, pushed) = self.replay.parts();
+        // Before the actors start (the checkpoint at a run's start) nothing is in progress.
+        let started: &[Actor] = if self.actors_started {
+            &self.actors
+        } else {
+            &[]
+        };
         let ck = Checkpoint {
             episodes: self.episodes,
             next_episode_id: self.next_episode_id,
-            // Before the actors start (the checkpoint at a run's start) nothing is in progress.
-            actor_episodes: if self.actors_started {
-                self.actors.iter().map(|a| a.episode_id).collect()
-            } else {
-                vec![]
-            },
-            actors: if self.actors_started {
-                self.actors.iter().map(|a| a.totals()).collect()
-            } else {
-                vec![]
-            },
+            actor_episodes: started.iter().map(|a| a.episode_id).collect(),
+            actors: started.iter().map(|a| a.totals()).collect(),
             env_steps: self.env_steps,
             simulations: self.simulations,
             elapsed_s: elapsed,

@@ -7,7 +7,8 @@
 // leaf_done; then, where trees[t].reuse = 1 (tree reuse on), the subtree under
 // that action becomes the tree (`Trees::reroot`: kept nodes keep their creation order, so one
 // forward pass copies in place; remap [B, N] maps old to new indices), else, or where that edge
-// has no child, a fresh root with s'. trees[t].reused says which it was.
+// has no child, a fresh root with s'. trees[t].reused says which it was, trees[t].trimmed how many
+// kept nodes did not fit (P.kept_max).
 
 fn clear_nodes(t: u32, lo: u32, hi: u32) {
     let base = t * P.n;
@@ -46,7 +47,10 @@ fn reset_roots(@builtin(global_invocation_id) gid: vec3<u32>,
     reset_tree(t);
 }
 
-// Trees::reroot; false where the root's edge `a` has no child.
+const DROPPED: i32 = -2;
+
+// Trees::reroot (at most P.kept_max nodes kept, the first in creation order; trees[t].trimmed
+// counts the rest); false where the root's edge `a` has no child.
 fn reroot(t: u32, a: u32) -> bool {
     let base = t * P.n;
     let nr = child[base * P.a + a];
@@ -55,26 +59,29 @@ fn reroot(t: u32, a: u32) -> bool {
     }
     let new_root = u32(nr);
     let used = next_free[t];
+    let keep = max(P.kept_max, 1u);
     for (var i = 0u; i < used; i++) {
         remap[base + i] = NONE;
     }
     remap[base + new_root] = 0;
+    var kept = 1u;
+    var dropped = 0u;
     for (var i = new_root + 1u; i < used; i++) {
         let p = parent[base + i];
         if p >= 0 && remap[base + u32(p)] != NONE {
-            remap[base + i] = 0;
+            if kept < keep {
+                remap[base + i] = i32(kept);
+                kept += 1u;
+            } else {
+                remap[base + i] = DROPPED;
+                dropped += 1u;
+            }
         }
     }
-    var kept = 0u;
-    for (var i = 0u; i < used; i++) {
-        if remap[base + i] != NONE {
-            remap[base + i] = i32(kept);
-            kept += 1u;
-        }
-    }
+    trees[t].trimmed = dropped;
     for (var old = new_root; old < used; old++) {
         let m = remap[base + old];
-        if m == NONE {
+        if m < 0 {
             continue;
         }
         let nw = u32(m);
@@ -100,7 +107,7 @@ fn reroot(t: u32, a: u32) -> bool {
             if c == NONE {
                 child[en] = NONE;
             } else {
-                child[en] = remap[base + u32(c)];
+                child[en] = max(remap[base + u32(c)], NONE); // a DROPPED child: unexpanded
             }
             prior[en] = prior[eo];
             reward[en] = reward[eo];

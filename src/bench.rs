@@ -13,6 +13,7 @@ use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Activation, Mlp, MlpShape};
 use crate::eval::{Evaluator, UniformEvaluator};
+use crate::forest::{Forest, Shape};
 use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};
 use crate::search::{SearchConfig, Simulations};
@@ -164,6 +165,13 @@ pub struct BenchRow {
     /// B x n_MCTS x flop_per_leaf over the profiled search's evaluate time, in GFLOP/s (an upper
     /// estimate of the rate: terminal leaves are not evaluated); 0 for `uniform`.
     pub eval_gflop_s: f64,
+    /// Bytes of the forest's arrays per tree (`Forest::bytes_for` over B): capacity x bytes per
+    /// node, what both executors allocate for the search arrays.
+    pub forest_bytes_per_tree: f64,
+    /// Bytes of the nodes the trees hold after a search (mean nodes per tree x bytes per node).
+    pub held_bytes_per_tree: f64,
+    /// The process's resident memory after the case (VmRSS, bytes; 0 where the OS does not say).
+    pub resident_bytes: u64,
     /// The machine (cores, CPU model).
     pub machine: String,
 }
@@ -239,10 +247,21 @@ fn case(
     n: u32,
     machine: &str,
 ) -> Result<BenchRow> {
+    // Every timed search starts from fresh roots and none advances, so no tree keeps a subtree:
+    // without reuse the forest is sized for one search (n + 1 nodes per tree).
     let cfg = SearchConfig {
         simulations: Simulations::Fixed { n },
+        tree_reuse: false,
         ..SearchConfig::preset(preset)?
     };
+    let shape = |trees, capacity| Shape {
+        trees,
+        capacity,
+        actions: env.num_actions(),
+        state_size: env.state_size(),
+    };
+    let forest_bytes = Forest::bytes_for(shape(b, cfg.resolved_capacity())) as f64;
+    let node_bytes = (Forest::bytes_for(shape(1, 2)) - Forest::bytes_for(shape(1, 1))) as f64;
     let evaluator: Box<dyn Evaluator> = match mlp {
         Some(m) => Box::new(m.clone()),
         None => Box::new(UniformEvaluator),
@@ -270,7 +289,12 @@ fn case(
         times.push(t0.elapsed().as_secs_f64());
     }
     searcher.set_profiling(true);
-    searcher.plan(&roots)?;
+    let held = searcher
+        .plan(&roots)?
+        .tree_nodes
+        .iter()
+        .map(|&k| k as f64)
+        .sum::<f64>();
     let phases = searcher.phase_times().unwrap_or_default();
     searcher.set_profiling(false);
     times.sort_by(f64::total_cmp);
@@ -304,6 +328,9 @@ fn case(
         } else {
             0.0
         },
+        forest_bytes_per_tree: forest_bytes / b as f64,
+        held_bytes_per_tree: held * node_bytes / b as f64,
+        resident_bytes: report::resident_bytes(),
         machine: machine.into(),
     })
 }
@@ -311,7 +338,7 @@ fn case(
 /// The rows as an aligned text table (one line per case).
 pub fn table(rows: &[BenchRow]) -> String {
     let mut out = format!(
-        "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}\n",
+        "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10} {:>10}   {:>6} {:>6} {:>6} {:>6} {:>6}  {:>8}  {:>15}\n",
         "be",
         "preset",
         "net",
@@ -325,12 +352,13 @@ pub fn table(rows: &[BenchRow]) -> String {
         "eval",
         "backup",
         "other",
-        "GFLOP/s"
+        "GFLOP/s",
+        "B/tree held/all"
     );
     for r in rows {
         let net = net_label(r);
         out.push_str(&format!(
-            "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}\n",
+            "{:<4} {:<13} {:<9} {:>6} {:>5} {:>12} {:>10.3} {:>10}   {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}% {:>5.1}%  {:>8}  {:>15}\n",
             r.backend,
             r.preset,
             net,
@@ -349,6 +377,11 @@ pub fn table(rows: &[BenchRow]) -> String {
             } else {
                 "-".into()
             },
+            format!(
+                "{}/{}",
+                si(r.held_bytes_per_tree),
+                si(r.forest_bytes_per_tree)
+            ),
         ));
     }
     out

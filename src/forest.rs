@@ -15,6 +15,9 @@ use crate::error::{Error, Result, check_len};
 /// No child behind this edge yet (`child`), or no parent (`parent` of a root).
 pub const NONE: i32 = -1;
 
+/// `remap` of a subtree node that [`Trees::reroot`] drops because the kept part is full.
+const DROPPED: i32 = -2;
+
 /// The sizes of a forest.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shape {
@@ -338,39 +341,44 @@ impl<'a> Trees<'a> {
     }
 
     /// Tree reuse: the subtree under the root's edge `action` becomes the whole tree, root at node 0,
-    /// every statistic kept; the rest of the capacity is freed. Returns `false` (and changes nothing)
-    /// when that edge has no child.
+    /// every statistic kept; the rest of the capacity is freed. At most `keep` nodes (at least the
+    /// root) are kept: the first in creation order, so the kept part is itself a subtree, and an
+    /// edge whose child is dropped keeps its statistics but no child (the next visit there expands
+    /// it anew). Returns the number of subtree nodes dropped that way, or `None` (and changes
+    /// nothing) when that edge has no child.
     ///
     /// Kept nodes keep their creation order, so each moves to an index at or below its old one and
     /// one forward pass can copy in place.
-    pub fn reroot(&mut self, action: usize) -> bool {
+    pub fn reroot(&mut self, action: usize, keep: usize) -> Option<usize> {
         let a = self.actions;
         let s = self.state_size;
         let new_root = self.child[action];
         if new_root == NONE {
-            return false;
+            return None;
         }
         let used = self.next_free[0] as usize;
+        let keep = keep.max(1);
         let remap = &mut self.remap[..used];
         remap.fill(NONE);
-        // Mark the subtree: parents precede children, so one forward pass suffices.
+        // Number the subtree in creation order (parents precede children, so one forward pass
+        // finds it); past `keep` nodes, mark the rest DROPPED.
         remap[new_root as usize] = 0;
+        let (mut kept, mut dropped) = (1usize, 0usize);
         for node in new_root as usize + 1..used {
             let p = self.parent[node];
             if p >= 0 && remap[p as usize] != NONE {
-                remap[node] = 0;
-            }
-        }
-        let mut kept = 0usize;
-        for slot in remap.iter_mut() {
-            if *slot != NONE {
-                *slot = kept as i32;
-                kept += 1;
+                if kept < keep {
+                    remap[node] = kept as i32;
+                    kept += 1;
+                } else {
+                    remap[node] = DROPPED;
+                    dropped += 1;
+                }
             }
         }
         for old in new_root as usize..used {
             let new = remap[old];
-            if new == NONE {
+            if new < 0 {
                 continue;
             }
             let new = new as usize;
@@ -388,7 +396,12 @@ impl<'a> Trees<'a> {
             for k in 0..a {
                 let (eo, en) = (old * a + k, new * a + k);
                 let c = self.child[eo];
-                self.child[en] = if c == NONE { NONE } else { remap[c as usize] };
+                // A dropped child (DROPPED) leaves the edge unexpanded.
+                self.child[en] = if c == NONE {
+                    NONE
+                } else {
+                    remap[c as usize].max(NONE)
+                };
                 self.prior[en] = self.prior[eo];
                 self.reward[en] = self.reward[eo];
                 self.edge_visits[en] = self.edge_visits[eo];
@@ -406,7 +419,7 @@ impl<'a> Trees<'a> {
         self.edge_visits[kept * a..used * a].fill(0);
         self.edge_value_sum[kept * a..used * a].fill(0.0);
         self.next_free[0] = kept as u32;
-        true
+        Some(dropped)
     }
 }
 
@@ -454,7 +467,7 @@ mod tests {
             t.node_visits[n] = n as u32;
             t.edge_visits[parent * 2 + action] = n as u32;
         }
-        assert!(t.reroot(0));
+        assert_eq!(t.reroot(0, 8), Some(0));
         assert_eq!(t.next_free[0], 3);
         assert_eq!(&t.state[..3], &[11.0, 13.0, 15.0]);
         assert_eq!(&t.parent[..3], &[NONE, 0, 1]);
@@ -466,6 +479,37 @@ mod tests {
         // the other trees are untouched
         assert_eq!(f.next_free(), &[1, 3, 1]);
         assert_eq!(f.state()[16], 20.0);
+    }
+
+    #[test]
+    fn reroot_past_keep_drops_the_newest_nodes_and_unlinks_their_edges() {
+        let mut f = Forest::new(shape());
+        f.reset_roots(&[0.0, 10.0, 20.0]).unwrap();
+        let mut all = f.trees_mut();
+        let mut t = all.tree(0);
+        // root 0 -> (a0) 1, (a1) 2; 1 -> (a0) 3, (a1) 4; 3 -> (a1) 5
+        for (parent, action) in [(0, 0), (0, 1), (1, 0), (1, 1), (3, 1)] {
+            let n = t.alloc_child(parent, action).unwrap();
+            t.state[n] = n as f32;
+            t.edge_visits[parent * 2 + action] = 10 + n as u32;
+        }
+        // the subtree under a0 is {1, 3, 4, 5}; two fit: 1 and 3
+        assert_eq!(t.reroot(0, 2), Some(2));
+        assert_eq!(t.next_free[0], 2);
+        assert_eq!(&t.state[..2], &[1.0, 3.0]);
+        assert_eq!(&t.parent[..3], &[NONE, 0, NONE]);
+        // node 1's edge a1 (to old 4) and node 3's edge a1 (to old 5) lost their children, not
+        // their visits
+        assert_eq!(&t.child[..4], &[1, NONE, NONE, NONE]);
+        assert_eq!(&t.edge_visits[..4], &[13, 14, 0, 15]);
+        assert_eq!(t.child[4..16], [NONE; 12]);
+        // keep = 0 still keeps the root
+        let mut t = all.tree(2);
+        t.alloc_child(0, 1).unwrap();
+        t.alloc_child(1, 0).unwrap();
+        assert_eq!(t.reroot(1, 0), Some(1));
+        assert_eq!(t.next_free[0], 1);
+        assert_eq!(t.reroot(0, 8), None);
     }
 
     #[test]

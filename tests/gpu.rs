@@ -256,7 +256,8 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
     compare_uniform_with(name, preset, b, n, decisions, |_| {});
 }
 
-/// [`compare_uniform`] with the preset's config changed by `tweak` first.
+/// [`compare_uniform`] with the preset's config changed by `tweak` first; returns the kept nodes
+/// tree reuse dropped (`Transition::trimmed`, the same on both) over all decisions.
 fn compare_uniform_with(
     name: &str,
     preset: &str,
@@ -264,8 +265,9 @@ fn compare_uniform_with(
     n: u32,
     decisions: usize,
     tweak: impl Fn(&mut SearchConfig),
-) {
-    let Some(ctx) = context() else { return };
+) -> u64 {
+    let Some(ctx) = context() else { return 0 };
+    let mut trimmed = 0u64;
     let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
     let mut cfg = SearchConfig {
         simulations: Simulations::Fixed { n },
@@ -329,11 +331,27 @@ fn compare_uniform_with(
             }
         }
         let actions = c.action.clone();
-        let cpu_next = cpu.advance(&actions).unwrap().next_states.to_vec();
+        let ct = cpu.advance(&actions).unwrap();
+        let (cpu_next, cpu_trimmed) = (ct.next_states.to_vec(), ct.trimmed.to_vec());
         let tr = gpu.advance(&actions).unwrap();
         for (x, y) in cpu_next.iter().zip(&tr.next_states) {
             assert!((x - y).abs() <= 1e-5);
         }
+        assert_eq!(
+            cpu_trimmed, tr.trimmed,
+            "{name} {preset} decision {d}: trimmed"
+        );
+        trimmed += cpu_trimmed.iter().map(|&k| k as u64).sum::<u64>();
+    }
+    trimmed
+}
+
+#[test]
+fn reuse_past_the_kept_capacity_drops_the_same_nodes_as_the_cpu() {
+    // capacity 40 at n = 32: at most 8 kept nodes, so most reroots drop some.
+    let trimmed = compare_uniform_with("cartpole", "thesis", 64, 32, 4, |c| c.capacity = 40);
+    if context().is_some() {
+        assert!(trimmed > 0, "no reroot dropped a node");
     }
 }
 

@@ -356,6 +356,56 @@ fn thousand_step_episode_reclaims_capacity() {
 }
 
 #[test]
+fn default_capacity_holds_the_kept_subtree_and_one_search() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let adaptive = Simulations::Adaptive {
+        n_base: 16,
+        n_min: 1,
+        n_max: 48,
+        baseline: Baseline::AllHistory,
+    };
+    for (reuse, sims, want) in [
+        (false, Simulations::Fixed { n: 32 }, 33),
+        (true, Simulations::Fixed { n: 32 }, 66),
+        (true, adaptive, 130),
+    ] {
+        let cfg = SearchConfig {
+            tree_reuse: reuse,
+            simulations: sims,
+            ..config("thesis", 32)
+        };
+        assert_eq!(cfg.resolved_capacity(), want);
+        let keep = cfg.kept_max(want);
+        let mut p = planner(env.clone(), cfg, 8);
+        let mut roots = vec![0.0; 8 * 4];
+        env.reset(4, &mut roots).unwrap();
+        p.set_roots(&roots).unwrap();
+        let mut trimmed = 0;
+        for step in 0..30 {
+            let res = p.search().unwrap();
+            assert!(res.overflow.iter().all(|&o| o == 0), "overflow at {step}");
+            let actions = res.action.clone();
+            let tr = p.advance(&actions).unwrap();
+            trimmed += tr.trimmed.iter().sum::<u32>();
+            let done = tr.terminated.clone();
+            assert!(
+                p.forest()
+                    .unwrap()
+                    .next_free()
+                    .iter()
+                    .all(|&k| k as usize <= keep)
+            );
+            for t in (0..8).filter(|&t| done[t]) {
+                p.reset_tree(t, &[0.0; 4]).unwrap();
+            }
+        }
+        if !reuse {
+            assert_eq!(trimmed, 0);
+        }
+    }
+}
+
+#[test]
 fn full_tree_searches_on_and_counts_overflow() {
     let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
     let cfg = SearchConfig {

@@ -82,8 +82,9 @@ proptest! {
         let sims = match cfg.simulations { Simulations::Fixed { n } => n, _ => unreachable!() };
         let mut p = Planner::new(env, Box::new(UniformEvaluator), cfg.clone(), trees).unwrap();
         p.set_roots(&vec![0.0; trees]).unwrap();
-        // A simulation that finds the tree full visits an edge without storing its child; once a
-        // tree has overflowed, a child created later starts behind its edge's count.
+        // A simulation that finds the tree full visits an edge without storing its child, and tree
+        // reuse may drop kept nodes that do not fit (`trimmed`); once either happened, a child
+        // created later starts behind its edge's count.
         let mut overflowed = vec![false; trees];
         for decision in 0..decisions {
             let n = p.forest().unwrap().shape().capacity;
@@ -147,7 +148,14 @@ proptest! {
             }
             let actions = res.action.clone();
             let tr = p.advance(&actions).unwrap();
-            let done: Vec<usize> = (0..trees).filter(|&t| tr.terminated[t]).collect();
+            let (trimmed, terminated) = (tr.trimmed.clone(), tr.terminated.clone());
+            let f = p.forest().unwrap();
+            let keep = cfg.kept_max(f.shape().capacity);
+            for t in 0..trees {
+                overflowed[t] |= trimmed[t] > 0;
+                prop_assert!(f.next_free()[t] as usize <= keep);
+            }
+            let done: Vec<usize> = (0..trees).filter(|&t| terminated[t]).collect();
             for t in done {
                 p.reset_tree(t, &[0.0]).unwrap();
             }

@@ -111,10 +111,16 @@ impl Executor for CpuExecutor {
             &mut out.rewards,
             &mut out.terminated,
         )?;
+        let keep = self.config.kept_max(n);
         let mut trees = self.forest.trees_mut();
         for (t, &a) in actions.iter().enumerate() {
             let mut tree = trees.tree(t);
-            out.reused[t] = self.config.tree_reuse && tree.reroot(a as usize);
+            let kept = match self.config.tree_reuse {
+                true => tree.reroot(a as usize, keep),
+                false => None,
+            };
+            out.reused[t] = kept.is_some();
+            out.trimmed[t] = kept.unwrap_or(0) as u32;
             if !out.reused[t] {
                 tree.reset(&out.next_states[t * s..(t + 1) * s]);
             }
@@ -139,6 +145,9 @@ impl Executor for CpuExecutor {
         self.backend.phase_times()
     }
 }
+
+/// The most trees in one range of a wave (a unit of parallel work).
+const RANGE_MAX: usize = 256;
 
 /// Runs searches on the CPU with a thread pool of its own.
 pub struct CpuBackend {
@@ -298,7 +307,9 @@ impl CpuBackend {
             *results = Results::new(b, a);
         }
         let threads = self.threads();
-        let per = b.div_ceil(threads * 4).max(8);
+        // Ranges of at most RANGE_MAX trees: a wave's backup, select and expand of one range then
+        // share the cache (at B = 65536, ranges of 8192 trees ran 0.85x as fast).
+        let per = b.div_ceil(threads * 4).clamp(8, RANGE_MAX);
         let ws = &mut self.ws;
         ws.resize(b, s, o, a);
         let pool = self.pool.clone();

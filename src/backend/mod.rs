@@ -68,6 +68,9 @@ pub struct Transition {
     pub terminated: Vec<bool>,
     /// `[B]` whether the tree kept its subtree (tree reuse, and the edge had been expanded).
     pub reused: Vec<bool>,
+    /// `[B]` nodes of the kept subtree dropped because they did not fit beside the next search's
+    /// (`SearchConfig::kept_max`; 0 without reuse).
+    pub trimmed: Vec<u32>,
 }
 
 impl Transition {
@@ -78,6 +81,7 @@ impl Transition {
             rewards: vec![0.0; trees],
             terminated: vec![false; trees],
             reused: vec![false; trees],
+            trimmed: vec![0; trees],
         }
     }
 }

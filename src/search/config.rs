@@ -360,13 +360,24 @@ impl SearchConfig {
         })
     }
 
-    /// N after resolving `capacity = 0`.
+    /// N after resolving `capacity = 0`: what a tree can hold. A search of n simulations adds at
+    /// most n nodes to its root (`max_per_search`, n_base + n_max when adaptive), so a fresh tree
+    /// needs n + 1; with tree reuse the kept subtree gets as much again (its newest nodes past
+    /// [`SearchConfig::kept_max`] are dropped, counted in `Transition::trimmed`), so 2 (n + 1).
     pub fn resolved_capacity(&self) -> usize {
         if self.capacity > 0 {
-            self.capacity as usize
-        } else {
-            (8 * self.simulations.max_per_search() as usize).max(64)
+            return self.capacity as usize;
         }
+        let fresh = self.simulations.max_per_search() as usize + 1;
+        if self.tree_reuse { 2 * fresh } else { fresh }
+    }
+
+    /// Tree reuse in a tree of `capacity` nodes: the most nodes of the kept subtree it keeps
+    /// (at least the root), so that the next search's `max_per_search` new nodes always fit.
+    pub fn kept_max(&self, capacity: usize) -> usize {
+        capacity
+            .saturating_sub(self.simulations.max_per_search() as usize)
+            .max(1)
     }
 
     /// Checks every value; the error names the key and what is allowed.

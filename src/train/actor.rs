@@ -42,6 +42,9 @@ pub(super) struct Actor {
     n_adt: f64,
     variance: f64,
     baseline: f64,
+    /// Simulations that found the tree full; kept nodes tree reuse dropped.
+    overflow: u64,
+    trimmed: u64,
 }
 
 /// The scalars of an actor's episode in progress, as `checkpoint.json` keeps them (its
@@ -58,6 +61,10 @@ pub(super) struct ActorTotals {
     pub(super) n_adt: f64,
     pub(super) variance: f64,
     pub(super) baseline: f64,
+    #[serde(default)]
+    pub(super) overflow: u64,
+    #[serde(default)]
+    pub(super) trimmed: u64,
 }
 
 impl Actor {
@@ -72,6 +79,8 @@ impl Actor {
             n_adt: self.n_adt,
             variance: self.variance,
             baseline: self.baseline,
+            overflow: self.overflow,
+            trimmed: self.trimmed,
         }
     }
 
@@ -97,6 +106,8 @@ impl Actor {
             n_adt: totals.n_adt,
             variance: totals.variance,
             baseline: totals.baseline,
+            overflow: totals.overflow,
+            trimmed: totals.trimmed,
         }
     }
 
@@ -115,12 +126,15 @@ impl Actor {
         self.n_adt += r.n_adt as f64;
         self.variance += r.return_var as f64;
         self.baseline += r.baseline as f64;
+        self.overflow += r.overflow as u64;
     }
 
-    /// Adds the step that followed the last decision: its reward and its raw reward.
-    pub(super) fn push_reward(&mut self, reward: f32, raw_reward: f32) {
+    /// Adds the step that followed the last decision: its reward, its raw reward, and the kept
+    /// nodes tree reuse dropped there.
+    pub(super) fn push_reward(&mut self, reward: f32, raw_reward: f32, trimmed: u32) {
         self.rewards.push(reward);
         self.raw_return += raw_reward as f64;
+        self.trimmed += trimmed as u64;
     }
 
     /// `[T]` the value targets: the root values, or the discounted returns from each step.
@@ -194,6 +208,8 @@ impl Trainer {
             mean_root_variance: actor.variance / n,
             mean_baseline: actor.baseline / n,
             time: TimeSplit::default(),
+            overflow: actor.overflow,
+            trimmed: actor.trimmed,
         }
     }
 

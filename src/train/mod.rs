@@ -471,11 +471,12 @@ impl Trainer {
         let step = self.searcher.advance(&res.action)?;
         self.roots.copy_from_slice(&step.next_states);
         let (rewards, terminated) = (step.rewards.to_vec(), step.terminated.to_vec());
+        let trimmed = step.trimmed.to_vec();
         self.env_steps += b as u64;
         let limit = self.env.episode_limit();
         for t in 0..b {
             let raw = raw_rewards.as_ref().map_or(rewards[t], |r| r[t]);
-            self.actors[t].push_reward(rewards[t], raw);
+            self.actors[t].push_reward(rewards[t], raw, trimmed[t]);
             if terminated[t] || self.actors[t].steps() >= limit {
                 let rec = self.restart_actor(t, s.clock.elapsed_s())?;
                 s.finished.push(rec);

@@ -34,6 +34,8 @@ pub const EPISODE_COLUMNS: &[&str] = &[
     "search_s",
     "train_s",
     "other_s",
+    "overflow",
+    "trimmed",
 ];
 
 /// One finished episode (a row of `episodes.csv`).
@@ -71,6 +73,12 @@ pub struct EpisodeRecord {
     pub raw_return: f64,
     /// Where the run's wall-clock went since the previous row (see [`TimeSplit`]).
     pub time: TimeSplit,
+    /// Simulations of the episode that found their tree full and stored no node (0 unless a
+    /// user-set `capacity` is below what a tree holds, see `SearchConfig::resolved_capacity`).
+    pub overflow: u64,
+    /// Nodes of kept subtrees that tree reuse dropped in the episode because they did not fit
+    /// beside the next search's (`SearchConfig::kept_max`).
+    pub trimmed: u64,
 }
 
 /// Where wall-clock seconds went: in [`Planner::search`](crate::planner::Planner::search) (the
@@ -125,6 +133,8 @@ impl EpisodeRecord {
             format!("{:.4}", self.time.search_s),
             format!("{:.4}", self.time.train_s),
             format!("{:.4}", self.time.other_s),
+            self.overflow.to_string(),
+            self.trimmed.to_string(),
         ]
     }
 }

@@ -255,8 +255,8 @@ device_struct! {
         n_base: u32,
         /// simulations one dispatch of simulate.wgsl runs at most (SIM_CHUNK)
         sim_chunk: u32,
-        /// (padding)
-        pad2: u32,
+        /// tree reuse: the most nodes of the kept subtree (`SearchConfig::kept_max`)
+        kept_max: u32,
     }
 }
 
@@ -318,6 +318,8 @@ device_struct! {
         reuse: u32,
         /// advance: 1 where the tree kept its subtree
         reused: u32,
+        /// advance: nodes of the kept subtree dropped past kept_max
+        trimmed: u32,
         /// host: this decision's index (the high half of the tie-break counter)
         decisions: u32,
         /// host: rng::stream_base(seed, key), low 32 bits (random tie-breaks)

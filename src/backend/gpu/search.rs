@@ -110,6 +110,7 @@ impl GpuExecutor {
         };
         params.gumbel_m = cfg.gumbel.max_considered;
         params.sim_chunk = code::SIM_CHUNK;
+        params.kept_max = cfg.kept_max(shape.capacity) as u32;
         params.c_visit = cfg.gumbel.c_visit;
         params.c_scale = cfg.gumbel.c_scale;
         params.bias = cfg.exploration_bias as u32;
@@ -489,6 +490,7 @@ impl GpuExecutor {
             out.rewards[t] = d.leaf_reward;
             out.terminated[t] = d.leaf_done != 0;
             out.reused[t] = d.reused != 0;
+            out.trimmed[t] = d.trimmed;
         }
         Ok(())
     }

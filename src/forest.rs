@@ -157,6 +157,30 @@ macro_rules! define_forest {
                 }
             }
 
+            /// This forest's trees in a forest of `capacity` nodes per tree: every tree's nodes
+            /// in use kept where they are, the others empty (how a forest grows). Errors when
+            /// `capacity` is below the nodes some tree uses.
+            pub fn with_capacity(&self, capacity: usize) -> Result<Forest> {
+                let used = self.next_free.iter().copied().max().unwrap_or(1) as usize;
+                if capacity < used.max(1) {
+                    return Err(Error::config(format!(
+                        "a forest of {capacity} nodes per tree cannot hold these trees: one uses {used} nodes"
+                    )));
+                }
+                let (b, n, a, s) = (self.shape.trees, self.shape.capacity, self.shape.actions, self.shape.state_size);
+                let mut out = Forest::new(Shape { capacity, ..self.shape });
+                $( {
+                    let axes = &[$(Axis::$axis),*];
+                    let (old, new) = (per_tree(n, a, s, axes), per_tree(capacity, a, s, axes));
+                    let keep = old.min(new);
+                    for t in 0..b {
+                        out.$name[t * new..t * new + keep]
+                            .copy_from_slice(&self.$name[t * old..t * old + keep]);
+                    }
+                } )+
+                Ok(out)
+            }
+
             /// Bytes held by the forest's arrays.
             pub fn bytes(&self) -> usize {
                 Self::bytes_for(self.shape)
@@ -510,6 +534,51 @@ mod tests {
         assert_eq!(t.reroot(1, 0), Some(1));
         assert_eq!(t.next_free[0], 1);
         assert_eq!(t.reroot(0, 8), None);
+    }
+
+    #[test]
+    fn a_forest_grown_or_shrunk_keeps_every_node_in_use() {
+        let mut f = Forest::new(shape());
+        f.reset_roots(&[0.0, 10.0, 20.0]).unwrap();
+        {
+            let mut all = f.trees_mut();
+            let mut t = all.tree(1);
+            for (parent, action) in [(0, 0), (0, 1), (1, 1)] {
+                let n = t.alloc_child(parent, action).unwrap();
+                t.state[n] = 10.0 + n as f32;
+                t.edge_visits[parent * 2 + action] = 5;
+            }
+        }
+        let g = f.with_capacity(20).unwrap();
+        assert_eq!(g.shape().capacity, 20);
+        assert_eq!(g.next_free(), f.next_free());
+        for t in 0..3 {
+            let (old, new) = (t * 8, t * 20);
+            assert_eq!(&g.state()[new..new + 8], &f.state()[old..old + 8]);
+            assert_eq!(
+                &g.child()[new * 2..new * 2 + 16],
+                &f.child()[old * 2..old * 2 + 16]
+            );
+            assert_eq!(
+                &g.edge_visits()[new * 2..new * 2 + 16],
+                &f.edge_visits()[old * 2..old * 2 + 16]
+            );
+            assert!(
+                g.child()[new * 2 + 16..(new + 20) * 2]
+                    .iter()
+                    .all(|&c| c == NONE)
+            );
+            assert!(g.parent()[new + 8..new + 20].iter().all(|&p| p == NONE));
+        }
+        // back to 4 nodes: tree 1 uses 4
+        let h = g.with_capacity(4).unwrap();
+        assert_eq!(&h.state()[4..8], &[10.0, 11.0, 12.0, 13.0]);
+        assert!(
+            g.with_capacity(3)
+                .unwrap_err()
+                .to_string()
+                .contains("uses 4 nodes")
+        );
     }
 
     #[test]

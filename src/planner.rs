@@ -214,7 +214,8 @@ impl Planner {
         &self.config
     }
 
-    /// The forest's shape: B trees of N nodes, A actions, S state values.
+    /// The forest's shape: B trees of N nodes, A actions, S state values (N grows with the trees
+    /// when the config's `capacity` is 0, see [`SearchConfig::grown_capacity`]).
     pub fn shape(&self) -> Shape {
         self.shape
     }
@@ -256,8 +257,9 @@ impl Planner {
 
     /// Gives every tree its own simulations per search (`[B]`): `budgets[t]` replaces the config's
     /// n_MCTS (or n_base when adaptive) for tree t from the next search on; 0 gives the tree the
-    /// config's back. The forest's capacity stays sized from the config, so a budget far above it
-    /// counts simulations that found the tree full (`Results::overflow`): raise `capacity` then.
+    /// config's back. A growing forest (`capacity = 0`) grows to hold the largest budget; a fixed
+    /// `capacity` does not, so a budget far above it counts simulations that found the tree full
+    /// (`Results::overflow`): raise `capacity` then.
     pub fn set_budgets(&mut self, budgets: &[u32]) -> Result<()> {
         let b = self.trees();
         check_len("budgets", || format!("[B] = [{b}]"), b, budgets.len())?;
@@ -274,17 +276,23 @@ impl Planner {
     }
 
     /// Replaces every tree by `forest`'s, e.g. a checkpoint's (`Planner::forest` of a planner of
-    /// the same shape): the next search continues from those trees as the saved planner would
-    /// have. The per-tree statistics are the caller's to restore ([`Planner::stats_mut`]).
+    /// the same trees, actions and state size; its capacity becomes this planner's): the next
+    /// search continues from those trees as the saved planner would have. The per-tree statistics
+    /// are the caller's to restore ([`Planner::stats_mut`]).
     pub fn load_forest(&mut self, forest: &Forest) -> Result<()> {
-        if forest.shape() != self.shape {
+        let theirs = forest.shape();
+        let same_trees = Shape {
+            capacity: self.shape.capacity,
+            ..theirs
+        };
+        if same_trees != self.shape {
             return Err(Error::config(format!(
-                "the forest to load has shape {:?}, this planner's is {:?}: load trees saved by a planner of the same trees, capacity, actions and state size",
-                forest.shape(),
+                "the forest to load has shape {theirs:?}, this planner's is {:?}: load trees saved by a planner of the same trees, actions and state size",
                 self.shape
             )));
         }
         self.executor.load_forest(forest)?;
+        self.shape.capacity = theirs.capacity;
         self.roots_set = true;
         Ok(())
     }
@@ -302,6 +310,12 @@ impl Planner {
             return Err(Error::config(
                 "no root states: call `set_roots` (or `plan`) before `search`",
             ));
+        }
+        let sims = crate::search::max_simulations(&self.stats, &self.config);
+        let (capacity, used) = (self.executor.capacity(), self.executor.nodes_in_use());
+        if let Some(grown) = self.config.grown_capacity(capacity, used, sims) {
+            self.executor.set_capacity(grown)?;
+            self.shape.capacity = grown;
         }
         let out = self
             .executor

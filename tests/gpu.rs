@@ -257,7 +257,8 @@ fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize)
 }
 
 /// [`compare_uniform`] with the preset's config changed by `tweak` first; returns the kept nodes
-/// tree reuse dropped (`Transition::trimmed`, the same on both) over all decisions.
+/// tree reuse dropped (`Transition::trimmed`, the same on both) over all decisions, and the
+/// forest's capacity at the end (the same on both; it grows with `capacity = 0`).
 fn compare_uniform_with(
     name: &str,
     preset: &str,
@@ -265,8 +266,10 @@ fn compare_uniform_with(
     n: u32,
     decisions: usize,
     tweak: impl Fn(&mut SearchConfig),
-) -> u64 {
-    let Some(ctx) = context() else { return 0 };
+) -> (u64, usize) {
+    let Some(ctx) = context() else {
+        return (0, 0);
+    };
     let mut trimmed = 0u64;
     let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
     let mut cfg = SearchConfig {
@@ -342,16 +345,34 @@ fn compare_uniform_with(
             "{name} {preset} decision {d}: trimmed"
         );
         trimmed += cpu_trimmed.iter().map(|&k| k as u64).sum::<u64>();
+        assert_eq!(
+            cpu.shape(),
+            gpu.shape(),
+            "{name} {preset} decision {d}: shape"
+        );
     }
-    trimmed
+    (trimmed, cpu.shape().capacity)
 }
 
 #[test]
 fn reuse_past_the_kept_capacity_drops_the_same_nodes_as_the_cpu() {
     // capacity 40 at n = 32: at most 8 kept nodes, so most reroots drop some.
-    let trimmed = compare_uniform_with("cartpole", "thesis", 64, 32, 4, |c| c.capacity = 40);
+    let (trimmed, _) = compare_uniform_with("cartpole", "thesis", 64, 32, 4, |c| c.capacity = 40);
     if context().is_some() {
         assert!(trimmed > 0, "no reroot dropped a node");
+    }
+}
+
+#[test]
+fn a_growing_forest_grows_on_both_and_keeps_every_node() {
+    // capacity = 0 starts at 2 (n + 1) = 34 with reuse and grows when kept subtrees need more
+    // (a small c concentrates the search, so the kept subtrees are large).
+    let (trimmed, capacity) = compare_uniform_with("cartpole", "thesis", 64, 16, 6, |c| {
+        c.c = grove::search::CSchedule::constant(0.05);
+    });
+    if context().is_some() {
+        assert_eq!(trimmed, 0);
+        assert!(capacity > 34, "the forest never grew ({capacity})");
     }
 }
 

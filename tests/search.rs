@@ -356,7 +356,7 @@ fn thousand_step_episode_reclaims_capacity() {
 }
 
 #[test]
-fn default_capacity_holds_the_kept_subtree_and_one_search() {
+fn default_capacity_holds_one_search_and_grows_for_kept_subtrees() {
     let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
     let adaptive = Simulations::Adaptive {
         n_base: 16,
@@ -399,9 +399,9 @@ fn default_capacity_holds_the_kept_subtree_and_one_search() {
                 p.reset_tree(t, &[0.0; 4]).unwrap();
             }
         }
-        if !reuse {
-            assert_eq!(trimmed, 0);
-        }
+        // capacity = 0 grows instead of dropping kept nodes
+        assert_eq!(trimmed, 0, "reuse {reuse}");
+        assert!(p.shape().capacity >= want);
     }
 }
 

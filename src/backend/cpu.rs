@@ -15,7 +15,7 @@ use super::{Executor, ExecutorInfo, PhaseTimes, Transition};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
-use crate::forest::{Forest, Trees};
+use crate::forest::{Forest, Shape, Trees};
 use crate::search::stats::StatsChunk;
 use crate::search::{
     self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand, leaf_key,
@@ -41,18 +41,7 @@ impl CpuExecutor {
         shape: crate::forest::Shape,
         threads: usize,
     ) -> Result<Self> {
-        let cells = shape
-            .trees
-            .checked_mul(shape.capacity)
-            .and_then(|x| x.checked_mul(shape.actions.max(shape.state_size)));
-        if cells.is_none_or(|c| c > (1usize << 34)) {
-            return Err(Error::config(format!(
-                "B x N x max(A, S) = {} x {} x {} is too large for memory; lower the number of trees or `capacity`",
-                shape.trees,
-                shape.capacity,
-                shape.actions.max(shape.state_size)
-            )));
-        }
+        check_size(shape)?;
         Ok(CpuExecutor {
             forest: Forest::new(shape),
             backend: CpuBackend::new(threads)?,
@@ -137,6 +126,24 @@ impl Executor for CpuExecutor {
         Ok(())
     }
 
+    fn capacity(&self) -> usize {
+        self.forest.shape().capacity
+    }
+
+    fn nodes_in_use(&self) -> usize {
+        self.forest.next_free().iter().copied().max().unwrap_or(1) as usize
+    }
+
+    fn set_capacity(&mut self, capacity: usize) -> Result<()> {
+        let shape = Shape {
+            capacity,
+            ..self.forest.shape()
+        };
+        check_size(shape)?;
+        self.forest = self.forest.with_capacity(capacity)?;
+        Ok(())
+    }
+
     fn set_profiling(&mut self, on: bool) {
         self.backend.set_profiling(on);
     }
@@ -144,6 +151,23 @@ impl Executor for CpuExecutor {
     fn phase_times(&self) -> Option<PhaseTimes> {
         self.backend.phase_times()
     }
+}
+
+/// Refuses a forest too large to allocate, naming its sizes.
+fn check_size(shape: Shape) -> Result<()> {
+    let cells = shape
+        .trees
+        .checked_mul(shape.capacity)
+        .and_then(|x| x.checked_mul(shape.actions.max(shape.state_size)));
+    if cells.is_none_or(|c| c > (1usize << 34)) {
+        return Err(Error::config(format!(
+            "B x N x max(A, S) = {} x {} x {} is too large for memory; lower the number of trees or `capacity`",
+            shape.trees,
+            shape.capacity,
+            shape.actions.max(shape.state_size)
+        )));
+    }
+    Ok(())
 }
 
 /// The most trees in one range of a wave (a unit of parallel work).

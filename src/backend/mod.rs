@@ -44,9 +44,20 @@ pub trait Executor: Send {
     /// The forest as it is now (from the GPU: a copy downloaded for tests and debugging).
     fn forest(&self) -> Result<Cow<'_, Forest>>;
 
-    /// Replaces every tree by `forest`'s (of this executor's shape, which the planner checked): a
-    /// checkpoint's trees, so that a resumed run continues its searches where they were.
+    /// Replaces every tree by `forest`'s (of this executor's trees, actions and state size, which
+    /// the planner checked; its capacity becomes the executor's): a checkpoint's trees, so that a
+    /// resumed run continues its searches where they were.
     fn load_forest(&mut self, forest: &Forest) -> Result<()>;
+
+    /// N, the nodes per tree the executor holds now.
+    fn capacity(&self) -> usize;
+
+    /// The most nodes any tree uses now (an upper bound where the executor does not know exactly).
+    fn nodes_in_use(&self) -> usize;
+
+    /// Moves every tree into a forest of `capacity` nodes per tree (at least
+    /// [`Executor::nodes_in_use`]), its nodes kept: how a forest with `capacity = 0` grows.
+    fn set_capacity(&mut self, capacity: usize) -> Result<()>;
 
     /// Turns phase timing on (from zero) or off.
     fn set_profiling(&mut self, on: bool);

@@ -360,10 +360,10 @@ impl SearchConfig {
         })
     }
 
-    /// N after resolving `capacity = 0`: what a tree can hold. A search of n simulations adds at
-    /// most n nodes to its root (`max_per_search`, n_base + n_max when adaptive), so a fresh tree
-    /// needs n + 1; with tree reuse the kept subtree gets as much again (its newest nodes past
-    /// [`SearchConfig::kept_max`] are dropped, counted in `Transition::trimmed`), so 2 (n + 1).
+    /// N to start with: `capacity`, or with `capacity = 0` what a tree holds after one search. A
+    /// search of n simulations adds at most n nodes (`max_per_search`, n_base + n_max when
+    /// adaptive), so a fresh tree needs n + 1; with tree reuse the kept subtree gets as much again,
+    /// 2 (n + 1), and the forest grows when kept subtrees need more ([`SearchConfig::grown_capacity`]).
     pub fn resolved_capacity(&self) -> usize {
         if self.capacity > 0 {
             return self.capacity as usize;
@@ -372,12 +372,31 @@ impl SearchConfig {
         if self.tree_reuse { 2 * fresh } else { fresh }
     }
 
-    /// Tree reuse in a tree of `capacity` nodes: the most nodes of the kept subtree it keeps
-    /// (at least the root), so that the next search's `max_per_search` new nodes always fit.
+    /// Whether the forest grows to hold its trees (`capacity = 0`); a set `capacity` is fixed.
+    pub fn grows(&self) -> bool {
+        self.capacity == 0
+    }
+
+    /// Tree reuse in a tree of `capacity` nodes: the most nodes of the kept subtree it keeps (at
+    /// least the root). A growing forest keeps them all; a fixed one keeps the first
+    /// `capacity - max_per_search` in creation order, so that the next search's nodes fit, and
+    /// counts the rest (`Transition::trimmed`).
     pub fn kept_max(&self, capacity: usize) -> usize {
+        if self.grows() {
+            return usize::MAX;
+        }
         capacity
             .saturating_sub(self.simulations.max_per_search() as usize)
             .max(1)
+    }
+
+    /// A growing forest of `capacity` nodes per tree whose fullest tree uses `used` nodes, before a
+    /// search of at most `sims` simulations per tree: the capacity to grow to (`used + sims`, and
+    /// at least 1.5x, so that growth happens a logarithmic number of times), or `None` when it
+    /// fits or the forest does not grow.
+    pub fn grown_capacity(&self, capacity: usize, used: usize, sims: u32) -> Option<usize> {
+        let need = used + sims as usize;
+        (self.grows() && need > capacity).then(|| need.max(capacity + capacity / 2))
     }
 
     /// Checks every value; the error names the key and what is allowed.

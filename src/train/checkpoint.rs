@@ -313,13 +313,24 @@ impl Checkpoint {
                 fs.trees * fs.state_size
             )));
         }
-        let mut forest = Forest::new(fs);
+        let mut arrays = Vec::with_capacity(Forest::ARRAYS.len());
         for name in Forest::ARRAYS {
             let key = format!("{FOREST_PREFIX}{name}");
-            let bytes: Vec<u8> = match st.get(&key) {
-                Some(x) => x.flatten_all()?.to_vec1::<u8>()?,
+            match st.get(&key) {
+                Some(x) => arrays.push((key, x.flatten_all()?.to_vec1::<u8>()?)),
                 None => return Err(damaged(format!("no `{key}`"))),
-            };
+            }
+        }
+        // A growing forest (capacity = 0) may have grown past the config's first capacity: N is
+        // what `parent` ([B, N] i32) holds; every array is checked against it below.
+        let parent = Forest::ARRAYS.iter().position(|&n| n == "parent");
+        let parent_bytes = parent.map_or(0, |k| arrays[k].1.len());
+        let fs = Shape {
+            capacity: (parent_bytes / (4 * fs.trees.max(1))).max(1),
+            ..fs
+        };
+        let mut forest = Forest::new(fs);
+        for (name, (key, bytes)) in Forest::ARRAYS.iter().zip(arrays) {
             let dst = forest.array_bytes_mut(name).expect("a forest array");
             if bytes.len() != dst.len() {
                 return Err(damaged(format!(

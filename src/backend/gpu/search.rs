@@ -69,6 +69,8 @@ pub struct GpuExecutor {
     trees: Vec<TreeGpu>,
     /// The generation of the network whose weights are on the device (`Mlp::generation`).
     weights: Option<u64>,
+    /// At least the most nodes any tree uses (`next_free`, as last read back).
+    used_max: usize,
     /// Phase times while profiling (`set_profiling`).
     profile: Option<PhaseTimes>,
 }
@@ -185,6 +187,7 @@ impl GpuExecutor {
         let mut g = GpuExecutor {
             trees: vec![TreeGpu::default(); b],
             weights: None,
+            used_max: 1,
             ctx,
             env,
             cfg,
@@ -224,6 +227,33 @@ impl GpuExecutor {
             .queue
             .write_buffer(&self.bufs.weights, 0, bytemuck::cast_slice(&flat));
         self.weights = Some(mlp.generation());
+        Ok(())
+    }
+
+    /// Moves the device's trees into buffers shaped for `forest` (its capacity may differ: a grown
+    /// forest, or a checkpoint's) and uploads it; the pipelines are built again for the new
+    /// buffers, and the weights go up again with the next search.
+    fn rebuild(&mut self, forest: &Forest) -> Result<()> {
+        let shape = forest.shape();
+        let window = self.params.window_k.max(1) as usize;
+        let bufs = Buffers::new(
+            &self.ctx,
+            shape,
+            self.bufs.obs,
+            self.evaluator.weights(),
+            window,
+        )?;
+        let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
+        self.params.n = shape.capacity as u32;
+        self.params.kept_max = self.cfg.kept_max(shape.capacity) as u32;
+        self.ctx
+            .queue
+            .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&self.params));
+        bufs.upload(&self.ctx, forest);
+        self.bufs = bufs;
+        self.pipes = pipes;
+        self.weights = None;
+        self.used_max = forest.next_free().iter().copied().max().unwrap_or(1) as usize;
         Ok(())
     }
 
@@ -409,6 +439,7 @@ impl GpuExecutor {
         let out: &[f32] = bytemuck::cast_slice(&data[0]);
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
+        self.used_max = next_free.iter().copied().max().unwrap_or(1) as usize;
         let row = 6 * a + 2;
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
@@ -482,8 +513,17 @@ impl GpuExecutor {
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         self.encode(&mut enc, &[Kernel::Advance]);
-        let data = ctx.submit_and_read(enc, &[&self.bufs.leaf_state, &self.bufs.trees])?;
+        let data = ctx.submit_and_read(
+            enc,
+            &[
+                &self.bufs.leaf_state,
+                &self.bufs.trees,
+                &self.bufs.next_free,
+            ],
+        )?;
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
+        let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
+        self.used_max = next_free.iter().copied().max().unwrap_or(1) as usize;
         out.next_states
             .copy_from_slice(&bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s]);
         for (t, d) in dev.iter().enumerate() {
@@ -666,6 +706,7 @@ impl Executor for GpuExecutor {
     fn reset_roots(&mut self, states: &[f32]) -> Result<()> {
         let mask = vec![true; self.trees()];
         self.reset_masked(states, &mask);
+        self.used_max = 1;
         Ok(())
     }
 
@@ -699,8 +740,27 @@ impl Executor for GpuExecutor {
 
     /// Uploads every forest array into its buffer (the layout is the CPU's).
     fn load_forest(&mut self, forest: &Forest) -> Result<()> {
+        if forest.shape() != self.bufs.shape {
+            return self.rebuild(forest);
+        }
         self.bufs.upload(&self.ctx, forest);
+        self.used_max = forest.next_free().iter().copied().max().unwrap_or(1) as usize;
         Ok(())
+    }
+
+    fn capacity(&self) -> usize {
+        self.bufs.shape.capacity
+    }
+
+    fn nodes_in_use(&self) -> usize {
+        self.used_max
+    }
+
+    /// Reads the forest back, moves it into `capacity` nodes per tree and uploads it (rare: a
+    /// growing forest grows by at least 1.5x).
+    fn set_capacity(&mut self, capacity: usize) -> Result<()> {
+        let forest = self.bufs.download(&self.ctx)?.with_capacity(capacity)?;
+        self.rebuild(&forest)
     }
 
     /// A profiled search submits each kernel on its own and waits for it, so it runs slower than

@@ -3,7 +3,7 @@
 
 use grove::backend::ExecutorInfo;
 use grove::backend::gpu::{
-    AdapterChoice, GpuContext, GpuExecutor, INSTALL_HINT, envs, list_adapters,
+    AdapterChoice, GpuContext, GpuExecutor, INSTALL_HINT, MlpKernel, envs, list_adapters,
 };
 use grove::eval::{Activation, Evaluator, Mlp, MlpShape, UniformEvaluator};
 use grove::search::{SearchConfig, Simulations};
@@ -252,6 +252,59 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
 
 /// Root visit counts of one CPU and one GPU search from the same roots, then `decisions - 1` more
 /// after taking the CPU's action on both (tree reuse on the device).
+/// What CPU = GPU means on this adapter. On a software adapter (llvmpipe: no fused multiply-add,
+/// correctly rounded division and square root, the CPU's arithmetic) every tree's visit counts
+/// are the CPU's and root values agree within 1e-5. A hardware adapter may fuse or round
+/// differently, which flips near-ties: at least 99% of trees identical, root values within 1e-4
+/// relative. The rule applied is printed.
+struct Parity {
+    /// Fraction of trees whose root visits may differ.
+    differ: f64,
+    /// Relative tolerance of root values in identical trees.
+    root_value: f32,
+}
+
+impl Parity {
+    fn of(ctx: &GpuContext) -> Parity {
+        let software = ctx.adapter.device_type == "Cpu";
+        let rule = if software {
+            Parity {
+                differ: 0.0,
+                root_value: 1e-5,
+            }
+        } else {
+            Parity {
+                differ: 0.01,
+                root_value: 1e-4,
+            }
+        };
+        static SAID: OnceLock<()> = OnceLock::new();
+        SAID.get_or_init(|| {
+            eprintln!(
+                "parity on {} ({}): {}",
+                ctx.adapter.name,
+                ctx.adapter.device_type,
+                if software {
+                    "exact visit counts (software adapter)"
+                } else {
+                    "at least 99% of trees identical, root values within 1e-4 (hardware adapter)"
+                }
+            )
+        });
+        rule
+    }
+
+    /// Asserts that `differ` of `b` trees differing is within the rule.
+    fn check_trees(&self, differ: usize, b: usize, what: impl Fn() -> String) {
+        assert!(
+            differ as f64 <= self.differ * b as f64,
+            "{}: {differ} of {b} trees differ (allowed: {:.0}%)",
+            what(),
+            100.0 * self.differ
+        );
+    }
+}
+
 fn compare_uniform(name: &str, preset: &str, b: usize, n: u32, decisions: usize) {
     compare_uniform_with(name, preset, b, n, decisions, |_| {});
 }
@@ -288,26 +341,26 @@ fn compare_uniform_with(
     for d in 0..decisions {
         let c = cpu.search().unwrap().clone();
         let g = gpu.search().unwrap().clone();
-        let mut differ = 0;
+        let mut differ = vec![false; b];
         for t in 0..b {
             let (cv, gv) = (&c.visits[t * a..(t + 1) * a], &g.visits[t * a..(t + 1) * a]);
             if cv != gv {
-                if differ < 5 {
+                if differ.iter().filter(|&&x| x).count() < 5 {
                     eprintln!("{name} {preset} decision {d} tree {t}: CPU {cv:?} GPU {gv:?}");
                 }
-                differ += 1;
+                differ[t] = true;
             }
         }
-        assert_eq!(
-            differ, 0,
-            "{name} {preset} decision {d}: {differ} of {b} trees differ"
-        );
-        for t in 0..b {
+        let rule = Parity::of(&ctx);
+        rule.check_trees(differ.iter().filter(|&&x| x).count(), b, || {
+            format!("{name} {preset} decision {d}")
+        });
+        for t in (0..b).filter(|&t| !differ[t]) {
             assert_eq!(c.action[t], g.action[t]);
             assert_eq!(c.tree_nodes[t], g.tree_nodes[t], "{name} {preset} tree {t}");
             let close = |x: f32, y: f32, tol: f32| (x - y).abs() <= tol * x.abs().max(1.0);
             assert!(
-                close(c.root_value[t], g.root_value[t], 1e-5),
+                close(c.root_value[t], g.root_value[t], rule.root_value),
                 "{name} {preset} tree {t}: root value"
             );
             assert!(
@@ -360,6 +413,22 @@ fn reuse_past_the_kept_capacity_drops_the_same_nodes_as_the_cpu() {
     let (trimmed, _) = compare_uniform_with("cartpole", "thesis", 64, 32, 4, |c| c.capacity = 40);
     if context().is_some() {
         assert!(trimmed > 0, "no reroot dropped a node");
+    }
+}
+
+/// The uniform search at batch sizes on both sides of the workgroup size (64) and past 65536
+/// trees, with A = 2, 3 and 9.
+#[test]
+fn uniform_search_matches_cpu_at_edge_batch_sizes() {
+    for (name, b, n) in [
+        ("cartpole", 1, 16),
+        ("acrobot", 63, 16),
+        ("racecar", 65, 16),
+        ("cartpole", 300, 16),
+        ("acrobot", 4097, 8),
+        ("racecar", 65537, 4),
+    ] {
+        compare_uniform(name, "thesis", b, n, 2);
     }
 }
 
@@ -517,6 +586,55 @@ fn mlp_pass_matches_candle() {
         }
         eprintln!("hidden {hidden} {activation:?}: max |difference| {worst:e}");
         assert!(worst <= 1e-4, "hidden {hidden}: max difference {worst}");
+    }
+}
+
+/// Every MLP kernel (the tiled passes, the one-thread-per-tree GEMM, the per-tree kernels) against
+/// candle's forward at batch sizes on both sides of the workgroup (64) and tile (64 x 64) edges,
+/// hidden widths that fill no tile, and A = 2, 3 and 9, with NaN in every output and scratch buffer
+/// beforehand (a value a kernel fails to write stays NaN).
+#[test]
+fn mlp_kernels_match_candle_at_edge_sizes() {
+    let Some(ctx) = context() else { return };
+    let cases = [
+        ("cartpole", 1, 33, Activation::Elu),
+        ("cartpole", 63, 100, Activation::Tanh),
+        ("acrobot", 65, 256, Activation::Elu),
+        ("racecar", 300, 300, Activation::Relu),
+        ("racecar", 300, 33, Activation::Elu),
+        ("acrobot", 4097, 33, Activation::Elu),
+        ("cartpole", 65537, 100, Activation::Elu),
+    ];
+    for (name, b, hidden, activation) in cases {
+        let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
+        let (o, a) = (env.obs_size(), env.num_actions());
+        let shape = MlpShape {
+            obs: o,
+            hidden,
+            actions: a,
+            activation,
+        };
+        let mlp = Mlp::new(shape, b as u64).unwrap();
+        let obs: Vec<f32> = (0..b * o)
+            .map(|i| uniform(9, i as u64, 0, -3.0, 3.0))
+            .collect();
+        let (mut priors, mut values) = (vec![0.0; b * a], vec![0.0; b]);
+        mlp.predict(&obs, &mut priors, &mut values).unwrap();
+        for kernel in [MlpKernel::Tiled, MlpKernel::Rows, MlpKernel::PerTree] {
+            let cfg = SearchConfig::preset("thesis").unwrap();
+            let mut gpu =
+                GpuExecutor::with_mlp_kernel(ctx.clone(), env.clone(), &mlp, cfg, b, kernel)
+                    .unwrap();
+            gpu.poison_evaluation();
+            let (gp, gv) = gpu.evaluate_on_device(&obs).unwrap();
+            let mut worst = 0.0f32;
+            for (x, y) in priors.iter().zip(&gp).chain(values.iter().zip(&gv)) {
+                assert!(y.is_finite(), "{name} B {b} h {hidden} {kernel:?}: {y}");
+                worst = worst.max((x - y).abs());
+            }
+            eprintln!("{name} B {b} h {hidden} {kernel:?}: max |difference| {worst:e}");
+            assert!(worst <= 1e-4, "{name} B {b} h {hidden} {kernel:?}: {worst}");
+        }
     }
 }
 

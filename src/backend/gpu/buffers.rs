@@ -35,10 +35,11 @@ impl std::ops::Deref for Buffers {
     }
 }
 
-/// The dimensions of a forest of `shape` with O = `obs`, `weights` network parameters and a
-/// window baseline of `window` variances.
-fn dims(shape: Shape, obs: usize, weights: usize, window: usize) -> Dims {
+/// The dimensions of a forest of `shape` with O = `obs`, `weights` network parameters, a window
+/// baseline of `window` variances and an MLP of hidden width `hidden` (0: none).
+fn dims(shape: Shape, obs: usize, weights: usize, window: usize, hidden: usize) -> Dims {
     Dims {
+        h: hidden,
         b: shape.trees,
         n: shape.capacity,
         a: shape.actions,
@@ -59,14 +60,22 @@ fn largest_bytes(d: &Dims) -> u64 {
         .unwrap_or(0)
 }
 
-/// Checks that the forest fits the device's buffer limits; the error names the largest B x N.
-pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> {
+/// Checks that the forest fits the device's buffer limits; the error names the largest B x N
+/// (or B x h, for an MLP of hidden width `hidden`).
+pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize, hidden: usize) -> Result<()> {
     let limit = ctx
         .limits
         .max_storage_buffer_binding_size
         .min(ctx.limits.max_buffer_size);
     let per = 4 * shape.actions.max(shape.state_size) as u64;
-    let bytes = largest_bytes(&dims(shape, 1, weights, 1));
+    let hidden_bytes = 4 * shape.trees as u64 * hidden as u64;
+    if hidden_bytes > limit {
+        return Err(Error::config(format!(
+            "B x h = {} x {hidden} hidden activations ({hidden_bytes} bytes) exceed the largest storage buffer of GPU adapter {} ({limit} bytes); lower the number of trees or the network's hidden width, or use the CPU backend",
+            shape.trees, ctx.adapter.name
+        )));
+    }
+    let bytes = largest_bytes(&dims(shape, 1, weights, 1, 0));
     if bytes > limit {
         return Err(Error::config(format!(
             "B x N = {} x {} = {} nodes is too large for GPU adapter {}: its largest storage buffer is {} bytes, and a node takes {} bytes in the [B, N, {}] arrays, so B x N may be at most {}; lower the number of trees or `capacity`, or use the CPU backend",
@@ -107,16 +116,17 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize) -> Result<()> 
 
 impl Buffers {
     /// Buffers for `shape` (every tree one unevaluated root with zero state), O = `obs`, a
-    /// weight buffer of `weights` floats and a window ring of `window` variances per tree (each
-    /// at least one).
+    /// weight buffer of `weights` floats, a window ring of `window` variances per tree (each at
+    /// least one) and the hidden layers of an MLP of width `hidden` per tree (0: none).
     pub fn new(
         ctx: &GpuContext,
         shape: Shape,
         obs: usize,
         weights: usize,
         window: usize,
+        hidden: usize,
     ) -> Result<Self> {
-        check_fits(ctx, shape, weights)?;
+        check_fits(ctx, shape, weights, hidden)?;
         let mut tables = vec![0f32; 2 * TABLE_LEN];
         for i in 0..TABLE_LEN {
             tables[i] = (i as f32).ln();
@@ -146,7 +156,7 @@ impl Buffers {
             });
         let params = ctx.uniform("params", &Params::default());
         let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let storage = Storage::create(ctx, &dims(shape, obs, weights, window));
+        let storage = Storage::create(ctx, &dims(shape, obs, weights, window, hidden));
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(Error::device(format!(
                 "out of device memory for a forest of B x N = {} x {} nodes: {e}; lower the number of trees or `capacity`",

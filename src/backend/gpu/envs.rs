@@ -96,7 +96,7 @@ pub fn step_and_observe_on_device(
         actions: env.num_actions(),
         state_size: s,
     };
-    let bufs = Buffers::new(ctx, shape, env.obs_size(), 1, 1)?;
+    let bufs = Buffers::new(ctx, shape, env.obs_size(), 1, 1, 0)?;
     let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch])?;
     ctx.queue
         .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&env_params(env, shape)));
@@ -108,7 +108,7 @@ pub fn step_and_observe_on_device(
     {
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_bind_group(0, &bufs.bind_group, &[]);
-        dispatch(&mut pass, &pipes, Kernel::StepBatch, b, ctx);
+        dispatch(&mut pass, &pipes, Kernel::StepBatch, b, 0, ctx);
     }
     let data = ctx.submit_and_read(enc, &[&bufs.leaf_state, &bufs.trees, &bufs.leaf_obs])?;
     let next = bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s].to_vec();

@@ -350,6 +350,8 @@ pub enum Dim {
     W,
     /// Variances in a window baseline's ring (at least 1).
     K,
+    /// The MLP's hidden width h (at least 1).
+    H,
     /// A root summary row: 6 A + 2.
     Summary,
 }
@@ -371,6 +373,8 @@ pub struct Dims {
     pub w: usize,
     /// K (at least 1)
     pub k: usize,
+    /// H (at least 1; 0 without an MLP)
+    pub h: usize,
 }
 
 impl Dims {
@@ -388,6 +392,7 @@ impl Dims {
                 Dim::T2 => 2 * TABLE_LEN,
                 Dim::W => self.w.max(1),
                 Dim::K => self.k.max(1),
+                Dim::H => self.h.max(1),
                 Dim::Summary => 6 * self.a + 2,
             })
             .product()
@@ -499,6 +504,10 @@ crate::forest::forest_arrays!(storage_buffers {
     root_noise: f32 [B, A2] = 0.0,
     /// the window baseline's ring of past variances (from the host, which updates its copy)
     window: f32 [B, K] = 0.0,
+    /// the MLP's first hidden layer for every tree's leaf (shaders/mlp.wgsl)
+    mlp_h1: f32 [B, H] = 0.0,
+    /// the MLP's second hidden layer for every tree's leaf (shaders/mlp.wgsl)
+    mlp_h2: f32 [B, H] = 0.0,
 });
 
 /// What every phase shader starts with: the constants and codes, [`Params`], [`TreeGpu`] (as

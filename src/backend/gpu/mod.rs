@@ -24,4 +24,4 @@ pub mod pipelines;
 pub mod search;
 
 pub use device::{AdapterChoice, AdapterSummary, GpuContext, INSTALL_HINT, list_adapters};
-pub use search::GpuExecutor;
+pub use search::{GpuExecutor, MlpKernel};

@@ -22,6 +22,8 @@ pub const GUMBEL_WGSL: &str = include_str!("../../../shaders/gumbel.wgsl");
 pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
 /// `shaders/evaluate.wgsl`: step 3, the uniform evaluator and the MLP.
 pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
+/// `shaders/mlp.wgsl`: step 3 with the MLP as batched passes over all trees (a tiled GEMM).
+pub const MLP_WGSL: &str = include_str!("../../../shaders/mlp.wgsl");
 /// `shaders/backup.wgsl`: step 4, the backup and adaptive n_MCTS (4-1).
 pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
 /// `shaders/summary.wgsl`: a search's first and last passes.
@@ -48,6 +50,16 @@ pub enum Kernel {
     EvaluateMlp,
     /// `evaluate_mlp_rows`: the MLP, one thread per tree (h <= 128).
     EvaluateMlpRows,
+    /// `mlp_input`: the MLP's first layer for every tree, one thread per hidden unit.
+    MlpInput,
+    /// `mlp_hidden_tiled`: the MLP's second layer for all trees, a GEMM in 64 x 64 tiles staged in
+    /// workgroup memory.
+    MlpHiddenTiled,
+    /// `mlp_hidden_rows`: the same GEMM with one thread per tree and 16 units, no workgroup
+    /// memory (for software adapters).
+    MlpHiddenRows,
+    /// `mlp_heads`: the MLP's heads and softmax, 64 trees per workgroup.
+    MlpHeads,
     /// `backup`: the value up the path; adaptive n_MCTS at the end of the n_base phase.
     Backup,
     /// `begin`: stores root evaluations, mixes root noise, starts min-max extremes.
@@ -82,6 +94,10 @@ impl Kernel {
             Kernel::EvaluateUniform => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_uniform"),
             Kernel::EvaluateMlp => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp"),
             Kernel::EvaluateMlpRows => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp_rows"),
+            Kernel::MlpInput => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_input"),
+            Kernel::MlpHiddenTiled => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_hidden_tiled"),
+            Kernel::MlpHiddenRows => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_hidden_rows"),
+            Kernel::MlpHeads => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_heads"),
             Kernel::Backup => ("backup.wgsl", &[BACKUP_WGSL], "backup"),
             Kernel::Begin => ("summary.wgsl", &[SUMMARY_WGSL], "begin"),
             Kernel::Summary => ("summary.wgsl", &[SUMMARY_WGSL], "summary"),
@@ -91,19 +107,31 @@ impl Kernel {
         }
     }
 
-    /// Workgroups of `WORKGROUP` threads, one thread per tree (false: one workgroup per tree).
-    fn per_thread(self) -> bool {
-        self != Kernel::EvaluateMlp
+    /// Workgroups of one dispatch over `b` trees (and an MLP of hidden width `h`): one thread per
+    /// tree in workgroups of `WORKGROUP`, except where the kernel's docs say otherwise.
+    fn groups(self, b: usize, h: usize) -> u64 {
+        let (b, h, wg) = (b as u64, h.max(1) as u64, super::layout::WORKGROUP as u64);
+        match self {
+            Kernel::EvaluateMlp => b,
+            Kernel::MlpInput => (b * h).div_ceil(wg),
+            Kernel::MlpHiddenTiled => b.div_ceil(64) * h.div_ceil(64),
+            Kernel::MlpHiddenRows => b.div_ceil(wg) * h.div_ceil(16),
+            _ => b.div_ceil(wg),
+        }
     }
 
     /// The kernels a search may dispatch (compiled when a GPU executor is made).
-    pub const SEARCH: [Kernel; 12] = [
+    pub const SEARCH: [Kernel; 16] = [
         Kernel::Select,
         Kernel::Expand,
         Kernel::RootPrepare,
         Kernel::EvaluateUniform,
         Kernel::EvaluateMlp,
         Kernel::EvaluateMlpRows,
+        Kernel::MlpInput,
+        Kernel::MlpHiddenTiled,
+        Kernel::MlpHiddenRows,
+        Kernel::MlpHeads,
         Kernel::Backup,
         Kernel::Begin,
         Kernel::Summary,
@@ -174,20 +202,19 @@ impl Pipelines {
     }
 }
 
-/// Records kernel `k` over `b` trees into `pass` (the bind group already set).
+/// Records kernel `k` over `b` trees (with an MLP of hidden width `h`, 0 without) into `pass` (the
+/// bind group already set). Workgroups past 65535 go into a second dimension (the kernels fold
+/// `workgroup_id` back into one index).
 pub fn dispatch(
     pass: &mut wgpu::ComputePass<'_>,
     pipes: &Pipelines,
     k: Kernel,
     b: usize,
+    h: usize,
     ctx: &GpuContext,
 ) {
     pass.set_pipeline(pipes.get(k));
-    let groups = if k.per_thread() {
-        b.div_ceil(super::layout::WORKGROUP as usize) as u32
-    } else {
-        b as u32
-    };
+    let groups = k.groups(b, h).min(u32::MAX as u64) as u32;
     let max = ctx.limits.max_compute_workgroups_per_dimension.max(1);
     let x = groups.min(max);
     let y = groups.div_ceil(x.max(1)).max(1);

@@ -37,6 +37,42 @@ enum GpuEvaluator {
     Host,
 }
 
+/// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
+/// (`tiled`, the default, or `per-tree`), read when a GPU executor is made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MlpKernel {
+    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.
+    Tiled,
+    /// The same passes with the GEMM one thread per tree (`mlp_hidden_rows`).
+    Rows,
+    /// `shaders/evaluate.wgsl`: one matrix-vector product per tree (the kernel before the tiled
+    /// one, kept to compare against).
+    PerTree,
+}
+
+impl MlpKernel {
+    /// The choice `GROVE_GPU_MLP` names (unset or empty: tiled).
+    pub fn from_env() -> Result<Self> {
+        match std::env::var("GROVE_GPU_MLP").as_deref() {
+            Err(_) | Ok("") | Ok("tiled") => Ok(MlpKernel::Tiled),
+            Ok("per-tree") => Ok(MlpKernel::PerTree),
+            Ok("rows") => Ok(MlpKernel::Rows),
+            Ok(other) => Err(Error::config(format!(
+                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default) or `per-tree`"
+            ))),
+        }
+    }
+
+    /// `tiled` or `per-tree`, as `GROVE_GPU_MLP` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            MlpKernel::Tiled => "tiled",
+            MlpKernel::Rows => "rows",
+            MlpKernel::PerTree => "per-tree",
+        }
+    }
+}
+
 /// One step of a search's schedule on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Op {
@@ -45,6 +81,14 @@ enum Op {
     /// The host evaluates the flagged leaves (`Tree::leaf_eval`) of simulation `Some(i)`, or the
     /// unevaluated roots (`None`).
     HostEval(Option<u32>),
+}
+
+/// The hidden width the tiled MLP passes' activation buffers need (0 where they do not run).
+fn hidden_buffers(evaluator: GpuEvaluator, kernel: MlpKernel) -> usize {
+    match (evaluator, kernel) {
+        (GpuEvaluator::Mlp(m), MlpKernel::Tiled | MlpKernel::Rows) => m.hidden,
+        _ => 0,
+    }
 }
 
 impl GpuEvaluator {
@@ -63,6 +107,7 @@ pub struct GpuExecutor {
     env: Arc<dyn BatchEnv>,
     cfg: SearchConfig,
     evaluator: GpuEvaluator,
+    mlp_kernel: MlpKernel,
     bufs: Buffers,
     pipes: Pipelines,
     params: Params,
@@ -85,6 +130,18 @@ impl GpuExecutor {
         evaluator: &dyn Evaluator,
         cfg: SearchConfig,
         trees: usize,
+    ) -> Result<Self> {
+        Self::with_mlp_kernel(ctx, env, evaluator, cfg, trees, MlpKernel::from_env()?)
+    }
+
+    /// [`GpuExecutor::new`] with the MLP evaluated by `mlp_kernel` (whatever `GROVE_GPU_MLP` says).
+    pub fn with_mlp_kernel(
+        ctx: Arc<GpuContext>,
+        env: Arc<dyn BatchEnv>,
+        evaluator: &dyn Evaluator,
+        cfg: SearchConfig,
+        trees: usize,
+        mlp_kernel: MlpKernel,
     ) -> Result<Self> {
         cfg.validate()?;
         let b = trees;
@@ -180,7 +237,15 @@ impl GpuExecutor {
             };
         }
         let window = params.window_k.max(1) as usize;
-        let bufs = Buffers::new(&ctx, shape, env.obs_size(), evaluator.weights(), window)?;
+        let hidden = hidden_buffers(evaluator, mlp_kernel);
+        let bufs = Buffers::new(
+            &ctx,
+            shape,
+            env.obs_size(),
+            evaluator.weights(),
+            window,
+            hidden,
+        )?;
         let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &Kernel::SEARCH)?;
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
@@ -188,6 +253,7 @@ impl GpuExecutor {
             trees: vec![TreeGpu::default(); b],
             weights: None,
             used_max: 1,
+            mlp_kernel,
             ctx,
             env,
             cfg,
@@ -242,6 +308,7 @@ impl GpuExecutor {
             self.bufs.obs,
             self.evaluator.weights(),
             window,
+            hidden_buffers(self.evaluator, self.mlp_kernel),
         )?;
         let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
         self.params.n = shape.capacity as u32;
@@ -359,15 +426,15 @@ impl GpuExecutor {
         // dispatches of SIM_CHUNK simulations each (enough for the largest target); else (and when profiling, to time the phases apart) one
         // dispatch per phase and simulation. A host evaluator splits it into one submission per
         // simulation.
-        let eval = |sim: Option<u32>| match self.eval_kernel() {
-            Some(k) => Op::Run(k),
-            None => Op::HostEval(sim),
+        let eval = |sim: Option<u32>| -> Vec<Op> {
+            match self.eval_kernels() {
+                Some(ks) => ks.iter().map(|&k| Op::Run(k)).collect(),
+                None => vec![Op::HostEval(sim)],
+            }
         };
-        let mut schedule = vec![
-            Op::Run(Kernel::RootPrepare),
-            eval(None),
-            Op::Run(Kernel::Begin),
-        ];
+        let mut schedule = vec![Op::Run(Kernel::RootPrepare)];
+        schedule.extend(eval(None));
+        schedule.push(Op::Run(Kernel::Begin));
         let sims = search::max_simulations(stats, cfg);
         match (self.simulate_kernel(), self.profile.is_some()) {
             (Some(k), false) => {
@@ -377,12 +444,9 @@ impl GpuExecutor {
             }
             _ => {
                 for i in 0..sims {
-                    schedule.extend([
-                        Op::Run(Kernel::Select),
-                        Op::Run(Kernel::Expand),
-                        eval(Some(i)),
-                        Op::Run(Kernel::Backup),
-                    ]);
+                    schedule.extend([Op::Run(Kernel::Select), Op::Run(Kernel::Expand)]);
+                    schedule.extend(eval(Some(i)));
+                    schedule.push(Op::Run(Kernel::Backup));
                 }
             }
         }
@@ -427,7 +491,11 @@ impl GpuExecutor {
                 Kernel::RootPrepare
                 | Kernel::EvaluateUniform
                 | Kernel::EvaluateMlp
-                | Kernel::EvaluateMlpRows => times.evaluate += dt,
+                | Kernel::EvaluateMlpRows
+                | Kernel::MlpInput
+                | Kernel::MlpHiddenTiled
+                | Kernel::MlpHiddenRows
+                | Kernel::MlpHeads => times.evaluate += dt,
                 _ => times.other += dt,
             }
         }
@@ -535,28 +603,43 @@ impl GpuExecutor {
         Ok(())
     }
 
-    /// The evaluate kernel: uniform; the MLP one thread per tree for h <= 128 (fastest on software
-    /// adapters and fine on GPUs at these sizes), else one workgroup per tree.
     /// The simulation loop in a kernel for this evaluator, if it has one (`simulate.wgsl`; uniform
     /// only, see there).
     fn simulate_kernel(&self) -> Option<Kernel> {
-        match self.eval_kernel() {
-            Some(Kernel::EvaluateUniform) => Some(Kernel::SimulateUniform),
+        match self.eval_kernels() {
+            Some([Kernel::EvaluateUniform]) => Some(Kernel::SimulateUniform),
             _ => None,
         }
     }
 
-    /// The evaluate kernel, `None` for a host evaluator.
-    fn eval_kernel(&self) -> Option<Kernel> {
-        match self.evaluator {
-            GpuEvaluator::Uniform => Some(Kernel::EvaluateUniform),
+    /// The evaluate pass's kernels, `None` for a host evaluator. The MLP: by default the three
+    /// batched passes of `shaders/mlp.wgsl` (a tiled GEMM over all trees); with
+    /// `GROVE_GPU_MLP=per-tree` the per-tree kernels of `evaluate.wgsl` (one thread per tree for
+    /// h <= 128, else one workgroup per tree), kept to compare against.
+    fn eval_kernels(&self) -> Option<&'static [Kernel]> {
+        match (self.evaluator, self.mlp_kernel) {
+            (GpuEvaluator::Uniform, _) => Some(&[Kernel::EvaluateUniform]),
+            (GpuEvaluator::Mlp(_), MlpKernel::Tiled) => {
+                Some(&[Kernel::MlpInput, Kernel::MlpHiddenTiled, Kernel::MlpHeads])
+            }
+            (GpuEvaluator::Mlp(_), MlpKernel::Rows) => {
+                Some(&[Kernel::MlpInput, Kernel::MlpHiddenRows, Kernel::MlpHeads])
+            }
             // The one-thread-per-tree kernel is 2.3x faster on llvmpipe at h = 256, but its values
             // there are wrong (256-float private arrays; `tests/gpu.rs` mlp_pass_matches_candle).
-            GpuEvaluator::Mlp(m) if m.hidden <= code::MLP_ROWS_HIDDEN_MAX => {
-                Some(Kernel::EvaluateMlpRows)
+            (GpuEvaluator::Mlp(m), MlpKernel::PerTree) if m.hidden <= code::MLP_ROWS_HIDDEN_MAX => {
+                Some(&[Kernel::EvaluateMlpRows])
             }
-            GpuEvaluator::Mlp(_) => Some(Kernel::EvaluateMlp),
-            GpuEvaluator::Host => None,
+            (GpuEvaluator::Mlp(_), MlpKernel::PerTree) => Some(&[Kernel::EvaluateMlp]),
+            (GpuEvaluator::Host, _) => None,
+        }
+    }
+
+    /// The MLP's hidden width (0 without one): the tiled passes' dispatch size.
+    fn hidden(&self) -> usize {
+        match self.evaluator {
+            GpuEvaluator::Mlp(m) => m.hidden,
+            _ => 0,
         }
     }
 
@@ -566,7 +649,14 @@ impl GpuExecutor {
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_bind_group(0, &self.bufs.bind_group, &[]);
         for &k in kernels {
-            dispatch(&mut pass, &self.pipes, k, self.trees(), &self.ctx);
+            dispatch(
+                &mut pass,
+                &self.pipes,
+                k,
+                self.trees(),
+                self.hidden(),
+                &self.ctx,
+            );
         }
     }
 
@@ -659,6 +749,21 @@ impl GpuExecutor {
         Ok(())
     }
 
+    /// Fills the evaluate pass's outputs and scratch (`eval_prior`, `eval_value`, `mlp_h1`,
+    /// `mlp_h2`) with NaN, so that a test sees any value a kernel fails to write.
+    pub fn poison_evaluation(&self) {
+        let q = &self.ctx.queue;
+        for buf in [
+            &self.bufs.eval_prior,
+            &self.bufs.eval_value,
+            &self.bufs.mlp_h1,
+            &self.bufs.mlp_h2,
+        ] {
+            let nan = vec![f32::NAN; (buf.size() / 4) as usize];
+            q.write_buffer(buf, 0, bytemuck::cast_slice(&nan));
+        }
+    }
+
     /// The evaluate pass alone on `obs` (`[B, O]`, one row per tree): `(priors [B, A], values [B])`.
     /// For parity tests of the device evaluator (e.g. against `Mlp::predict`); leaves the trees'
     /// leaf records changed, so call it between searches only.
@@ -681,13 +786,13 @@ impl GpuExecutor {
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         ctx.queue
             .write_buffer(&self.bufs.leaf_obs, 0, bytemuck::cast_slice(obs));
-        let Some(eval) = self.eval_kernel() else {
+        let Some(eval) = self.eval_kernels() else {
             return Err(Error::config(
                 "this GPU search evaluates on the host; it has no evaluate pass of its own",
             ));
         };
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        self.encode(&mut enc, &[eval]);
+        self.encode(&mut enc, eval);
         let data = ctx.submit_and_read(enc, &[&self.bufs.eval_prior, &self.bufs.eval_value])?;
         Ok((
             bytemuck::cast_slice::<u8, f32>(&data[0])[..b * a].to_vec(),

@@ -6,9 +6,10 @@
 //
 //   mlp_input:  h1[j, t] = act(W1[j, :] . x[t, :] + b1[j])              one thread per (j, t)
 //   mlp_hidden: h2 = act(W2 h1 + b2)                                    a GEMM, two kernels:
-//     mlp_hidden_tiled: 64 x 64 output tiles per workgroup of 256 threads, 4 x 4 outputs per
-//       thread in registers, each step of GEMM_K = 16 along h staging a [16, 64] block of h1 and
-//       of W2 in workgroup memory (8 KiB) with neighbouring threads on neighbouring addresses;
+//     mlp_hidden_tiled: 64 x 64 output tiles per workgroup of GEMM_THREADS = 64 threads, 8 x 8
+//       outputs per thread in registers, each step of GEMM_K = 16 along h staging a [16, 64]
+//       block of h1 and of W2 in workgroup memory (8 KiB) with neighbouring threads on
+//       neighbouring addresses;
 //     mlp_hidden_rows: one thread per tree and LANE_COLS = 16 units, no workgroup memory: every
 //       thread of a workgroup reads the same weight (a broadcast) and its own tree's h1 (adjacent
 //       to its neighbours'), which is what a software adapter (SIMD lanes over trees) runs fastest;

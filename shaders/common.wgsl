@@ -24,6 +24,12 @@ fn tree_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WORKGROUP;
 }
 
+// The workgroup's index in a dispatch folded into two dimensions (`pipelines::dispatch`), for
+// kernels whose unit is a workgroup (a tree, a tile).
+fn workgroup_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return wid.x + wid.y * nwg.x;
+}
+
 // ln n and sqrt n as the host's f32 `ln` and `sqrt` give them (identical scores on both backends),
 // from the table where n < T.
 fn ln_u(n: u32) -> f32 {

@@ -10,7 +10,8 @@
 // `PARAM_NAMES` order: W1 [h, O], b1 [h], W2 [h, h], b2 [h], Wp [A, h], bp [A], wv [1, h], bv [1]
 // (row-major, so W[j, i] is at j * cols + i; offsets from `mlp_offsets()`, generated from
 // layout.rs). One workgroup of WORKGROUP threads per tree; h <= MLP_HIDDEN_MAX,
-// A + 1 <= MLP_OUTPUTS_MAX.
+// A + 1 <= MLP_OUTPUTS_MAX. Both MLP kernels here run only with GROVE_GPU_MLP=per-tree; by
+// default the MLP runs as mlp.wgsl's batched passes over all trees.
 
 @compute @workgroup_size(WORKGROUP)
 fn evaluate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -72,7 +73,7 @@ fn store_heads(t: u32, raw: array<f32, MLP_OUTPUTS_MAX>, bp: u32, bv: u32) {
 fn evaluate_mlp(@builtin(workgroup_id) wid: vec3<u32>,
                 @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let t = wid.x + wid.y * nwg.x;
+    let t = workgroup_index(wid, nwg);
     if lid == 0u {
         wflag = 0u;
         if t < P.b {

@@ -55,7 +55,7 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
     let h = P.hidden;
     let b = P.b;
     let row_tiles = (b + GEMM_TILE - 1u) / GEMM_TILE;
-    let tile = wid.x + wid.y * nwg.x;
+    let tile = workgroup_index(wid, nwg);
     let row0 = (tile % row_tiles) * GEMM_TILE;
     let col0 = (tile / row_tiles) * GEMM_TILE;
     if col0 >= h {
@@ -123,7 +123,7 @@ fn mlp_hidden_rows(@builtin(workgroup_id) wid: vec3<u32>,
     let h = P.hidden;
     let b = P.b;
     let row_tiles = (b + WORKGROUP - 1u) / WORKGROUP;
-    let tile = wid.x + wid.y * nwg.x;
+    let tile = workgroup_index(wid, nwg);
     let t = (tile % row_tiles) * WORKGROUP + lid;
     let col0 = (tile / row_tiles) * LANE_COLS;
     if col0 >= h || t >= b {

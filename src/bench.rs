@@ -254,14 +254,6 @@ fn case(
         tree_reuse: false,
         ..SearchConfig::preset(preset)?
     };
-    let shape = |trees, capacity| Shape {
-        trees,
-        capacity,
-        actions: env.num_actions(),
-        state_size: env.state_size(),
-    };
-    let forest_bytes = Forest::bytes_for(shape(b, cfg.resolved_capacity())) as f64;
-    let node_bytes = (Forest::bytes_for(shape(1, 2)) - Forest::bytes_for(shape(1, 1))) as f64;
     let evaluator: Box<dyn Evaluator> = match mlp {
         Some(m) => Box::new(m.clone()),
         None => Box::new(UniformEvaluator),
@@ -295,6 +287,16 @@ fn case(
         .iter()
         .map(|&k| k as f64)
         .sum::<f64>();
+    let shape = searcher.shape();
+    let forest_bytes = Forest::bytes_for(shape) as f64;
+    let tree_bytes = |capacity| {
+        Forest::bytes_for(Shape {
+            trees: 1,
+            capacity,
+            ..shape
+        })
+    };
+    let node_bytes = (tree_bytes(2) - tree_bytes(1)) as f64;
     let phases = searcher.phase_times().unwrap_or_default();
     searcher.set_profiling(false);
     times.sort_by(f64::total_cmp);

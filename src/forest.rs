@@ -18,6 +18,11 @@ pub const NONE: i32 = -1;
 /// `remap` of a subtree node that [`Trees::reroot`] drops because the kept part is full.
 const DROPPED: i32 = -2;
 
+/// The most nodes any tree of `next_free` (`[B]`, a forest's or a device's copy) uses.
+pub fn nodes_in_use(next_free: &[u32]) -> usize {
+    next_free.iter().copied().max().unwrap_or(1) as usize
+}
+
 /// The sizes of a forest.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shape {
@@ -161,8 +166,8 @@ macro_rules! define_forest {
             /// in use kept where they are, the others empty (how a forest grows). Errors when
             /// `capacity` is below the nodes some tree uses.
             pub fn with_capacity(&self, capacity: usize) -> Result<Forest> {
-                let used = self.next_free.iter().copied().max().unwrap_or(1) as usize;
-                if capacity < used.max(1) {
+                let used = nodes_in_use(&self.next_free);
+                if capacity < used {
                     return Err(Error::config(format!(
                         "a forest of {capacity} nodes per tree cannot hold these trees: one uses {used} nodes"
                     )));

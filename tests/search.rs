@@ -364,18 +364,21 @@ fn default_capacity_holds_one_search_and_grows_for_kept_subtrees() {
         n_max: 48,
         baseline: Baseline::AllHistory,
     };
-    for (reuse, sims, want) in [
-        (false, Simulations::Fixed { n: 32 }, 33),
-        (true, Simulations::Fixed { n: 32 }, 66),
-        (true, adaptive, 130),
+    // (tree reuse, simulations, first capacity, whether these 30 decisions outgrow it)
+    for (reuse, sims, want, grows) in [
+        (false, Simulations::Fixed { n: 32 }, 33, false),
+        (true, Simulations::Fixed { n: 16 }, 34, true),
+        (true, adaptive, 130, false),
     ] {
+        // A small c concentrates the search, so kept subtrees outgrow 2 (n + 1).
         let cfg = SearchConfig {
             tree_reuse: reuse,
             simulations: sims,
+            c: CSchedule::constant(0.05),
             ..config("thesis", 32)
         };
         assert_eq!(cfg.resolved_capacity(), want);
-        let keep = cfg.kept_max(want);
+        assert_eq!(cfg.kept_max(want), usize::MAX, "a growing forest keeps all");
         let mut p = planner(env.clone(), cfg, 8);
         let mut roots = vec![0.0; 8 * 4];
         env.reset(4, &mut roots).unwrap();
@@ -388,20 +391,25 @@ fn default_capacity_holds_one_search_and_grows_for_kept_subtrees() {
             let tr = p.advance(&actions).unwrap();
             trimmed += tr.trimmed.iter().sum::<u32>();
             let done = tr.terminated.clone();
+            let capacity = p.shape().capacity;
             assert!(
                 p.forest()
                     .unwrap()
                     .next_free()
                     .iter()
-                    .all(|&k| k as usize <= keep)
+                    .all(|&k| k as usize <= capacity)
             );
             for t in (0..8).filter(|&t| done[t]) {
                 p.reset_tree(t, &[0.0; 4]).unwrap();
             }
         }
-        // capacity = 0 grows instead of dropping kept nodes
+        // capacity = 0 grows instead of dropping kept nodes; without reuse one search always fits
         assert_eq!(trimmed, 0, "reuse {reuse}");
-        assert!(p.shape().capacity >= want);
+        if grows {
+            assert!(p.shape().capacity > want, "never grew from {want}");
+        } else {
+            assert_eq!(p.shape().capacity, want, "reuse {reuse}");
+        }
     }
 }
 

@@ -15,7 +15,7 @@ use super::{Executor, ExecutorInfo, PhaseTimes, Transition};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
-use crate::forest::{Forest, Shape, Trees};
+use crate::forest::{self, Forest, Shape, Trees};
 use crate::search::stats::StatsChunk;
 use crate::search::{
     self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand, leaf_key,
@@ -104,9 +104,10 @@ impl Executor for CpuExecutor {
         let mut trees = self.forest.trees_mut();
         for (t, &a) in actions.iter().enumerate() {
             let mut tree = trees.tree(t);
-            let kept = match self.config.tree_reuse {
-                true => tree.reroot(a as usize, keep),
-                false => None,
+            let kept = if self.config.tree_reuse {
+                tree.reroot(a as usize, keep)
+            } else {
+                None
             };
             out.reused[t] = kept.is_some();
             out.trimmed[t] = kept.unwrap_or(0) as u32;
@@ -131,7 +132,7 @@ impl Executor for CpuExecutor {
     }
 
     fn nodes_in_use(&self) -> usize {
-        self.forest.next_free().iter().copied().max().unwrap_or(1) as usize
+        forest::nodes_in_use(self.forest.next_free())
     }
 
     fn set_capacity(&mut self, capacity: usize) -> Result<()> {

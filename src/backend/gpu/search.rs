@@ -17,7 +17,7 @@ use super::pipelines::{Kernel, Pipelines, dispatch};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result, check_len};
 use crate::eval::{Activation, DeviceEvaluator, Evaluator, Mlp, MlpShape};
-use crate::forest::{Forest, Shape};
+use crate::forest::{self, Forest, Shape};
 use crate::search::{
     self, Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations,
     TieBreak, gumbel,
@@ -38,7 +38,7 @@ enum GpuEvaluator {
 }
 
 /// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
-/// (`tiled`, the default, or `per-tree`), read when a GPU executor is made.
+/// (`tiled`, the default, `rows` or `per-tree`), read when a GPU executor is made.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MlpKernel {
     /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.
@@ -58,17 +58,8 @@ impl MlpKernel {
             Ok("per-tree") => Ok(MlpKernel::PerTree),
             Ok("rows") => Ok(MlpKernel::Rows),
             Ok(other) => Err(Error::config(format!(
-                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default) or `per-tree`"
+                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default), `rows` or `per-tree`"
             ))),
-        }
-    }
-
-    /// `tiled` or `per-tree`, as `GROVE_GPU_MLP` spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            MlpKernel::Tiled => "tiled",
-            MlpKernel::Rows => "rows",
-            MlpKernel::PerTree => "per-tree",
         }
     }
 }
@@ -83,8 +74,9 @@ enum Op {
     HostEval(Option<u32>),
 }
 
-/// The hidden width the tiled MLP passes' activation buffers need (0 where they do not run).
-fn hidden_buffers(evaluator: GpuEvaluator, kernel: MlpKernel) -> usize {
+/// The hidden width of the batched MLP passes (`shaders/mlp.wgsl`): their activation buffers' and
+/// dispatches' size; 0 where they do not run.
+fn batched_hidden(evaluator: GpuEvaluator, kernel: MlpKernel) -> usize {
     match (evaluator, kernel) {
         (GpuEvaluator::Mlp(m), MlpKernel::Tiled | MlpKernel::Rows) => m.hidden,
         _ => 0,
@@ -237,7 +229,7 @@ impl GpuExecutor {
             };
         }
         let window = params.window_k.max(1) as usize;
-        let hidden = hidden_buffers(evaluator, mlp_kernel);
+        let hidden = batched_hidden(evaluator, mlp_kernel);
         let bufs = Buffers::new(
             &ctx,
             shape,
@@ -308,7 +300,7 @@ impl GpuExecutor {
             self.bufs.obs,
             self.evaluator.weights(),
             window,
-            hidden_buffers(self.evaluator, self.mlp_kernel),
+            batched_hidden(self.evaluator, self.mlp_kernel),
         )?;
         let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
         self.params.n = shape.capacity as u32;
@@ -320,7 +312,7 @@ impl GpuExecutor {
         self.bufs = bufs;
         self.pipes = pipes;
         self.weights = None;
-        self.used_max = forest.next_free().iter().copied().max().unwrap_or(1) as usize;
+        self.used_max = forest::nodes_in_use(forest.next_free());
         Ok(())
     }
 
@@ -507,7 +499,7 @@ impl GpuExecutor {
         let out: &[f32] = bytemuck::cast_slice(&data[0]);
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
-        self.used_max = next_free.iter().copied().max().unwrap_or(1) as usize;
+        self.used_max = forest::nodes_in_use(next_free);
         let row = 6 * a + 2;
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
@@ -591,7 +583,7 @@ impl GpuExecutor {
         )?;
         let dev: &[TreeGpu] = bytemuck::cast_slice(&data[1]);
         let next_free: &[u32] = bytemuck::cast_slice(&data[2]);
-        self.used_max = next_free.iter().copied().max().unwrap_or(1) as usize;
+        self.used_max = forest::nodes_in_use(next_free);
         out.next_states
             .copy_from_slice(&bytemuck::cast_slice::<u8, f32>(&data[0])[..b * s]);
         for (t, d) in dev.iter().enumerate() {
@@ -613,8 +605,8 @@ impl GpuExecutor {
     }
 
     /// The evaluate pass's kernels, `None` for a host evaluator. The MLP: by default the three
-    /// batched passes of `shaders/mlp.wgsl` (a tiled GEMM over all trees); with
-    /// `GROVE_GPU_MLP=per-tree` the per-tree kernels of `evaluate.wgsl` (one thread per tree for
+    /// batched passes of `shaders/mlp.wgsl` (a tiled GEMM over all trees; `rows`, the GEMM one
+    /// thread per tree); with `GROVE_GPU_MLP=per-tree` the per-tree kernels of `evaluate.wgsl` (one thread per tree for
     /// h <= 128, else one workgroup per tree), kept to compare against.
     fn eval_kernels(&self) -> Option<&'static [Kernel]> {
         match (self.evaluator, self.mlp_kernel) {
@@ -635,14 +627,6 @@ impl GpuExecutor {
         }
     }
 
-    /// The MLP's hidden width (0 without one): the tiled passes' dispatch size.
-    fn hidden(&self) -> usize {
-        match self.evaluator {
-            GpuEvaluator::Mlp(m) => m.hidden,
-            _ => 0,
-        }
-    }
-
     /// Records `kernels` over all trees into `enc`, as one compute pass with the forest's bind
     /// group.
     fn encode(&self, enc: &mut wgpu::CommandEncoder, kernels: &[Kernel]) {
@@ -654,7 +638,7 @@ impl GpuExecutor {
                 &self.pipes,
                 k,
                 self.trees(),
-                self.hidden(),
+                batched_hidden(self.evaluator, self.mlp_kernel),
                 &self.ctx,
             );
         }
@@ -849,7 +833,7 @@ impl Executor for GpuExecutor {
             return self.rebuild(forest);
         }
         self.bufs.upload(&self.ctx, forest);
-        self.used_max = forest.next_free().iter().copied().max().unwrap_or(1) as usize;
+        self.used_max = forest::nodes_in_use(forest.next_free());
         Ok(())
     }
 

@@ -75,9 +75,9 @@ fn end_of_phase(t: u32) {
         trees[t].sims_wanted += extra;
         // A Gumbel search's second Sequential Halving phase starts from the root's visits now.
         if P.formula == FORMULA_GUMBEL && extra > 0u {
-            let g = t * P.n;
+            let g = node_at(t, 0u);
             for (var k = 0u; k < P.a; k++) {
-                root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[g * P.a + k]);
+                root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[edge_at(g, k)]);
             }
         }
     }
@@ -97,7 +97,6 @@ fn backup_tree(t: u32) {
     if trees[t].running == 0u {
         return;
     }
-    let base = t * P.n;
     let kind = trees[t].leaf_kind;
     var node = trees[t].leaf_node;
     var value = 0.0;
@@ -108,29 +107,29 @@ fn backup_tree(t: u32) {
     if kind == KIND_EXPAND {
         let c = trees[t].leaf_child;
         if c >= 0 {
-            let gc = base + u32(c);
+            let gc = node_at(t, u32(c));
             if trees[t].leaf_done == 0u {
                 for (var k = 0u; k < P.a; k++) {
-                    prior[gc * P.a + k] = eval_prior[t * P.a + k];
+                    prior[edge_at(gc, k)] = eval_prior[t * P.a + k];
                 }
                 raw_value[gc] = value;
             }
             node_visits[gc] = 1u;
         }
-        let e = (base + node) * P.a + trees[t].leaf_action;
+        let e = edge_at(node_at(t, node), trees[t].leaf_action);
         g = reward[e] + P.gamma * value;
         update_edge(t, e, g);
     } else if kind == KIND_DEPTH {
-        g = raw_value[base + node];
+        g = raw_value[node_at(t, node)];
     }
-    node_visits[base + node] += 1u;
+    node_visits[node_at(t, node)] += 1u;
     loop {
-        let p = parent[base + node];
+        let p = parent[node_at(t, node)];
         if p == NONE {
             break;
         }
-        let gp = base + u32(p);
-        let e = gp * P.a + action_from_parent[base + node];
+        let gp = node_at(t, u32(p));
+        let e = edge_at(gp, action_from_parent[node_at(t, node)]);
         g = reward[e] + P.gamma * g;
         update_edge(t, e, g);
         node_visits[gp] += 1u;

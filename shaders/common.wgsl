@@ -1,10 +1,12 @@
 // common.wgsl: the helpers every grove pass shares. Prepended to every phase shader (after it come
 // the environment and the phase itself).
 //
-// Shapes (B trees, N nodes per tree, A actions, S state values, O observation values); node arrays
-// are indexed [t * N + node], edge arrays [(t * N + node) * A + a], states [(t * N + node) * S + k],
-// exactly as `grove::forest::Forest` on the CPU. Node indices stored in `parent` and `child` are
-// local to their tree (0..N).
+// Shapes (B trees, N nodes per tree, A actions, S state values, O observation values). The forest's
+// arrays ([B, N], [B, N, A], [B, N, S]) are laid out in blocks of TREE_BLOCK trees with the tree
+// innermost (layout.rs `ForestLayout`), and are indexed only through node_at, edge_at and state_at
+// below; TREE_BLOCK = 1 is `grove::forest::Forest`'s layout on the CPU. The per-tree arrays
+// (leaf_state [B, S], leaf_obs [B, O], eval_prior [B, A], ...) are row-major, [t * S + k]. Node
+// indices stored in `parent` and `child` are local to their tree (0..N).
 
 // `Params` (as `P`), `Tree` (as `trees[t]`), every binding, `State`, `WORKGROUP`, `S_MAX` and
 // the named codes (FORMULA_*, Q_INIT_*, Q_NORM_*, ACT_*, BASELINE_*, KIND_*) come before this
@@ -30,6 +32,26 @@ fn workgroup_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wid.x + wid.y * nwg.x;
 }
 
+// The global index of node i of tree t in the [B, N] arrays: ((t / TREE_BLOCK) * N + i) *
+// TREE_BLOCK + t % TREE_BLOCK, so the threads of neighbouring trees at the same node touch
+// neighbouring words (t * N + i where TREE_BLOCK = 1).
+fn node_at(t: u32, i: u32) -> u32 {
+    return ((t / TREE_BLOCK) * P.n + i) * TREE_BLOCK + t % TREE_BLOCK;
+}
+
+// Edge a of global node g (from node_at) in the [B, N, A] arrays:
+// (((t / TREE_BLOCK) * N + i) * A + a) * TREE_BLOCK + t % TREE_BLOCK (g * A + a where TREE_BLOCK = 1).
+fn edge_at(g: u32, a: u32) -> u32 {
+    let lane = g % TREE_BLOCK;
+    return (g - lane) * P.a + a * TREE_BLOCK + lane;
+}
+
+// Value k of global node g's state in the [B, N, S] array, as edge_at with S for A.
+fn state_at(g: u32, k: u32) -> u32 {
+    let lane = g % TREE_BLOCK;
+    return (g - lane) * P.s + k * TREE_BLOCK + lane;
+}
+
 // ln n and sqrt n as the host's f32 `ln` and `sqrt` give them (identical scores on both backends),
 // from the table where n < T.
 fn ln_u(n: u32) -> f32 {
@@ -47,13 +69,13 @@ fn sqrt_u(n: u32) -> f32 {
 }
 
 // The node's mean value estimate (V(s) + sum_a W(s, a)) / (1 + sum_a n(s, a)), summed in action
-// order as `search::policy::mean_value`. `g` is the global node index t * N + node.
+// order as `search::policy::mean_value`. `g` is the global node index node_at(t, node).
 fn mean_value(g: u32) -> f32 {
     var w = raw_value[g];
     var n = 1u;
     for (var k = 0u; k < P.a; k++) {
-        w += edge_value_sum[g * P.a + k];
-        n += edge_visits[g * P.a + k];
+        w += edge_value_sum[edge_at(g, k)];
+        n += edge_visits[edge_at(g, k)];
     }
     return w / f32(n);
 }

@@ -14,7 +14,7 @@
 fn load_state(g: u32) -> State {
     var s: State;
     for (var k = 0u; k < P.s; k++) {
-        s[k] = state[g * P.s + k];
+        s[k] = state[state_at(g, k)];
     }
     return s;
 }
@@ -45,18 +45,18 @@ fn expand_tree(t: u32) {
     }
     let node = trees[t].leaf_node;
     let a = trees[t].leaf_action;
-    let g = t * P.n + node;
+    let g = node_at(t, node);
     let step = env_step(load_state(g), a);
-    reward[g * P.a + a] = step.reward;
+    reward[edge_at(g, a)] = step.reward;
     let fresh = next_free[t];
     if fresh < P.n {
         next_free[t] = fresh + 1u;
-        let c = t * P.n + fresh;
+        let c = node_at(t, fresh);
         parent[c] = i32(node);
         action_from_parent[c] = a;
-        child[g * P.a + a] = i32(fresh);
+        child[edge_at(g, a)] = i32(fresh);
         for (var k = 0u; k < P.s; k++) {
-            state[c * P.s + k] = step.next[k];
+            state[state_at(c, k)] = step.next[k];
         }
         terminal[c] = u32(step.done);
         trees[t].leaf_child = i32(fresh);
@@ -79,7 +79,7 @@ fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= P.b {
         return;
     }
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     if node_visits[g] == 0u {
         let s = load_state(g);
         store_obs(t, s);
@@ -100,7 +100,7 @@ fn step_batch(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= P.b {
         return;
     }
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     let step = env_step(load_state(g), action_from_parent[g]);
     for (var k = 0u; k < P.s; k++) {
         leaf_state[t * P.s + k] = step.next[k];

@@ -11,28 +11,27 @@
 // kept nodes did not fit (P.kept_max).
 
 fn clear_nodes(t: u32, lo: u32, hi: u32) {
-    let base = t * P.n;
     for (var i = lo; i < hi; i++) {
-        let g = base + i;
+        let g = node_at(t, i);
         parent[g] = NONE;
         node_visits[g] = 0u;
         raw_value[g] = 0.0;
         terminal[g] = 0u;
         for (var k = 0u; k < P.a; k++) {
-            child[g * P.a + k] = NONE;
-            prior[g * P.a + k] = 0.0;
-            reward[g * P.a + k] = 0.0;
-            edge_visits[g * P.a + k] = 0u;
-            edge_value_sum[g * P.a + k] = 0.0;
+            child[edge_at(g, k)] = NONE;
+            prior[edge_at(g, k)] = 0.0;
+            reward[edge_at(g, k)] = 0.0;
+            edge_visits[edge_at(g, k)] = 0u;
+            edge_value_sum[edge_at(g, k)] = 0.0;
         }
     }
 }
 
 fn reset_tree(t: u32) {
     clear_nodes(t, 0u, next_free[t]);
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     for (var k = 0u; k < P.s; k++) {
-        state[g * P.s + k] = leaf_state[t * P.s + k];
+        state[state_at(g, k)] = leaf_state[t * P.s + k];
     }
     next_free[t] = 1u;
 }
@@ -52,8 +51,7 @@ const DROPPED: i32 = -2;
 // Trees::reroot (at most P.kept_max nodes kept, the first in creation order; trees[t].trimmed
 // counts the rest); false where the root's edge `a` has no child.
 fn reroot(t: u32, a: u32) -> bool {
-    let base = t * P.n;
-    let nr = child[base * P.a + a];
+    let nr = child[edge_at(node_at(t, 0u), a)];
     if nr == NONE {
         return false;
     }
@@ -61,53 +59,53 @@ fn reroot(t: u32, a: u32) -> bool {
     let used = next_free[t];
     let keep = max(P.kept_max, 1u);
     for (var i = 0u; i < used; i++) {
-        remap[base + i] = NONE;
+        remap[node_at(t, i)] = NONE;
     }
-    remap[base + new_root] = 0;
+    remap[node_at(t, new_root)] = 0;
     var kept = 1u;
     var dropped = 0u;
     for (var i = new_root + 1u; i < used; i++) {
-        let p = parent[base + i];
-        if p >= 0 && remap[base + u32(p)] != NONE {
+        let p = parent[node_at(t, i)];
+        if p >= 0 && remap[node_at(t, u32(p))] != NONE {
             if kept < keep {
-                remap[base + i] = i32(kept);
+                remap[node_at(t, i)] = i32(kept);
                 kept += 1u;
             } else {
-                remap[base + i] = DROPPED;
+                remap[node_at(t, i)] = DROPPED;
                 dropped += 1u;
             }
         }
     }
     trees[t].trimmed = dropped;
     for (var old = new_root; old < used; old++) {
-        let m = remap[base + old];
+        let m = remap[node_at(t, old)];
         if m < 0 {
             continue;
         }
         let nw = u32(m);
-        let go = base + old;
-        let gn = base + nw;
+        let go = node_at(t, old);
+        let gn = node_at(t, nw);
         if nw == 0u {
             parent[gn] = NONE;
             action_from_parent[gn] = 0u;
         } else {
-            parent[gn] = remap[base + u32(parent[go])];
+            parent[gn] = remap[node_at(t, u32(parent[go]))];
             action_from_parent[gn] = action_from_parent[go];
         }
         node_visits[gn] = node_visits[go];
         raw_value[gn] = raw_value[go];
         terminal[gn] = terminal[go];
         for (var k = 0u; k < P.s; k++) {
-            state[gn * P.s + k] = state[go * P.s + k];
+            state[state_at(gn, k)] = state[state_at(go, k)];
         }
         for (var k = 0u; k < P.a; k++) {
-            let eo = go * P.a + k;
-            let en = gn * P.a + k;
+            let eo = edge_at(go, k);
+            let en = edge_at(gn, k);
             let c = child[eo];
             if c == NONE {
                 child[en] = NONE;
             } else {
-                child[en] = max(remap[base + u32(c)], NONE); // a DROPPED child: unexpanded
+                child[en] = max(remap[node_at(t, u32(c))], NONE); // a DROPPED child: unexpanded
             }
             prior[en] = prior[eo];
             reward[en] = reward[eo];
@@ -127,10 +125,10 @@ fn advance(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= P.b {
         return;
     }
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     var s: State;
     for (var k = 0u; k < P.s; k++) {
-        s[k] = state[g * P.s + k];
+        s[k] = state[state_at(g, k)];
     }
     let a = trees[t].leaf_action;
     let step = env_step(s, a);

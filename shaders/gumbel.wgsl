@@ -116,7 +116,7 @@ fn completed_of(g: u32) -> Completed {
     var p_sum = 0.0f;
     var pq_sum = 0.0f;
     for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
+        let e = edge_at(g, k);
         let n = edge_visits[e];
         if n > 0u {
             let pk = max(prior[e], F32_MIN_POSITIVE);
@@ -134,7 +134,7 @@ fn completed_of(g: u32) -> Completed {
     var lo = P.inf;
     var hi = -P.inf;
     for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
+        let e = edge_at(g, k);
         var q = v_mix;
         if edge_visits[e] > 0u {
             q = edge_q(e);
@@ -168,13 +168,13 @@ fn gumbel_interior(g: u32) -> u32 {
     let c = completed_of(g);
     var sum = 0.0f;
     for (var k = 0u; k < P.a; k++) {
-        sum = sum + gumbel_weight(c, g * P.a + k);
+        sum = sum + gumbel_weight(c, edge_at(g, k));
     }
     let total = f32(c.visits);
     var best = 0u;
     var best_score = -bitcast<f32>(F32_INF_BITS);
     for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
+        let e = edge_at(g, k);
         var pi = 0.0f;
         if sum > 0.0 {
             pi = gumbel_weight(c, e) / sum;
@@ -197,7 +197,7 @@ fn gumbel_root(t: u32, g: u32, i: u32, n: u32) -> u32 {
     var most = 0u;
     var any = false;
     for (var k = 0u; k < P.a; k++) {
-        let v = edge_visits[g * P.a + k] - min(u32(root_noise[row + P.a + k]), edge_visits[g * P.a + k]);
+        let v = edge_visits[edge_at(g, k)] - min(u32(root_noise[row + P.a + k]), edge_visits[edge_at(g, k)]);
         most = max(most, v);
         any = any || v == wanted_first;
     }
@@ -209,7 +209,7 @@ fn gumbel_root(t: u32, g: u32, i: u32, n: u32) -> u32 {
     var best_score = 0.0f;
     var found = false;
     for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
+        let e = edge_at(g, k);
         let v = edge_visits[e] - min(u32(root_noise[row + P.a + k]), edge_visits[e]);
         if v != wanted {
             continue;

@@ -43,7 +43,7 @@ fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
     let sim = rng_shl64(vec2<u32>(trees[t].sims_done, trees[t].decisions), 16u);
     let rng_base = vec2<u32>(trees[t].rng_lo, trees[t].rng_hi);
     for (var k = 0u; k < P.a; k++) {
-        let e = g * P.a + k;
+        let e = edge_at(g, k);
         let n_sa = edge_visits[e];
         let p = prior[e];
         var tier = 0u;
@@ -94,11 +94,10 @@ fn select_tree(t: u32) {
     }
     trees[t].running = 1u;
     let norm = normalization(t);
-    let base = t * P.n;
     var node = 0u;
     var depth = 0u;
     loop {
-        let g = base + node;
+        let g = node_at(t, node);
         if terminal[g] != 0u {
             trees[t].leaf_kind = KIND_TERMINAL;
             break;
@@ -108,7 +107,7 @@ fn select_tree(t: u32) {
             break;
         }
         let a = choose(t, g, norm, depth);
-        let next = child[g * P.a + a];
+        let next = child[edge_at(g, a)];
         if next == NONE {
             trees[t].leaf_kind = KIND_EXPAND;
             trees[t].leaf_action = a;

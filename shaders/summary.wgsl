@@ -21,10 +21,10 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= P.b {
         return;
     }
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     if trees[t].leaf_eval != 0u {
         for (var k = 0u; k < P.a; k++) {
-            prior[g * P.a + k] = eval_prior[t * P.a + k];
+            prior[edge_at(g, k)] = eval_prior[t * P.a + k];
         }
         raw_value[g] = eval_value[t];
         node_visits[g] = 1u;
@@ -35,22 +35,22 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
     if P.noise != 0u {
         let row = t * 2u * P.a;
         for (var k = 0u; k < P.a; k++) {
-            let p = prior[g * P.a + k];
+            let p = prior[edge_at(g, k)];
             root_noise[row + P.a + k] = p;
-            prior[g * P.a + k] = (1.0 - P.noise_fraction) * p + P.noise_fraction * root_noise[row + k];
+            prior[edge_at(g, k)] = (1.0 - P.noise_fraction) * p + P.noise_fraction * root_noise[row + k];
         }
     }
     if P.formula == FORMULA_GUMBEL {
         for (var k = 0u; k < P.a; k++) {
-            root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[g * P.a + k]);
+            root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[edge_at(g, k)]);
         }
     }
     var lo = P.inf;
     var hi = -P.inf;
     for (var k = 0u; k < P.a; k++) {
-        let n_sa = edge_visits[g * P.a + k];
+        let n_sa = edge_visits[edge_at(g, k)];
         if n_sa > 0u {
-            let q = edge_value_sum[g * P.a + k] / f32(n_sa);
+            let q = edge_value_sum[edge_at(g, k)] / f32(n_sa);
             lo = min(lo, q);
             hi = max(hi, q);
         }
@@ -68,11 +68,11 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
     }
     let a = P.a;
     let row = t * (6u * a + 2u);
-    let g = t * P.n;
+    let g = node_at(t, 0u);
     // The root priors without this search's noise (search::finish_search restores them too).
     if P.noise != 0u {
         for (var k = 0u; k < a; k++) {
-            prior[g * a + k] = root_noise[t * 2u * a + a + k];
+            prior[edge_at(g, k)] = root_noise[t * 2u * a + a + k];
         }
     }
     let norm = normalization(t);
@@ -85,7 +85,7 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         q_init = v;
     }
     for (var k = 0u; k < a; k++) {
-        let e = g * a + k;
+        let e = edge_at(g, k);
         let n_sa = edge_visits[e];
         let p = prior[e];
         var q = q_init;

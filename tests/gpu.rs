@@ -2,6 +2,7 @@
 //! fail when the variable CI is set and otherwise print that they were skipped.
 
 use grove::backend::ExecutorInfo;
+use grove::backend::gpu::layout::ForestLayout;
 use grove::backend::gpu::{
     AdapterChoice, GpuContext, GpuExecutor, INSTALL_HINT, MlpKernel, envs, list_adapters,
 };
@@ -49,6 +50,12 @@ fn context() -> Option<Arc<GpuContext>> {
             None
         }
     }
+}
+
+/// `ctx` once per forest layout: the CPU's rows, and trees in blocks of 32 (the hardware
+/// default), so every parity test below holds for both.
+fn layouts(ctx: &Arc<GpuContext>) -> [Arc<GpuContext>; 2] {
+    [ForestLayout::Rows, ForestLayout::Blocked].map(|l| Arc::new(ctx.with_forest_layout(l)))
 }
 
 /// Environments the GPU backend runs, with a box of plausible states to draw from per dimension.
@@ -323,6 +330,30 @@ fn compare_uniform_with(
     let Some(ctx) = context() else {
         return (0, 0);
     };
+    let [rows, blocked] = layouts(&ctx).map(|ctx| {
+        eprintln!(
+            "{name} {preset} B = {b}: forest layout {:?}",
+            ctx.forest_layout
+        );
+        compare_uniform_on(&ctx, name, preset, b, n, decisions, &tweak)
+    });
+    assert_eq!(
+        rows, blocked,
+        "{name} {preset}: trimmed nodes and capacity by layout"
+    );
+    rows
+}
+
+/// [`compare_uniform_with`] on one context.
+fn compare_uniform_on(
+    ctx: &Arc<GpuContext>,
+    name: &str,
+    preset: &str,
+    b: usize,
+    n: u32,
+    decisions: usize,
+    tweak: &impl Fn(&mut SearchConfig),
+) -> (u64, usize) {
     let mut trimmed = 0u64;
     let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
     let mut cfg = SearchConfig {
@@ -333,7 +364,7 @@ fn compare_uniform_with(
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(3, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
-    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+    let [mut cpu, mut gpu] = on_both(ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
     assert!(matches!(gpu.executor(), ExecutorInfo::Gpu { .. }));
     cpu.set_roots(&roots).unwrap();
     gpu.set_roots(&roots).unwrap();
@@ -351,7 +382,7 @@ fn compare_uniform_with(
                 differ[t] = true;
             }
         }
-        let rule = Parity::of(&ctx);
+        let rule = Parity::of(ctx);
         rule.check_trees(differ.iter().filter(|&&x| x).count(), b, || {
             format!("{name} {preset} decision {d}")
         });
@@ -485,17 +516,20 @@ fn host_evaluated_rollouts_match_cpu() {
     let rollout = || -> Box<dyn Evaluator> {
         Box::new(grove::eval::RolloutEvaluator::new(env.clone(), 20, 1.0, 3))
     };
-    let [mut cpu, mut gpu] = on_both(&ctx, &env, rollout, &cfg, &keys);
-    assert!(matches!(gpu.executor(), ExecutorInfo::Gpu { .. }));
-    cpu.set_roots(&roots).unwrap();
-    gpu.set_roots(&roots).unwrap();
-    for d in 0..3 {
-        let c = cpu.search().unwrap().clone();
-        let g = gpu.search().unwrap().clone();
-        assert_eq!(c.visits, g.visits, "decision {d}");
-        assert_eq!(c.root_value, g.root_value, "decision {d}");
-        cpu.advance(&c.action).unwrap();
-        gpu.advance(&c.action).unwrap();
+    for ctx in layouts(&ctx) {
+        let [mut cpu, mut gpu] = on_both(&ctx, &env, rollout, &cfg, &keys);
+        assert!(matches!(gpu.executor(), ExecutorInfo::Gpu { .. }));
+        cpu.set_roots(&roots).unwrap();
+        gpu.set_roots(&roots).unwrap();
+        for d in 0..3 {
+            let c = cpu.search().unwrap().clone();
+            let g = gpu.search().unwrap().clone();
+            let layout = ctx.forest_layout;
+            assert_eq!(c.visits, g.visits, "{layout:?} decision {d}");
+            assert_eq!(c.root_value, g.root_value, "{layout:?} decision {d}");
+            cpu.advance(&c.action).unwrap();
+            gpu.advance(&c.action).unwrap();
+        }
     }
     // Auto does not pick the GPU for it (a round trip per simulation).
     let auto = Planner::on(
@@ -796,19 +830,24 @@ fn adaptive_search_matches_cpu() {
                 .collect()
         };
         let keys: Vec<u64> = (0..b as u64).collect();
-        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
         let mut extended = 0;
-        for d in 0..4 {
-            let c = cpu.plan(&roots(d)).unwrap().clone();
-            let g = gpu.plan(&roots(d)).unwrap().clone();
-            assert_eq!(c.visits, g.visits, "{baseline:?} decision {d}");
-            assert_eq!(c.n_adt, g.n_adt, "{baseline:?} decision {d}");
-            assert_eq!(c.simulations, g.simulations);
-            for t in 0..b {
-                assert!((c.variance[t] - g.variance[t]).abs() <= 1e-5 * c.variance[t].max(1.0));
-                assert!((c.baseline[t] - g.baseline[t]).abs() <= 1e-5 * c.baseline[t].max(1.0));
+        for ctx in layouts(&ctx) {
+            let layout = ctx.forest_layout;
+            let [mut cpu, mut gpu] =
+                on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+            for d in 0..4 {
+                let c = cpu.plan(&roots(d)).unwrap().clone();
+                let g = gpu.plan(&roots(d)).unwrap().clone();
+                assert_eq!(c.visits, g.visits, "{baseline:?} {layout:?} decision {d}");
+                assert_eq!(c.n_adt, g.n_adt, "{baseline:?} {layout:?} decision {d}");
+                assert_eq!(c.simulations, g.simulations);
+                for t in 0..b {
+                    let close = |x: f32, y: f32| (x - y).abs() <= 1e-5 * x.max(1.0);
+                    assert!(close(c.variance[t], g.variance[t]));
+                    assert!(close(c.baseline[t], g.baseline[t]));
+                }
+                extended += c.n_adt.iter().filter(|&&x| x > 0).count();
             }
-            extended += c.n_adt.iter().filter(|&&x| x > 0).count();
         }
         eprintln!("{baseline:?}: {extended} tree-decisions got n_adt > 0");
         assert!(extended > 0, "the test should exercise n_adt");
@@ -834,20 +873,23 @@ fn mlp_search_matches_cpu_at_b256() {
     let mut roots = vec![0.0; b * 4];
     env.reset(4, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
-    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
-    let c = cpu.plan(&roots).unwrap().clone();
-    let g = gpu.plan(&roots).unwrap().clone();
-    let same = (0..b)
-        .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
-        .count();
-    let worst = (0..b)
-        .map(|t| (c.root_value[t] - g.root_value[t]).abs())
-        .fold(0.0f32, f32::max);
-    eprintln!(
-        "MLP search: {same} of {b} trees with identical root visits, max |root value difference| {worst:e}"
-    );
-    assert!(same * 100 >= 99 * b, "{same} of {b}");
-    assert!(worst <= 1e-3, "{worst}");
+    for ctx in layouts(&ctx) {
+        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
+        let c = cpu.plan(&roots).unwrap().clone();
+        let g = gpu.plan(&roots).unwrap().clone();
+        let same = (0..b)
+            .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
+            .count();
+        let worst = (0..b)
+            .map(|t| (c.root_value[t] - g.root_value[t]).abs())
+            .fold(0.0f32, f32::max);
+        eprintln!(
+            "MLP search ({:?}): {same} of {b} trees with identical root visits, max |root value difference| {worst:e}",
+            ctx.forest_layout
+        );
+        assert!(same * 100 >= 99 * b, "{same} of {b}");
+        assert!(worst <= 1e-3, "{worst}");
+    }
 }
 
 /// The Gumbel search on both executors: the host draws the noise for both, the device computes
@@ -890,11 +932,11 @@ fn gumbel_adaptive_search_matches_cpu() {
 fn gumbel_exp_and_ln_match_the_host_bit_for_bit() {
     let Some(ctx) = context() else { return };
     use grove::backend::gpu::layout::{STORAGE, wgsl_prelude};
-    use grove::backend::gpu::pipelines::GUMBEL_WGSL;
+    use grove::backend::gpu::pipelines::{COMMON_WGSL, GUMBEL_WGSL};
     let binding = |name: &str| 1 + STORAGE.iter().position(|b| b.name == name).unwrap() as u32;
     let src = format!(
-        "{}\n{GUMBEL_WGSL}\n{}",
-        wgsl_prelude(),
+        "{}\n{COMMON_WGSL}\n{GUMBEL_WGSL}\n{}",
+        wgsl_prelude(ctx.forest_layout),
         r#"
 @compute @workgroup_size(64)
 fn probe(@builtin(global_invocation_id) id: vec3<u32>) {
@@ -987,16 +1029,23 @@ fn per_tree_budgets_match_cpu() {
         env.reset(2, &mut roots).unwrap();
         let keys: Vec<u64> = (0..b as u64).collect();
         let budgets: Vec<u32> = (0..b as u32).map(|t| t % 5 * 7).collect();
-        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
-        cpu.set_budgets(&budgets).unwrap();
-        gpu.set_budgets(&budgets).unwrap();
-        for d in 0..2 {
-            let c = cpu.plan(&roots).unwrap().clone();
-            let g = gpu.plan(&roots).unwrap().clone();
-            assert_eq!(c.simulations, g.simulations, "{preset} decision {d}");
-            assert_eq!(c.visits, g.visits, "{preset} decision {d}");
-            assert_eq!(c.simulations[1], 7);
-            assert_eq!(c.simulations[0], 8);
+        for ctx in layouts(&ctx) {
+            let layout = ctx.forest_layout;
+            let [mut cpu, mut gpu] =
+                on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+            cpu.set_budgets(&budgets).unwrap();
+            gpu.set_budgets(&budgets).unwrap();
+            for d in 0..2 {
+                let c = cpu.plan(&roots).unwrap().clone();
+                let g = gpu.plan(&roots).unwrap().clone();
+                assert_eq!(
+                    c.simulations, g.simulations,
+                    "{preset} {layout:?} decision {d}"
+                );
+                assert_eq!(c.visits, g.visits, "{preset} {layout:?} decision {d}");
+                assert_eq!(c.simulations[1], 7);
+                assert_eq!(c.simulations[0], 8);
+            }
         }
     }
 }

@@ -1,9 +1,11 @@
 //! The buffers of [`super::layout`] on the device, and the one bind group every pass shares:
 //! binding 0 the uniform [`Params`], binding `i + 1` the storage buffer of row `i` of
-//! [`STORAGE`] (shapes and element types are declared there, once).
+//! [`STORAGE`] (shapes and element types are declared there, once). The forest's arrays lie in
+//! the context's [`ForestLayout`]; [`Buffers::upload`] and [`Buffers::download`] convert from and
+//! to the CPU's.
 
 use super::device::GpuContext;
-use super::layout::{Dim, Dims};
+use super::layout::{Dim, Dims, ForestLayout};
 pub use super::layout::{Params, STORAGE, Storage, TABLE_LEN, TreeGpu};
 use crate::error::{Error, Result};
 use crate::forest::{Forest, Shape};
@@ -18,6 +20,8 @@ pub struct Buffers {
     pub shape: Shape,
     /// O.
     pub obs: usize,
+    /// How the forest's arrays lie (the shaders' `TREE_BLOCK`).
+    pub forest_layout: ForestLayout,
     /// The uniform [`Params`].
     pub params: wgpu::Buffer,
     /// Every storage buffer of the schema.
@@ -35,10 +39,19 @@ impl std::ops::Deref for Buffers {
     }
 }
 
-/// The dimensions of a forest of `shape` with O = `obs`, `weights` network parameters, a window
-/// baseline of `window` variances and an MLP of hidden width `hidden` (0: none).
-fn dims(shape: Shape, obs: usize, weights: usize, window: usize, hidden: usize) -> Dims {
+/// The dimensions of a forest of `shape` in `layout` with O = `obs`, `weights` network
+/// parameters, a window baseline of `window` variances and an MLP of hidden width `hidden` (0:
+/// none).
+fn dims(
+    shape: Shape,
+    layout: ForestLayout,
+    obs: usize,
+    weights: usize,
+    window: usize,
+    hidden: usize,
+) -> Dims {
     Dims {
+        layout,
         h: hidden,
         b: shape.trees,
         n: shape.capacity,
@@ -75,7 +88,7 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize, hidden: usize)
             shape.trees, ctx.adapter.name
         )));
     }
-    let bytes = largest_bytes(&dims(shape, 1, weights, 1, 0));
+    let bytes = largest_bytes(&dims(shape, ctx.forest_layout, 1, weights, 1, 0));
     if bytes > limit {
         return Err(Error::config(format!(
             "B x N = {} x {} = {} nodes is too large for GPU adapter {}: its largest storage buffer is {} bytes, and a node takes {} bytes in the [B, N, {}] arrays, so B x N may be at most {}; lower the number of trees or `capacity`, or use the CPU backend",
@@ -156,7 +169,11 @@ impl Buffers {
             });
         let params = ctx.uniform("params", &Params::default());
         let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let storage = Storage::create(ctx, &dims(shape, obs, weights, window, hidden));
+        let layout_of_forest = ctx.forest_layout;
+        let storage = Storage::create(
+            ctx,
+            &dims(shape, layout_of_forest, obs, weights, window, hidden),
+        );
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(Error::device(format!(
                 "out of device memory for a forest of B x N = {} x {} nodes: {e}; lower the number of trees or `capacity`",
@@ -181,6 +198,7 @@ impl Buffers {
         Ok(Buffers {
             shape,
             obs,
+            forest_layout: layout_of_forest,
             params,
             storage,
             layout,
@@ -188,22 +206,44 @@ impl Buffers {
         })
     }
 
+    /// Words per node of the forest array `name` (1, A or S), or `None` for a per-tree array
+    /// (`next_free`), which every layout keeps as it is.
+    fn per_node(&self, name: &str) -> Option<usize> {
+        let spec = STORAGE.iter().find(|b| b.name == name)?;
+        if !spec.shape.contains(&Dim::N) {
+            return None;
+        }
+        let d = dims(self.shape, self.forest_layout, self.obs, 1, 1, 0);
+        Some(d.len(&spec.shape[2..]))
+    }
+
     /// Writes every array of [`Forest::ARRAYS`] of `forest` (of this shape) into the buffer of the
-    /// same name: a checkpoint's trees.
+    /// same name, in this layout: a checkpoint's trees.
     pub fn upload(&self, ctx: &GpuContext, forest: &Forest) {
+        let (b, n) = (self.shape.trees, self.shape.capacity);
         for name in Forest::ARRAYS {
             let buf = self
                 .storage
                 .by_name(name)
                 .expect("every forest array is a buffer");
             let bytes = forest.array_bytes(name).expect("a forest array");
-            ctx.queue.write_buffer(buf, 0, bytes);
+            match self.per_node(name) {
+                Some(_) => {
+                    let words = self
+                        .forest_layout
+                        .to_device(bytemuck::cast_slice(bytes), b, n);
+                    ctx.queue.write_buffer(buf, 0, bytemuck::cast_slice(&words));
+                }
+                None => ctx.queue.write_buffer(buf, 0, bytes),
+            }
         }
     }
 
-    /// The whole forest, copied back to the host (for tests, debugging and checkpoints; a search
-    /// never needs it): every array of [`Forest::ARRAYS`] from the buffer of the same name.
+    /// The whole forest, copied back to the host in the CPU's layout (for tests, debugging,
+    /// checkpoints and growth; a search never needs it): every array of [`Forest::ARRAYS`] from
+    /// the buffer of the same name.
     pub fn download(&self, ctx: &GpuContext) -> Result<Forest> {
+        let (b, n) = (self.shape.trees, self.shape.capacity);
         let enc = ctx.device.create_command_encoder(&Default::default());
         let bufs: Vec<&wgpu::Buffer> = Forest::ARRAYS
             .iter()
@@ -217,8 +257,16 @@ impl Buffers {
         let mut forest = Forest::new(self.shape);
         for (name, bytes) in Forest::ARRAYS.iter().zip(&data) {
             let dst = forest.array_bytes_mut(name).expect("a forest array");
-            let n = dst.len();
-            dst.copy_from_slice(&bytes[..n]);
+            let len = dst.len();
+            match self.per_node(name) {
+                Some(m) => {
+                    let words = self
+                        .forest_layout
+                        .to_host(bytemuck::cast_slice(bytes), b, n, m);
+                    dst.copy_from_slice(bytemuck::cast_slice(&words));
+                }
+                None => dst.copy_from_slice(&bytes[..len]),
+            }
         }
         Ok(forest)
     }

@@ -2,6 +2,7 @@
 //! requested with that adapter's own limits (so a search may bind 20+ storage buffers per stage and
 //! use large workgroups, e.g. 32 buffers and 1024 invocations on Mesa's llvmpipe).
 
+use super::layout::ForestLayout;
 use crate::error::{Error, Result};
 use std::fmt;
 
@@ -146,6 +147,9 @@ pub struct GpuContext {
     pub adapter: AdapterSummary,
     /// The limits the device was requested with (the adapter's own).
     pub limits: wgpu::Limits,
+    /// How searches on this device lay out their forests (blocked on hardware, rows on a
+    /// software adapter, or what `GROVE_GPU_LAYOUT` says; see [`ForestLayout::for_adapter`]).
+    pub forest_layout: ForestLayout,
     /// The readback buffer of [`GpuContext::submit_and_read`], kept between calls (made again
     /// only when a readback needs more room).
     staging: std::sync::Mutex<Option<wgpu::Buffer>>,
@@ -196,13 +200,29 @@ impl GpuContext {
                 "cannot open a device on adapter {summary}: {e}; {INSTALL_HINT}"
             ))
         })?;
+        let forest_layout =
+            ForestLayout::for_adapter(adapter.get_info().device_type == wgpu::DeviceType::Cpu)?;
         Ok(GpuContext {
             device,
             queue,
             adapter: summary,
             staging: std::sync::Mutex::new(None),
             limits,
+            forest_layout,
         })
+    }
+
+    /// The same device and queue, its searches laying out their forests as `layout` (to compare
+    /// the layouts, or test both, in one process).
+    pub fn with_forest_layout(&self, layout: ForestLayout) -> GpuContext {
+        GpuContext {
+            device: self.device.clone(),
+            queue: self.queue.clone(),
+            adapter: self.adapter.clone(),
+            limits: self.limits.clone(),
+            staging: std::sync::Mutex::new(None),
+            forest_layout: layout,
+        }
     }
 
     /// Compiles WGSL `source` as the shader `name`; a compile error names the shader and quotes

@@ -6,9 +6,10 @@
 //! Rust and WGSL cannot disagree (`tests` below checks the WGSL offsets with naga).
 //!
 //! Shapes use B trees, N nodes per tree, A actions, S state values, O observation values, T table
-//! entries and W network parameters; node arrays are indexed `[t * N + node]`, edge arrays
-//! `[(t * N + node) * A + a]`, states `[(t * N + node) * S + k]`, exactly as
-//! [`crate::forest::Forest`] on the CPU.
+//! entries and W network parameters. The forest's arrays (`[B, N]`, `[B, N, A]`, `[B, N, S]`) lie
+//! as [`ForestLayout`] says: [`crate::forest::Forest`]'s `[(t * N + node) * A + a]` (`Rows`), or
+//! trees innermost in blocks of [`TREE_BLOCK`] (`Blocked`), which the host converts to and from
+//! on upload and download. Every other array is row-major, `[t * S + k]`.
 
 use std::fmt::Write;
 
@@ -22,6 +23,10 @@ pub const S_MAX: usize = 8;
 /// outlast the watchdog of a GPU that also drives a display (about 2 s on Windows and macOS), so
 /// the search is cut into dispatches of this many simulations.
 pub const SIM_CHUNK: u32 = 16;
+
+/// Trees per block of [`ForestLayout::Blocked`]: a warp (NVIDIA) or half a wavefront (AMD), so
+/// that one thread per tree reads 128 contiguous bytes per node field.
+pub const TREE_BLOCK: usize = 32;
 
 /// Entries of each of the ln and sqrt tables (T).
 pub const TABLE_LEN: usize = 1 << 16;
@@ -329,6 +334,94 @@ device_struct! {
     }
 }
 
+/// How the forest's node and edge arrays lie on the device (the shaders index them only through
+/// `node_at`, `edge_at` and `state_at` of `shaders/common.wgsl`, which read `TREE_BLOCK`).
+///
+/// Element `j` (of `m` per node: 1, A or S) of node `i` of tree `t`, with N nodes per tree, is at
+/// `(((t / K) * N + i) * m + j) * K + t % K` for a block of K trees: `Rows` is K = 1, the CPU's
+/// `[B, N, m]`; `Blocked` is K = [`TREE_BLOCK`], `[B / K, N, m, K]` with B padded to a multiple
+/// of K, so that the threads of a one-thread-per-tree kernel, which serve neighbouring trees and
+/// stand at the same node and edge in lockstep far more often than not (the root, each wave's
+/// first levels), read and write neighbouring words: one memory transaction per warp where `Rows`
+/// takes one per thread (nodes of neighbouring trees are `N m` words apart there).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForestLayout {
+    /// Tree-major, as [`crate::forest::Forest`] (K = 1).
+    Rows,
+    /// Trees innermost in blocks of [`TREE_BLOCK`].
+    Blocked,
+}
+
+impl ForestLayout {
+    /// The environment variable `GROVE_GPU_LAYOUT` (`blocked` or `rows`) if set, else the layout
+    /// for this adapter: blocked on hardware, where warps coalesce; rows on a software adapter,
+    /// whose SIMD lanes gather every word alone, so that a block only spreads a tree's nodes
+    /// over 32x more cache lines (docs/performance.md measures both).
+    pub fn for_adapter(software: bool) -> crate::error::Result<Self> {
+        match std::env::var("GROVE_GPU_LAYOUT").as_deref() {
+            Err(_) | Ok("") => Ok(if software {
+                ForestLayout::Rows
+            } else {
+                ForestLayout::Blocked
+            }),
+            Ok("blocked") => Ok(ForestLayout::Blocked),
+            Ok("rows") => Ok(ForestLayout::Rows),
+            Ok(other) => Err(crate::error::Error::config(format!(
+                "GROVE_GPU_LAYOUT = `{other}` names no forest layout; use `blocked` or `rows` (unset: blocked on a hardware adapter, rows on a software one)"
+            ))),
+        }
+    }
+
+    /// K: trees per block.
+    pub const fn block(self) -> usize {
+        match self {
+            ForestLayout::Rows => 1,
+            ForestLayout::Blocked => TREE_BLOCK,
+        }
+    }
+
+    /// Trees the device's forest arrays hold for `b` trees: B rounded up to a whole block.
+    pub fn padded(self, b: usize) -> usize {
+        b.next_multiple_of(self.block())
+    }
+
+    /// Converts one forest array of 4-byte words from the CPU's `[B, N, m]` (`host`) into this
+    /// layout (`[padded B / K, N, m, K]`, the padding zeroed); `Rows` copies.
+    pub fn to_device(self, host: &[u32], b: usize, n: usize) -> Vec<u32> {
+        let k = self.block();
+        if k == 1 {
+            return host.to_vec();
+        }
+        let m = host.len() / (b * n).max(1);
+        let row = n * m; // one tree's words
+        let mut dev = vec![0u32; self.padded(b) * row];
+        for (t, tree) in host.chunks_exact(row).enumerate() {
+            let block = &mut dev[(t / k) * row * k..(t / k + 1) * row * k];
+            for (w, &x) in tree.iter().enumerate() {
+                block[w * k + t % k] = x;
+            }
+        }
+        dev
+    }
+
+    /// The inverse of [`ForestLayout::to_device`]: `[B, N, m]` from the device's words.
+    pub fn to_host(self, dev: &[u32], b: usize, n: usize, m: usize) -> Vec<u32> {
+        let k = self.block();
+        let row = n * m;
+        if k == 1 {
+            return dev[..b * row].to_vec();
+        }
+        let mut host = vec![0u32; b * row];
+        for (t, tree) in host.chunks_exact_mut(row).enumerate() {
+            let block = &dev[(t / k) * row * k..(t / k + 1) * row * k];
+            for (w, x) in tree.iter_mut().enumerate() {
+                *x = block[w * k + t % k];
+            }
+        }
+        host
+    }
+}
+
 /// A dimension of a buffer's shape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Dim {
@@ -375,15 +468,22 @@ pub struct Dims {
     pub k: usize,
     /// H (at least 1; 0 without an MLP)
     pub h: usize,
+    /// The forest's layout: the B of a shape with N in it is padded to its block.
+    pub layout: ForestLayout,
 }
 
 impl Dims {
     /// The number of elements of a buffer of `shape`.
     pub fn len(&self, shape: &[Dim]) -> usize {
+        let b = if shape.contains(&Dim::N) {
+            self.layout.padded(self.b)
+        } else {
+            self.b
+        };
         shape
             .iter()
             .map(|d| match d {
-                Dim::B => self.b,
+                Dim::B => b,
                 Dim::N => self.n,
                 Dim::A => self.a,
                 Dim::S => self.s,
@@ -510,12 +610,14 @@ crate::forest::forest_arrays!(storage_buffers {
     mlp_h2: f32 [B, H] = 0.0,
 });
 
-/// What every phase shader starts with: the constants and codes, [`Params`], [`TreeGpu`] (as
-/// `Tree`), and the bindings of [`STORAGE`]; then `shaders/common.wgsl` follows.
-pub fn wgsl_prelude() -> String {
+/// What every phase shader starts with: the constants (`TREE_BLOCK` from `layout`) and codes,
+/// [`Params`], [`TreeGpu`] (as `Tree`), and the bindings of [`STORAGE`]; then
+/// `shaders/common.wgsl` follows.
+pub fn wgsl_prelude(layout: ForestLayout) -> String {
     let mut s = String::from(
         "// Generated from src/backend/gpu/layout.rs (the one declaration of the device layout).\n",
     );
+    let _ = writeln!(s, "const TREE_BLOCK: u32 = {}u;", layout.block());
     let _ = writeln!(s, "const WORKGROUP: u32 = {WORKGROUP}u;");
     let _ = writeln!(s, "const S_MAX: u32 = {S_MAX}u;");
     let _ = writeln!(s, "alias State = array<f32, {S_MAX}>;");
@@ -557,7 +659,7 @@ mod tests {
     fn wgsl_and_rust_agree_on_every_offset() {
         let src = format!(
             "{}\n@compute @workgroup_size(1) fn main() {{ let x = P.b + trees[0].sims_done; }}",
-            wgsl_prelude()
+            wgsl_prelude(ForestLayout::Blocked)
         );
         let module = naga::front::wgsl::parse_str(&src).expect("the prelude parses");
         let mut layouter = naga::proc::Layouter::default();
@@ -617,9 +719,33 @@ mod tests {
         );
     }
 
+    /// The host's conversion puts element j of node i of tree t where the docs (and
+    /// `shaders/common.wgsl`'s node_at / edge_at) say, pads B to whole blocks, and goes back.
+    #[test]
+    fn forest_layouts_place_every_word_and_round_trip() {
+        let (b, n, m) = (37, 5, 3);
+        let host: Vec<u32> = (0..(b * n * m) as u32).collect();
+        for layout in [ForestLayout::Rows, ForestLayout::Blocked] {
+            let k = layout.block();
+            let dev = layout.to_device(&host, b, n);
+            assert_eq!(dev.len(), layout.padded(b) * n * m);
+            for t in 0..b {
+                for i in 0..n {
+                    for j in 0..m {
+                        let at = (((t / k) * n + i) * m + j) * k + t % k;
+                        assert_eq!(dev[at], host[(t * n + i) * m + j], "{layout:?}");
+                    }
+                }
+            }
+            assert_eq!(layout.to_host(&dev, b, n, m), host, "{layout:?}");
+        }
+        assert_eq!(ForestLayout::Blocked.padded(37), 64);
+        assert_eq!(ForestLayout::Rows.padded(37), 37);
+    }
+
     #[test]
     fn every_binding_is_declared_once_in_order() {
-        let prelude = wgsl_prelude();
+        let prelude = wgsl_prelude(ForestLayout::Rows);
         for (i, b) in STORAGE.iter().enumerate() {
             let decl = format!("@binding({}) var<storage, read_write> {}:", i + 1, b.name);
             assert_eq!(prelude.matches(&decl).count(), 1, "{decl}");

@@ -155,7 +155,7 @@ impl Pipelines {
         kernels: &[Kernel],
     ) -> Result<Self> {
         let glue = env_glue(env)?;
-        let prelude = super::layout::wgsl_prelude();
+        let prelude = super::layout::wgsl_prelude(bufs.forest_layout);
         let layout = ctx
             .device
             .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {

@@ -147,7 +147,15 @@ fn mlp_hidden_rows(@builtin(workgroup_id) wid: vec3<u32>,
 fn mlp_heads(@builtin(global_invocation_id) gid: vec3<u32>,
              @builtin(num_workgroups) nwg: vec3<u32>) {
     let t = tree_index(gid, nwg);
-    if t >= P.b || trees[t].leaf_eval == 0u {
+    if t < P.b {
+        mlp_heads_tree(t);
+    }
+}
+
+// The heads of tree t (t < P.b) from mlp_h2; also the first step of simulate.wgsl's
+// wave_step_heads.
+fn mlp_heads_tree(t: u32) {
+    if trees[t].leaf_eval == 0u {
         return;
     }
     let h = P.hidden;

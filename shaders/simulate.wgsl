@@ -1,5 +1,8 @@
-// simulate.wgsl: every simulation of a search in one dispatch, one thread per tree. Compiled after
-// select.wgsl, expand.wgsl, evaluate.wgsl and backup.wgsl, whose per-tree functions it loops over:
+// simulate.wgsl: the phases of simulations fused into fewer dispatches, one thread per tree.
+// Compiled after select.wgsl, expand.wgsl, evaluate.wgsl, mlp.wgsl and backup.wgsl, whose
+// per-tree functions it calls.
+//
+// simulate_uniform: up to P.sim_chunk whole simulations per dispatch, with the uniform evaluator:
 //
 //   repeat: select_tree(t); stop once the tree is done (running = 0); expand_tree(t);
 //           evaluate_uniform_tree(t); backup_tree(t)
@@ -12,7 +15,19 @@
 // for the largest target, so no dispatch outlasts a display GPU's watchdog.
 //
 // (The same loop over the body of `evaluate_mlp_rows` gave wrong values on llvmpipe, cause not
-// found, so the MLP keeps one dispatch per phase.)
+// found, so the MLP keeps its evaluation in passes of its own.)
+//
+// wave_step and wave_step_heads: where the evaluation needs a batch across trees (the MLP's
+// passes), the dispatches between two evaluations fuse into one, as the CPU executor fuses them
+// (backup of wave k, then selection and expansion of wave k + 1, per tree):
+//
+//   wave_step:        backup_tree(t); select_tree(t); expand_tree(t)
+//   wave_step_heads:  mlp_heads_tree(t); then wave_step's three (the heads of mlp.wgsl are one
+//                     thread per tree, so they end wave k's evaluation in the same thread)
+//
+// A search of n waves is then select, expand, and n times [evaluation passes, wave step]: 3
+// dispatches per simulation with the batched MLP instead of 6. The step after the last wave
+// selects in trees that are all done (running = 0), so its select and expand change nothing.
 
 @compute @workgroup_size(WORKGROUP)
 fn simulate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -30,4 +45,30 @@ fn simulate_uniform(@builtin(global_invocation_id) gid: vec3<u32>,
         evaluate_uniform_tree(t);
         backup_tree(t);
     }
+}
+
+@compute @workgroup_size(WORKGROUP)
+fn wave_step(@builtin(global_invocation_id) gid: vec3<u32>,
+             @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t < P.b {
+        step_tree(t);
+    }
+}
+
+@compute @workgroup_size(WORKGROUP)
+fn wave_step_heads(@builtin(global_invocation_id) gid: vec3<u32>,
+                   @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t < P.b {
+        mlp_heads_tree(t);
+        step_tree(t);
+    }
+}
+
+// Backup of this wave, selection and expansion of the next, in tree t (t < P.b).
+fn step_tree(t: u32) {
+    backup_tree(t);
+    select_tree(t);
+    expand_tree(t);
 }

@@ -55,7 +55,8 @@ fn context() -> Option<Arc<GpuContext>> {
 /// `ctx` once per forest layout: the CPU's rows, and trees in blocks of 32 (the hardware
 /// default), so every parity test below holds for both.
 fn layouts(ctx: &Arc<GpuContext>) -> [Arc<GpuContext>; 2] {
-    [ForestLayout::Rows, ForestLayout::Blocked].map(|l| Arc::new(ctx.with_forest_layout(l)))
+    [ForestLayout::Rows, ForestLayout::Blocked]
+        .map(|l| Arc::new(ctx.with_choices(l, ctx.mlp_kernel)))
 }
 
 /// Environments the GPU backend runs, with a box of plausible states to draw from per dimension.
@@ -656,9 +657,8 @@ fn mlp_kernels_match_candle_at_edge_sizes() {
         mlp.predict(&obs, &mut priors, &mut values).unwrap();
         for kernel in [MlpKernel::Tiled, MlpKernel::Rows, MlpKernel::PerTree] {
             let cfg = SearchConfig::preset("thesis").unwrap();
-            let mut gpu =
-                GpuExecutor::with_mlp_kernel(ctx.clone(), env.clone(), &mlp, cfg, b, kernel)
-                    .unwrap();
+            let ctx = Arc::new(ctx.with_choices(ctx.forest_layout, kernel));
+            let mut gpu = GpuExecutor::new(ctx, env.clone(), &mlp, cfg, b).unwrap();
             gpu.poison_evaluation();
             let (gp, gv) = gpu.evaluate_on_device(&obs).unwrap();
             let mut worst = 0.0f32;
@@ -873,8 +873,20 @@ fn mlp_search_matches_cpu_at_b256() {
     let mut roots = vec![0.0; b * 4];
     env.reset(4, &mut roots).unwrap();
     let keys: Vec<u64> = (0..b as u64).collect();
-    for ctx in layouts(&ctx) {
+    // Every MLP kernel, each wave's passes fused (simulate.wgsl wave_step, wave_step_heads) and,
+    // profiled, one dispatch per phase; both forest layouts.
+    let cases = [
+        (ForestLayout::Rows, MlpKernel::Tiled, false),
+        (ForestLayout::Blocked, MlpKernel::Tiled, false),
+        (ForestLayout::Rows, MlpKernel::Tiled, true),
+        (ForestLayout::Blocked, MlpKernel::Rows, false),
+        (ForestLayout::Rows, MlpKernel::PerTree, false),
+        (ForestLayout::Blocked, MlpKernel::PerTree, true),
+    ];
+    for (layout, kernel, profiled) in cases {
+        let ctx = Arc::new(ctx.with_choices(layout, kernel));
         let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
+        gpu.set_profiling(profiled);
         let c = cpu.plan(&roots).unwrap().clone();
         let g = gpu.plan(&roots).unwrap().clone();
         let same = (0..b)
@@ -884,8 +896,7 @@ fn mlp_search_matches_cpu_at_b256() {
             .map(|t| (c.root_value[t] - g.root_value[t]).abs())
             .fold(0.0f32, f32::max);
         eprintln!(
-            "MLP search ({:?}): {same} of {b} trees with identical root visits, max |root value difference| {worst:e}",
-            ctx.forest_layout
+            "MLP search ({layout:?}, {kernel:?}, profiled {profiled}): {same} of {b} trees with identical root visits, max |root value difference| {worst:e}"
         );
         assert!(same * 100 >= 99 * b, "{same} of {b}");
         assert!(worst <= 1e-3, "{worst}");

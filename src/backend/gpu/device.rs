@@ -3,6 +3,7 @@
 //! use large workgroups, e.g. 32 buffers and 1024 invocations on Mesa's llvmpipe).
 
 use super::layout::ForestLayout;
+use super::pipelines::MlpKernel;
 use crate::error::{Error, Result};
 use std::fmt;
 
@@ -150,6 +151,8 @@ pub struct GpuContext {
     /// How searches on this device lay out their forests (blocked on hardware, rows on a
     /// software adapter, or what `GROVE_GPU_LAYOUT` says; see [`ForestLayout::for_adapter`]).
     pub forest_layout: ForestLayout,
+    /// Which kernels evaluate an MLP on this device (`GROVE_GPU_MLP`; tiled unless it says).
+    pub mlp_kernel: MlpKernel,
     /// The readback buffer of [`GpuContext::submit_and_read`], kept between calls (made again
     /// only when a readback needs more room).
     staging: std::sync::Mutex<Option<wgpu::Buffer>>,
@@ -202,6 +205,7 @@ impl GpuContext {
         })?;
         let forest_layout =
             ForestLayout::for_adapter(adapter.get_info().device_type == wgpu::DeviceType::Cpu)?;
+        let mlp_kernel = MlpKernel::from_env()?;
         Ok(GpuContext {
             device,
             queue,
@@ -209,12 +213,13 @@ impl GpuContext {
             staging: std::sync::Mutex::new(None),
             limits,
             forest_layout,
+            mlp_kernel,
         })
     }
 
-    /// The same device and queue, its searches laying out their forests as `layout` (to compare
-    /// the layouts, or test both, in one process).
-    pub fn with_forest_layout(&self, layout: ForestLayout) -> GpuContext {
+    /// The same device and queue, its searches laying out their forests as `layout` and
+    /// evaluating an MLP with `mlp` (to compare the choices, or test them all, in one process).
+    pub fn with_choices(&self, layout: ForestLayout, mlp: MlpKernel) -> GpuContext {
         GpuContext {
             device: self.device.clone(),
             queue: self.queue.clone(),
@@ -222,6 +227,7 @@ impl GpuContext {
             limits: self.limits.clone(),
             staging: std::sync::Mutex::new(None),
             forest_layout: layout,
+            mlp_kernel: mlp,
         }
     }
 

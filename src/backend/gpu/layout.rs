@@ -354,9 +354,9 @@ pub enum ForestLayout {
 
 impl ForestLayout {
     /// The environment variable `GROVE_GPU_LAYOUT` (`blocked` or `rows`) if set, else the layout
-    /// for this adapter: blocked on hardware, where warps coalesce; rows on a software adapter,
-    /// whose SIMD lanes gather every word alone, so that a block only spreads a tree's nodes
-    /// over 32x more cache lines (docs/performance.md measures both).
+    /// for this adapter: blocked on hardware, where a warp's 32 reads of one field coalesce into
+    /// one transaction; rows on a software adapter, whose SIMD lanes gather word by word either
+    /// way (on llvmpipe the two run within noise of each other, docs/performance.md).
     pub fn for_adapter(software: bool) -> crate::error::Result<Self> {
         match std::env::var("GROVE_GPU_LAYOUT").as_deref() {
             Err(_) | Ok("") => Ok(if software {

@@ -24,4 +24,5 @@ pub mod pipelines;
 pub mod search;
 
 pub use device::{AdapterChoice, AdapterSummary, GpuContext, INSTALL_HINT, list_adapters};
-pub use search::{GpuExecutor, MlpKernel};
+pub use pipelines::MlpKernel;
+pub use search::GpuExecutor;

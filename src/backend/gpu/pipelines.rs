@@ -7,7 +7,7 @@ use super::buffers::Buffers;
 use super::device::GpuContext;
 use super::envs::env_glue;
 use crate::env::BatchEnv;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use std::collections::HashMap;
 
 /// `shaders/common.wgsl`: the helpers every pass shares.
@@ -30,8 +30,37 @@ pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
 pub const SUMMARY_WGSL: &str = include_str!("../../../shaders/summary.wgsl");
 /// `shaders/forest.wgsl`: reset and tree reuse.
 pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
-/// `shaders/simulate.wgsl`: up to `SIM_CHUNK` simulations of a search in one dispatch.
+/// `shaders/simulate.wgsl`: phases fused into fewer dispatches (up to `SIM_CHUNK` uniform
+/// simulations in one; backup, select and expand between two MLP evaluations in one).
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
+
+/// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
+/// (`tiled`, the default, `rows` or `per-tree`), read when a [`GpuContext`](super::GpuContext) is
+/// made ([`GpuContext::with_choices`](super::GpuContext::with_choices) sets another).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MlpKernel {
+    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.
+    Tiled,
+    /// The same passes with the GEMM one thread per tree (`mlp_hidden_rows`).
+    Rows,
+    /// `shaders/evaluate.wgsl`: one matrix-vector product per tree (the kernel before the tiled
+    /// one, kept to compare against).
+    PerTree,
+}
+
+impl MlpKernel {
+    /// The choice `GROVE_GPU_MLP` names (unset or empty: tiled).
+    pub fn from_env() -> Result<Self> {
+        match std::env::var("GROVE_GPU_MLP").as_deref() {
+            Err(_) | Ok("") | Ok("tiled") => Ok(MlpKernel::Tiled),
+            Ok("per-tree") => Ok(MlpKernel::PerTree),
+            Ok("rows") => Ok(MlpKernel::Rows),
+            Ok(other) => Err(Error::config(format!(
+                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default), `rows` or `per-tree`"
+            ))),
+        }
+    }
+}
 
 /// Every kernel grove dispatches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -73,6 +102,12 @@ pub enum Kernel {
     /// Up to `SIM_CHUNK` simulations of a search in one dispatch (`simulate.wgsl`), uniform
     /// evaluator.
     SimulateUniform,
+    /// `wave_step`: backup of this wave, select and expand of the next (`simulate.wgsl`), after
+    /// a per-tree evaluate kernel.
+    WaveStep,
+    /// `wave_step_heads`: the MLP's heads, then [`Kernel::WaveStep`]'s three (`simulate.wgsl`),
+    /// after the batched MLP's input and hidden passes.
+    WaveStepHeads,
 }
 
 impl Kernel {
@@ -83,6 +118,7 @@ impl Kernel {
             SELECT_WGSL,
             EXPAND_WGSL,
             EVALUATE_WGSL,
+            MLP_WGSL,
             BACKUP_WGSL,
             SIMULATE_WGSL,
         ];
@@ -104,6 +140,8 @@ impl Kernel {
             Kernel::ResetRoots => ("forest.wgsl", &[FOREST_WGSL], "reset_roots"),
             Kernel::Advance => ("forest.wgsl", &[FOREST_WGSL], "advance"),
             Kernel::SimulateUniform => ("simulate.wgsl", SIMULATE, "simulate_uniform"),
+            Kernel::WaveStep => ("simulate.wgsl", SIMULATE, "wave_step"),
+            Kernel::WaveStepHeads => ("simulate.wgsl", SIMULATE, "wave_step_heads"),
         }
     }
 
@@ -121,7 +159,7 @@ impl Kernel {
     }
 
     /// The kernels a search may dispatch (compiled when a GPU executor is made).
-    pub const SEARCH: [Kernel; 16] = [
+    pub const SEARCH: [Kernel; 18] = [
         Kernel::Select,
         Kernel::Expand,
         Kernel::RootPrepare,
@@ -138,6 +176,8 @@ impl Kernel {
         Kernel::ResetRoots,
         Kernel::Advance,
         Kernel::SimulateUniform,
+        Kernel::WaveStep,
+        Kernel::WaveStepHeads,
     ];
 }
 
@@ -187,7 +227,7 @@ impl Pipelines {
                     cache: None,
                 });
             if let Some(e) = pollster::block_on(scope.pop()) {
-                return Err(crate::error::Error::config(format!(
+                return Err(Error::config(format!(
                     "GPU shader `shaders/{file}` entry `{entry}` failed to build: {e}"
                 )));
             }

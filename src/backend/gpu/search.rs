@@ -13,7 +13,7 @@ use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
 use super::layout as code;
-use super::pipelines::{Kernel, Pipelines, dispatch};
+use super::pipelines::{Kernel, MlpKernel, Pipelines, dispatch};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result, check_len};
 use crate::eval::{Activation, DeviceEvaluator, Evaluator, Mlp, MlpShape};
@@ -35,33 +35,6 @@ enum GpuEvaluator {
     /// An evaluator without a shader, run on the host: each wave's leaves are read back,
     /// evaluated, and their outputs written to the device (one round trip per simulation).
     Host,
-}
-
-/// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
-/// (`tiled`, the default, `rows` or `per-tree`), read when a GPU executor is made.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MlpKernel {
-    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.
-    Tiled,
-    /// The same passes with the GEMM one thread per tree (`mlp_hidden_rows`).
-    Rows,
-    /// `shaders/evaluate.wgsl`: one matrix-vector product per tree (the kernel before the tiled
-    /// one, kept to compare against).
-    PerTree,
-}
-
-impl MlpKernel {
-    /// The choice `GROVE_GPU_MLP` names (unset or empty: tiled).
-    pub fn from_env() -> Result<Self> {
-        match std::env::var("GROVE_GPU_MLP").as_deref() {
-            Err(_) | Ok("") | Ok("tiled") => Ok(MlpKernel::Tiled),
-            Ok("per-tree") => Ok(MlpKernel::PerTree),
-            Ok("rows") => Ok(MlpKernel::Rows),
-            Ok(other) => Err(Error::config(format!(
-                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default), `rows` or `per-tree`"
-            ))),
-        }
-    }
 }
 
 /// One step of a search's schedule on the device.
@@ -123,18 +96,7 @@ impl GpuExecutor {
         cfg: SearchConfig,
         trees: usize,
     ) -> Result<Self> {
-        Self::with_mlp_kernel(ctx, env, evaluator, cfg, trees, MlpKernel::from_env()?)
-    }
-
-    /// [`GpuExecutor::new`] with the MLP evaluated by `mlp_kernel` (whatever `GROVE_GPU_MLP` says).
-    pub fn with_mlp_kernel(
-        ctx: Arc<GpuContext>,
-        env: Arc<dyn BatchEnv>,
-        evaluator: &dyn Evaluator,
-        cfg: SearchConfig,
-        trees: usize,
-        mlp_kernel: MlpKernel,
-    ) -> Result<Self> {
+        let mlp_kernel = ctx.mlp_kernel;
         cfg.validate()?;
         let b = trees;
         if b == 0 {
@@ -415,9 +377,11 @@ impl GpuExecutor {
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
         // The whole search as one kernel sequence: with the uniform evaluator, `simulate.wgsl`
-        // dispatches of SIM_CHUNK simulations each (enough for the largest target); else (and when profiling, to time the phases apart) one
-        // dispatch per phase and simulation. A host evaluator splits it into one submission per
-        // simulation.
+        // dispatches of SIM_CHUNK simulations each (enough for the largest target); with the
+        // MLP, select and expand, then per wave its evaluation passes and one fused step (backup,
+        // then the next wave's select and expand, `simulate.wgsl` wave_step); when profiling, to
+        // time the phases apart, one dispatch per phase and simulation. A host evaluator splits
+        // it into one submission per simulation.
         let eval = |sim: Option<u32>| -> Vec<Op> {
             match self.eval_kernels() {
                 Some(ks) => ks.iter().map(|&k| Op::Run(k)).collect(),
@@ -428,10 +392,21 @@ impl GpuExecutor {
         schedule.extend(eval(None));
         schedule.push(Op::Run(Kernel::Begin));
         let sims = search::max_simulations(stats, cfg);
-        match (self.simulate_kernel(), self.profile.is_some()) {
-            (Some(k), false) => {
+        match (
+            self.simulate_kernel(),
+            self.wave_kernels(),
+            self.profile.is_some(),
+        ) {
+            (Some(k), _, false) => {
                 for _ in 0..sims.div_ceil(code::SIM_CHUNK).max(1) {
                     schedule.push(Op::Run(k));
+                }
+            }
+            (None, Some((passes, step)), false) => {
+                schedule.extend([Op::Run(Kernel::Select), Op::Run(Kernel::Expand)]);
+                for _ in 0..sims {
+                    schedule.extend(passes.iter().map(|&k| Op::Run(k)));
+                    schedule.push(Op::Run(step));
                 }
             }
             _ => {
@@ -602,6 +577,17 @@ impl GpuExecutor {
             Some([Kernel::EvaluateUniform]) => Some(Kernel::SimulateUniform),
             _ => None,
         }
+    }
+
+    /// A device evaluator's passes that need the whole wave (all but its per-tree end) and the
+    /// fused kernel that ends each wave (`simulate.wgsl`: the MLP's heads where they run per
+    /// tree, then backup and the next wave's select and expand); `None` for a host evaluator.
+    fn wave_kernels(&self) -> Option<(&'static [Kernel], Kernel)> {
+        let ks = self.eval_kernels()?;
+        Some(match ks.split_last() {
+            Some((Kernel::MlpHeads, passes)) => (passes, Kernel::WaveStepHeads),
+            _ => (ks, Kernel::WaveStep),
+        })
     }
 
     /// The evaluate pass's kernels, `None` for a host evaluator. The MLP: by default the three

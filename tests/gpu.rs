@@ -942,9 +942,8 @@ fn gumbel_adaptive_search_matches_cpu() {
 #[test]
 fn gumbel_exp_and_ln_match_the_host_bit_for_bit() {
     let Some(ctx) = context() else { return };
-    use grove::backend::gpu::layout::{STORAGE, wgsl_prelude};
+    use grove::backend::gpu::layout::{binding_of, wgsl_prelude};
     use grove::backend::gpu::pipelines::{COMMON_WGSL, GUMBEL_WGSL};
-    let binding = |name: &str| 1 + STORAGE.iter().position(|b| b.name == name).unwrap() as u32;
     let src = format!(
         "{}\n{COMMON_WGSL}\n{GUMBEL_WGSL}\n{}",
         wgsl_prelude(ctx.forest_layout),
@@ -972,25 +971,23 @@ fn probe(@builtin(global_invocation_id) id: vec3<u32>) {
         ctx.storage("in", &input),
         ctx.storage("out", &vec![0f32; 2 * n]),
     );
-    let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: None,
-        layout: &pipe.get_bind_group_layout(0),
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: binding("weights"),
-                resource: inp.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: binding("out"),
-                resource: out.as_entire_binding(),
-            },
-        ],
-    });
+    // `weights` (the input, read-only) and `out` are the probe's only bindings, each in its group.
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     {
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_pipeline(&pipe);
-        pass.set_bind_group(0, &bg, &[]);
+        for (name, buf) in [("weights", &inp), ("out", &out)] {
+            let (group, binding) = binding_of(name).unwrap();
+            let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &pipe.get_bind_group_layout(group),
+                entries: &[wgpu::BindGroupEntry {
+                    binding,
+                    resource: buf.as_entire_binding(),
+                }],
+            });
+            pass.set_bind_group(group, &bg, &[]);
+        }
         pass.dispatch_workgroups((n as u32).div_ceil(64), 1, 1);
     }
     let data = ctx.submit_and_read(enc, &[&out]).unwrap();

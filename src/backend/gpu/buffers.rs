@@ -1,11 +1,12 @@
-//! The buffers of [`super::layout`] on the device, and the one bind group every pass shares:
-//! binding 0 the uniform [`Params`], binding `i + 1` the storage buffer of row `i` of
-//! [`STORAGE`] (shapes and element types are declared there, once). The forest's arrays lie in
+//! The buffers of [`super::layout`] on the device, and the two bind groups every pass shares:
+//! [`GROUP_WRITTEN`] with the buffers the passes write, [`GROUP_READ`] with the uniform
+//! [`Params`] (binding 0) and the read-only buffers; the storage buffer of row `i` of [`STORAGE`]
+//! is binding `i + 1` of its group (shapes and element types are declared there, once). The forest's arrays lie in
 //! the context's [`ForestLayout`]; [`Buffers::upload`] and [`Buffers::download`] convert from and
 //! to the CPU's.
 
 use super::device::GpuContext;
-use super::layout::{Dim, Dims, ForestLayout};
+use super::layout::{Dim, Dims, ForestLayout, GROUP_READ, GROUP_WRITTEN};
 pub use super::layout::{Params, STORAGE, Storage, TABLE_LEN, TreeGpu};
 use crate::error::{Error, Result};
 use crate::forest::{Forest, Shape};
@@ -26,10 +27,10 @@ pub struct Buffers {
     pub params: wgpu::Buffer,
     /// Every storage buffer of the schema.
     pub storage: Storage,
-    /// The layout of `bind_group`.
-    pub layout: wgpu::BindGroupLayout,
-    /// Binding 0 `params`, then the storage buffers in schema order.
-    pub bind_group: wgpu::BindGroup,
+    /// The layouts of `bind_groups`, by group index.
+    pub layouts: [wgpu::BindGroupLayout; 2],
+    /// [`GROUP_WRITTEN`] and [`GROUP_READ`], by group index.
+    pub bind_groups: [wgpu::BindGroup; 2],
 }
 
 impl std::ops::Deref for Buffers {
@@ -127,7 +128,75 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize, hidden: usize)
     Ok(())
 }
 
+/// The layouts and bind groups of [`GROUP_WRITTEN`] and [`GROUP_READ`] over `params` and
+/// `storage`.
+fn bind_groups(
+    ctx: &GpuContext,
+    params: &wgpu::Buffer,
+    storage: &Storage,
+) -> ([wgpu::BindGroupLayout; 2], [wgpu::BindGroup; 2]) {
+    // (group, binding, buffer, binding type) of every binding.
+    let uniform = (GROUP_READ, 0, params, wgpu::BufferBindingType::Uniform);
+    let all: Vec<_> = std::iter::once(uniform)
+        .chain(
+            STORAGE
+                .iter()
+                .zip(storage.in_binding_order())
+                .enumerate()
+                .map(|(i, (spec, buf))| {
+                    let ty = wgpu::BufferBindingType::Storage {
+                        read_only: spec.read_only(),
+                    };
+                    (spec.group(), i as u32 + 1, buf, ty)
+                }),
+        )
+        .collect();
+    let group = |g: u32| {
+        let mine = || all.iter().filter(move |b| b.0 == g);
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = mine()
+            .map(|&(_, binding, _, ty)| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let layout = ctx
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("grove forest"),
+                entries: &entries,
+            });
+        let entries: Vec<wgpu::BindGroupEntry> = mine()
+            .map(|&(_, binding, buf, _)| wgpu::BindGroupEntry {
+                binding,
+                resource: buf.as_entire_binding(),
+            })
+            .collect();
+        let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("grove forest"),
+            layout: &layout,
+            entries: &entries,
+        });
+        (layout, bind_group)
+    };
+    let (l0, g0) = group(GROUP_WRITTEN);
+    let (l1, g1) = group(GROUP_READ);
+    ([l0, l1], [g0, g1])
+}
+
 impl Buffers {
+    /// Sets both bind groups of `pass`.
+    pub fn bind(&self, pass: &mut wgpu::ComputePass<'_>) {
+        for (g, group) in self.bind_groups.iter().enumerate() {
+            pass.set_bind_group(g as u32, group, &[]);
+        }
+    }
+
     /// Buffers for `shape` (every tree one unevaluated root with zero state), O = `obs`, a
     /// weight buffer of `weights` floats, a window ring of `window` variances per tree (each at
     /// least one) and the hidden layers of an MLP of width `hidden` per tree (0: none).
@@ -145,28 +214,6 @@ impl Buffers {
             tables[i] = (i as f32).ln();
             tables[TABLE_LEN + i] = (i as f32).sqrt();
         }
-        let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = (0..=STORAGE_BUFFERS)
-            .map(|i| wgpu::BindGroupLayoutEntry {
-                binding: i,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: if i == 0 {
-                        wgpu::BufferBindingType::Uniform
-                    } else {
-                        wgpu::BufferBindingType::Storage { read_only: false }
-                    },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            })
-            .collect();
-        let layout = ctx
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("grove forest"),
-                entries: &layout_entries,
-            });
         let params = ctx.uniform("params", &Params::default());
         let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let layout_of_forest = ctx.forest_layout;
@@ -182,27 +229,15 @@ impl Buffers {
         }
         ctx.queue
             .write_buffer(&storage.tables, 0, bytemuck::cast_slice(&tables));
-        let all = std::iter::once(&params).chain(storage.in_binding_order());
-        let entries: Vec<wgpu::BindGroupEntry> = all
-            .enumerate()
-            .map(|(i, buf)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: buf.as_entire_binding(),
-            })
-            .collect();
-        let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("grove forest"),
-            layout: &layout,
-            entries: &entries,
-        });
+        let (layouts, bind_groups) = bind_groups(ctx, &params, &storage);
         Ok(Buffers {
             shape,
             obs,
             forest_layout: layout_of_forest,
             params,
             storage,
-            layout,
-            bind_group,
+            layouts,
+            bind_groups,
         })
     }
 

@@ -107,7 +107,7 @@ pub fn step_and_observe_on_device(
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     {
         let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_bind_group(0, &bufs.bind_group, &[]);
+        bufs.bind(&mut pass);
         dispatch(&mut pass, &pipes, Kernel::StepBatch, b, 0, ctx);
     }
     let data = ctx.submit_and_read(enc, &[&bufs.leaf_state, &bufs.trees, &bufs.leaf_obs])?;

@@ -518,6 +518,25 @@ impl DeviceElem for TreeGpu {
     const WGSL: &'static str = "Tree";
 }
 
+/// The bind group of the buffers the passes write (read_write).
+pub const GROUP_WRITTEN: u32 = 0;
+
+/// The bind group of what the passes only read: the uniform [`Params`] (binding 0) and the
+/// buffers of [`READ_ONLY`]. Bound `read`, they need no barrier between two dispatches (wgpu
+/// orders every dispatch after the last one that may have written a read_write buffer).
+pub const GROUP_READ: u32 = 1;
+
+/// The storage buffers no shader writes (the host fills them): the ln / sqrt tables, the
+/// network's parameters and the window baseline's ring. A shader that wrote one would not
+/// compile.
+pub const READ_ONLY: &[&str] = &["tables", "weights", "window"];
+
+/// `(group, binding)` of the storage buffer `name`, or `None` where the schema has none.
+pub fn binding_of(name: &str) -> Option<(u32, u32)> {
+    let i = STORAGE.iter().position(|b| b.name == name)?;
+    Some((STORAGE[i].group(), i as u32 + 1))
+}
+
 /// One storage buffer of the schema.
 #[derive(Clone, Copy, Debug)]
 pub struct BufferSpec {
@@ -533,8 +552,25 @@ pub struct BufferSpec {
     pub doc: &'static str,
 }
 
+impl BufferSpec {
+    /// No shader writes it ([`READ_ONLY`]).
+    pub fn read_only(&self) -> bool {
+        READ_ONLY.contains(&self.name)
+    }
+
+    /// Its bind group: [`GROUP_READ`] where read-only, else [`GROUP_WRITTEN`].
+    pub fn group(&self) -> u32 {
+        if self.read_only() {
+            GROUP_READ
+        } else {
+            GROUP_WRITTEN
+        }
+    }
+}
+
 /// The storage buffers: a struct with one `wgpu::Buffer` per line, the table [`STORAGE`] (binding
-/// `i + 1` for row `i`; binding 0 is the uniform [`Params`]), and their creation.
+/// `i + 1` for row `i`, in the group [`BufferSpec::group`] says; binding 0 of [`GROUP_READ`] is
+/// the uniform [`Params`]), and their creation.
 macro_rules! storage_buffers {
     ($( $(#[doc = $doc:literal])* $name:ident : $elem:ty [$($dim:ident),+] = $init:expr ),+ $(,)?) => {
         /// The storage buffers on the device, in binding order (see [`STORAGE`]).
@@ -632,14 +668,19 @@ pub fn wgsl_prelude(layout: ForestLayout) -> String {
     }
     s.push_str(Params::WGSL);
     s.push_str(TreeGpu::WGSL);
-    s.push_str("@group(0) @binding(0) var<uniform> P: Params;\n");
+    let _ = writeln!(
+        s,
+        "@group({GROUP_READ}) @binding(0) var<uniform> P: Params;"
+    );
     s.push_str(&mlp_offsets_wgsl());
     for (i, b) in STORAGE.iter().enumerate() {
         let shape: Vec<String> = b.shape.iter().map(|d| format!("{d:?}")).collect();
         let _ = writeln!(
             s,
-            "@group(0) @binding({}) var<storage, read_write> {}: array<{}>; // [{}]{}",
+            "@group({}) @binding({}) var<storage, {}> {}: array<{}>; // [{}]{}",
+            b.group(),
             i + 1,
+            if b.read_only() { "read" } else { "read_write" },
             b.name,
             b.elem,
             shape.join(", "),
@@ -747,8 +788,18 @@ mod tests {
     fn every_binding_is_declared_once_in_order() {
         let prelude = wgsl_prelude(ForestLayout::Rows);
         for (i, b) in STORAGE.iter().enumerate() {
-            let decl = format!("@binding({}) var<storage, read_write> {}:", i + 1, b.name);
+            let access = if b.read_only() { "read" } else { "read_write" };
+            let decl = format!(
+                "@group({}) @binding({}) var<storage, {access}> {}:",
+                b.group(),
+                i + 1,
+                b.name
+            );
             assert_eq!(prelude.matches(&decl).count(), 1, "{decl}");
+            assert_eq!(binding_of(b.name), Some((b.group(), i as u32 + 1)));
+        }
+        for name in READ_ONLY {
+            assert!(binding_of(name).is_some(), "{name} is a buffer");
         }
         let mut names: Vec<&str> = STORAGE.iter().map(|b| b.name).collect();
         names.sort_unstable();

@@ -200,7 +200,7 @@ impl Pipelines {
             .device
             .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("grove"),
-                bind_group_layouts: &[Some(&bufs.layout)],
+                bind_group_layouts: &[Some(&bufs.layouts[0]), Some(&bufs.layouts[1])],
                 immediate_size: 0,
             });
         let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();

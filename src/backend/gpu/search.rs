@@ -617,7 +617,7 @@ impl GpuExecutor {
     /// group.
     fn encode(&self, enc: &mut wgpu::CommandEncoder, kernels: &[Kernel]) {
         let mut pass = enc.begin_compute_pass(&Default::default());
-        pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+        self.bufs.bind(&mut pass);
         for &k in kernels {
             dispatch(
                 &mut pass,

@@ -617,3 +617,61 @@ fn per_tree_budgets_set_each_trees_simulations() {
     let err = p.set_budgets(&[u32::MAX; 5]).unwrap_err().to_string();
     assert!(err.contains("limit"), "{err}");
 }
+
+/// `Results::copy_rows` (how an executor gathers rows filled in parallel) keeps every field of
+/// every row: an adaptive run, so that n_adt, the variances and the baseline are set too.
+#[test]
+fn copied_result_rows_keep_every_field() {
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole-norm").unwrap());
+    let cfg = SearchConfig {
+        simulations: Simulations::Adaptive {
+            n_base: 8,
+            n_min: 4,
+            n_max: 16,
+            baseline: Baseline::AllHistory,
+        },
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let b = 5;
+    let mut p = planner(env.clone(), cfg, b);
+    let mut roots = vec![0.0; b * 4];
+    env.reset(1, &mut roots).unwrap();
+    p.plan(&roots).unwrap();
+    let full = p.plan(&roots).unwrap().clone();
+    let mut whole = grove::search::Results::new(b, 2);
+    for (start, len) in [(0, 2), (2, 3)] {
+        let mut part = grove::search::Results::new(len, 2);
+        for t in 0..len {
+            // Each row of the part from the full results (through `tree`, which names every
+            // field), so a field `copy_rows` forgets stays zero in `whole`.
+            let r = full.tree(start + t);
+            part.action[t] = r.action;
+            part.policy[t * 2..t * 2 + 2].copy_from_slice(&r.policy);
+            part.visits[t * 2..t * 2 + 2].copy_from_slice(&r.visits);
+            part.q[t * 2..t * 2 + 2].copy_from_slice(&r.q);
+            part.q_norm[t * 2..t * 2 + 2].copy_from_slice(&r.q_norm);
+            part.explore[t * 2..t * 2 + 2].copy_from_slice(&r.explore);
+            part.prior[t * 2..t * 2 + 2].copy_from_slice(&r.prior);
+            part.network_value[t] = r.network_value;
+            part.root_value[t] = r.root_value;
+            part.return_mean[t] = r.return_mean;
+            part.return_var[t] = r.return_var;
+            part.simulations[t] = r.simulations;
+            part.n_adt[t] = r.n_adt;
+            part.variance[t] = r.variance;
+            part.baseline[t] = r.baseline;
+            part.variance_ratio[t] = r.variance_ratio;
+            part.tau[t] = r.tau;
+            part.c[t] = r.c;
+            part.entropy[t] = r.entropy;
+            part.overflow[t] = r.overflow;
+            part.tree_nodes[t] = r.tree_nodes;
+            assert_eq!(part.tree(t), r);
+        }
+        whole.copy_rows(start, &mut part);
+    }
+    for t in 0..b {
+        assert_eq!(whole.tree(t), full.tree(t), "tree {t}");
+    }
+    assert!(full.variance.iter().any(|&v| v > 0.0));
+}

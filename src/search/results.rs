@@ -65,6 +65,12 @@ pub struct Results {
     pub tree_nodes: Vec<u32>,
 }
 
+/// One array of [`Results`] and its values per tree.
+enum Column<'a> {
+    U32(&'a mut Vec<u32>, usize),
+    F32(&'a mut Vec<f32>, usize),
+}
+
 /// One tree's row of [`Results`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TreeResult {
@@ -140,6 +146,53 @@ impl Results {
             entropy: vec![0.0; trees],
             overflow: vec![0; trees],
             tree_nodes: vec![0; trees],
+        }
+    }
+
+    /// Every array with its values per tree (1 or A), in declaration order (`tests/search.rs`
+    /// checks that a copy through them keeps every field of [`TreeResult`]).
+    fn columns_mut(&mut self) -> [Column<'_>; 21] {
+        let a = self.actions;
+        use Column::{F32, U32};
+        [
+            U32(&mut self.action, 1),
+            F32(&mut self.policy, a),
+            U32(&mut self.visits, a),
+            F32(&mut self.q, a),
+            F32(&mut self.q_norm, a),
+            F32(&mut self.explore, a),
+            F32(&mut self.prior, a),
+            F32(&mut self.network_value, 1),
+            F32(&mut self.root_value, 1),
+            F32(&mut self.return_mean, 1),
+            F32(&mut self.return_var, 1),
+            U32(&mut self.simulations, 1),
+            U32(&mut self.n_adt, 1),
+            F32(&mut self.variance, 1),
+            F32(&mut self.baseline, 1),
+            F32(&mut self.variance_ratio, 1),
+            F32(&mut self.tau, 1),
+            F32(&mut self.c, 1),
+            F32(&mut self.entropy, 1),
+            U32(&mut self.overflow, 1),
+            U32(&mut self.tree_nodes, 1),
+        ]
+    }
+
+    /// Copies every row of `part` (results of the same A) into rows `start..start + part.trees`:
+    /// an executor fills ranges of trees in parallel, each into a `Results` of its own.
+    pub fn copy_rows(&mut self, start: usize, part: &mut Results) {
+        let len = part.trees;
+        for (dst, src) in self.columns_mut().into_iter().zip(part.columns_mut()) {
+            match (dst, src) {
+                (Column::U32(d, w), Column::U32(s, _)) => {
+                    d[start * w..(start + len) * w].copy_from_slice(&s[..len * w])
+                }
+                (Column::F32(d, w), Column::F32(s, _)) => {
+                    d[start * w..(start + len) * w].copy_from_slice(&s[..len * w])
+                }
+                _ => unreachable!("both lists come from columns_mut"),
+            }
         }
     }
 

@@ -22,6 +22,7 @@ use crate::search::{
     self, Baseline, ForestStats, Formula, QInit, QNorm, Results, SearchConfig, Simulations,
     TieBreak, gumbel,
 };
+use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::Arc;
 
@@ -66,6 +67,115 @@ impl GpuEvaluator {
     }
 }
 
+/// Trees per range of the host's per-tree loops around a search (one rayon task each).
+const HOST_RANGE: usize = 4096;
+
+/// Runs `f` on every part with its index: on this thread where there is one part (no pool
+/// round trip for small B), else in parallel on rayon's pool.
+fn each_part<T: Send>(parts: Vec<T>, f: impl Fn(usize, T) + Sync + Send) {
+    if parts.len() <= 1 {
+        parts.into_iter().enumerate().for_each(|(i, p)| f(i, p));
+    } else {
+        parts.into_par_iter().enumerate().for_each(|(i, p)| f(i, p));
+    }
+}
+
+/// Tree `stat`'s record for a search (`search::begin_search`, the host half): c, the normalizer,
+/// the simulation target, its stream for random tie-breaks; the accumulators zeroed.
+fn begin_tree(stat: &mut search::TreeStat, cfg: &SearchConfig) -> TreeGpu {
+    search::begin_stat(stat, cfg);
+    let base = crate::rng::stream_base(cfg.seed, stat.key);
+    let (shift, inv_scale) = match cfg.q_norm {
+        QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
+        _ => (0.0, 1.0),
+    };
+    TreeGpu {
+        c: stat.c,
+        shift,
+        inv_scale,
+        sims_wanted: stat.sims_wanted,
+        variance_ratio: 1.0,
+        baseline: stat.baseline,
+        baseline_count: stat.baseline_count,
+        q_min: f32::INFINITY,
+        q_max: f32::NEG_INFINITY,
+        decisions: stat.decisions,
+        rng_lo: base as u32,
+        rng_hi: (base >> 32) as u32,
+        ..TreeGpu::default()
+    }
+}
+
+/// What a search read back: the root summary `[B, 6A + 2]` (`row` = 6A + 2 floats per tree),
+/// the tree records `[B]` and `next_free` `[B]`.
+struct Finished<'a> {
+    out: &'a [f32],
+    dev: &'a [TreeGpu],
+    next_free: &'a [u32],
+    row: usize,
+    /// Adaptive n_MCTS (4-1) ran on the device.
+    adaptive: bool,
+    /// k of the window baseline's rings (0 without).
+    window_len: usize,
+}
+
+impl Finished<'_> {
+    /// Steps 3 and 4 (end_of_phase, finish_search), the host half, for tree `t`: its statistics
+    /// (`st`'s tree `j`) from the device's record, and row `j` of `res`.
+    fn finish_tree(
+        &self,
+        t: usize,
+        st: &mut search::stats::StatsChunk,
+        j: usize,
+        res: &mut Results,
+        cfg: &SearchConfig,
+    ) {
+        let a = res.actions;
+        let o = &self.out[t * self.row..(t + 1) * self.row];
+        let d = &self.dev[t];
+        let stat = &mut st.trees[j];
+        stat.sims_done = d.sims_done;
+        stat.return_mean = d.return_mean;
+        stat.return_m2 = d.return_m2;
+        stat.overflow = d.overflow;
+        if self.adaptive {
+            // The device's baseline update put this search's variance in the ring's next slot
+            // (search::stats::update_baseline); the host's copy of the ring follows.
+            let k = self.window_len;
+            if k > 0 && d.baseline_count > stat.baseline_count {
+                let slot = (d.baseline_count as usize - 1) % k;
+                st.window[j * k + slot] = d.variance;
+            }
+            stat.base_done = d.base_done != 0;
+            stat.variance = d.variance;
+            stat.variance_ratio = d.variance_ratio;
+            stat.n_adt = d.n_adt;
+            stat.baseline = d.baseline;
+            stat.baseline_count = d.baseline_count;
+            stat.sims_wanted = d.sims_wanted;
+        }
+        let tau = search::temperature(&mut st.tree_mut(j), cfg);
+        for k in 0..a {
+            res.visits[j * a + k] = o[k] as u32;
+            res.q[j * a + k] = o[a + k];
+            res.q_norm[j * a + k] = o[2 * a + k];
+            res.explore[j * a + k] = o[3 * a + k];
+            res.prior[j * a + k] = o[4 * a + k];
+        }
+        res.network_value[j] = o[5 * a + 1];
+        let s = st.tree_mut(j);
+        for (start, &v) in s.phase_start.iter_mut().zip(&o[5 * a + 2..6 * a + 2]) {
+            *start = v as u32;
+        }
+        let plan = gumbel::RootPlan {
+            noise: s.gumbel,
+            phase_start: s.phase_start,
+        };
+        res.finish_row(j, s.stat, cfg, tau, o[5 * a], self.next_free[t], plan);
+        search::end_decision(s.stat, cfg);
+    }
+}
+
 /// The GPU [`Executor`]: B trees searched on the device, the forest kept there between searches.
 pub struct GpuExecutor {
     ctx: Arc<GpuContext>,
@@ -83,6 +193,8 @@ pub struct GpuExecutor {
     used_max: usize,
     /// Phase times while profiling (`set_profiling`).
     profile: Option<PhaseTimes>,
+    /// One [`Results`] per range of [`HOST_RANGE`] trees, filled in parallel after a search.
+    scratch: Vec<Results>,
 }
 
 impl GpuExecutor {
@@ -216,6 +328,7 @@ impl GpuExecutor {
             pipes,
             params,
             profile: None,
+            scratch: Vec::new(),
         };
         if let Some(m) = mlp {
             g.set_weights(m)?;
@@ -322,45 +435,38 @@ impl GpuExecutor {
         let b = self.trees();
         let a = self.bufs.shape.actions;
         // Step 1 (begin_search), the host half: c, the normalizer and the simulation target.
-        for (stat, tr) in stats.trees.iter_mut().zip(self.trees.iter_mut()) {
-            search::begin_stat(stat, cfg);
-            let base = crate::rng::stream_base(cfg.seed, stat.key);
-            let (shift, inv_scale) = match cfg.q_norm {
-                QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
-                _ => (0.0, 1.0),
-            };
-            *tr = TreeGpu {
-                c: stat.c,
-                shift,
-                inv_scale,
-                sims_wanted: stat.sims_wanted,
-                variance_ratio: 1.0,
-                baseline: stat.baseline,
-                baseline_count: stat.baseline_count,
-                q_min: f32::INFINITY,
-                q_max: f32::NEG_INFINITY,
-                decisions: stat.decisions,
-                rng_lo: base as u32,
-                rng_hi: (base >> 32) as u32,
-                ..TreeGpu::default()
-            };
-        }
+        let parts: Vec<_> = stats
+            .trees
+            .chunks_mut(HOST_RANGE)
+            .zip(self.trees.chunks_mut(HOST_RANGE))
+            .collect();
+        each_part(parts, |_, (stats, trees)| {
+            for (stat, tr) in stats.iter_mut().zip(trees) {
+                *tr = begin_tree(stat, cfg);
+            }
+        });
         // The root noise of this search, drawn on the host as the CPU draws it (`begin` mixes it
         // into the root priors and `summary` restores them): rows [eta (A), saved prior (A)].
         // A Gumbel search's noise g goes the same way (rows [g (A), phase-start visits (A)], the
         // second half written by `begin`).
         if cfg.root_noise.is_some() || cfg.formula == Formula::Gumbel {
             let mut rows = vec![0.0f32; b * 2 * a];
-            for (t, stat) in stats.trees.iter().enumerate() {
-                let row = &mut rows[t * 2 * a..t * 2 * a + a];
-                if cfg.formula == Formula::Gumbel {
-                    let g = &mut stats.gumbel[t * a..(t + 1) * a];
-                    gumbel::noise(stat, cfg.seed, cfg.gumbel.noise_scale, g);
-                    row.copy_from_slice(g);
-                } else {
-                    row.copy_from_slice(&search::root_noise(stat, cfg, a).unwrap_or_default());
+            let parts: Vec<_> = rows
+                .chunks_mut(HOST_RANGE * 2 * a)
+                .zip(stats.chunks_mut(HOST_RANGE))
+                .collect();
+            each_part(parts, |_, (rows, st)| {
+                for (j, stat) in st.trees.iter().enumerate() {
+                    let row = &mut rows[j * 2 * a..j * 2 * a + a];
+                    if cfg.formula == Formula::Gumbel {
+                        let g = &mut st.gumbel[j * a..(j + 1) * a];
+                        gumbel::noise(stat, cfg.seed, cfg.gumbel.noise_scale, g);
+                        row.copy_from_slice(g);
+                    } else {
+                        row.copy_from_slice(&search::root_noise(stat, cfg, a).unwrap_or_default());
+                    }
                 }
-            }
+            });
             self.ctx
                 .queue
                 .write_buffer(&self.bufs.root_noise, 0, bytemuck::cast_slice(&rows));
@@ -479,51 +585,36 @@ impl GpuExecutor {
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
         }
-        for t in 0..b {
-            let o = &out[t * row..(t + 1) * row];
-            let d = &dev[t];
-            let stat = &mut stats.trees[t];
-            // Step 3/4 (end_of_phase, finish_search), the host half.
-            stat.sims_done = d.sims_done;
-            stat.return_mean = d.return_mean;
-            stat.return_m2 = d.return_m2;
-            stat.overflow = d.overflow;
-            if self.params.adaptive == 1 {
-                // The device's baseline update put this search's variance in the ring's next
-                // slot (search::stats::update_baseline); the host's copy of the ring follows.
-                let k = stats.window_len;
-                if k > 0 && d.baseline_count > stat.baseline_count {
-                    let slot = (d.baseline_count as usize - 1) % k;
-                    stats.window[t * k + slot] = d.variance;
-                }
-                stat.base_done = d.base_done != 0;
-                stat.variance = d.variance;
-                stat.variance_ratio = d.variance_ratio;
-                stat.n_adt = d.n_adt;
-                stat.baseline = d.baseline;
-                stat.baseline_count = d.baseline_count;
-                stat.sims_wanted = d.sims_wanted;
+        // Steps 3 and 4 (end_of_phase, finish_search), the host half, in ranges of trees in
+        // parallel, each into results of its own, then gathered.
+        let done = Finished {
+            out,
+            dev,
+            next_free,
+            row,
+            adaptive: self.params.adaptive == 1,
+            window_len: stats.window_len,
+        };
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.resize_with(b.div_ceil(HOST_RANGE), Results::default);
+        let parts: Vec<_> = stats
+            .chunks_mut(HOST_RANGE)
+            .into_iter()
+            .zip(scratch.iter_mut())
+            .collect();
+        each_part(parts, |i, (mut st, part)| {
+            let len = st.trees.len();
+            if part.trees != len || part.actions != a {
+                *part = Results::new(len, a);
             }
-            let tau = search::temperature(&mut stats.tree_mut(t), cfg);
-            for k in 0..a {
-                res.visits[t * a + k] = o[k] as u32;
-                res.q[t * a + k] = o[a + k];
-                res.q_norm[t * a + k] = o[2 * a + k];
-                res.explore[t * a + k] = o[3 * a + k];
-                res.prior[t * a + k] = o[4 * a + k];
+            for j in 0..len {
+                done.finish_tree(i * HOST_RANGE + j, &mut st, j, part, cfg);
             }
-            res.network_value[t] = o[5 * a + 1];
-            let s = stats.tree_mut(t);
-            for (start, &v) in s.phase_start.iter_mut().zip(&o[5 * a + 2..6 * a + 2]) {
-                *start = v as u32;
-            }
-            let plan = gumbel::RootPlan {
-                noise: s.gumbel,
-                phase_start: s.phase_start,
-            };
-            res.finish_row(t, s.stat, cfg, tau, o[5 * a], next_free[t], plan);
-            search::end_decision(s.stat, cfg);
+        });
+        for (i, part) in scratch.iter_mut().enumerate() {
+            res.copy_rows(i * HOST_RANGE, part);
         }
+        self.scratch = scratch;
         if let (Some(p), Some(before)) = (self.profile.as_mut(), profiled_before) {
             p.close_search(before, started.elapsed().as_secs_f64());
         }

@@ -126,6 +126,10 @@ pub struct BenchRow {
     pub backend: String,
     /// The wgpu adapter (GPU backend), or `null`.
     pub adapter: Option<String>,
+    /// The GPU backend's forest layout (`rows` or `blocked`, `GROVE_GPU_LAYOUT`), or `null`.
+    pub gpu_layout: Option<String>,
+    /// The GPU backend's MLP kernel (`tiled`, `rows` or `per-tree`, `GROVE_GPU_MLP`), or `null`.
+    pub gpu_mlp: Option<String>,
     /// Environment name.
     pub env: String,
     /// The search preset.
@@ -267,9 +271,13 @@ fn case(
         keys,
         spec.threads,
     )?;
-    let (backend_name, adapter, threads) = match searcher.executor() {
+    let (backend_name, gpu, threads) = match searcher.executor() {
         ExecutorInfo::Cpu { threads } => ("cpu", None, threads),
-        ExecutorInfo::Gpu { adapter } => ("gpu", Some(adapter), 0),
+        ExecutorInfo::Gpu {
+            adapter,
+            layout,
+            mlp_kernel,
+        } => ("gpu", Some((adapter, layout, mlp_kernel)), 0),
     };
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(0, &mut roots)?;
@@ -304,9 +312,15 @@ fn case(
     let sims = b as f64 * n as f64;
     let flop = mlp.map_or(0, |m| m.flops_per_row());
     let [select, expand, evaluate, backup, other] = phases.shares();
+    let (adapter, gpu_layout, gpu_mlp) = match gpu {
+        Some((adapter, layout, mlp)) => (Some(adapter), Some(layout.into()), Some(mlp.into())),
+        None => (None, None, None),
+    };
     Ok(BenchRow {
         backend: backend_name.into(),
         adapter,
+        gpu_layout,
+        gpu_mlp,
         env: spec.env.clone(),
         preset: preset.to_string(),
         batch: b,

@@ -109,6 +109,10 @@ pub enum ExecutorInfo {
     Gpu {
         /// The adapter's name as wgpu reports it.
         adapter: String,
+        /// How the forest lies on the device: `rows` or `blocked` (`gpu::layout::ForestLayout`).
+        layout: &'static str,
+        /// Which kernels evaluate an MLP: `tiled`, `rows` or `per-tree` (`gpu::MlpKernel`).
+        mlp_kernel: &'static str,
     },
 }
 
@@ -116,7 +120,14 @@ impl std::fmt::Display for ExecutorInfo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             ExecutorInfo::Cpu { threads } => write!(f, "CPU backend ({threads} threads)"),
-            ExecutorInfo::Gpu { adapter } => write!(f, "GPU backend on {adapter}"),
+            ExecutorInfo::Gpu {
+                adapter,
+                layout,
+                mlp_kernel,
+            } => write!(
+                f,
+                "GPU backend on {adapter} (forest layout {layout}, MLP kernel {mlp_kernel})"
+            ),
         }
     }
 }

@@ -364,11 +364,19 @@ impl ForestLayout {
             } else {
                 ForestLayout::Blocked
             }),
-            Ok("blocked") => Ok(ForestLayout::Blocked),
-            Ok("rows") => Ok(ForestLayout::Rows),
+            Ok(name) if name == ForestLayout::Blocked.name() => Ok(ForestLayout::Blocked),
+            Ok(name) if name == ForestLayout::Rows.name() => Ok(ForestLayout::Rows),
             Ok(other) => Err(crate::error::Error::config(format!(
                 "GROVE_GPU_LAYOUT = `{other}` names no forest layout; use `blocked` or `rows` (unset: blocked on a hardware adapter, rows on a software one)"
             ))),
+        }
+    }
+
+    /// Its name, as `GROVE_GPU_LAYOUT` takes it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ForestLayout::Rows => "rows",
+            ForestLayout::Blocked => "blocked",
         }
     }
 

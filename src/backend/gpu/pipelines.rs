@@ -49,12 +49,23 @@ pub enum MlpKernel {
 }
 
 impl MlpKernel {
+    /// Every kernel, the default first.
+    pub const ALL: [MlpKernel; 3] = [MlpKernel::Tiled, MlpKernel::Rows, MlpKernel::PerTree];
+
+    /// Its name, as `GROVE_GPU_MLP` takes it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            MlpKernel::Tiled => "tiled",
+            MlpKernel::Rows => "rows",
+            MlpKernel::PerTree => "per-tree",
+        }
+    }
+
     /// The choice `GROVE_GPU_MLP` names (unset or empty: tiled).
     pub fn from_env() -> Result<Self> {
         match std::env::var("GROVE_GPU_MLP").as_deref() {
-            Err(_) | Ok("") | Ok("tiled") => Ok(MlpKernel::Tiled),
-            Ok("per-tree") => Ok(MlpKernel::PerTree),
-            Ok("rows") => Ok(MlpKernel::Rows),
+            Err(_) | Ok("") => Ok(MlpKernel::Tiled),
+            Ok(name) if let Some(&k) = Self::ALL.iter().find(|k| k.name() == name) => Ok(k),
             Ok(other) => Err(Error::config(format!(
                 "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default), `rows` or `per-tree`"
             ))),

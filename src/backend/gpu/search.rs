@@ -866,6 +866,8 @@ impl Executor for GpuExecutor {
     fn info(&self) -> ExecutorInfo {
         ExecutorInfo::Gpu {
             adapter: self.ctx.adapter.name.clone(),
+            layout: self.bufs.forest_layout.name(),
+            mlp_kernel: self.mlp_kernel.name(),
         }
     }
 

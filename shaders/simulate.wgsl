@@ -14,8 +14,10 @@
 // runs at most P.sim_chunk simulations (layout.rs SIM_CHUNK): the host records enough dispatches
 // for the largest target, so no dispatch outlasts a display GPU's watchdog.
 //
-// (The same loop over the body of `evaluate_mlp_rows` gave wrong values on llvmpipe, cause not
-// found, so the MLP keeps its evaluation in passes of its own.)
+// On a software adapter the host makes P.sim_chunk smaller where a chunk could pass llvmpipe's
+// 65535 loop iterations per invocation (src/backend/gpu/limits.rs); past them llvmpipe ends the
+// loops silently, which is why the same loop over `evaluate_mlp_rows` (h^2 iterations per
+// evaluation) once gave wrong values there. The MLP keeps its evaluation in passes of its own.
 //
 // wave_step and wave_step_heads: where the evaluation needs a batch across trees (the MLP's
 // passes), the dispatches between two evaluations fuse into one, as the CPU executor fuses them

@@ -313,7 +313,11 @@ impl Planner {
         }
         let sims = crate::search::max_simulations(&self.stats, &self.config);
         let (capacity, used) = (self.executor.capacity(), self.executor.nodes_in_use());
-        if let Some(grown) = self.config.grown_capacity(capacity, used, sims) {
+        let most = self.executor.max_capacity();
+        if let Some(grown) = self
+            .config
+            .grown_capacity_within(capacity, used, sims, most)
+        {
             self.executor.set_capacity(grown)?;
             self.shape.capacity = grown;
         }

@@ -676,8 +676,10 @@ fn mlp_kernels_match_candle_at_edge_sizes() {
 fn too_many_nodes_error_names_the_largest_forest() {
     let Some(ctx) = context() else { return };
     let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    // 2^17 trees of 4096 nodes (inside a software adapter's loop limit, see
+    // `forests_at_the_software_loop_limit_...`): 8 GiB of states.
     let cfg = SearchConfig {
-        capacity: 1 << 30,
+        capacity: 4096,
         ..SearchConfig::preset("thesis").unwrap()
     };
     let err = Planner::on(
@@ -685,7 +687,7 @@ fn too_many_nodes_error_names_the_largest_forest() {
         env,
         Box::new(UniformEvaluator),
         cfg,
-        (0..64).collect(),
+        (0..1 << 17).collect(),
         0,
     )
     .err()
@@ -1056,4 +1058,137 @@ fn per_tree_budgets_match_cpu() {
             }
         }
     }
+}
+
+/// The cause of the per-tree MLP kernel's wrong values at h = 256 on llvmpipe (and of that kernel
+/// looped over a whole search): llvmpipe ends every loop of an invocation once it has run
+/// `limits::SOFTWARE_LOOP_LIMIT` = 65535 loop iterations in all, silently. Here h outputs of
+/// h-long dot products (h + h (h + 1) iterations): on a software adapter the first
+/// (65535 - h) / (h + 1) outputs are right, the one after is cut short and the rest are never
+/// written (NaN stays); on hardware all are right. Should a Mesa change the limit, this says so
+/// and `limits` must follow.
+#[test]
+fn software_loop_limit_is_what_llvmpipe_does() {
+    let Some(ctx) = context() else { return };
+    let src = r#"
+@group(0) @binding(0) var<storage, read> w: array<f32>;
+@group(0) @binding(1) var<storage, read_write> o: array<f32>;
+@compute @workgroup_size(1)
+fn main() {
+    let h = u32(w[0]);
+    var z: array<f32, 512>;
+    for (var j = 0u; j < h; j++) {
+        z[j] = w[1u + j];
+    }
+    for (var j = 0u; j < h; j++) {
+        var acc = 0.0;
+        for (var i = 0u; i < h; i++) {
+            acc += w[1u + h + j * h + i] * z[i];
+        }
+        o[j] = acc;
+    }
+}
+"#;
+    let pipe = probe_pipeline(&ctx, "loop limit probe", src, "main");
+    for h in [200usize, 300] {
+        let mut input = vec![h as f32];
+        input.extend((0..h + h * h).map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5));
+        let (wb, ob) = (
+            ctx.storage("w", &input),
+            ctx.storage("o", &vec![f32::NAN; h]),
+        );
+        let bg = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipe.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wb.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: ob.as_entire_binding(),
+                },
+            ],
+        });
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(1, 1, 1);
+        }
+        let data = ctx.submit_and_read(enc, &[&ob]).unwrap();
+        let got: &[f32] = bytemuck::cast_slice(&data[0]);
+        let right = (0..h)
+            .take_while(|&j| {
+                let want: f32 = (0..h)
+                    .map(|i| input[1 + h + j * h + i] * input[1 + i])
+                    .sum();
+                (got[j] - want).abs() <= 1e-3
+            })
+            .count();
+        let unwritten = got.iter().filter(|x| x.is_nan()).count();
+        let limit = grove::backend::gpu::limits::SOFTWARE_LOOP_LIMIT as usize;
+        let fits = h + h * (h + 1) <= limit;
+        eprintln!("h {h}: {right} outputs right, {unwritten} never written");
+        if fits || !ctx.adapter.software {
+            assert_eq!((right, unwritten), (h, 0), "h {h}");
+        } else {
+            let complete = (limit - h) / (h + 1);
+            assert_eq!(
+                (right, unwritten),
+                (complete, h - complete - 1),
+                "h {h}: the software adapter's loop limit is no longer {limit}"
+            );
+        }
+    }
+}
+
+/// On a software adapter the executor keeps every kernel inside the loop limit: a capacity past
+/// `limits::max_capacity` is refused with an error naming the limit, and forests of exactly that
+/// capacity, full after reuse (advance's loops right at the bound), match the CPU.
+#[test]
+fn forests_at_the_software_loop_limit_match_the_cpu_and_larger_ones_are_refused() {
+    let Some(ctx) = context() else { return };
+    if !ctx.adapter.software {
+        return;
+    }
+    use grove::backend::gpu::limits::{LoopShape, max_capacity};
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("mountaincar").unwrap());
+    let base = SearchConfig::preset("thesis").unwrap();
+    let most = max_capacity(&LoopShape {
+        a: env.num_actions() as u64,
+        s: env.state_size() as u64,
+        o: env.obs_size() as u64,
+        k: 0,
+        max_depth: base.max_depth as u64,
+    });
+    let cfg = SearchConfig {
+        capacity: most as u32 + 1,
+        ..base.clone()
+    };
+    let err = GpuExecutor::new(ctx.clone(), env.clone(), &UniformEvaluator, cfg, 4)
+        .err()
+        .expect("a capacity past the limit is refused")
+        .to_string();
+    assert!(
+        err.contains("65535") && err.contains(&most.to_string()),
+        "{err}"
+    );
+    // n = most - 1 in trees of `most` nodes: every search fills its trees (MountainCar does not
+    // terminate early), and every advance walks all of them. (With the limit lifted, the same
+    // test at 12000 nodes per tree diverged from the CPU after the first advance: reroot's
+    // loops, about 7 iterations per node here, had been cut off.)
+    eprintln!(
+        "mountaincar on {}: at most {most} nodes per tree",
+        ctx.adapter.name
+    );
+    let n = most as u32 - 1;
+    let (trimmed, capacity) = compare_uniform_with("mountaincar", "thesis", 4, n, 3, |c| {
+        c.capacity = most as u32;
+    });
+    eprintln!("{trimmed} kept nodes trimmed");
+    assert_eq!(capacity, most);
+    assert!(trimmed > 0, "the kept subtrees never filled the trees");
 }

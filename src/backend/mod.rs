@@ -55,6 +55,13 @@ pub trait Executor: Send {
     /// The most nodes any tree uses now (an upper bound where the executor does not know exactly).
     fn nodes_in_use(&self) -> usize;
 
+    /// The most nodes per tree this executor can hold (a software GPU adapter's loop limit,
+    /// `gpu::limits`; unbounded elsewhere): a growing forest stops growing there, and tree reuse
+    /// then keeps what a fixed forest of that capacity keeps.
+    fn max_capacity(&self) -> usize {
+        usize::MAX
+    }
+
     /// Moves every tree into a forest of `capacity` nodes per tree (at least
     /// [`Executor::nodes_in_use`]), its nodes kept: how a forest with `capacity = 0` grows.
     fn set_capacity(&mut self, capacity: usize) -> Result<()>;

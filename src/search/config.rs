@@ -382,7 +382,14 @@ impl SearchConfig {
     /// `capacity - max_per_search` in creation order, so that the next search's nodes fit, and
     /// counts the rest (`Transition::trimmed`).
     pub fn kept_max(&self, capacity: usize) -> usize {
-        if self.grows() {
+        self.kept_max_within(capacity, usize::MAX)
+    }
+
+    /// [`SearchConfig::kept_max`] for an executor that holds at most `max_capacity` nodes per
+    /// tree (`Executor::max_capacity`): a growing forest that reached it keeps what a fixed one
+    /// of that capacity keeps.
+    pub fn kept_max_within(&self, capacity: usize, max_capacity: usize) -> usize {
+        if self.grows() && capacity < max_capacity {
             return usize::MAX;
         }
         capacity
@@ -395,8 +402,21 @@ impl SearchConfig {
     /// at least 1.5x, so that growth happens a logarithmic number of times), or `None` when it
     /// fits or the forest does not grow.
     pub fn grown_capacity(&self, capacity: usize, used: usize, sims: u32) -> Option<usize> {
+        self.grown_capacity_within(capacity, used, sims, usize::MAX)
+    }
+
+    /// [`SearchConfig::grown_capacity`] for an executor that holds at most `max_capacity` nodes
+    /// per tree: growth stops there.
+    pub fn grown_capacity_within(
+        &self,
+        capacity: usize,
+        used: usize,
+        sims: u32,
+        max_capacity: usize,
+    ) -> Option<usize> {
         let need = used + sims as usize;
-        (self.grows() && need > capacity).then(|| need.max(capacity + capacity / 2))
+        let grown = need.max(capacity + capacity / 2).min(max_capacity);
+        (self.grows() && need > capacity && grown > capacity).then_some(grown)
     }
 
     /// Checks every value; the error names the key and what is allowed.

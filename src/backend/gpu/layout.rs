@@ -37,8 +37,9 @@ pub const MLP_HIDDEN_MAX: usize = 1024;
 /// The MLP pass's most outputs, A policy logits and the value (its `heads` array).
 pub const MLP_OUTPUTS_MAX: usize = 16;
 
-/// The widest hidden layer the one-thread-per-tree MLP kernel takes (its private `z1` array);
-/// wider networks run one workgroup per tree.
+/// The widest hidden layer the one-thread-per-tree MLP kernel takes (its private `z1` array, and
+/// h^2 loop iterations, well inside a software adapter's 65535, `limits`); wider networks run one
+/// workgroup per tree.
 pub const MLP_ROWS_HIDDEN_MAX: usize = 128;
 
 /// One dimension of an MLP parameter in the weight buffer.

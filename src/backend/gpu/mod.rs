@@ -20,6 +20,7 @@ pub mod buffers;
 pub mod device;
 pub mod envs;
 pub mod layout;
+pub mod limits;
 pub mod pipelines;
 pub mod search;
 

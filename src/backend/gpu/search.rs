@@ -13,6 +13,7 @@ use super::buffers::{Buffers, Params, TreeGpu};
 use super::device::GpuContext;
 use super::envs::env_params;
 use super::layout as code;
+use super::limits::{self, LoopShape};
 use super::pipelines::{Kernel, MlpKernel, Pipelines, dispatch};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result, check_len};
@@ -64,6 +65,61 @@ impl GpuEvaluator {
             GpuEvaluator::Uniform | GpuEvaluator::Host => 1,
             GpuEvaluator::Mlp(m) => code::mlp_weights(m.obs, m.hidden, m.actions),
         }
+    }
+}
+
+/// The sizes the software adapter's loop bounds depend on, for `env` searched with `cfg`.
+fn loop_shape(env: &dyn BatchEnv, cfg: &SearchConfig) -> LoopShape {
+    let k = match cfg.simulations {
+        Simulations::Adaptive {
+            baseline: Baseline::Window { k },
+            ..
+        } => k,
+        _ => 0,
+    };
+    LoopShape {
+        a: env.num_actions() as u64,
+        s: env.state_size() as u64,
+        o: env.obs_size() as u64,
+        k: k as u64,
+        max_depth: cfg.max_depth as u64,
+    }
+}
+
+/// `wanted` nodes per tree, or on a software adapter what fits its loop limit (`limits`): a
+/// growing forest starts at most at `max_capacity`; a set capacity above it, or a search that
+/// alone needs more, is an error naming the limit.
+fn fit_capacity(
+    ctx: &GpuContext,
+    cfg: &SearchConfig,
+    loops: &LoopShape,
+    max_capacity: usize,
+    wanted: usize,
+) -> Result<usize> {
+    if wanted <= max_capacity {
+        return Ok(wanted);
+    }
+    let one_search = cfg.simulations.max_per_search() as usize + 1;
+    if cfg.grows() && one_search <= max_capacity {
+        return Ok(max_capacity);
+    }
+    Err(Error::config(format!(
+        "GPU adapter {} is a software adapter (Mesa llvmpipe), which ends a shader invocation's loops after {} iterations in all; with A = {}, S = {} and max_depth = {} a tree may hold at most {max_capacity} nodes there, and this forest needs {wanted} per tree; lower n_MCTS or `capacity` (or max_depth), or use a hardware adapter or the CPU backend",
+        ctx.adapter.name,
+        limits::SOFTWARE_LOOP_LIMIT,
+        loops.a,
+        loops.s,
+        loops.max_depth
+    )))
+}
+
+/// Simulations per `simulate.wgsl` dispatch in trees of `capacity` nodes: `SIM_CHUNK`, or on a
+/// software adapter as many as its loop limit allows (`limits::sim_chunk`).
+fn sim_chunk(ctx: &GpuContext, loops: &LoopShape, capacity: usize) -> u32 {
+    if ctx.adapter.software {
+        limits::sim_chunk(loops, capacity as u64)
+    } else {
+        code::SIM_CHUNK
     }
 }
 
@@ -195,6 +251,10 @@ pub struct GpuExecutor {
     profile: Option<PhaseTimes>,
     /// One [`Results`] per range of [`HOST_RANGE`] trees, filled in parallel after a search.
     scratch: Vec<Results>,
+    /// The sizes the software adapter's loop bounds depend on (`limits`).
+    loops: LoopShape,
+    /// The most nodes per tree (`limits::max_capacity` on a software adapter, else unbounded).
+    max_capacity: usize,
 }
 
 impl GpuExecutor {
@@ -221,9 +281,15 @@ impl GpuExecutor {
             Some(DeviceEvaluator::Mlp(m)) => (GpuEvaluator::Mlp(m.shape()), Some(m)),
             None => (GpuEvaluator::Host, None),
         };
+        let loops = loop_shape(env.as_ref(), &cfg);
+        let max_capacity = if ctx.adapter.software {
+            limits::max_capacity(&loops)
+        } else {
+            usize::MAX
+        };
         let shape = Shape {
             trees: b,
-            capacity: cfg.resolved_capacity(),
+            capacity: fit_capacity(&ctx, &cfg, &loops, max_capacity, cfg.resolved_capacity())?,
             actions: env.num_actions(),
             state_size: env.state_size(),
         };
@@ -234,8 +300,8 @@ impl GpuExecutor {
             Formula::Gumbel => code::FORMULA_GUMBEL,
         };
         params.gumbel_m = cfg.gumbel.max_considered;
-        params.sim_chunk = code::SIM_CHUNK;
-        params.kept_max = cfg.kept_max(shape.capacity) as u32;
+        params.sim_chunk = sim_chunk(&ctx, &loops, shape.capacity);
+        params.kept_max = cfg.kept_max_within(shape.capacity, max_capacity) as u32;
         params.c_visit = cfg.gumbel.c_visit;
         params.c_scale = cfg.gumbel.c_scale;
         params.bias = cfg.exploration_bias as u32;
@@ -329,6 +395,8 @@ impl GpuExecutor {
             params,
             profile: None,
             scratch: Vec::new(),
+            loops,
+            max_capacity,
         };
         if let Some(m) = mlp {
             g.set_weights(m)?;
@@ -368,6 +436,13 @@ impl GpuExecutor {
     /// buffers, and the weights go up again with the next search.
     fn rebuild(&mut self, forest: &Forest) -> Result<()> {
         let shape = forest.shape();
+        fit_capacity(
+            &self.ctx,
+            &self.cfg,
+            &self.loops,
+            self.max_capacity,
+            shape.capacity,
+        )?;
         let window = self.params.window_k.max(1) as usize;
         let bufs = Buffers::new(
             &self.ctx,
@@ -379,7 +454,8 @@ impl GpuExecutor {
         )?;
         let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
         self.params.n = shape.capacity as u32;
-        self.params.kept_max = self.cfg.kept_max(shape.capacity) as u32;
+        self.params.kept_max = self.cfg.kept_max_within(shape.capacity, self.max_capacity) as u32;
+        self.params.sim_chunk = sim_chunk(&self.ctx, &self.loops, shape.capacity);
         self.ctx
             .queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&self.params));
@@ -504,7 +580,7 @@ impl GpuExecutor {
             self.profile.is_some(),
         ) {
             (Some(k), _, false) => {
-                for _ in 0..sims.div_ceil(code::SIM_CHUNK).max(1) {
+                for _ in 0..sims.div_ceil(self.params.sim_chunk).max(1) {
                     schedule.push(Op::Run(k));
                 }
             }
@@ -694,8 +770,8 @@ impl GpuExecutor {
             (GpuEvaluator::Mlp(_), MlpKernel::Rows) => {
                 Some(&[Kernel::MlpInput, Kernel::MlpHiddenRows, Kernel::MlpHeads])
             }
-            // The one-thread-per-tree kernel is 2.3x faster on llvmpipe at h = 256, but its values
-            // there are wrong (256-float private arrays; `tests/gpu.rs` mlp_pass_matches_candle).
+            // The one-thread-per-tree kernel runs h^2 loop iterations per tree: past h = 128 it
+            // would near llvmpipe's 65535 per invocation (`limits`), and it cut off at h = 256.
             (GpuEvaluator::Mlp(m), MlpKernel::PerTree) if m.hidden <= code::MLP_ROWS_HIDDEN_MAX => {
                 Some(&[Kernel::EvaluateMlpRows])
             }
@@ -918,6 +994,11 @@ impl Executor for GpuExecutor {
 
     fn capacity(&self) -> usize {
         self.bufs.shape.capacity
+    }
+
+    /// Unbounded, except on a software adapter (`limits::max_capacity`).
+    fn max_capacity(&self) -> usize {
+        self.max_capacity
     }
 
     fn nodes_in_use(&self) -> usize {

@@ -35,8 +35,8 @@ pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
 
 /// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
-/// (`tiled`, the default, `rows` or `per-tree`), read when a [`GpuContext`](super::GpuContext) is
-/// made ([`GpuContext::with_choices`](super::GpuContext::with_choices) sets another).
+/// (`tiled`, the default, `rows` or `per-tree`), read when a [`GpuContext`] is
+/// made ([`GpuContext::with_choices`] sets another).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MlpKernel {
     /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.

@@ -905,6 +905,60 @@ fn mlp_search_matches_cpu_at_b256() {
     }
 }
 
+/// The MLP search (its passes and the fused wave step, `simulate.wgsl` wave_step_heads) at batch
+/// sizes on both sides of the workgroup (64), tile (64) and block (32) edges, with A = 2, 3 and
+/// 9, on both forest layouts, two decisions with tree reuse.
+#[test]
+fn mlp_search_matches_cpu_at_edge_batch_sizes() {
+    let Some(ctx) = context() else { return };
+    for (name, b, hidden) in [
+        ("cartpole", 1, 33),
+        ("acrobot", 63, 100),
+        ("racecar", 65, 33),
+        ("cartpole", 300, 100),
+        ("acrobot", 4097, 33),
+    ] {
+        let env: Arc<dyn BatchEnv> = Arc::from(env::make(name).unwrap());
+        let (a, s) = (env.num_actions(), env.state_size());
+        let shape = MlpShape {
+            obs: env.obs_size(),
+            hidden,
+            actions: a,
+            activation: Activation::Elu,
+        };
+        let mlp = Mlp::new(shape, b as u64).unwrap();
+        let cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 8 },
+            ..SearchConfig::preset("thesis").unwrap()
+        };
+        let mut roots = vec![0.0; b * s];
+        env.reset(5, &mut roots).unwrap();
+        let keys: Vec<u64> = (0..b as u64).collect();
+        for ctx in layouts(&ctx) {
+            let layout = ctx.forest_layout;
+            let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
+            cpu.set_roots(&roots).unwrap();
+            gpu.set_roots(&roots).unwrap();
+            for d in 0..2 {
+                let c = cpu.search().unwrap().clone();
+                let g = gpu.search().unwrap().clone();
+                let what = format!("{name} B {b} h {hidden} {layout:?} decision {d}");
+                let same = (0..b)
+                    .filter(|&t| c.visits[t * a..(t + 1) * a] == g.visits[t * a..(t + 1) * a])
+                    .count();
+                let worst = (0..b)
+                    .map(|t| (c.root_value[t] - g.root_value[t]).abs())
+                    .fold(0.0f32, f32::max);
+                assert!(same * 100 >= 99 * b, "{what}: {same} of {b} trees agree");
+                assert!(worst <= 1e-3, "{what}: root values differ by {worst}");
+                assert!(g.root_value.iter().all(|v| v.is_finite()), "{what}");
+                cpu.advance(&c.action).unwrap();
+                gpu.advance(&c.action).unwrap();
+            }
+        }
+    }
+}
+
 /// The Gumbel search on both executors: the host draws the noise for both, the device computes
 /// completed Q, sigma and the improved policy's weights with `shaders/gumbel.wgsl`'s exp and ln
 /// (Cephes in plain IEEE arithmetic, like `search::gumbel`), so the visit counts are the CPU's

@@ -346,8 +346,9 @@ def test_set_budgets_gives_each_tree_its_own_simulations():
 
 
 def test_the_gil_is_released_during_plan():
-    """A second Python thread runs while a search is in progress."""
-    p = grove.Planner("cartpole", trees=256, simulations=64, evaluator="rollout",
+    """A second Python thread runs while a search is in progress (each search takes about 40 ms
+    on 2 cores, so the ticker gets dozens of turns if the GIL is released and almost none if not)."""
+    p = grove.Planner("cartpole", trees=256, simulations=256, evaluator="rollout",
                       rollout_depth=100)
     states = roots("cartpole", 256, seed=0)
     p.plan(states)

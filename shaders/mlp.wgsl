@@ -8,8 +8,8 @@
 //   mlp_hidden: h2 = act(W2 h1 + b2)                                    a GEMM, two kernels:
 //     mlp_hidden_tiled: 64 x 64 output tiles per workgroup of GEMM_THREADS = 64 threads, 8 x 8
 //       outputs per thread in registers, each step of GEMM_K = 16 along h staging a [16, 64]
-//       block of h1 and of W2 in workgroup memory (8 KiB) with neighbouring threads on
-//       neighbouring addresses;
+//       block of h1 and of W2 in workgroup memory (8 KiB, as vec4) with neighbouring threads on
+//       neighbouring addresses, read back four vec4 per 64 multiply-adds;
 //     mlp_hidden_rows: one thread per tree and LANE_COLS = 16 units, no workgroup memory: every
 //       thread of a workgroup reads the same weight (a broadcast) and its own tree's h1 (adjacent
 //       to its neighbours'), which is what a software adapter (SIMD lanes over trees) runs fastest;
@@ -45,8 +45,10 @@ fn mlp_input(@builtin(global_invocation_id) gid: vec3<u32>,
     mlp_h1[i] = activate(acc + weights[m.b1 + j]);
 }
 
-var<workgroup> gemm_a: array<f32, 1024>; // [GEMM_K, GEMM_TILE]: h1[k0 + k, row0 + r] at k * 64 + r
-var<workgroup> gemm_b: array<f32, 1024>; // [GEMM_K, GEMM_TILE]: W2[col0 + c, k0 + k] at k * 64 + c
+// [GEMM_K, GEMM_TILE / 4] vec4: h1[k0 + k, row0 + r] at [k * 16 + r / 4][r % 4]
+var<workgroup> gemm_a: array<vec4<f32>, 256>;
+// [GEMM_K, GEMM_TILE / 4] vec4: W2[col0 + c, k0 + k] at [k * 16 + c / 4][c % 4]
+var<workgroup> gemm_b: array<vec4<f32>, 256>;
 
 @compute @workgroup_size(GEMM_THREADS)
 fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
@@ -76,7 +78,7 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
             if k0 + ka < h && row0 + r < b {
                 va = mlp_h1[(k0 + ka) * b + row0 + r];
             }
-            gemm_a[ka * GEMM_TILE + r] = va;
+            gemm_a[ka * 16u + r / 4u][r % 4u] = va;
             // W2's block [64 units, 16 inputs], inputs fastest (adjacent in W2)
             let kb = idx % GEMM_K;
             let c = idx / GEMM_K;
@@ -84,18 +86,21 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
             if k0 + kb < h && col0 + c < h {
                 vb = weights[m.w2 + (col0 + c) * h + k0 + kb];
             }
-            gemm_b[kb * GEMM_TILE + c] = vb;
+            gemm_b[kb * 16u + c / 4u][c % 4u] = vb;
         }
         workgroupBarrier();
+        // Four vec4 reads of workgroup memory per step (8 trees' h1, 8 units' W2) for 64
+        // multiply-adds.
         for (var k = 0u; k < GEMM_K; k++) {
-            let ar = k * GEMM_TILE + 8u * tr;
-            let x0 = vec4(gemm_a[ar], gemm_a[ar + 1u], gemm_a[ar + 2u], gemm_a[ar + 3u]);
-            let x1 = vec4(gemm_a[ar + 4u], gemm_a[ar + 5u], gemm_a[ar + 6u], gemm_a[ar + 7u]);
-            let bc = k * GEMM_TILE + 8u * tc;
-            for (var j = 0u; j < 8u; j++) {
-                let w = gemm_b[bc + j];
-                acc[2u * j] += w * x0;
-                acc[2u * j + 1u] += w * x1;
+            let x0 = gemm_a[k * 16u + 2u * tr];
+            let x1 = gemm_a[k * 16u + 2u * tr + 1u];
+            let w0 = gemm_b[k * 16u + 2u * tc];
+            let w1 = gemm_b[k * 16u + 2u * tc + 1u];
+            for (var j = 0u; j < 4u; j++) {
+                acc[2u * j] += w0[j] * x0;
+                acc[2u * j + 1u] += w0[j] * x1;
+                acc[8u + 2u * j] += w1[j] * x0;
+                acc[9u + 2u * j] += w1[j] * x1;
             }
         }
         workgroupBarrier();

@@ -7,9 +7,10 @@
 //   mlp_input:  h1[j, t] = act(W1[j, :] . x[t, :] + b1[j])              one thread per (j, t)
 //   mlp_hidden: h2 = act(W2 h1 + b2)                                    a GEMM, two kernels:
 //     mlp_hidden_tiled: 64 x 64 output tiles per workgroup of GEMM_THREADS = 64 threads, 8 x 8
-//       outputs per thread in registers, each step of GEMM_K = 16 along h staging a [16, 64]
-//       block of h1 and of W2 in workgroup memory (8 KiB, as vec4) with neighbouring threads on
-//       neighbouring addresses, read back four vec4 per 64 multiply-adds;
+//       outputs per thread in registers, each step of GEMM_K = 32 along h staging a [32, 64]
+//       block of h1 and of W2 in workgroup memory (16 KiB, as vec4, WebGPU's guaranteed
+//       minimum) with neighbouring threads on neighbouring addresses, read back four vec4 per
+//       64 multiply-adds;
 //     mlp_hidden_rows: one thread per tree and LANE_COLS = 16 units, no workgroup memory: every
 //       thread of a workgroup reads the same weight (a broadcast) and its own tree's h1 (adjacent
 //       to its neighbours'), which is what a software adapter (SIMD lanes over trees) runs fastest;
@@ -23,7 +24,7 @@
 // but never stored in eval_prior / eval_value.
 
 const GEMM_TILE: u32 = 64u;
-const GEMM_K: u32 = 16u;
+const GEMM_K: u32 = 32u;
 const GEMM_THREADS: u32 = 64u;
 
 @compute @workgroup_size(WORKGROUP)
@@ -45,10 +46,10 @@ fn mlp_input(@builtin(global_invocation_id) gid: vec3<u32>,
     mlp_h1[i] = activate(acc + weights[m.b1 + j]);
 }
 
-// [GEMM_K, GEMM_TILE / 4] vec4: h1[k0 + k, row0 + r] at [k * 16 + r / 4][r % 4]
-var<workgroup> gemm_a: array<vec4<f32>, 256>;
+// [GEMM_K, GEMM_TILE / 4] vec4: h1[k0 + k, row0 + r] at [k * 16 + r / 4][r % 4] (16 = GEMM_TILE / 4)
+var<workgroup> gemm_a: array<vec4<f32>, 512>;
 // [GEMM_K, GEMM_TILE / 4] vec4: W2[col0 + c, k0 + k] at [k * 16 + c / 4][c % 4]
-var<workgroup> gemm_b: array<vec4<f32>, 256>;
+var<workgroup> gemm_b: array<vec4<f32>, 512>;
 
 @compute @workgroup_size(GEMM_THREADS)
 fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
@@ -69,7 +70,7 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
     // acc[2 j + q]: unit 8 tc + j, trees 8 tr + 4 q + 0..3
     var acc: array<vec4<f32>, 16>;
     for (var k0 = 0u; k0 < h; k0 += GEMM_K) {
-        for (var e = 0u; e < 1024u / GEMM_THREADS; e++) {
+        for (var e = 0u; e < GEMM_K * GEMM_TILE / GEMM_THREADS; e++) {
             let idx = lid + e * GEMM_THREADS;
             // h1's block [16 units, 64 trees], trees fastest (adjacent in h1)
             let ka = idx / GEMM_TILE;

@@ -2,7 +2,7 @@
 // operation (same constants, same order of additions), so the software adapter computes the same
 // bits as the CPU executor.
 //
-// At node g (global index t * N + node), edges e = g * A + k:
+// At node g (global index node_at(t, node)), edges e = edge_at(g, k):
 //   completed Q: Q(a) where n(a) > 0, else
 //     v_mix = (V(s) + sum n * (sum_{visited} pi Q / sum_{visited} pi)) / (1 + sum n);
 //   sigma(a) = (c_visit + max n) * c_scale * (q_hat(a) - min q_hat) / max(max q_hat - min q_hat, 1e-8);

@@ -72,7 +72,7 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
     for (var k0 = 0u; k0 < h; k0 += GEMM_K) {
         for (var e = 0u; e < GEMM_K * GEMM_TILE / GEMM_THREADS; e++) {
             let idx = lid + e * GEMM_THREADS;
-            // h1's block [16 units, 64 trees], trees fastest (adjacent in h1)
+            // h1's block [GEMM_K units, 64 trees], trees fastest (adjacent in h1)
             let ka = idx / GEMM_TILE;
             let r = idx % GEMM_TILE;
             var va = 0.0;
@@ -80,7 +80,7 @@ fn mlp_hidden_tiled(@builtin(workgroup_id) wid: vec3<u32>,
                 va = mlp_h1[(k0 + ka) * b + row0 + r];
             }
             gemm_a[ka * 16u + r / 4u][r % 4u] = va;
-            // W2's block [64 units, 16 inputs], inputs fastest (adjacent in W2)
+            // W2's block [64 units, GEMM_K inputs], inputs fastest (adjacent in W2)
             let kb = idx % GEMM_K;
             let c = idx / GEMM_K;
             var vb = 0.0;

@@ -198,6 +198,33 @@ fn env_shaders_match_rust_envs_on_10000_random_states() {
             .unwrap();
         let (gnext, grewards, gdone, gobs) =
             envs::step_and_observe_on_device(&ctx, env.as_ref(), &states, &actions).unwrap();
+        // The states go in as a forest array: the other layout gives the same bits.
+        for other in layouts(&ctx) {
+            let again =
+                envs::step_and_observe_on_device(&other, env.as_ref(), &states, &actions).unwrap();
+            let layout = other.forest_layout;
+            assert!(
+                again
+                    .0
+                    .iter()
+                    .zip(&gnext)
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{name} {layout:?}"
+            );
+            assert_eq!(
+                (&again.1, &again.2),
+                (&grewards, &gdone),
+                "{name} {layout:?}"
+            );
+            assert!(
+                again
+                    .3
+                    .iter()
+                    .zip(&gobs)
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{name} {layout:?}"
+            );
+        }
         let (mut worst, mut worst_rel) = (0.0f32, 0.0f32);
         for i in 0..b * s {
             let d = state_difference(name, i % s, next[i], gnext[i]);
@@ -1217,6 +1244,7 @@ fn forests_at_the_software_loop_limit_match_the_cpu_and_larger_ones_are_refused(
         o: env.obs_size() as u64,
         k: 0,
         max_depth: base.max_depth as u64,
+        heads: 0,
     });
     let cfg = SearchConfig {
         capacity: most as u32 + 1,
@@ -1230,7 +1258,7 @@ fn forests_at_the_software_loop_limit_match_the_cpu_and_larger_ones_are_refused(
         err.contains("65535") && err.contains(&most.to_string()),
         "{err}"
     );
-    // n = most - 1 in trees of `most` nodes: every search fills its trees (MountainCar does not
+    // n = most - 1 in trees of `most` nodes (7252 for MountainCar): every search fills its trees (MountainCar does not
     // terminate early), and every advance walks all of them. (With the limit lifted, the same
     // test at 12000 nodes per tree diverged from the CPU after the first advance: reroot's
     // loops, about 7 iterations per node here, had been cut off.)

@@ -689,7 +689,12 @@ fn a_growing_forest_stops_at_the_executors_largest_capacity() {
         "at the most"
     );
     assert_eq!(cfg.grown_capacity_within(34, 10, 16, 40), None, "fits");
-    assert_eq!(cfg.kept_max_within(34, 40), usize::MAX);
+    assert_eq!(cfg.kept_max_within(34, usize::MAX), usize::MAX);
+    assert_eq!(
+        cfg.kept_max_within(34, 40),
+        24,
+        "what fits the next search at the most"
+    );
     assert_eq!(cfg.kept_max_within(40, 40), 24);
     let fixed = SearchConfig {
         capacity: 40,

@@ -105,7 +105,10 @@ pub trait BatchEnv: Send + Sync {
     );
 
     /// The environment's WGSL twin for the GPU executor, or `None` (the default): then a planner
-    /// on `Backend::Gpu` refuses the environment and `Backend::Auto` searches it on the CPU.
+    /// on `Backend::Gpu` refuses the environment and `Backend::Auto` searches it on the CPU. On a
+    /// software adapter grove bounds each kernel's loop iterations (`backend::gpu::limits`)
+    /// assuming an environment step runs at most 256 loop iterations, as the built-in ones do;
+    /// a step with longer loops there can pass llvmpipe's limit and be cut off silently.
     fn wgsl(&self) -> Option<WgslEnv> {
         None
     }

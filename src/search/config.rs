@@ -386,14 +386,16 @@ impl SearchConfig {
     }
 
     /// [`SearchConfig::kept_max`] for an executor that holds at most `max_capacity` nodes per
-    /// tree (`Executor::max_capacity`): a growing forest that reached it keeps what a fixed one
-    /// of that capacity keeps.
+    /// tree (`Executor::max_capacity`): a growing forest keeps what a fixed forest of
+    /// `max_capacity` keeps (a larger subtree could not take the next search's nodes even after
+    /// growing), and all of it where the executor is unbounded.
     pub fn kept_max_within(&self, capacity: usize, max_capacity: usize) -> usize {
-        if self.grows() && capacity < max_capacity {
-            return usize::MAX;
-        }
-        capacity
-            .saturating_sub(self.simulations.max_per_search() as usize)
+        let room = match (self.grows(), max_capacity) {
+            (true, usize::MAX) => return usize::MAX,
+            (true, most) => most,
+            (false, _) => capacity,
+        };
+        room.saturating_sub(self.simulations.max_per_search() as usize)
             .max(1)
     }
 

@@ -149,48 +149,80 @@ impl Results {
         }
     }
 
-    /// Every array with its values per tree (1 or A), in declaration order (`tests/search.rs`
-    /// checks that a copy through them keeps every field of [`TreeResult`]).
+    /// Every array with its values per tree (1 or A). The destructuring names every field, so a
+    /// new array that is not listed here does not compile.
     fn columns_mut(&mut self) -> [Column<'_>; 21] {
-        let a = self.actions;
+        let Results {
+            trees: _,
+            actions,
+            action,
+            policy,
+            visits,
+            q,
+            q_norm,
+            explore,
+            prior,
+            network_value,
+            root_value,
+            return_mean,
+            return_var,
+            simulations,
+            n_adt,
+            variance,
+            baseline,
+            variance_ratio,
+            tau,
+            c,
+            entropy,
+            overflow,
+            tree_nodes,
+        } = self;
+        let a = *actions;
         use Column::{F32, U32};
         [
-            U32(&mut self.action, 1),
-            F32(&mut self.policy, a),
-            U32(&mut self.visits, a),
-            F32(&mut self.q, a),
-            F32(&mut self.q_norm, a),
-            F32(&mut self.explore, a),
-            F32(&mut self.prior, a),
-            F32(&mut self.network_value, 1),
-            F32(&mut self.root_value, 1),
-            F32(&mut self.return_mean, 1),
-            F32(&mut self.return_var, 1),
-            U32(&mut self.simulations, 1),
-            U32(&mut self.n_adt, 1),
-            F32(&mut self.variance, 1),
-            F32(&mut self.baseline, 1),
-            F32(&mut self.variance_ratio, 1),
-            F32(&mut self.tau, 1),
-            F32(&mut self.c, 1),
-            F32(&mut self.entropy, 1),
-            U32(&mut self.overflow, 1),
-            U32(&mut self.tree_nodes, 1),
+            U32(action, 1),
+            F32(policy, a),
+            U32(visits, a),
+            F32(q, a),
+            F32(q_norm, a),
+            F32(explore, a),
+            F32(prior, a),
+            F32(network_value, 1),
+            F32(root_value, 1),
+            F32(return_mean, 1),
+            F32(return_var, 1),
+            U32(simulations, 1),
+            U32(n_adt, 1),
+            F32(variance, 1),
+            F32(baseline, 1),
+            F32(variance_ratio, 1),
+            F32(tau, 1),
+            F32(c, 1),
+            F32(entropy, 1),
+            U32(overflow, 1),
+            U32(tree_nodes, 1),
         ]
     }
 
     /// Copies every row of `part` (results of the same A) into rows `start..start + part.trees`:
     /// an executor fills ranges of trees in parallel, each into a `Results` of its own.
     pub fn copy_rows(&mut self, start: usize, part: &mut Results) {
+        assert!(
+            part.actions == self.actions && start + part.trees <= self.trees,
+            "copy_rows: {} rows of A = {} at row {start} do not fit {} rows of A = {}",
+            part.trees,
+            part.actions,
+            self.trees,
+            self.actions
+        );
+        fn copy<T: Copy>(dst: &mut [T], src: &[T], start: usize, len: usize, w: usize) {
+            dst[start * w..(start + len) * w].copy_from_slice(&src[..len * w]);
+        }
         let len = part.trees;
         for (dst, src) in self.columns_mut().into_iter().zip(part.columns_mut()) {
             match (dst, src) {
-                (Column::U32(d, w), Column::U32(s, _)) => {
-                    d[start * w..(start + len) * w].copy_from_slice(&s[..len * w])
-                }
-                (Column::F32(d, w), Column::F32(s, _)) => {
-                    d[start * w..(start + len) * w].copy_from_slice(&s[..len * w])
-                }
+                (Column::U32(d, w), Column::U32(s, _)) => copy(d, s, start, len, w),
+                (Column::F32(d, w), Column::F32(s, _)) => copy(d, s, start, len, w),
                 _ => unreachable!("both lists come from columns_mut"),
             }
         }

@@ -100,10 +100,14 @@ pub fn step_and_observe_on_device(
     let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch])?;
     ctx.queue
         .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&env_params(env, shape)));
+    // Both are forest arrays (N = 1), so they go in the context's layout.
+    let layout = bufs.forest_layout;
+    let states = layout.to_device(bytemuck::cast_slice(states), b, 1);
+    let actions = layout.to_device(actions, b, 1);
     ctx.queue
-        .write_buffer(&bufs.state, 0, bytemuck::cast_slice(states));
+        .write_buffer(&bufs.state, 0, bytemuck::cast_slice(&states));
     ctx.queue
-        .write_buffer(&bufs.action_from_parent, 0, bytemuck::cast_slice(actions));
+        .write_buffer(&bufs.action_from_parent, 0, bytemuck::cast_slice(&actions));
     let mut enc = ctx.device.create_command_encoder(&Default::default());
     {
         let mut pass = enc.begin_compute_pass(&Default::default());

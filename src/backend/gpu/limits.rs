@@ -44,6 +44,9 @@ pub struct LoopShape {
     pub k: u64,
     /// The deepest walk below the root (`max_depth`).
     pub max_depth: u64,
+    /// The MLP heads' loops where they end each wave in the same invocation as backup, select
+    /// and expand (`simulate.wgsl` wave_step_heads; [`LoopShape::heads`]), else 0.
+    pub heads: u64,
 }
 
 impl LoopShape {
@@ -55,15 +58,23 @@ impl LoopShape {
         n * (self.a + self.s + 4) + 3 * self.s + ENV_STEP_LOOPS
     }
 
-    /// One simulation (`simulate.wgsl`'s loop body) in a tree of `n` nodes: the walk, at most
-    /// min(max_depth, n) levels plus the last node, each scoring A edges (Gumbel: completed Q and
-    /// the policy, 4A; the parent's mean value, A more) plus Sequential Halving's schedule at the
-    /// root; the expansion (S state values three times, O observations, one environment step);
-    /// the uniform evaluation (A); the backup (the new node's A priors, the path, the end of the
-    /// n_base phase: the window ring and A root visits).
+    /// The loops of the MLP heads of hidden width `h` (0: none) run per tree with A actions:
+    /// h (A + 1) for the logits and the value, 3A for the softmax.
+    pub fn heads(h: u64, a: u64) -> u64 {
+        if h == 0 { 0 } else { h * (a + 1) + 3 * a }
+    }
+
+    /// One simulation (`simulate.wgsl`'s loop body, or one fused wave step) in a tree of `n`
+    /// nodes: the walk, at most min(max_depth, n) levels plus the last node, each scoring A
+    /// edges (Gumbel: completed Q and the policy, 4A; the parent's mean value, A more) plus
+    /// Sequential Halving's schedule at the root; the expansion (S state values three times, O
+    /// observations, one environment step); the uniform evaluation (A) or the MLP heads
+    /// (`heads`); the backup (the new node's A priors, the path, the end of the n_base phase:
+    /// the window ring and A root visits).
     pub fn simulation(&self, n: u64) -> u64 {
         let levels = self.max_depth.min(n) + 1;
-        levels * (4 * self.a + 2)
+        self.heads
+            + levels * (4 * self.a + 2)
             + HALVING_ROUNDS
             + 5 * self.a
             + 3 * self.s
@@ -76,7 +87,8 @@ impl LoopShape {
     /// The largest MLP kernel invocation for hidden width `h` (`shaders/evaluate.wgsl` and
     /// `shaders/mlp.wgsl`): the per-tree rows kernel (h <= 128) runs O h + h + h^2 + (A + 1) h;
     /// the per-tree workgroup kernel h / 64 (O + h + A + 1) + 64 (A + 1); the batched passes at
-    /// most h (A + 1) (the heads), 17 h (the rows GEMM) or h / 16 x 144 (a tile).
+    /// most h (A + 1) (the heads), 17 h (the rows GEMM) or h / 32 x 193 + 72 (a tile: 32 staging
+    /// and 32 x 5 multiply-add iterations per step of 32, then the 8 x 8 outputs).
     pub fn mlp(&self, h: u64) -> u64 {
         let rows = if h <= super::layout::MLP_ROWS_HIDDEN_MAX as u64 {
             self.o * h + h + h * h + (self.a + 1) * h
@@ -88,7 +100,7 @@ impl LoopShape {
         rows.max(group)
             .max(heads)
             .max(17 * h)
-            .max(h.div_ceil(16) * 144)
+            .max(h.div_ceil(32) * 193 + 72)
     }
 }
 
@@ -132,6 +144,7 @@ mod tests {
             o: s,
             k: 8,
             max_depth,
+            heads: LoopShape::heads(1024, a),
         }
     }
 

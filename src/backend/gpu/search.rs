@@ -1,7 +1,8 @@
 //! The GPU search driver: the forest stays on the device between searches (tree reuse included);
 //! per search the host uploads each tree's constants (c from the schedule and the normalizer, exactly
 //! as `search::begin_search` computes them), records every simulation into one command encoder
-//! (with the uniform evaluator as dispatches of `SIM_CHUNK` simulations each, `shaders/simulate.wgsl`),
+//! (with the uniform evaluator as dispatches of `SIM_CHUNK` simulations each, fewer on a software
+//! adapter, `shaders/simulate.wgsl`; with the MLP, per wave its passes and one fused step),
 //! submits once, and reads back only the root summary `[B, 6A + 2]`, the per-tree records `[B]` and
 //! `next_free` `[B]`. The action, pi_hat (2-13) or Gumbel's improved policy, and the entropy are
 //! derived on the host with the same
@@ -68,58 +69,92 @@ impl GpuEvaluator {
     }
 }
 
-/// The sizes the software adapter's loop bounds depend on, for `env` searched with `cfg`.
-fn loop_shape(env: &dyn BatchEnv, cfg: &SearchConfig) -> LoopShape {
-    let k = match cfg.simulations {
-        Simulations::Adaptive {
-            baseline: Baseline::Window { k },
-            ..
-        } => k,
-        _ => 0,
-    };
-    LoopShape {
-        a: env.num_actions() as u64,
-        s: env.state_size() as u64,
-        o: env.obs_size() as u64,
-        k: k as u64,
-        max_depth: cfg.max_depth as u64,
-    }
+/// What bounds a forest's capacity on this device: nothing, or on a software adapter its loop
+/// limit (`limits`), for the loops of `env` searched with `cfg`.
+#[derive(Clone, Copy, Debug)]
+struct CapacityBound {
+    /// The sizes the loop bounds depend on.
+    loops: LoopShape,
+    /// The most nodes per tree (`usize::MAX` on hardware).
+    max: usize,
+    /// The adapter is a software one (the bound applies).
+    software: bool,
 }
 
-/// `wanted` nodes per tree, or on a software adapter what fits its loop limit (`limits`): a
-/// growing forest starts at most at `max_capacity`; a set capacity above it, or a search that
-/// alone needs more, is an error naming the limit.
-fn fit_capacity(
-    ctx: &GpuContext,
-    cfg: &SearchConfig,
-    loops: &LoopShape,
-    max_capacity: usize,
-    wanted: usize,
-) -> Result<usize> {
-    if wanted <= max_capacity {
-        return Ok(wanted);
+impl CapacityBound {
+    /// The bound for `env` and `cfg` on `ctx`, with the MLP's heads run per tree at the end of each
+    /// wave when `heads_hidden` > 0 (`wave_step_heads`, the batched MLP of that hidden width).
+    fn new(ctx: &GpuContext, env: &dyn BatchEnv, cfg: &SearchConfig, heads_hidden: usize) -> Self {
+        let k = match cfg.simulations {
+            Simulations::Adaptive {
+                baseline: Baseline::Window { k },
+                ..
+            } => k,
+            _ => 0,
+        };
+        let a = env.num_actions() as u64;
+        let loops = LoopShape {
+            a,
+            s: env.state_size() as u64,
+            o: env.obs_size() as u64,
+            k: k as u64,
+            max_depth: cfg.max_depth as u64,
+            heads: limits::LoopShape::heads(heads_hidden as u64, a),
+        };
+        let software = ctx.adapter.software;
+        let max = if software {
+            limits::max_capacity(&loops)
+        } else {
+            usize::MAX
+        };
+        CapacityBound {
+            loops,
+            max,
+            software,
+        }
     }
-    let one_search = cfg.simulations.max_per_search() as usize + 1;
-    if cfg.grows() && one_search <= max_capacity {
-        return Ok(max_capacity);
-    }
-    Err(Error::config(format!(
-        "GPU adapter {} is a software adapter (Mesa llvmpipe), which ends a shader invocation's loops after {} iterations in all; with A = {}, S = {} and max_depth = {} a tree may hold at most {max_capacity} nodes there, and this forest needs {wanted} per tree; lower n_MCTS or `capacity` (or max_depth), or use a hardware adapter or the CPU backend",
-        ctx.adapter.name,
-        limits::SOFTWARE_LOOP_LIMIT,
-        loops.a,
-        loops.s,
-        loops.max_depth
-    )))
-}
 
-/// Simulations per `simulate.wgsl` dispatch in trees of `capacity` nodes: `SIM_CHUNK`, or on a
-/// software adapter as many as its loop limit allows (`limits::sim_chunk`).
-fn sim_chunk(ctx: &GpuContext, loops: &LoopShape, capacity: usize) -> u32 {
-    if ctx.adapter.software {
-        limits::sim_chunk(loops, capacity as u64)
-    } else {
-        code::SIM_CHUNK
+    /// The capacity to start with: `cfg`'s, or where that passes the bound, the bound for a
+    /// growing forest that can still hold one search; otherwise an error naming the limit.
+    fn start(&self, ctx: &GpuContext, cfg: &SearchConfig) -> Result<usize> {
+        let wanted = cfg.resolved_capacity();
+        let one_search = cfg.simulations.max_per_search() as usize + 1;
+        if wanted > self.max && cfg.grows() && one_search <= self.max {
+            return Ok(self.max);
+        }
+        self.check(ctx, wanted)?;
+        Ok(wanted)
+    }
+
+    /// An error naming the limit where `capacity` passes the bound (a forest loaded from a
+    /// checkpoint, say).
+    fn check(&self, ctx: &GpuContext, capacity: usize) -> Result<()> {
+        if capacity <= self.max {
+            return Ok(());
+        }
+        let l = &self.loops;
+        Err(Error::config(format!(
+            "GPU adapter {} is a software adapter, and grove keeps every shader invocation within Mesa llvmpipe's {} loop iterations (past them llvmpipe ends the loops silently); with A = {}, S = {} and max_depth = {} a tree may hold at most {} nodes there, and this forest needs {capacity} per tree; lower n_MCTS or `capacity` (or max_depth), or use a hardware adapter or the CPU backend",
+            ctx.adapter.name,
+            limits::SOFTWARE_LOOP_LIMIT,
+            l.a,
+            l.s,
+            l.max_depth,
+            self.max
+        )))
+    }
+
+    /// The parameters that follow from trees of `capacity` nodes: N, the kept subtree's most nodes
+    /// and the simulations per `simulate.wgsl` dispatch (`SIM_CHUNK`, or on a software adapter
+    /// as many as its loop limit allows).
+    fn apply(&self, cfg: &SearchConfig, params: &mut Params, capacity: usize) {
+        params.n = capacity as u32;
+        params.kept_max = cfg.kept_max_within(capacity, self.max) as u32;
+        params.sim_chunk = if self.software {
+            limits::sim_chunk(&self.loops, capacity as u64)
+        } else {
+            code::SIM_CHUNK
+        };
     }
 }
 
@@ -251,10 +286,8 @@ pub struct GpuExecutor {
     profile: Option<PhaseTimes>,
     /// One [`Results`] per range of [`HOST_RANGE`] trees, filled in parallel after a search.
     scratch: Vec<Results>,
-    /// The sizes the software adapter's loop bounds depend on (`limits`).
-    loops: LoopShape,
-    /// The most nodes per tree (`limits::max_capacity` on a software adapter, else unbounded).
-    max_capacity: usize,
+    /// What bounds the capacity (a software adapter's loop limit, `limits`).
+    bound: CapacityBound,
 }
 
 impl GpuExecutor {
@@ -281,15 +314,15 @@ impl GpuExecutor {
             Some(DeviceEvaluator::Mlp(m)) => (GpuEvaluator::Mlp(m.shape()), Some(m)),
             None => (GpuEvaluator::Host, None),
         };
-        let loops = loop_shape(env.as_ref(), &cfg);
-        let max_capacity = if ctx.adapter.software {
-            limits::max_capacity(&loops)
-        } else {
-            usize::MAX
-        };
+        let bound = CapacityBound::new(
+            &ctx,
+            env.as_ref(),
+            &cfg,
+            batched_hidden(evaluator, mlp_kernel),
+        );
         let shape = Shape {
             trees: b,
-            capacity: fit_capacity(&ctx, &cfg, &loops, max_capacity, cfg.resolved_capacity())?,
+            capacity: bound.start(&ctx, &cfg)?,
             actions: env.num_actions(),
             state_size: env.state_size(),
         };
@@ -300,8 +333,7 @@ impl GpuExecutor {
             Formula::Gumbel => code::FORMULA_GUMBEL,
         };
         params.gumbel_m = cfg.gumbel.max_considered;
-        params.sim_chunk = sim_chunk(&ctx, &loops, shape.capacity);
-        params.kept_max = cfg.kept_max_within(shape.capacity, max_capacity) as u32;
+        bound.apply(&cfg, &mut params, shape.capacity);
         params.c_visit = cfg.gumbel.c_visit;
         params.c_scale = cfg.gumbel.c_scale;
         params.bias = cfg.exploration_bias as u32;
@@ -395,8 +427,7 @@ impl GpuExecutor {
             params,
             profile: None,
             scratch: Vec::new(),
-            loops,
-            max_capacity,
+            bound,
         };
         if let Some(m) = mlp {
             g.set_weights(m)?;
@@ -436,13 +467,7 @@ impl GpuExecutor {
     /// buffers, and the weights go up again with the next search.
     fn rebuild(&mut self, forest: &Forest) -> Result<()> {
         let shape = forest.shape();
-        fit_capacity(
-            &self.ctx,
-            &self.cfg,
-            &self.loops,
-            self.max_capacity,
-            shape.capacity,
-        )?;
+        self.bound.check(&self.ctx, shape.capacity)?;
         let window = self.params.window_k.max(1) as usize;
         let bufs = Buffers::new(
             &self.ctx,
@@ -453,9 +478,8 @@ impl GpuExecutor {
             batched_hidden(self.evaluator, self.mlp_kernel),
         )?;
         let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
-        self.params.n = shape.capacity as u32;
-        self.params.kept_max = self.cfg.kept_max_within(shape.capacity, self.max_capacity) as u32;
-        self.params.sim_chunk = sim_chunk(&self.ctx, &self.loops, shape.capacity);
+        self.bound
+            .apply(&self.cfg, &mut self.params, shape.capacity);
         self.ctx
             .queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&self.params));
@@ -998,7 +1022,7 @@ impl Executor for GpuExecutor {
 
     /// Unbounded, except on a software adapter (`limits::max_capacity`).
     fn max_capacity(&self) -> usize {
-        self.max_capacity
+        self.bound.max
     }
 
     fn nodes_in_use(&self) -> usize {

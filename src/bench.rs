@@ -128,7 +128,7 @@ pub struct BenchRow {
     pub adapter: Option<String>,
     /// The GPU backend's forest layout (`rows` or `blocked`, `GROVE_GPU_LAYOUT`), or `null`.
     pub gpu_layout: Option<String>,
-    /// The GPU backend's MLP kernel (`tiled`, `rows` or `per-tree`, `GROVE_GPU_MLP`), or `null`.
+    /// The GPU backend's MLP kernel (`tiled`, `lanes`, `rows` or `per-tree`, `GROVE_GPU_MLP`), or `null`.
     pub gpu_mlp: Option<String>,
     /// Environment name.
     pub env: String,

@@ -59,6 +59,14 @@ fn layouts(ctx: &Arc<GpuContext>) -> [Arc<GpuContext>; 2] {
         .map(|l| Arc::new(ctx.with_choices(l, ctx.mlp_kernel)))
 }
 
+/// Every MLP kernel this device runs (`lanes` needs immediates).
+fn kernels(ctx: &GpuContext) -> Vec<MlpKernel> {
+    MlpKernel::ALL
+        .into_iter()
+        .filter(|&k| k != MlpKernel::Lanes || ctx.immediates)
+        .collect()
+}
+
 /// Environments the GPU backend runs, with a box of plausible states to draw from per dimension.
 fn gpu_envs() -> Vec<(&'static str, Vec<(f32, f32)>)> {
     vec![
@@ -682,7 +690,7 @@ fn mlp_kernels_match_candle_at_edge_sizes() {
             .collect();
         let (mut priors, mut values) = (vec![0.0; b * a], vec![0.0; b]);
         mlp.predict(&obs, &mut priors, &mut values).unwrap();
-        for kernel in [MlpKernel::Tiled, MlpKernel::Rows, MlpKernel::PerTree] {
+        for kernel in kernels(&ctx) {
             let cfg = SearchConfig::preset("thesis").unwrap();
             let ctx = Arc::new(ctx.with_choices(ctx.forest_layout, kernel));
             let mut gpu = GpuExecutor::new(ctx, env.clone(), &mlp, cfg, b).unwrap();
@@ -909,10 +917,15 @@ fn mlp_search_matches_cpu_at_b256() {
         (ForestLayout::Blocked, MlpKernel::Tiled, false),
         (ForestLayout::Rows, MlpKernel::Tiled, true),
         (ForestLayout::Blocked, MlpKernel::Rows, false),
+        (ForestLayout::Rows, MlpKernel::Lanes, false),
+        (ForestLayout::Blocked, MlpKernel::Lanes, true),
         (ForestLayout::Rows, MlpKernel::PerTree, false),
         (ForestLayout::Blocked, MlpKernel::PerTree, true),
     ];
     for (layout, kernel, profiled) in cases {
+        if !kernels(&ctx).contains(&kernel) {
+            continue;
+        }
         let ctx = Arc::new(ctx.with_choices(layout, kernel));
         let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
         gpu.set_profiling(profiled);

@@ -118,7 +118,7 @@ pub enum ExecutorInfo {
         adapter: String,
         /// How the forest lies on the device: `rows` or `blocked` (`gpu::layout::ForestLayout`).
         layout: &'static str,
-        /// Which kernels evaluate an MLP: `tiled`, `rows` or `per-tree` (`gpu::MlpKernel`).
+        /// Which kernels evaluate an MLP: `tiled`, `lanes`, `rows` or `per-tree` (`gpu::MlpKernel`).
         mlp_kernel: &'static str,
     },
 }

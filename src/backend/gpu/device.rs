@@ -151,7 +151,10 @@ pub struct GpuContext {
     /// How searches on this device lay out their forests (blocked on hardware, rows on a
     /// software adapter, or what `GROVE_GPU_LAYOUT` says; see [`ForestLayout::for_adapter`]).
     pub forest_layout: ForestLayout,
-    /// Which kernels evaluate an MLP on this device (`GROVE_GPU_MLP`; tiled unless it says).
+    /// Whether the device has immediates (push constants), which [`MlpKernel::Lanes`] needs.
+    pub immediates: bool,
+    /// Which kernels evaluate an MLP on this device (`GROVE_GPU_MLP`, or
+    /// [`MlpKernel::for_adapter`]'s choice).
     pub mlp_kernel: MlpKernel,
     /// The readback buffer of [`GpuContext::submit_and_read`], kept between calls (made again
     /// only when a readback needs more room).
@@ -189,9 +192,12 @@ impl GpuContext {
         };
         let adapter = &all[i];
         let limits = adapter.limits();
+        // Immediates (push constants) where the adapter has them: `mlp_lanes.wgsl` needs them.
+        let features = adapter.features() & wgpu::Features::IMMEDIATES;
+        let immediates = !features.is_empty() && limits.max_immediate_size >= 4;
         let desc = wgpu::DeviceDescriptor {
             label: Some("grove"),
-            required_features: wgpu::Features::empty(),
+            required_features: features,
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::default(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -203,15 +209,17 @@ impl GpuContext {
                 "cannot open a device on adapter {summary}: {e}; {INSTALL_HINT}"
             ))
         })?;
-        let forest_layout =
-            ForestLayout::for_adapter(adapter.get_info().device_type == wgpu::DeviceType::Cpu)?;
-        let mlp_kernel = MlpKernel::from_env()?;
+        let software = adapter.get_info().device_type == wgpu::DeviceType::Cpu;
+        let forest_layout = ForestLayout::for_adapter(software)?;
+        let mlp_kernel = MlpKernel::from_env(immediates)?
+            .unwrap_or(MlpKernel::for_adapter(software, immediates));
         Ok(GpuContext {
             device,
             queue,
             adapter: summary,
             staging: std::sync::Mutex::new(None),
             limits,
+            immediates,
             forest_layout,
             mlp_kernel,
         })
@@ -225,6 +233,7 @@ impl GpuContext {
             queue: self.queue.clone(),
             adapter: self.adapter.clone(),
             limits: self.limits.clone(),
+            immediates: self.immediates,
             staging: std::sync::Mutex::new(None),
             forest_layout: layout,
             mlp_kernel: mlp,

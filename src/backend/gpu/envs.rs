@@ -97,7 +97,7 @@ pub fn step_and_observe_on_device(
         state_size: s,
     };
     let bufs = Buffers::new(ctx, shape, env.obs_size(), 1, 1, 0)?;
-    let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch])?;
+    let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch], None)?;
     ctx.queue
         .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&env_params(env, shape)));
     // Both are forest arrays (N = 1), so they go in the context's layout.

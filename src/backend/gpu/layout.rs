@@ -70,13 +70,51 @@ pub const MLP_PARAMS: &[(&str, MlpDim, MlpDim)] = &[
 
 /// Floats of the weight buffer for a network of O = `o`, hidden width `h` and A = `a`.
 pub fn mlp_weights(o: usize, h: usize, a: usize) -> usize {
-    let size = |d: MlpDim| match d {
+    mlp_param_sizes(o, h, a).map(|(_, n)| n).sum()
+}
+
+/// Each parameter of [`MLP_PARAMS`] with its number of floats, in order.
+fn mlp_param_sizes(o: usize, h: usize, a: usize) -> impl Iterator<Item = (&'static str, usize)> {
+    let size = move |d: MlpDim| match d {
         MlpDim::O => o,
         MlpDim::H => h,
         MlpDim::A => a,
         MlpDim::One => 1,
     };
-    MLP_PARAMS.iter().map(|&(_, r, c)| size(r) * size(c)).sum()
+    MLP_PARAMS
+        .iter()
+        .map(move |&(name, r, c)| (name, size(r) * size(c)))
+}
+
+/// Where parameter `name` of [`MLP_PARAMS`] starts in the weight buffer (floats), for an MLP of
+/// O = `o`, h = `h`, A = `a`.
+pub fn mlp_offset(name: &str, o: usize, h: usize, a: usize) -> usize {
+    mlp_param_sizes(o, h, a)
+        .take_while(|&(n, _)| n != name)
+        .map(|(_, n)| n)
+        .sum()
+}
+
+/// The widest hidden layer `shaders/mlp_lanes.wgsl` takes: its k steps are written out for h and
+/// its compile time grows faster than h (on llvmpipe about 0.7 s at h = 33, 2.5 s at 256, 3 s at
+/// 300, and 100 s at 512); wider networks use the tiled GEMM.
+pub const LANES_HIDDEN_MAX: usize = 320;
+
+/// The constants `shaders/mlp_lanes.wgsl` is compiled with for an MLP of O = `o`, h = `h`,
+/// A = `a`: the three sizes and every parameter's offset in the weights (`LANES_W2`, ...).
+pub fn lanes_constants(o: usize, h: usize, a: usize) -> String {
+    let mut s = format!(
+        "const LANES_O: u32 = {o}u;\nconst LANES_H: u32 = {h}u;\nconst LANES_A: u32 = {a}u;\n"
+    );
+    for &(name, _, _) in MLP_PARAMS {
+        let _ = writeln!(
+            s,
+            "const LANES_{}: u32 = {}u;",
+            name.to_uppercase(),
+            mlp_offset(name, o, h, a)
+        );
+    }
+    s
 }
 
 /// `struct MlpOffsets` and `fn mlp_offsets()`: each parameter's offset in `weights`, from `P`.
@@ -767,6 +805,23 @@ mod tests {
             mlp_weights(6, 5, 3),
             flat.iter().map(Vec::len).sum::<usize>()
         );
+        // Each parameter's offset is the length of those before it, and `mlp_lanes.wgsl` is
+        // compiled with those offsets.
+        let lanes = lanes_constants(6, 5, 3);
+        let mut at = 0;
+        for (p, &(name, _, _)) in flat.iter().zip(MLP_PARAMS) {
+            assert_eq!(mlp_offset(name, 6, 5, 3), at, "{name}");
+            let line = format!("const LANES_{}: u32 = {at}u;", name.to_uppercase());
+            assert!(lanes.contains(&line), "{line} in {lanes}");
+            at += p.len();
+        }
+        for line in [
+            "const LANES_O: u32 = 6u;",
+            "const LANES_H: u32 = 5u;",
+            "const LANES_A: u32 = 3u;",
+        ] {
+            assert!(lanes.contains(line), "{line} in {lanes}");
+        }
     }
 
     /// The host's conversion puts element j of node i of tree t where the docs (and

@@ -8,6 +8,7 @@ use super::device::GpuContext;
 use super::envs::env_glue;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
+use crate::eval::MlpShape;
 use std::collections::HashMap;
 
 /// `shaders/common.wgsl`: the helpers every pass shares.
@@ -24,6 +25,9 @@ pub const EXPAND_WGSL: &str = include_str!("../../../shaders/expand.wgsl");
 pub const EVALUATE_WGSL: &str = include_str!("../../../shaders/evaluate.wgsl");
 /// `shaders/mlp.wgsl`: step 3 with the MLP as batched passes over all trees (a tiled GEMM).
 pub const MLP_WGSL: &str = include_str!("../../../shaders/mlp.wgsl");
+/// `shaders/mlp_lanes.wgsl`: the MLP's hidden layer one thread per tree with the k steps written
+/// out for the network's width (a software adapter's kernel).
+pub const MLP_LANES_WGSL: &str = include_str!("../../../shaders/mlp_lanes.wgsl");
 /// `shaders/backup.wgsl`: step 4, the backup and adaptive n_MCTS (4-1).
 pub const BACKUP_WGSL: &str = include_str!("../../../shaders/backup.wgsl");
 /// `shaders/summary.wgsl`: a search's first and last passes.
@@ -35,12 +39,18 @@ pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
 
 /// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
-/// (`tiled`, the default, `rows` or `per-tree`), read when a [`GpuContext`] is
-/// made ([`GpuContext::with_choices`] sets another).
+/// (`tiled`, `lanes`, `rows` or `per-tree`), read when a [`GpuContext`] is made
+/// ([`GpuContext::with_choices`] sets another). Unset, it is [`MlpKernel::for_adapter`]'s choice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MlpKernel {
-    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM.
+    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM
+    /// (the default on a hardware adapter).
     Tiled,
+    /// The same passes with the hidden layer from `shaders/mlp_lanes.wgsl`: one thread per tree
+    /// and 16 units per dispatch, the sum along h written out for the network's width and every
+    /// weight's address a constant (the default on a software adapter that has immediates, for
+    /// h <= [`super::layout::LANES_HIDDEN_MAX`]; wider networks use the tiled GEMM).
+    Lanes,
     /// The same passes with the GEMM one thread per tree (`mlp_hidden_rows`).
     Rows,
     /// `shaders/evaluate.wgsl`: one matrix-vector product per tree (the kernel before the tiled
@@ -49,26 +59,57 @@ pub enum MlpKernel {
 }
 
 impl MlpKernel {
-    /// Every kernel, the default first.
-    pub const ALL: [MlpKernel; 3] = [MlpKernel::Tiled, MlpKernel::Rows, MlpKernel::PerTree];
+    /// Every kernel.
+    pub const ALL: [MlpKernel; 4] = [
+        MlpKernel::Tiled,
+        MlpKernel::Lanes,
+        MlpKernel::Rows,
+        MlpKernel::PerTree,
+    ];
 
     /// Its name, as `GROVE_GPU_MLP` takes it.
     pub const fn name(self) -> &'static str {
         match self {
             MlpKernel::Tiled => "tiled",
+            MlpKernel::Lanes => "lanes",
             MlpKernel::Rows => "rows",
             MlpKernel::PerTree => "per-tree",
         }
     }
 
-    /// The choice `GROVE_GPU_MLP` names (unset or empty: tiled).
-    pub fn from_env() -> Result<Self> {
+    /// The kernel for an adapter: `lanes` on a software adapter with immediates (llvmpipe: 2.6x
+    /// the tiled GEMM's rate there, docs/performance.md), `tiled` elsewhere.
+    pub fn for_adapter(software: bool, immediates: bool) -> Self {
+        if software && immediates {
+            MlpKernel::Lanes
+        } else {
+            MlpKernel::Tiled
+        }
+    }
+
+    /// The choice `GROVE_GPU_MLP` names (unset or empty: `None`, the adapter's choice). `lanes`
+    /// needs a device with immediates (`immediates`).
+    pub fn from_env(immediates: bool) -> Result<Option<Self>> {
         match std::env::var("GROVE_GPU_MLP").as_deref() {
-            Err(_) | Ok("") => Ok(MlpKernel::Tiled),
-            Ok(name) if let Some(&k) = Self::ALL.iter().find(|k| k.name() == name) => Ok(k),
+            Err(_) | Ok("") => Ok(None),
+            Ok("lanes") if !immediates => Err(Error::config(
+                "GROVE_GPU_MLP = `lanes` needs immediates (push constants), which this adapter \
+                 does not offer; use `tiled`, `rows` or `per-tree`, or leave it unset",
+            )),
+            Ok(name) if let Some(&k) = Self::ALL.iter().find(|k| k.name() == name) => Ok(Some(k)),
             Ok(other) => Err(Error::config(format!(
-                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled` (the default), `rows` or `per-tree`"
+                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled`, `lanes`, `rows` or \
+                 `per-tree`, or leave it unset for the adapter's choice"
             ))),
+        }
+    }
+
+    /// The kernel a search of network `m` runs when this one is chosen: `lanes` past
+    /// [`super::layout::LANES_HIDDEN_MAX`] falls back to `tiled`.
+    pub fn for_shape(self, m: MlpShape) -> Self {
+        match self {
+            MlpKernel::Lanes if m.hidden > super::layout::LANES_HIDDEN_MAX => MlpKernel::Tiled,
+            k => k,
         }
     }
 }
@@ -96,8 +137,11 @@ pub enum Kernel {
     /// workgroup memory.
     MlpHiddenTiled,
     /// `mlp_hidden_rows`: the same GEMM with one thread per tree and 16 units, no workgroup
-    /// memory (for software adapters).
+    /// memory.
     MlpHiddenRows,
+    /// `mlp_hidden_lanes` (`shaders/mlp_lanes.wgsl`): the MLP's second layer one thread per
+    /// tree, 16 units per dispatch and h / 16 dispatches, compiled for the network's shape.
+    MlpHiddenLanes,
     /// `mlp_heads`: the MLP's heads and softmax, 64 trees per workgroup.
     MlpHeads,
     /// `backup`: the value up the path; adaptive n_MCTS at the end of the n_base phase.
@@ -144,6 +188,11 @@ impl Kernel {
             Kernel::MlpInput => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_input"),
             Kernel::MlpHiddenTiled => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_hidden_tiled"),
             Kernel::MlpHiddenRows => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_hidden_rows"),
+            Kernel::MlpHiddenLanes => (
+                "mlp_lanes.wgsl",
+                &[EVALUATE_WGSL, MLP_LANES_WGSL],
+                "mlp_hidden_lanes",
+            ),
             Kernel::MlpHeads => ("mlp.wgsl", &[EVALUATE_WGSL, MLP_WGSL], "mlp_heads"),
             Kernel::Backup => ("backup.wgsl", &[BACKUP_WGSL], "backup"),
             Kernel::Begin => ("summary.wgsl", &[SUMMARY_WGSL], "begin"),
@@ -157,7 +206,8 @@ impl Kernel {
     }
 
     /// Workgroups of one dispatch over `b` trees (and an MLP of hidden width `h`): one thread per
-    /// tree in workgroups of `WORKGROUP`, except where the kernel's docs say otherwise.
+    /// tree in workgroups of `WORKGROUP`, except where the kernel's docs say otherwise
+    /// ([`Kernel::MlpHiddenLanes`] runs h / 16 dispatches of this size).
     fn groups(self, b: usize, h: usize) -> u64 {
         let (b, h, wg) = (b as u64, h.max(1) as u64, super::layout::WORKGROUP as u64);
         match self {
@@ -169,7 +219,11 @@ impl Kernel {
         }
     }
 
-    /// The kernels a search may dispatch (compiled when a GPU executor is made).
+    /// `shaders/mlp_lanes.wgsl`'s kernels: compiled for one network's shape, with immediates.
+    pub const LANES: [Kernel; 1] = [Kernel::MlpHiddenLanes];
+
+    /// The kernels a search may dispatch (compiled when a GPU executor is made; and
+    /// [`Kernel::LANES`] where the executor runs them).
     pub const SEARCH: [Kernel; 18] = [
         Kernel::Select,
         Kernel::Expand,
@@ -198,29 +252,49 @@ pub struct Pipelines {
 }
 
 impl Pipelines {
-    /// Compiles the shaders `kernels` need for environment `env`; an error names the shader file.
+    /// Compiles the shaders `kernels` need for environment `env` (and, for
+    /// [`Kernel::MlpHiddenLanes`], the network `mlp`); an error names the shader file.
     pub fn new(
         ctx: &GpuContext,
         bufs: &Buffers,
         env: &dyn BatchEnv,
         kernels: &[Kernel],
+        mlp: Option<MlpShape>,
     ) -> Result<Self> {
         let glue = env_glue(env)?;
         let prelude = super::layout::wgsl_prelude(bufs.forest_layout);
-        let layout = ctx
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("grove"),
-                bind_group_layouts: &[Some(&bufs.layouts[0]), Some(&bufs.layouts[1])],
-                immediate_size: 0,
-            });
+        let pipeline_layout = |immediate_size| {
+            ctx.device
+                .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: Some("grove"),
+                    bind_group_layouts: &[Some(&bufs.layouts[0]), Some(&bufs.layouts[1])],
+                    immediate_size,
+                })
+        };
+        let layout = pipeline_layout(0);
+        let mut lanes_layout = None;
         let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();
         let mut map = HashMap::new();
         for &k in kernels {
             let (file, parts, entry) = k.source();
+            let lanes = Kernel::LANES.contains(&k);
+            let layout = if lanes {
+                lanes_layout.get_or_insert_with(|| pipeline_layout(LANES_IMMEDIATES))
+            } else {
+                &layout
+            };
             if !modules.contains_key(file) {
+                let constants = match (lanes, mlp) {
+                    (true, Some(m)) => super::layout::lanes_constants(m.obs, m.hidden, m.actions),
+                    (true, None) => {
+                        return Err(Error::config(format!(
+                            "the GPU kernel `{entry}` is compiled for a network; none was given"
+                        )));
+                    }
+                    (false, _) => String::new(),
+                };
                 let full = format!(
-                    "{prelude}\n{COMMON_WGSL}\n{RNG_WGSL}\n{glue}\n{}",
+                    "{prelude}\n{constants}{COMMON_WGSL}\n{RNG_WGSL}\n{glue}\n{}",
                     parts.join("\n")
                 );
                 let name = format!("shaders/{file} (with {})", env.name());
@@ -231,7 +305,7 @@ impl Pipelines {
                 .device
                 .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(entry),
-                    layout: Some(&layout),
+                    layout: Some(layout),
                     module: &modules[file],
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
@@ -253,9 +327,16 @@ impl Pipelines {
     }
 }
 
+/// Bytes of `mlp_lanes.wgsl`'s immediates (`LanesBlock`: the first unit, u32).
+const LANES_IMMEDIATES: u32 = 4;
+
+/// Units of one `mlp_hidden_lanes` dispatch (`LANE_UNITS` in `shaders/mlp_lanes.wgsl`).
+const LANE_UNITS: usize = 16;
+
 /// Records kernel `k` over `b` trees (with an MLP of hidden width `h`, 0 without) into `pass` (the
 /// bind group already set). Workgroups past 65535 go into a second dimension (the kernels fold
-/// `workgroup_id` back into one index).
+/// `workgroup_id` back into one index). [`Kernel::MlpHiddenLanes`] is h / 16 dispatches, each
+/// with its first unit in the immediates.
 pub fn dispatch(
     pass: &mut wgpu::ComputePass<'_>,
     pipes: &Pipelines,
@@ -269,5 +350,44 @@ pub fn dispatch(
     let max = ctx.limits.max_compute_workgroups_per_dimension.max(1);
     let x = groups.min(max);
     let y = groups.div_ceil(x.max(1)).max(1);
-    pass.dispatch_workgroups(x.max(1), y, 1);
+    if k == Kernel::MlpHiddenLanes {
+        for col0 in (0..h).step_by(LANE_UNITS) {
+            pass.set_immediates(0, bytemuck::bytes_of(&(col0 as u32)));
+            pass.dispatch_workgroups(x.max(1), y, 1);
+        }
+    } else {
+        pass.dispatch_workgroups(x.max(1), y, 1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::Activation;
+
+    /// `lanes` on a software adapter that has immediates, `tiled` otherwise; `lanes` falls back
+    /// to `tiled` past its widest layer.
+    #[test]
+    fn the_mlp_kernel_follows_the_adapter_and_the_width() {
+        assert_eq!(MlpKernel::for_adapter(true, true), MlpKernel::Lanes);
+        assert_eq!(MlpKernel::for_adapter(true, false), MlpKernel::Tiled);
+        assert_eq!(MlpKernel::for_adapter(false, true), MlpKernel::Tiled);
+        let shape = |hidden| MlpShape {
+            obs: 4,
+            hidden,
+            actions: 2,
+            activation: Activation::Elu,
+        };
+        let max = super::super::layout::LANES_HIDDEN_MAX;
+        assert_eq!(MlpKernel::Lanes.for_shape(shape(max)), MlpKernel::Lanes);
+        assert_eq!(MlpKernel::Lanes.for_shape(shape(max + 1)), MlpKernel::Tiled);
+        assert_eq!(MlpKernel::Rows.for_shape(shape(max + 1)), MlpKernel::Rows);
+        // Every name parses back to its kernel.
+        for k in MlpKernel::ALL {
+            assert_eq!(
+                MlpKernel::ALL.iter().find(|j| j.name() == k.name()),
+                Some(&k)
+            );
+        }
+    }
 }

@@ -54,8 +54,21 @@ enum Op {
 /// dispatches' size; 0 where they do not run.
 fn batched_hidden(evaluator: GpuEvaluator, kernel: MlpKernel) -> usize {
     match (evaluator, kernel) {
-        (GpuEvaluator::Mlp(m), MlpKernel::Tiled | MlpKernel::Rows) => m.hidden,
+        (GpuEvaluator::Mlp(m), MlpKernel::Tiled | MlpKernel::Lanes | MlpKernel::Rows) => m.hidden,
         _ => 0,
+    }
+}
+
+/// The kernels an executor compiles: every search kernel, and [`Kernel::LANES`] (compiled for the
+/// network's shape) where `kernel` is [`MlpKernel::Lanes`].
+fn search_kernels(evaluator: GpuEvaluator, kernel: MlpKernel) -> (Vec<Kernel>, Option<MlpShape>) {
+    let mut ks = Kernel::SEARCH.to_vec();
+    match evaluator {
+        GpuEvaluator::Mlp(m) if kernel == MlpKernel::Lanes => {
+            ks.extend(Kernel::LANES);
+            (ks, Some(m))
+        }
+        _ => (ks, None),
     }
 }
 
@@ -301,7 +314,6 @@ impl GpuExecutor {
         cfg: SearchConfig,
         trees: usize,
     ) -> Result<Self> {
-        let mlp_kernel = ctx.mlp_kernel;
         cfg.validate()?;
         let b = trees;
         if b == 0 {
@@ -314,6 +326,16 @@ impl GpuExecutor {
             Some(DeviceEvaluator::Mlp(m)) => (GpuEvaluator::Mlp(m.shape()), Some(m)),
             None => (GpuEvaluator::Host, None),
         };
+        let mlp_kernel = match evaluator {
+            GpuEvaluator::Mlp(m) => ctx.mlp_kernel.for_shape(m),
+            _ => ctx.mlp_kernel,
+        };
+        if mlp_kernel == MlpKernel::Lanes && !ctx.immediates {
+            return Err(Error::config(
+                "the `lanes` GPU MLP kernel needs immediates (push constants), which this device \
+                 was opened without; choose `tiled`, `rows` or `per-tree`",
+            ));
+        }
         let bound = CapacityBound::new(
             &ctx,
             env.as_ref(),
@@ -410,7 +432,8 @@ impl GpuExecutor {
             window,
             hidden,
         )?;
-        let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &Kernel::SEARCH)?;
+        let (kernels, lanes) = search_kernels(evaluator, mlp_kernel);
+        let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &kernels, lanes)?;
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
         let mut g = GpuExecutor {
@@ -477,7 +500,8 @@ impl GpuExecutor {
             window,
             batched_hidden(self.evaluator, self.mlp_kernel),
         )?;
-        let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &Kernel::SEARCH)?;
+        let (kernels, lanes) = search_kernels(self.evaluator, self.mlp_kernel);
+        let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &kernels, lanes)?;
         self.bound
             .apply(&self.cfg, &mut self.params, shape.capacity);
         self.ctx
@@ -668,6 +692,7 @@ impl GpuExecutor {
                 | Kernel::MlpInput
                 | Kernel::MlpHiddenTiled
                 | Kernel::MlpHiddenRows
+                | Kernel::MlpHiddenLanes
                 | Kernel::MlpHeads => times.evaluate += dt,
                 _ => times.other += dt,
             }
@@ -781,10 +806,11 @@ impl GpuExecutor {
         })
     }
 
-    /// The evaluate pass's kernels, `None` for a host evaluator. The MLP: by default the three
-    /// batched passes of `shaders/mlp.wgsl` (a tiled GEMM over all trees; `rows`, the GEMM one
-    /// thread per tree); with `GROVE_GPU_MLP=per-tree` the per-tree kernels of `evaluate.wgsl` (one thread per tree for
-    /// h <= 128, else one workgroup per tree), kept to compare against.
+    /// The evaluate pass's kernels, `None` for a host evaluator. The MLP: the three batched passes
+    /// of `shaders/mlp.wgsl`, the hidden layer a tiled GEMM over all trees (`tiled`), one thread
+    /// per tree (`rows`), or `shaders/mlp_lanes.wgsl` (`lanes`); with `GROVE_GPU_MLP=per-tree`
+    /// the per-tree kernels of `evaluate.wgsl` (one thread per tree for h <= 128, else one
+    /// workgroup per tree), kept to compare against.
     fn eval_kernels(&self) -> Option<&'static [Kernel]> {
         match (self.evaluator, self.mlp_kernel) {
             (GpuEvaluator::Uniform, _) => Some(&[Kernel::EvaluateUniform]),
@@ -793,6 +819,9 @@ impl GpuExecutor {
             }
             (GpuEvaluator::Mlp(_), MlpKernel::Rows) => {
                 Some(&[Kernel::MlpInput, Kernel::MlpHiddenRows, Kernel::MlpHeads])
+            }
+            (GpuEvaluator::Mlp(_), MlpKernel::Lanes) => {
+                Some(&[Kernel::MlpInput, Kernel::MlpHiddenLanes, Kernel::MlpHeads])
             }
             // The one-thread-per-tree kernel runs h^2 loop iterations per tree: past h = 128 it
             // would near llvmpipe's 65535 per invocation (`limits`), and it cut off at h = 256.

@@ -77,8 +77,9 @@ impl MlpKernel {
         }
     }
 
-    /// The kernel for an adapter: `lanes` on a software adapter with immediates (llvmpipe: 2.6x
-    /// the tiled GEMM's rate there, docs/performance.md), `tiled` elsewhere.
+    /// The kernel for an adapter: `lanes` on a software adapter with immediates (on llvmpipe its
+    /// hidden layer runs at 2.6x the tiled GEMM's rate and the search at 2.0 - 2.2x,
+    /// docs/performance.md), `tiled` elsewhere.
     pub fn for_adapter(software: bool, immediates: bool) -> Self {
         if software && immediates {
             MlpKernel::Lanes

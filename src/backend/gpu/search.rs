@@ -486,8 +486,11 @@ impl GpuExecutor {
     }
 
     /// Moves the device's trees into buffers shaped for `forest` (its capacity may differ: a grown
-    /// forest, or a checkpoint's) and uploads it; the pipelines are built again for the new
-    /// buffers, and the weights go up again with the next search.
+    /// forest, or a checkpoint's) and uploads it; the weights go up again with the next search.
+    /// The compiled pipelines stay: they depend on the forest layout and the bind group layouts,
+    /// not on the capacity, and wgpu gives the new buffers' identical bind group layouts the same
+    /// identity (its deduplication), so a growing forest does not pay for the shaders again (the
+    /// `lanes` kernel takes seconds to compile on llvmpipe).
     fn rebuild(&mut self, forest: &Forest) -> Result<()> {
         let shape = forest.shape();
         self.bound.check(&self.ctx, shape.capacity)?;
@@ -500,8 +503,6 @@ impl GpuExecutor {
             window,
             batched_hidden(self.evaluator, self.mlp_kernel),
         )?;
-        let (kernels, lanes) = search_kernels(self.evaluator, self.mlp_kernel);
-        let pipes = Pipelines::new(&self.ctx, &bufs, self.env.as_ref(), &kernels, lanes)?;
         self.bound
             .apply(&self.cfg, &mut self.params, shape.capacity);
         self.ctx
@@ -509,7 +510,6 @@ impl GpuExecutor {
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&self.params));
         bufs.upload(&self.ctx, forest);
         self.bufs = bufs;
-        self.pipes = pipes;
         self.weights = None;
         self.used_max = forest::nodes_in_use(forest.next_free());
         Ok(())

@@ -59,8 +59,17 @@ fn layouts(ctx: &Arc<GpuContext>) -> [Arc<GpuContext>; 2] {
         .map(|l| Arc::new(ctx.with_choices(l, ctx.mlp_kernel)))
 }
 
-/// Every MLP kernel this device runs (`lanes` needs immediates).
+/// Every MLP kernel this device runs (`lanes` needs immediates; said once where it is skipped).
 fn kernels(ctx: &GpuContext) -> Vec<MlpKernel> {
+    if !ctx.immediates {
+        static SAID: OnceLock<()> = OnceLock::new();
+        SAID.get_or_init(|| {
+            eprintln!(
+                "{}: no immediates, so the lanes MLP kernel is not tested",
+                ctx.adapter.name
+            )
+        });
+    }
     MlpKernel::ALL
         .into_iter()
         .filter(|&k| k != MlpKernel::Lanes || ctx.immediates)
@@ -670,6 +679,9 @@ fn mlp_kernels_match_candle_at_edge_sizes() {
         ("cartpole", 1, 33, Activation::Elu),
         ("cartpole", 63, 100, Activation::Tanh),
         ("acrobot", 65, 256, Activation::Elu),
+        // 255 = 128 + 64 + ... + 1: every step of mlp_lanes.wgsl's sum; 320, its widest layer.
+        ("cartpole", 65, 255, Activation::Relu),
+        ("acrobot", 300, 320, Activation::Tanh),
         ("racecar", 300, 300, Activation::Relu),
         ("racecar", 300, 33, Activation::Elu),
         ("acrobot", 4097, 33, Activation::Elu),
@@ -943,6 +955,53 @@ fn mlp_search_matches_cpu_at_b256() {
         assert!(same * 100 >= 99 * b, "{same} of {b}");
         assert!(worst <= 1e-3, "{worst}");
     }
+}
+
+/// The MLP search on a growing forest (capacity 0: it starts at 2 (n + 1) and grows when kept
+/// subtrees need more): the device rebuilds its buffers and keeps its compiled pipelines (on a
+/// software adapter the lanes kernel's), and every decision still matches the CPU.
+#[test]
+fn an_mlp_search_on_a_growing_forest_matches_cpu() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let shape = MlpShape {
+        obs: 4,
+        hidden: 64,
+        actions: 2,
+        activation: Activation::Elu,
+    };
+    let mlp = Mlp::new(shape, 3).unwrap();
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 16 },
+        // A small c concentrates the search, so the kept subtrees are large.
+        c: grove::search::CSchedule::constant(0.05),
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let b = 64;
+    let mut roots = vec![0.0; b * 4];
+    env.reset(6, &mut roots).unwrap();
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(mlp.clone()), &cfg, &keys);
+    eprintln!("growing MLP forest: {:?}", gpu.executor());
+    cpu.set_roots(&roots).unwrap();
+    gpu.set_roots(&roots).unwrap();
+    let start = gpu.shape().capacity;
+    for d in 0..6 {
+        let c = cpu.search().unwrap().clone();
+        let g = gpu.search().unwrap().clone();
+        let same = (0..b)
+            .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
+            .count();
+        assert!(
+            same * 100 >= 99 * b,
+            "decision {d}: {same} of {b} trees agree"
+        );
+        cpu.advance(&c.action).unwrap();
+        gpu.advance(&c.action).unwrap();
+        assert_eq!(cpu.shape(), gpu.shape(), "decision {d}: shape");
+    }
+    let end = gpu.shape().capacity;
+    assert!(end > start, "the forest never grew ({start} nodes)");
 }
 
 /// The MLP search (its passes and the fused wave step, `simulate.wgsl` wave_step_heads) at batch

@@ -88,7 +88,8 @@ impl LoopShape {
     /// `shaders/mlp.wgsl`): the per-tree rows kernel (h <= 128) runs O h + h + h^2 + (A + 1) h;
     /// the per-tree workgroup kernel h / 64 (O + h + A + 1) + 64 (A + 1); the batched passes at
     /// most h (A + 1) (the heads), 17 h (the rows GEMM) or h / 32 x 193 + 72 (a tile: 32 staging
-    /// and 32 x 5 multiply-add iterations per step of 32, then the 8 x 8 outputs).
+    /// and 32 x 5 multiply-add iterations per step of 32, then the 8 x 8 outputs). The lanes kernel
+    /// (`shaders/mlp_lanes.wgsl`) has no loop but its 16 stores, far below all of these.
     pub fn mlp(&self, h: u64) -> u64 {
         let rows = if h <= super::layout::MLP_ROWS_HIDDEN_MAX as u64 {
             self.o * h + h + h * h + (self.a + 1) * h

@@ -330,7 +330,11 @@ impl GpuExecutor {
             GpuEvaluator::Mlp(m) => ctx.mlp_kernel.for_shape(m),
             _ => ctx.mlp_kernel,
         };
-        if mlp_kernel == MlpKernel::Lanes && !ctx.immediates {
+        // Only a search that evaluates an MLP on the device runs the lanes kernel.
+        if matches!(evaluator, GpuEvaluator::Mlp(_))
+            && mlp_kernel == MlpKernel::Lanes
+            && !ctx.immediates
+        {
             return Err(Error::config(
                 "the `lanes` GPU MLP kernel needs immediates (push constants), which this device \
                  was opened without; choose `tiled`, `rows` or `per-tree`",

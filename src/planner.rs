@@ -314,10 +314,7 @@ impl Planner {
         let sims = crate::search::max_simulations(&self.stats, &self.config);
         let (capacity, used) = (self.executor.capacity(), self.executor.nodes_in_use());
         let most = self.executor.max_capacity();
-        if let Some(grown) = self
-            .config
-            .grown_capacity_within(capacity, used, sims, most)
-        {
+        if let Some(grown) = self.config.grown_capacity(capacity, used, sims, most) {
             self.executor.set_capacity(grown)?;
             self.shape.capacity = grown;
         }

@@ -400,16 +400,11 @@ impl SearchConfig {
     }
 
     /// A growing forest of `capacity` nodes per tree whose fullest tree uses `used` nodes, before a
-    /// search of at most `sims` simulations per tree: the capacity to grow to (`used + sims`, and
-    /// at least 1.5x, so that growth happens a logarithmic number of times), or `None` when it
-    /// fits or the forest does not grow.
-    pub fn grown_capacity(&self, capacity: usize, used: usize, sims: u32) -> Option<usize> {
-        self.grown_capacity_within(capacity, used, sims, usize::MAX)
-    }
-
-    /// [`SearchConfig::grown_capacity`] for an executor that holds at most `max_capacity` nodes
-    /// per tree: growth stops there.
-    pub fn grown_capacity_within(
+    /// search of at most `sims` simulations per tree, on an executor that holds at most
+    /// `max_capacity` nodes per tree (`Executor::max_capacity`): the capacity to grow to (`used +
+    /// sims`, and at least 1.5x, so that growth happens a logarithmic number of times, but not past
+    /// `max_capacity`), or `None` when it fits, the forest does not grow, or it is at the most.
+    pub fn grown_capacity(
         &self,
         capacity: usize,
         used: usize,

@@ -211,8 +211,8 @@ impl GpuContext {
         })?;
         let software = adapter.get_info().device_type == wgpu::DeviceType::Cpu;
         let forest_layout = ForestLayout::for_adapter(software)?;
-        let mlp_kernel = MlpKernel::from_env(immediates)?
-            .unwrap_or(MlpKernel::for_adapter(software, immediates));
+        let mlp_kernel =
+            MlpKernel::from_env()?.unwrap_or(MlpKernel::for_adapter(software, immediates));
         Ok(GpuContext {
             device,
             queue,

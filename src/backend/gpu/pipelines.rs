@@ -88,15 +88,11 @@ impl MlpKernel {
         }
     }
 
-    /// The choice `GROVE_GPU_MLP` names (unset or empty: `None`, the adapter's choice). `lanes`
-    /// needs a device with immediates (`immediates`).
-    pub fn from_env(immediates: bool) -> Result<Option<Self>> {
+    /// The choice `GROVE_GPU_MLP` names (unset or empty: `None`, the adapter's choice). Whether
+    /// the device can run it (`lanes` needs immediates) is checked by an MLP search.
+    pub fn from_env() -> Result<Option<Self>> {
         match std::env::var("GROVE_GPU_MLP").as_deref() {
             Err(_) | Ok("") => Ok(None),
-            Ok("lanes") if !immediates => Err(Error::config(
-                "GROVE_GPU_MLP = `lanes` needs immediates (push constants), which this adapter \
-                 does not offer; use `tiled`, `rows` or `per-tree`, or leave it unset",
-            )),
             Ok(name) if let Some(&k) = Self::ALL.iter().find(|k| k.name() == name) => Ok(Some(k)),
             Ok(other) => Err(Error::config(format!(
                 "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled`, `lanes`, `rows` or \

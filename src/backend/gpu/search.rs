@@ -336,8 +336,9 @@ impl GpuExecutor {
             && !ctx.immediates
         {
             return Err(Error::config(
-                "the `lanes` GPU MLP kernel needs immediates (push constants), which this device \
-                 was opened without; choose `tiled`, `rows` or `per-tree`",
+                "the `lanes` GPU MLP kernel needs immediates (push constants), which this adapter \
+                 does not offer; choose `tiled`, `rows` or `per-tree` (GROVE_GPU_MLP), or leave \
+                 GROVE_GPU_MLP unset for the adapter's choice",
             ));
         }
         let bound = CapacityBound::new(

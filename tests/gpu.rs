@@ -7,7 +7,7 @@ use grove::backend::gpu::{
     AdapterChoice, GpuContext, GpuExecutor, INSTALL_HINT, MlpKernel, envs, list_adapters,
 };
 use grove::eval::{Activation, Evaluator, Mlp, MlpShape, UniformEvaluator};
-use grove::search::{SearchConfig, Simulations};
+use grove::search::{Results, SearchConfig, Simulations};
 use grove::{Backend, BatchEnv, Planner, env};
 use std::sync::{Arc, OnceLock};
 
@@ -31,6 +31,18 @@ fn on_both(
         )
         .unwrap()
     })
+}
+
+/// How the MLP searches of the CPU (`c`) and the GPU (`g`) agree over their B trees with A
+/// actions: the trees whose root visits are identical, and the largest root value difference.
+fn mlp_agreement(c: &Results, g: &Results, a: usize) -> (usize, f32) {
+    let same = (0..c.trees)
+        .filter(|&t| c.visits[t * a..(t + 1) * a] == g.visits[t * a..(t + 1) * a])
+        .count();
+    let worst = (0..c.trees)
+        .map(|t| (c.root_value[t] - g.root_value[t]).abs())
+        .fold(0.0f32, f32::max);
+    (same, worst)
 }
 
 /// The device (one per test binary), or None (test skipped) where no adapter exists and CI is unset.
@@ -943,12 +955,7 @@ fn mlp_search_matches_cpu_at_b256() {
         gpu.set_profiling(profiled);
         let c = cpu.plan(&roots).unwrap().clone();
         let g = gpu.plan(&roots).unwrap().clone();
-        let same = (0..b)
-            .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
-            .count();
-        let worst = (0..b)
-            .map(|t| (c.root_value[t] - g.root_value[t]).abs())
-            .fold(0.0f32, f32::max);
+        let (same, worst) = mlp_agreement(&c, &g, 2);
         eprintln!(
             "MLP search ({layout:?}, {kernel:?}, profiled {profiled}): {same} of {b} trees with identical root visits, max |root value difference| {worst:e}"
         );
@@ -989,13 +996,12 @@ fn an_mlp_search_on_a_growing_forest_matches_cpu() {
     for d in 0..6 {
         let c = cpu.search().unwrap().clone();
         let g = gpu.search().unwrap().clone();
-        let same = (0..b)
-            .filter(|&t| c.visits[t * 2..t * 2 + 2] == g.visits[t * 2..t * 2 + 2])
-            .count();
+        let (same, worst) = mlp_agreement(&c, &g, 2);
         assert!(
             same * 100 >= 99 * b,
             "decision {d}: {same} of {b} trees agree"
         );
+        assert!(worst <= 1e-3, "decision {d}: root values differ by {worst}");
         cpu.advance(&c.action).unwrap();
         gpu.advance(&c.action).unwrap();
         assert_eq!(cpu.shape(), gpu.shape(), "decision {d}: shape");
@@ -1042,12 +1048,7 @@ fn mlp_search_matches_cpu_at_edge_batch_sizes() {
                 let c = cpu.search().unwrap().clone();
                 let g = gpu.search().unwrap().clone();
                 let what = format!("{name} B {b} h {hidden} {layout:?} decision {d}");
-                let same = (0..b)
-                    .filter(|&t| c.visits[t * a..(t + 1) * a] == g.visits[t * a..(t + 1) * a])
-                    .count();
-                let worst = (0..b)
-                    .map(|t| (c.root_value[t] - g.root_value[t]).abs())
-                    .fold(0.0f32, f32::max);
+                let (same, worst) = mlp_agreement(&c, &g, a);
                 assert!(same * 100 >= 99 * b, "{what}: {same} of {b} trees agree");
                 assert!(worst <= 1e-3, "{what}: root values differ by {worst}");
                 assert!(g.root_value.iter().all(|v| v.is_finite()), "{what}");

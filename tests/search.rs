@@ -681,14 +681,10 @@ fn copied_result_rows_keep_every_field() {
 #[test]
 fn a_growing_forest_stops_at_the_executors_largest_capacity() {
     let cfg = config("thesis", 16); // capacity 0: grows
-    assert_eq!(cfg.grown_capacity_within(34, 30, 16, 1000), Some(51));
-    assert_eq!(cfg.grown_capacity_within(34, 30, 16, 40), Some(40));
-    assert_eq!(
-        cfg.grown_capacity_within(40, 38, 16, 40),
-        None,
-        "at the most"
-    );
-    assert_eq!(cfg.grown_capacity_within(34, 10, 16, 40), None, "fits");
+    assert_eq!(cfg.grown_capacity(34, 30, 16, 1000), Some(51));
+    assert_eq!(cfg.grown_capacity(34, 30, 16, 40), Some(40));
+    assert_eq!(cfg.grown_capacity(40, 38, 16, 40), None, "at the most");
+    assert_eq!(cfg.grown_capacity(34, 10, 16, 40), None, "fits");
     assert_eq!(cfg.kept_max_within(34, usize::MAX), usize::MAX);
     assert_eq!(
         cfg.kept_max_within(34, 40),
@@ -700,6 +696,6 @@ fn a_growing_forest_stops_at_the_executors_largest_capacity() {
         capacity: 40,
         ..cfg.clone()
     };
-    assert_eq!(fixed.grown_capacity_within(40, 38, 16, usize::MAX), None);
+    assert_eq!(fixed.grown_capacity(40, 38, 16, usize::MAX), None);
     assert_eq!(fixed.kept_max_within(40, usize::MAX), 24);
 }

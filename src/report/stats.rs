@@ -379,6 +379,117 @@ pub fn bootstrap_diff_ci(
     percentile_interval(diffs, level)
 }
 
+/// The best of several arms by mean score, with the uncertainty of that choice: `arms` `[K]`
+/// score lists; every resample draws each arm's seeds with replacement (arm k on stream k) and
+/// takes the arm of the highest resampled mean. Returns the observed best arm and `[resamples]`
+/// the best arm of each resample (so the share of resamples that pick k, and a 95% interval
+/// over an ordered grid, follow). `None` if any arm is empty.
+pub fn bootstrap_best(arms: &[&[f64]], resamples: usize, seed: u64) -> Option<(usize, Vec<usize>)> {
+    if arms.is_empty() || arms.iter().any(|a| a.is_empty()) {
+        return None;
+    }
+    let argmax = |m: &[f64]| {
+        (0..m.len())
+            .max_by(|&i, &j| m[i].total_cmp(&m[j]).then(j.cmp(&i)))
+            .unwrap_or(0)
+    };
+    let observed: Vec<f64> = arms.iter().map(|a| mean(a)).collect();
+    let picks = (0..resamples)
+        .map(|r| {
+            let m: Vec<f64> = arms
+                .iter()
+                .enumerate()
+                .map(|(k, a)| resample_mean(a, seed, k as u64, r))
+                .collect();
+            argmax(&m)
+        })
+        .collect();
+    Some((argmax(&observed), picks))
+}
+
+/// A test that some interior arm of an ordered grid beats both ends, corrected for choosing
+/// the best interior arm. `arms` `[K]` (K >= 3) ordered along the grid (n_MCTS ascending). With
+/// `d_i = min(mean_i - mean_0, mean_i - mean_{K-1})` for interior i, the statistic is
+/// `T = max_i d_i`; H0: every `d_i <= 0` (no interior arm beats both ends). The null
+/// distribution is the single-step max-type bootstrap of Romano & Wolf (2005): each resample
+/// draws every arm's seeds with replacement and takes `max_i (d*_i - d_i)`, so the p-value
+/// `(1 + #{max_i (d*_i - d_i) >= T}) / (1 + resamples)` holds the family-wise level over the
+/// interior arms at the least favourable null (all d_i = 0). Returns (T, the interior arm that
+/// attains it, p); `None` for fewer than 3 arms or an empty arm.
+pub fn interior_optimum(arms: &[&[f64]], resamples: usize, seed: u64) -> Option<(f64, usize, f64)> {
+    let k = arms.len();
+    if k < 3 || arms.iter().any(|a| a.is_empty()) || resamples == 0 {
+        return None;
+    }
+    let d = |m: &[f64]| -> Vec<f64> {
+        (1..k - 1)
+            .map(|i| (m[i] - m[0]).min(m[i] - m[k - 1]))
+            .collect()
+    };
+    let observed = d(&arms.iter().map(|a| mean(a)).collect::<Vec<_>>());
+    let (best, t) = observed
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::NEG_INFINITY),
+            |acc, (i, &x)| if x > acc.1 { (i, x) } else { acc },
+        );
+    let exceed = (0..resamples)
+        .filter(|&r| {
+            let m: Vec<f64> = arms
+                .iter()
+                .enumerate()
+                .map(|(j, a)| resample_mean(a, seed, j as u64, r))
+                .collect();
+            let stat = d(&m)
+                .iter()
+                .zip(&observed)
+                .map(|(x, o)| x - o)
+                .fold(f64::NEG_INFINITY, f64::max);
+            stat >= t
+        })
+        .count();
+    Some((t, best + 1, (1 + exceed) as f64 / (1 + resamples) as f64))
+}
+
+/// `candidate` against the best of `arms` chosen by mean, with the choice made inside every
+/// resample (so the selection's optimism is in the interval): the effect
+/// `mean(candidate) - max_k mean(arms_k)`, its 95% percentile bootstrap interval, and the
+/// two-sided percentile bootstrap p-value `2 min(P*(effect* <= 0), P*(effect* >= 0))` (at least
+/// `1 / resamples`). The candidate is resampled on stream `arms.len()`. `None` if any list is
+/// empty.
+pub fn against_best(
+    candidate: &[f64],
+    arms: &[&[f64]],
+    resamples: usize,
+    seed: u64,
+) -> Option<(f64, (f64, f64), f64)> {
+    if candidate.is_empty()
+        || arms.is_empty()
+        || arms.iter().any(|a| a.is_empty())
+        || resamples == 0
+    {
+        return None;
+    }
+    let best = |m: Vec<f64>| m.into_iter().fold(f64::NEG_INFINITY, f64::max);
+    let effect = mean(candidate) - best(arms.iter().map(|a| mean(a)).collect());
+    let c = arms.len() as u64;
+    let draws: Vec<f64> = (0..resamples)
+        .map(|r| {
+            let m = arms
+                .iter()
+                .enumerate()
+                .map(|(k, a)| resample_mean(a, seed, k as u64, r))
+                .collect();
+            resample_mean(candidate, seed, c, r) - best(m)
+        })
+        .collect();
+    let below = draws.iter().filter(|&&x| x <= 0.0).count() as f64 / resamples as f64;
+    let above = draws.iter().filter(|&&x| x >= 0.0).count() as f64 / resamples as f64;
+    let p = (2.0 * below.min(above)).clamp(1.0 / resamples as f64, 1.0);
+    Some((effect, percentile_interval(draws, 0.95), p))
+}
+
 /// Power of a two-sided two-sample t test with `n` per arm at standardized effect d (Cohen's d)
 /// and level α. The noncentral t of the statistic (noncentrality `δ = d·sqrt(n/2)`) is approximated
 /// by the central t shifted by δ: `power ≈ 1 − T_df(t_crit − δ) + T_df(−t_crit − δ)`,
@@ -426,6 +537,39 @@ pub fn n_per_arm(effect_d: f64, alpha: f64, power: f64) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn interior_optimum_finds_a_clear_peak_and_not_a_slope() {
+        let lo = [1.0, 1.2, 0.8, 1.1, 0.9, 1.0, 1.05, 0.95];
+        let peak = [3.0, 3.2, 2.8, 3.1, 2.9, 3.0, 3.05, 2.95];
+        let hi = [1.5, 1.7, 1.3, 1.6, 1.4, 1.5, 1.55, 1.45];
+        let (t, arm, p) = interior_optimum(&[&lo, &peak, &hi], 2000, 1).unwrap();
+        assert_eq!(arm, 1);
+        assert!((t - 1.5).abs() < 1e-9, "T = {t}");
+        assert!(p < 0.01, "a clear interior peak: p = {p}");
+        // A monotone grid: the interior arm is below the top end, so no interior optimum.
+        let (t, _, p) = interior_optimum(&[&lo, &hi, &peak], 2000, 1).unwrap();
+        assert!(t < 0.0 && p > 0.5, "T = {t}, p = {p}");
+        assert!(interior_optimum(&[&lo, &hi], 100, 1).is_none());
+    }
+
+    #[test]
+    fn bootstrap_best_and_against_best() {
+        let a = [1.0, 1.1, 0.9, 1.0];
+        let b = [5.0, 5.1, 4.9, 5.0];
+        let (best, picks) = bootstrap_best(&[&a, &b], 500, 3).unwrap();
+        assert_eq!(best, 1);
+        assert!(picks.iter().all(|&k| k == 1));
+        let (eff, (lo, hi), p) = against_best(&a, &[&a, &b], 1000, 3).unwrap();
+        assert!(
+            (eff + 4.0).abs() < 1e-9 && hi < 0.0 && lo < hi && p <= 0.002,
+            "{eff} {lo} {hi} {p}"
+        );
+        // Against itself and an equal arm: the selection makes the effect <= 0 in most resamples,
+        // but the interval covers 0.
+        let (_, (lo, hi), _) = against_best(&b, &[&b], 1000, 3).unwrap();
+        assert!(lo <= 0.0 && hi >= 0.0);
+    }
     use super::*;
 
     // Reference values: SciPy 1.17 (`scipy.special.gammaln`, `betainc`, `scipy.stats.t`,

@@ -6,7 +6,7 @@ use crate::report::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Vis
 use crate::report::read_csv;
 use crate::search::{Simulations, Temperature};
 use crate::sweep::Sims;
-use crate::train::{Budget, Summary, TrainConfig};
+use crate::train::{Budget, CostBudget, Summary, TrainConfig};
 use serde::Deserialize;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -51,31 +51,164 @@ pub fn identify(cfg: &TrainConfig) -> (String, String, Sims) {
 }
 
 /// Where in the budget an episode ended, as a fraction: of the seconds (time budgets) or of the
-/// simulations (simulation budgets).
+/// simulations (simulation budgets). Cost budgets need the rows' counters: [`positions`].
 pub fn budget_position(budget: Budget, p: &EpisodePoint) -> f64 {
     match budget {
         Budget::Seconds(s) => p.wall_s / s,
         Budget::Simulations(n) => p.cum_sims / n as f64,
+        Budget::Cost(_) => f64::NAN,
+    }
+}
+
+/// `[E]` where in the budget each episode ended (see [`budget_position`]); for a cost budget the
+/// charge at the row over the budget's cost, from `charges` `[E]` (the rows' counters).
+pub fn positions(budget: Budget, episodes: &[EpisodePoint], charges: &[Charges]) -> Vec<f64> {
+    match budget {
+        Budget::Cost(c) => charges.iter().map(|k| k.charge(&c) / c.cost).collect(),
+        b => episodes.iter().map(|p| budget_position(b, p)).collect(),
     }
 }
 
 /// The mean return over the last [`FINAL_SHARE`] of the budget: episodes that ended after
 /// 85% of the seconds (time budgets) or of the simulations (simulation budgets); the last episode
-/// if none did. NaN without episodes.
+/// if none did. NaN without episodes. Cost budgets: [`final_return_at`] with [`positions`].
 pub fn final_return(budget: Budget, episodes: &[EpisodePoint]) -> f64 {
+    let at: Vec<f64> = episodes
+        .iter()
+        .map(|p| budget_position(budget, p))
+        .collect();
+    final_return_at(&at, episodes)
+}
+
+/// [`final_return`] with the episodes' positions in the budget given (`at` `[E]`, fractions).
+pub fn final_return_at(at: &[f64], episodes: &[EpisodePoint]) -> f64 {
     let Some(last) = episodes.last() else {
         return f64::NAN;
     };
     let tail: Vec<f64> = episodes
         .iter()
-        .filter(|p| budget_position(budget, p) >= 1.0 - FINAL_SHARE)
-        .map(|p| p.ret)
+        .zip(at)
+        .filter(|(_, x)| **x >= 1.0 - FINAL_SHARE)
+        .map(|(p, _)| p.ret)
         .collect();
     if tail.is_empty() {
         last.ret
     } else {
         tail.iter().sum::<f64>() / tail.len() as f64
     }
+}
+
+/// The counters of one `episodes.csv` row that a cost model charges, cumulative over the run at
+/// the row (B = 1 runs: the simulations summed over the rows are the run's).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Charges {
+    /// Simulations of the run so far.
+    pub simulations: f64,
+    /// Training steps (minibatches) so far, the epoch after this episode included.
+    pub train_steps: f64,
+    /// Real environment steps so far.
+    pub env_steps: f64,
+    /// Simulations of the episode's last decision.
+    pub last_decision_sims: f64,
+}
+
+impl Charges {
+    /// The charge at the row under cost model `c`.
+    pub fn charge(&self, c: &CostBudget) -> f64 {
+        c.charge(self.simulations, self.train_steps, self.env_steps)
+    }
+
+    /// The charge when the episode's last decision began, where the run checked its budget
+    /// before that decision: this row's counters less the last decision's simulation and
+    /// environment step (one actor), with the training steps of the row before (`prev_train`).
+    pub fn charge_before_last_decision(&self, c: &CostBudget, prev_train: f64) -> f64 {
+        c.charge(
+            self.simulations - self.last_decision_sims,
+            prev_train,
+            self.env_steps - 1.0,
+        )
+    }
+}
+
+/// The rows of a run under a cost budget with dearer training or environment steps (or a smaller
+/// cost) than the run's own budget: the run under `c` would have recorded exactly the first
+/// `truncate(..)` rows of this one, because the run does not depend on its budget until the
+/// budget stops it, and it checks its budget before every decision (see `Trainer::run`). A row
+/// is kept while the charge before its last decision is below `c.cost`. One actor (B = 1) and a
+/// training epoch after every episode (`train_every = 1`) only: the charge between rows is then
+/// known from the rows; [`check_truncatable`] says why not otherwise.
+pub fn truncate(charges: &[Charges], c: &CostBudget) -> usize {
+    let mut prev_train = 0.0;
+    for (k, row) in charges.iter().enumerate() {
+        if row.charge_before_last_decision(c, prev_train) >= c.cost {
+            return k;
+        }
+        prev_train = row.train_steps;
+    }
+    charges.len()
+}
+
+/// Whether a run's rows can be cut to another cost model's by [`truncate`]: one actor, one
+/// epoch per episode, and a cost model `c` that charges at least the run's own prices for
+/// training and environment steps, the same for a simulation, and no more than the run's cost
+/// (so that the run was not stopped before `c`'s stop).
+pub fn check_truncatable(cfg: &TrainConfig, c: &CostBudget) -> Result<()> {
+    let Budget::Cost(own) = cfg.budget else {
+        return Err(Error::config(format!(
+            "a run under a {} budget ({}) cannot be cut to a cost model: run it under a cost budget",
+            cfg.budget.kind(),
+            cfg.budget
+        )));
+    };
+    if cfg.actors != 1 || cfg.train_every != 1 {
+        return Err(Error::config(format!(
+            "a run with actors = {} and train_every = {} cannot be cut to another cost model (the charge between rows is known only for one actor training after every episode)",
+            cfg.actors, cfg.train_every
+        )));
+    }
+    // The charge of every prefix under `c` is at least its charge under `own` scaled: `c` must
+    // charge no less for anything, and `own` must reach `c`'s budget.
+    let covers = c.simulation == own.simulation
+        && c.train_step >= own.train_step
+        && c.env_step >= own.env_step
+        && c.cost <= own.cost;
+    if !covers {
+        return Err(Error::config(format!(
+            "the run's budget {own} does not cover the cost model {c}: the run must charge a simulation as much, training and environment steps no more, and have at least that cost"
+        )));
+    }
+    Ok(())
+}
+
+/// `[E]` the counters of a run folder's rows (see [`Charges`]).
+pub fn read_charges(dir: &Path) -> Result<Vec<Charges>> {
+    let path = dir.join("episodes.csv");
+    let (header, rows) = read_csv(&path)?;
+    let idx = |n: &str| column(&header, n, &path);
+    let (sims, train, env, last) = (
+        idx("simulations")?,
+        idx("train_steps")?,
+        idx("env_steps")?,
+        idx("last_decision_sims")?,
+    );
+    let num = |r: &[String], i: usize| -> f64 {
+        r.get(i)
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(f64::NAN)
+    };
+    let mut cum = 0.0;
+    Ok(rows
+        .iter()
+        .map(|r| {
+            cum += num(r, sims);
+            Charges {
+                simulations: cum,
+                train_steps: num(r, train),
+                env_steps: num(r, env),
+                last_decision_sims: num(r, last),
+            }
+        })
+        .collect())
 }
 
 fn column(header: &[String], name: &str, path: &Path) -> Result<usize> {
@@ -143,7 +276,15 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, RunRecords)> {
     };
     let axis = match cfg.budget {
         Budget::Seconds(_) => TimeAxis::WallClock,
-        Budget::Simulations(_) => TimeAxis::Simulations,
+        // Cost budgets are drawn against simulations (the charge's largest part).
+        Budget::Simulations(_) | Budget::Cost(_) => TimeAxis::Simulations,
+    };
+    let final_return = match cfg.budget {
+        Budget::Cost(_) => final_return_at(
+            &positions(cfg.budget, &episodes, &read_charges(dir)?),
+            &episodes,
+        ),
+        b => final_return(b, &episodes),
     };
     let rec = RunRecords {
         env,
@@ -151,7 +292,7 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, RunRecords)> {
         sims,
         seed: cfg.seed,
         axis,
-        final_return: final_return(cfg.budget, &episodes),
+        final_return,
         episodes,
         sims_per_decision,
     };

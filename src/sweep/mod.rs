@@ -11,6 +11,7 @@
 //! Default grids (`default_grid`): cartpole 4, 8, 16, 32, 64; mountaincar and racecar 16, 32, 64,
 //! 128; acrobot 8, 16, 32, 64, 128.
 
+pub mod costmodel;
 pub mod load;
 pub mod merge;
 pub mod plots;

@@ -9,8 +9,9 @@
 
 use super::{RunOptions, SweepSpec, Variant, load};
 use crate::error::{Error, Result};
+use crate::report::figures::EpisodePoint;
 use crate::report::{self, stats};
-use crate::train::Budget;
+use crate::train::{Budget, CostBudget};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -61,6 +62,17 @@ pub struct Group {
     /// target); the group's name says what it changes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub overrides: Option<String>,
+    /// Cost ratios c_train / c_sim at which every cell is also scored (a cost budget only), each
+    /// as the arm `group/variant/sims/r=<ratio>`: the run under the budget's prices with training
+    /// charged `ratio` simulations per step, cut from this run's records by `load::truncate`
+    /// (exact: a run is the same until its budget stops it). Every ratio must be at least the
+    /// budget's own, whose run is the longest.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ratios: Vec<f64>,
+    /// Shorter budgets, as shares of the cost in (0, 1), at which every ratio is scored as well
+    /// (arms `group/variant/sims/r=<ratio>/x<share>`): does the ranking hold as the budget grows?
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lengths: Vec<f64>,
 }
 
 /// What a comparison tests.
@@ -119,6 +131,8 @@ impl Experiment {
         // Every group must make a grid before its arms can be named.
         for g in &e.groups {
             g.spec(&e, false)?.cells()?;
+            g.cost_models()
+                .map_err(|m| Error::config(format!("{origin}: group `{}`: {m}", g.name)))?;
         }
         let arms = e.arms();
         for c in &e.comparisons {
@@ -155,6 +169,12 @@ impl Experiment {
                 .unwrap_or_default()
             {
                 let key = arm_key(g, &cell);
+                for (suffix, _, _) in g.cost_models().unwrap_or_default() {
+                    let k = format!("{key}/{suffix}");
+                    if !out.contains(&k) {
+                        out.push(k);
+                    }
+                }
                 if !out.contains(&key) {
                     out.push(key);
                 }
@@ -168,13 +188,7 @@ impl Group {
     /// The group as a sweep.
     pub fn spec(&self, e: &Experiment, quick: bool) -> Result<SweepSpec> {
         let (seeds, budget) = if quick {
-            let b = match self.budget {
-                Budget::Simulations(n) => {
-                    Budget::Simulations(((n as f64 * e.quick_scale) as u64).max(1))
-                }
-                Budget::Seconds(s) => Budget::Seconds(s * e.quick_scale),
-            };
-            (e.quick_seeds, b)
+            (e.quick_seeds, self.budget.scaled(e.quick_scale))
         } else {
             (e.seeds, self.budget)
         };
@@ -189,6 +203,51 @@ impl Group {
             episode_limit: None,
             overrides: self.overrides.clone(),
         })
+    }
+
+    /// The cost models the group's cells are scored under besides their own budget: for each
+    /// length (the whole cost first, then `lengths`) and each of `ratios`, `(arm suffix, length,
+    /// ratio)`. Errors say what is wrong with `ratios` or `lengths`.
+    pub fn cost_models(&self) -> std::result::Result<Vec<(String, f64, f64)>, String> {
+        if self.ratios.is_empty() {
+            if !self.lengths.is_empty() {
+                return Err("`lengths` needs `ratios`".into());
+            }
+            return Ok(vec![]);
+        }
+        let Budget::Cost(own) = self.budget else {
+            return Err(format!(
+                "`ratios` needs a cost budget (`budget = {{ cost = X, simulation = 1, train_step = r, env_step = 0 }}`), not {}",
+                self.budget
+            ));
+        };
+        if let Some(r) = self
+            .ratios
+            .iter()
+            .find(|&&r| !(r.is_finite() && r >= own.ratio()))
+        {
+            return Err(format!(
+                "ratio {r} is below the budget's own c_train / c_sim = {}: the cells would stop before it does (lower the budget's train_step)",
+                own.ratio()
+            ));
+        }
+        if let Some(x) = self.lengths.iter().find(|&&x| !(x > 0.0 && x < 1.0)) {
+            return Err(format!(
+                "length {x} must lie in (0, 1) (a share of the cost)"
+            ));
+        }
+        let mut out = vec![];
+        for &len in std::iter::once(&1.0).chain(&self.lengths) {
+            for &r in &self.ratios {
+                let suffix = if len == 1.0 {
+                    format!("r={r}")
+                } else {
+                    format!("r={r}/x{len}")
+                };
+                out.push((suffix, len, r));
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -260,32 +319,43 @@ fn arm_key(g: &Group, cell: &super::Cell) -> String {
     format!("{}/{}/{}", g.name, cell.variant, cell.sims)
 }
 
-/// Reads every finished cell of every group (the cells of the group's sweep, in its folder).
+/// Reads every finished cell of every group (the cells of the group's sweep, in its folder),
+/// scored under its own budget and, for groups with `ratios`, under each cost model cut from it.
 fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String, Arm>> {
     let mut arms: BTreeMap<String, Arm> = BTreeMap::new();
     for g in &e.groups {
         let gdir = out.join(&g.name);
-        for cell in g.spec(e, quick)?.cells()? {
+        let spec = g.spec(e, quick)?;
+        let models = g.cost_models().map_err(Error::config)?;
+        for cell in spec.cells()? {
             let dir = super::cell_dir(&gdir, &cell);
             let Some(summary) = load::read_summary(&dir)? else {
                 continue;
             };
             let cfg = crate::train::TrainConfig::read_run(&dir)?;
             let eps = load::read_episodes(&dir)?;
-            let score = load::final_return(cfg.budget, &eps);
-            let a = arms.entry(arm_key(g, &cell)).or_default();
-            if !score.is_finite() {
-                // No episode finished within the budget: no score to test.
-                a.unscored += 1;
+            let charges = match cfg.budget {
+                Budget::Cost(_) => load::read_charges(&dir)?,
+                _ => vec![],
+            };
+            let at = load::positions(cfg.budget, &eps, &charges);
+            let key = arm_key(g, &cell);
+            arms.entry(key.clone())
+                .or_default()
+                .add(score_rows(&at, &eps), summary.search_share);
+            let Budget::Cost(own) = cfg.budget else {
                 continue;
+            };
+            for (suffix, len, r) in &models {
+                let c = own.at_ratio(*r, own.cost * len);
+                load::check_truncatable(&cfg, &c)?;
+                let k = load::truncate(&charges, &c);
+                let at = load::positions(Budget::Cost(c), &eps[..k], &charges[..k]);
+                arms.entry(format!("{key}/{suffix}")).or_default().add(
+                    score_rows(&at, &eps[..k]),
+                    search_charge_share(&c, &charges[..k]),
+                );
             }
-            let earlier = window_mean(cfg.budget, &eps, 0.70, 0.85);
-            let lo = eps.iter().map(|p| p.ret).fold(f64::INFINITY, f64::min);
-            let hi = eps.iter().map(|p| p.ret).fold(f64::NEG_INFINITY, f64::max);
-            a.scores.push(score);
-            a.search_share.push(summary.search_share);
-            a.levelled
-                .push(score - earlier <= 0.05 * (hi - lo).max(1e-9));
         }
     }
     for a in arms.values_mut() {
@@ -294,17 +364,48 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
     Ok(arms)
 }
 
-/// The mean return of the episodes between `from` and `to` (fractions of the budget).
-fn window_mean(
-    budget: Budget,
-    eps: &[crate::report::figures::EpisodePoint],
-    from: f64,
-    to: f64,
-) -> f64 {
+impl Arm {
+    /// Adds one cell: its (score, levelled off) if it has a score, and its search share.
+    fn add(&mut self, scored: Option<(f64, bool)>, search_share: f64) {
+        match scored {
+            None => self.unscored += 1,
+            Some((score, levelled)) => {
+                self.scores.push(score);
+                self.search_share.push(search_share);
+                self.levelled.push(levelled);
+            }
+        }
+    }
+}
+
+/// The score of a run's episodes `eps` at budget positions `at` (fractions), and whether it had
+/// levelled off (the last 15% of the budget not above the 15% before it by more than 5% of the
+/// run's return range); `None` without an episode.
+fn score_rows(at: &[f64], eps: &[EpisodePoint]) -> Option<(f64, bool)> {
+    let score = load::final_return_at(at, eps);
+    if !score.is_finite() {
+        return None;
+    }
+    let earlier = window_mean(at, eps, 0.70, 0.85);
+    let lo = eps.iter().map(|p| p.ret).fold(f64::INFINITY, f64::min);
+    let hi = eps.iter().map(|p| p.ret).fold(f64::NEG_INFINITY, f64::max);
+    Some((score, score - earlier <= 0.05 * (hi - lo).max(1e-9)))
+}
+
+/// The share of a cost model's charge at the last kept row that went to simulations.
+fn search_charge_share(c: &CostBudget, charges: &[load::Charges]) -> f64 {
+    charges
+        .last()
+        .map_or(f64::NAN, |k| c.simulation * k.simulations / k.charge(c))
+}
+
+/// The mean return of the episodes between `from` and `to` (fractions of the budget, `at` `[E]`).
+fn window_mean(at: &[f64], eps: &[EpisodePoint], from: f64, to: f64) -> f64 {
     let w: Vec<f64> = eps
         .iter()
-        .filter(|p| (from..to).contains(&load::budget_position(budget, p)))
-        .map(|p| p.ret)
+        .zip(at)
+        .filter(|(_, x)| (from..to).contains(*x))
+        .map(|(p, _)| p.ret)
         .collect();
     stats::mean(&w)
 }
@@ -425,8 +526,14 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
         }
     }
     write_tables(out, &arms, &tested)?;
+    let scores: BTreeMap<String, Vec<f64>> = arms
+        .iter()
+        .map(|(k, a)| (k.clone(), a.scores.clone()))
+        .collect();
+    let cost_md = super::costmodel::section(e, &scores, out)?;
     let path = out.join("report.md");
-    report::write_atomic(&path, render(e, &arms, &tested, quick).as_bytes())?;
+    let md = render(e, &arms, &tested, quick) + &cost_md;
+    report::write_atomic(&path, md.as_bytes())?;
     Ok(path)
 }
 
@@ -516,10 +623,11 @@ fn render(e: &Experiment, arms: &BTreeMap<String, Arm>, tested: &[Tested], quick
     for g in &e.groups {
         let _ = writeln!(
             md,
-            "- `{}` ({}, budget {} per cell{}): {}. Figures: `{}/figures/`.",
+            "- `{}` ({}, budget {} per cell, kind: {}{}): {}. Figures: `{}/figures/`.",
             g.name,
             g.env,
             g.spec(e, quick).map_or(g.budget, |s| s.budget),
+            g.budget.kind(),
             if quick { ", quick" } else { "" },
             g.about,
             g.name
@@ -529,7 +637,8 @@ fn render(e: &Experiment, arms: &BTreeMap<String, Arm>, tested: &[Tested], quick
         md,
         "\n## Arms\n\n| arm | seeds scored | mean | 95% CI | sd | levelled off | search share |\n|---|---|---|---|---|---|---|"
     );
-    for (name, a) in arms {
+    // Arms cut to other cost models are in arms.csv and the cost-model section.
+    for (name, a) in arms.iter().filter(|(k, _)| !k.contains("/r=")) {
         let (lo, hi) = a.ci;
         let _ = writeln!(
             md,

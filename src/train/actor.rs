@@ -210,6 +210,10 @@ impl Trainer {
             time: TimeSplit::default(),
             overflow: actor.overflow,
             trimmed: actor.trimmed,
+            // Filled in when the row is written, after the epoch that follows the episode.
+            train_steps: 0,
+            last_decision_sims: 0,
+            cost: f64::NAN,
         }
     }
 

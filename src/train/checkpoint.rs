@@ -101,6 +101,9 @@ pub(super) struct Checkpoint {
     /// Seconds since the run began (all sessions).
     pub(super) elapsed_s: f64,
     pub(super) epochs: u64,
+    /// Training steps (minibatches) so far (absent in checkpoints written before cost budgets).
+    #[serde(default)]
+    pub(super) train_steps: u64,
     pub(super) decision_lines: u64,
     pub(super) replay_head: usize,
     pub(super) replay_pushed: u64,

@@ -8,24 +8,142 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 
-/// How long a run may go on: wall-clock seconds (the thesis's fixed time budget), or a total of
-/// simulations over all trees (reproducible on a noisy machine).
+/// How long a run may go on: wall-clock seconds (the thesis's fixed time budget), a total of
+/// simulations over all trees (reproducible on a noisy machine), or a charged cost (a declared
+/// cost model that charges training as the thesis's clock did, and is as reproducible).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Budget {
     /// Wall-clock seconds.
     Seconds(f64),
     /// Simulations summed over all trees.
     Simulations(u64),
+    /// A cost model's charge (see [`CostBudget`]).
+    Cost(CostBudget),
+}
+
+/// A cost-model budget: every simulation, training step (one minibatch: forward, loss 2-14,
+/// backward, Adam) and real environment step is charged its price, and the run stops at the
+/// first decision where the charge reaches `cost`. Prices are in one unit of the user's choice
+/// (conventionally the simulation's, `simulation = 1`); only their ratios matter. It is the
+/// thesis's wall-clock budget with the machine taken out: a run under it is deterministic, and a
+/// run under a cost model with dearer training (or environment steps) is a prefix of it (see
+/// `sweep::load::truncate`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostBudget {
+    /// The budget X, in the prices' unit.
+    pub cost: f64,
+    /// c_sim: the price of one simulation (of one tree).
+    #[serde(default = "unit_price")]
+    pub simulation: f64,
+    /// c_train: the price of one training step (one minibatch).
+    pub train_step: f64,
+    /// c_env: the price of one real environment step (one decision of one actor).
+    #[serde(default)]
+    pub env_step: f64,
+}
+
+fn unit_price() -> f64 {
+    1.0
+}
+
+impl CostBudget {
+    /// The charge of `simulations`, `train_steps` and `env_steps` (in the prices' unit).
+    pub fn charge(&self, simulations: f64, train_steps: f64, env_steps: f64) -> f64 {
+        self.simulation * simulations + self.train_step * train_steps + self.env_step * env_steps
+    }
+
+    /// c_train / c_sim.
+    pub fn ratio(&self) -> f64 {
+        self.train_step / self.simulation
+    }
+
+    /// The same prices with training charged `ratio` simulations per step and budget `cost`.
+    pub fn at_ratio(&self, ratio: f64, cost: f64) -> CostBudget {
+        CostBudget {
+            cost,
+            train_step: ratio * self.simulation,
+            ..*self
+        }
+    }
+
+    /// Every price finite and >= 0, the simulation's and the budget > 0.
+    pub fn check(&self) -> Result<()> {
+        let ok = |x: f64| x.is_finite() && x >= 0.0;
+        if !(ok(self.cost) && self.cost > 0.0)
+            || !(ok(self.simulation) && self.simulation > 0.0)
+            || !ok(self.train_step)
+            || !ok(self.env_step)
+        {
+            return Err(Error::config(format!(
+                "cost budget {self} is not valid: cost and simulation must be positive, train_step and env_step >= 0 (all finite)"
+            )));
+        }
+        Ok(())
+    }
+
+    /// `cost=X,simulation=..,train_step=..,env_step=..` (any order; `simulation` defaults to 1,
+    /// `env_step` to 0).
+    fn parse(s: &str) -> Result<Self> {
+        let bad = |why: String| {
+            Error::config(format!(
+                "cost budget `{s}` not understood ({why}): write `cost=500000,simulation=1,train_step=10,env_step=0`"
+            ))
+        };
+        let (mut cost, mut sim, mut train, mut env) = (None, 1.0, None, 0.0);
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (k, v) = part
+                .split_once('=')
+                .ok_or_else(|| bad(format!("`{part}` is not key=value")))?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| bad(format!("`{}` is not a number", v.trim())))?;
+            match k.trim() {
+                "cost" => cost = Some(v),
+                "simulation" => sim = v,
+                "train_step" => train = Some(v),
+                "env_step" => env = v,
+                other => {
+                    return Err(bad(format!(
+                        "unknown key `{other}`; the keys are cost, simulation, train_step, env_step"
+                    )));
+                }
+            }
+        }
+        let b = CostBudget {
+            cost: cost.ok_or_else(|| bad("no `cost`".into()))?,
+            simulation: sim,
+            train_step: train.ok_or_else(|| bad("no `train_step`".into()))?,
+            env_step: env,
+        };
+        b.check()?;
+        Ok(b)
+    }
+}
+
+impl fmt::Display for CostBudget {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "cost={},simulation={},train_step={},env_step={}",
+            self.cost, self.simulation, self.train_step, self.env_step
+        )
+    }
 }
 
 impl FromStr for Budget {
     type Err = Error;
-    /// `120s`, `5m`, `1.5h`, `200000sims`, `200ksims`, `2Msims`.
+    /// `120s`, `5m`, `1.5h`, `200000sims`, `200ksims`, `2Msims`,
+    /// `cost=500000,simulation=1,train_step=10,env_step=0`.
     fn from_str(s: &str) -> Result<Self> {
         let t = s.trim();
+        if t.contains('=') {
+            return CostBudget::parse(t).map(Budget::Cost);
+        }
         let bad = || {
             Error::config(format!(
-                "budget `{s}` not understood: write seconds (`120s`, `5m`, `1h`) or simulations (`200000sims`, `200ksims`)"
+                "budget `{s}` not understood: write seconds (`120s`, `5m`, `1h`), simulations (`200000sims`, `200ksims`) or a cost model (`cost=500000,simulation=1,train_step=10,env_step=0`)"
             ))
         };
         let budget = if let Some(n) = t.strip_suffix("sims") {
@@ -57,25 +175,66 @@ impl FromStr for Budget {
     }
 }
 
+impl Budget {
+    /// The same kind of budget scaled by `k` (`--quick`): seconds, simulations or the cost X.
+    pub fn scaled(self, k: f64) -> Budget {
+        match self {
+            Budget::Simulations(n) => Budget::Simulations(((n as f64 * k) as u64).max(1)),
+            Budget::Seconds(s) => Budget::Seconds(s * k),
+            Budget::Cost(c) => Budget::Cost(CostBudget {
+                cost: c.cost * k,
+                ..c
+            }),
+        }
+    }
+
+    /// What the budget counts, in words (`wall-clock`, `simulations`, `cost model`), for reports.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Budget::Seconds(_) => "wall-clock",
+            Budget::Simulations(_) => "simulations",
+            Budget::Cost(_) => "cost model",
+        }
+    }
+}
+
 impl fmt::Display for Budget {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Budget::Seconds(s) => write!(f, "{s}s"),
             Budget::Simulations(n) => write!(f, "{n}sims"),
+            Budget::Cost(c) => c.fmt(f),
         }
     }
 }
 
 impl Serialize for Budget {
     fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        s.serialize_str(&self.to_string())
+        match self {
+            // The table form the config file takes: `budget = { cost = X, simulation = .. }`.
+            Budget::Cost(c) => c.serialize(s),
+            other => s.serialize_str(&other.to_string()),
+        }
     }
 }
 
 impl<'de> Deserialize<'de> for Budget {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        let s = String::deserialize(d)?;
-        s.parse().map_err(serde::de::Error::custom)
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Form {
+            Text(String),
+            // Read as numbers by key, so a wrong key gets CostBudget::parse's error naming it.
+            Table(std::collections::BTreeMap<String, f64>),
+        }
+        let text = match Form::deserialize(d)? {
+            Form::Text(s) => s,
+            Form::Table(t) => {
+                let parts: Vec<String> = t.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                parts.join(",")
+            }
+        };
+        text.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -329,6 +488,9 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<()> {
         crate::env::lookup(&self.env)?;
         self.search.validate()?;
+        if let Budget::Cost(c) = &self.budget {
+            c.check()?;
+        }
         let bad = |m: String| Err(Error::config(m));
         if self.actors == 0 {
             return bad("actors must be at least 1".into());

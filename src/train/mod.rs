@@ -18,7 +18,7 @@ mod names;
 mod records;
 pub mod replay;
 
-pub use config::{Budget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
+pub use config::{Budget, CostBudget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
 pub use evaluate::evaluate;
 pub use names::describe_sims;
 pub use records::{
@@ -73,6 +73,11 @@ pub struct Trainer {
     env_steps: u64,
     simulations: u64,
     epochs: u64,
+    /// Training steps (minibatches) of all epochs so far.
+    train_steps: u64,
+    /// Simulations of the last decision (summed over the actors), recorded with each episode so
+    /// that a cost budget's stop can be found again in the records (`sweep::load::truncate`).
+    last_decision_sims: u64,
     /// Seconds of the run's earlier sessions (0 for a new run).
     elapsed_before: f64,
     returns: Vec<f64>,
@@ -289,6 +294,8 @@ impl Trainer {
             env_steps: 0,
             simulations: 0,
             epochs: 0,
+            train_steps: 0,
+            last_decision_sims: 0,
             elapsed_before: 0.0,
             returns: vec![],
             wall_points: vec![],
@@ -314,6 +321,7 @@ impl Trainer {
         self.env_steps = ck.env_steps;
         self.simulations = ck.simulations;
         self.epochs = ck.epochs;
+        self.train_steps = ck.train_steps;
         self.elapsed_before = ck.elapsed_s;
         self.returns = ck.returns;
         self.search_s = ck.search_s;
@@ -447,10 +455,12 @@ impl Trainer {
     /// 4 and every `log_decisions_every`-th) and added to its episode; `obs` `[O]` is scratch.
     fn take_decisions(&mut self, res: &Results, obs: &mut [f32]) -> Result<()> {
         let s = self.env.state_size();
+        self.last_decision_sims = 0;
         for t in 0..self.cfg.actors {
             self.env.observe(&self.roots[t * s..(t + 1) * s], obs)?;
             let r = res.tree(t);
             self.simulations += r.simulations as u64;
+            self.last_decision_sims += r.simulations as u64;
             let every = self.cfg.log_decisions_every as u64;
             let id = self.actors[t].episode_id;
             if every > 0 && (id < 5 || id.is_multiple_of(every)) {
@@ -577,7 +587,17 @@ impl Trainer {
         match self.cfg.budget {
             Budget::Seconds(s) => elapsed / s,
             Budget::Simulations(n) => self.simulations as f64 / n as f64,
+            Budget::Cost(c) => self.charged(&c) / c.cost,
         }
+    }
+
+    /// The charge of the run so far under cost model `c`.
+    fn charged(&self, c: &CostBudget) -> f64 {
+        c.charge(
+            self.simulations as f64,
+            self.train_steps as f64,
+            self.env_steps as f64,
+        )
     }
 
     /// The run's time split at `elapsed` seconds (all sessions).
@@ -594,6 +614,12 @@ impl Trainer {
         let now = self.time_split(elapsed);
         rec.time = now.minus(&self.recorded);
         self.recorded = now;
+        rec.train_steps = self.train_steps;
+        rec.last_decision_sims = self.last_decision_sims;
+        rec.cost = match &self.cfg.budget {
+            Budget::Cost(c) => self.charged(c),
+            _ => f64::NAN,
+        };
         self.episodes += 1;
         self.returns.push(rec.ret);
         self.wall_points.push((rec.wall_s, rec.ret));
@@ -634,6 +660,7 @@ impl Trainer {
             sum_v += parts.value as f64;
             sum_p += parts.policy as f64;
             batches += 1;
+            self.train_steps += 1;
         }
         if let Some(fused) = &self.fused {
             fused.push(&self.net)?;
@@ -665,6 +692,7 @@ impl Trainer {
             simulations: self.simulations,
             elapsed_s: elapsed,
             epochs: self.epochs,
+            train_steps: self.train_steps,
             decision_lines: self.decisions.lines,
             replay_head: head,
             replay_pushed: pushed,

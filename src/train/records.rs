@@ -36,6 +36,9 @@ pub const EPISODE_COLUMNS: &[&str] = &[
     "other_s",
     "overflow",
     "trimmed",
+    "train_steps",
+    "last_decision_sims",
+    "cost",
 ];
 
 /// One finished episode (a row of `episodes.csv`).
@@ -79,6 +82,15 @@ pub struct EpisodeRecord {
     /// Nodes of kept subtrees that tree reuse dropped in the episode because they did not fit
     /// beside the next search's (`SearchConfig::kept_max`).
     pub trimmed: u64,
+    /// Training steps (minibatches) of the run so far, the epoch after this episode included.
+    pub train_steps: u64,
+    /// Simulations of the run's last decision before this row (summed over the actors): with the
+    /// counters above they give the charge at the start of that decision, where a cost budget's
+    /// stop is checked.
+    pub last_decision_sims: u64,
+    /// The charge of the run so far under its cost budget, in the budget's unit (NaN, written
+    /// empty, under other budgets).
+    pub cost: f64,
 }
 
 /// Where wall-clock seconds went: in [`Planner::search`](crate::planner::Planner::search) (the
@@ -135,6 +147,13 @@ impl EpisodeRecord {
             format!("{:.4}", self.time.other_s),
             self.overflow.to_string(),
             self.trimmed.to_string(),
+            self.train_steps.to_string(),
+            self.last_decision_sims.to_string(),
+            if self.cost.is_finite() {
+                format!("{}", self.cost)
+            } else {
+                String::new()
+            },
         ]
     }
 }

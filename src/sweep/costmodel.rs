@@ -1,0 +1,312 @@
+//! The cost-model analysis of `grove reproduce` (chapter 4 under the thesis's kind of budget):
+//! for every group with `ratios`, per variant, budget length and cost ratio c_train / c_sim,
+//! the best fixed n_MCTS with the uncertainty of that choice, a test for an interior optimum
+//! corrected for choosing the best interior arm, and adaptive n_MCTS against the best fixed arm
+//! chosen the same way. Writes `costmodel.csv` and `figures/best-n-vs-ratio.png` and returns the
+//! report's section.
+//!
+//! The statistics are `report::stats::{bootstrap_best, interior_optimum, against_best}`; the
+//! interior tests of one group, variant and length are Holm-corrected over its ratios.
+
+use super::reproduce::{Experiment, Group};
+use super::{Sims, Variant};
+use crate::error::Result;
+use crate::report::{self, plot, stats};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One row of `costmodel.csv`: a (group, variant, length, ratio) and its verdicts.
+#[derive(Clone, Debug)]
+struct Row {
+    group: String,
+    env: String,
+    variant: Variant,
+    /// Share of the cost X (1 = the whole budget).
+    length: f64,
+    /// c_train / c_sim.
+    ratio: f64,
+    /// The fixed n_MCTS grid, ascending, and each arm's mean score and seeds.
+    grid: Vec<(u32, f64, usize)>,
+    /// The best n by mean, the 95% interval of the best n over resamples (2.5% and 97.5%
+    /// quantiles along the grid) and the share of resamples that pick it.
+    best: u32,
+    best_lo: u32,
+    best_hi: u32,
+    best_share: f64,
+    /// Interior optimum: T = max_i min(m_i - m_first, m_i - m_last), the arm attaining it, the
+    /// max-type bootstrap p and its Holm adjustment over the ratios.
+    t: f64,
+    t_n: u32,
+    p: f64,
+    p_holm: f64,
+    /// Adaptive arms against the best fixed arm: (sims, effect, interval, p).
+    adaptive: Vec<(Sims, f64, (f64, f64), f64)>,
+}
+
+/// The arms of group `g`, variant `v`, under cost-model suffix `suffix`: fixed ones by n
+/// ascending, and the adaptive ones.
+type ArmScores<'a> = (Vec<(u32, &'a [f64])>, Vec<(Sims, &'a [f64])>);
+
+fn arms_of<'a>(
+    g: &Group,
+    v: Variant,
+    suffix: &str,
+    scores: &'a BTreeMap<String, Vec<f64>>,
+) -> ArmScores<'a> {
+    let mut fixed = vec![];
+    let mut adaptive = vec![];
+    for s in &g.sims {
+        let Ok(sims) = s.parse::<Sims>() else {
+            continue;
+        };
+        let key = format!("{}/{}/{}/{suffix}", g.name, v, sims);
+        let Some(x) = scores.get(&key).filter(|x| x.len() >= 2) else {
+            continue;
+        };
+        match sims.fixed() {
+            Some(n) => fixed.push((n, x.as_slice())),
+            None => adaptive.push((sims, x.as_slice())),
+        }
+    }
+    fixed.sort_by_key(|&(n, _)| n);
+    (fixed, adaptive)
+}
+
+/// Writes `costmodel.csv` and the best-n figure under `out` from the arms' scores (`arm key ->
+/// scores per seed`) and returns the report's section; empty when no group has ratios.
+pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) -> Result<String> {
+    let mut rows: Vec<Row> = vec![];
+    let seed = 0xc057_u64;
+    for g in &e.groups {
+        let Ok(models) = g.cost_models() else {
+            continue;
+        };
+        for &v in &g.variants {
+            let first = rows.len();
+            for (suffix, length, ratio) in &models {
+                let (fixed, adaptive) = arms_of(g, v, suffix, scores);
+                if fixed.is_empty() {
+                    continue;
+                }
+                let lists: Vec<&[f64]> = fixed.iter().map(|&(_, x)| x).collect();
+                let Some((best, picks)) = stats::bootstrap_best(&lists, e.resamples, seed) else {
+                    continue;
+                };
+                let mut sorted = picks.clone();
+                sorted.sort_unstable();
+                let q = |p: f64| sorted[((sorted.len() - 1) as f64 * p).round() as usize];
+                let share =
+                    picks.iter().filter(|&&k| k == best).count() as f64 / picks.len() as f64;
+                let (t, t_arm, p) = stats::interior_optimum(&lists, e.resamples, seed).unwrap_or((
+                    f64::NAN,
+                    0,
+                    f64::NAN,
+                ));
+                rows.push(Row {
+                    group: g.name.clone(),
+                    env: g.env.clone(),
+                    variant: v,
+                    length: *length,
+                    ratio: *ratio,
+                    grid: fixed
+                        .iter()
+                        .map(|&(n, x)| (n, stats::mean(x), x.len()))
+                        .collect(),
+                    best: fixed[best].0,
+                    best_lo: fixed[q(0.025)].0,
+                    best_hi: fixed[q(0.975)].0,
+                    best_share: share,
+                    t,
+                    t_n: fixed.get(t_arm).map_or(0, |f| f.0),
+                    p,
+                    p_holm: f64::NAN,
+                    adaptive: adaptive
+                        .iter()
+                        .filter_map(|&(s, x)| {
+                            stats::against_best(x, &lists, e.resamples, seed)
+                                .map(|(eff, ci, p)| (s, eff, ci, p))
+                        })
+                        .collect(),
+                });
+            }
+            // Holm over the ratios (and lengths) of this group and variant.
+            let idx: Vec<usize> = (first..rows.len())
+                .filter(|&i| rows[i].p.is_finite())
+                .collect();
+            let adj = stats::holm(&idx.iter().map(|&i| rows[i].p).collect::<Vec<_>>());
+            for (&i, p) in idx.iter().zip(adj) {
+                rows[i].p_holm = p;
+            }
+        }
+    }
+    if rows.is_empty() {
+        return Ok(String::new());
+    }
+    write_csv(&rows, out)?;
+    figure(&rows, out)?;
+    Ok(render(&rows))
+}
+
+/// The interior-optimum verdict of a row, at alpha 0.05 after Holm.
+fn verdict(r: &Row) -> String {
+    let first = r.grid.first().map_or(0, |g| g.0);
+    let last = r.grid.last().map_or(0, |g| g.0);
+    if !r.p_holm.is_finite() {
+        return "not tested (fewer than 3 arms)".into();
+    }
+    if r.p_holm < 0.05 {
+        format!(
+            "interior optimum (n = {} beats n = {first} and n = {last})",
+            r.t_n
+        )
+    } else if r.best == first || r.best == last {
+        format!("not decided (best at the edge, n = {})", r.best)
+    } else {
+        format!(
+            "not decided (best n = {}, not shown to beat both ends)",
+            r.best
+        )
+    }
+}
+
+fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
+    let mut csv = String::from(
+        "group,env,variant,length,ratio,grid,best_n,best_n_lo95,best_n_hi95,best_share,interior_t,interior_n,interior_p,interior_p_holm,verdict,adaptive\n",
+    );
+    for r in rows {
+        let grid: Vec<String> = r
+            .grid
+            .iter()
+            .map(|(n, m, k)| format!("{n}:{m:.3}:{k}"))
+            .collect();
+        let adaptive: Vec<String> = r
+            .adaptive
+            .iter()
+            .map(|(s, eff, (lo, hi), p)| format!("{s}:{eff:.3}:[{lo:.3};{hi:.3}]:p={p:.3}"))
+            .collect();
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{},{:.4},{:.4},\"{}\",{}",
+            r.group,
+            r.env,
+            r.variant,
+            r.length,
+            r.ratio,
+            grid.join(" "),
+            r.best,
+            r.best_lo,
+            r.best_hi,
+            r.best_share,
+            r.t,
+            r.t_n,
+            r.p,
+            r.p_holm,
+            verdict(r),
+            adaptive.join(" ")
+        );
+    }
+    report::write_atomic(&out.join("costmodel.csv"), csv.as_bytes())
+}
+
+/// `figures/best-n-vs-ratio.png`: per environment (and variant, whole budget), the best fixed
+/// n_MCTS against the cost ratio, with the 95% interval of the choice as error bars.
+fn figure(rows: &[Row], out: &Path) -> Result<()> {
+    let dir = out.join("figures");
+    report::create_dir(&dir)?;
+    let mut series: BTreeMap<String, plot::PointSeries> = BTreeMap::new();
+    // One series per group and variant with a grid (at least 3 fixed n), whole budgets only.
+    let labels: Vec<String> = rows
+        .iter()
+        .map(|r| format!("{} ({}, {})", r.env, r.group, r.variant))
+        .collect();
+    let mut names: Vec<&String> = labels.iter().collect();
+    names.dedup();
+    let drawn = |r: &Row| r.length == 1.0 && r.grid.len() >= 3;
+    for (r, label) in rows.iter().zip(&labels).filter(|(r, _)| drawn(r)) {
+        // Nudge each series sideways so that equal points stay visible.
+        let k = names.iter().position(|n| *n == label).unwrap_or(0) as f64;
+        let x = r.ratio.log10() + 0.03 * (k - 1.5);
+        let s = series
+            .entry(label.clone())
+            .or_insert_with(|| plot::PointSeries {
+                name: label.clone(),
+                line: true,
+                size: 5,
+                alpha: 1.0,
+                ..Default::default()
+            });
+        s.points.push((x, (r.best as f64).log2()));
+        s.errors
+            .push((x, (r.best_lo as f64).log2(), (r.best_hi as f64).log2()));
+    }
+    plot::scatter_chart(
+        &plot::ScatterChart {
+            title: "Best n_MCTS under a cost budget, against what a training step costs".into(),
+            x_label: "log10 (c_train / c_sim): a training step's price in simulations".into(),
+            y_label: "best fixed n_MCTS (log2; bars: 95% bootstrap interval of the choice)".into(),
+            series: series.into_values().collect(),
+            log2_x: false,
+            log10_y: false,
+        },
+        &dir.join("best-n-vs-ratio"),
+    )?;
+    Ok(())
+}
+
+fn render(rows: &[Row]) -> String {
+    let mut md = String::from(
+        "\n## Chapter 4 under a cost model (budget kind: cost model)\n\n\
+         Every cell ran under a cost budget (prices per simulation, training step and real \
+         environment step); each ratio c_train / c_sim below is the same run cut where that cost \
+         model's budget would have stopped it (`sweep::load::truncate`). Best n: the fixed n_MCTS \
+         of highest mean score; its interval is the 2.5% and 97.5% quantiles of the best n over \
+         bootstrap resamples of the seeds, and \"share\" the resamples that pick it. Interior \
+         optimum: T = max over interior n of min(mean_n - mean_first, mean_n - mean_last), tested \
+         with a max-type bootstrap (Romano-Wolf single step), Holm over the ratios. Adaptive \
+         n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample.\n\n\
+         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let grid: Vec<String> = r
+            .grid
+            .iter()
+            .map(|(n, m, _)| format!("{n}: {m:.1}"))
+            .collect();
+        let adaptive: Vec<String> = r
+            .adaptive
+            .iter()
+            .map(|(s, eff, (lo, hi), p)| format!("{s}: {eff:+.1} [{lo:.1}, {hi:.1}], p = {p:.3}"))
+            .collect();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} |",
+            r.group,
+            r.variant,
+            if r.length == 1.0 {
+                "whole".to_string()
+            } else {
+                format!("{:.0}%", 100.0 * r.length)
+            },
+            r.ratio,
+            grid.join("; "),
+            r.best,
+            r.best_lo,
+            r.best_hi,
+            100.0 * r.best_share,
+            r.t,
+            r.t_n,
+            r.p,
+            r.p_holm,
+            verdict(r),
+            if adaptive.is_empty() {
+                "-".to_string()
+            } else {
+                adaptive.join("; ")
+            }
+        );
+    }
+    md.push_str("\nFigure: `figures/best-n-vs-ratio.png`; table: `costmodel.csv`.\n");
+    md
+}

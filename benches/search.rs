@@ -55,7 +55,7 @@ fn sims_per_sec(sims: u64, min_secs: f64, mut run: impl FnMut()) -> f64 {
 fn gpu_vs_cpu() {
     use grove::Backend;
     use grove::backend::gpu::{AdapterChoice, GpuContext, INSTALL_HINT};
-    use grove::eval::{Activation, Mlp, MlpShape};
+    use grove::eval::{EvaluatorKind, EvaluatorSpec};
     let ctx = match GpuContext::new(AdapterChoice::Auto) {
         Ok(c) => Arc::new(c),
         Err(e) => {
@@ -70,13 +70,11 @@ fn gpu_vs_cpu() {
         .map(|v| v.split(',').filter_map(|x| x.trim().parse().ok()).collect())
         .unwrap_or_else(|| vec![256, 1024, 4096]);
     let n = 32u32;
-    let shape = MlpShape {
-        obs: 4,
-        hidden: 64,
-        actions: 2,
-        activation: Activation::Elu,
+    let spec = |kind| EvaluatorSpec {
+        hidden: Some(64),
+        ..EvaluatorSpec::new(kind)
     };
-    let mlp = Mlp::new(shape, 0).unwrap();
+    let mlp = spec(EvaluatorKind::Mlp).mlp(env.as_ref()).unwrap();
     for evaluator in ["uniform", "mlp"] {
         for &b in &sizes {
             let cfg = SearchConfig {
@@ -87,9 +85,9 @@ fn gpu_vs_cpu() {
             env.reset(0, &mut roots).unwrap();
             let keys: Vec<u64> = (0..b as u64).collect();
             let make = || -> Box<dyn grove::Evaluator> {
-                match evaluator {
-                    "uniform" => Box::new(UniformEvaluator),
-                    _ => Box::new(mlp.clone()),
+                match evaluator.parse::<EvaluatorKind>().unwrap() {
+                    EvaluatorKind::Mlp => Box::new(mlp.clone()),
+                    kind => spec(kind).build(&env, &cfg).unwrap(),
                 }
             };
             let [mut cpu, mut gpu] = [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {

@@ -13,7 +13,7 @@
 //! Each decision is one search (the first from the roots, the next from the reused subtrees)
 //! followed by `advance` with the chosen actions.
 
-use grove::eval::{Activation, Evaluator, Mlp, MlpShape, RolloutEvaluator, UniformEvaluator};
+use grove::eval::{EvaluatorKind, EvaluatorSpec};
 use grove::search::{SearchConfig, Simulations};
 use grove::{BatchEnv, Planner, env};
 use serde::Deserialize;
@@ -47,25 +47,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         simulations: Simulations::Fixed { n: req.simulations },
         ..SearchConfig::preset(&req.preset)?
     };
-    let evaluator: Box<dyn Evaluator> = match req.evaluator.as_str() {
-        "uniform" => Box::new(UniformEvaluator),
-        "mlp" => Box::new(Mlp::new(
-            MlpShape {
-                obs: env.obs_size(),
-                hidden: req.hidden,
-                actions: env.num_actions(),
-                activation: Activation::Elu,
-            },
-            req.net_seed,
-        )?),
-        "rollout" => Box::new(RolloutEvaluator::new(
-            env.clone(),
-            req.rollout_depth,
-            config.gamma,
-            config.seed,
-        )),
-        other => return Err(format!("unknown evaluator `{other}`").into()),
+    let spec = EvaluatorSpec {
+        kind: req.evaluator.parse()?,
+        hidden: Some(req.hidden),
+        net_seed: req.net_seed,
+        rollout_depth: req.rollout_depth,
+        ..EvaluatorSpec::new(EvaluatorKind::Uniform)
     };
+    let evaluator = spec.build(&env, &config)?;
     let mut planner = Planner::with_keys(env.clone(), evaluator, config, req.keys, 0)?;
     let roots: Vec<f32> = req.roots.concat();
     planner.set_roots(&roots)?;

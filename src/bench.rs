@@ -11,8 +11,8 @@ use crate::backend::ExecutorInfo;
 use crate::backend::gpu::AdapterChoice;
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
-use crate::eval::{Activation, Mlp, MlpShape};
 use crate::eval::{Evaluator, UniformEvaluator};
+use crate::eval::{EvaluatorKind, EvaluatorSpec, Mlp};
 use crate::forest::{Forest, Shape};
 use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};
@@ -33,14 +33,28 @@ pub enum NetKind {
 
 impl std::str::FromStr for NetKind {
     type Err = Error;
+    /// The evaluators the bench times, by the library's names (`eval::EvaluatorKind`).
     fn from_str(s: &str) -> Result<Self> {
-        crate::error::check_name("network", s)?;
-        match s.to_ascii_lowercase().as_str() {
-            "uniform" => Ok(NetKind::Uniform),
-            "mlp" => Ok(NetKind::Mlp),
-            other => Err(Error::config(format!(
-                "unknown network `{other}`; valid: mlp, uniform"
+        match s.parse::<EvaluatorKind>() {
+            Ok(EvaluatorKind::Uniform) => Ok(NetKind::Uniform),
+            Ok(EvaluatorKind::Mlp) => Ok(NetKind::Mlp),
+            _ => Err(Error::config(format!(
+                "unknown network `{s}`; valid: mlp, uniform"
             ))),
+        }
+    }
+}
+
+impl NetKind {
+    /// The evaluator spec the bench builds (h = `hidden`, ELU, seed 0).
+    fn spec(self, hidden: usize) -> EvaluatorSpec {
+        let kind = match self {
+            NetKind::Uniform => EvaluatorKind::Uniform,
+            NetKind::Mlp => EvaluatorKind::Mlp,
+        };
+        EvaluatorSpec {
+            hidden: Some(hidden),
+            ..EvaluatorSpec::new(kind)
         }
     }
 }
@@ -202,15 +216,7 @@ pub fn run(
         for &net in &spec.nets {
             let mlp = match net {
                 NetKind::Uniform => None,
-                NetKind::Mlp => Some(Mlp::new(
-                    MlpShape {
-                        obs: env.obs_size(),
-                        hidden: spec.hidden,
-                        actions: env.num_actions(),
-                        activation: Activation::Elu,
-                    },
-                    0,
-                )?),
+                NetKind::Mlp => Some(net.spec(spec.hidden).mlp(env.as_ref())?),
             };
             for &b in &spec.batches {
                 for &n in &spec.sims {

@@ -11,7 +11,9 @@
 //! - [`env`](mod@env): batched environments (CartPole, MountainCar, Acrobot, a racecar stand-in);
 //! - [`eval`]: leaf evaluators (uniform, rollout, the candle MLP);
 //! - [`report`]: CSV/JSONL records and plots;
+//! - [`grid`]: the n_MCTS axis of a grid of runs, shared by sweeps and their figures;
 //! - [`rng`], [`error`]: counter-based random numbers and the one error type;
+//! - [`limits`]: the sizes a user may ask for and the memory check;
 //! - [`interrupt`]: a stop request that training, sweeps and benches check (Ctrl-C in Python).
 
 #![deny(missing_docs)]
@@ -22,7 +24,9 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod forest;
+pub mod grid;
 pub mod interrupt;
+pub mod limits;
 pub mod planner;
 pub mod report;
 pub mod rng;

@@ -126,7 +126,9 @@ impl Planner {
             actions: env.num_actions(),
             state_size: env.state_size(),
         };
+        Self::check_sizes(&config, shape, threads)?;
         let cpu = |why: Option<String>| -> Result<(Box<dyn Executor>, String)> {
+            Self::check_memory(shape)?;
             let exec = CpuExecutor::new(env.clone(), config.clone(), shape, threads)?;
             let note = match why {
                 None => exec.info().to_string(),
@@ -175,6 +177,29 @@ impl Planner {
             note,
             roots_set: false,
         })
+    }
+
+    /// The sizes a planner may be asked for (`limits`): checked before anything is allocated.
+    fn check_sizes(config: &SearchConfig, shape: Shape, threads: usize) -> Result<()> {
+        use crate::limits::{self, check_max};
+        check_max("trees", shape.trees, limits::MAX_TREES)?;
+        check_max("threads", threads, limits::max_threads())?;
+        check_max(
+            "simulations per search",
+            config.simulations.max_per_search() as usize,
+            limits::MAX_SIMULATIONS,
+        )?;
+        Ok(())
+    }
+
+    /// The CPU executor's forest against the memory there is (the GPU executor checks its
+    /// buffers against the device's limits itself).
+    fn check_memory(shape: Shape) -> Result<()> {
+        crate::limits::check_memory(
+            Forest::bytes_for(shape),
+            format_args!("{} trees of {} nodes", shape.trees, shape.capacity),
+            "lower the trees, the simulations or the capacity",
+        )
     }
 
     /// B.

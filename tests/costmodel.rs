@@ -1,14 +1,14 @@
 //! Cost-model budgets (issue 26): the budget's forms and errors, the stop rule, and the cut of
 //! a run to a dearer cost model (`sweep::load::truncate`) against a real run under it.
 
+mod support;
+
 use grove::sweep::load;
 use grove::train::{Budget, CostBudget, TrainConfig, Trainer};
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grove-costmodel-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    support::tmp("costmodel", name)
 }
 
 fn cost(cost: f64, train_step: f64) -> CostBudget {

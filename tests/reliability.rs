@@ -3,6 +3,8 @@
 //! the same seed and simulation budget (timing columns aside), with no episode duplicated or
 //! missing; and sizes and names are refused before anything is allocated.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -12,8 +14,7 @@ fn grove() -> Command {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grove-reliability-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = support::tmp("reliability", name);
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }

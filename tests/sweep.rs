@@ -1,5 +1,7 @@
 //! Sweeps: cells, parallel runs, skip and resume, merge, figures, report, and the CLI.
 
+mod support;
+
 use grove::report::figures::{self, EpisodePoint, MapSnapshot, RootQTrace, StateGrid, Visited};
 use grove::sweep::{self, Event, RunOptions, Sims, SweepSpec, Variant};
 use grove::train::Budget;
@@ -16,9 +18,7 @@ fn every_cell(jobs: usize) -> RunOptions {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("grove-sweep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    support::tmp("sweep", name)
 }
 
 /// A small, fast grid: cartpole, a 32-unit network, 3000 simulations per cell.

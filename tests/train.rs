@@ -1,13 +1,13 @@
 //! The network, loss (2-14), Adam and the training loop.
 
+mod support;
+
 use grove::eval::mlp::{Activation, Adam, Mlp, MlpShape};
 use grove::train::{Budget, TrainConfig, Trainer};
 use std::path::Path;
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("grove-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    support::tmp("test", name)
 }
 
 #[test]

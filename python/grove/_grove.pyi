@@ -49,6 +49,9 @@ class PlanResult:
     def prior(self) -> F32:
         """[B, A] the evaluator's root prior."""
     @property
+    def network_value(self) -> F32:
+        """[B] the evaluator's value of the root, V(root)."""
+    @property
     def return_mean(self) -> F32:
         """[B] mean of the search's root returns."""
     @property

@@ -9,9 +9,10 @@ use grove::BatchEnv;
 use grove::backend::ExecutorInfo;
 use grove::backend::gpu::AdapterChoice;
 use grove::eval::mlp::PARAM_NAMES;
-use grove::eval::{Activation, Evaluator, Mlp, MlpShape, RolloutEvaluator, UniformEvaluator};
+use grove::eval::spec::parse_activation;
+use grove::eval::{Evaluator, EvaluatorKind, EvaluatorSpec, Mlp};
 use grove::planner::BackendChoice;
-use grove::search::{Results, SearchConfig};
+use grove::search::{RESULT_COLUMNS, Results, SearchConfig};
 use numpy::PyArrayDyn;
 use numpy::ndarray::{ArrayD, IxDyn};
 use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
@@ -26,10 +27,6 @@ use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 /// seen while they run (`watch`); below it (about a millisecond) the thread would cost more than
 /// the wait.
 const LONG_SIMS: usize = 8192;
-/// The most trees one planner may hold.
-const MAX_TREES: usize = 1 << 24;
-/// The widest hidden layer (as `grove train` allows).
-const MAX_HIDDEN: usize = 1 << 14;
 
 /// What the planner's lock guards: the Rust planner and, for the built-in network, a handle on
 /// its parameters (a clone of the evaluator's `Mlp`: clones share them).
@@ -99,34 +96,16 @@ pub struct Planner {
     config_json: String,
 }
 
-/// Recursively overlays `over` on `base` (objects merge, other values replace), as
-/// `TrainConfig::with_toml` does for TOML.
-fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
-                    _ => {
-                        b.insert(k, v);
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o,
-    }
-}
-
-/// The search config: the preset, `config` over it, then `simulations` and `seed`.
+/// The search config: the preset, `config` over it, then `simulations` and `seed` (the
+/// library's `SearchConfig::with_json`).
 fn search_config(
     preset: &str,
     config: Option<&Bound<'_, PyAny>>,
     simulations: Option<&Bound<'_, PyAny>>,
     seed: Option<u64>,
 ) -> PyResult<SearchConfig> {
-    let base = SearchConfig::preset(preset).py_err()?;
     let json_err = |e: serde_json::Error| PyValueError::new_err(format!("search config: {e}"));
-    let mut value = serde_json::to_value(&base).map_err(json_err)?;
+    let mut over = serde_json::json!({});
     if let Some(c) = config.filter(|c| !c.is_none()) {
         if !c.is_instance_of::<PyDict>() {
             return Err(PyTypeError::new_err(format!(
@@ -134,16 +113,13 @@ fn search_config(
                 arrays::type_name(c)
             )));
         }
-        let over: serde_json::Value =
-            serde_json::from_str(&arrays::json_dumps(c, "config")?).map_err(json_err)?;
-        merge(&mut value, over);
+        over = serde_json::from_str(&arrays::json_dumps(c, "config")?).map_err(json_err)?;
     }
     if let Some(s) = simulations.filter(|s| !s.is_none()) {
-        let sims = if let Ok(n) = s.extract::<i64>() {
-            if !(1..=1 << 20).contains(&n) {
+        over["simulations"] = if let Ok(n) = s.extract::<i64>() {
+            if n < 1 {
                 return Err(PyValueError::new_err(format!(
-                    "simulations = {n}: n_MCTS must be between 1 and {}",
-                    1 << 20
+                    "simulations = {n}: n_MCTS must be at least 1"
                 )));
             }
             serde_json::json!({"kind": "fixed", "n": n})
@@ -155,77 +131,18 @@ fn search_config(
                 arrays::type_name(s)
             )));
         };
-        value["simulations"] = sims;
     }
     if let Some(seed) = seed {
-        value["seed"] = serde_json::json!(seed);
+        over["seed"] = serde_json::json!(seed);
     }
-    let cfg: SearchConfig = serde_json::from_value(value).map_err(json_err)?;
-    cfg.validate().py_err()?;
-    if cfg.simulations.max_per_search() > 1 << 20 {
-        return Err(PyValueError::new_err(format!(
-            "{} simulations per search is above the limit of {}",
-            cfg.simulations.max_per_search(),
-            1 << 20
-        )));
-    }
-    Ok(cfg)
+    SearchConfig::preset(preset)
+        .and_then(|base| base.with_json(&over, "search config"))
+        .py_err()
 }
 
-/// `MemAvailable` of /proc/meminfo, bytes.
-fn available_memory() -> Option<usize> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib.saturating_mul(1024))
-}
-
-/// Refuses a forest that cannot fit in memory before it is allocated.
-fn check_forest_memory(shape: grove::forest::Shape) -> PyResult<()> {
-    let need = grove::forest::Forest::bytes_for(shape);
-    if let Some(have) = available_memory()
-        && need > have / 4 * 3
-    {
-        return Err(PyValueError::new_err(format!(
-            "{} trees of {} nodes need about {} MiB but {} MiB are available; lower trees, \
-             simulations or config[\"capacity\"]",
-            shape.trees,
-            shape.capacity,
-            need >> 20,
-            have >> 20
-        )));
-    }
-    Ok(())
-}
-
-fn parse_activation(s: &str) -> PyResult<Activation> {
-    serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|_| {
-        PyValueError::new_err(format!(
-            "activation `{s}` is not known; valid: elu, relu, tanh"
-        ))
-    })
-}
-
-/// The weights file a `weights` argument names: the file itself, or a run folder's
-/// `weights.safetensors`; an error naming the fix if there is none.
+/// The weights file a `weights` argument names (`grove::eval::spec::weights_file`).
 fn weights_file(path: &Path) -> PyResult<PathBuf> {
-    let file = if path.is_dir() {
-        path.join("weights.safetensors")
-    } else {
-        path.to_path_buf()
-    };
-    if !file.is_file() {
-        let hint = if path.is_dir() {
-            "; a run folder holds it once its budget is spent (`grove.train(resume=...)` finishes a run)"
-        } else {
-            ""
-        };
-        return Err(pyo3::exceptions::PyFileNotFoundError::new_err(format!(
-            "{}: no such weights file{hint}",
-            file.display()
-        )));
-    }
-    Ok(file)
+    grove::eval::spec::weights_file(path).py_err()
 }
 
 /// The tensors of a safetensors file as f32.
@@ -236,84 +153,6 @@ fn load_tensors(path: &Path) -> PyResult<HashMap<String, candle_core::Tensor>> {
             path.display()
         ))
     })
-}
-
-/// The built-in network for `env`: shape and activation from `weights` (a run folder's
-/// config.toml, or the file's `l1.weight` `[h, O]`) where given, else from the arguments.
-fn make_mlp(
-    env: &dyn BatchEnv,
-    hidden: Option<usize>,
-    activation: Option<&str>,
-    net_seed: u64,
-    weights: Option<&Path>,
-) -> PyResult<Mlp> {
-    let mut act = match activation {
-        Some(a) => parse_activation(a)?,
-        None => Activation::Elu,
-    };
-    let mut h = hidden;
-    let file = match weights {
-        None => None,
-        Some(path) => {
-            let file = weights_file(path)?;
-            if path.is_dir() {
-                let cfg = grove::train::TrainConfig::read_run(path).py_err()?;
-                h = h.or(Some(cfg.net.hidden));
-                if activation.is_none() {
-                    act = cfg.net.activation;
-                }
-            }
-            let tensors = load_tensors(&file)?;
-            let l1 = tensors.get("l1.weight").ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "{}: no tensor `l1.weight`; grove's network files hold {}",
-                    file.display(),
-                    PARAM_NAMES.join(", ")
-                ))
-            })?;
-            let dims = l1.dims().to_vec();
-            if dims.len() != 2 || dims[1] != env.obs_size() {
-                return Err(PyValueError::new_err(format!(
-                    "{}: `l1.weight` has shape {dims:?}, a network for `{}` needs [h, O] = [h, {}]: \
-                     the weights are for another environment",
-                    file.display(),
-                    env.name(),
-                    env.obs_size()
-                )));
-            }
-            match h {
-                Some(h) if h != dims[0] => {
-                    return Err(PyValueError::new_err(format!(
-                        "hidden = {h} but {} holds a network with h = {}: leave hidden out",
-                        file.display(),
-                        dims[0]
-                    )));
-                }
-                _ => h = Some(dims[0]),
-            }
-            Some(file)
-        }
-    };
-    let hidden = h.unwrap_or(256);
-    if hidden == 0 || hidden > MAX_HIDDEN {
-        return Err(PyValueError::new_err(format!(
-            "hidden = {hidden} must be between 1 and {MAX_HIDDEN}"
-        )));
-    }
-    let mlp = Mlp::new(
-        MlpShape {
-            obs: env.obs_size(),
-            hidden,
-            actions: env.num_actions(),
-            activation: act,
-        },
-        net_seed,
-    )
-    .py_err()?;
-    if let Some(f) = file {
-        mlp.load(&f).py_err()?;
-    }
-    Ok(mlp)
 }
 
 /// The environment an `env` argument names: a name, or a `grove.VectorEnv` (its core's name and
@@ -423,25 +262,11 @@ impl Planner {
             (None, b) => (0..b.unwrap_or(1) as u64).collect(),
         };
         let b = keys.len();
-        if b == 0 || b > MAX_TREES {
-            return Err(PyValueError::new_err(format!(
-                "trees = {b} must be between 1 and {MAX_TREES}"
-            )));
+        if b == 0 {
+            return Err(PyValueError::new_err(
+                "trees = 0: a planner needs at least one tree",
+            ));
         }
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        if threads > (64 * cores).min(4096) {
-            return Err(PyValueError::new_err(format!(
-                "threads = {threads} is above the limit of {}",
-                (64 * cores).min(4096)
-            )));
-        }
-        let shape = grove::forest::Shape {
-            trees: b,
-            capacity: cfg.resolved_capacity(),
-            actions: env.num_actions(),
-            state_size: env.state_size(),
-        };
-        check_forest_memory(shape)?;
         let backend = grove::Backend::from_choice(
             backend.parse::<BackendChoice>().py_err()?,
             AdapterChoice::parse(adapter).py_err()?,
@@ -454,41 +279,27 @@ impl Planner {
             Some(e) => e.extract::<String>().ok(),
         };
         let input = Input::parse(evaluator_input)?;
-        if let (Some(n), Some(_)) = (name.as_deref(), &weights)
-            && n != "mlp"
-        {
-            return Err(PyValueError::new_err(format!(
-                "weights= loads the built-in network, but evaluator = \"{n}\": use \
-                 evaluator=\"mlp\" (or leave evaluator out)"
-            )));
-        }
-        let (eval, mlp, python): (Box<dyn Evaluator>, Option<Mlp>, bool) = match name.as_deref() {
-            Some("uniform") => (Box::new(Watched(Box::new(UniformEvaluator))), None, false),
-            Some("mlp") => {
-                let mlp = make_mlp(
-                    env.as_ref(),
+        let (eval, mlp, python): (Box<dyn Evaluator>, Option<Mlp>, bool) = match name {
+            Some(name) => {
+                // A built-in evaluator: the library's `EvaluatorSpec` decides everything.
+                let spec = EvaluatorSpec {
+                    kind: name.parse().py_err()?,
                     hidden,
-                    activation,
+                    activation: activation.map(parse_activation).transpose().py_err()?,
                     net_seed,
-                    weights.as_deref(),
-                )?;
-                (Box::new(Watched(Box::new(mlp.clone()))), Some(mlp), false)
-            }
-            Some("rollout") => {
-                if rollout_depth == 0 || rollout_depth > 1 << 20 {
-                    return Err(PyValueError::new_err(format!(
-                        "rollout_depth = {rollout_depth} must be between 1 and {}",
-                        1 << 20
-                    )));
-                }
-                let r = RolloutEvaluator::new(env.clone(), rollout_depth, cfg.gamma, cfg.seed);
-                (Box::new(Watched(Box::new(r))), None, false)
-            }
-            Some(other) => {
-                return Err(PyValueError::new_err(format!(
-                    "evaluator `{other}` is not known; valid: \"uniform\", \"mlp\", \"rollout\", \
-                     or a callable f(obs [L, O]) -> (priors [L, A], values [L])"
-                )));
+                    weights: weights.clone(),
+                    rollout_depth,
+                };
+                let mlp = match spec.kind {
+                    // Kept as the handle on the evaluator's parameters (clones share them).
+                    EvaluatorKind::Mlp => Some(spec.mlp(env.as_ref()).py_err()?),
+                    _ => None,
+                };
+                let eval: Box<dyn Evaluator> = match &mlp {
+                    Some(m) => Box::new(Watched(Box::new(m.clone()))),
+                    None => Box::new(Watched(spec.build(&env, &cfg).py_err()?)),
+                };
+                (eval, mlp, false)
             }
             None => {
                 let f = choice.ok_or_else(|| PyTypeError::new_err("no evaluator"))?;
@@ -886,14 +697,15 @@ impl Planner {
 #[pyclass(frozen, module = "grove", name = "PlanResult")]
 pub struct PlanResult {
     r: Results,
-    cache: [PyOnceLock<Py<PyAny>>; 20],
+    /// One NumPy array per column of `grove::search::RESULT_COLUMNS`, made on first use.
+    cache: Vec<PyOnceLock<Py<PyAny>>>,
 }
 
 impl PlanResult {
     fn new(r: Results) -> Self {
         PlanResult {
             r,
-            cache: std::array::from_fn(|_| PyOnceLock::new()),
+            cache: RESULT_COLUMNS.iter().map(|_| PyOnceLock::new()).collect(),
         }
     }
 
@@ -908,206 +720,126 @@ impl PlanResult {
             .map(|o| o.clone_ref(py))
     }
 
-    fn rows_f32(&self, py: Python<'_>, slot: usize, v: &[f32]) -> PyResult<Py<PyAny>> {
-        self.cached(py, slot, || Ok(vec1(py, v.to_vec())))
-    }
-
-    fn rows_u32(&self, py: Python<'_>, slot: usize, v: &[u32]) -> PyResult<Py<PyAny>> {
-        self.cached(py, slot, || {
-            Ok(vec1(py, v.iter().map(|&x| x as i64).collect()))
-        })
-    }
-
-    fn table_f32(&self, py: Python<'_>, slot: usize, v: &[f32]) -> PyResult<Py<PyAny>> {
-        self.cached(py, slot, || {
-            vec2(py, v.to_vec(), self.r.trees, self.r.actions)
-        })
-    }
-}
-
-#[pymethods]
-impl PlanResult {
-    /// int64 ``[B]``: the action taken, the most root visits (ties by the tie-break rule).
-    #[getter]
-    fn action(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_u32(py, 0, &self.r.action)
-    }
-
-    /// float32 ``[B, A]``: the policy target pi_hat = n^tau / sum n^tau (2-13).
-    #[getter]
-    fn policy(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.table_f32(py, 1, &self.r.policy)
-    }
-
-    /// float32 ``[B]``: the root's mean value estimate V_hat (the value target).
-    #[getter]
-    fn root_value(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 2, &self.r.root_value)
-    }
-
-    /// int64 ``[B, A]``: root visit counts n(root, a), what tree reuse carried over included.
-    #[getter]
-    fn visit_counts(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.cached(py, 3, || {
-            let v: Vec<i64> = self.r.visits.iter().map(|&x| x as i64).collect();
-            vec2(py, v, self.r.trees, self.r.actions)
-        })
-    }
-
-    /// float32 ``[B, A]``: root Q, raw (the initial value where unvisited).
-    #[getter]
-    fn q(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.table_f32(py, 4, &self.r.q)
-    }
-
-    /// float32 ``[B, A]``: root Q normalized as the tree policy saw it.
-    #[getter]
-    fn q_norm(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.table_f32(py, 5, &self.r.q_norm)
-    }
-
-    /// float32 ``[B, A]``: the exploration term per root action at the end of the search (inf
-    /// where unvisited under UCT or (3-3)).
-    #[getter]
-    fn explore(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.table_f32(py, 6, &self.r.explore)
-    }
-
-    /// float32 ``[B, A]``: the evaluator's root prior.
-    #[getter]
-    fn prior(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.table_f32(py, 7, &self.r.prior)
-    }
-
-    /// float32 ``[B]``: mean of this search's root returns R_i.
-    #[getter]
-    fn return_mean(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 8, &self.r.return_mean)
-    }
-
-    /// float32 ``[B]``: population variance of this search's root returns R_i.
-    #[getter]
-    fn return_var(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 9, &self.r.return_var)
-    }
-
-    /// int64 ``[B]``: simulations this search ran per tree (differs per tree with adaptive
-    /// n_MCTS).
-    #[getter]
-    fn simulations(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_u32(py, 10, &self.r.simulations)
-    }
-
-    /// int64 ``[B]``: additional simulations of (4-1) (0 when none).
-    #[getter]
-    fn n_adt(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_u32(py, 11, &self.r.n_adt)
-    }
-
-    /// float32 ``[B]``: R~_t, the root-return variance of (4-1).
-    #[getter]
-    fn variance(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 12, &self.r.variance)
-    }
-
-    /// float32 ``[B]``: R~_roll, the variance baseline.
-    #[getter]
-    fn baseline(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 13, &self.r.baseline)
-    }
-
-    /// float32 ``[B]``: R~_t / R~_roll.
-    #[getter]
-    fn variance_ratio(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 14, &self.r.variance_ratio)
-    }
-
-    /// float32 ``[B]``: tau used for the policy target.
-    #[getter]
-    fn tau(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 15, &self.r.tau)
-    }
-
-    /// float32 ``[B]``: the exploration constant c of this search.
-    #[getter]
-    fn c(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 16, &self.r.c)
-    }
-
-    /// float32 ``[B]``: H(pi_hat) in nats.
-    #[getter]
-    fn entropy(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_f32(py, 17, &self.r.entropy)
-    }
-
-    /// int64 ``[B]``: simulations that found the tree full.
-    #[getter]
-    fn overflow(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_u32(py, 18, &self.r.overflow)
-    }
-
-    /// int64 ``[B]``: nodes in the tree after the search.
-    #[getter]
-    fn tree_nodes(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        self.rows_u32(py, 19, &self.r.tree_nodes)
-    }
-
-    /// B.
-    #[getter]
-    fn trees(&self) -> usize {
-        self.r.trees
-    }
-
-    /// A.
-    #[getter]
-    fn num_actions(&self) -> usize {
-        self.r.actions
-    }
-
-    /// tree(t) -> dict: tree ``t``'s row of every field, as Python numbers and lists.
-    fn tree<'py>(&self, py: Python<'py>, t: usize) -> PyResult<Bound<'py, PyAny>> {
-        if t >= self.r.trees {
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!(
-                "tree {t} is out of range: this result has {} trees",
-                self.r.trees
-            )));
+    /// Column `v` as a NumPy array: `[B]` (width 1) or `[B, A]`; counts as int64.
+    fn array<'py, T: Copy + IntoNumpyValue>(
+        &self,
+        py: Python<'py>,
+        v: &[T],
+        per_action: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let values: Vec<T::Out> = v.iter().map(|&x| x.numpy_value()).collect();
+        if per_action {
+            vec2(py, values, self.r.trees, self.r.actions)
+        } else {
+            Ok(vec1(py, values))
         }
-        let r = self.r.tree(t);
-        let d = PyDict::new(py);
-        d.set_item("action", r.action)?;
-        d.set_item("policy", r.policy)?;
-        d.set_item("visit_counts", r.visits)?;
-        d.set_item("q", r.q)?;
-        d.set_item("q_norm", r.q_norm)?;
-        d.set_item("explore", r.explore)?;
-        d.set_item("prior", r.prior)?;
-        d.set_item("root_value", r.root_value)?;
-        d.set_item("return_mean", r.return_mean)?;
-        d.set_item("return_var", r.return_var)?;
-        d.set_item("simulations", r.simulations)?;
-        d.set_item("n_adt", r.n_adt)?;
-        d.set_item("variance", r.variance)?;
-        d.set_item("baseline", r.baseline)?;
-        d.set_item("variance_ratio", r.variance_ratio)?;
-        d.set_item("tau", r.tau)?;
-        d.set_item("c", r.c)?;
-        d.set_item("entropy", r.entropy)?;
-        d.set_item("overflow", r.overflow)?;
-        d.set_item("tree_nodes", r.tree_nodes)?;
-        Ok(d.into_any())
-    }
-
-    fn __len__(&self) -> usize {
-        self.r.trees
-    }
-
-    fn __repr__(&self) -> String {
-        format!(
-            "PlanResult(trees={}, num_actions={}; fields: action, policy, root_value, visit_counts, q, ...)",
-            self.r.trees, self.r.actions
-        )
     }
 }
+
+/// How a result column's values reach NumPy: counts as int64, floats as float32.
+trait IntoNumpyValue {
+    type Out: numpy::Element + Copy;
+    fn numpy_value(self) -> Self::Out;
+}
+
+impl IntoNumpyValue for u32 {
+    type Out = i64;
+    fn numpy_value(self) -> i64 {
+        self as i64
+    }
+}
+
+impl IntoNumpyValue for f32 {
+    type Out = f32;
+    fn numpy_value(self) -> f32 {
+        self
+    }
+}
+
+/// NumPy's name of a column's type.
+macro_rules! numpy_dtype {
+    (u32) => {
+        "int64"
+    };
+    (f32) => {
+        "float32"
+    };
+}
+
+/// A column's shape, in symbols.
+macro_rules! numpy_shape {
+    (tree) => {
+        "[B]"
+    };
+    (action) => {
+        "[B, A]"
+    };
+}
+
+/// `PlanResult`'s methods: a getter per result column and `tree(t)` with every column, from
+/// the one list of the columns (`grove::with_result_columns!`).
+macro_rules! plan_result_methods {
+    ($( $name:ident, $py:ident, $ty:ident, $w:ident, $doc:literal; )*) => {
+        #[pymethods]
+        impl PlanResult {
+            $(
+                #[doc = concat!(numpy_dtype!($ty), " ``", numpy_shape!($w), "``: ", $doc, ".")]
+                #[getter]
+                fn $py(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+                    let slot = RESULT_COLUMNS
+                        .iter()
+                        .position(|c| c.name == stringify!($name))
+                        .expect("the column is in RESULT_COLUMNS");
+                    self.cached(py, slot, || {
+                        self.array(py, &self.r.$name, stringify!($w) == "action")
+                    })
+                }
+            )*
+
+            /// B.
+            #[getter]
+            fn trees(&self) -> usize {
+                self.r.trees
+            }
+
+            /// A.
+            #[getter]
+            fn num_actions(&self) -> usize {
+                self.r.actions
+            }
+
+            /// tree(t) -> dict: tree ``t``'s row of every field, as Python numbers and lists.
+            fn tree<'py>(&self, py: Python<'py>, t: usize) -> PyResult<Bound<'py, PyAny>> {
+                if t >= self.r.trees {
+                    return Err(pyo3::exceptions::PyIndexError::new_err(format!(
+                        "tree {t} is out of range: this result has {} trees",
+                        self.r.trees
+                    )));
+                }
+                let r = self.r.tree(t);
+                let d = PyDict::new(py);
+                $( d.set_item(stringify!($py), r.$name)?; )*
+                Ok(d.into_any())
+            }
+
+            fn __len__(&self) -> usize {
+                self.r.trees
+            }
+
+            fn __repr__(&self) -> String {
+                let names: Vec<&str> = RESULT_COLUMNS.iter().map(|c| c.python).collect();
+                format!(
+                    "PlanResult(trees={}, num_actions={}; fields: {})",
+                    self.r.trees,
+                    self.r.actions,
+                    names.join(", ")
+                )
+            }
+        }
+    };
+}
+
+grove::with_result_columns!(plan_result_methods);
 
 /// One step of every root (``Planner.advance``): ``next_states`` float32 ``[B, S]``, ``rewards``
 /// float32 ``[B]``, ``terminated`` bool ``[B]`` (the episode ended there), ``reused`` bool

@@ -10,7 +10,7 @@
 use crate::arrays;
 use crate::{IntoPy, to_py, watch};
 use grove::sweep::{self, Event, RunOptions, SweepSpec, Variant};
-use grove::train::{self, Budget, TrainConfig, Trainer};
+use grove::train::{self, Budget, ConfigDoc, Overrides, Trainer};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -58,16 +58,29 @@ fn parse_budget(budget: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Budget>> {
         s
     } else if let Ok(x) = b.extract::<f64>() {
         format!("{x}s")
+    } else if b.is_instance_of::<PyDict>() {
+        // A cost model, {"cost": X, "simulation": 1, "train_step": r, "env_step": 0}: the
+        // library reads its flag form.
+        let d = b.cast::<PyDict>()?;
+        let mut parts = vec![];
+        for (k, v) in d.iter() {
+            parts.push(format!(
+                "{}={}",
+                k.extract::<String>()?,
+                v.extract::<f64>()?
+            ));
+        }
+        parts.join(",")
     } else {
         return Err(PyValueError::new_err(
-            "budget must be seconds (a number), or a string: \"120s\", \"5m\", \"200000sims\"",
+            "budget must be seconds (a number), a string (\"120s\", \"5m\", \"200000sims\") or a cost model {\"cost\": X, \"simulation\": 1, \"train_step\": r, \"env_step\": 0}",
         ));
     };
     text.parse::<Budget>().map(Some).py_err()
 }
 
-/// A `config` argument as TOML text: a path to a TOML file, or a dict (converted).
-fn config_text(config: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(String, String)>> {
+/// A `config` argument as a config document: a path to a TOML file, or a dict (as JSON).
+fn config_doc(config: Option<&Bound<'_, PyAny>>) -> PyResult<Option<ConfigDoc>> {
     let Some(c) = config.filter(|c| !c.is_none()) else {
         return Ok(None);
     };
@@ -75,19 +88,15 @@ fn config_text(config: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(String, St
         let json = arrays::json_dumps(c, "config")?;
         let value: serde_json::Value = serde_json::from_str(&json)
             .map_err(|e| PyValueError::new_err(format!("config: {e}")))?;
-        let text = toml::to_string(&value).map_err(|e| {
-            PyValueError::new_err(format!(
-                "config cannot be written as TOML (no None values; tables of keys): {e}"
-            ))
-        })?;
-        return Ok(Some((text, "the config dict".into())));
+        return Ok(Some(ConfigDoc::Json {
+            value,
+            origin: "the config dict".into(),
+        }));
     }
     let path: PathBuf = c.extract().map_err(|_| {
         PyValueError::new_err("config must be a path to a TOML file or a dict of config keys")
     })?;
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| to_py(grove::Error::io(format!("reading {}", path.display()), e)))?;
-    Ok(Some((text, path.display().to_string())))
+    ConfigDoc::read(&path).map(Some).py_err()
 }
 
 /// train(...) -> (run folder, summary JSON). See `grove.train`.
@@ -122,57 +131,23 @@ pub fn run_train(
     let mut trainer_run = match resume {
         Some(dir) => py.detach(|| Trainer::resume(&dir)).py_err()?,
         None => {
-            // `grove train`'s order: the preset, the config file, then the flags.
-            let mut cfg = TrainConfig::preset(env, preset).py_err()?;
-            if let Some((text, origin)) = config_text(config)? {
-                cfg = cfg.with_toml(&text, &origin).py_err()?;
-            }
-            if let Some(n) = n_mcts {
-                cfg.search.simulations = grove::search::Simulations::Fixed { n };
-            }
-            if adaptive {
-                cfg.make_adaptive().py_err()?;
-            }
-            if adaptive_tau {
-                cfg.search.temperature = grove::search::Temperature::Adaptive {
-                    baseline: grove::search::Baseline::AllHistory,
-                };
-            }
-            if let Some(b) = parse_budget(budget)? {
-                cfg.budget = b;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            if let Some(a) = actors {
-                cfg.actors = a;
-            }
-            if let Some(h) = hidden {
-                cfg.net.hidden = h;
-            }
-            if let Some(lr) = lr {
-                cfg.net.lr = lr;
-            }
-            if episode_limit.is_some() {
-                cfg.episode_limit = episode_limit;
-            }
-            if let Some(t) = threads {
-                cfg.threads = t;
-            }
-            if let Some(t) = trainer {
-                cfg.net.trainer = serde_json::from_value(serde_json::json!(t)).map_err(|_| {
-                    PyValueError::new_err(format!(
-                        "trainer `{t}` is not known; valid: fused, candle"
-                    ))
-                })?;
-            }
-            if let Some(b) = backend {
-                cfg.backend = b.parse().py_err()?;
-            }
-            if let Some(a) = adapter {
-                cfg.adapter = a;
-            }
-            cfg.validate().py_err()?;
+            let overrides = Overrides {
+                config: config_doc(config)?,
+                n_mcts,
+                adaptive,
+                adaptive_tau,
+                budget: parse_budget(budget)?,
+                seed,
+                actors,
+                hidden,
+                lr,
+                episode_limit,
+                threads,
+                trainer: trainer.map(str::parse).transpose().py_err()?,
+                backend: backend.map(str::parse).transpose().py_err()?,
+                adapter,
+            };
+            let cfg = overrides.resolve(env, preset).py_err()?;
             py.detach(|| Trainer::new(cfg, &out)).py_err()?
         }
     };
@@ -269,21 +244,7 @@ pub fn run_sweep(
         .py_err()?;
     let budget = parse_budget(Some(budget))?
         .ok_or_else(|| PyValueError::new_err("a sweep needs a budget per cell"))?;
-    // `grove sweep`'s reading of --n-mcts and --adaptive.
-    let mut sims = n_mcts.clone();
-    if adaptive {
-        if sims.is_empty() {
-            if env.len() > 1 {
-                return Err(PyValueError::new_err(
-                    "adaptive with several environments needs an explicit n_mcts list (the default grids differ)",
-                ));
-            }
-            for e in &env {
-                sims.extend(sweep::default_grid(e).iter().map(|n| n.to_string()));
-            }
-        }
-        sims.push("adaptive".into());
-    }
+    let sims = sweep::sims_for(&env, &n_mcts, adaptive).py_err()?;
     let spec = SweepSpec {
         command,
         envs: env,
@@ -293,7 +254,10 @@ pub fn run_sweep(
         budget,
         threads: threads.unwrap_or(0),
         episode_limit,
-        overrides: config_text(config)?.map(|(text, _)| text),
+        overrides: config_doc(config)?
+            .map(|d| d.toml_text())
+            .transpose()
+            .py_err()?,
     };
     spec.cells().py_err()?;
     let error: CallbackError = Arc::new(Mutex::new(None));

@@ -573,11 +573,13 @@ def worker(fw, args):
         tf.config.threading.set_intra_op_parallelism_threads(1)
         tf.config.threading.set_inter_op_parallelism_threads(1)
     envs = args.envs.split(",")
-    n_sims, n_train, n_fwd, repeats, n_warm = args.sims, args.train_steps, 1000, args.repeats, 2 * args.n_mcts
+    n_mcts = args.n_mcts
+    n_sims, n_train, n_fwd, repeats, n_warm = args.sims, args.train_steps, 1000, args.repeats, 2 * n_mcts
     if fw == "keras_call":      # ~6 ms per eager call: fewer simulations per block
-        n_sims, n_fwd = max(args.n_mcts, args.sims // 8), 100
-    if fw == "keras_predict":   # ~0.16 s per predict call: one decision per block
-        n_sims, n_train, n_fwd, n_warm = args.n_mcts, max(20, args.train_steps // 8), 10, 4
+        n_sims, n_fwd = max(n_mcts, args.sims // 16), 100
+    if fw == "keras_predict":   # ~0.2 s per predict call: one decision of 16 per block
+        n_mcts = 16
+        n_sims, n_train, n_fwd, n_warm = n_mcts, max(20, args.train_steps // 8), 10, 4
         repeats = min(3, args.repeats)
         envs = [e for e in envs if not e.endswith("-raw")]
     nets, dbs, info, versions = {}, {}, {}, {}
@@ -600,7 +602,7 @@ def worker(fw, args):
                        minibatch=cfg["batch"], optimizer="Adam", lr=cfg["lr"],
                        adam_eps=cfg["eps"], clip_global_norm=CLIP_NORM)
         # warm-up (tracing, allocator, first-call costs)
-        sim_block(e, net, n_warm, min(n_warm, args.n_mcts), 999)
+        sim_block(e, net, n_warm, min(n_warm, n_mcts), 999)
         train_block(dbs[e], net, cfg["batch"], 20, 999)
     versions[ENV_BACKEND] = envmod.__version__
     versions["python"] = platform.python_version()
@@ -609,7 +611,7 @@ def worker(fw, args):
     for rep in range(repeats):
         for e in envs:
             cfg = ENVS[e]
-            sb = sim_block(e, nets[e], n_sims, args.n_mcts, 100 + rep)
+            sb = sim_block(e, nets[e], n_sims, n_mcts, 100 + rep)
             tb = train_block(dbs[e], nets[e], cfg["batch"], n_train, 100 + rep)
             eb = env_block(e, args.env_steps, 100 + rep)
             fw_ = fwd_block(nets[e], info[e]["obs_dim"], n_fwd)
@@ -639,9 +641,13 @@ def worker(fw, args):
                         c_deepcopy_env_s=med("c_copy"), c_forward_batch1_s=med("c_fwd"),
                         nn_calls_per_sim=med("calls_per_sim"),
                         env_steps_per_sim=med("env_steps_per_sim"),
-                        sims_per_block=rs[0]["sims"], n_mcts_per_decision=args.n_mcts,
+                        sims_per_block=rs[0]["sims"], n_mcts_per_decision=n_mcts,
                         train_steps_per_block=n_train, env_steps_per_block=args.env_steps),
             network=info[e], env_backend=ENV_BACKEND)
+        if "c_grad_plain" in rs[0]:
+            rp = [(x["c_grad_plain"] + x["c_batch"]) / x["c_sim"] for x in rs]
+            out[e]["ratio_train_sim_no_summaries"] = statistics.median(rp)
+            out[e]["spread"]["ratio_train_sim_no_summaries"] = spread(rp)
         if fw == "tf1":
             out[e]["detail"]["tf1_per_episode_graph_session_ckpt_s"] = tf1_episode_overhead(
                 info[e]["obs_dim"], info[e]["n_actions"], ENVS[e])
@@ -668,7 +674,7 @@ def main():
     ap.add_argument("--frameworks", default="torch,tf1,keras_call,keras_predict")
     ap.add_argument("--envs", default="CartPole-v1,MountainCar-v0,Acrobot-v1,CartPole-v1-raw")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--sims", type=int, default=2048, help="simulations per timed sim block")
+    ap.add_argument("--sims", type=int, default=1536, help="simulations per timed sim block")
     ap.add_argument("--n-mcts", type=int, default=32, help="simulations per decision")
     ap.add_argument("--train-steps", type=int, default=156,
                     help="minibatch steps per train block (312 = one epoch over db 5000 at 16)")

@@ -24,12 +24,12 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::Arc;
 
-/// The CPU [`Executor`]: the forest in host memory and a [`CpuBackend`] that searches it.
+/// The CPU [`Executor`]: the forest in host memory and a [`CpuSearcher`] that searches it.
 pub struct CpuExecutor {
     env: Arc<dyn BatchEnv>,
     config: SearchConfig,
     forest: Forest,
-    backend: CpuBackend,
+    backend: CpuSearcher,
 }
 
 impl CpuExecutor {
@@ -44,7 +44,7 @@ impl CpuExecutor {
         check_size(shape)?;
         Ok(CpuExecutor {
             forest: Forest::new(shape),
-            backend: CpuBackend::new(threads)?,
+            backend: CpuSearcher::new(threads)?,
             env,
             config,
         })
@@ -175,7 +175,7 @@ fn check_size(shape: Shape) -> Result<()> {
 const RANGE_MAX: usize = 256;
 
 /// Runs searches on the CPU with a thread pool of its own.
-pub struct CpuBackend {
+pub struct CpuSearcher {
     pool: Arc<rayon::ThreadPool>,
     ws: Workspace,
     /// Phase times while profiling (`set_profiling`): the phases then run unfused, one pass each.
@@ -278,7 +278,7 @@ impl Workspace {
     }
 }
 
-impl CpuBackend {
+impl CpuSearcher {
     /// A backend with `threads` worker threads (0: one per available core).
     pub fn new(threads: usize) -> Result<Self> {
         let threads = if threads == 0 {
@@ -291,7 +291,7 @@ impl CpuBackend {
             .thread_name(|i| format!("grove-cpu-{i}"))
             .build()
             .map_err(|e| Error::config(format!("cannot start {threads} CPU threads: {e}")))?;
-        Ok(CpuBackend {
+        Ok(CpuSearcher {
             pool: Arc::new(pool),
             ws: Workspace::default(),
             profile: None,
@@ -333,7 +333,7 @@ impl CpuBackend {
         }
         let threads = self.threads();
         // Ranges of at most RANGE_MAX trees: a wave's backup, select and expand of one range then
-        // share the cache (at B = 65536, ranges of 8192 trees ran 0.85x as fast).
+        // share the cache (docs/performance.md, "Scale", has the measured cost of larger ones).
         let per = b.div_ceil(threads * 4).clamp(8, RANGE_MAX);
         let ws = &mut self.ws;
         ws.resize(b, s, o, a);
@@ -463,7 +463,7 @@ fn wave(
     let shape = forest.shape();
     let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
     // Runs `f` on every range of trees in parallel; true if it returned true for any range.
-    // (One range: on this thread, see `CpuBackend::search`.)
+    // (One range: on this thread, see `CpuSearcher::search`.)
     let serial = shape.trees <= per;
     let mut ranges = |f: &(dyn Fn(&mut Trees, &mut StatsChunk, &mut Slots) -> bool + Sync)| {
         let parts: Vec<_> = forest

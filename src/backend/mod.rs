@@ -6,7 +6,7 @@
 pub mod cpu;
 pub mod gpu;
 
-pub use cpu::{CpuBackend, CpuExecutor};
+pub use cpu::{CpuExecutor, CpuSearcher};
 
 use crate::error::Result;
 use crate::eval::Evaluator;

@@ -153,7 +153,9 @@ struct TrainArgs {
     /// Adaptive temperature (4-2).
     #[arg(long)]
     adaptive_tau: bool,
-    /// Budget: wall-clock (`120s`, `5m`) or simulations (`200000sims`, `200ksims`).
+    /// Budget: wall-clock (`120s`, `5m`), simulations (`200000sims`, `200ksims`) or a cost model
+    /// (`cost=400000,simulation=1,train_step=10,env_step=0`: every simulation, training step and
+    /// real environment step charged its price, in one unit).
     #[arg(long)]
     budget: Option<Budget>,
     #[arg(long)]
@@ -398,56 +400,28 @@ fn bench_cmd(args: BenchArgs) -> grove::Result<()> {
     Ok(())
 }
 
+/// The run's config: `TrainArgs` converted into the library's `train::Overrides`.
 fn resolve(args: &TrainArgs) -> grove::Result<TrainConfig> {
-    let mut cfg = TrainConfig::preset(&args.env, &args.preset)?;
-    if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| grove::Error::io(format!("reading {}", path.display()), e))?;
-        cfg = cfg.with_toml(&text, &path.display().to_string())?;
-    }
-    if let Some(n) = args.n_mcts {
-        cfg.search.simulations = grove::search::Simulations::Fixed { n };
-    }
-    if args.adaptive {
-        cfg.make_adaptive()?;
-    }
-    if args.adaptive_tau {
-        cfg.search.temperature = grove::search::Temperature::Adaptive {
-            baseline: grove::search::Baseline::AllHistory,
-        };
-    }
-    if let Some(b) = args.budget {
-        cfg.budget = b;
-    }
-    if let Some(s) = args.seed {
-        cfg.seed = s;
-    }
-    if let Some(a) = args.actors {
-        cfg.actors = a;
-    }
-    if let Some(h) = args.hidden {
-        cfg.net.hidden = h;
-    }
-    if let Some(lr) = args.lr {
-        cfg.net.lr = lr;
-    }
-    if args.episode_limit.is_some() {
-        cfg.episode_limit = args.episode_limit;
-    }
-    if let Some(t) = args.threads {
-        cfg.threads = t;
-    }
-    if let Some(t) = args.trainer {
-        cfg.net.trainer = t;
-    }
-    if let Some(b) = args.backend {
-        cfg.backend = b;
-    }
-    if let Some(a) = &args.adapter {
-        cfg.adapter = a.clone();
-    }
-    cfg.validate()?;
-    Ok(cfg)
+    let overrides = train::Overrides {
+        config: match &args.config {
+            Some(path) => Some(train::ConfigDoc::read(path)?),
+            None => None,
+        },
+        n_mcts: args.n_mcts,
+        adaptive: args.adaptive,
+        adaptive_tau: args.adaptive_tau,
+        budget: args.budget,
+        seed: args.seed,
+        actors: args.actors,
+        hidden: args.hidden,
+        lr: args.lr,
+        episode_limit: args.episode_limit,
+        threads: args.threads,
+        trainer: args.trainer,
+        backend: args.backend,
+        adapter: args.adapter.clone(),
+    };
+    overrides.resolve(&args.env, &args.preset)
 }
 
 fn train_cmd(args: TrainArgs) -> grove::Result<()> {
@@ -555,7 +529,8 @@ mod sweep_cli {
         /// Seeds: a count N (seeds 0..N-1) or a comma-separated list (`0,3,7`).
         #[arg(long, default_value = "3")]
         seeds: String,
-        /// Budget per cell: wall-clock (`120s`, `5m`) or simulations (`200ksims`).
+        /// Budget per cell: wall-clock (`120s`, `5m`), simulations (`200ksims`) or a cost model
+        /// (`cost=400000,simulation=1,train_step=10,env_step=0`).
         #[arg(long, default_value = "120s")]
         budget: Budget,
         /// Cells at once, each on its own thread.
@@ -623,28 +598,9 @@ mod sweep_cli {
             })?;
             (0..n).collect()
         };
-        let mut sims = a.n_mcts.clone();
-        if a.adaptive {
-            if sims.is_empty() {
-                // Keep the default grids and add adaptive cells.
-                for env in &a.env {
-                    for n in sweep::default_grid(env) {
-                        sims.push(n.to_string());
-                    }
-                }
-            }
-            sims.push("adaptive".into());
-        }
-        if a.adaptive && a.n_mcts.is_empty() && a.env.len() > 1 {
-            return Err(grove::Error::config(
-                "--adaptive with several environments needs an explicit --n-mcts list (the default grids differ)",
-            ));
-        }
+        let sims = sweep::sims_for(&a.env, &a.n_mcts, a.adaptive)?;
         let overrides = match &a.config {
-            Some(p) => Some(
-                std::fs::read_to_string(p)
-                    .map_err(|e| grove::Error::io(format!("reading {}", p.display()), e))?,
-            ),
+            Some(p) => Some(grove::train::ConfigDoc::read(p)?.toml_text()?),
             None => None,
         };
         Ok(SweepSpec {

@@ -19,7 +19,7 @@
 //! - The search's one-leaf forward (`[1, h]` times `[h, h]`): `gemm`'s per-call setup was most of
 //!   a leaf's time.
 
-use super::fused::MatRef;
+use super::matrix::MatRef;
 
 /// Lanes of one accumulator block (an AVX-512 register of f32).
 const W: usize = 16;

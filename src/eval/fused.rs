@@ -17,6 +17,7 @@
 //! with a scalar `expf` on one thread; at h = 256 that was most of a wave's time.
 
 use super::chains::{Init, chain_matmul};
+pub(super) use super::matrix::MatRef;
 use super::mlp::{Activation, Mlp, MlpShape};
 use crate::error::{Result, check_len};
 use rayon::prelude::*;
@@ -288,54 +289,6 @@ pub(super) fn dense(
         row.copy_from_slice(b);
     }
     matmul(y, x, w, true, par);
-}
-
-/// A read-only `[rows, cols]` matrix view with arbitrary element strides (so a transpose is a view,
-/// not a copy): element (r, c) is `data[r * rs + c * cs]`.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct MatRef<'a> {
-    pub data: &'a [f32],
-    pub rows: usize,
-    pub cols: usize,
-    pub rs: usize,
-    pub cs: usize,
-}
-
-impl<'a> MatRef<'a> {
-    /// The row-major `[rows, cols]` matrix in `data`.
-    pub fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        MatRef {
-            data,
-            rows,
-            cols,
-            rs: cols,
-            cs: 1,
-        }
-    }
-
-    /// The transpose, as a view.
-    pub fn t(self) -> Self {
-        MatRef {
-            rows: self.cols,
-            cols: self.rows,
-            rs: self.cs,
-            cs: self.rs,
-            ..self
-        }
-    }
-
-    /// Element (r, c).
-    #[inline(always)]
-    pub fn get(&self, r: usize, c: usize) -> f32 {
-        self.data[r * self.rs + c * self.cs]
-    }
-
-    /// Whether every element lies inside `data`.
-    pub fn in_bounds(&self) -> bool {
-        self.rows == 0
-            || self.cols == 0
-            || (self.rows - 1) * self.rs + (self.cols - 1) * self.cs < self.data.len()
-    }
 }
 
 /// `dst [m, n] (+)= lhs [m, k] rhs [k, n]`, dst row-major: `+=` with `accumulate`, `=` without.

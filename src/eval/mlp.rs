@@ -224,6 +224,33 @@ impl Mlp {
             .map_err(|e| Error::Network(format!("saving {}: {e}", path.display())))
     }
 
+    /// h of the network in the safetensors file `path` (its `l1.weight`, `[h, O]`), checked
+    /// against an environment `env` with `obs` observations: errors name a file that is not
+    /// grove's or holds a network for another environment.
+    pub fn hidden_of(path: &Path, obs: usize, env: &str) -> Result<usize> {
+        let map = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| {
+            Error::config(format!(
+                "{}: not a readable safetensors file: {e}",
+                path.display()
+            ))
+        })?;
+        let l1 = map.get("l1.weight").ok_or_else(|| {
+            Error::config(format!(
+                "{}: no tensor `l1.weight`; grove's network files hold {}",
+                path.display(),
+                PARAM_NAMES.join(", ")
+            ))
+        })?;
+        let dims = l1.dims();
+        if dims.len() != 2 || dims[1] != obs {
+            return Err(Error::config(format!(
+                "{}: `l1.weight` has shape {dims:?}, a network for `{env}` needs [h, O] = [h, {obs}]: the weights are for another environment",
+                path.display()
+            )));
+        }
+        Ok(dims[0])
+    }
+
     /// Replaces the parameters by those of a safetensors file written by [`Mlp::save`].
     pub fn load(&self, path: &Path) -> Result<()> {
         let map = candle_core::safetensors::load(path, &self.device)

@@ -7,13 +7,16 @@
 mod chains;
 pub mod fused;
 pub mod fused_train;
+mod matrix;
 pub mod mlp;
 pub mod rollout;
+pub mod spec;
 pub mod uniform;
 
 pub use fused_train::FusedTrainer;
 pub use mlp::{Activation, Mlp, MlpShape};
 pub use rollout::RolloutEvaluator;
+pub use spec::{EvaluatorKind, EvaluatorSpec};
 pub use uniform::UniformEvaluator;
 
 use crate::error::Result;

@@ -16,8 +16,8 @@ use super::plot::{
 };
 use super::stats;
 use crate::error::Result;
+use crate::grid::Sims;
 use crate::search::QNorm;
-use crate::sweep::Sims;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 

@@ -417,6 +417,24 @@ impl SearchConfig {
     }
 
     /// Checks every value; the error names the key and what is allowed.
+    /// This config overridden by the keys of a JSON object (any subset of the fields; nested
+    /// objects merge, other values replace; an unknown key is an error naming it), validated:
+    /// Python's `config={...}`. `origin` names the document in errors.
+    pub fn with_json(&self, over: &serde_json::Value, origin: &str) -> Result<Self> {
+        let err = |e: serde_json::Error| Error::config(format!("{origin}: {e}"));
+        if !over.is_object() {
+            return Err(Error::config(format!(
+                "{origin} must be an object of search settings (e.g. {{\"tree_reuse\": false}})"
+            )));
+        }
+        let mut value = serde_json::to_value(self).map_err(err)?;
+        merge_json(&mut value, over.clone());
+        let cfg: SearchConfig = serde_json::from_value(value).map_err(err)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value before any work starts.
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::config(msg));
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
@@ -524,5 +542,23 @@ impl SearchConfig {
             (_, Temperature::Adaptive { baseline }) => Some(baseline),
             _ => None,
         }
+    }
+}
+
+/// Recursively overlays `over` on `base` (objects merge, other values replace), as
+/// `TrainConfig::with_toml` does for TOML.
+fn merge_json(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge_json(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
     }
 }

@@ -8,62 +8,182 @@ use crate::forest::Trees;
 use crate::rng;
 use serde::Serialize;
 
-/// Results of one search over B trees with A actions. Row t of a `[B, A]` array is tree t.
-#[derive(Clone, Debug, Default)]
-pub struct Results {
-    /// B: trees.
-    pub trees: usize,
-    /// A: actions per node.
-    pub actions: usize,
-    /// `[B]` the action taken: most root visits (ties by the tie-break rule); Gumbel: Sequential
-    /// Halving's survivor.
-    pub action: Vec<u32>,
-    /// `[B, A]` policy target pi_hat = n^tau / sum n^tau (2-13); Gumbel: the improved policy
-    /// softmax(logits + sigma(completed Q)).
-    pub policy: Vec<f32>,
-    /// `[B, A]` root visit counts n(root, a), what reuse carried over included.
-    pub visits: Vec<u32>,
-    /// `[B, A]` root Q, raw (the initial value where unvisited; Gumbel: the completed Q, v_mix
-    /// where unvisited).
-    pub q: Vec<f32>,
-    /// `[B, A]` root Q normalized as the tree policy saw it (`(Q - shift) * inv_scale`; Gumbel:
-    /// sigma of the completed Q).
-    pub q_norm: Vec<f32>,
-    /// `[B, A]` exploration term per root action at the end of the search (+inf where unvisited
-    /// under UCT or (3-3)); `q_norm + explore` is the upper bound of Fig. 3-8. Gumbel: `g + ln pi`,
-    /// so `q_norm + explore` is Sequential Halving's score.
-    pub explore: Vec<f32>,
-    /// `[B, A]` the evaluator's root prior (its argmax is the network's choice).
-    pub prior: Vec<f32>,
-    /// `[B]` the evaluator's value of the root, V(root).
-    pub network_value: Vec<f32>,
-    /// `[B]` root mean value estimate V_hat (the value target).
-    pub root_value: Vec<f32>,
-    /// `[B]` mean of this search's root returns R_i.
-    pub return_mean: Vec<f32>,
-    /// `[B]` population variance of this search's root returns R_i.
-    pub return_var: Vec<f32>,
-    /// `[B]` simulations run by this search.
-    pub simulations: Vec<u32>,
-    /// `[B]` additional simulations of (4-1) (0 when none).
-    pub n_adt: Vec<u32>,
-    /// `[B]` R~_t, the root-return variance of (4-1).
-    pub variance: Vec<f32>,
-    /// `[B]` R~_roll, the variance baseline.
-    pub baseline: Vec<f32>,
-    /// `[B]` R~_t / R~_roll.
-    pub variance_ratio: Vec<f32>,
-    /// `[B]` tau used for the policy target.
-    pub tau: Vec<f32>,
-    /// `[B]` c used by this search.
-    pub c: Vec<f32>,
-    /// `[B]` H(pi_hat) in nats.
-    pub entropy: Vec<f32>,
-    /// `[B]` simulations that found the tree full.
-    pub overflow: Vec<u32>,
-    /// `[B]` nodes in the tree after the search.
-    pub tree_nodes: Vec<u32>,
+/// Calls `$callback!` with the one list of the result columns: per column its Rust name, its
+/// Python name, its element type (`u32` or `f32`), its width per tree (`tree`: `[B]`, `action`:
+/// `[B, A]`) and its documentation. [`Results`], [`TreeResult`], [`RESULT_COLUMNS`] and the Python
+/// bindings' `PlanResult` (getters, `tree(t)`) are all generated from it, so a new column is added
+/// here and nowhere else.
+#[macro_export]
+macro_rules! with_result_columns {
+    ($callback:ident) => {
+        $callback! {
+            action, action, u32, tree,
+                "the action taken: most root visits (ties by the tie-break rule); Gumbel: Sequential Halving's survivor";
+            policy, policy, f32, action,
+                "policy target pi_hat = n^tau / sum n^tau (2-13); Gumbel: the improved policy softmax(logits + sigma(completed Q))";
+            visits, visit_counts, u32, action,
+                "root visit counts n(root, a), what tree reuse carried over included";
+            q, q, f32, action,
+                "root Q, raw (the initial value where unvisited; Gumbel: the completed Q, v_mix where unvisited)";
+            q_norm, q_norm, f32, action,
+                "root Q normalized as the tree policy saw it ((Q - shift) * inv_scale; Gumbel: sigma of the completed Q)";
+            explore, explore, f32, action,
+                "exploration term per root action at the end of the search (+inf where unvisited under UCT or (3-3)); q_norm + explore is the upper bound of Fig. 3-8; Gumbel: g + ln pi";
+            prior, prior, f32, action,
+                "the evaluator's root prior (its argmax is the network's choice)";
+            network_value, network_value, f32, tree,
+                "the evaluator's value of the root, V(root)";
+            root_value, root_value, f32, tree,
+                "root mean value estimate V_hat (the value target)";
+            return_mean, return_mean, f32, tree,
+                "mean of this search's root returns R_i";
+            return_var, return_var, f32, tree,
+                "population variance of this search's root returns R_i";
+            simulations, simulations, u32, tree,
+                "simulations run by this search (differs per tree with adaptive n_MCTS)";
+            n_adt, n_adt, u32, tree,
+                "additional simulations of (4-1) (0 when none)";
+            variance, variance, f32, tree,
+                "R~_t, the root-return variance of (4-1)";
+            baseline, baseline, f32, tree,
+                "R~_roll, the variance baseline (4-1)";
+            variance_ratio, variance_ratio, f32, tree,
+                "R~_t / R~_roll";
+            tau, tau, f32, tree,
+                "tau used for the policy target";
+            c, c, f32, tree,
+                "the exploration constant c of this search";
+            entropy, entropy, f32, tree,
+                "H(pi_hat) in nats";
+            overflow, overflow, u32, tree,
+                "simulations that found the tree full";
+            tree_nodes, tree_nodes, u32, tree,
+                "nodes in the tree after the search";
+        }
+    };
 }
+
+/// A column's values per tree in [`TreeResult`]: one value, or `[A]` of them.
+macro_rules! row_type {
+    (tree, $t:ty) => {
+        $t
+    };
+    (action, $t:ty) => {
+        Vec<$t>
+    };
+}
+
+/// The shape of a column, in symbols.
+macro_rules! shape_of {
+    (tree) => {
+        "[B]"
+    };
+    (action) => {
+        "[B, A]"
+    };
+}
+
+/// Values per tree of a column (1 or A).
+macro_rules! width_of {
+    (tree, $a:expr) => {
+        1
+    };
+    (action, $a:expr) => {
+        $a
+    };
+}
+
+/// Tree t's part of a column: its value, or its `[A]` row copied out.
+macro_rules! row_of {
+    (tree, $v:expr, $t:expr, $a:expr) => {
+        $v[$t]
+    };
+    (action, $v:expr, $t:expr, $a:expr) => {
+        $v[$t * $a..($t + 1) * $a].to_vec()
+    };
+}
+
+/// What [`RESULT_COLUMNS`] says of a column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ResultColumn {
+    /// The field of [`Results`] and [`TreeResult`].
+    pub name: &'static str,
+    /// Its name in Python (`PlanResult`, `tree(t)`).
+    pub python: &'static str,
+    /// `u32` or `f32` (int64 and float32 in Python).
+    pub dtype: &'static str,
+    /// `[B]` or `[B, A]`.
+    pub shape: &'static str,
+    /// What it holds.
+    pub doc: &'static str,
+}
+
+macro_rules! declare_results {
+    ($( $name:ident, $py:ident, $ty:ident, $w:ident, $doc:literal; )*) => {
+        /// Results of one search over B trees with A actions. Row t of a `[B, A]` array is tree
+        /// t. The columns are declared once, in [`with_result_columns!`].
+        #[derive(Clone, Debug, Default)]
+        pub struct Results {
+            /// B: trees.
+            pub trees: usize,
+            /// A: actions per node.
+            pub actions: usize,
+            $(
+                #[doc = concat!("`", shape_of!($w), "` ", $doc, ".")]
+                pub $name: Vec<$ty>,
+            )*
+        }
+
+        /// One tree's row of [`Results`] (each `[A]` array its row).
+        #[derive(Clone, Debug, PartialEq, Serialize)]
+        pub struct TreeResult {
+            $(
+                #[doc = concat!($doc, ".")]
+                pub $name: row_type!($w, $ty),
+            )*
+        }
+
+        /// Every result column: name, Python name, type, shape and meaning.
+        pub const RESULT_COLUMNS: &[ResultColumn] = &[
+            $(
+                ResultColumn {
+                    name: stringify!($name),
+                    python: stringify!($py),
+                    dtype: stringify!($ty),
+                    shape: shape_of!($w),
+                    doc: $doc,
+                },
+            )*
+        ];
+
+        impl Results {
+            /// Zeroed results for B trees and A actions.
+            pub fn new(trees: usize, actions: usize) -> Self {
+                Results {
+                    trees,
+                    actions,
+                    $( $name: vec![Default::default(); trees * width_of!($w, actions)], )*
+                }
+            }
+
+            /// Every array with its values per tree (1 or A).
+            fn columns_mut(&mut self) -> Vec<Column<'_>> {
+                let a = self.actions;
+                vec![ $( Column::from((&mut self.$name, width_of!($w, a))), )* ]
+            }
+
+            /// Tree t's row, copied out.
+            pub fn tree(&self, t: usize) -> TreeResult {
+                let a = self.actions;
+                TreeResult {
+                    $( $name: row_of!($w, self.$name, t, a), )*
+                }
+            }
+        }
+    };
+}
+
+with_result_columns!(declare_results);
 
 /// One array of [`Results`] and its values per tree.
 enum Column<'a> {
@@ -71,139 +191,19 @@ enum Column<'a> {
     F32(&'a mut Vec<f32>, usize),
 }
 
-/// One tree's row of [`Results`].
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TreeResult {
-    /// The action taken ([`Results::action`]).
-    pub action: u32,
-    /// `[A]` policy target pi_hat (2-13).
-    pub policy: Vec<f32>,
-    /// `[A]` root visit counts.
-    pub visits: Vec<u32>,
-    /// `[A]` root Q, raw.
-    pub q: Vec<f32>,
-    /// `[A]` root Q, normalized.
-    pub q_norm: Vec<f32>,
-    /// `[A]` exploration term per root action.
-    pub explore: Vec<f32>,
-    /// `[A]` the evaluator's root prior.
-    pub prior: Vec<f32>,
-    /// The evaluator's value of the root.
-    pub network_value: f32,
-    /// Root mean value estimate V_hat.
-    pub root_value: f32,
-    /// Mean of the root returns R_i.
-    pub return_mean: f32,
-    /// Population variance of the root returns R_i.
-    pub return_var: f32,
-    /// Simulations run.
-    pub simulations: u32,
-    /// Additional simulations of (4-1).
-    pub n_adt: u32,
-    /// R~_t (4-1).
-    pub variance: f32,
-    /// R~_roll (4-1).
-    pub baseline: f32,
-    /// R~_t / R~_roll.
-    pub variance_ratio: f32,
-    /// tau used.
-    pub tau: f32,
-    /// c used.
-    pub c: f32,
-    /// H(pi_hat) in nats.
-    pub entropy: f32,
-    /// Simulations that found the tree full.
-    pub overflow: u32,
-    /// Nodes in the tree after the search.
-    pub tree_nodes: u32,
+impl<'a> From<(&'a mut Vec<u32>, usize)> for Column<'a> {
+    fn from((v, w): (&'a mut Vec<u32>, usize)) -> Self {
+        Column::U32(v, w)
+    }
+}
+
+impl<'a> From<(&'a mut Vec<f32>, usize)> for Column<'a> {
+    fn from((v, w): (&'a mut Vec<f32>, usize)) -> Self {
+        Column::F32(v, w)
+    }
 }
 
 impl Results {
-    /// Zeroed results for B trees and A actions.
-    pub fn new(trees: usize, actions: usize) -> Self {
-        let ba = trees * actions;
-        Results {
-            trees,
-            actions,
-            action: vec![0; trees],
-            policy: vec![0.0; ba],
-            visits: vec![0; ba],
-            q: vec![0.0; ba],
-            q_norm: vec![0.0; ba],
-            explore: vec![0.0; ba],
-            prior: vec![0.0; ba],
-            network_value: vec![0.0; trees],
-            root_value: vec![0.0; trees],
-            return_mean: vec![0.0; trees],
-            return_var: vec![0.0; trees],
-            simulations: vec![0; trees],
-            n_adt: vec![0; trees],
-            variance: vec![0.0; trees],
-            baseline: vec![0.0; trees],
-            variance_ratio: vec![0.0; trees],
-            tau: vec![0.0; trees],
-            c: vec![0.0; trees],
-            entropy: vec![0.0; trees],
-            overflow: vec![0; trees],
-            tree_nodes: vec![0; trees],
-        }
-    }
-
-    /// Every array with its values per tree (1 or A). The destructuring names every field, so a
-    /// new array that is not listed here does not compile.
-    fn columns_mut(&mut self) -> [Column<'_>; 21] {
-        let Results {
-            trees: _,
-            actions,
-            action,
-            policy,
-            visits,
-            q,
-            q_norm,
-            explore,
-            prior,
-            network_value,
-            root_value,
-            return_mean,
-            return_var,
-            simulations,
-            n_adt,
-            variance,
-            baseline,
-            variance_ratio,
-            tau,
-            c,
-            entropy,
-            overflow,
-            tree_nodes,
-        } = self;
-        let a = *actions;
-        use Column::{F32, U32};
-        [
-            U32(action, 1),
-            F32(policy, a),
-            U32(visits, a),
-            F32(q, a),
-            F32(q_norm, a),
-            F32(explore, a),
-            F32(prior, a),
-            F32(network_value, 1),
-            F32(root_value, 1),
-            F32(return_mean, 1),
-            F32(return_var, 1),
-            U32(simulations, 1),
-            U32(n_adt, 1),
-            F32(variance, 1),
-            F32(baseline, 1),
-            F32(variance_ratio, 1),
-            F32(tau, 1),
-            F32(c, 1),
-            F32(entropy, 1),
-            U32(overflow, 1),
-            U32(tree_nodes, 1),
-        ]
-    }
-
     /// Copies every row of `part` (results of the same A) into rows `start..start + part.trees`:
     /// an executor fills ranges of trees in parallel, each into a `Results` of its own.
     pub fn copy_rows(&mut self, start: usize, part: &mut Results) {
@@ -225,34 +225,6 @@ impl Results {
                 (Column::F32(d, w), Column::F32(s, _)) => copy(d, s, start, len, w),
                 _ => unreachable!("both lists come from columns_mut"),
             }
-        }
-    }
-
-    /// Tree t's row, copied out.
-    pub fn tree(&self, t: usize) -> TreeResult {
-        let r = t * self.actions..(t + 1) * self.actions;
-        TreeResult {
-            action: self.action[t],
-            policy: self.policy[r.clone()].to_vec(),
-            visits: self.visits[r.clone()].to_vec(),
-            q: self.q[r.clone()].to_vec(),
-            q_norm: self.q_norm[r.clone()].to_vec(),
-            explore: self.explore[r.clone()].to_vec(),
-            prior: self.prior[r].to_vec(),
-            network_value: self.network_value[t],
-            root_value: self.root_value[t],
-            return_mean: self.return_mean[t],
-            return_var: self.return_var[t],
-            simulations: self.simulations[t],
-            n_adt: self.n_adt[t],
-            variance: self.variance[t],
-            baseline: self.baseline[t],
-            variance_ratio: self.variance_ratio[t],
-            tau: self.tau[t],
-            c: self.c[t],
-            entropy: self.entropy[t],
-            overflow: self.overflow[t],
-            tree_nodes: self.tree_nodes[t],
         }
     }
 

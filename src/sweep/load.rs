@@ -191,11 +191,6 @@ pub fn read_charges(dir: &Path) -> Result<Vec<Charges>> {
         idx("env_steps")?,
         idx("last_decision_sims")?,
     );
-    let num = |r: &[String], i: usize| -> f64 {
-        r.get(i)
-            .and_then(|v| v.trim().parse().ok())
-            .unwrap_or(f64::NAN)
-    };
     let mut cum = 0.0;
     Ok(rows
         .iter()
@@ -209,6 +204,13 @@ pub fn read_charges(dir: &Path) -> Result<Vec<Charges>> {
             }
         })
         .collect())
+}
+
+/// Field `i` of a CSV row as a number (NaN where it is missing or empty).
+fn num(r: &[String], i: usize) -> f64 {
+    r.get(i)
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(f64::NAN)
 }
 
 fn column(header: &[String], name: &str, path: &Path) -> Result<usize> {
@@ -237,11 +239,6 @@ pub fn read_episodes(dir: &Path) -> Result<Vec<EpisodePoint>> {
         idx("mean_root_variance")?,
         idx("mean_variance_baseline")?,
     );
-    let num = |r: &[String], i: usize| -> f64 {
-        r.get(i)
-            .and_then(|v| v.trim().parse().ok())
-            .unwrap_or(f64::NAN)
-    };
     let mut cum = 0.0;
     let mut out = Vec::with_capacity(rows.len());
     for r in &rows {

@@ -114,56 +114,29 @@ impl FromStr for Variant {
     }
 }
 
-/// Simulations per decision of a cell.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Sims {
-    /// A fixed n_MCTS.
-    Fixed(u32),
-    /// Adaptive n_MCTS (4-1) with the environment's Table A-1 values, and the adaptive
-    /// temperature (4-2), as Fig. 4-11 runs them (`adaptive`).
-    Adaptive,
-    /// Adaptive n_MCTS (4-1) alone, tau = 1: the racecar test of section 4-4-1 (`adaptive-n`).
-    AdaptiveN,
+/// The n_MCTS settings of a sweep's cells (what `grove sweep --n-mcts --adaptive` and
+/// `grove.sweep(n_mcts=, adaptive=)` ask for): `n_mcts` as given, and with `adaptive` an
+/// `adaptive` cell added, over the environment's default grid ([`default_grid`]) when `n_mcts`
+/// is empty (several environments then need an explicit list: their grids differ).
+pub fn sims_for(envs: &[String], n_mcts: &[String], adaptive: bool) -> Result<Vec<String>> {
+    let mut sims = n_mcts.to_vec();
+    if adaptive {
+        if sims.is_empty() {
+            if envs.len() > 1 {
+                return Err(Error::config(
+                    "adaptive with several environments needs an explicit n_mcts list (the default grids differ)",
+                ));
+            }
+            for env in envs {
+                sims.extend(default_grid(env).iter().map(|n| n.to_string()));
+            }
+        }
+        sims.push("adaptive".into());
+    }
+    Ok(sims)
 }
 
-impl Sims {
-    /// The fixed n_MCTS, or `None` for the adaptive settings.
-    pub fn fixed(self) -> Option<u32> {
-        match self {
-            Sims::Fixed(n) => Some(n),
-            Sims::Adaptive | Sims::AdaptiveN => None,
-        }
-    }
-}
-
-impl fmt::Display for Sims {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Sims::Fixed(n) => write!(f, "{n}"),
-            Sims::Adaptive => f.write_str("adaptive"),
-            Sims::AdaptiveN => f.write_str("adaptive-n"),
-        }
-    }
-}
-
-impl FromStr for Sims {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        let t = s.trim();
-        if t == "adaptive" {
-            return Ok(Sims::Adaptive);
-        }
-        if t == "adaptive-n" {
-            return Ok(Sims::AdaptiveN);
-        }
-        match t.parse::<u32>() {
-            Ok(n) if n > 0 => Ok(Sims::Fixed(n)),
-            _ => Err(Error::config(format!(
-                "n_MCTS `{s}` not understood: write a positive count, `adaptive` (4-1 and 4-2) or `adaptive-n` (4-1 alone)"
-            ))),
-        }
-    }
-}
+pub use crate::grid::Sims;
 
 /// The default n_MCTS grid of an environment family (the thesis's chapter-4 ranges).
 pub fn default_grid(env: &str) -> Vec<u32> {

@@ -537,40 +537,33 @@ impl TrainConfig {
     /// Every size a user can give against a sane maximum, and the memory they need together
     /// against the memory this machine has: checked before anything is allocated or spawned.
     fn check_sizes(&self) -> Result<()> {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let max_threads = (64 * cores).min(4096);
+        use crate::limits::{self as lim, check_max};
         let limits: [(&str, usize, usize); 7] = [
-            ("actors", self.actors, 1 << 16),
-            ("threads", self.threads, max_threads),
-            ("net.train_threads", self.net.train_threads, max_threads),
-            ("net.hidden", self.net.hidden, 1 << 14),
+            ("actors", self.actors, lim::MAX_ACTORS),
+            ("threads", self.threads, lim::max_threads()),
+            (
+                "net.train_threads",
+                self.net.train_threads,
+                lim::max_threads(),
+            ),
+            ("net.hidden", self.net.hidden, lim::MAX_HIDDEN),
             ("net.batch_size", self.net.batch_size, 1 << 20),
             ("replay_size", self.replay_size, 1 << 28),
             (
                 "n_MCTS (simulations per search)",
                 self.search.simulations.max_per_search() as usize,
-                1 << 20,
+                lim::MAX_SIMULATIONS,
             ),
         ];
         for (what, value, max) in limits {
-            if value > max {
-                return Err(Error::config(format!(
-                    "{what} = {value} is above the limit of {max}; lower it"
-                )));
-            }
+            check_max(what, value, max)?;
         }
         let need = self.memory_estimate()?;
-        if let Some(have) = available_memory() {
-            // Leave a quarter for the system, the allocator and what the estimate leaves out.
-            if need.total() > have / 4 * 3 {
-                return Err(Error::config(format!(
-                    "this run needs about {} of memory ({need}) but {} is available; lower actors, capacity, net.hidden or replay_size",
-                    human_bytes(need.total()),
-                    human_bytes(have)
-                )));
-            }
-        }
-        Ok(())
+        lim::check_memory(
+            need.total(),
+            format_args!("this run ({need})"),
+            "lower actors, capacity, net.hidden or replay_size",
+        )
     }
 
     /// What the run will hold in memory, estimated from the config alone (`grove train
@@ -644,30 +637,7 @@ impl std::fmt::Display for MemoryEstimate {
     }
 }
 
-/// `1.5 GiB`, `12.0 MiB`, `640 B`.
-pub fn human_bytes(b: usize) -> String {
-    let units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
-    let mut x = b as f64;
-    let mut u = 0;
-    while x >= 1024.0 && u + 1 < units.len() {
-        x /= 1024.0;
-        u += 1;
-    }
-    if u == 0 {
-        format!("{b} B")
-    } else {
-        format!("{x:.1} {}", units[u])
-    }
-}
-
-/// Memory available to new allocations, bytes (`MemAvailable` of /proc/meminfo; `None` where
-/// that cannot be read, and then no memory check is made).
-fn available_memory() -> Option<usize> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib.saturating_mul(1024))
-}
+pub use crate::limits::human_bytes;
 
 fn default_checkpoint_seconds() -> f64 {
     30.0

@@ -15,12 +15,14 @@ mod checkpoint;
 pub mod config;
 mod evaluate;
 mod names;
+mod overrides;
 mod records;
 pub mod replay;
 
 pub use config::{Budget, CostBudget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
 pub use evaluate::evaluate;
 pub use names::describe_sims;
+pub use overrides::{ConfigDoc, Overrides};
 pub use records::{
     DecisionRecord, EPISODE_COLUMNS, EpisodeRecord, Progress, Summary, TimeSplit, mean_last,
 };

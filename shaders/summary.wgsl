@@ -7,12 +7,13 @@
 // shift, inv_scale, sims_wanted and zeroed accumulators. A Gumbel search keeps the root's visit
 // counts, where Sequential Halving's phase begins, in root_noise[t, A..2A).
 //
-// summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 6A + 2]):
-// [0, A) n(root, a) (as f32, exact below 2^24), [A, 2A) Q (the initial value where unvisited),
-// [2A, 3A) normalized Q, [3A, 4A) the exploration term (+inf where infinite), [4A, 5A) the root
-// prior, [5A] the root's mean value V_hat, [5A + 1] its network value V(root), [5A + 2, 6A + 2)
-// (Gumbel) the root's visits at the phase start. The host derives the action, pi_hat (2-13) or
-// Gumbel's improved policy, and the entropy.
+// summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 6A + 2],
+// laid out by the SUM_* codes of the prelude, `layout::SummaryRow` on the host): n(root, a) (as
+// f32, exact below 2^24), Q (the initial value where unvisited), normalized Q, the exploration
+// term (+inf where infinite) and the root prior, A each from SUM_<column> * A; then at SUM_TAIL * A
+// the root's mean value V_hat, its network value V(root), and (Gumbel) the root's visits at the
+// phase start. The host derives the action, pi_hat (2-13) or Gumbel's improved policy, and the
+// entropy.
 
 @compute @workgroup_size(WORKGROUP)
 fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
@@ -67,7 +68,7 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         return;
     }
     let a = P.a;
-    let row = t * (6u * a + 2u);
+    let row = t * ((SUM_TAIL + 1u) * a + 2u);
     let g = node_at(t, 0u);
     // The root priors without this search's noise (search::finish_search restores them too).
     if P.noise != 0u {
@@ -96,15 +97,15 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         if !infinite_bonus(n_sa) {
             u = explore_term(trees[t].c, ln_ns, sqrt_ns, n_sa, p);
         }
-        out[row + k] = f32(n_sa);
-        out[row + a + k] = q;
-        out[row + 2u * a + k] = (q - norm.x) * norm.y;
-        out[row + 3u * a + k] = u;
-        out[row + 4u * a + k] = p;
+        out[row + SUM_VISITS * a + k] = f32(n_sa);
+        out[row + SUM_Q * a + k] = q;
+        out[row + SUM_Q_NORM * a + k] = (q - norm.x) * norm.y;
+        out[row + SUM_EXPLORE * a + k] = u;
+        out[row + SUM_PRIOR * a + k] = p;
     }
-    out[row + 5u * a] = v;
-    out[row + 5u * a + 1u] = raw_value[g];
+    out[row + SUM_TAIL * a] = v;
+    out[row + SUM_TAIL * a + 1u] = raw_value[g];
     for (var k = 0u; k < a; k++) {
-        out[row + 5u * a + 2u + k] = root_noise[t * 2u * a + a + k];
+        out[row + SUM_TAIL * a + 2u + k] = root_noise[t * 2u * a + a + k];
     }
 }

@@ -70,11 +70,12 @@ impl CostBudget {
     /// Every price finite and >= 0, the simulation's and the budget > 0.
     pub fn check(&self) -> Result<()> {
         let ok = |x: f64| x.is_finite() && x >= 0.0;
-        if !(ok(self.cost) && self.cost > 0.0)
-            || !(ok(self.simulation) && self.simulation > 0.0)
-            || !ok(self.train_step)
-            || !ok(self.env_step)
-        {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        let valid = positive(self.cost)
+            && positive(self.simulation)
+            && ok(self.train_step)
+            && ok(self.env_step);
+        if !valid {
             return Err(Error::config(format!(
                 "cost budget {self} is not valid: cost and simulation must be positive, train_step and env_step >= 0 (all finite)"
             )));

@@ -3,11 +3,14 @@
 //! [`Params`] (binding 0) and the read-only buffers; the storage buffer of row `i` of [`STORAGE`]
 //! is binding `i + 1` of its group (shapes and element types are declared there, once). The forest's arrays lie in
 //! the context's [`ForestLayout`]; [`Buffers::upload`] and [`Buffers::download`] convert from and
-//! to the CPU's.
+//! to the CPU's. Every buffer grove makes is made here: [`GpuContext::storage`],
+//! [`GpuContext::uniform`] and the readback of [`GpuContext::submit_and_read`].
 
+use super::choices::ForestLayout;
 use super::device::GpuContext;
-use super::layout::{Dim, Dims, ForestLayout, GROUP_READ, GROUP_WRITTEN};
-pub use super::layout::{Params, STORAGE, Storage, TABLE_LEN, TreeGpu};
+use super::layout::{
+    Dim, Dims, GROUP_READ, GROUP_WRITTEN, Params, STORAGE, Storage, TABLE_LEN, WORKGROUP,
+};
 use crate::error::{Error, Result};
 use crate::forest::{Forest, Shape};
 
@@ -117,7 +120,7 @@ pub fn check_fits(ctx: &GpuContext, shape: Shape, weights: usize, hidden: usize)
             ctx.adapter.name
         )));
     }
-    let groups = (shape.trees as u64).div_ceil(super::layout::WORKGROUP as u64);
+    let groups = (shape.trees as u64).div_ceil(WORKGROUP as u64);
     let max_groups = ctx.limits.max_compute_workgroups_per_dimension as u64;
     if groups > max_groups * max_groups {
         return Err(Error::config(format!(
@@ -218,8 +221,8 @@ impl Buffers {
         let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let layout_of_forest = ctx.forest_layout;
         let storage = Storage::create(
-            ctx,
             &dims(shape, layout_of_forest, obs, weights, window, hidden),
+            |name, bytes| ctx.storage(name, bytes),
         );
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(Error::device(format!(
@@ -304,5 +307,87 @@ impl Buffers {
             }
         }
         Ok(forest)
+    }
+}
+
+/// Every buffer grove makes on a device: storage, uniform and readback.
+impl GpuContext {
+    /// A storage buffer holding `data` (also usable as copy source and destination).
+    pub fn storage<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        // wgpu rejects zero-sized bindings: keep at least one word.
+        let pad = [0u8; 4];
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: if bytes.is_empty() { &pad } else { bytes },
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// A uniform buffer holding `value`.
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// Copies `buffers` (each whole) into one staging buffer in `encoder`'s order, submits the
+    /// encoder and blocks until the copies are mapped; returns each buffer's bytes.
+    pub fn submit_and_read(
+        &self,
+        mut encoder: wgpu::CommandEncoder,
+        buffers: &[&wgpu::Buffer],
+    ) -> Result<Vec<Vec<u8>>> {
+        let total: u64 = buffers.iter().map(|b| b.size()).sum();
+        // One staging buffer for the context, grown when a readback needs more (a search reads
+        // back the same buffers every time, so after the first it is never made again).
+        let mut slot = self.staging.lock().unwrap_or_else(|p| p.into_inner());
+        let staging = match slot.take() {
+            Some(b) if b.size() >= total => b,
+            _ => self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("grove readback"),
+                size: total.max(4),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        };
+        let mut offset = 0;
+        for b in buffers {
+            encoder.copy_buffer_to_buffer(b, 0, &staging, offset, b.size());
+            offset += b.size();
+        }
+        self.queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, ..total.max(4), move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::device("the readback was cancelled"))?
+            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
+        let view = staging
+            .get_mapped_range(..total.max(4))
+            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
+        let mut out = Vec::with_capacity(buffers.len());
+        let mut offset = 0usize;
+        for b in buffers {
+            let n = b.size() as usize;
+            out.push(view[offset..offset + n].to_vec());
+            offset += n;
+        }
+        drop(view);
+        staging.unmap();
+        *slot = Some(staging);
+        Ok(out)
     }
 }

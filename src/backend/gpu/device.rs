@@ -2,41 +2,12 @@
 //! requested with that adapter's own limits (so a search may bind 20+ storage buffers per stage and
 //! use large workgroups, e.g. 32 buffers and 1024 invocations on Mesa's llvmpipe).
 
-use super::layout::ForestLayout;
-use super::pipelines::MlpKernel;
+use super::choices::{AdapterChoice, ForestLayout, MlpKernel};
 use crate::error::{Error, Result};
 use std::fmt;
 
 /// How to get a software adapter on a machine without a GPU.
 pub const INSTALL_HINT: &str = "install a Vulkan driver: on Debian/Ubuntu `apt-get install -y mesa-vulkan-drivers libvulkan1` gives Mesa's llvmpipe (lavapipe) software adapter";
-
-/// Which adapter to use.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum AdapterChoice {
-    /// A hardware GPU when there is one (discrete first, then integrated, virtual, other), else
-    /// the software adapter.
-    #[default]
-    Auto,
-    /// Hardware GPUs only.
-    Hardware,
-    /// The software adapter only (`--adapter software`): Mesa llvmpipe/lavapipe, WARP, SwiftShader.
-    Software,
-}
-
-impl AdapterChoice {
-    /// Parses `auto`, `hardware` (or `gpu`) and `software` (or `cpu`, `fallback`).
-    pub fn parse(s: &str) -> Result<Self> {
-        crate::error::check_name("adapter", s)?;
-        match s.to_ascii_lowercase().as_str() {
-            "auto" => Ok(AdapterChoice::Auto),
-            "hardware" | "gpu" => Ok(AdapterChoice::Hardware),
-            "software" | "cpu" | "fallback" => Ok(AdapterChoice::Software),
-            other => Err(Error::config(format!(
-                "unknown adapter `{other}`; valid: auto, hardware, software"
-            ))),
-        }
-    }
-}
 
 /// One adapter as `grove info` lists it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -156,9 +127,9 @@ pub struct GpuContext {
     /// Which kernels evaluate an MLP on this device (`GROVE_GPU_MLP`, or
     /// [`MlpKernel::for_adapter`]'s choice).
     pub mlp_kernel: MlpKernel,
-    /// The readback buffer of [`GpuContext::submit_and_read`], kept between calls (made again
-    /// only when a readback needs more room).
-    staging: std::sync::Mutex<Option<wgpu::Buffer>>,
+    /// The readback buffer of [`GpuContext::submit_and_read`] (`super::buffers`), kept between
+    /// calls (made again only when a readback needs more room).
+    pub(super) staging: std::sync::Mutex<Option<wgpu::Buffer>>,
 }
 
 impl fmt::Debug for GpuContext {
@@ -256,86 +227,5 @@ impl GpuContext {
             )));
         }
         Ok(module)
-    }
-}
-
-impl GpuContext {
-    /// A storage buffer holding `data` (also usable as copy source and destination).
-    pub fn storage<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
-        use wgpu::util::DeviceExt;
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        // wgpu rejects zero-sized bindings: keep at least one word.
-        let pad = [0u8; 4];
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: if bytes.is_empty() { &pad } else { bytes },
-                usage: wgpu::BufferUsages::STORAGE
-                    | wgpu::BufferUsages::COPY_SRC
-                    | wgpu::BufferUsages::COPY_DST,
-            })
-    }
-
-    /// A uniform buffer holding `value`.
-    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
-        use wgpu::util::DeviceExt;
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::bytes_of(value),
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            })
-    }
-
-    /// Copies `buffers` (each whole) into one staging buffer in `encoder`'s order, submits the
-    /// encoder and blocks until the copies are mapped; returns each buffer's bytes.
-    pub fn submit_and_read(
-        &self,
-        mut encoder: wgpu::CommandEncoder,
-        buffers: &[&wgpu::Buffer],
-    ) -> Result<Vec<Vec<u8>>> {
-        let total: u64 = buffers.iter().map(|b| b.size()).sum();
-        // One staging buffer for the context, grown when a readback needs more (a search reads
-        // back the same buffers every time, so after the first it is never made again).
-        let mut slot = self.staging.lock().unwrap_or_else(|p| p.into_inner());
-        let staging = match slot.take() {
-            Some(b) if b.size() >= total => b,
-            _ => self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("grove readback"),
-                size: total.max(4),
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
-        };
-        let mut offset = 0;
-        for b in buffers {
-            encoder.copy_buffer_to_buffer(b, 0, &staging, offset, b.size());
-            offset += b.size();
-        }
-        self.queue.submit([encoder.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, ..total.max(4), move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::device(format!("lost while waiting: {e}")))?;
-        rx.recv()
-            .map_err(|_| Error::device("the readback was cancelled"))?
-            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
-        let view = staging
-            .get_mapped_range(..total.max(4))
-            .map_err(|e| Error::device(format!("the readback failed: {e}")))?;
-        let mut out = Vec::with_capacity(buffers.len());
-        let mut offset = 0usize;
-        for b in buffers {
-            let n = b.size() as usize;
-            out.push(view[offset..offset + n].to_vec());
-            offset += n;
-        }
-        drop(view);
-        staging.unmap();
-        *slot = Some(staging);
-        Ok(out)
     }
 }

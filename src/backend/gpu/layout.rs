@@ -11,6 +11,7 @@
 //! trees innermost in blocks of [`TREE_BLOCK`] (`Blocked`), which the host converts to and from
 //! on upload and download. Every other array is row-major, `[t * S + k]`.
 
+pub use super::choices::ForestLayout;
 use std::fmt::Write;
 
 /// Threads per workgroup of every one-thread-per-tree kernel (and of the MLP kernel's rows).
@@ -94,11 +95,6 @@ pub fn mlp_offset(name: &str, o: usize, h: usize, a: usize) -> usize {
         .map(|(_, n)| n)
         .sum()
 }
-
-/// The widest hidden layer `shaders/mlp_lanes.wgsl` takes: its k steps are written out for h and
-/// its compile time grows faster than h (on llvmpipe about 0.7 s at h = 33, 2.5 s at 256, 3 s at
-/// 300, and 100 s at 512); wider networks use the tiled GEMM.
-pub const LANES_HIDDEN_MAX: usize = 320;
 
 /// The constants `shaders/mlp_lanes.wgsl` is compiled with for an MLP of O = `o`, h = `h`,
 /// A = `a`: the three sizes and every parameter's offset in the weights (`LANES_W2`, ...).
@@ -200,6 +196,54 @@ codes! {
     KIND_TERMINAL = 1,
     /// `Tree::leaf_kind`: at the depth limit.
     KIND_DEPTH = 2,
+    /// The root summary row (`SummaryRow`): n(root, a) as f32 from `SUM_VISITS * A`.
+    SUM_VISITS = 0,
+    /// Root Q from `SUM_Q * A`.
+    SUM_Q = 1,
+    /// Normalized root Q from `SUM_Q_NORM * A`.
+    SUM_Q_NORM = 2,
+    /// The exploration term from `SUM_EXPLORE * A`.
+    SUM_EXPLORE = 3,
+    /// The root prior from `SUM_PRIOR * A`.
+    SUM_PRIOR = 4,
+    /// V_hat at `SUM_TAIL * A`, V(root) at `SUM_TAIL * A + 1`, then (Gumbel) the root's visits
+    /// at the phase start, `A` of them, from `SUM_TAIL * A + 2`.
+    SUM_TAIL = 5,
+}
+
+/// The root summary row the `summary` kernel writes per tree (`out` `[B, 6A + 2]`,
+/// shaders/summary.wgsl), declared once: the WGSL reads the same `SUM_*` codes from the prelude.
+#[derive(Clone, Copy, Debug)]
+pub struct SummaryRow {
+    /// A.
+    pub a: usize,
+}
+
+impl SummaryRow {
+    /// Floats per tree: 6 A + 2.
+    pub const fn width(self) -> usize {
+        (SUM_TAIL as usize + 1) * self.a + 2
+    }
+
+    /// Where action `k` of the `[A]` column `column` (a `SUM_*` code below `SUM_TAIL`) lies.
+    pub const fn at(self, column: u32, k: usize) -> usize {
+        column as usize * self.a + k
+    }
+
+    /// V_hat, the root's mean value.
+    pub const fn root_value(self) -> usize {
+        SUM_TAIL as usize * self.a
+    }
+
+    /// V(root), the network's value.
+    pub const fn network_value(self) -> usize {
+        SUM_TAIL as usize * self.a + 1
+    }
+
+    /// Action `k` of the root's visits at the phase start (Gumbel).
+    pub const fn phase_start(self, k: usize) -> usize {
+        SUM_TAIL as usize * self.a + 2 + k
+    }
 }
 
 /// A `#[repr(C)]` struct of 4-byte scalars shared with WGSL: the Rust struct, its WGSL
@@ -373,52 +417,9 @@ device_struct! {
     }
 }
 
-/// How the forest's node and edge arrays lie on the device (the shaders index them only through
-/// `node_at`, `edge_at` and `state_at` of `shaders/common.wgsl`, which read `TREE_BLOCK`).
-///
-/// Element `j` (of `m` per node: 1, A or S) of node `i` of tree `t`, with N nodes per tree, is at
-/// `(((t / K) * N + i) * m + j) * K + t % K` for a block of K trees: `Rows` is K = 1, the CPU's
-/// `[B, N, m]`; `Blocked` is K = [`TREE_BLOCK`], `[B / K, N, m, K]` with B padded to a multiple
-/// of K, so that the threads of a one-thread-per-tree kernel, which serve neighbouring trees and
-/// stand at the same node and edge in lockstep far more often than not (the root, each wave's
-/// first levels), read and write neighbouring words: one memory transaction per warp where `Rows`
-/// takes one per thread (nodes of neighbouring trees are `N m` words apart there).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ForestLayout {
-    /// Tree-major, as [`crate::forest::Forest`] (K = 1).
-    Rows,
-    /// Trees innermost in blocks of [`TREE_BLOCK`].
-    Blocked,
-}
-
+/// Where [`ForestLayout`] puts each word of the forest's arrays (the choice itself is in
+/// [`super::choices`]).
 impl ForestLayout {
-    /// The environment variable `GROVE_GPU_LAYOUT` (`blocked` or `rows`) if set, else the layout
-    /// for this adapter: blocked on hardware, where a warp's 32 reads of one field coalesce into
-    /// one transaction; rows on a software adapter, whose SIMD lanes gather word by word either
-    /// way (on llvmpipe the two run within noise of each other, docs/performance.md).
-    pub fn for_adapter(software: bool) -> crate::error::Result<Self> {
-        match std::env::var("GROVE_GPU_LAYOUT").as_deref() {
-            Err(_) | Ok("") => Ok(if software {
-                ForestLayout::Rows
-            } else {
-                ForestLayout::Blocked
-            }),
-            Ok(name) if name == ForestLayout::Blocked.name() => Ok(ForestLayout::Blocked),
-            Ok(name) if name == ForestLayout::Rows.name() => Ok(ForestLayout::Rows),
-            Ok(other) => Err(crate::error::Error::config(format!(
-                "GROVE_GPU_LAYOUT = `{other}` names no forest layout; use `blocked` or `rows` (unset: blocked on a hardware adapter, rows on a software one)"
-            ))),
-        }
-    }
-
-    /// Its name, as `GROVE_GPU_LAYOUT` takes it.
-    pub const fn name(self) -> &'static str {
-        match self {
-            ForestLayout::Rows => "rows",
-            ForestLayout::Blocked => "blocked",
-        }
-    }
-
     /// K: trees per block.
     pub const fn block(self) -> usize {
         match self {
@@ -540,7 +541,7 @@ impl Dims {
                 Dim::W => self.w.max(1),
                 Dim::K => self.k.max(1),
                 Dim::H => self.h.max(1),
-                Dim::Summary => 6 * self.a + 2,
+                Dim::Summary => SummaryRow { a: self.a }.width(),
             })
             .product()
     }
@@ -637,13 +638,16 @@ macro_rules! storage_buffers {
         )+];
 
         impl Storage {
-            /// Every buffer of `dims`, filled with its initial value.
-            pub fn create(ctx: &super::device::GpuContext, dims: &Dims) -> Self {
+            /// Every buffer of `dims`, filled with its initial value: `make(name, bytes)` creates
+            /// each one ([`super::buffers`]).
+            pub fn create(
+                dims: &Dims,
+                mut make: impl FnMut(&'static str, &[u8]) -> wgpu::Buffer,
+            ) -> Self {
                 Storage {
-                    $( $name: ctx.storage::<$elem>(
-                        stringify!($name),
+                    $( $name: make(stringify!($name), bytemuck::cast_slice::<$elem, u8>(
                         &vec![$init; dims.len(&[$(Dim::$dim),+])],
-                    ), )+
+                    )), )+
                 }
             }
 

@@ -16,9 +16,13 @@
 //! On a software adapter the GPU executor keeps every kernel inside [`SOFTWARE_LOOP_LIMIT`]: the
 //! forest's capacity at most [`max_capacity`] (a growing forest stops growing there, and tree
 //! reuse then keeps what fits, counted as trimmed), and the uniform search's dispatches of at most
-//! [`sim_chunk`] simulations.
+//! [`sim_chunk`] simulations; `CapacityBound` applies both to one executor.
 
-use super::layout::{MLP_HIDDEN_MAX, MLP_OUTPUTS_MAX, SIM_CHUNK};
+use super::device::GpuContext;
+use super::layout::{MLP_HIDDEN_MAX, MLP_OUTPUTS_MAX, MLP_ROWS_HIDDEN_MAX, Params, SIM_CHUNK};
+use crate::env::BatchEnv;
+use crate::error::{Error, Result};
+use crate::search::{Baseline, SearchConfig, Simulations};
 
 /// Loop iterations one invocation may run on llvmpipe (`LP_MAX_TGSI_LOOP_ITERATIONS`).
 pub const SOFTWARE_LOOP_LIMIT: u64 = 65535;
@@ -91,7 +95,7 @@ impl LoopShape {
     /// and 32 x 5 multiply-add iterations per step of 32, then the 8 x 8 outputs). The lanes kernel
     /// (`shaders/mlp_lanes.wgsl`) has no loop but its 16 stores, far below all of these.
     pub fn mlp(&self, h: u64) -> u64 {
-        let rows = if h <= super::layout::MLP_ROWS_HIDDEN_MAX as u64 {
+        let rows = if h <= MLP_ROWS_HIDDEN_MAX as u64 {
             self.o * h + h + h * h + (self.a + 1) * h
         } else {
             0
@@ -132,6 +136,95 @@ pub fn sim_chunk(shape: &LoopShape, n: u64) -> u32 {
 /// MLP kernel's loops are bounded by the network alone.
 pub fn mlp_fits(shape: &LoopShape) -> bool {
     shape.mlp(MLP_HIDDEN_MAX as u64) <= SOFTWARE_LOOP_LIMIT
+}
+
+/// What bounds a forest's capacity on this device: nothing, or on a software adapter its loop
+/// limit ([`max_capacity`]), for the loops of `env` searched with `cfg`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct CapacityBound {
+    /// The sizes the loop bounds depend on.
+    loops: LoopShape,
+    /// The most nodes per tree (`usize::MAX` on hardware).
+    pub(super) max: usize,
+    /// The adapter is a software one (the bound applies).
+    software: bool,
+}
+
+impl CapacityBound {
+    /// The bound for `env` and `cfg` on `ctx`, with the MLP's heads run per tree at the end of each
+    /// wave when `heads_hidden` > 0 (`wave_step_heads`, the batched MLP of that hidden width).
+    pub(super) fn new(
+        ctx: &GpuContext,
+        env: &dyn BatchEnv,
+        cfg: &SearchConfig,
+        heads_hidden: usize,
+    ) -> Self {
+        let k = match cfg.simulations {
+            Simulations::Adaptive {
+                baseline: Baseline::Window { k },
+                ..
+            } => k,
+            _ => 0,
+        };
+        let a = env.num_actions() as u64;
+        let loops = LoopShape {
+            a,
+            s: env.state_size() as u64,
+            o: env.obs_size() as u64,
+            k: k as u64,
+            max_depth: cfg.max_depth as u64,
+            heads: LoopShape::heads(heads_hidden as u64, a),
+        };
+        let software = ctx.adapter.software;
+        let max = if software {
+            max_capacity(&loops)
+        } else {
+            usize::MAX
+        };
+        CapacityBound {
+            loops,
+            max,
+            software,
+        }
+    }
+
+    /// The capacity to start with: `cfg`'s, or where that passes the bound, the bound for a
+    /// growing forest that can still hold one search; otherwise an error naming the limit.
+    pub(super) fn start(&self, ctx: &GpuContext, cfg: &SearchConfig) -> Result<usize> {
+        let wanted = cfg.resolved_capacity();
+        let one_search = cfg.simulations.max_per_search() as usize + 1;
+        if wanted > self.max && cfg.grows() && one_search <= self.max {
+            return Ok(self.max);
+        }
+        self.check(ctx, wanted)?;
+        Ok(wanted)
+    }
+
+    /// An error naming the limit where `capacity` passes the bound (a forest loaded from a
+    /// checkpoint, say).
+    pub(super) fn check(&self, ctx: &GpuContext, capacity: usize) -> Result<()> {
+        if capacity <= self.max {
+            return Ok(());
+        }
+        let l = &self.loops;
+        Err(Error::config(format!(
+            "GPU adapter {} is a software adapter, and grove keeps every shader invocation within Mesa llvmpipe's {} loop iterations (past them llvmpipe ends the loops silently); with A = {}, S = {} and max_depth = {} a tree may hold at most {} nodes there, and this forest needs {capacity} per tree; lower n_MCTS or `capacity` (or max_depth), or use a hardware adapter or the CPU backend",
+            ctx.adapter.name, SOFTWARE_LOOP_LIMIT, l.a, l.s, l.max_depth, self.max
+        )))
+    }
+
+    /// The parameters that follow from trees of `capacity` nodes: N, the kept subtree's most nodes
+    /// and the simulations per `simulate.wgsl` dispatch (`SIM_CHUNK`, or on a software adapter
+    /// as many as its loop limit allows).
+    pub(super) fn apply(&self, cfg: &SearchConfig, params: &mut Params, capacity: usize) {
+        params.n = capacity as u32;
+        params.kept_max = cfg.kept_max_within(capacity, self.max) as u32;
+        params.sim_chunk = if self.software {
+            sim_chunk(&self.loops, capacity as u64)
+        } else {
+            SIM_CHUNK
+        };
+    }
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 use super::buffers::Buffers;
 use super::device::GpuContext;
 use super::envs::env_glue;
+use super::layout::{WORKGROUP, lanes_constants, wgsl_prelude};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::MlpShape;
@@ -37,79 +38,6 @@ pub const FOREST_WGSL: &str = include_str!("../../../shaders/forest.wgsl");
 /// `shaders/simulate.wgsl`: phases fused into fewer dispatches (up to `SIM_CHUNK` uniform
 /// simulations in one; backup, select and expand between two MLP evaluations in one).
 pub const SIMULATE_WGSL: &str = include_str!("../../../shaders/simulate.wgsl");
-
-/// Which kernels evaluate the MLP on the device: the environment variable `GROVE_GPU_MLP`
-/// (`tiled`, `lanes`, `rows` or `per-tree`), read when a [`GpuContext`] is made
-/// ([`GpuContext::with_choices`] sets another). Unset, it is [`MlpKernel::for_adapter`]'s choice.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MlpKernel {
-    /// `shaders/mlp.wgsl`: three batched passes over all trees, the hidden layer a tiled GEMM
-    /// (the default on a hardware adapter).
-    Tiled,
-    /// The same passes with the hidden layer from `shaders/mlp_lanes.wgsl`: one thread per tree
-    /// and 16 units per dispatch, the sum along h written out for the network's width and every
-    /// weight's address a constant (the default on a software adapter that has immediates, for
-    /// h <= [`super::layout::LANES_HIDDEN_MAX`]; wider networks use the tiled GEMM).
-    Lanes,
-    /// The same passes with the GEMM one thread per tree (`mlp_hidden_rows`).
-    Rows,
-    /// `shaders/evaluate.wgsl`: one matrix-vector product per tree (the kernel before the tiled
-    /// one, kept to compare against).
-    PerTree,
-}
-
-impl MlpKernel {
-    /// Every kernel.
-    pub const ALL: [MlpKernel; 4] = [
-        MlpKernel::Tiled,
-        MlpKernel::Lanes,
-        MlpKernel::Rows,
-        MlpKernel::PerTree,
-    ];
-
-    /// Its name, as `GROVE_GPU_MLP` takes it.
-    pub const fn name(self) -> &'static str {
-        match self {
-            MlpKernel::Tiled => "tiled",
-            MlpKernel::Lanes => "lanes",
-            MlpKernel::Rows => "rows",
-            MlpKernel::PerTree => "per-tree",
-        }
-    }
-
-    /// The kernel for an adapter: `lanes` on a software adapter with immediates (on llvmpipe its
-    /// hidden layer runs at 2.6x the tiled GEMM's rate and the search at 2.0 - 2.2x,
-    /// docs/performance.md), `tiled` elsewhere.
-    pub fn for_adapter(software: bool, immediates: bool) -> Self {
-        if software && immediates {
-            MlpKernel::Lanes
-        } else {
-            MlpKernel::Tiled
-        }
-    }
-
-    /// The choice `GROVE_GPU_MLP` names (unset or empty: `None`, the adapter's choice). Whether
-    /// the device can run it (`lanes` needs immediates) is checked by an MLP search.
-    pub fn from_env() -> Result<Option<Self>> {
-        match std::env::var("GROVE_GPU_MLP").as_deref() {
-            Err(_) | Ok("") => Ok(None),
-            Ok(name) if let Some(&k) = Self::ALL.iter().find(|k| k.name() == name) => Ok(Some(k)),
-            Ok(other) => Err(Error::config(format!(
-                "GROVE_GPU_MLP = `{other}` names no GPU MLP kernel; use `tiled`, `lanes`, `rows` or \
-                 `per-tree`, or leave it unset for the adapter's choice"
-            ))),
-        }
-    }
-
-    /// The kernel a search of network `m` runs when this one is chosen: `lanes` past
-    /// [`super::layout::LANES_HIDDEN_MAX`] falls back to `tiled`.
-    pub fn for_shape(self, m: MlpShape) -> Self {
-        match self {
-            MlpKernel::Lanes if m.hidden > super::layout::LANES_HIDDEN_MAX => MlpKernel::Tiled,
-            k => k,
-        }
-    }
-}
 
 /// Every kernel grove dispatches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -206,7 +134,7 @@ impl Kernel {
     /// tree in workgroups of `WORKGROUP`, except where the kernel's docs say otherwise
     /// ([`Kernel::MlpHiddenLanes`] runs h / 16 dispatches of this size).
     fn groups(self, b: usize, h: usize) -> u64 {
-        let (b, h, wg) = (b as u64, h.max(1) as u64, super::layout::WORKGROUP as u64);
+        let (b, h, wg) = (b as u64, h.max(1) as u64, WORKGROUP as u64);
         match self {
             Kernel::EvaluateMlp => b,
             Kernel::MlpInput => (b * h).div_ceil(wg),
@@ -259,7 +187,7 @@ impl Pipelines {
         mlp: Option<MlpShape>,
     ) -> Result<Self> {
         let glue = env_glue(env)?;
-        let prelude = super::layout::wgsl_prelude(bufs.forest_layout);
+        let prelude = wgsl_prelude(bufs.forest_layout);
         let pipeline_layout = |immediate_size| {
             ctx.device
                 .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -282,7 +210,7 @@ impl Pipelines {
             };
             if !modules.contains_key(file) {
                 let constants = match (lanes, mlp) {
-                    (true, Some(m)) => super::layout::lanes_constants(m.obs, m.hidden, m.actions),
+                    (true, Some(m)) => lanes_constants(m.obs, m.hidden, m.actions),
                     (true, None) => {
                         return Err(Error::config(format!(
                             "the GPU kernel `{entry}` is compiled for a network; none was given"
@@ -354,37 +282,5 @@ pub fn dispatch(
         }
     } else {
         pass.dispatch_workgroups(x.max(1), y, 1);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::eval::Activation;
-
-    /// `lanes` on a software adapter that has immediates, `tiled` otherwise; `lanes` falls back
-    /// to `tiled` past its widest layer.
-    #[test]
-    fn the_mlp_kernel_follows_the_adapter_and_the_width() {
-        assert_eq!(MlpKernel::for_adapter(true, true), MlpKernel::Lanes);
-        assert_eq!(MlpKernel::for_adapter(true, false), MlpKernel::Tiled);
-        assert_eq!(MlpKernel::for_adapter(false, true), MlpKernel::Tiled);
-        let shape = |hidden| MlpShape {
-            obs: 4,
-            hidden,
-            actions: 2,
-            activation: Activation::Elu,
-        };
-        let max = super::super::layout::LANES_HIDDEN_MAX;
-        assert_eq!(MlpKernel::Lanes.for_shape(shape(max)), MlpKernel::Lanes);
-        assert_eq!(MlpKernel::Lanes.for_shape(shape(max + 1)), MlpKernel::Tiled);
-        assert_eq!(MlpKernel::Rows.for_shape(shape(max + 1)), MlpKernel::Rows);
-        // Every name parses back to its kernel.
-        for k in MlpKernel::ALL {
-            assert_eq!(
-                MlpKernel::ALL.iter().find(|j| j.name() == k.name()),
-                Some(&k)
-            );
-        }
     }
 }

@@ -213,3 +213,69 @@ pub fn weights_file(path: &Path) -> Result<PathBuf> {
     }
     Ok(file)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_settings_and_their_errors() {
+        assert_eq!("MLP".parse::<EvaluatorKind>().unwrap(), EvaluatorKind::Mlp);
+        let e = "mpl".parse::<EvaluatorKind>().unwrap_err().to_string();
+        assert!(
+            e.contains("evaluator `mpl`") && e.contains("\"rollout\""),
+            "{e}"
+        );
+        let env: Arc<dyn BatchEnv> = Arc::from(crate::env::make("cartpole").unwrap());
+        let cfg = SearchConfig::preset("thesis").unwrap();
+        for kind in EvaluatorKind::ALL {
+            let spec = EvaluatorSpec {
+                hidden: Some(8),
+                ..EvaluatorSpec::new(kind)
+            };
+            assert_eq!(spec.build(&env, &cfg).unwrap().name().is_empty(), false);
+        }
+        let with_weights = EvaluatorSpec {
+            weights: Some("x.safetensors".into()),
+            ..EvaluatorSpec::new(EvaluatorKind::Uniform)
+        };
+        let e = with_weights.build(&env, &cfg).err().unwrap().to_string();
+        assert!(e.contains("weights= loads the built-in network"), "{e}");
+        let missing = EvaluatorSpec {
+            weights: Some("/nonexistent/w.safetensors".into()),
+            ..EvaluatorSpec::new(EvaluatorKind::Mlp)
+        };
+        let e = missing.mlp(env.as_ref()).unwrap_err();
+        assert!(
+            matches!(&e, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound)
+        );
+        assert!(e.to_string().contains("no such weights file"));
+        let deep = EvaluatorSpec {
+            rollout_depth: 0,
+            ..EvaluatorSpec::new(EvaluatorKind::Rollout)
+        };
+        assert!(
+            deep.build(&env, &cfg)
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("rollout_depth = 0")
+        );
+        let wide = EvaluatorSpec {
+            hidden: Some(MAX_HIDDEN + 1),
+            ..EvaluatorSpec::new(EvaluatorKind::Mlp)
+        };
+        assert!(
+            wide.mlp(env.as_ref())
+                .unwrap_err()
+                .to_string()
+                .contains("hidden =")
+        );
+        assert!(
+            parse_activation("gelu")
+                .unwrap_err()
+                .to_string()
+                .contains("valid: elu, relu, tanh")
+        );
+    }
+}

@@ -600,3 +600,25 @@ pub fn read_spec(dir: &Path) -> Result<Option<SweepSpec>> {
         .map(Some)
         .map_err(|e| Error::config(format!("{}: {e}", path.display())))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sims_for_adds_adaptive_over_the_default_grid() {
+        let one = vec!["acrobot".to_string()];
+        assert_eq!(sims_for(&one, &["4".into()], false).unwrap(), vec!["4"]);
+        assert_eq!(
+            sims_for(&one, &[], true).unwrap(),
+            vec!["8", "16", "32", "64", "128", "adaptive"]
+        );
+        let two = vec!["acrobot".to_string(), "cartpole".to_string()];
+        let e = sims_for(&two, &[], true).unwrap_err().to_string();
+        assert!(e.contains("explicit n_mcts list"), "{e}");
+        assert_eq!(
+            sims_for(&two, &["8".into()], true).unwrap(),
+            vec!["8", "adaptive"]
+        );
+    }
+}

@@ -233,7 +233,7 @@ mod tests {
                 hidden: Some(8),
                 ..EvaluatorSpec::new(kind)
             };
-            assert_eq!(spec.build(&env, &cfg).unwrap().name().is_empty(), false);
+            assert!(!spec.build(&env, &cfg).unwrap().name().is_empty());
         }
         let with_weights = EvaluatorSpec {
             weights: Some("x.safetensors".into()),

@@ -78,6 +78,12 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Print every cell of the experiment (index, group, name, finished or not) and exit.
+        #[arg(long)]
+        list: bool,
+        /// Run only cell K of `--list` (one task of a Slurm job array); `--report-only` collects.
+        #[arg(long)]
+        cell: Option<usize>,
     },
     /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
     Plot {
@@ -264,7 +270,20 @@ fn run(cli: Cli) -> grove::Result<()> {
             experiment,
             report_only,
             quiet,
-        } => reproduce_cmd(quick, &out, jobs, experiment.as_deref(), report_only, quiet),
+            list,
+            cell,
+        } => reproduce_cmd(
+            quick,
+            &out,
+            jobs,
+            experiment.as_deref(),
+            ReproduceMode {
+                report_only,
+                list,
+                cell,
+            },
+            quiet,
+        ),
         Command::Eval {
             run_dir,
             episodes,
@@ -286,12 +305,19 @@ fn run(cli: Cli) -> grove::Result<()> {
     }
 }
 
+/// What `grove reproduce` is asked to do besides running everything.
+struct ReproduceMode {
+    report_only: bool,
+    list: bool,
+    cell: Option<usize>,
+}
+
 fn reproduce_cmd(
     quick: bool,
     out: &std::path::Path,
     jobs: usize,
     experiment: Option<&std::path::Path>,
-    report_only: bool,
+    mode: ReproduceMode,
     quiet: bool,
 ) -> grove::Result<()> {
     use grove::sweep::{Event, reproduce};
@@ -307,9 +333,32 @@ fn reproduce_cmd(
         ),
     };
     let e = reproduce::Experiment::parse(&text, &origin)?;
-    if report_only {
+    if mode.report_only {
         let path = reproduce::rereport(&e, out, quick)?;
         println!("report: {}", path.display());
+        return Ok(());
+    }
+    if mode.list {
+        let cells = reproduce::all_cells(&e, quick)?;
+        for (k, (g, c)) in cells.iter().enumerate() {
+            let group = &e.groups[*g].name;
+            let done = grove::sweep::is_finished(&grove::sweep::cell_dir(&out.join(group), c));
+            println!(
+                "{k:>5}  {group}/{}{}",
+                c.name(),
+                if done { "  (finished)" } else { "" }
+            );
+        }
+        println!(
+            "{} cells; Slurm: sbatch --array=0-{} ... grove reproduce --cell $SLURM_ARRAY_TASK_ID, then --report-only",
+            cells.len(),
+            cells.len().saturating_sub(1)
+        );
+        return Ok(());
+    }
+    if let Some(k) = mode.cell {
+        reproduce::run_cell(&e, out, quick, k, &|_, _| {})?;
+        println!("cell {k} finished under {}", out.display());
         return Ok(());
     }
     let total: usize = e

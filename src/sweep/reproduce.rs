@@ -289,6 +289,55 @@ pub fn run(
     Ok(path)
 }
 
+/// Every cell of the experiment in one numbering (group by group, each group's cells in its
+/// sweep's order): `(group index, cell)`. `grove reproduce --list` prints it and `--cell K`
+/// runs entry K, so one Slurm job array covers the whole experiment.
+pub fn all_cells(e: &Experiment, quick: bool) -> Result<Vec<(usize, super::Cell)>> {
+    let mut out = vec![];
+    for (k, g) in e.groups.iter().enumerate() {
+        out.extend(g.spec(e, quick)?.cells()?.into_iter().map(|c| (k, c)));
+    }
+    Ok(out)
+}
+
+/// Runs cell `k` of [`all_cells`] alone into its group's folder under `out` (a finished cell is
+/// skipped, one another task holds is left to it); `grove reproduce --report-only` collects.
+pub fn run_cell(
+    e: &Experiment,
+    out: &Path,
+    quick: bool,
+    k: usize,
+    on_event: &(dyn Fn(&str, &super::Event) + Sync),
+) -> Result<()> {
+    let cells = all_cells(e, quick)?;
+    let Some((g, cell)) = cells.get(k) else {
+        return Err(Error::config(format!(
+            "cell {k} is out of range: the experiment has {} cells (0..{}); `grove reproduce --list` prints them",
+            cells.len(),
+            cells.len()
+        )));
+    };
+    report::create_dir(out)?;
+    let text = toml::to_string_pretty(e).map_err(|err| Error::config(err.to_string()))?;
+    report::write_atomic(&out.join("experiment.toml"), text.as_bytes())?;
+    let group = &e.groups[*g];
+    let opts = RunOptions {
+        jobs: 1,
+        only: Some(cell.index),
+        shuffle: None,
+    };
+    let outcome = super::run(
+        &group.spec(e, quick)?,
+        &out.join(&group.name),
+        &opts,
+        &|ev| on_event(&group.name, ev),
+    )?;
+    match outcome.failed.first() {
+        Some((name, m)) => Err(Error::config(format!("cell {name} failed: {m}"))),
+        None => Ok(()),
+    }
+}
+
 /// Redraws every group's figures and tables from its finished cells and rewrites the report
 /// (`grove reproduce --report-only`).
 pub fn rereport(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {

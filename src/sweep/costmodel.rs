@@ -42,6 +42,9 @@ struct Row {
     p_holm: f64,
     /// Adaptive arms against the best fixed arm: (sims, effect, interval, p).
     adaptive: Vec<(Sims, f64, (f64, f64), f64)>,
+    /// Arms (n or adaptive) where fewer than 8 of 10 seeds (80%) had levelled off: (sims,
+    /// levelled, seeds).
+    unsettled: Vec<(Sims, usize, usize)>,
 }
 
 /// The arms of group `g`, variant `v`, under cost-model suffix `suffix`: fixed ones by n
@@ -74,8 +77,14 @@ fn arms_of<'a>(
 }
 
 /// Writes `costmodel.csv` and the best-n figure under `out` from the arms' scores (`arm key ->
-/// scores per seed`) and returns the report's section; empty when no group has ratios.
-pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) -> Result<String> {
+/// scores per seed`) and how many of each arm's seeds had levelled off (`levelled`, same keys),
+/// and returns the report's section; empty when no group has ratios.
+pub fn section(
+    e: &Experiment,
+    scores: &BTreeMap<String, Vec<f64>>,
+    levelled: &BTreeMap<String, usize>,
+    out: &Path,
+) -> Result<String> {
     let mut rows: Vec<Row> = vec![];
     let seed = 0xc057_u64;
     for g in &e.groups {
@@ -89,6 +98,16 @@ pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) 
                 if fixed.is_empty() {
                     continue;
                 }
+                let unsettled = fixed
+                    .iter()
+                    .map(|&(n, x)| (Sims::Fixed(n), x.len()))
+                    .chain(adaptive.iter().map(|&(s, x)| (s, x.len())))
+                    .filter_map(|(sims, seeds)| {
+                        let key = format!("{}/{}/{}/{suffix}", g.name, v, sims);
+                        let done = levelled.get(&key).copied().unwrap_or(0);
+                        (done * 10 < seeds * 8).then_some((sims, done, seeds))
+                    })
+                    .collect();
                 let lists: Vec<&[f64]> = fixed.iter().map(|&(_, x)| x).collect();
                 let Some((best, picks)) = stats::bootstrap_best(&lists, e.resamples, seed) else {
                     continue;
@@ -128,6 +147,7 @@ pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) 
                                 .map(|(eff, ci, p)| (s, eff, ci, p))
                         })
                         .collect(),
+                    unsettled,
                 });
             }
             // Holm over the ratios (and lengths) of this group and variant.
@@ -172,7 +192,7 @@ fn verdict(r: &Row) -> String {
 
 fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
     let mut csv = String::from(
-        "group,env,variant,length,ratio,grid,best_n,best_n_lo95,best_n_hi95,best_share,interior_t,interior_n,interior_p,interior_p_holm,verdict,adaptive\n",
+        "group,env,variant,length,ratio,grid,best_n,best_n_lo95,best_n_hi95,best_share,interior_t,interior_n,interior_p,interior_p_holm,verdict,adaptive,unsettled\n",
     );
     for r in rows {
         let grid: Vec<String> = r
@@ -187,7 +207,7 @@ fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
             .collect();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{},{:.4},{:.4},\"{}\",{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{},{:.4},{:.4},\"{}\",{},{}",
             r.group,
             r.env,
             r.variant,
@@ -203,7 +223,8 @@ fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
             r.p,
             r.p_holm,
             verdict(r),
-            adaptive.join(" ")
+            adaptive.join(" "),
+            unsettled_text(r, " ")
         );
     }
     report::write_atomic(&out.join("costmodel.csv"), csv.as_bytes())
@@ -254,6 +275,16 @@ fn figure(rows: &[Row], out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The arms that had not levelled off, `n: levelled/seeds` joined by `sep`.
+fn unsettled_text(r: &Row, sep: &str) -> String {
+    let v: Vec<String> = r
+        .unsettled
+        .iter()
+        .map(|(s, k, n)| format!("{s}: {k}/{n}"))
+        .collect();
+    v.join(sep)
+}
+
 fn render(rows: &[Row]) -> String {
     let mut md = String::from(
         "\n## Chapter 4 under a cost model (budget kind: cost model)\n\n\
@@ -264,9 +295,12 @@ fn render(rows: &[Row]) -> String {
          bootstrap resamples of the seeds, and \"share\" the resamples that pick it. Interior \
          optimum: T = max over interior n of min(mean_n - mean_first, mean_n - mean_last), tested \
          with a max-type bootstrap (Romano-Wolf single step), Holm over the ratios. Adaptive \
-         n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample.\n\n\
-         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n",
+         n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample. \
+         Not levelled: the arms where fewer than 8 of 10 seeds had levelled off (their last 15% of \
+         the budget not above the 15% before it by more than 5% of the run's range), with the \
+         count.\n\n\
+         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed | not levelled |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let grid: Vec<String> = r
@@ -281,7 +315,7 @@ fn render(rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} | {} |",
             r.group,
             r.variant,
             if r.length == 1.0 {
@@ -304,6 +338,10 @@ fn render(rows: &[Row]) -> String {
                 "-".to_string()
             } else {
                 adaptive.join("; ")
+            },
+            match unsettled_text(r, "; ") {
+                t if t.is_empty() => "-".to_string(),
+                t => t,
             }
         );
     }

@@ -579,7 +579,11 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
         .iter()
         .map(|(k, a)| (k.clone(), a.scores.clone()))
         .collect();
-    let cost_md = super::costmodel::section(e, &scores, out)?;
+    let levelled: BTreeMap<String, usize> = arms
+        .iter()
+        .map(|(k, a)| (k.clone(), a.levelled.iter().filter(|&&l| l).count()))
+        .collect();
+    let cost_md = super::costmodel::section(e, &scores, &levelled, out)?;
     let path = out.join("report.md");
     let md = render(e, &arms, &tested, quick) + &cost_md;
     report::write_atomic(&path, md.as_bytes())?;

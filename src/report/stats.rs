@@ -379,6 +379,24 @@ pub fn bootstrap_diff_ci(
     percentile_interval(diffs, level)
 }
 
+/// Paired t test of `a - b` over pairs `(a_i, b_i)` (the same seed in two arms): the mean
+/// difference and the two-sided p-value `2 P(T_{n-1} > |t|)`, `t = mean(d) / (sd(d) / sqrt(n))`.
+/// NaN p for fewer than 2 pairs; p = 1 (or 0) when every difference is equal and zero (or not).
+pub fn paired_t(pairs: &[(f64, f64)]) -> (f64, f64) {
+    let d: Vec<f64> = pairs.iter().map(|(a, b)| a - b).collect();
+    let m = mean(&d);
+    if d.len() < 2 {
+        return (m, f64::NAN);
+    }
+    let se = sd(&d) / (d.len() as f64).sqrt();
+    let p = if se == 0.0 {
+        if m == 0.0 { 1.0 } else { 0.0 }
+    } else {
+        (2.0 * t_tail((m / se).abs(), (d.len() - 1) as f64)).min(1.0)
+    };
+    (m, p)
+}
+
 /// The best of several arms by mean score, with the uncertainty of that choice: `arms` `[K]`
 /// score lists; every resample draws each arm's seeds with replacement (arm k on stream k) and
 /// takes the arm of the highest resampled mean. Returns the observed best arm and `[resamples]`
@@ -551,6 +569,16 @@ mod tests {
         let (t, _, p) = interior_optimum(&[&lo, &hi, &peak], 2000, 1).unwrap();
         assert!(t < 0.0 && p > 0.5, "T = {t}, p = {p}");
         assert!(interior_optimum(&[&lo, &hi], 100, 1).is_none());
+    }
+
+    #[test]
+    fn paired_t_matches_a_hand_computation() {
+        // d = [1, 2, 3]: mean 2, sd 1, t = 2 / (1 / sqrt 3) = 3.464, df 2: p = 0.0742 (scipy).
+        let (m, p) = paired_t(&[(2.0, 1.0), (4.0, 2.0), (6.0, 3.0)]);
+        assert_eq!(m, 2.0);
+        assert!((p - 0.0742).abs() < 5e-4, "{p}");
+        assert_eq!(paired_t(&[(1.0, 1.0), (2.0, 2.0)]).1, 1.0);
+        assert!(paired_t(&[(1.0, 0.0)]).1.is_nan());
     }
 
     #[test]

@@ -45,6 +45,10 @@ struct Row {
     /// Arms (n or adaptive) where fewer than 8 of 10 seeds (80%) had levelled off: (sims,
     /// levelled, seeds).
     unsettled: Vec<(Sims, usize, usize)>,
+    /// Paired by seed (a secondary view: the cells of one seed share the network's
+    /// initialization and the environments' seeds): the best n against the first and the last
+    /// n, (other n, mean difference, paired t p, pairs).
+    paired: Vec<(u32, f64, f64, usize)>,
 }
 
 /// The arms of group `g`, variant `v`, under cost-model suffix `suffix`: fixed ones by n
@@ -77,11 +81,13 @@ fn arms_of<'a>(
 }
 
 /// Writes `costmodel.csv` and the best-n figure under `out` from the arms' scores (`arm key ->
-/// scores per seed`) and how many of each arm's seeds had levelled off (`levelled`, same keys),
+/// scores per seed`, with the seed of each score in `seeds`) and how many of each arm's seeds had
+/// levelled off (`levelled`, same keys),
 /// and returns the report's section; empty when no group has ratios.
 pub fn section(
     e: &Experiment,
     scores: &BTreeMap<String, Vec<f64>>,
+    seeds: &BTreeMap<String, Vec<u64>>,
     levelled: &BTreeMap<String, usize>,
     out: &Path,
 ) -> Result<String> {
@@ -122,6 +128,27 @@ pub fn section(
                     0,
                     f64::NAN,
                 ));
+                let key = |n: u32| format!("{}/{}/{}/{suffix}", g.name, v, Sims::Fixed(n));
+                let by_seed = |n: u32| -> BTreeMap<u64, f64> {
+                    let ks = seeds.get(&key(n)).cloned().unwrap_or_default();
+                    let xs = scores.get(&key(n)).cloned().unwrap_or_default();
+                    ks.into_iter().zip(xs).collect()
+                };
+                let best_n = fixed[best].0;
+                let best_scores = by_seed(best_n);
+                let paired = [fixed[0].0, fixed[fixed.len() - 1].0]
+                    .into_iter()
+                    .filter(|&n| n != best_n)
+                    .map(|n| {
+                        let other = by_seed(n);
+                        let pairs: Vec<(f64, f64)> = best_scores
+                            .iter()
+                            .filter_map(|(s, &x)| other.get(s).map(|&y| (x, y)))
+                            .collect();
+                        let (d, p) = stats::paired_t(&pairs);
+                        (n, d, p, pairs.len())
+                    })
+                    .collect();
                 rows.push(Row {
                     group: g.name.clone(),
                     env: g.env.clone(),
@@ -148,6 +175,7 @@ pub fn section(
                         })
                         .collect(),
                     unsettled,
+                    paired,
                 });
             }
             // Holm over the ratios (and lengths) of this group and variant.
@@ -285,6 +313,20 @@ fn unsettled_text(r: &Row, sep: &str) -> String {
     v.join(sep)
 }
 
+/// `vs n: +d (p = .., k pairs)` for each paired comparison of the best n.
+fn paired_text(r: &Row) -> String {
+    let v: Vec<String> = r
+        .paired
+        .iter()
+        .map(|(n, d, p, k)| format!("vs {n}: {d:+.1} (p = {p:.3}, {k} pairs)"))
+        .collect();
+    if v.is_empty() {
+        "-".into()
+    } else {
+        v.join("; ")
+    }
+}
+
 fn render(rows: &[Row]) -> String {
     let mut md = String::from(
         "\n## Chapter 4 under a cost model (budget kind: cost model)\n\n\
@@ -296,11 +338,14 @@ fn render(rows: &[Row]) -> String {
          optimum: T = max over interior n of min(mean_n - mean_first, mean_n - mean_last), tested \
          with a max-type bootstrap (Romano-Wolf single step), Holm over the ratios. Adaptive \
          n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample. \
-         Not levelled: the arms where fewer than 8 of 10 seeds had levelled off (their last 15% of \
+         Paired by seed, a secondary view: the best n against each end, over the seeds both \
+         finished (cells of one seed share the network's initialization and the environments' \
+         seeds), paired t test, uncorrected. Not levelled: the arms where fewer than 8 of 10 \
+         seeds had levelled off (their last 15% of \
          the budget not above the 15% before it by more than 5% of the run's range), with the \
          count.\n\n\
-         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed | not levelled |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed | not levelled | paired by seed: best - other |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let grid: Vec<String> = r
@@ -315,7 +360,7 @@ fn render(rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} | {} | {} |",
             r.group,
             r.variant,
             if r.length == 1.0 {
@@ -342,7 +387,8 @@ fn render(rows: &[Row]) -> String {
             match unsettled_text(r, "; ") {
                 t if t.is_empty() => "-".to_string(),
                 t => t,
-            }
+            },
+            paired_text(r)
         );
     }
     md.push_str("\nFigure: `figures/best-n-vs-ratio.png`; table: `costmodel.csv`.\n");

@@ -353,6 +353,8 @@ pub fn rereport(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
 #[derive(Clone, Debug, Default)]
 struct Arm {
     scores: Vec<f64>,
+    /// The seed of each score.
+    seeds: Vec<u64>,
     /// Per seed: the search share of the cell's time, and whether the curve had levelled off
     /// (the last 15% of the budget not above the 15% before it by more than 5% of its range).
     search_share: Vec<f64>,
@@ -389,9 +391,11 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
             };
             let at = load::positions(cfg.budget, &eps, &charges);
             let key = arm_key(g, &cell);
-            arms.entry(key.clone())
-                .or_default()
-                .add(score_rows(&at, &eps), summary.search_share);
+            arms.entry(key.clone()).or_default().add(
+                cell.seed,
+                score_rows(&at, &eps),
+                summary.search_share,
+            );
             let Budget::Cost(own) = cfg.budget else {
                 continue;
             };
@@ -401,6 +405,7 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
                 let k = load::truncate(&charges, &c);
                 let at = load::positions(Budget::Cost(c), &eps[..k], &charges[..k]);
                 arms.entry(format!("{key}/{suffix}")).or_default().add(
+                    cell.seed,
                     score_rows(&at, &eps[..k]),
                     search_charge_share(&c, &charges[..k]),
                 );
@@ -414,12 +419,14 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
 }
 
 impl Arm {
-    /// Adds one cell: its (score, levelled off) if it has a score, and its search share.
-    fn add(&mut self, scored: Option<(f64, bool)>, search_share: f64) {
+    /// Adds the cell of `seed`: its (score, levelled off) if it has a score, and its search
+    /// share.
+    fn add(&mut self, seed: u64, scored: Option<(f64, bool)>, search_share: f64) {
         match scored {
             None => self.unscored += 1,
             Some((score, levelled)) => {
                 self.scores.push(score);
+                self.seeds.push(seed);
                 self.search_share.push(search_share);
                 self.levelled.push(levelled);
             }
@@ -583,7 +590,11 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
         .iter()
         .map(|(k, a)| (k.clone(), a.levelled.iter().filter(|&&l| l).count()))
         .collect();
-    let cost_md = super::costmodel::section(e, &scores, &levelled, out)?;
+    let seeds: BTreeMap<String, Vec<u64>> = arms
+        .iter()
+        .map(|(k, a)| (k.clone(), a.seeds.clone()))
+        .collect();
+    let cost_md = super::costmodel::section(e, &scores, &seeds, &levelled, out)?;
     let path = out.join("report.md");
     let md = render(e, &arms, &tested, quick) + &cost_md;
     report::write_atomic(&path, md.as_bytes())?;

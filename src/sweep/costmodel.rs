@@ -200,6 +200,15 @@ pub fn section(
 fn verdict(r: &Row) -> String {
     let first = r.grid.first().map_or(0, |g| g.0);
     let last = r.grid.last().map_or(0, |g| g.0);
+    let (lo, hi) = r
+        .grid
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
+            (lo.min(g.1), hi.max(g.1))
+        });
+    if hi - lo < 1e-9 {
+        return "every n scored the same (no best n)".into();
+    }
     if !r.p_holm.is_finite() {
         return "not tested (fewer than 3 arms)".into();
     }

@@ -280,7 +280,12 @@ fn figure(rows: &[Row], out: &Path) -> Result<()> {
         .collect();
     let mut names: Vec<&String> = labels.iter().collect();
     names.dedup();
-    let drawn = |r: &Row| r.length == 1.0 && r.grid.len() >= 3;
+    let drawn = |r: &Row| {
+        let spread = r.grid.iter().map(|g| g.1).fold(f64::NEG_INFINITY, f64::max)
+            - r.grid.iter().map(|g| g.1).fold(f64::INFINITY, f64::min);
+        // A ratio at which every n scored the same has no best n to draw.
+        r.length == 1.0 && r.grid.len() >= 3 && spread > 1e-9
+    };
     for (r, label) in rows.iter().zip(&labels).filter(|(r, _)| drawn(r)) {
         // Nudge each series sideways so that equal points stay visible.
         let k = names.iter().position(|n| *n == label).unwrap_or(0) as f64;

@@ -10,7 +10,7 @@
 use crate::arrays;
 use crate::{IntoPy, to_py, watch};
 use grove::sweep::{self, Event, RunOptions, SweepSpec, Variant};
-use grove::train::{self, Budget, ConfigDoc, Overrides, Trainer};
+use grove::train::{self, Budget, ConfigDoc, CostBudget, Overrides, Trainer};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -54,23 +54,21 @@ fn parse_budget(budget: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Budget>> {
     let Some(b) = budget.filter(|b| !b.is_none()) else {
         return Ok(None);
     };
+    if b.is_instance_of::<PyDict>() {
+        // A cost model, {"cost": X, "simulation": 1, "train_step": r, "env_step": 0}.
+        let d = b.cast::<PyDict>()?;
+        let pairs: Vec<(String, f64)> = d
+            .iter()
+            .map(|(k, v)| Ok((k.extract::<String>()?, v.extract::<f64>()?)))
+            .collect::<PyResult<_>>()?;
+        return CostBudget::from_pairs(pairs.iter().map(|(k, v)| (k.as_str(), *v)))
+            .map(Some)
+            .py_err();
+    }
     let text = if let Ok(s) = b.extract::<String>() {
         s
     } else if let Ok(x) = b.extract::<f64>() {
         format!("{x}s")
-    } else if b.is_instance_of::<PyDict>() {
-        // A cost model, {"cost": X, "simulation": 1, "train_step": r, "env_step": 0}: the
-        // library reads its flag form.
-        let d = b.cast::<PyDict>()?;
-        let mut parts = vec![];
-        for (k, v) in d.iter() {
-            parts.push(format!(
-                "{}={}",
-                k.extract::<String>()?,
-                v.extract::<f64>()?
-            ));
-        }
-        parts.join(",")
     } else {
         return Err(PyValueError::new_err(
             "budget must be seconds (a number), a string (\"120s\", \"5m\", \"200000sims\") or a cost model {\"cost\": X, \"simulation\": 1, \"train_step\": r, \"env_step\": 0}",

@@ -8,7 +8,7 @@
 //! The statistics are `report::stats::{bootstrap_best, interior_optimum, against_best}`; the
 //! interior tests of one group, variant and length are Holm-corrected over its ratios.
 
-use super::reproduce::{Experiment, Group};
+use super::reproduce::{Experiment, Group, arm_name};
 use super::{Sims, Variant};
 use crate::error::Result;
 use crate::report::{self, plot, stats};
@@ -67,7 +67,7 @@ fn arms_of<'a>(
         let Ok(sims) = s.parse::<Sims>() else {
             continue;
         };
-        let key = format!("{}/{}/{}/{suffix}", g.name, v, sims);
+        let key = arm_name(&g.name, v, sims, Some(suffix));
         let Some(x) = scores.get(&key).filter(|x| x.len() >= 2) else {
             continue;
         };
@@ -109,7 +109,7 @@ pub fn section(
                     .map(|&(n, x)| (Sims::Fixed(n), x.len()))
                     .chain(adaptive.iter().map(|&(s, x)| (s, x.len())))
                     .filter_map(|(sims, seeds)| {
-                        let key = format!("{}/{}/{}/{suffix}", g.name, v, sims);
+                        let key = arm_name(&g.name, v, sims, Some(suffix));
                         let done = levelled.get(&key).copied().unwrap_or(0);
                         (done * 10 < seeds * 8).then_some((sims, done, seeds))
                     })
@@ -128,7 +128,7 @@ pub fn section(
                     0,
                     f64::NAN,
                 ));
-                let key = |n: u32| format!("{}/{}/{}/{suffix}", g.name, v, Sims::Fixed(n));
+                let key = |n: u32| arm_name(&g.name, v, Sims::Fixed(n), Some(suffix));
                 let by_seed = |n: u32| -> BTreeMap<u64, f64> {
                     let ks = seeds.get(&key(n)).cloned().unwrap_or_default();
                     let xs = scores.get(&key(n)).cloned().unwrap_or_default();

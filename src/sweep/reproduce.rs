@@ -7,7 +7,7 @@
 //! The score of a run is the mean raw return over the last 15% of its budget (Fig. 4-3's
 //! measure, [`super::final_return`]); an arm's score is the mean over its seeds.
 
-use super::{RunOptions, SweepSpec, Variant, load};
+use super::{RunOptions, Sims, SweepSpec, Variant, load};
 use crate::error::{Error, Result};
 use crate::report::figures::EpisodePoint;
 use crate::report::{self, stats};
@@ -170,7 +170,7 @@ impl Experiment {
             {
                 let key = arm_key(g, &cell);
                 for (suffix, _, _) in g.cost_models().unwrap_or_default() {
-                    let k = format!("{key}/{suffix}");
+                    let k = arm_name(&g.name, cell.variant, cell.sims, Some(&suffix));
                     if !out.contains(&k) {
                         out.push(k);
                     }
@@ -367,7 +367,16 @@ struct Arm {
 
 /// The arm key of a cell of group `g`: `group/variant/sims`.
 fn arm_key(g: &Group, cell: &super::Cell) -> String {
-    format!("{}/{}/{}", g.name, cell.variant, cell.sims)
+    arm_name(&g.name, cell.variant, cell.sims, None)
+}
+
+/// An arm's name: `group/variant/sims`, with `/<cost-model suffix>` (`r=10`, `r=10/x0.5`) for a
+/// cell cut to another cost model ([`Group::cost_models`]).
+pub(super) fn arm_name(group: &str, variant: Variant, sims: Sims, suffix: Option<&str>) -> String {
+    match suffix {
+        None => format!("{group}/{variant}/{sims}"),
+        Some(s) => format!("{group}/{variant}/{sims}/{s}"),
+    }
 }
 
 /// Reads every finished cell of every group (the cells of the group's sweep, in its folder),
@@ -390,8 +399,7 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
                 _ => vec![],
             };
             let at = load::positions(cfg.budget, &eps, &charges);
-            let key = arm_key(g, &cell);
-            arms.entry(key.clone()).or_default().add(
+            arms.entry(arm_key(g, &cell)).or_default().add(
                 cell.seed,
                 score_rows(&at, &eps),
                 summary.search_share,
@@ -404,7 +412,8 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
                 load::check_truncatable(&cfg, &c)?;
                 let k = load::truncate(&charges, &c);
                 let at = load::positions(Budget::Cost(c), &eps[..k], &charges[..k]);
-                arms.entry(format!("{key}/{suffix}")).or_default().add(
+                let cut = arm_name(&g.name, cell.variant, cell.sims, Some(suffix));
+                arms.entry(cut).or_default().add(
                     cell.seed,
                     score_rows(&at, &eps[..k]),
                     search_charge_share(&c, &charges[..k]),

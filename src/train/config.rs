@@ -28,23 +28,18 @@ pub enum Budget {
 /// thesis's wall-clock budget with the machine taken out: a run under it is deterministic, and a
 /// run under a cost model with dearer training (or environment steps) is a prefix of it (see
 /// `sweep::load::truncate`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+// Serialized as a table; read through `Budget`'s deserializer (`CostBudget::from_pairs`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct CostBudget {
     /// The budget X, in the prices' unit.
     pub cost: f64,
-    /// c_sim: the price of one simulation (of one tree).
-    #[serde(default = "unit_price")]
+    /// c_sim: the price of one simulation (of one tree); 1 where not given.
     pub simulation: f64,
     /// c_train: the price of one training step (one minibatch).
     pub train_step: f64,
-    /// c_env: the price of one real environment step (one decision of one actor).
-    #[serde(default)]
+    /// c_env: the price of one real environment step (one decision of one actor); 0 where not
+    /// given.
     pub env_step: f64,
-}
-
-fn unit_price() -> f64 {
-    1.0
 }
 
 impl CostBudget {
@@ -81,6 +76,13 @@ impl CostBudget {
             )));
         }
         Ok(())
+    }
+
+    /// A cost budget from its keys and values (a config file's table, Python's dict), read as
+    /// the flag form: errors name an unknown or missing key.
+    pub fn from_pairs<'a>(pairs: impl IntoIterator<Item = (&'a str, f64)>) -> Result<Budget> {
+        let parts: Vec<String> = pairs.into_iter().map(|(k, v)| format!("{k}={v}")).collect();
+        CostBudget::parse(&parts.join(",")).map(Budget::Cost)
     }
 
     /// `cost=X,simulation=..,train_step=..,env_step=..` (any order; `simulation` defaults to 1,
@@ -228,14 +230,11 @@ impl<'de> Deserialize<'de> for Budget {
             // Read as numbers by key, so a wrong key gets CostBudget::parse's error naming it.
             Table(std::collections::BTreeMap<String, f64>),
         }
-        let text = match Form::deserialize(d)? {
-            Form::Text(s) => s,
-            Form::Table(t) => {
-                let parts: Vec<String> = t.iter().map(|(k, v)| format!("{k}={v}")).collect();
-                parts.join(",")
-            }
-        };
-        text.parse().map_err(serde::de::Error::custom)
+        match Form::deserialize(d)? {
+            Form::Text(s) => s.parse(),
+            Form::Table(t) => CostBudget::from_pairs(t.iter().map(|(k, v)| (k.as_str(), *v))),
+        }
+        .map_err(serde::de::Error::custom)
     }
 }
 

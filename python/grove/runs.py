@@ -14,7 +14,7 @@ from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Un
 from . import _grove
 
 PathLike = Union[str, "os.PathLike[str]"]
-Budget = Union[str, float, int]
+Budget = Union[str, float, int, Dict[str, float]]
 Progress = Optional[Callable[[Dict[str, Any]], Any]]
 
 
@@ -54,7 +54,10 @@ def train(
     ``decisions.jsonl``, ``weights.safetensors``, ``summary.json``...) and its summary as a dict.
 
     Arguments are ``grove train``'s flags: ``budget`` is wall-clock (``"120s"``, ``"5m"``, or a
-    number of seconds) or simulations (``"200000sims"``: reproducible); ``config`` is a TOML
+    number of seconds), simulations (``"200000sims"``: reproducible) or a cost model
+    (``{"cost": 400000, "simulation": 1, "train_step": 4.3, "env_step": 0}`` or the string
+    ``"cost=400000,train_step=4.3"``: every simulation and training minibatch charged its price,
+    also reproducible); ``config`` is a TOML
     file or a dict of config keys (``{"net": {"hidden": 64}, "replay_size": 2000}``), applied
     over the preset and under the other arguments; ``resume`` continues a run folder from its last
     checkpoint (the other arguments are then ignored). ``progress`` is called after every

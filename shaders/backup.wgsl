@@ -2,9 +2,10 @@
 //
 // First the evaluation of the new child is stored (prior[child, :] = eval_prior[t], raw_value =
 // eval_value, unless the step terminated). Then, with value = eval_value[t] for evaluated leaves
-// (0 otherwise): the leaf return is G = r(node, a) + gamma * value for an expanded edge (that edge
-// counted: n += 1, W += G), 0 at a terminal node, V(node) at the depth limit; walking up,
-// n(node) += 1 and for each edge (p, a) to the root: G = r(p, a) + gamma * G, n(p, a) += 1,
+// (0 otherwise): the leaf return is G = r(node, a) + d * value for an expanded edge (d the
+// transition's discount, `transition_discount`; that edge counted: n += 1, W += G), 0 at a
+// terminal node, V(node) at the depth limit; walking up, n(node) += 1 and for each edge (p, a)
+// into node s, to the root: G = r(p, a) + discount[s] * G, n(p, a) += 1,
 // W(p, a) += G, n(p) += 1. The final G is the root return R_i, folded into the Welford
 // accumulators: n = sims_done + 1, d = R - mean, mean += d / n, M2 += d (R - mean).
 // With adaptive n_MCTS (4-1), when a tree finishes its n_base simulations: R~_t = M2 / n, the
@@ -117,7 +118,7 @@ fn backup_tree(t: u32) {
             node_visits[gc] = 1u;
         }
         let e = edge_at(node_at(t, node), trees[t].leaf_action);
-        g = reward[e] + P.gamma * value;
+        g = reward[e] + transition_discount(trees[t].leaf_done != 0u) * value;
         update_edge(t, e, g);
     } else if kind == KIND_DEPTH {
         g = raw_value[node_at(t, node)];
@@ -130,7 +131,7 @@ fn backup_tree(t: u32) {
         }
         let gp = node_at(t, u32(p));
         let e = edge_at(gp, action_from_parent[node_at(t, node)]);
-        g = reward[e] + P.gamma * g;
+        g = reward[e] + discount[node_at(t, node)] * g;
         update_edge(t, e, g);
         node_visits[gp] += 1u;
         node = u32(p);

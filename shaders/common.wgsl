@@ -13,6 +13,8 @@
 // file, generated from src/backend/gpu/layout.rs.
 
 const NONE: i32 = -1;
+// `forest::ILLEGAL`: the child of an edge whose action is illegal at its node.
+const ILLEGAL: i32 = -3;
 
 // The result of one environment step (see shaders/envs/*.wgsl).
 struct Step {
@@ -92,6 +94,15 @@ fn normalization(t: u32) -> vec2<f32> {
         return vec2<f32>(0.0, 1.0);
     }
     return vec2<f32>(trees[t].shift, trees[t].inv_scale);
+}
+
+// The discount d of a transition (`search::expand::transition_discount`): 0 where the episode
+// ended, else gamma.
+fn transition_discount(done: bool) -> f32 {
+    if done {
+        return 0.0;
+    }
+    return P.gamma;
 }
 
 // An unvisited edge's exploration bonus is infinite under UCT and (3-3).

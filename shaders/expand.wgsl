@@ -59,6 +59,7 @@ fn expand_tree(t: u32) {
             state[state_at(c, k)] = step.next[k];
         }
         terminal[c] = u32(step.done);
+        discount[c] = transition_discount(step.done);
         trees[t].leaf_child = i32(fresh);
     } else {
         trees[t].overflow += 1u;

@@ -17,6 +17,7 @@ fn clear_nodes(t: u32, lo: u32, hi: u32) {
         node_visits[g] = 0u;
         raw_value[g] = 0.0;
         terminal[g] = 0u;
+        discount[g] = 1.0;
         for (var k = 0u; k < P.a; k++) {
             child[edge_at(g, k)] = NONE;
             prior[edge_at(g, k)] = 0.0;
@@ -95,6 +96,7 @@ fn reroot(t: u32, a: u32) -> bool {
         node_visits[gn] = node_visits[go];
         raw_value[gn] = raw_value[go];
         terminal[gn] = terminal[go];
+        discount[gn] = select(discount[go], 1.0, nw == 0u);
         for (var k = 0u; k < P.s; k++) {
             state[state_at(gn, k)] = state[state_at(go, k)];
         }
@@ -102,8 +104,8 @@ fn reroot(t: u32, a: u32) -> bool {
             let eo = edge_at(go, k);
             let en = edge_at(gn, k);
             let c = child[eo];
-            if c == NONE {
-                child[en] = NONE;
+            if c < 0 {
+                child[en] = c; // NONE, or ILLEGAL
             } else {
                 child[en] = max(remap[node_at(t, u32(c))], NONE); // a DROPPED child: unexpanded
             }

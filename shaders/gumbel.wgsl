@@ -96,6 +96,7 @@ struct Completed {
     v_mix: f32,
     lo: f32,
     hi: f32,
+    top: f32,
     width: f32,
     scale: f32,
     visits: u32,
@@ -133,6 +134,7 @@ fn completed_of(g: u32) -> Completed {
     let v_mix = (raw_value[g] + f32(n_sum) * weighted) / (f32(n_sum) + 1.0f);
     var lo = P.inf;
     var hi = -P.inf;
+    var top = -P.inf;
     for (var k = 0u; k < P.a; k++) {
         let e = edge_at(g, k);
         var q = v_mix;
@@ -141,8 +143,14 @@ fn completed_of(g: u32) -> Completed {
         }
         lo = min(lo, q);
         hi = max(hi, q);
+        if prior[e] > 0.0 {
+            top = max(top, q);
+        }
     }
-    return Completed(v_mix, lo, hi, max(hi - lo, 1e-8f), (P.c_visit + f32(n_max)) * P.c_scale, 1u + n_sum);
+    if top == -P.inf {
+        top = hi;
+    }
+    return Completed(v_mix, lo, hi, top, max(hi - lo, 1e-8f), (P.c_visit + f32(n_max)) * P.c_scale, 1u + n_sum);
 }
 
 fn gumbel_rescaled(c: Completed, q: f32) -> f32 {
@@ -157,10 +165,10 @@ fn gumbel_sigma(c: Completed, e: u32) -> f32 {
     return gumbel_rescaled(c, q);
 }
 
-// pi(a) exp(sigma(a) - max sigma), max sigma = sigma of the largest completed value
-// (`Completed::weight`).
+// pi(a) exp(sigma(a) - max sigma), max sigma = sigma of the largest completed value of an edge
+// with a prior (`Completed::weight`).
 fn gumbel_weight(c: Completed, e: u32) -> f32 {
-    return prior[e] * gumbel_exp(gumbel_sigma(c, e) - gumbel_rescaled(c, c.hi));
+    return prior[e] * gumbel_exp(gumbel_sigma(c, e) - gumbel_rescaled(c, c.top));
 }
 
 // Eq. 14 below the root (`search::gumbel::interior_choice`).

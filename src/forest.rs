@@ -15,6 +15,10 @@ use crate::error::{Error, Result, check_len};
 /// No child behind this edge yet (`child`), or no parent (`parent` of a root).
 pub const NONE: i32 = -1;
 
+/// `child` of an edge whose action is illegal at its node (a legal-action mask said so): no tree
+/// policy selects it, and it is never expanded. Only a node's evaluation writes it.
+pub const ILLEGAL: i32 = -3;
+
 /// `remap` of a subtree node that [`Trees::reroot`] drops because the kept part is full.
 const DROPPED: i32 = -2;
 
@@ -78,10 +82,16 @@ macro_rules! forest_arrays {
             node_visits: u32 [B, N] = 0,
             /// `[B, N]` V(s) from the evaluator when the node was created (0 at terminals).
             raw_value: f32 [B, N] = 0.0,
-            /// `[B, N]` 1 where the environment terminated on entering the node.
+            /// `[B, N]` 1 where the environment terminated on entering the node (a transition
+            /// with discount 0), or where no action is legal.
             terminal: u32 [B, N] = 0,
+            /// `[B, N]` d: the discount of the transition into the node, applied in backup as
+            /// `G = r(p, a) + d * G` (docs/design.md, "Backup"): gamma, 0 where the episode ended,
+            /// `-gamma` in a two-player zero-sum game (values from the view of the player to
+            /// move, mctx's convention). 1 at a root.
+            discount: f32 [B, N] = 1.0,
             /// `[B, N, A]` child node index, [`NONE`](crate::forest::NONE) while the edge is
-            /// unexpanded.
+            /// unexpanded, [`ILLEGAL`](crate::forest::ILLEGAL) where the action is illegal.
             child: i32 [B, N, A] = $crate::forest::NONE,
             /// `[B, N, A]` pi(a|s), the evaluator's prior.
             prior: f32 [B, N, A] = 0.0,
@@ -341,6 +351,7 @@ impl<'a> Trees<'a> {
         self.node_visits[..used].fill(0);
         self.raw_value[..used].fill(0.0);
         self.terminal[..used].fill(0);
+        self.discount[..used].fill(1.0);
         self.child[..used * a].fill(NONE);
         self.prior[..used * a].fill(0.0);
         self.reward[..used * a].fill(0.0);
@@ -421,13 +432,14 @@ impl<'a> Trees<'a> {
             self.node_visits[new] = self.node_visits[old];
             self.raw_value[new] = self.raw_value[old];
             self.terminal[new] = self.terminal[old];
+            self.discount[new] = if new == 0 { 1.0 } else { self.discount[old] };
             self.state.copy_within(old * s..(old + 1) * s, new * s);
             for k in 0..a {
                 let (eo, en) = (old * a + k, new * a + k);
                 let c = self.child[eo];
-                // A dropped child (DROPPED) leaves the edge unexpanded.
-                self.child[en] = if c == NONE {
-                    NONE
+                // A dropped child (DROPPED) leaves the edge unexpanded; NONE and ILLEGAL stay.
+                self.child[en] = if c < 0 {
+                    c
                 } else {
                     remap[c as usize].max(NONE)
                 };
@@ -442,6 +454,7 @@ impl<'a> Trees<'a> {
         self.node_visits[kept..used].fill(0);
         self.raw_value[kept..used].fill(0.0);
         self.terminal[kept..used].fill(0);
+        self.discount[kept..used].fill(1.0);
         self.child[kept * a..used * a].fill(NONE);
         self.prior[kept * a..used * a].fill(0.0);
         self.reward[kept * a..used * a].fill(0.0);

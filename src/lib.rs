@@ -27,6 +27,7 @@ pub mod forest;
 pub mod grid;
 pub mod interrupt;
 pub mod limits;
+pub mod model;
 pub mod planner;
 pub mod report;
 pub mod rng;

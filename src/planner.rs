@@ -18,11 +18,12 @@
 //! ```
 
 use crate::backend::gpu::{AdapterChoice, GpuContext, GpuExecutor};
-use crate::backend::{CpuExecutor, Executor, ExecutorInfo, PhaseTimes, Transition};
+use crate::backend::{CpuExecutor, Executor, ExecutorInfo, PhaseTimes, Source, Transition};
 use crate::env::{BatchEnv, check_actions};
 use crate::error::{Error, Result, check_len};
 use crate::eval::Evaluator;
 use crate::forest::{Forest, Shape};
+use crate::model::Model;
 use crate::search::{ForestStats, Results, SearchConfig};
 use std::borrow::Cow;
 use std::sync::Arc;
@@ -69,8 +70,9 @@ impl Backend {
 /// (`[B]`: normalizer, variance baseline, decision count) and the results; the executor owns the
 /// forest and runs steps 1 to 4 of the search (`search/`).
 pub struct Planner {
-    env: Arc<dyn BatchEnv>,
-    evaluator: Box<dyn Evaluator>,
+    /// The environment `advance` steps; `None` for a planner over a [`Model`].
+    env: Option<Arc<dyn BatchEnv>>,
+    expands: Expands,
     config: SearchConfig,
     shape: Shape,
     stats: ForestStats,
@@ -79,6 +81,16 @@ pub struct Planner {
     results: Results,
     roots_set: bool,
     step: Transition,
+    /// `[B, A]` the roots' legal actions given to [`Planner::plan_legal`], until the next roots.
+    root_legal: Option<Vec<bool>>,
+}
+
+/// What a planner expands its leaves with.
+enum Expands {
+    /// Its environment and this evaluator.
+    Evaluator(Box<dyn Evaluator>),
+    /// A model (no environment).
+    Model(Box<dyn Model>),
 }
 
 impl Planner {
@@ -129,7 +141,7 @@ impl Planner {
         Self::check_sizes(&config, shape, threads)?;
         let cpu = |why: Option<String>| -> Result<(Box<dyn Executor>, String)> {
             Self::check_memory(shape)?;
-            let exec = CpuExecutor::new(env.clone(), config.clone(), shape, threads)?;
+            let exec = CpuExecutor::new(Some(env.clone()), config.clone(), shape, threads)?;
             let note = match why {
                 None => exec.info().to_string(),
                 Some(why) => format!("{} ({why})", exec.info()),
@@ -169,13 +181,81 @@ impl Planner {
             stats: ForestStats::new(keys, shape.actions, &config),
             results: Results::new(b, shape.actions),
             step: Transition::new(b, shape.state_size),
-            env,
-            evaluator,
+            env: Some(env),
+            expands: Expands::Evaluator(evaluator),
             config,
             shape,
             executor,
             note,
             roots_set: false,
+            root_legal: None,
+        })
+    }
+
+    /// A planner over a [`Model`] (a learned model, a table, your own dynamics) on the CPU, one
+    /// tree per key of `keys`, on `threads` threads (0: one per core). It has no environment:
+    /// give it the roots' states (or embeddings) with [`Planner::plan`] at every decision.
+    ///
+    /// ```
+    /// use grove::model::TableModel;
+    /// use grove::{Planner, SearchConfig};
+    /// // Two states; from 0, action 1 pays 1 and ends the episode, action 0 pays 0 and stays.
+    /// let table = TableModel {
+    ///     actions: 2,
+    ///     next: vec![0, 1, 1, 1],
+    ///     reward: vec![0.0, 1.0, 0.0, 0.0],
+    ///     discount: vec![1.0, 0.0, 0.0, 0.0],
+    ///     logits: vec![0.0; 4],
+    ///     value: vec![0.0, 0.0],
+    ///     legal: vec![],
+    /// };
+    /// let cfg = SearchConfig::preset("muzero")?;
+    /// let cfg = SearchConfig { root_noise: None, ..cfg };
+    /// let mut planner = Planner::for_model(Box::new(table), cfg, vec![0], 0)?;
+    /// let results = planner.plan(&[0.0])?;
+    /// assert_eq!(results.action[0], 1);
+    /// # Ok::<(), grove::Error>(())
+    /// ```
+    pub fn for_model(
+        model: Box<dyn Model>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
+        config.validate()?;
+        let b = keys.len();
+        if b == 0 {
+            return Err(Error::config("a planner needs at least one tree (B >= 1)"));
+        }
+        let (a, s) = (model.num_actions(), model.state_size());
+        if a == 0 || s == 0 {
+            return Err(Error::config(format!(
+                "model `{}` declares A = {a} actions and S = {s} state values: both must be at least 1",
+                model.name()
+            )));
+        }
+        let shape = Shape {
+            trees: b,
+            capacity: config.resolved_capacity(),
+            actions: a,
+            state_size: s,
+        };
+        Self::check_sizes(&config, shape, threads)?;
+        Self::check_memory(shape)?;
+        let exec = CpuExecutor::new(None, config.clone(), shape, threads)?;
+        let note = format!("{} (model `{}`)", exec.info(), model.name());
+        Ok(Planner {
+            stats: ForestStats::new(keys, a, &config),
+            results: Results::new(b, a),
+            step: Transition::new(b, s),
+            env: None,
+            expands: Expands::Model(model),
+            config,
+            shape,
+            executor: Box::new(exec),
+            note,
+            roots_set: false,
+            root_legal: None,
         })
     }
 
@@ -229,9 +309,9 @@ impl Planner {
         self.executor.phase_times()
     }
 
-    /// The environment.
-    pub fn env(&self) -> &Arc<dyn BatchEnv> {
-        &self.env
+    /// The environment (`None` for a planner over a model).
+    pub fn env(&self) -> Option<&Arc<dyn BatchEnv>> {
+        self.env.as_ref()
     }
 
     /// The search config.
@@ -267,8 +347,19 @@ impl Planner {
 
     /// The evaluator, e.g. to update a network's weights between searches (the GPU executor
     /// copies an MLP's weights to the device when their generation changed).
-    pub fn evaluator_mut(&mut self) -> &mut dyn Evaluator {
-        self.evaluator.as_mut()
+    pub fn evaluator_mut(&mut self) -> Option<&mut dyn Evaluator> {
+        match &mut self.expands {
+            Expands::Evaluator(e) => Some(e.as_mut()),
+            Expands::Model(_) => None,
+        }
+    }
+
+    /// The model of a planner over a model ([`Planner::for_model`]), e.g. to update its weights.
+    pub fn model_mut(&mut self) -> Option<&mut dyn Model> {
+        match &mut self.expands {
+            Expands::Model(m) => Some(m.as_mut()),
+            Expands::Evaluator(_) => None,
+        }
     }
 
     /// Replaces every tree by a fresh root with the given state (`[B, S]`). Per-tree statistics
@@ -277,6 +368,7 @@ impl Planner {
         self.shape.check_roots(states)?;
         self.executor.reset_roots(states)?;
         self.roots_set = true;
+        self.root_legal = None;
         Ok(())
     }
 
@@ -343,9 +435,16 @@ impl Planner {
             self.executor.set_capacity(grown)?;
             self.shape.capacity = grown;
         }
-        let out = self
-            .executor
-            .search(&mut self.stats, self.evaluator.as_mut(), &mut self.results);
+        let source = match &mut self.expands {
+            Expands::Evaluator(e) => Source::Evaluator(e.as_mut()),
+            Expands::Model(m) => Source::Model(m.as_mut()),
+        };
+        let out = self.executor.search(
+            &mut self.stats,
+            source,
+            self.root_legal.as_deref(),
+            &mut self.results,
+        );
         if out.is_err() {
             // The trees are mid-search: a search needs fresh roots first.
             self.roots_set = false;
@@ -360,6 +459,23 @@ impl Planner {
         self.search()
     }
 
+    /// Fresh roots from `states` (`[B, S]`) whose legal actions are `legal` (`[B, A]`, `true` =
+    /// legal; mctx's `invalid_actions` negated), on top of any mask of the environment or model,
+    /// then one search. No tree policy selects an illegal root action, and the action taken, the
+    /// noise and the policy target are zero there.
+    pub fn plan_legal(&mut self, states: &[f32], legal: &[bool]) -> Result<&Results> {
+        let (b, a) = (self.shape.trees, self.shape.actions);
+        check_len(
+            "root legal actions",
+            || format!("[B, A] = [{b}, {a}]"),
+            b * a,
+            legal.len(),
+        )?;
+        self.set_roots(states)?;
+        self.root_legal = Some(legal.to_vec());
+        self.search()
+    }
+
     /// Takes `actions` (`[B]`, usually `results().action`) from every root: steps the environment,
     /// and with tree reuse keeps the subtree under each action as the new tree (a fresh root where
     /// the edge was never expanded). Returns the transition.
@@ -371,13 +487,31 @@ impl Planner {
             b,
             actions.len(),
         )?;
-        check_actions(self.env.as_ref(), actions)?;
+        let env = self.env.as_ref().ok_or_else(|| {
+            Error::config(
+                "a planner over a model has no environment to step: plan from the next roots' states instead of `advance`",
+            )
+        })?;
+        check_actions(env.as_ref(), actions)?;
         if !self.roots_set {
             return Err(Error::config(
                 "no root states: call `set_roots` (or `plan`) before `advance`",
             ));
         }
+        if let Some(legal) = &self.root_legal {
+            let a = self.shape.actions;
+            if let Some((t, &x)) = actions
+                .iter()
+                .enumerate()
+                .find(|&(t, &x)| !legal[t * a + x as usize])
+            {
+                return Err(Error::config(format!(
+                    "action {x} for tree {t} is illegal at its root (the mask given to plan_legal)"
+                )));
+            }
+        }
         self.executor.advance(actions, &mut self.step)?;
+        self.root_legal = None;
         Ok(&self.step)
     }
 }

@@ -7,15 +7,20 @@
 //! Backup of one wave and select of the next touch the same tree, so they run in the same parallel
 //! pass, tree by tree (`wave_range`): one pass over memory and one fork-join per wave.
 //!
+//! With a [`Model`] (not an environment and an evaluator), step 1 only selects, step 2 is one model
+//! call over the wave's leaves (transition and evaluation together), and the expansion of each new
+//! leaf happens in the next pass, before its backup.
+//!
 //! Trees whose simulation target is met sit out the remaining waves (adaptive n_MCTS). The whole
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries; a
 //! forest of one range (B <= 8) runs on the calling thread instead, without the pool.
 
-use super::{Executor, ExecutorInfo, PhaseTimes, Transition};
+use super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
 use crate::forest::{self, Forest, Shape, Trees};
+use crate::model::{self, Model, RootOut, StepOut};
 use crate::search::stats::StatsChunk;
 use crate::search::{
     self, ForestStats, Leaf, LeafKind, Results, SearchConfig, TreePolicy, backup, expand, leaf_key,
@@ -26,7 +31,9 @@ use std::sync::Arc;
 
 /// The CPU [`Executor`]: the forest in host memory and a [`CpuSearcher`] that searches it.
 pub struct CpuExecutor {
-    env: Arc<dyn BatchEnv>,
+    /// The environment that `advance` steps and [`Source::Evaluator`] searches in; `None` for a
+    /// planner over a [`Model`].
+    env: Option<Arc<dyn BatchEnv>>,
     config: SearchConfig,
     forest: Forest,
     backend: CpuSearcher,
@@ -36,7 +43,7 @@ impl CpuExecutor {
     /// A forest of `shape` for `env`, searched with `config` on `threads` threads (0: one per
     /// core); an error, before anything is allocated, if the forest cannot fit in memory.
     pub fn new(
-        env: Arc<dyn BatchEnv>,
+        env: Option<Arc<dyn BatchEnv>>,
         config: SearchConfig,
         shape: crate::forest::Shape,
         threads: usize,
@@ -59,6 +66,7 @@ impl Executor for CpuExecutor {
     }
 
     fn reset_roots(&mut self, states: &[f32]) -> Result<()> {
+        self.backend.masked = false;
         self.forest.reset_roots(states)
     }
 
@@ -70,20 +78,29 @@ impl Executor for CpuExecutor {
     fn search(
         &mut self,
         stats: &mut ForestStats,
-        evaluator: &mut dyn Evaluator,
+        source: Source<'_>,
+        root_legal: Option<&[bool]>,
         results: &mut Results,
     ) -> Result<()> {
-        self.backend.search(
-            &mut self.forest,
-            stats,
-            &self.config,
-            self.env.as_ref(),
-            evaluator,
-            results,
-        )
+        let expander = match source {
+            Source::Evaluator(evaluator) => {
+                let env = self.env.as_deref().ok_or_else(|| {
+                    Error::config("this planner searches a model: it has no environment to step")
+                })?;
+                Expander::Env { env, evaluator }
+            }
+            Source::Model(model) => Expander::Model(model),
+        };
+        self.backend
+            .search(&mut self.forest, stats, &self.config, expander, root_legal, results)
     }
 
     fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
+        let env = self.env.as_deref().ok_or_else(|| {
+            Error::config(
+                "a planner over a model has no environment to step: plan from the next roots' states instead of `advance`",
+            )
+        })?;
         let shape = self.forest.shape();
         let (n, s) = (shape.capacity, shape.state_size);
         let roots: Vec<f32> = (0..shape.trees)
@@ -93,7 +110,10 @@ impl Executor for CpuExecutor {
                     .copied()
             })
             .collect();
-        self.env.step(
+        if env.has_legal_actions() {
+            check_legal(env, &roots, actions)?;
+        }
+        env.step(
             &roots,
             actions,
             &mut out.next_states,
@@ -154,6 +174,27 @@ impl Executor for CpuExecutor {
     }
 }
 
+/// An error naming the first tree whose action is illegal at its root.
+fn check_legal(env: &dyn BatchEnv, roots: &[f32], actions: &[u32]) -> Result<()> {
+    let a = env.num_actions();
+    let mut legal = vec![false; actions.len() * a];
+    env.legal_actions(roots, &mut legal)?;
+    match actions
+        .iter()
+        .enumerate()
+        .find(|&(t, &x)| !legal[t * a + x as usize])
+    {
+        None => Ok(()),
+        Some((t, &x)) => {
+            let valid: Vec<usize> = (0..a).filter(|&k| legal[t * a + k]).collect();
+            Err(Error::config(format!(
+                "action {x} for tree {t} is illegal in its root state in `{}`; legal there: {valid:?}",
+                env.name()
+            )))
+        }
+    }
+}
+
 /// Refuses a forest too large to allocate, naming its sizes.
 fn check_size(shape: Shape) -> Result<()> {
     let cells = shape
@@ -180,6 +221,39 @@ pub struct CpuSearcher {
     ws: Workspace,
     /// Phase times while profiling (`set_profiling`): the phases then run unfused, one pass each.
     profile: Option<PhaseTimes>,
+    /// The forest may hold [`ILLEGAL`] edges (a mask was applied since its roots were last all
+    /// reset): the tree policy then checks every edge.
+    masked: bool,
+}
+
+/// What a search expands its leaves with (see [`Source`]), with the environment resolved.
+pub enum Expander<'a> {
+    /// Step `env` per range of trees, evaluate with `evaluator` in one call.
+    Env {
+        /// The environment.
+        env: &'a dyn BatchEnv,
+        /// The evaluator.
+        evaluator: &'a mut dyn Evaluator,
+    },
+    /// One model call per wave.
+    Model(&'a mut dyn Model),
+}
+
+impl Expander<'_> {
+    fn name(&self) -> String {
+        match self {
+            Expander::Env { evaluator, .. } => evaluator.name().to_string(),
+            Expander::Model(m) => m.name().to_string(),
+        }
+    }
+
+    /// The source gives legal-action masks.
+    fn masks(&self) -> bool {
+        match self {
+            Expander::Env { env, .. } => env.has_legal_actions(),
+            Expander::Model(m) => m.masks(),
+        }
+    }
 }
 
 /// Per-wave buffers, one slot per tree (`[B]`, `[B, S]`, `[B, O]`, `[B, A]`), plus the compacted
@@ -187,6 +261,13 @@ pub struct CpuSearcher {
 #[derive(Default)]
 struct Workspace {
     leaf: Vec<Leaf>,
+    discount: Vec<f32>,
+    legal: Vec<bool>,
+    eval_actions: Vec<u32>,
+    eval_next: Vec<f32>,
+    eval_rewards: Vec<f32>,
+    eval_discounts: Vec<f32>,
+    eval_legal: Vec<bool>,
     active: Vec<bool>,
     child: Vec<i32>,
     key: Vec<u64>,
@@ -209,6 +290,8 @@ struct Workspace {
 /// One range of trees' slots of the workspace.
 struct Slots<'a> {
     leaf: &'a mut [Leaf],
+    discount: &'a mut [f32],
+    legal: &'a mut [bool],
     active: &'a mut [bool],
     child: &'a mut [i32],
     key: &'a mut [u64],
@@ -231,6 +314,8 @@ impl Workspace {
             depth: 0,
         };
         self.leaf.resize(b, blank);
+        self.discount.resize(b, 1.0);
+        self.legal.resize(b * a, true);
         self.active.resize(b, false);
         self.child.resize(b, -1);
         self.key.resize(b, 0);
@@ -246,6 +331,8 @@ impl Workspace {
 
     fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
         let leaf = self.leaf.chunks_mut(per);
+        let mut discount = self.discount.chunks_mut(per);
+        let mut legal = self.legal.chunks_mut(per * a);
         let mut active = self.active.chunks_mut(per);
         let mut child = self.child.chunks_mut(per);
         let mut key = self.key.chunks_mut(per);
@@ -254,13 +341,15 @@ impl Workspace {
         let mut next = self.next.chunks_mut(per * s);
         let mut reward = self.reward.chunks_mut(per);
         let mut terminated = self.terminated.chunks_mut(per);
-        let mut obs = self.obs.chunks_mut(per * o);
+        let mut obs = self.obs.chunks_mut((per * o).max(1));
         let mut value = self.value.chunks_mut(per);
         let mut priors = self.priors.chunks_mut(per * a);
         let mut out = Vec::new();
         for leaf in leaf {
             out.push(Slots {
                 leaf,
+                discount: discount.next().unwrap_or_default(),
+                legal: legal.next().unwrap_or_default(),
                 active: active.next().unwrap_or_default(),
                 child: child.next().unwrap_or_default(),
                 key: key.next().unwrap_or_default(),
@@ -295,6 +384,7 @@ impl CpuSearcher {
             pool: Arc::new(pool),
             ws: Workspace::default(),
             profile: None,
+            masked: false,
         })
     }
 
@@ -315,22 +405,37 @@ impl CpuSearcher {
     }
 
     /// One search over every tree of `forest`: evaluates unevaluated roots, runs the simulations and
-    /// writes each tree's root summary into `results`. On error (a non-finite evaluation) the forest
-    /// is left mid-search: reset its roots before searching again.
+    /// writes each tree's root summary into `results`. `root_legal` (`[B, A]`) masks the roots on
+    /// top of the source's masks. On error (a non-finite evaluation) the forest is left
+    /// mid-search: reset its roots before searching again.
     pub fn search(
         &mut self,
         forest: &mut Forest,
         stats: &mut ForestStats,
         cfg: &SearchConfig,
-        env: &dyn BatchEnv,
-        evaluator: &mut dyn Evaluator,
+        mut source: Expander<'_>,
+        root_legal: Option<&[bool]>,
         results: &mut Results,
     ) -> Result<()> {
         let shape = forest.shape();
-        let (b, a, s, o) = (shape.trees, shape.actions, shape.state_size, env.obs_size());
+        let (b, a, s) = (shape.trees, shape.actions, shape.state_size);
+        let o = match &source {
+            Expander::Env { env, .. } => env.obs_size(),
+            Expander::Model(_) => 0,
+        };
+        if let Some(legal) = root_legal {
+            crate::error::check_len(
+                "root legal actions",
+                || format!("[B, A] = [{b}, {a}]"),
+                b * a,
+                legal.len(),
+            )?;
+        }
         if results.trees != b || results.actions != a {
             *results = Results::new(b, a);
         }
+        self.masked |= source.masks() || root_legal.is_some();
+        let masked = self.masked;
         let threads = self.threads();
         // Ranges of at most RANGE_MAX trees: a wave's backup, select and expand of one range then
         // share the cache (docs/performance.md, "Scale", has the measured cost of larger ones).
@@ -339,7 +444,6 @@ impl CpuSearcher {
         ws.resize(b, s, o, a);
         let pool = self.pool.clone();
         let mut profile = self.profile;
-        let inputs = evaluator.inputs();
         let started = std::time::Instant::now();
         // One range of trees (B <= `per`): the search runs on the calling thread, because handing
         // it to the pool costs two thread switches per decision and wakes the idle workers (a
@@ -352,7 +456,10 @@ impl CpuSearcher {
                 }
             };
             let t0 = std::time::Instant::now();
-            evaluate_roots(forest, stats, env, evaluator, ws)?;
+            if let Some(legal) = root_legal {
+                unmask_reused_roots(forest, legal);
+            }
+            evaluate_roots(forest, stats, &mut source, root_legal, ws)?;
             timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
             // Step 1 of the algorithm for every tree.
             {
@@ -361,26 +468,42 @@ impl CpuSearcher {
                     search::begin_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg);
                 }
             }
+            let ctx = WaveCtx {
+                cfg,
+                per,
+                masked,
+                a,
+                s,
+                o,
+            };
             // `pending`: the slots hold leaves of the previous wave that await backup.
             let mut pending = false;
             loop {
-                let any = wave(
-                    forest,
-                    stats,
-                    cfg,
-                    env,
-                    ws,
-                    per,
-                    pending,
-                    inputs,
-                    profile.as_mut(),
-                );
+                let any = match &mut source {
+                    Expander::Env { env, evaluator } => {
+                        let inputs = evaluator.inputs();
+                        let env = Some((*env, inputs.obs));
+                        let any = wave(forest, stats, &ctx, env, ws, pending, profile.as_mut());
+                        if any {
+                            let t0 = std::time::Instant::now();
+                            evaluate_leaves(*evaluator, ws, a, s, o, inputs)?;
+                            timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
+                        }
+                        any
+                    }
+                    Expander::Model(model) => {
+                        let any = wave(forest, stats, &ctx, None, ws, pending, profile.as_mut());
+                        if any {
+                            let t0 = std::time::Instant::now();
+                            expand_with_model(*model, ws, &ctx)?;
+                            timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
+                        }
+                        any
+                    }
+                };
                 if !any {
                     break;
                 }
-                let t0 = std::time::Instant::now();
-                evaluate_leaves(evaluator, ws, a, s, o, inputs)?;
-                timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
                 pending = true;
             }
             let mut trees = forest.trees_mut();
@@ -398,12 +521,44 @@ impl CpuSearcher {
     }
 }
 
-/// Evaluates every root that has not been (a fresh tree) in one batch and stores it as visited once.
+/// The sizes and switches every pass of a search's waves reads.
+struct WaveCtx<'a> {
+    cfg: &'a SearchConfig,
+    /// Trees per range.
+    per: usize,
+    /// The forest may hold illegal edges.
+    masked: bool,
+    a: usize,
+    s: usize,
+    o: usize,
+}
+
+/// A reused root whose kept edges a root mask makes illegal (an expanded or visited edge) starts
+/// afresh from its state: its statistics would otherwise count moves that are not allowed.
+fn unmask_reused_roots(forest: &mut Forest, legal: &[bool]) {
+    let shape = forest.shape();
+    let a = shape.actions;
+    let mut trees = forest.trees_mut();
+    for t in 0..shape.trees {
+        let mut tree = trees.tree(t);
+        let row = &legal[t * a..(t + 1) * a];
+        let conflict =
+            (0..a).any(|k| !row[k] && (tree.child[k] >= 0 || tree.edge_visits[k] > 0));
+        if tree.node_visits[0] > 0 && conflict {
+            let state = tree.node_state(0).to_vec();
+            tree.reset(&state);
+        }
+    }
+}
+
+/// Evaluates every root that has not been (a fresh tree) in one batch and stores it as visited
+/// once, with its mask (the source's and `root_legal`, `[B, A]`); a reused root takes
+/// `root_legal` on top of the mask it has. A root with no legal action is an error.
 fn evaluate_roots(
     forest: &mut Forest,
     stats: &ForestStats,
-    env: &dyn BatchEnv,
-    evaluator: &mut dyn Evaluator,
+    source: &mut Expander<'_>,
+    root_legal: Option<&[bool]>,
     ws: &mut Workspace,
 ) -> Result<()> {
     let shape = forest.shape();
@@ -411,6 +566,16 @@ fn evaluate_roots(
     let fresh: Vec<usize> = (0..shape.trees)
         .filter(|&t| forest.node_visits()[t * n] == 0)
         .collect();
+    if let Some(legal) = root_legal {
+        check_some_legal(legal, a, |t| format!("tree {t}'s root (given to plan)"))?;
+        let mut trees = forest.trees_mut();
+        for t in 0..shape.trees {
+            let mut tree = trees.tree(t);
+            if tree.node_visits[0] > 0 {
+                search::expand::apply_mask(&mut tree, 0, &legal[t * a..(t + 1) * a]);
+            }
+        }
+    }
     if fresh.is_empty() {
         return Ok(());
     }
@@ -425,10 +590,61 @@ fn evaluate_roots(
             u32::MAX,
         ));
     }
-    run_evaluator(env, evaluator, ws, a, fresh.len())?;
-    check_outputs(evaluator.name(), &ws.eval_priors, &ws.eval_values, a, |i| {
-        (fresh[i], "root".to_string())
-    })?;
+    let l = fresh.len();
+    ws.eval_priors.resize(l * a, 0.0);
+    ws.eval_values.resize(l, 0.0);
+    ws.eval_legal.clear();
+    ws.eval_legal.resize(l * a, true);
+    let name = source.name();
+    let which = |i: usize| (fresh[i], "root".to_string());
+    match source {
+        Expander::Env { env, evaluator } => {
+            run_evaluator(*env, *evaluator, ws, a, l)?;
+            check_outputs(&name, &ws.eval_priors, &ws.eval_values, a, which)?;
+            if env.has_legal_actions() {
+                env.legal_actions_unchecked(&ws.eval_states, &mut ws.eval_legal);
+            }
+        }
+        Expander::Model(model) => {
+            let out = RootOut {
+                priors: &mut ws.eval_priors,
+                values: &mut ws.eval_values,
+                legal: &mut ws.eval_legal,
+            };
+            model.root(&ws.eval_states, &ws.eval_keys, out)?;
+            let logits = model.logits();
+            model::check_outputs(
+                &name,
+                logits,
+                a,
+                &ws.eval_priors,
+                &ws.eval_values,
+                None,
+                None,
+                which,
+            )?;
+            if logits {
+                for i in 0..l {
+                    model::softmax_legal(
+                        &mut ws.eval_priors[i * a..(i + 1) * a],
+                        &ws.eval_legal[i * a..(i + 1) * a],
+                    );
+                }
+            }
+        }
+    }
+    let masks = source.masks();
+    if let Some(legal) = root_legal {
+        for (i, &t) in fresh.iter().enumerate() {
+            for k in 0..a {
+                ws.eval_legal[i * a + k] &= legal[t * a + k];
+            }
+        }
+    }
+    if masks || root_legal.is_some() {
+        check_some_legal(&ws.eval_legal, a, |i| format!("tree {}'s root", fresh[i]))?;
+    }
+    let masked = masks || root_legal.is_some();
     let mut trees = forest.trees_mut();
     for (i, &t) in fresh.iter().enumerate() {
         let mut tree = trees.tree(t);
@@ -437,31 +653,44 @@ fn evaluate_roots(
             0,
             &ws.eval_priors[i * a..(i + 1) * a],
             ws.eval_values[i],
+            masked.then(|| &ws.eval_legal[i * a..(i + 1) * a]),
         );
         tree.node_visits[0] = 1;
     }
     Ok(())
 }
 
-/// One pass over every tree: back up the previous wave's simulation (when `pending`), then select
-/// and expand the next one where the tree wants it. Returns whether any tree selected.
+/// An error naming the first row of `legal` (`[L, A]`) with no legal action (`which(row)`).
+fn check_some_legal(legal: &[bool], a: usize, which: impl Fn(usize) -> String) -> Result<()> {
+    match legal.chunks(a).position(|row| !row.contains(&true)) {
+        None => Ok(()),
+        Some(i) => Err(Error::config(format!(
+            "{} has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)",
+            which(i)
+        ))),
+    }
+}
+
+/// One pass over every tree: back up the previous wave's simulation (when `pending`; with a
+/// model, expand its leaf first), then select, and with an environment (`env`, and whether the
+/// evaluator reads observations) expand the next one where the tree wants it. Returns whether
+/// any tree selected.
 ///
 /// With `profile`, the three phases run as three parallel passes, each timed (wall clock) into it:
 /// the same work in the same order per tree, only not fused.
-#[allow(clippy::too_many_arguments)]
 fn wave(
     forest: &mut Forest,
     stats: &mut ForestStats,
-    cfg: &SearchConfig,
-    env: &dyn BatchEnv,
+    ctx: &WaveCtx,
+    env: Option<(&dyn BatchEnv, bool)>,
     ws: &mut Workspace,
-    per: usize,
     pending: bool,
-    inputs: Inputs,
     profile: Option<&mut PhaseTimes>,
 ) -> bool {
     let shape = forest.shape();
-    let (a, s, o) = (shape.actions, shape.state_size, env.obs_size());
+    let (a, s, o, per) = (shape.actions, shape.state_size, ctx.o, ctx.per);
+    // A model's leaves are expanded in the backup pass (the model ran after the last pass).
+    let expand_in_backup = env.is_none();
     // Runs `f` on every range of trees in parallel; true if it returned true for any range.
     // (One range: on this thread, see `CpuSearcher::search`.)
     let serial = shape.trees <= per;
@@ -488,10 +717,16 @@ fn wave(
     let Some(times) = profile else {
         return ranges(&|trees, st, sl| {
             if pending {
-                backup_range(trees, st, sl, cfg);
+                if expand_in_backup {
+                    expand_slots(trees, st, sl);
+                }
+                backup_range(trees, st, sl, ctx);
             }
-            select_range(trees, st, sl, cfg) && {
-                expand_range(trees, st, sl, env, inputs.obs);
+            select_range(trees, st, sl, ctx) && {
+                if let Some((env, observe)) = env {
+                    step_range(trees, sl, env, ctx, observe);
+                    expand_slots(trees, st, sl);
+                }
                 true
             }
         });
@@ -504,16 +739,20 @@ fn wave(
     };
     if pending {
         ranges(&|trees, st, sl| {
-            backup_range(trees, st, sl, cfg);
+            if expand_in_backup {
+                expand_slots(trees, st, sl);
+            }
+            backup_range(trees, st, sl, ctx);
             false
         });
         lap(&mut times.backup);
     }
-    let any = ranges(&|trees, st, sl| select_range(trees, st, sl, cfg));
+    let any = ranges(&|trees, st, sl| select_range(trees, st, sl, ctx));
     lap(&mut times.select);
-    if any {
+    if let (true, Some((env, observe))) = (any, env) {
         ranges(&|trees, st, sl| {
-            expand_range(trees, st, sl, env, inputs.obs);
+            step_range(trees, sl, env, ctx, observe);
+            expand_slots(trees, st, sl);
             false
         });
         lap(&mut times.expand);
@@ -522,9 +761,10 @@ fn wave(
 }
 
 /// Backup (step 3) of the previous wave's simulation in every active tree of the range: store the
-/// new leaf's evaluation, back the value up the path, and close the tree's phase if it is done.
-fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &SearchConfig) {
-    let a = trees.actions;
+/// new leaf's evaluation (with its mask where the forest is masked), back the value up the path,
+/// and close the tree's phase if it is done.
+fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, ctx: &WaveCtx) {
+    let (a, cfg) = (trees.actions, ctx.cfg);
     let track = cfg.q_norm == search::QNorm::MinMax;
     for t in 0..trees.len() {
         if !sl.active[t] {
@@ -537,7 +777,14 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &Search
         if let Some(c) = child
             && !sl.terminated[t]
         {
-            expand::store_evaluation(&mut tree, c, &sl.priors[t * a..(t + 1) * a], sl.value[t]);
+            let legal = ctx.masked.then(|| &sl.legal[t * a..(t + 1) * a]);
+            expand::store_evaluation(
+                &mut tree,
+                c,
+                &sl.priors[t * a..(t + 1) * a],
+                sl.value[t],
+                legal,
+            );
         }
         backup::backup(
             &mut tree,
@@ -545,7 +792,7 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &Search
             &leaf,
             child,
             sl.value[t],
-            cfg.gamma,
+            sl.discount[t],
             track,
         );
         if !search::wants_simulation(stat.stat) {
@@ -556,7 +803,7 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, cfg: &Search
 
 /// Selection (step 2) in every tree of the range that wants a simulation; gathers each leaf's
 /// state and action into the slots. Returns whether any tree selected.
-fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &SearchConfig) -> bool {
+fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, ctx: &WaveCtx) -> bool {
     let s = trees.state_size;
     let mut any = false;
     for t in 0..trees.len() {
@@ -568,7 +815,8 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &Search
         }
         any = true;
         let tree = trees.tree(t);
-        let leaf = TreePolicy::new(cfg, stat).select(&tree, sim_counter(stat), st.root_plan(t));
+        let policy = TreePolicy::new(ctx.cfg, stat).with_masks(ctx.masked);
+        let leaf = policy.select(&tree, sim_counter(stat), st.root_plan(t));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
         sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(leaf.node as usize));
@@ -577,21 +825,26 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, cfg: &Search
     any
 }
 
-/// Expansion: one batched environment step for the range (slots of inactive trees step stale but
-/// valid states) and, if the evaluator reads them, the observations; then the new child of every
-/// expanding tree.
-fn expand_range(
-    trees: &mut Trees,
-    st: &mut StatsChunk,
-    sl: &mut Slots,
-    env: &dyn BatchEnv,
-    observe: bool,
-) {
-    let s = trees.state_size;
+/// The environment's part of expansion: one batched step for the range (slots of inactive trees
+/// step stale but valid states), each transition's discount, and where they are read the new
+/// states' observations and legal actions.
+fn step_range(trees: &Trees, sl: &mut Slots, env: &dyn BatchEnv, ctx: &WaveCtx, observe: bool) {
     env.step_unchecked(sl.cur, sl.action, sl.next, sl.reward, sl.terminated);
     if observe {
         env.observe_unchecked(sl.next, sl.obs);
     }
+    if ctx.masked && env.has_legal_actions() {
+        env.legal_actions_unchecked(sl.next, sl.legal);
+    }
+    let zero_sum = env.zero_sum();
+    for t in 0..trees.len() {
+        sl.discount[t] = expand::transition_discount(ctx.cfg.gamma, sl.terminated[t], zero_sum);
+    }
+}
+
+/// Expansion: the new child of every expanding tree of the range, from the slots' transitions.
+fn expand_slots(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots) {
+    let s = trees.state_size;
     for t in 0..trees.len() {
         sl.child[t] = -1;
         if !sl.active[t] || sl.leaf[t].kind != LeafKind::Expand {
@@ -605,10 +858,89 @@ fn expand_range(
             &sl.leaf[t],
             next,
             sl.reward[t],
-            sl.terminated[t],
+            sl.discount[t],
         );
         sl.child[t] = created.map_or(-1, |c| c as i32);
     }
+}
+
+/// A model's part of a wave: gathers the expanding leaves' parents and actions, makes the one
+/// `recurrent` call, checks it (nothing is stored when a row is bad) and scatters the transitions
+/// and evaluations into the trees' slots (the discount times gamma; priors from logits; a
+/// terminal's value 0; the mask where the model gives one, else all legal).
+fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -> Result<()> {
+    let (a, s) = (ctx.a, ctx.s);
+    ws.eval_slots.clear();
+    ws.eval_states.clear();
+    ws.eval_keys.clear();
+    ws.eval_actions.clear();
+    for t in 0..ws.active.len() {
+        ws.value[t] = 0.0;
+        if ws.active[t] && ws.leaf[t].kind == LeafKind::Expand {
+            ws.eval_slots.push(t as u32);
+            ws.eval_keys.push(ws.key[t]);
+            ws.eval_actions.push(ws.action[t]);
+            ws.eval_states
+                .extend_from_slice(&ws.cur[t * s..(t + 1) * s]);
+        }
+    }
+    let l = ws.eval_slots.len();
+    if l == 0 {
+        return Ok(());
+    }
+    ws.eval_next.resize(l * s, 0.0);
+    ws.eval_rewards.resize(l, 0.0);
+    ws.eval_discounts.resize(l, 0.0);
+    ws.eval_priors.resize(l * a, 0.0);
+    ws.eval_values.resize(l, 0.0);
+    ws.eval_legal.clear();
+    ws.eval_legal.resize(l * a, true);
+    let out = StepOut {
+        next: &mut ws.eval_next,
+        rewards: &mut ws.eval_rewards,
+        discounts: &mut ws.eval_discounts,
+        priors: &mut ws.eval_priors,
+        values: &mut ws.eval_values,
+        legal: &mut ws.eval_legal,
+    };
+    model.recurrent(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
+    let logits = model.logits();
+    let (slots, keys) = (&ws.eval_slots, &ws.key);
+    model::check_outputs(
+        model.name(),
+        logits,
+        a,
+        &ws.eval_priors,
+        &ws.eval_values,
+        Some(&ws.eval_rewards),
+        Some(&ws.eval_discounts),
+        |i| {
+            let t = slots[i] as usize;
+            (t, format!("leaf key {:#x}", keys[t]))
+        },
+    )?;
+    let masks = model.masks();
+    for (i, &t) in ws.eval_slots.iter().enumerate() {
+        let t = t as usize;
+        let d = ws.eval_discounts[i];
+        ws.next[t * s..(t + 1) * s].copy_from_slice(&ws.eval_next[i * s..(i + 1) * s]);
+        ws.reward[t] = ws.eval_rewards[i];
+        ws.discount[t] = ctx.cfg.gamma * d;
+        ws.terminated[t] = d == 0.0;
+        ws.value[t] = if d == 0.0 { 0.0 } else { ws.eval_values[i] };
+        let row = &mut ws.priors[t * a..(t + 1) * a];
+        row.copy_from_slice(&ws.eval_priors[i * a..(i + 1) * a]);
+        let legal = &mut ws.legal[t * a..(t + 1) * a];
+        if masks {
+            legal.copy_from_slice(&ws.eval_legal[i * a..(i + 1) * a]);
+        } else {
+            legal.fill(true);
+        }
+        if logits {
+            model::softmax_legal(row, legal);
+        }
+    }
+    Ok(())
 }
 
 /// Gathers the new non-terminal leaves into one batch, evaluates it, and scatters the outputs back

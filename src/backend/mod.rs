@@ -10,6 +10,7 @@ pub use cpu::{CpuExecutor, CpuSearcher};
 
 use crate::error::Result;
 use crate::eval::Evaluator;
+use crate::model::Model;
 use crate::forest::Forest;
 use crate::search::{ForestStats, Results};
 use std::borrow::Cow;
@@ -29,11 +30,14 @@ pub trait Executor: Send {
 
     /// One search of every tree from its current root: steps 1 to 4 of the algorithm (`search/`),
     /// with `stats` (`[B]` per-tree statistics) updated and `results` (`[B]`, `[B, A]` rows)
-    /// written. On error the trees are left mid-search: reset their roots before searching again.
+    /// written. Leaves are expanded by `source`; `root_legal` (`[B, A]`, `true` = legal), where
+    /// given, masks the roots on top of any mask of the source. On error the trees are left
+    /// mid-search: reset their roots before searching again.
     fn search(
         &mut self,
         stats: &mut ForestStats,
-        evaluator: &mut dyn Evaluator,
+        source: Source<'_>,
+        root_legal: Option<&[bool]>,
         results: &mut Results,
     ) -> Result<()>;
 
@@ -71,6 +75,16 @@ pub trait Executor: Send {
 
     /// Seconds per phase since profiling was turned on.
     fn phase_times(&self) -> Option<PhaseTimes>;
+}
+
+/// What expands a search's leaves.
+pub enum Source<'a> {
+    /// The executor's environment steps them and this evaluator evaluates the new states (the
+    /// [`crate::model::EnvModel`] computation, with the environment's step batched per range of
+    /// trees, or on the device).
+    Evaluator(&'a mut dyn Evaluator),
+    /// This model does both, in one batched call per simulation wave.
+    Model(&'a mut dyn Model),
 }
 
 /// One step of every root (what [`Executor::advance`] writes and [`crate::Planner::advance`]

@@ -18,6 +18,7 @@ pub mod cartpole;
 pub mod math;
 pub mod mountain_car;
 pub mod racecar;
+pub mod tictactoe;
 
 use crate::error::{Error, Result, check_len};
 use serde::{Deserialize, Serialize};
@@ -116,6 +117,48 @@ pub trait BatchEnv: Send + Sync {
     /// Writes the observations (`[B, O]`) of `states` (`[B, S]`). Default: the state itself (O = S).
     fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {
         obs.copy_from_slice(states);
+    }
+
+    /// A two-player zero-sum game with alternating moves: every reward is from the view of the
+    /// player who moved, and every non-terminal transition hands the move over (discount
+    /// `-gamma`, so that values are from the view of the player to move). Default: `false`, one
+    /// player.
+    fn zero_sum(&self) -> bool {
+        false
+    }
+
+    /// The environment has actions that are illegal in some states ([`BatchEnv::legal_actions`]).
+    /// Default: `false`, every action legal everywhere.
+    fn has_legal_actions(&self) -> bool {
+        false
+    }
+
+    /// Writes the legal actions (`[B, A]`, `true` = legal) of `states` (`[B, S]`). Default: all
+    /// legal. An environment that overrides it returns `true` from
+    /// [`BatchEnv::has_legal_actions`]; a state with no legal action is treated as terminal.
+    fn legal_actions_unchecked(&self, states: &[f32], legal: &mut [bool]) {
+        let _ = states;
+        legal.fill(true);
+    }
+
+    /// Checked [`BatchEnv::legal_actions_unchecked`].
+    fn legal_actions(&self, states: &[f32], legal: &mut [bool]) -> Result<()> {
+        let (s, a) = (self.state_size(), self.num_actions());
+        let b = states.len() / s;
+        check_len(
+            "legal-action states",
+            || format!("[B, S] with S = {s}"),
+            b * s,
+            states.len(),
+        )?;
+        check_len(
+            "legal actions",
+            || format!("[B, A] = [{b}, {a}]"),
+            b * a,
+            legal.len(),
+        )?;
+        self.legal_actions_unchecked(states, legal);
+        Ok(())
     }
 
     /// Checked [`BatchEnv::reset_unchecked`]: `states.len()` must be a multiple of S.

@@ -1,7 +1,10 @@
 //! Phase 4 (backup): the leaf's value travels to the root, discounted and rewarded along each edge.
 //!
-//! `G = value`; for each edge (p, a) on the way up: `G = r(p, a) + gamma * G`, `n(p, a) += 1`,
-//! `W(p, a) += G`, `n(p) += 1`. The final G is the root return R_i of this simulation (3-4, 4-1).
+//! `G = value`; for each edge (p, a) on the way up, into node s: `G = r(p, a) + d(s) * G`,
+//! `n(p, a) += 1`, `W(p, a) += G`, `n(p) += 1`, where d(s) is the transition's discount (`forest`
+//! `discount`: gamma, 0 at a terminal, -gamma in a two-player game, so that every W(p, a) is from
+//! the view of the player to move at p). The final G is the root return R_i of this simulation
+//! (3-4, 4-1), from the view of the player to move at the root.
 
 use super::policy::{Leaf, LeafKind};
 use super::stats::TreeStat;
@@ -9,14 +12,16 @@ use crate::forest::{NONE, Trees};
 
 /// Backs up one simulation. `value` is the evaluator's V of the new state for `Expand` leaves (0
 /// where that state is terminal), ignored otherwise: terminal leaves are worth 0 and depth-limit
-/// leaves their stored V(s). `child` is the node `expand` created, if any. Returns R_i.
+/// leaves their stored V(s). `child` is the node `expand` created, if any, and `discount` the
+/// expanded transition's d (also where the tree was full and no child was stored). Returns R_i.
+#[allow(clippy::too_many_arguments)]
 pub fn backup(
     tree: &mut Trees,
     stat: &mut TreeStat,
     leaf: &Leaf,
     child: Option<usize>,
     value: f32,
-    gamma: f32,
+    discount: f32,
     track_min_max: bool,
 ) -> f32 {
     let a = tree.actions;
@@ -27,14 +32,14 @@ pub fn backup(
                 tree.node_visits[c] = 1;
             }
             let e = node * a + leaf.action as usize;
-            let g = tree.reward[e] + gamma * value;
+            let g = tree.reward[e] + discount * value;
             update_edge(tree, stat, e, g, track_min_max);
             g
         }
         LeafKind::Terminal => 0.0,
         LeafKind::DepthLimit => tree.raw_value[node],
     };
-    let root_return = walk_up(tree, stat, node, leaf_return, gamma, track_min_max);
+    let root_return = walk_up(tree, stat, node, leaf_return, track_min_max);
     stat.record_return(root_return);
     root_return
 }
@@ -45,7 +50,6 @@ fn walk_up(
     stat: &mut TreeStat,
     mut node: usize,
     mut g: f32,
-    gamma: f32,
     track: bool,
 ) -> f32 {
     let a = tree.actions;
@@ -53,7 +57,7 @@ fn walk_up(
     while tree.parent[node] != NONE {
         let p = tree.parent[node] as usize;
         let e = p * a + tree.action_from_parent[node] as usize;
-        g = tree.reward[e] + gamma * g;
+        g = tree.reward[e] + tree.discount[node] * g;
         update_edge(tree, stat, e, g, track);
         tree.node_visits[p] += 1;
         node = p;

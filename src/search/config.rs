@@ -70,6 +70,10 @@ pub enum QNorm {
     Moments,
     /// `(Q - min) / (max - min)` over the Q values backed up in this search (MuZero-style; an extra).
     MinMax,
+    /// Per node, mctx's `qtransform_by_parent_and_siblings`: `(Q - lo) / max(hi - lo, 1e-8)` with
+    /// lo, hi the min and max of the node's mean value and its visited edges' Q; an unvisited
+    /// edge scores 0 (its Q completed by lo). The `muzero` preset's.
+    ParentAndSiblings,
 }
 
 /// How the exploration constant c changes over decisions (Table A-1: c_MAX, c_MIN, decay steps).
@@ -231,6 +235,10 @@ pub struct SearchConfig {
     pub bias_correction: bool,
     /// The exploration constant c over decisions (Table A-1's c decay).
     pub c: CSchedule,
+    /// MuZero's visit-dependent c (its Appendix B, mctx's `pb_c_base`): where set, a node's c is
+    /// `c + ln((n(s) + c_base + 1) / c_base)`, with c from the schedule as `pb_c_init`; `None`
+    /// (the default) keeps c the same at every node.
+    pub c_base: Option<f32>,
     /// Discount gamma of the backed-up returns.
     pub gamma: f32,
     /// Deepest edge count below the root that a simulation walks; a node there is valued by V(s).
@@ -269,6 +277,7 @@ pub const PRESETS: &[&str] = &[
     "grove",
     "uct",
     "gumbel",
+    "muzero",
 ];
 
 impl SearchConfig {
@@ -292,7 +301,12 @@ impl SearchConfig {
     /// - `uct`: classic UCT (2-12) with zero init and raw Q;
     /// - `gumbel`: not the thesis's: Gumbel planning ([`Formula::Gumbel`], the paper's constants)
     ///   with the thesis's reward handling of `chapter4` (the return normalizer's moments, the
-    ///   environment's reward variant, root-value targets, tree reuse).
+    ///   environment's reward variant, root-value targets, tree reuse);
+    /// - `muzero`: not the thesis's: mctx's `muzero_policy`, for comparing the two visit for
+    ///   visit: PUCT (2-15) with `c = 1.25 + ln((n(s) + 19652 + 1) / 19652)` (`pb_c_init`,
+    ///   `pb_c_base`), Q normalized by the parent and its siblings
+    ///   ([`QNorm::ParentAndSiblings`]), Dirichlet root noise (alpha 0.3, fraction 0.25), no tree
+    ///   reuse, tau = 1.
     pub fn preset(name: &str) -> Result<Self> {
         let original = SearchConfig {
             formula: Formula::AlphaZero,
@@ -304,6 +318,7 @@ impl SearchConfig {
             eta: 1e3,
             bias_correction: false,
             c: CSchedule::constant(1.0),
+            c_base: None,
             gamma: 1.0,
             max_depth: 200,
             capacity: 0,
@@ -349,6 +364,17 @@ impl SearchConfig {
                 formula: Formula::Gumbel,
                 q_init: QInit::ParentValue,
                 q_norm: QNorm::Moments,
+                ..original
+            },
+            "muzero" => SearchConfig {
+                q_norm: QNorm::ParentAndSiblings,
+                c: CSchedule::constant(1.25),
+                c_base: Some(19652.0),
+                tree_reuse: false,
+                root_noise: Some(RootNoise {
+                    alpha: 0.3,
+                    fraction: 0.25,
+                }),
                 ..original
             },
             other => {
@@ -452,6 +478,11 @@ impl SearchConfig {
                 "c_max = {} and c_min = {} must be >= 0",
                 c.c_max, c.c_min
             ));
+        }
+        if let Some(base) = self.c_base
+            && !(base.is_finite() && base > 0.0)
+        {
+            return bad(format!("c_base = {base} must be a positive number (mctx's pb_c_base: 19652)"));
         }
         if self.max_depth == 0 {
             return bad("max_depth must be at least 1".into());

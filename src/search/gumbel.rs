@@ -42,6 +42,10 @@ pub struct Edge {
     pub q: f32,
     /// pi(a | s), the evaluator's prior.
     pub prior: f32,
+    /// The action is legal at the node (`forest::ILLEGAL` marks the others): an illegal edge is
+    /// never selected nor counted among the m considered root actions; it completes Q like an
+    /// unvisited edge (as mctx's masked root does).
+    pub legal: bool,
 }
 
 /// Sequential Halving's schedule: the visits (within the phase) an action must have to compete at
@@ -92,6 +96,7 @@ pub fn with_edges<R>(a: usize, edge: impl Fn(usize) -> Edge, f: impl FnOnce(&[Ed
             visits: 0,
             q: 0.0,
             prior: 0.0,
+            legal: true,
         }; STACK_EDGES];
         for (k, e) in buf[..a].iter_mut().enumerate() {
             *e = edge(k);
@@ -111,6 +116,10 @@ pub struct Completed {
     pub lo: f32,
     /// The largest completed value.
     pub hi: f32,
+    /// The largest completed value of an edge with a prior (`hi` where none has one): the
+    /// improved policy's shift, so that a zero-prior (illegal) edge with the best value cannot
+    /// make every weight underflow.
+    pub top: f32,
     /// `max(max - min, RESCALE_EPSILON)` of the completed values.
     pub width: f32,
     /// `(c_visit + max_b N(b)) * c_scale`.
@@ -134,16 +143,23 @@ impl Completed {
         }
         let weighted = if n_sum > 0 { pq_sum / p_sum } else { 0.0 };
         let v_mix = (v_hat + n_sum as f32 * weighted) / (n_sum as f32 + 1.0);
-        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        let (mut lo, mut hi, mut top) = (f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
         for e in edges {
             let q = if e.visits > 0 { e.q } else { v_mix };
             lo = lo.min(q);
             hi = hi.max(q);
+            if e.prior > 0.0 {
+                top = top.max(q);
+            }
+        }
+        if top == f32::NEG_INFINITY {
+            top = hi;
         }
         Completed {
             v_mix,
             lo,
             hi,
+            top,
             width: (hi - lo).max(RESCALE_EPSILON),
             scale: (p.c_visit + n_max as f32) * p.c_scale,
             visits: 1 + n_sum,
@@ -167,11 +183,11 @@ impl Completed {
         self.scale * ((q - self.lo) / self.width)
     }
 
-    /// The largest sigma of the node: that of its largest completed value (rounding is monotone,
-    /// so this is bit for bit the maximum over the edges).
+    /// The largest sigma of the node's edges with a prior: that of their largest completed value
+    /// (rounding is monotone, so this is bit for bit the maximum over those edges).
     #[inline]
     pub fn sigma_max(&self) -> f32 {
-        self.rescaled(self.hi)
+        self.rescaled(self.top)
     }
 
     /// `pi(a) exp(sigma(a) - max sigma)`: the improved policy before normalization.
@@ -216,7 +232,7 @@ pub fn interior_choice(edges: &[Edge], v_hat: f32, p: &GumbelParams) -> usize {
         let wk = if k < STACK_EDGES { w[k] } else { c.weight(e) };
         let pi = if sum > 0.0 { wk / sum } else { 0.0 };
         let score = pi - e.visits as f32 / total;
-        if score > best.1 {
+        if e.legal && score > best.1 {
             best = (k, score);
         }
     }
@@ -278,7 +294,7 @@ fn root_best(edges: &[Edge], c: &Completed, plan: RootPlan, target: Option<u32>)
     let mut best = (0usize, f32::NEG_INFINITY);
     let mut found = false;
     for (k, &e) in edges.iter().enumerate() {
-        if phase(k) != wanted {
+        if phase(k) != wanted || !e.legal {
             continue;
         }
         let score = root_score(e, plan.g(k), c);
@@ -300,7 +316,8 @@ pub fn root_choice(
     i: u32,
     n: u32,
 ) -> usize {
-    let m = p.max_considered.min(edges.len() as u32);
+    let legal = edges.iter().filter(|e| e.legal).count() as u32;
+    let m = p.max_considered.min(legal);
     let c = Completed::new(edges, v_hat, p);
     root_best(edges, &c, plan, Some(considered_visit(m, n, i)))
 }
@@ -444,16 +461,19 @@ mod tests {
                 visits: 3,
                 q: 1.0,
                 prior: 0.5,
+                legal: true,
             },
             Edge {
                 visits: 1,
                 q: 0.0,
                 prior: 0.3,
+                legal: true,
             },
             Edge {
                 visits: 0,
                 q: 0.0,
                 prior: 0.2,
+                legal: true,
             },
         ];
         let c = Completed::new(&edges, 0.4, &params());
@@ -480,6 +500,7 @@ mod tests {
             visits: 0,
             q: 0.0,
             prior,
+            legal: true,
         });
         let c = Completed::new(&fresh, -3.0, &params());
         assert_eq!(c.v_mix, -3.0);
@@ -497,6 +518,7 @@ mod tests {
             visits: 0,
             q: 0.0,
             prior,
+            legal: true,
         });
         assert_eq!(interior_choice(&fresh, 0.0, &params()), 1);
         // Action 1 visited twice with Q equal to v_hat: all completed values are equal, so
@@ -507,6 +529,7 @@ mod tests {
                 visits: 2,
                 q: 0.5,
                 prior: 0.7,
+                legal: true,
             },
         ];
         assert_eq!(interior_choice(&edges, 0.5, &params()), 0);
@@ -534,6 +557,7 @@ mod tests {
                     visits: visits[k],
                     q: q[k],
                     prior: prior[k],
+                    legal: true,
                 })
                 .collect()
         };

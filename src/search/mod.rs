@@ -75,6 +75,11 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
         for (p, e) in tree.prior[..a].iter_mut().zip(eta) {
             *p = mix_noise(*p, e, fraction);
         }
+        // Noise is zero on illegal actions (renormalized over the legal ones).
+        if tree.child[..a].contains(&crate::forest::ILLEGAL) {
+            let legal: Vec<bool> = tree.child[..a].iter().map(|&c| c != crate::forest::ILLEGAL).collect();
+            expand::apply_mask(tree, 0, &legal);
+        }
     }
 }
 

@@ -12,13 +12,21 @@
 //! n(s) is the node's visit count, its creation included: `1 + sum_a n(s, a)` at any node that is
 //! selected from (as in mctx), so the first choice at a fresh node already sees its priors.
 //!
+//! With `c_base` (MuZero, mctx's `pb_c_base`) c varies by node: `c(s) = c + ln((n(s) + c_base + 1)
+//! / c_base)`. With [`QNorm::ParentAndSiblings`] the shift and scale are the node's own: lo, hi =
+//! min, max of the node's mean value and its visited edges' Q; unvisited edges take Q = lo (so
+//! norm(Q) = 0), mctx's `qtransform_by_parent_and_siblings`.
+//!
+//! Legal actions: where the forest holds masks, an edge whose child is [`ILLEGAL`] is never
+//! chosen, by any formula (mctx masks only the root; grove masks every node that has a mask).
+//!
 //! `Formula::Gumbel` replaces the score: Sequential Halving at the root and eq. 14 below it
 //! (`search::gumbel`).
 
 use super::config::{Formula, GumbelParams, QInit, QNorm, SearchConfig, Simulations, TieBreak};
 use super::gumbel::{self, Edge, RootPlan};
 use super::stats::TreeStat;
-use crate::forest::{NONE, Trees};
+use crate::forest::{ILLEGAL, NONE, Trees};
 use crate::rng;
 
 /// What a simulation's walk ended at.
@@ -75,6 +83,12 @@ pub struct TreePolicy {
     pub phase_sim: u32,
     /// Gumbel: the phase's simulations (n_MCTS, or n_base and then n_adt when adaptive).
     pub phase_len: u32,
+    /// MuZero's visit-dependent c: `c(s) = c + ln((n(s) + c_base + 1) / c_base)`; 0 for none.
+    pub c_base: f32,
+    /// Q is normalized per node by its parent value and siblings ([`QNorm::ParentAndSiblings`]).
+    pub per_node_norm: bool,
+    /// The forest may hold [`ILLEGAL`] edges: check every edge's child before scoring it.
+    pub masked: bool,
 }
 
 impl TreePolicy {
@@ -82,7 +96,7 @@ impl TreePolicy {
     pub fn new(cfg: &SearchConfig, stat: &TreeStat) -> Self {
         let phase_begin = phase_begin(cfg, stat);
         let (shift, inv_scale) = match cfg.q_norm {
-            QNorm::None => (0.0, 1.0),
+            QNorm::None | QNorm::ParentAndSiblings => (0.0, 1.0),
             QNorm::Moments => (stat.norm_mu, 1.0 / stat.norm_sigma),
             QNorm::MinMax => {
                 if stat.q_max > stat.q_min {
@@ -106,7 +120,42 @@ impl TreePolicy {
             gumbel: cfg.gumbel,
             phase_sim: stat.sims_done - phase_begin,
             phase_len: stat.sims_wanted.saturating_sub(phase_begin),
+            c_base: cfg.c_base.unwrap_or(0.0),
+            per_node_norm: cfg.q_norm == QNorm::ParentAndSiblings,
+            masked: false,
         }
+    }
+
+    /// This policy over a forest that holds legal-action masks (`masked`), or not.
+    pub fn with_masks(self, masked: bool) -> Self {
+        TreePolicy { masked, ..self }
+    }
+
+    /// The policy as it scores the edges of `node`: with [`QNorm::ParentAndSiblings`], the node's
+    /// own shift and scale (lo and `1 / max(hi - lo, 1e-8)`), and then an unvisited edge's Q is
+    /// lo; otherwise `self`. Returns the policy and the Q of unvisited edges.
+    #[inline]
+    pub fn at_node(&self, tree: &Trees, node: usize) -> (Self, f32) {
+        if !self.per_node_norm {
+            return (*self, self.initial_q(tree, node));
+        }
+        let a = tree.actions;
+        let v = mean_value(tree, node);
+        let (mut lo, mut hi) = (v, v);
+        for e in node * a..(node + 1) * a {
+            let n = tree.edge_visits[e];
+            if n > 0 {
+                let q = tree.edge_value_sum[e] / n as f32;
+                lo = lo.min(q);
+                hi = hi.max(q);
+            }
+        }
+        let policy = TreePolicy {
+            shift: lo,
+            inv_scale: 1.0 / (hi - lo).max(1e-8),
+            ..*self
+        };
+        (policy, lo)
     }
 
     /// The initial Q of `node`'s unvisited edges (raw, before normalization).
@@ -128,7 +177,7 @@ impl TreePolicy {
         prior: f32,
         q_init: f32,
     ) -> (f32, f32, f32) {
-        self.edge_terms_with(NodeTerms::new(n_s, self.formula), n_sa, w_sa, prior, q_init)
+        self.edge_terms_with(NodeTerms::new(n_s, self), n_sa, w_sa, prior, q_init)
     }
 
     /// [`TreePolicy::edge_terms`] with the node's `sqrt n(s)` and `ln n(s)` computed once.
@@ -148,18 +197,18 @@ impl TreePolicy {
                 if n_sa == 0 {
                     f32::INFINITY
                 } else {
-                    self.c * (node.ln_ns / n_sa as f32).sqrt()
+                    node.c * (node.ln_ns / n_sa as f32).sqrt()
                 }
             }
             // Gumbel's scores are not Q + bonus; `Results` reports its own terms.
             Formula::Gumbel => 0.0,
             Formula::AlphaZero => {
                 if self.exploration_bias {
-                    self.c * prior * node.sqrt_ns / (n_sa as f32 + 1.0)
+                    node.c * prior * node.sqrt_ns / (n_sa as f32 + 1.0)
                 } else if n_sa == 0 {
                     f32::INFINITY
                 } else {
-                    self.c * prior * node.sqrt_ns / n_sa as f32
+                    node.c * prior * node.sqrt_ns / n_sa as f32
                 }
             }
         };
@@ -173,7 +222,7 @@ impl TreePolicy {
             let v_hat = tree.raw_value[node];
             return gumbel::with_edges(
                 tree.actions,
-                |k| gumbel_edge(tree, node, k),
+                |k| gumbel_edge(tree, node, k, self.masked),
                 |edges| {
                     if node == 0 {
                         gumbel::root_choice(
@@ -192,23 +241,29 @@ impl TreePolicy {
         }
         let a_count = tree.actions;
         let base = node * a_count;
-        let terms = NodeTerms::new(tree.node_visits[node], self.formula);
-        let q_init = self.initial_q(tree, node);
-        // Rank by (tier, value): tier 1 = unvisited with an infinite bonus, ranked by prior.
+        let (policy, q_init) = self.at_node(tree, node);
+        let terms = NodeTerms::new(tree.node_visits[node], &policy);
+        // Rank by (tier, value): tier 1 = unvisited with an infinite bonus, ranked by prior; with
+        // masks, tier 0 is an illegal edge's, below every legal one (and `first` the first legal).
         let mut best = 0usize;
         let mut best_key = (0u8, f32::NEG_INFINITY);
         let mut ties = 0u32;
+        let mut first = true;
         for a in 0..a_count {
             let e = base + a;
+            if self.masked && tree.child[e] == ILLEGAL {
+                continue;
+            }
             let (n_sa, prior) = (tree.edge_visits[e], tree.prior[e]);
             let (_, qn, u) =
-                self.edge_terms_with(terms, n_sa, tree.edge_value_sum[e], prior, q_init);
+                policy.edge_terms_with(terms, n_sa, tree.edge_value_sum[e], prior, q_init);
             let key = if u == f32::INFINITY {
-                (1u8, prior)
+                (2u8, prior)
             } else {
-                (0u8, qn + u)
+                (1u8, qn + u)
             };
-            if key.0 > best_key.0 || (key.0 == best_key.0 && key.1 > best_key.1) || a == 0 {
+            if key.0 > best_key.0 || (key.0 == best_key.0 && key.1 > best_key.1) || first {
+                first = false;
                 best = a;
                 best_key = key;
                 ties = 1;
@@ -283,9 +338,10 @@ pub fn phase_begin(cfg: &SearchConfig, stat: &TreeStat) -> u32 {
     }
 }
 
-/// Edge `k` of `node` as the Gumbel formulas read it.
+/// Edge `k` of `node` as the Gumbel formulas read it (`masked`: the forest may hold
+/// [`ILLEGAL`] edges).
 #[inline]
-pub fn gumbel_edge(tree: &Trees, node: usize, k: usize) -> Edge {
+pub fn gumbel_edge(tree: &Trees, node: usize, k: usize, masked: bool) -> Edge {
     let e = node * tree.actions + k;
     let visits = tree.edge_visits[e];
     Edge {
@@ -296,24 +352,37 @@ pub fn gumbel_edge(tree: &Trees, node: usize, k: usize) -> Edge {
             0.0
         },
         prior: tree.prior[e],
+        legal: !masked || tree.child[e] != ILLEGAL,
     }
 }
 
-/// Per-node parts of the exploration term: `sqrt n(s)` (2-15, 3-3) and `ln n(s)` (2-12).
+/// Per-node parts of the exploration term: `sqrt n(s)` (2-15, 3-3), `ln n(s)` (2-12) and the
+/// node's c (MuZero's `c + ln((n(s) + c_base + 1) / c_base)` where `c_base` is set).
 #[derive(Clone, Copy, Debug)]
 struct NodeTerms {
     sqrt_ns: f32,
     ln_ns: f32,
+    c: f32,
 }
 
 impl NodeTerms {
-    /// `ln` is a libm call, so only UCT pays for it.
+    /// `ln` is a libm call, so only UCT and MuZero's c pay for it.
     #[inline]
-    fn new(n_s: u32, formula: Formula) -> Self {
+    fn new(n_s: u32, policy: &TreePolicy) -> Self {
         let n = n_s as f32;
+        let c = if policy.c_base > 0.0 {
+            policy.c + ((n + policy.c_base + 1.0) / policy.c_base).ln()
+        } else {
+            policy.c
+        };
         NodeTerms {
             sqrt_ns: n.sqrt(),
-            ln_ns: if formula == Formula::Uct { n.ln() } else { 0.0 },
+            ln_ns: if policy.formula == Formula::Uct {
+                n.ln()
+            } else {
+                0.0
+            },
+            c,
         }
     }
 }

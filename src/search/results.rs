@@ -240,8 +240,7 @@ impl Results {
         plan: RootPlan,
     ) {
         let a = self.actions;
-        let policy = TreePolicy::new(cfg, stat);
-        let q_init = policy.initial_q(tree, 0);
+        let (policy, q_init) = TreePolicy::new(cfg, stat).at_node(tree, 0);
         let n_s = tree.node_visits[0];
         for k in 0..a {
             let (n_sa, w, p) = (tree.edge_visits[k], tree.edge_value_sum[k], tree.prior[k]);
@@ -320,6 +319,7 @@ impl Results {
             visits: visits[k],
             q: q[k],
             prior: prior[k],
+            legal: true,
         };
         let (policy, q_out) = (&mut self.policy[row.clone()], &mut self.q_norm[row.clone()]);
         let (explore, action) = (&mut self.explore[row.clone()], &mut self.action[t]);
@@ -338,6 +338,7 @@ impl Results {
                 visits: self.visits[k],
                 q: self.q[k],
                 prior: self.prior[k],
+                legal: true,
             };
             self.q[k] = completed.completed(e);
         }

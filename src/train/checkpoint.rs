@@ -321,6 +321,10 @@ impl Checkpoint {
             let key = format!("{FOREST_PREFIX}{name}");
             match st.get(&key) {
                 Some(x) => arrays.push((key, x.flatten_all()?.to_vec1::<u8>()?)),
+                // Checkpoints from before per-transition discounts: their runs had d = gamma on
+                // every kept edge (and 0-valued terminals), which d = 1 reproduces exactly at the
+                // gamma = 1 of every thesis preset; an empty entry keeps the forest's default.
+                None if *name == "discount" => arrays.push((key, Vec::new())),
                 None => return Err(damaged(format!("no `{key}`"))),
             }
         }
@@ -335,6 +339,9 @@ impl Checkpoint {
         let mut forest = Forest::new(fs);
         for (name, (key, bytes)) in Forest::ARRAYS.iter().zip(arrays) {
             let dst = forest.array_bytes_mut(name).expect("a forest array");
+            if bytes.is_empty() && *name == "discount" {
+                continue;
+            }
             if bytes.len() != dst.len() {
                 return Err(damaged(format!(
                     "`{key}` holds {} bytes, a forest of {fs:?} needs {} (resume with the run's own config.toml)",

@@ -57,7 +57,17 @@ impl Params {
             QNorm::None => code::Q_NORM_NONE,
             QNorm::Moments => code::Q_NORM_MOMENTS,
             QNorm::MinMax => code::Q_NORM_MIN_MAX,
+            QNorm::ParentAndSiblings => return Err(cpu_only("q_norm = \"parent-and-siblings\" (the muzero preset)")),
         };
+        if cfg.c_base.is_some() {
+            return Err(cpu_only("c_base (the muzero preset's visit-dependent c)"));
+        }
+        if env.has_legal_actions() || env.zero_sum() {
+            return Err(cpu_only(&format!(
+                "environment `{}`'s legal-action masks and two-player discounts",
+                env.name()
+            )));
+        }
         params.max_depth = cfg.max_depth;
         params.tie_random = (cfg.tie_break == TieBreak::Random) as u32;
         if let Some(noise) = cfg.root_noise {
@@ -169,4 +179,11 @@ mod tests {
         assert_eq!((p.hidden, p.activation), (16, code::ACT_TANH));
         assert!(Params::for_search(&cfg, env.as_ref(), shape, Some(mlp(5))).is_err());
     }
+}
+
+/// The error for a search setting the GPU executor does not run yet.
+fn cpu_only(what: &str) -> crate::error::Error {
+    crate::error::Error::config(format!(
+        "the GPU executor does not run {what} yet: search it on the CPU (Backend::Cpu, or `auto`)"
+    ))
 }

@@ -11,7 +11,7 @@
 //! (`super::limits`), the buffers and pipelines, the schedule and its walk, profiling
 //! (`super::profile`) and a host evaluator's bridge (`super::host_eval`).
 
-use super::super::{Executor, ExecutorInfo, PhaseTimes, Transition};
+use super::super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition};
 use super::buffers::Buffers;
 use super::choices::{GpuEvaluator, MlpKernel};
 use super::device::GpuContext;
@@ -400,10 +400,22 @@ impl Executor for GpuExecutor {
     fn search(
         &mut self,
         stats: &mut ForestStats,
-        evaluator: &mut dyn Evaluator,
+        source: Source<'_>,
+        root_legal: Option<&[bool]>,
         results: &mut Results,
     ) -> Result<()> {
-        self.run_search(stats, evaluator, results)
+        if root_legal.is_some() {
+            return Err(Error::config(
+                "the GPU executor does not take root masks yet: plan with legal actions on the CPU (Backend::Cpu)",
+            ));
+        }
+        match source {
+            Source::Evaluator(evaluator) => self.run_search(stats, evaluator, results),
+            Source::Model(model) => Err(Error::config(format!(
+                "the GPU executor does not search model `{}`: plan it on the CPU (Backend::Cpu)",
+                model.name()
+            ))),
+        }
     }
 
     fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {

@@ -1,0 +1,247 @@
+//! The model interface: what a search expands its leaves with.
+//!
+//! A [`Model`] answers two batched calls, in the shapes of mctx's `root_fn` and `recurrent_fn`:
+//! - [`Model::root`]: for L roots' states `[L, S]`, their priors `[L, A]`, values `[L]` and
+//!   (where the model has them) legal-action masks `[L, A]`;
+//! - [`Model::recurrent`]: for L leaves being expanded, the parents' states `[L, S]` and the
+//!   actions `[L]`: the next states `[L, S]`, rewards `[L]`, discounts `[L]`, the new states'
+//!   priors `[L, A]`, values `[L]` and masks `[L, A]`.
+//!
+//! The state is whatever the model needs: an environment's state, or a learned embedding. One
+//! simulation wave makes one `recurrent` call for the leaves of all trees.
+//!
+//! Conventions (docs/design.md, "Backup"):
+//! - a **discount** d lies in [-1, 1]: 0 ends the episode (the new node is terminal), 1 (or gamma)
+//!   goes on, -1 hands the move to the other player of a two-player zero-sum game, where every
+//!   value and reward is from the view of the player who moves at the parent. The search's
+//!   `gamma` multiplies it (a model that discounts itself runs with `gamma = 1`, mctx's way);
+//! - **priors** are probabilities (or logits, with [`Model::logits`]); on illegal actions they are
+//!   set to 0 and the rest renormalized (`search::expand::apply_mask`);
+//! - **masks** say `true` for a legal action; a node with none is terminal.
+//!
+//! Implementations: [`EnvModel`], an environment with an evaluator (what every built-in search
+//! runs; the executors call its two parts directly, which is the same computation) and
+//! [`TableModel`], an MDP given by tables (exact tests, and the cross-check against mctx).
+
+pub mod table;
+
+pub use table::TableModel;
+
+use crate::env::BatchEnv;
+use crate::error::{Error, Result};
+use crate::eval::{Evaluator, Leaves};
+use std::sync::Arc;
+
+/// What [`Model::root`] writes, for L roots.
+#[derive(Debug)]
+pub struct RootOut<'a> {
+    /// `[L, A]` priors pi(.|s) (or logits, see [`Model::logits`]).
+    pub priors: &'a mut [f32],
+    /// `[L]` V(s), from the view of the player to move at s.
+    pub values: &'a mut [f32],
+    /// `[L, A]` legal actions (`true` = legal); all `true` when the model gives no masks.
+    pub legal: &'a mut [bool],
+}
+
+/// What [`Model::recurrent`] writes, for L expanded leaves.
+#[derive(Debug)]
+pub struct StepOut<'a> {
+    /// `[L, S]` the next states.
+    pub next: &'a mut [f32],
+    /// `[L]` r(s, a), from the view of the player who moved.
+    pub rewards: &'a mut [f32],
+    /// `[L]` d in [-1, 1]: 0 terminal, 1 same player, -1 the other player (times the search's
+    /// gamma).
+    pub discounts: &'a mut [f32],
+    /// `[L, A]` the next states' priors (or logits).
+    pub priors: &'a mut [f32],
+    /// `[L]` the next states' values V(s').
+    pub values: &'a mut [f32],
+    /// `[L, A]` the next states' legal actions; all `true` when the model gives no masks.
+    pub legal: &'a mut [bool],
+}
+
+/// A batched model of the problem a search plans in. See the module docs.
+pub trait Model: Send {
+    /// A short name for records and errors.
+    fn name(&self) -> &str;
+    /// S: f32 values per state (or embedding).
+    fn state_size(&self) -> usize;
+    /// A: number of actions, `0..A`.
+    fn num_actions(&self) -> usize;
+    /// The model writes legal-action masks (otherwise every action is legal and the executors
+    /// skip the checks).
+    fn masks(&self) -> bool {
+        false
+    }
+    /// The priors it writes are logits (a softmax over the legal actions makes them priors).
+    fn logits(&self) -> bool {
+        false
+    }
+    /// Priors, values and masks of L roots (`states` `[L, S]`); `keys` `[L]` are per-root stream
+    /// keys for randomized models.
+    fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()>;
+    /// One transition for each of L leaves: from `states` `[L, S]` by `actions` `[L]`.
+    fn recurrent(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        keys: &[u64],
+        out: StepOut<'_>,
+    ) -> Result<()>;
+}
+
+/// An environment and an evaluator as one [`Model`]: `recurrent` steps the environment and
+/// evaluates the next states' observations; the discount is 0 where the episode ended, -1 in a
+/// zero-sum game ([`BatchEnv::zero_sum`]), else 1.
+pub struct EnvModel {
+    env: Arc<dyn BatchEnv>,
+    evaluator: Box<dyn Evaluator>,
+    obs: Vec<f32>,
+    terminated: Vec<bool>,
+}
+
+impl EnvModel {
+    /// `env` searched with `evaluator`'s priors and values.
+    pub fn new(env: Arc<dyn BatchEnv>, evaluator: Box<dyn Evaluator>) -> Self {
+        EnvModel {
+            env,
+            evaluator,
+            obs: Vec::new(),
+            terminated: Vec::new(),
+        }
+    }
+
+    fn evaluate(
+        &mut self,
+        states: &[f32],
+        keys: &[u64],
+        priors: &mut [f32],
+        values: &mut [f32],
+        legal: &mut [bool],
+    ) -> Result<()> {
+        let l = keys.len();
+        self.obs.resize(l * self.env.obs_size(), 0.0);
+        self.env.observe(states, &mut self.obs)?;
+        if self.env.has_legal_actions() {
+            self.env.legal_actions(states, legal)?;
+        } else {
+            legal.fill(true);
+        }
+        let leaves = Leaves {
+            states,
+            obs: &self.obs,
+            keys,
+        };
+        self.evaluator.evaluate(leaves, priors, values)
+    }
+}
+
+impl Model for EnvModel {
+    fn name(&self) -> &str {
+        self.env.name()
+    }
+    fn state_size(&self) -> usize {
+        self.env.state_size()
+    }
+    fn num_actions(&self) -> usize {
+        self.env.num_actions()
+    }
+    fn masks(&self) -> bool {
+        self.env.has_legal_actions()
+    }
+    fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()> {
+        self.evaluate(states, keys, out.priors, out.values, out.legal)
+    }
+    fn recurrent(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        keys: &[u64],
+        out: StepOut<'_>,
+    ) -> Result<()> {
+        self.terminated.resize(actions.len(), false);
+        self.env
+            .step(states, actions, out.next, out.rewards, &mut self.terminated)?;
+        let sign = if self.env.zero_sum() { -1.0 } else { 1.0 };
+        for (d, &done) in out.discounts.iter_mut().zip(&self.terminated) {
+            *d = if done { 0.0 } else { sign };
+        }
+        self.evaluate(out.next, keys, out.priors, out.values, out.legal)?;
+        // A terminal state is worth 0 and is never expanded: its evaluation is not used.
+        for (v, &done) in out.values.iter_mut().zip(&self.terminated) {
+            if done {
+                *v = 0.0;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The executors' check of a model's outputs for L rows: the first row with a non-finite or
+/// negative prior (logits may be negative), a non-finite value or reward, or a discount outside
+/// [-1, 1] is an error naming the model, the tree and leaf (`which(row)`), and the fix.
+#[allow(clippy::too_many_arguments)]
+pub fn check_outputs(
+    name: &str,
+    logits: bool,
+    a: usize,
+    priors: &[f32],
+    values: &[f32],
+    rewards: Option<&[f32]>,
+    discounts: Option<&[f32]>,
+    which: impl Fn(usize) -> (usize, String),
+) -> Result<()> {
+    for (i, &v) in values.iter().enumerate() {
+        let p = &priors[i * a..(i + 1) * a];
+        let bad_prior = p.iter().any(|x| !x.is_finite() || (!logits && *x < 0.0));
+        let r = rewards.map_or(0.0, |r| r[i]);
+        let d = discounts.map_or(1.0, |d| d[i]);
+        let problem = if bad_prior || !v.is_finite() {
+            format!(
+                "value {v} and {} {p:?}; {} must be finite{} and values finite",
+                if logits { "logits" } else { "priors" },
+                if logits { "logits" } else { "priors" },
+                if logits { "" } else { " and >= 0" }
+            )
+        } else if !r.is_finite() {
+            format!("reward {r}; rewards must be finite")
+        } else if !(-1.0..=1.0).contains(&d) {
+            format!(
+                "discount {d}; a discount must lie in [-1, 1] (0 ends the episode, -1 hands the move to the other player)"
+            )
+        } else {
+            continue;
+        };
+        let (tree, leaf) = which(i);
+        return Err(Error::NonFinite(format!(
+            "model `{name}` returned {problem} for tree {tree} ({leaf}); nothing of this wave was stored: check the model's outputs"
+        )));
+    }
+    Ok(())
+}
+
+/// `row` (logits, `[A]`) as probabilities over the legal actions (`legal` `[A]`): a softmax with
+/// the max subtracted; illegal actions get 0.
+pub fn softmax_legal(row: &mut [f32], legal: &[bool]) {
+    let max = row
+        .iter()
+        .zip(legal)
+        .filter(|(_, l)| **l)
+        .map(|(x, _)| *x)
+        .fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0f32;
+    for (x, &l) in row.iter_mut().zip(legal) {
+        *x = if l && max.is_finite() {
+            (*x - max).exp()
+        } else {
+            0.0
+        };
+        sum += *x;
+    }
+    if sum > 0.0 {
+        for x in row.iter_mut() {
+            *x /= sum;
+        }
+    }
+}

@@ -1,0 +1,380 @@
+//! Two-player games and legal-action masks: tic-tac-toe against an independent minimax solver,
+//! masks honoured by every tree policy, and the model interface against the environment path.
+
+use grove::env::tictactoe::TicTacToe;
+use grove::eval::{RolloutEvaluator, UniformEvaluator};
+use grove::forest::ILLEGAL;
+use grove::model::{EnvModel, TableModel};
+use grove::search::{Formula, SearchConfig, Simulations, TieBreak};
+use grove::{BatchEnv, Planner};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// An independent tic-tac-toe: a board as 9 cells of 0 (empty), 1 (X), 2 (O) and the mover.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+struct Pos {
+    cells: [u8; 9],
+    mover: u8,
+}
+
+const LINES: [[usize; 3]; 8] = [
+    [0, 1, 2],
+    [3, 4, 5],
+    [6, 7, 8],
+    [0, 3, 6],
+    [1, 4, 7],
+    [2, 5, 8],
+    [0, 4, 8],
+    [2, 4, 6],
+];
+
+impl Pos {
+    fn start() -> Self {
+        Pos {
+            cells: [0; 9],
+            mover: 1,
+        }
+    }
+    fn won_by(&self) -> u8 {
+        for l in LINES {
+            let c = self.cells[l[0]];
+            if c != 0 && self.cells[l[1]] == c && self.cells[l[2]] == c {
+                return c;
+            }
+        }
+        0
+    }
+    fn over(&self) -> bool {
+        self.won_by() != 0 || self.cells.iter().all(|&c| c != 0)
+    }
+    fn moves(&self) -> Vec<usize> {
+        if self.over() {
+            return vec![];
+        }
+        (0..9).filter(|&k| self.cells[k] == 0).collect()
+    }
+    fn play(&self, k: usize) -> Pos {
+        let mut p = *self;
+        p.cells[k] = self.mover;
+        p.mover = 3 - self.mover;
+        p
+    }
+    /// grove's state layout: +1 X, -1 O, then the mover.
+    fn state(&self) -> [f32; 10] {
+        let mut s = [0.0; 10];
+        for k in 0..9 {
+            s[k] = match self.cells[k] {
+                1 => 1.0,
+                2 => -1.0,
+                _ => 0.0,
+            };
+        }
+        s[9] = if self.mover == 1 { 1.0 } else { -1.0 };
+        s
+    }
+}
+
+/// Minimax value of every reachable position, from the view of the player to move (+1 win).
+fn solve(p: Pos, memo: &mut HashMap<Pos, i8>) -> i8 {
+    if let Some(&v) = memo.get(&p) {
+        return v;
+    }
+    let v = if p.won_by() != 0 {
+        -1 // the previous mover completed a line
+    } else if p.over() {
+        0
+    } else {
+        p.moves()
+            .into_iter()
+            .map(|k| -solve(p.play(k), memo))
+            .max()
+            .unwrap()
+    };
+    memo.insert(p, v);
+    v
+}
+
+fn reachable() -> (Vec<Pos>, HashMap<Pos, i8>) {
+    let mut memo = HashMap::new();
+    solve(Pos::start(), &mut memo);
+    let mut open: Vec<Pos> = memo.keys().copied().filter(|p| !p.over()).collect();
+    open.sort_by_key(|p| (p.cells, p.mover));
+    (open, memo)
+}
+
+#[test]
+fn the_solver_knows_tic_tac_toe() {
+    let (open, memo) = reachable();
+    assert_eq!(memo.len(), 5478, "reachable positions");
+    assert_eq!(open.len(), 4520, "positions with a move to make");
+    assert_eq!(memo[&Pos::start()], 0, "a draw under perfect play");
+}
+
+#[test]
+fn the_environment_matches_the_solver_rules() {
+    let env = TicTacToe;
+    let (open, _) = reachable();
+    for p in open.iter().take(600) {
+        let s = p.state();
+        let mut legal = [false; 9];
+        env.legal_actions(&s, &mut legal).unwrap();
+        let mine: Vec<usize> = (0..9).filter(|&k| legal[k]).collect();
+        assert_eq!(mine, p.moves(), "{p:?}");
+        for k in p.moves() {
+            let (mut n, mut r, mut d) = ([0.0; 10], [0.0], [false]);
+            env.step(&s, &[k as u32], &mut n, &mut r, &mut d).unwrap();
+            let q = p.play(k);
+            assert_eq!(n, q.state());
+            assert_eq!(d[0], q.over());
+            assert_eq!(r[0], if q.won_by() != 0 { 1.0 } else { 0.0 });
+        }
+    }
+}
+
+/// grove's choice is value-preserving (a minimax-optimal move) in every reachable position, for
+/// both players, so it never loses against perfect play from any of them.
+fn plays_perfectly(cfg: SearchConfig) {
+    let (open, memo) = reachable();
+    let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
+    let mut wrong = Vec::new();
+    for chunk in open.chunks(500) {
+        let mut planner = Planner::new(
+            env.clone(),
+            Box::new(UniformEvaluator),
+            cfg.clone(),
+            chunk.len(),
+        )
+        .unwrap();
+        let roots: Vec<f32> = chunk.iter().flat_map(|p| p.state()).collect();
+        let r = planner.plan(&roots).unwrap();
+        for (t, p) in chunk.iter().enumerate() {
+            let a = r.action[t] as usize;
+            assert!(p.moves().contains(&a), "illegal move {a} in {p:?}");
+            let best = memo[p];
+            let got = -memo[&p.play(a)];
+            if got < best {
+                wrong.push((*p, a, best, got));
+            }
+            for k in 0..9 {
+                if !p.moves().contains(&k) {
+                    assert_eq!(r.visits[t * 9 + k], 0, "an illegal edge was visited");
+                    assert_eq!(r.policy[t * 9 + k], 0.0, "policy on an illegal action");
+                }
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "{} of {} positions got a losing move, e.g. {:?}",
+        wrong.len(),
+        open.len(),
+        &wrong[..wrong.len().min(3)]
+    );
+}
+
+#[test]
+fn uct_never_loses_tic_tac_toe() {
+    plays_perfectly(SearchConfig {
+        simulations: Simulations::Fixed { n: 3000 },
+        tree_reuse: false,
+        c: grove::search::CSchedule::constant(1.0),
+        ..SearchConfig::preset("uct").unwrap()
+    });
+}
+
+/// AlphaZero's PUCT (2-15) with uniform priors and V = 0 (so every value comes from the game's
+/// ends). (The `grove` and `muzero` presets, whose normalized Q makes them greedier, still miss
+/// 18 and 13 of the 4520 positions at this budget.)
+#[test]
+fn puct_never_loses_tic_tac_toe() {
+    plays_perfectly(SearchConfig {
+        simulations: Simulations::Fixed { n: 3000 },
+        tree_reuse: false,
+        ..SearchConfig::preset("original").unwrap()
+    });
+}
+
+/// Every formula keeps to the legal actions at every node, and the root's policy target and
+/// noise are zero on illegal ones.
+#[test]
+fn every_policy_honours_masks_at_every_node() {
+    let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
+    let (open, _) = reachable();
+    let roots: Vec<f32> = open.iter().step_by(37).flat_map(|p| p.state()).collect();
+    let b = roots.len() / 10;
+    for preset in ["original", "no-bias", "thesis", "grove", "uct", "gumbel", "muzero"] {
+        let mut cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 64 },
+            tie_break: TieBreak::Random,
+            ..SearchConfig::preset(preset).unwrap()
+        };
+        if cfg.formula != Formula::Gumbel {
+            cfg.root_noise = Some(grove::search::RootNoise {
+                alpha: 0.3,
+                fraction: 0.5,
+            });
+        }
+        let mut p = Planner::new(env.clone(), Box::new(UniformEvaluator), cfg, b).unwrap();
+        let r = p.plan(&roots).unwrap().clone();
+        let forest = p.forest().unwrap();
+        let shape = forest.shape();
+        let (n, a) = (shape.capacity, shape.actions);
+        for t in 0..b {
+            let s = &roots[t * 10..(t + 1) * 10];
+            let mut legal = [false; 9];
+            env.legal_actions(s, &mut legal).unwrap();
+            assert!(legal[r.action[t] as usize], "{preset}: illegal action taken");
+            for k in 0..9 {
+                if !legal[k] {
+                    assert_eq!(r.visits[t * 9 + k], 0, "{preset}");
+                    assert_eq!(r.policy[t * 9 + k], 0.0, "{preset}");
+                    assert_eq!(r.prior[t * 9 + k], 0.0, "{preset}: noise on an illegal action");
+                }
+            }
+            // Every expanded node's children are legal moves from it.
+            let used = forest.next_free()[t] as usize;
+            for node in 0..used {
+                let g = t * n + node;
+                let st = &forest.state()[g * 10..(g + 1) * 10];
+                env.legal_actions(st, &mut legal).unwrap();
+                for k in 0..a {
+                    let c = forest.child()[g * a + k];
+                    if forest.node_visits()[g] > 0 && forest.terminal()[g] == 0 {
+                        assert_eq!(
+                            c == ILLEGAL,
+                            !legal[k],
+                            "{preset}: tree {t} node {node} action {k}"
+                        );
+                    }
+                    if c >= 0 {
+                        assert!(legal[k], "{preset}: an illegal edge was expanded");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The environment as an opaque model ([`EnvModel`], one model call per wave) searches exactly
+/// as the environment path (the environment stepped per range of trees): the model interface
+/// carries the existing searches unchanged.
+#[test]
+fn env_model_searches_as_the_environment_path() {
+    let cases: Vec<(Arc<dyn BatchEnv>, &str)> = vec![
+        (Arc::new(TicTacToe), "grove"),
+        (grove::env::make("cartpole").unwrap().into(), "thesis"),
+        (grove::env::make("acrobot").unwrap().into(), "gumbel"),
+    ];
+    for (env, preset) in cases {
+        let cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 48 },
+            ..SearchConfig::preset(preset).unwrap()
+        };
+        let b = 24;
+        let s = env.state_size();
+        let mut roots = vec![0.0; b * s];
+        env.reset(7, &mut roots).unwrap();
+        let keys: Vec<u64> = (0..b as u64).collect();
+        let rollout = || Box::new(RolloutEvaluator::new(env.clone(), 10, 1.0, 3));
+        let mut direct =
+            Planner::with_keys(env.clone(), rollout(), cfg.clone(), keys.clone(), 2).unwrap();
+        let model = EnvModel::new(env.clone(), rollout());
+        let mut modelled = Planner::for_model(Box::new(model), cfg, keys, 2).unwrap();
+        let x = direct.plan(&roots).unwrap().clone();
+        let y = modelled.plan(&roots).unwrap().clone();
+        assert_eq!(x.visits, y.visits, "{}: visits", env.name());
+        assert_eq!(x.q, y.q, "{}: Q", env.name());
+        assert_eq!(x.action, y.action, "{}: actions", env.name());
+        assert_eq!(x.root_value, y.root_value, "{}", env.name());
+    }
+}
+
+/// A two-player table game solved by hand: the root player picks between a move that lets the
+/// opponent win and one after which the opponent's best reply draws.
+#[test]
+fn two_player_backup_is_exact_on_a_hand_solved_game() {
+    // States: 0 root (player 1 to move), 1 and 2 the opponent to move, 3 the end.
+    // 0 -a0-> 1: either reply wins for the opponent (+1 to it).
+    // 0 -a1-> 2: the opponent's replies pay it -0.5 and 0, and end the game.
+    // Values are exact from the mover's view: V(1) = +1, V(2) = 0 (its best reply).
+    let d = -1.0;
+    let table = TableModel {
+        actions: 2,
+        next: vec![1, 2, 3, 3, 3, 3, 3, 3],
+        reward: vec![0.0, 0.0, 1.0, 1.0, -0.5, 0.0, 0.0, 0.0],
+        discount: vec![d, d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        logits: vec![0.0; 8],
+        value: vec![0.0, 1.0, 0.0, 0.0],
+        legal: vec![],
+    };
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 400 },
+        capacity: 512,
+        ..SearchConfig::preset("uct").unwrap()
+    };
+    let mut p = Planner::for_model(Box::new(table), cfg, vec![0], 1).unwrap();
+    let r = p.plan(&[0.0]).unwrap().tree(0);
+    assert_eq!(r.action, 1, "the drawing move");
+    // Every return through a0 is 0 + (-1) * (+1): exactly -1.
+    assert_eq!(r.q[0], -1.0);
+    // Through a1 the opponent's replies are worth -0.5 and 0 to it, so 0.5 and 0 to us; it
+    // mostly plays its best (0), so Q(0, a1) is a little above 0.
+    assert!((0.0..0.25).contains(&r.q[1]), "Q(root, 1) = {}", r.q[1]);
+    // At state 2 the opponent's own Q values are from its view.
+    let f = p.forest().unwrap();
+    let two = f.child()[1] as usize;
+    let q = |k: usize| f.edge_value_sum()[two * 2 + k] / f.edge_visits()[two * 2 + k] as f32;
+    assert_eq!(q(0), -0.5);
+    assert_eq!(q(1), 0.0);
+    assert!(f.edge_visits()[two * 2 + 1] > f.edge_visits()[two * 2], "it prefers its best reply");
+}
+
+/// Bad model outputs are clear errors naming the tree, and the planner stays usable.
+#[test]
+fn bad_model_outputs_are_refused() {
+    let base = TableModel {
+        actions: 2,
+        next: vec![0, 0],
+        reward: vec![0.0, 0.0],
+        discount: vec![1.0, 1.0],
+        logits: vec![0.0, 0.0],
+        value: vec![0.0],
+        legal: vec![],
+    };
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 8 },
+        ..SearchConfig::preset("muzero").unwrap()
+    };
+    let bad = [
+        TableModel {
+            discount: vec![1.5, 1.0],
+            ..base.clone()
+        },
+        TableModel {
+            value: vec![f32::NAN],
+            ..base.clone()
+        },
+        TableModel {
+            reward: vec![f32::INFINITY, 0.0],
+            ..base.clone()
+        },
+        TableModel {
+            legal: vec![false, false],
+            ..base.clone()
+        },
+    ];
+    for m in bad {
+        let mut p = Planner::for_model(Box::new(m.clone()), cfg.clone(), vec![0, 1], 1).unwrap();
+        let e = p.plan(&[0.0, 0.0]).unwrap_err().to_string();
+        assert!(e.contains("tree"), "{e}");
+    }
+    let mut p = Planner::for_model(Box::new(base), cfg, vec![0], 1).unwrap();
+    let e = p.plan(&[5.0]).unwrap_err().to_string();
+    assert!(e.contains("not a state index"), "{e}");
+    assert!(p.plan(&[0.0]).is_ok(), "the planner is usable after an error");
+    let e = p.plan_legal(&[0.0], &[false, false]).unwrap_err().to_string();
+    assert!(e.contains("no legal action"), "{e}");
+    let r = p.plan_legal(&[0.0], &[false, true]).unwrap();
+    assert_eq!(r.action[0], 1);
+    assert_eq!(r.visits[0], 0);
+}

@@ -114,6 +114,9 @@ fn backup_tree(t: u32) {
                     prior[edge_at(gc, k)] = eval_prior[t * P.a + k];
                 }
                 raw_value[gc] = value;
+                if P.masked != 0u {
+                    apply_mask(gc, legal_bits(node_state(gc)));
+                }
             }
             node_visits[gc] = 1u;
         }

@@ -97,12 +97,87 @@ fn normalization(t: u32) -> vec2<f32> {
 }
 
 // The discount d of a transition (`search::expand::transition_discount`): 0 where the episode
-// ended, else gamma.
+// ended, else gamma, negated in a two-player zero-sum game.
 fn transition_discount(done: bool) -> f32 {
     if done {
         return 0.0;
     }
+    if P.zero_sum != 0u {
+        return -P.gamma;
+    }
     return P.gamma;
+}
+
+// The stored state of global node g.
+fn node_state(g: u32) -> State {
+    var s: State;
+    for (var k = 0u; k < P.s; k++) {
+        s[k] = state[state_at(g, k)];
+    }
+    return s;
+}
+
+// The legal actions of state s as bits (bit a: `env_legal(s, a)`; masked environments have
+// A <= 32, `params.rs` checks).
+fn legal_bits(s: State) -> u32 {
+    var bits = 0u;
+    for (var k = 0u; k < P.a; k++) {
+        if env_legal(s, k) {
+            bits |= 1u << k;
+        }
+    }
+    return bits;
+}
+
+// The edges of global node g that are not ILLEGAL, as bits.
+fn child_bits(g: u32) -> u32 {
+    var bits = 0u;
+    for (var k = 0u; k < P.a; k++) {
+        if child[edge_at(g, k)] != ILLEGAL {
+            bits |= 1u << k;
+        }
+    }
+    return bits;
+}
+
+// `search::expand::apply_mask` at global node g with legal actions `bits`: an illegal edge gets
+// ILLEGAL and prior 0, the legal priors are renormalized (uniform where they had no mass), and a
+// node with no legal action is terminal. Operation order as in Rust.
+fn apply_mask(g: u32, bits: u32) {
+    var mass = 0.0f;
+    var legal = 0u;
+    for (var k = 0u; k < P.a; k++) {
+        let e = edge_at(g, k);
+        if (bits >> k & 1u) != 0u {
+            mass += prior[e];
+            legal += 1u;
+        } else {
+            prior[e] = 0.0;
+            child[e] = ILLEGAL;
+        }
+    }
+    if legal == 0u {
+        terminal[g] = 1u;
+        return;
+    }
+    if legal == P.a && mass > 0.0 {
+        return;
+    }
+    for (var k = 0u; k < P.a; k++) {
+        let e = edge_at(g, k);
+        if (bits >> k & 1u) != 0u {
+            if mass > 0.0 {
+                prior[e] = prior[e] / mass;
+            } else {
+                prior[e] = 1.0 / f32(legal);
+            }
+        }
+    }
+}
+
+// Edge e may be selected: not ILLEGAL (checked only in a masked search).
+fn edge_legal(e: u32) -> bool {
+    return P.masked == 0u || child[e] != ILLEGAL;
 }
 
 // An unvisited edge's exploration bonus is infinite under UCT and (3-3).

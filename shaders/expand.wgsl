@@ -11,14 +11,6 @@
 // step_batch: the parity-test kernel: (leaf_state[t], leaf_reward, leaf_done) =
 // env_step(state[t, 0], action_from_parent[t, 0]) for N = 1 forests.
 
-fn load_state(g: u32) -> State {
-    var s: State;
-    for (var k = 0u; k < P.s; k++) {
-        s[k] = state[state_at(g, k)];
-    }
-    return s;
-}
-
 fn store_obs(t: u32, s: State) {
     let o = env_observe(s);
     for (var k = 0u; k < P.o; k++) {
@@ -46,7 +38,7 @@ fn expand_tree(t: u32) {
     let node = trees[t].leaf_node;
     let a = trees[t].leaf_action;
     let g = node_at(t, node);
-    let step = env_step(load_state(g), a);
+    let step = env_step(node_state(g), a);
     reward[edge_at(g, a)] = step.reward;
     let fresh = next_free[t];
     if fresh < P.n {
@@ -82,7 +74,7 @@ fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     }
     let g = node_at(t, 0u);
     if node_visits[g] == 0u {
-        let s = load_state(g);
+        let s = node_state(g);
         store_obs(t, s);
         // The root state too, for a host evaluator that reads states (a rollout).
         for (var k = 0u; k < P.s; k++) {
@@ -102,7 +94,7 @@ fn step_batch(@builtin(global_invocation_id) gid: vec3<u32>,
         return;
     }
     let g = node_at(t, 0u);
-    let step = env_step(load_state(g), action_from_parent[g]);
+    let step = env_step(node_state(g), action_from_parent[g]);
     for (var k = 0u; k < P.s; k++) {
         leaf_state[t * P.s + k] = step.next[k];
     }

@@ -188,7 +188,7 @@ fn gumbel_interior(g: u32) -> u32 {
             pi = gumbel_weight(c, e) / sum;
         }
         let score = pi - f32(edge_visits[e]) / total;
-        if score > best_score {
+        if edge_legal(e) && score > best_score {
             best = k;
             best_score = score;
         }
@@ -201,10 +201,19 @@ fn gumbel_interior(g: u32) -> u32 {
 fn gumbel_root(t: u32, g: u32, i: u32, n: u32) -> u32 {
     let c = completed_of(g);
     let row = t * 2u * P.a;
-    let wanted_first = considered_visit(min(P.gumbel_m, P.a), n, i);
+    var legal = 0u;
+    for (var k = 0u; k < P.a; k++) {
+        if edge_legal(edge_at(g, k)) {
+            legal += 1u;
+        }
+    }
+    let wanted_first = considered_visit(min(P.gumbel_m, legal), n, i);
     var most = 0u;
     var any = false;
     for (var k = 0u; k < P.a; k++) {
+        if !edge_legal(edge_at(g, k)) {
+            continue;
+        }
         let v = edge_visits[edge_at(g, k)] - min(u32(root_noise[row + P.a + k]), edge_visits[edge_at(g, k)]);
         most = max(most, v);
         any = any || v == wanted_first;
@@ -219,7 +228,7 @@ fn gumbel_root(t: u32, g: u32, i: u32, n: u32) -> u32 {
     for (var k = 0u; k < P.a; k++) {
         let e = edge_at(g, k);
         let v = edge_visits[e] - min(u32(root_noise[row + P.a + k]), edge_visits[e]);
-        if v != wanted {
+        if v != wanted || !edge_legal(e) {
             continue;
         }
         let score = root_noise[row + k] + gumbel_logit(prior[e]) + gumbel_sigma(c, e);

@@ -39,11 +39,15 @@ fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
     var best_tier = 0u;
     var best_val = 0.0;
     var ties = 0u;
+    var first = true;
     // counter = (((decisions << 32 | sims_done) * 1024 + depth) * 64 + k) mod 2^64.
     let sim = rng_shl64(vec2<u32>(trees[t].sims_done, trees[t].decisions), 16u);
     let rng_base = vec2<u32>(trees[t].rng_lo, trees[t].rng_hi);
     for (var k = 0u; k < P.a; k++) {
         let e = edge_at(g, k);
+        if !edge_legal(e) {
+            continue;
+        }
         let n_sa = edge_visits[e];
         let p = prior[e];
         var tier = 0u;
@@ -58,7 +62,8 @@ fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
             let qn = (q - norm.x) * norm.y;
             val = qn + explore_term(c, ln_ns, sqrt_ns, n_sa, p);
         }
-        if k == 0u || tier > best_tier || (tier == best_tier && val > best_val) {
+        if first || tier > best_tier || (tier == best_tier && val > best_val) {
+            first = false;
             best = k;
             best_tier = tier;
             best_val = val;

@@ -28,6 +28,9 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
             prior[edge_at(g, k)] = eval_prior[t * P.a + k];
         }
         raw_value[g] = eval_value[t];
+        if P.masked != 0u {
+            apply_mask(g, legal_bits(node_state(g)));
+        }
         node_visits[g] = 1u;
         trees[t].leaf_eval = 0u;
     }
@@ -39,6 +42,10 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
             let p = prior[edge_at(g, k)];
             root_noise[row + P.a + k] = p;
             prior[edge_at(g, k)] = (1.0 - P.noise_fraction) * p + P.noise_fraction * root_noise[row + k];
+        }
+        // Zero on illegal actions, renormalized over the legal ones.
+        if P.masked != 0u && child_bits(g) != (1u << P.a) - 1u {
+            apply_mask(g, child_bits(g));
         }
     }
     if P.formula == FORMULA_GUMBEL {

@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::eval::{Evaluator, UniformEvaluator};
 use crate::eval::{EvaluatorKind, EvaluatorSpec, Mlp};
 use crate::forest::{Forest, Shape};
+use crate::model::{MuZeroModel, MuZeroShape};
 use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};
 use crate::search::{SearchConfig, Simulations};
@@ -29,17 +30,37 @@ pub enum NetKind {
     Uniform,
     /// The two-headed MLP (observation -> h -> h -> A logits + value, ELU), seeded init.
     Mlp,
+    /// A learned model instead of the environment: [`crate::model::MuZeroModel`] (three networks
+    /// of two h-unit layers, embeddings of [`MUZERO_EMBEDDING`]), seeded init; the roots are the
+    /// representation of the environment's start observations. CPU only.
+    MuZero,
 }
+
+/// The network kind of `grove bench --model NAME`: a learned model (only `muzero`).
+pub fn model_net(name: &str) -> Result<NetKind> {
+    match name.parse::<NetKind>() {
+        Ok(NetKind::MuZero) => Ok(NetKind::MuZero),
+        _ => Err(Error::config(format!(
+            "unknown model `{name}`; valid: muzero (use --net for evaluators)"
+        ))),
+    }
+}
+
+/// E of the bench's MuZero model.
+pub const MUZERO_EMBEDDING: usize = 32;
 
 impl std::str::FromStr for NetKind {
     type Err = Error;
     /// The evaluators the bench times, by the library's names (`eval::EvaluatorKind`).
     fn from_str(s: &str) -> Result<Self> {
+        if s.eq_ignore_ascii_case("muzero") {
+            return Ok(NetKind::MuZero);
+        }
         match s.parse::<EvaluatorKind>() {
             Ok(EvaluatorKind::Uniform) => Ok(NetKind::Uniform),
             Ok(EvaluatorKind::Mlp) => Ok(NetKind::Mlp),
             _ => Err(Error::config(format!(
-                "unknown network `{s}`; valid: mlp, uniform"
+                "unknown network `{s}`; valid: mlp, uniform, muzero"
             ))),
         }
     }
@@ -49,7 +70,7 @@ impl NetKind {
     /// The evaluator spec the bench builds (h = `hidden`, ELU, seed 0).
     fn spec(self, hidden: usize) -> EvaluatorSpec {
         let kind = match self {
-            NetKind::Uniform => EvaluatorKind::Uniform,
+            NetKind::Uniform | NetKind::MuZero => EvaluatorKind::Uniform,
             NetKind::Mlp => EvaluatorKind::Mlp,
         };
         EvaluatorSpec {
@@ -117,7 +138,12 @@ impl BenchSpec {
         if self.repeats == 0 {
             return Err(Error::config("--repeats must be at least 1"));
         }
-        if self.nets.contains(&NetKind::Mlp) && self.hidden == 0 {
+        if self.nets.contains(&NetKind::MuZero) && self.backends.contains(&BackendChoice::Gpu) {
+            return Err(Error::config(
+                "--net muzero runs on the CPU executor only: use --backend cpu",
+            ));
+        }
+        if self.nets.iter().any(|n| *n != NetKind::Uniform) && self.hidden == 0 {
             return Err(Error::config("--hidden must be at least 1"));
         }
         Ok(())
@@ -215,7 +241,7 @@ pub fn run(
     {
         for &net in &spec.nets {
             let mlp = match net {
-                NetKind::Uniform => None,
+                NetKind::Uniform | NetKind::MuZero => None,
                 NetKind::Mlp => Some(net.spec(spec.hidden).mlp(env.as_ref())?),
             };
             for &b in &spec.batches {
@@ -223,7 +249,17 @@ pub fn run(
                     crate::interrupt::check(|| {
                         format!("bench stopped after {done} of {total} cases")
                     })?;
-                    let row = case(spec, preset, &env, backend, mlp.as_ref(), b, n, &machine);
+                    let row = case(
+                        spec,
+                        preset,
+                        &env,
+                        backend,
+                        net,
+                        mlp.as_ref(),
+                        b,
+                        n,
+                        &machine,
+                    );
                     done += 1;
                     match row {
                         Ok(row) => {
@@ -252,6 +288,7 @@ fn case(
     preset: &str,
     env: &Arc<dyn BatchEnv>,
     backend: BackendChoice,
+    net: NetKind,
     mlp: Option<&Mlp>,
     b: usize,
     n: u32,
@@ -269,14 +306,29 @@ fn case(
         None => Box::new(UniformEvaluator),
     };
     let keys: Vec<u64> = (0..b as u64).collect();
-    let mut searcher = Planner::on(
-        Backend::from_choice(backend, spec.adapter),
-        env.clone(),
-        evaluator,
-        cfg,
-        keys,
-        spec.threads,
-    )?;
+    let mut roots = vec![0.0; b * env.state_size()];
+    env.reset(0, &mut roots)?;
+    let (mut searcher, flop) = if net == NetKind::MuZero {
+        let model = MuZeroModel::new(muzero_shape(env.as_ref(), spec.hidden), 0)?;
+        let mut obs = vec![0.0; b * env.obs_size()];
+        env.observe(&roots, &mut obs)?;
+        roots = model.represent(&obs)?;
+        let flop = muzero_flops(model.shape());
+        (
+            Planner::for_model(Box::new(model), cfg, keys, spec.threads)?,
+            flop,
+        )
+    } else {
+        let planner = Planner::on(
+            Backend::from_choice(backend, spec.adapter),
+            env.clone(),
+            evaluator,
+            cfg,
+            keys,
+            spec.threads,
+        )?;
+        (planner, mlp.map_or(0, |m| m.flops_per_row()))
+    };
     let (backend_name, gpu, threads) = match searcher.executor() {
         ExecutorInfo::Cpu { threads } => ("cpu", None, threads),
         ExecutorInfo::Gpu {
@@ -285,8 +337,6 @@ fn case(
             mlp_kernel,
         } => ("gpu", Some((adapter, layout, mlp_kernel)), 0),
     };
-    let mut roots = vec![0.0; b * env.state_size()];
-    env.reset(0, &mut roots)?;
     searcher.plan(&roots)?;
     let mut times = Vec::with_capacity(spec.repeats);
     for _ in 0..spec.repeats {
@@ -316,7 +366,6 @@ fn case(
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     let sims = b as f64 * n as f64;
-    let flop = mlp.map_or(0, |m| m.flops_per_row());
     let [select, expand, evaluate, backup, other] = phases.shares();
     let (adapter, gpu_layout, gpu_mlp) = match gpu {
         Some((adapter, layout, mlp)) => (Some(adapter), Some(layout.into()), Some(mlp.into())),
@@ -331,8 +380,16 @@ fn case(
         preset: preset.to_string(),
         batch: b,
         sims: n,
-        net: mlp.map_or("uniform", |_| "mlp").into(),
-        hidden: mlp.map_or(0, |m| m.shape().hidden),
+        net: match net {
+            NetKind::Uniform => "uniform",
+            NetKind::Mlp => "mlp",
+            NetKind::MuZero => "muzero",
+        }
+        .into(),
+        hidden: match net {
+            NetKind::Uniform => 0,
+            _ => spec.hidden,
+        },
         threads,
         sims_per_s: sims / median,
         median_s: median,
@@ -355,6 +412,24 @@ fn case(
         resident_bytes: report::resident_bytes(),
         machine: machine.into(),
     })
+}
+
+/// The bench's MuZero model for `env`: O and A from it, E = [`MUZERO_EMBEDDING`], h = `hidden`,
+/// discount 1 (`scripts/mctx-bench.py` builds the same three networks in JAX).
+pub fn muzero_shape(env: &dyn BatchEnv, hidden: usize) -> MuZeroShape {
+    MuZeroShape {
+        obs: env.obs_size(),
+        embedding: MUZERO_EMBEDDING,
+        hidden,
+        actions: env.num_actions(),
+        discount: 1.0,
+    }
+}
+
+/// FLOP of one wave row of a MuZero model (dynamics then prediction), 2 per multiply-add.
+fn muzero_flops(s: MuZeroShape) -> usize {
+    let (e, h, a) = (s.embedding, s.hidden, s.actions);
+    2 * ((e + a) * h + h * h + h * (e + 1) + e * h + h * h + h * (a + 1))
 }
 
 /// The rows as an aligned text table (one line per case).
@@ -491,7 +566,7 @@ fn plot_rows(rows: &[BenchRow], stem: &Path) -> Result<Vec<PathBuf>> {
 
 fn net_label(r: &BenchRow) -> String {
     match r.net.as_str() {
-        "mlp" => format!("mlp h={}", r.hidden),
+        "mlp" | "muzero" => format!("{} h={}", r.net, r.hidden),
         other => other.to_string(),
     }
 }

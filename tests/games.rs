@@ -59,18 +59,19 @@ impl Pos {
         p.mover = 3 - self.mover;
         p
     }
-    /// grove's state layout: +1 X, -1 O, then the mover.
-    fn state(&self) -> [f32; 10] {
-        let mut s = [0.0; 10];
-        for k in 0..9 {
-            s[k] = match self.cells[k] {
-                1 => 1.0,
-                2 => -1.0,
-                _ => 0.0,
-            };
-        }
-        s[9] = if self.mover == 1 { 1.0 } else { -1.0 };
-        s
+    /// grove's state layout: the X cells' bits, the O cells' bits, then the mover (+1 X).
+    fn state(&self) -> [f32; 3] {
+        let bits = |who: u8| {
+            (0..9)
+                .filter(|&k| self.cells[k] == who)
+                .map(|k| 1 << k)
+                .sum::<u32>()
+        };
+        [
+            bits(1) as f32,
+            bits(2) as f32,
+            if self.mover == 1 { 1.0 } else { -1.0 },
+        ]
     }
 }
 
@@ -121,7 +122,7 @@ fn the_environment_matches_the_solver_rules() {
         let mine: Vec<usize> = (0..9).filter(|&k| legal[k]).collect();
         assert_eq!(mine, p.moves(), "{p:?}");
         for k in p.moves() {
-            let (mut n, mut r, mut d) = ([0.0; 10], [0.0], [false]);
+            let (mut n, mut r, mut d) = ([0.0; 3], [0.0], [false]);
             env.step(&s, &[k as u32], &mut n, &mut r, &mut d).unwrap();
             let q = p.play(k);
             assert_eq!(n, q.state());
@@ -146,6 +147,7 @@ fn plays_perfectly(cfg: SearchConfig) {
         )
         .unwrap();
         let roots: Vec<f32> = chunk.iter().flat_map(|p| p.state()).collect();
+        assert_eq!(roots.len(), chunk.len() * env.state_size());
         let r = planner.plan(&roots).unwrap();
         for (t, p) in chunk.iter().enumerate() {
             let a = r.action[t] as usize;
@@ -201,8 +203,10 @@ fn every_policy_honours_masks_at_every_node() {
     let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
     let (open, _) = reachable();
     let roots: Vec<f32> = open.iter().step_by(37).flat_map(|p| p.state()).collect();
-    let b = roots.len() / 10;
-    for preset in ["original", "no-bias", "thesis", "grove", "uct", "gumbel", "muzero"] {
+    let b = roots.len() / 3;
+    for preset in [
+        "original", "no-bias", "thesis", "grove", "uct", "gumbel", "muzero",
+    ] {
         let mut cfg = SearchConfig {
             simulations: Simulations::Fixed { n: 64 },
             tie_break: TieBreak::Random,
@@ -220,22 +224,29 @@ fn every_policy_honours_masks_at_every_node() {
         let shape = forest.shape();
         let (n, a) = (shape.capacity, shape.actions);
         for t in 0..b {
-            let s = &roots[t * 10..(t + 1) * 10];
+            let s = &roots[t * 3..(t + 1) * 3];
             let mut legal = [false; 9];
             env.legal_actions(s, &mut legal).unwrap();
-            assert!(legal[r.action[t] as usize], "{preset}: illegal action taken");
+            assert!(
+                legal[r.action[t] as usize],
+                "{preset}: illegal action taken"
+            );
             for k in 0..9 {
                 if !legal[k] {
                     assert_eq!(r.visits[t * 9 + k], 0, "{preset}");
                     assert_eq!(r.policy[t * 9 + k], 0.0, "{preset}");
-                    assert_eq!(r.prior[t * 9 + k], 0.0, "{preset}: noise on an illegal action");
+                    assert_eq!(
+                        r.prior[t * 9 + k],
+                        0.0,
+                        "{preset}: noise on an illegal action"
+                    );
                 }
             }
             // Every expanded node's children are legal moves from it.
             let used = forest.next_free()[t] as usize;
             for node in 0..used {
                 let g = t * n + node;
-                let st = &forest.state()[g * 10..(g + 1) * 10];
+                let st = &forest.state()[g * 3..(g + 1) * 3];
                 env.legal_actions(st, &mut legal).unwrap();
                 for k in 0..a {
                     let c = forest.child()[g * a + k];
@@ -326,7 +337,10 @@ fn two_player_backup_is_exact_on_a_hand_solved_game() {
     let q = |k: usize| f.edge_value_sum()[two * 2 + k] / f.edge_visits()[two * 2 + k] as f32;
     assert_eq!(q(0), -0.5);
     assert_eq!(q(1), 0.0);
-    assert!(f.edge_visits()[two * 2 + 1] > f.edge_visits()[two * 2], "it prefers its best reply");
+    assert!(
+        f.edge_visits()[two * 2 + 1] > f.edge_visits()[two * 2],
+        "it prefers its best reply"
+    );
 }
 
 /// Bad model outputs are clear errors naming the tree, and the planner stays usable.
@@ -371,8 +385,14 @@ fn bad_model_outputs_are_refused() {
     let mut p = Planner::for_model(Box::new(base), cfg, vec![0], 1).unwrap();
     let e = p.plan(&[5.0]).unwrap_err().to_string();
     assert!(e.contains("not a state index"), "{e}");
-    assert!(p.plan(&[0.0]).is_ok(), "the planner is usable after an error");
-    let e = p.plan_legal(&[0.0], &[false, false]).unwrap_err().to_string();
+    assert!(
+        p.plan(&[0.0]).is_ok(),
+        "the planner is usable after an error"
+    );
+    let e = p
+        .plan_legal(&[0.0], &[false, false])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no legal action"), "{e}");
     let r = p.plan_legal(&[0.0], &[false, true]).unwrap();
     assert_eq!(r.action[0], 1);

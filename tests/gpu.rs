@@ -1347,3 +1347,70 @@ fn forests_at_the_software_loop_limit_match_the_cpu_and_larger_ones_are_refused(
     assert_eq!(capacity, most);
     assert!(trimmed > 0, "the kept subtrees never filled the trees");
 }
+
+/// Masks and two-player discounts on the device: tic-tac-toe (its WGSL twin) searched by every
+/// formula on both executors from positions of random play, over three decisions with tree reuse
+/// (kept subtrees keep their ILLEGAL edges), with the same rule as every other parity test.
+#[test]
+fn two_player_masked_search_matches_cpu() {
+    use grove::env::tictactoe::{self, TicTacToe};
+    let Some(ctx) = context() else {
+        return;
+    };
+    let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
+    let b = 96;
+    // Positions after 0 to 5 random legal moves (a seeded walk), none finished.
+    let mut roots = Vec::new();
+    for t in 0..b as u64 {
+        let mut s = tictactoe::state(0, 0, 1.0);
+        for ply in 0..(t % 6) {
+            let mut legal = [false; 9];
+            env.legal_actions(&s, &mut legal).unwrap();
+            let moves: Vec<u32> = (0..9).filter(|&k| legal[k as usize]).collect();
+            let a = moves[(grove::rng::mix64(t * 31 + ply) % moves.len() as u64) as usize];
+            let (next, _, done) = tictactoe::step_one(&s, a);
+            if done {
+                break;
+            }
+            s = next;
+        }
+        roots.extend(s);
+    }
+    let rule = Parity::of(&ctx);
+    for preset in ["original", "grove", "uct", "gumbel"] {
+        let cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 40 },
+            ..SearchConfig::preset(preset).unwrap()
+        };
+        let keys: Vec<u64> = (0..b as u64).collect();
+        let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+        cpu.set_roots(&roots).unwrap();
+        gpu.set_roots(&roots).unwrap();
+        for d in 0..3 {
+            let c = cpu.search().unwrap().clone();
+            let g = gpu.search().unwrap().clone();
+            let differ = (0..b)
+                .filter(|&t| c.visits[t * 9..(t + 1) * 9] != g.visits[t * 9..(t + 1) * 9])
+                .count();
+            rule.check_trees(differ, b, || format!("tic-tac-toe {preset} decision {d}"));
+            let f = gpu.forest().unwrap();
+            assert!(
+                f.child().contains(&grove::forest::ILLEGAL),
+                "{preset}: the device marks illegal edges"
+            );
+            let actions = c.action.clone();
+            let (tc, tg) = (
+                cpu.advance(&actions).unwrap().clone(),
+                gpu.advance(&actions).unwrap().clone(),
+            );
+            assert_eq!(tc.rewards, tg.rewards);
+            assert_eq!(tc.terminated, tg.terminated);
+            assert_eq!(tc.next_states, tg.next_states);
+            for t in (0..b).filter(|&t| tc.terminated[t]) {
+                let start = tictactoe::state(0, 0, 1.0);
+                cpu.reset_tree(t, &start).unwrap();
+                gpu.reset_tree(t, &start).unwrap();
+            }
+        }
+    }
+}

@@ -8,9 +8,9 @@
 //! visits differently; the test allows that on at most 2% of the roots (it has been 0 so far),
 //! and prints every mismatch.
 
+use grove::Planner;
 use grove::model::TableModel;
 use grove::search::{Formula, GumbelParams, QNorm, SearchConfig, Simulations};
-use grove::Planner;
 use serde::Deserialize;
 use std::path::PathBuf;
 
@@ -37,13 +37,17 @@ fn cases() -> Vec<(PathBuf, Case)> {
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .map(|p| {
             let text = std::fs::read_to_string(&p).unwrap();
-            let case: Case = serde_json::from_str(&text)
-                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let case: Case =
+                serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             (p, case)
         })
         .collect();
     out.sort_by(|a, b| a.0.cmp(&b.0));
-    assert!(out.len() >= 6, "the mctx cases are missing in {}", dir.display());
+    assert!(
+        out.len() >= 6,
+        "the mctx cases are missing in {}",
+        dir.display()
+    );
     out
 }
 
@@ -102,7 +106,11 @@ fn muzero_preset_matches_mctx_muzero_policy() {
         eprintln!("{line}");
     }
     eprintln!("muzero: {} of {roots} roots differ from mctx", bad.len());
-    assert!(bad.len() <= allowed(roots), "{} of {roots} roots differ", bad.len());
+    assert!(
+        bad.len() <= allowed(roots),
+        "{} of {roots} roots differ",
+        bad.len()
+    );
 }
 
 #[test]
@@ -145,5 +153,9 @@ fn gumbel_matches_mctx_gumbel_muzero_policy() {
         eprintln!("{line}");
     }
     eprintln!("gumbel: {} of {roots} roots differ from mctx", bad.len());
-    assert!(bad.len() <= allowed(roots), "{} of {roots} roots differ", bad.len());
+    assert!(
+        bad.len() <= allowed(roots),
+        "{} of {roots} roots differ",
+        bad.len()
+    );
 }

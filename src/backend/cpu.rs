@@ -91,8 +91,14 @@ impl Executor for CpuExecutor {
             }
             Source::Model(model) => Expander::Model(model),
         };
-        self.backend
-            .search(&mut self.forest, stats, &self.config, expander, root_legal, results)
+        self.backend.search(
+            &mut self.forest,
+            stats,
+            &self.config,
+            expander,
+            root_legal,
+            results,
+        )
     }
 
     fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
@@ -542,8 +548,7 @@ fn unmask_reused_roots(forest: &mut Forest, legal: &[bool]) {
     for t in 0..shape.trees {
         let mut tree = trees.tree(t);
         let row = &legal[t * a..(t + 1) * a];
-        let conflict =
-            (0..a).any(|k| !row[k] && (tree.child[k] >= 0 || tree.edge_visits[k] > 0));
+        let conflict = (0..a).any(|k| !row[k] && (tree.child[k] >= 0 || tree.edge_visits[k] > 0));
         if tree.node_visits[0] > 0 && conflict {
             let state = tree.node_state(0).to_vec();
             tree.reset(&state);

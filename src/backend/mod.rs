@@ -10,8 +10,8 @@ pub use cpu::{CpuExecutor, CpuSearcher};
 
 use crate::error::Result;
 use crate::eval::Evaluator;
-use crate::model::Model;
 use crate::forest::Forest;
+use crate::model::Model;
 use crate::search::{ForestStats, Results};
 use std::borrow::Cow;
 

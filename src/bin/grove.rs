@@ -103,9 +103,13 @@ struct BenchArgs {
     /// Simulations per tree (n_MCTS), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "32")]
     sims: Vec<u32>,
-    /// Leaf evaluators, comma-separated: mlp (the two-headed network), uniform.
+    /// Leaf evaluators, comma-separated: mlp (the two-headed network), uniform, muzero (a learned
+    /// model instead of the environment).
     #[arg(long, value_delimiter = ',', default_value = "mlp,uniform")]
     net: Vec<grove::bench::NetKind>,
+    /// A learned model to search instead of the environment (replaces --net): muzero.
+    #[arg(long)]
+    model: Option<String>,
     /// Hidden width h of the MLP.
     #[arg(long, default_value_t = 256)]
     hidden: usize,
@@ -408,7 +412,10 @@ fn bench_cmd(args: BenchArgs) -> grove::Result<()> {
         env: args.env,
         batches: args.batch,
         sims: args.sims,
-        nets: args.net,
+        nets: match &args.model {
+            Some(name) => vec![grove::bench::model_net(name)?],
+            None => args.net,
+        },
         hidden: args.hidden,
         backends: args.backend,
         adapter: grove::backend::gpu::AdapterChoice::parse(&args.adapter)?,

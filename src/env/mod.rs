@@ -51,9 +51,10 @@ impl RewardVariant {
 /// ```text
 /// fn <p>_step(s: State, a: u32, norm: bool) -> Step   // one decision; `norm`: the -norm rewards
 /// fn <p>_observe(s: State) -> State                   // the observation, in the first O slots
+/// fn <p>_legal(s: State, a: u32) -> bool              // only where `has_legal_actions`
 /// ```
 ///
-/// where `State` is `array<f32, 8>` (the first S slots used) and `Step` is `struct { next: State,
+/// where `State` is `array<f32, 12>` (`S_MAX`) (the first S slots used) and `Step` is `struct { next: State,
 /// reward: f32, done: bool }`. Names of its own should start with the prefix, so they cannot meet
 /// grove's. The built-ins' sources are `shaders/envs/*.wgsl`; `examples/custom_env.rs` writes one.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -2,11 +2,11 @@
 //! masks: the small exact game that tests masks and two-player backups (its value under perfect
 //! play is known for every position; `tests/games.rs` solves it by minimax).
 //!
-//! State `[S = 10]`: cells 0..9 in row-major order (+1 an X, -1 an O, 0 empty), then the player to
-//! move (+1 X, -1 O). Action a puts the mover's mark on cell a. Reward: +1 to the mover who
-//! completes a line (the game ends), 0 otherwise; a full board ends in a draw. Observation `[O =
-//! 9]`: the cells from the view of the player to move (+1 own, -1 the opponent's), so one network
-//! serves both players.
+//! State `[S = 3]`: the X cells and the O cells as 9-bit masks (bit k = cell k, row-major; exact
+//! in f32), then the player to move (+1 X, -1 O). Action a puts the mover's mark on cell a.
+//! Reward: +1 to the mover who completes a line (the game ends), 0 otherwise; a full board ends in
+//! a draw. Observation `[O = 9]`: the cells from the view of the player to move (+1 own, -1 the
+//! opponent's, 0 empty), so one network serves both players.
 //!
 //! An illegal move (an occupied cell, or any move after the game ended) loses: reward -1 and the
 //! game ends. Searches never make one (the mask); `BatchEnv::step` callers should check
@@ -27,53 +27,61 @@ pub const LINES: [[usize; 3]; 8] = [
 ];
 
 /// One line on the game (`grove envs`).
-pub const DESCRIPTION: &str =
-    "Tic-tac-toe: two players, 9 cells, legal-action masks (reward +1 to the player who completes a line)";
+pub const DESCRIPTION: &str = "Tic-tac-toe: two players, 9 cells, legal-action masks (reward +1 to the player who completes a line)";
 
 /// Batched tic-tac-toe. See the module docs.
 #[derive(Clone, Debug, Default)]
 pub struct TicTacToe;
 
-/// The board `[9]` and the player to move of a state.
-fn board(s: &[f32]) -> ([f32; 9], f32) {
-    let mut b = [0.0; 9];
-    b.copy_from_slice(&s[..9]);
-    (b, s[9])
+/// The eight lines as 9-bit masks.
+const LINE_MASKS: [u32; 8] = {
+    let mut out = [0u32; 8];
+    let mut i = 0;
+    while i < 8 {
+        out[i] = (1 << LINES[i][0]) | (1 << LINES[i][1]) | (1 << LINES[i][2]);
+        i += 1;
+    }
+    out
+};
+
+/// The X mask, the O mask and the player to move (+1 X, -1 O) of a state `[3]`.
+pub fn board(s: &[f32]) -> (u32, u32, f32) {
+    (s[0] as u32 & 511, s[1] as u32 & 511, s[2])
 }
 
-/// The mark (+1 or -1) with a complete line on `b`, or 0.
-pub fn winner(b: &[f32; 9]) -> f32 {
-    for l in LINES {
-        let v = b[l[0]];
-        if v != 0.0 && b[l[1]] == v && b[l[2]] == v {
-            return v;
-        }
-    }
-    0.0
+/// The state `[3]` of a board.
+pub fn state(x: u32, o: u32, mover: f32) -> [f32; 3] {
+    [x as f32, o as f32, mover]
+}
+
+/// `mask` holds a complete line.
+pub fn has_line(mask: u32) -> bool {
+    LINE_MASKS.iter().any(|&l| mask & l == l)
 }
 
 /// The game is over: a line, or a full board.
-pub fn finished(b: &[f32; 9]) -> bool {
-    winner(b) != 0.0 || b.iter().all(|&c| c != 0.0)
+pub fn finished(x: u32, o: u32) -> bool {
+    has_line(x) || has_line(o) || (x | o) == 511
 }
 
 /// One move: `(next state, reward to the mover, game over)`.
-pub fn step_one(s: &[f32], a: u32) -> ([f32; 10], f32, bool) {
-    let (mut b, mover) = board(s);
-    let mut next = [0.0f32; 10];
-    let a = a as usize;
-    if a >= 9 || b[a] != 0.0 || finished(&b) {
-        next[..9].copy_from_slice(&b);
-        next[9] = mover;
-        return (next, -1.0, true);
+pub fn step_one(s: &[f32], a: u32) -> ([f32; 3], f32, bool) {
+    let (x, o, mover) = board(s);
+    let bit = 1u32 << a.min(31);
+    if a >= 9 || (x | o) & bit != 0 || finished(x, o) {
+        return (state(x, o, mover), -1.0, true);
     }
-    b[a] = mover;
-    next[..9].copy_from_slice(&b);
-    next[9] = -mover;
-    if winner(&b) != 0.0 {
+    let (x, o) = if mover > 0.0 {
+        (x | bit, o)
+    } else {
+        (x, o | bit)
+    };
+    let won = has_line(if mover > 0.0 { x } else { o });
+    let next = state(x, o, -mover);
+    if won {
         (next, 1.0, true)
     } else {
-        (next, 0.0, finished(&b))
+        (next, 0.0, finished(x, o))
     }
 }
 
@@ -82,7 +90,7 @@ impl BatchEnv for TicTacToe {
         "tictactoe"
     }
     fn state_size(&self) -> usize {
-        10
+        3
     }
     fn obs_size(&self) -> usize {
         9
@@ -105,9 +113,8 @@ impl BatchEnv for TicTacToe {
 
     /// The empty board, X to move (the seed is not used: the game has one start).
     fn reset_unchecked(&self, _seed: u64, states: &mut [f32]) {
-        for s in states.chunks_exact_mut(10) {
-            s[..9].fill(0.0);
-            s[9] = 1.0;
+        for s in states.chunks_exact_mut(3) {
+            s.copy_from_slice(&state(0, 0, 1.0));
         }
     }
 
@@ -120,32 +127,38 @@ impl BatchEnv for TicTacToe {
         terminated: &mut [bool],
     ) {
         for (i, &a) in actions.iter().enumerate() {
-            let (n, r, done) = step_one(&states[i * 10..(i + 1) * 10], a);
-            next[i * 10..(i + 1) * 10].copy_from_slice(&n);
+            let (n, r, done) = step_one(&states[i * 3..(i + 1) * 3], a);
+            next[i * 3..(i + 1) * 3].copy_from_slice(&n);
             rewards[i] = r;
             terminated[i] = done;
         }
     }
 
     fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {
-        for (s, o) in states.chunks_exact(10).zip(obs.chunks_exact_mut(9)) {
-            for k in 0..9 {
-                o[k] = s[k] * s[9];
+        for (s, out) in states.chunks_exact(3).zip(obs.chunks_exact_mut(9)) {
+            let (x, o, mover) = board(s);
+            for (k, v) in out.iter_mut().enumerate() {
+                let own = if mover > 0.0 { x } else { o };
+                let theirs = if mover > 0.0 { o } else { x };
+                *v = ((own >> k) & 1) as f32 - ((theirs >> k) & 1) as f32;
             }
         }
     }
 
     fn legal_actions_unchecked(&self, states: &[f32], legal: &mut [bool]) {
-        for (s, l) in states.chunks_exact(10).zip(legal.chunks_exact_mut(9)) {
-            let (b, _) = board(s);
-            let over = finished(&b);
-            for k in 0..9 {
-                l[k] = !over && b[k] == 0.0;
+        for (s, l) in states.chunks_exact(3).zip(legal.chunks_exact_mut(9)) {
+            let (x, o, _) = board(s);
+            let over = finished(x, o);
+            for (k, v) in l.iter_mut().enumerate() {
+                *v = !over && (x | o) & (1 << k) == 0;
             }
         }
     }
 
     fn wgsl(&self) -> Option<WgslEnv> {
-        None
+        Some(WgslEnv::from_static(
+            include_str!("../../shaders/envs/tictactoe.wgsl"),
+            "ttt",
+        ))
     }
 }

@@ -20,11 +20,14 @@
 //! - **masks** say `true` for a legal action; a node with none is terminal.
 //!
 //! Implementations: [`EnvModel`], an environment with an evaluator (what every built-in search
-//! runs; the executors call its two parts directly, which is the same computation) and
-//! [`TableModel`], an MDP given by tables (exact tests, and the cross-check against mctx).
+//! runs; the executors call its two parts directly, which is the same computation),
+//! [`TableModel`], an MDP given by tables (exact tests, and the cross-check against mctx), and
+//! [`MuZeroModel`], a learned model of three candle networks.
 
+pub mod muzero;
 pub mod table;
 
+pub use muzero::{MuZeroModel, MuZeroShape, MuZeroTrainer, Unroll};
 pub use table::TableModel;
 
 use crate::env::BatchEnv;

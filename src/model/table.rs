@@ -81,7 +81,14 @@ impl TableModel {
         }
     }
 
-    fn predict(&self, s: usize, i: usize, priors: &mut [f32], values: &mut [f32], legal: &mut [bool]) {
+    fn predict(
+        &self,
+        s: usize,
+        i: usize,
+        priors: &mut [f32],
+        values: &mut [f32],
+        legal: &mut [bool],
+    ) {
         let a = self.actions;
         priors[i * a..(i + 1) * a].copy_from_slice(&self.logits[s * a..(s + 1) * a]);
         values[i] = self.value[s];

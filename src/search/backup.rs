@@ -45,13 +45,7 @@ pub fn backup(
 }
 
 /// Counts a visit at `node` (whose return is `g`) and every ancestor; returns the root's return.
-fn walk_up(
-    tree: &mut Trees,
-    stat: &mut TreeStat,
-    mut node: usize,
-    mut g: f32,
-    track: bool,
-) -> f32 {
+fn walk_up(tree: &mut Trees, stat: &mut TreeStat, mut node: usize, mut g: f32, track: bool) -> f32 {
     let a = tree.actions;
     tree.node_visits[node] += 1;
     while tree.parent[node] != NONE {

@@ -482,7 +482,9 @@ impl SearchConfig {
         if let Some(base) = self.c_base
             && !(base.is_finite() && base > 0.0)
         {
-            return bad(format!("c_base = {base} must be a positive number (mctx's pb_c_base: 19652)"));
+            return bad(format!(
+                "c_base = {base} must be a positive number (mctx's pb_c_base: 19652)"
+            ));
         }
         if self.max_depth == 0 {
             return bad("max_depth must be at least 1".into());

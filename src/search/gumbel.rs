@@ -286,9 +286,10 @@ pub fn root_score(e: Edge, g: f32, c: &Completed) -> f32 {
 /// root's completed-Q transform.
 fn root_best(edges: &[Edge], c: &Completed, plan: RootPlan, target: Option<u32>) -> usize {
     let phase = |k: usize| plan.in_phase(k, edges[k].visits);
-    let most = (0..edges.len()).map(phase).max().unwrap_or(0);
+    let legal = || (0..edges.len()).filter(|&k| edges[k].legal);
+    let most = legal().map(phase).max().unwrap_or(0);
     let wanted = match target {
-        Some(v) if (0..edges.len()).any(|k| phase(k) == v) => v,
+        Some(v) if legal().any(|k| phase(k) == v) => v,
         _ => most,
     };
     let mut best = (0usize, f32::NEG_INFINITY);

@@ -77,7 +77,10 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
         }
         // Noise is zero on illegal actions (renormalized over the legal ones).
         if tree.child[..a].contains(&crate::forest::ILLEGAL) {
-            let legal: Vec<bool> = tree.child[..a].iter().map(|&c| c != crate::forest::ILLEGAL).collect();
+            let legal: Vec<bool> = tree.child[..a]
+                .iter()
+                .map(|&c| c != crate::forest::ILLEGAL)
+                .collect();
             expand::apply_mask(tree, 0, &legal);
         }
     }

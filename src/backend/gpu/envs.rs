@@ -39,9 +39,16 @@ pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
             env.obs_size()
         )));
     }
+    // A masked environment's twin defines `<prefix>_legal(s, a) -> bool` (`BatchEnv::wgsl`).
+    let legal = if env.has_legal_actions() {
+        format!("return {prefix}_legal(s, a);")
+    } else {
+        "return true;".to_string()
+    };
     Ok(format!(
         "{MATH_WGSL}\n{src}\n\
          fn env_step(s: State, a: u32) -> Step {{ return {prefix}_step(s, a, P.reward_norm != 0u); }}\n\
-         fn env_observe(s: State) -> State {{ return {prefix}_observe(s); }}\n"
+         fn env_observe(s: State) -> State {{ return {prefix}_observe(s); }}\n\
+         fn env_legal(s: State, a: u32) -> bool {{ {legal} }}\n"
     ))
 }

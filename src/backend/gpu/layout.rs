@@ -18,7 +18,7 @@ use std::fmt::Write;
 pub const WORKGROUP: u32 = 64;
 
 /// The largest S and O the shaders hold (`alias State = array<f32, S_MAX>`).
-pub const S_MAX: usize = 8;
+pub const S_MAX: usize = 12;
 
 /// Simulations one `simulate.wgsl` dispatch runs at most: a whole search in one dispatch can
 /// outlast the watchdog of a GPU that also drives a display (about 2 s on Windows and macOS), so
@@ -345,6 +345,10 @@ device_struct! {
         sim_chunk: u32,
         /// tree reuse: the most nodes of the kept subtree (`SearchConfig::kept_max`)
         kept_max: u32,
+        /// 1: a two-player zero-sum game (`BatchEnv::zero_sum`): discount -gamma per move
+        zero_sum: u32,
+        /// 1: the environment's legal-action masks (`BatchEnv::has_legal_actions`) are applied
+        masked: u32,
     }
 }
 

@@ -57,15 +57,22 @@ impl Params {
             QNorm::None => code::Q_NORM_NONE,
             QNorm::Moments => code::Q_NORM_MOMENTS,
             QNorm::MinMax => code::Q_NORM_MIN_MAX,
-            QNorm::ParentAndSiblings => return Err(cpu_only("q_norm = \"parent-and-siblings\" (the muzero preset)")),
+            QNorm::ParentAndSiblings => {
+                return Err(cpu_only(
+                    "q_norm = \"parent-and-siblings\" (the muzero preset)",
+                ));
+            }
         };
         if cfg.c_base.is_some() {
             return Err(cpu_only("c_base (the muzero preset's visit-dependent c)"));
         }
-        if env.has_legal_actions() || env.zero_sum() {
+        params.zero_sum = env.zero_sum() as u32;
+        params.masked = env.has_legal_actions() as u32;
+        if env.has_legal_actions() && env.num_actions() > 32 {
             return Err(cpu_only(&format!(
-                "environment `{}`'s legal-action masks and two-player discounts",
-                env.name()
+                "legal-action masks of more than 32 actions (`{}` has {})",
+                env.name(),
+                env.num_actions()
             )));
         }
         params.max_depth = cfg.max_depth;

@@ -410,7 +410,21 @@ impl Executor for GpuExecutor {
             ));
         }
         match source {
-            Source::Evaluator(evaluator) => self.run_search(stats, evaluator, results),
+            Source::Evaluator(evaluator) => {
+                self.run_search(stats, evaluator, results)?;
+                // A root with no legal action is terminal on the device: no simulation passed
+                // any of its edges (the CPU executor refuses it before searching).
+                let a = results.actions;
+                if self.env.has_legal_actions()
+                    && let Some(t) = (0..results.trees)
+                        .find(|&t| results.visits[t * a..(t + 1) * a].iter().all(|&v| v == 0))
+                {
+                    return Err(Error::config(format!(
+                        "tree {t}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)"
+                    )));
+                }
+                Ok(())
+            }
             Source::Model(model) => Err(Error::config(format!(
                 "the GPU executor does not search model `{}`: plan it on the CPU (Backend::Cpu)",
                 model.name()

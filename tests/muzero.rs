@@ -178,3 +178,45 @@ fn bad_input_is_refused() {
     let e = p.advance(&[0, 0]).unwrap_err().to_string();
     assert!(e.contains("no environment"), "{e}");
 }
+
+/// The search's fused forward of g and f against candle's differentiable forward (the oracle the
+/// training loss uses): the same function within float summation order.
+#[test]
+fn the_fused_forward_matches_candle() {
+    use candle_core::{Device, Tensor};
+    let mut m = MuZeroModel::new(shape(), 4).unwrap();
+    let l = 40;
+    let obs: Vec<f32> = (0..l * 3).map(|k| (k as f32 * 0.13).cos()).collect();
+    let s = m.represent(&obs).unwrap();
+    let actions: Vec<u32> = (0..l as u32).map(|i| i % 3).collect();
+    let (mut next, mut r, mut d) = (vec![0.0; l * 8], vec![0.0; l], vec![0.0; l]);
+    let (mut p, mut v, mut lg) = (vec![0.0; l * 3], vec![0.0; l], vec![false; l * 3]);
+    let out = StepOut {
+        next: &mut next,
+        rewards: &mut r,
+        discounts: &mut d,
+        priors: &mut p,
+        values: &mut v,
+        legal: &mut lg,
+    };
+    m.recurrent(&s, &actions, &vec![0; l], out).unwrap();
+    let dev = Device::Cpu;
+    let st = Tensor::from_slice(&s, (l, 8), &dev).unwrap();
+    let mut onehot = vec![0.0f32; l * 3];
+    for (i, &a) in actions.iter().enumerate() {
+        onehot[i * 3 + a as usize] = 1.0;
+    }
+    let oh = Tensor::from_vec(onehot, (l, 3), &dev).unwrap();
+    let (n2, r2) = m.dynamics_tensor(&st, &oh).unwrap();
+    let (logits, v2) = m.predict_tensor(&n2).unwrap();
+    let p2 = candle_nn::ops::softmax_last_dim(&logits).unwrap();
+    let close = |a: &[f32], b: Vec<f32>, what: &str| {
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-5, "{what}: fused {x}, candle {y}");
+        }
+    };
+    close(&next, n2.flatten_all().unwrap().to_vec1().unwrap(), "next embedding");
+    close(&r, r2.to_vec1().unwrap(), "reward");
+    close(&p, p2.flatten_all().unwrap().to_vec1().unwrap(), "priors");
+    close(&v, v2.to_vec1().unwrap(), "value");
+}

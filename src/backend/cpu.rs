@@ -474,10 +474,15 @@ impl CpuSearcher {
                     search::begin_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg);
                 }
             }
+            let uniform_discount = match &source {
+                Expander::Env { env, .. } if !env.zero_sum() => Some(cfg.gamma),
+                _ => None,
+            };
             let ctx = WaveCtx {
                 cfg,
                 per,
                 masked,
+                uniform_discount,
                 a,
                 s,
                 o,
@@ -534,6 +539,8 @@ struct WaveCtx<'a> {
     per: usize,
     /// The forest may hold illegal edges.
     masked: bool,
+    /// Every transition is gamma or terminal (backup need not read `discount`).
+    uniform_discount: Option<f32>,
     a: usize,
     s: usize,
     o: usize,
@@ -798,6 +805,7 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, ctx: &WaveCt
             child,
             sl.value[t],
             sl.discount[t],
+            ctx.uniform_discount,
             track,
         );
         if !search::wants_simulation(stat.stat) {

@@ -107,6 +107,22 @@ impl FusedForward {
 
     /// Priors `[L, A]` and values `[L]` for observations `[L, O]`, on the current rayon pool.
     pub fn forward(&mut self, obs: &[f32], priors: &mut [f32], values: &mut [f32]) -> Result<()> {
+        self.run(obs, priors, values, true)
+    }
+
+    /// [`FusedForward::forward`] without the softmax: the A head outputs `[L, A]` as they are
+    /// (a network whose first head is not a policy, e.g. MuZero's dynamics).
+    pub fn forward_raw(&mut self, x: &[f32], heads: &mut [f32], last: &mut [f32]) -> Result<()> {
+        self.run(x, heads, last, false)
+    }
+
+    fn run(
+        &mut self,
+        obs: &[f32],
+        priors: &mut [f32],
+        values: &mut [f32],
+        policy: bool,
+    ) -> Result<()> {
         let MlpShape {
             obs: o, actions: a, ..
         } = self.shape;
@@ -130,14 +146,14 @@ impl FusedForward {
         let (shape, packed) = (self.shape, &self.packed);
         let scratch = &mut self.scratch[..chunks];
         if chunks == 1 {
-            chunk_forward(shape, packed, &mut scratch[0], obs, priors, values);
+            chunk_forward(shape, packed, &mut scratch[0], obs, priors, values, policy);
             return Ok(());
         }
         obs.par_chunks(rows * o)
             .zip(priors.par_chunks_mut(rows * a))
             .zip(values.par_chunks_mut(rows))
             .zip(scratch.par_iter_mut())
-            .for_each(|(((x, p), v), s)| chunk_forward(shape, packed, s, x, p, v));
+            .for_each(|(((x, p), v), s)| chunk_forward(shape, packed, s, x, p, v, policy));
         Ok(())
     }
 }
@@ -229,6 +245,7 @@ fn chunk_forward(
     x: &[f32],
     priors: &mut [f32],
     values: &mut [f32],
+    policy: bool,
 ) {
     let (o, h, a) = (shape.obs, shape.hidden, shape.actions);
     let r = values.len();
@@ -265,7 +282,11 @@ fn chunk_forward(
         .zip(priors.chunks_exact_mut(a))
         .zip(values.iter_mut())
     {
-        softmax(&row[..a], p);
+        if policy {
+            softmax(&row[..a], p);
+        } else {
+            p.copy_from_slice(&row[..a]);
+        }
         *v = row[a];
     }
 }

@@ -5,10 +5,13 @@
 //!   reward `[L]`;
 //! - prediction `f`: embedding `[L, E]` -> policy logits `[L, A]`, value `[L]`.
 //!
-//! Each network is two ReLU layers of h units; embeddings pass through tanh (bounded, as MuZero
-//! scales its hidden states). As a [`Model`], `root` is `f` on the roots' embeddings and
-//! `recurrent` is `g` then `f`, one batched call per wave; its discount is the shape's constant (1,
-//! gamma, or -1 for a two-player game).
+//! Each network is two ReLU layers of h units (h is one); embeddings pass through tanh (bounded,
+//! as MuZero scales its hidden states). g and f are two-headed [`Mlp`]s (g's heads: the E
+//! embedding pre-activations and the reward; f's: the A logits and the value), so a search runs
+//! them with the MLP evaluator's fused forward ([`FusedForward`]), and training differentiates
+//! the same networks with candle. As a [`Model`], `root` is `f` on the roots' embeddings and
+//! `recurrent` is `g` then `f`, one batched call per wave; its discount is the shape's constant
+//! (1, gamma, or -1 for a two-player game).
 //!
 //! Training is MuZero's K-step unroll ([`MuZeroModel::loss`]): from `h(o_t)`, predict the policy
 //! and value targets at every step and the rewards along the taken actions; [`MuZeroTrainer`]
@@ -16,6 +19,9 @@
 
 use super::{Model, RootOut, StepOut};
 use crate::error::{Error, Result};
+use crate::eval::fused::FusedForward;
+use crate::eval::mlp::PARAM_NAMES;
+use crate::eval::{Activation, Mlp, MlpShape};
 use crate::rng;
 use candle_core::{D, DType, Device, Tensor, Var};
 use candle_nn::Optimizer;
@@ -34,28 +40,6 @@ pub struct MuZeroShape {
     pub actions: usize,
     /// The discount of every transition the model makes, in [-1, 1] (times the search's gamma).
     pub discount: f32,
-}
-
-/// The layers, in the order of the parameters: `[out, in]` weights and `[out]` biases.
-const LAYERS: [&str; 10] = [
-    "repr.l1",
-    "repr.l2",
-    "dyn.l1",
-    "dyn.l2",
-    "dyn.state",
-    "dyn.reward",
-    "pred.l1",
-    "pred.l2",
-    "pred.policy",
-    "pred.value",
-];
-
-/// The three networks. See the module docs.
-pub struct MuZeroModel {
-    shape: MuZeroShape,
-    /// `[w, b]` per layer of [`LAYERS`].
-    vars: Vec<Var>,
-    device: Device,
 }
 
 /// The parts of the unroll loss (means over the minibatch, summed over the K + 1 steps).
@@ -86,6 +70,25 @@ pub struct Unroll {
     pub policies: Vec<f32>,
 }
 
+/// The representation's two layers, `[out, in]` weights and `[out]` biases, by name.
+const REPR: [&str; 4] = ["repr.l1.weight", "repr.l1.bias", "repr.l2.weight", "repr.l2.bias"];
+
+/// The three networks. See the module docs.
+pub struct MuZeroModel {
+    shape: MuZeroShape,
+    /// h: `[h, O] [h] [E, h] [E]`.
+    repr: Vec<Var>,
+    /// g: `[E + A]` -> h -> h -> (E pre-activations, reward).
+    dynamics: Mlp,
+    /// f: `[E]` -> h -> h -> (A logits, value).
+    prediction: Mlp,
+    device: Device,
+    /// The fused forwards of g and f, packed on first use and again when the weights change.
+    fused: Option<(FusedForward, FusedForward)>,
+    /// `[L, E + A]` g's input and `[L, E]`, `[L]` its outputs, kept between waves.
+    scratch: (Vec<f32>, Vec<f32>, Vec<f32>),
+}
+
 impl MuZeroModel {
     /// Fresh networks, PyTorch's default initialization drawn from `seed`.
     pub fn new(shape: MuZeroShape, seed: u64) -> Result<Self> {
@@ -106,21 +109,9 @@ impl MuZeroModel {
                 "MuZero discount {discount} must lie in [-1, 1]"
             )));
         }
-        let dims = [
-            (h, o),
-            (e, h),
-            (h, e + a),
-            (h, h),
-            (e, h),
-            (1, h),
-            (h, e),
-            (h, h),
-            (a, h),
-            (1, h),
-        ];
         let device = Device::Cpu;
-        let mut vars = Vec::with_capacity(2 * dims.len());
-        for (i, &(out, inp)) in dims.iter().enumerate() {
+        let mut repr = Vec::with_capacity(4);
+        for (i, &(out, inp)) in [(h, o), (e, h)].iter().enumerate() {
             let bound = 1.0 / (inp as f32).sqrt();
             let draw = |part: u64, n: usize| -> Vec<f32> {
                 (0..n)
@@ -129,13 +120,23 @@ impl MuZeroModel {
             };
             let w = Tensor::from_vec(draw(0, out * inp), (out, inp), &device)?;
             let b = Tensor::from_vec(draw(1, out), out, &device)?;
-            vars.push(Var::from_tensor(&w)?);
-            vars.push(Var::from_tensor(&b)?);
+            repr.push(Var::from_tensor(&w)?);
+            repr.push(Var::from_tensor(&b)?);
         }
+        let net = |obs, actions| MlpShape {
+            obs,
+            hidden: h,
+            actions,
+            activation: Activation::Relu,
+        };
         Ok(MuZeroModel {
             shape,
-            vars,
+            repr,
+            dynamics: Mlp::new(net(e + a, e), rng::mix64(seed ^ 0xd1))?,
+            prediction: Mlp::new(net(e, a), rng::mix64(seed ^ 0xf2))?,
             device,
+            fused: None,
+            scratch: (Vec::new(), Vec::new(), Vec::new()),
         })
     }
 
@@ -144,40 +145,52 @@ impl MuZeroModel {
         self.shape
     }
 
-    /// Every parameter (weights and biases of each layer, in order).
-    pub fn vars(&self) -> &[Var] {
-        &self.vars
+    /// Every parameter: h's four, then g's and f's (each in [`PARAM_NAMES`] order).
+    pub fn vars(&self) -> Vec<Var> {
+        let mut v = self.repr.clone();
+        v.extend(self.dynamics.vars().iter().cloned());
+        v.extend(self.prediction.vars().iter().cloned());
+        v
     }
 
-    fn dense(&self, layer: usize, x: &Tensor) -> Result<Tensor> {
-        let (w, b) = (&self.vars[2 * layer], &self.vars[2 * layer + 1]);
-        Ok(x.matmul(&w.t()?)?.broadcast_add(b)?)
+    /// Tells the fused forwards that the parameters changed (after an optimizer step or a load).
+    pub fn weights_changed(&self) {
+        self.dynamics.weights_changed();
+        self.prediction.weights_changed();
+    }
+
+    /// Every parameter with its file name (`repr.*`, `dyn.<PARAM_NAMES>`, `pred.<PARAM_NAMES>`).
+    fn named(&self) -> Vec<(String, Var)> {
+        let mut out: Vec<(String, Var)> = REPR
+            .iter()
+            .map(|n| n.to_string())
+            .zip(self.repr.iter().cloned())
+            .collect();
+        for (prefix, net) in [("dyn", &self.dynamics), ("pred", &self.prediction)] {
+            for (name, v) in PARAM_NAMES.iter().zip(net.vars()) {
+                out.push((format!("{prefix}.{name}"), v.clone()));
+            }
+        }
+        out
     }
 
     /// h: observations `[L, O]` -> embeddings `[L, E]`.
     pub fn represent_tensor(&self, obs: &Tensor) -> Result<Tensor> {
-        let x = self.dense(0, obs)?.relu()?;
-        Ok(self.dense(1, &x)?.tanh()?)
+        let r = &self.repr;
+        let x = obs.matmul(&r[0].t()?)?.broadcast_add(&r[1])?.relu()?;
+        Ok(x.matmul(&r[2].t()?)?.broadcast_add(&r[3])?.tanh()?)
     }
 
     /// g: embeddings `[L, E]` and one-hot actions `[L, A]` -> next embeddings `[L, E]`, rewards
-    /// `[L]`.
+    /// `[L]` (differentiable).
     pub fn dynamics_tensor(&self, s: &Tensor, onehot: &Tensor) -> Result<(Tensor, Tensor)> {
-        let x = Tensor::cat(&[s, onehot], 1)?;
-        let x = self.dense(2, &x)?.relu()?;
-        let x = self.dense(3, &x)?.relu()?;
-        let next = self.dense(4, &x)?.tanh()?;
-        let reward = self.dense(5, &x)?.squeeze(1)?;
-        Ok((next, reward))
+        let (pre, reward) = self.dynamics.forward(&Tensor::cat(&[s, onehot], 1)?)?;
+        Ok((pre.tanh()?, reward))
     }
 
-    /// f: embeddings `[L, E]` -> policy logits `[L, A]`, values `[L]`.
+    /// f: embeddings `[L, E]` -> policy logits `[L, A]`, values `[L]` (differentiable).
     pub fn predict_tensor(&self, s: &Tensor) -> Result<(Tensor, Tensor)> {
-        let x = self.dense(6, s)?.relu()?;
-        let x = self.dense(7, &x)?.relu()?;
-        let logits = self.dense(8, &x)?;
-        let value = self.dense(9, &x)?.squeeze(1)?;
-        Ok((logits, value))
+        self.prediction.forward(s)
     }
 
     /// The roots' embeddings `[L, E]` of observations `[L, O]` (what to give `Planner::plan`).
@@ -276,11 +289,11 @@ impl MuZeroModel {
 
     /// Writes every parameter to a safetensors file.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let mut map = std::collections::HashMap::new();
-        for (i, v) in self.vars.iter().enumerate() {
-            let name = format!("{}.{}", LAYERS[i / 2], ["weight", "bias"][i % 2]);
-            map.insert(name, v.as_tensor().clone());
-        }
+        let map: std::collections::HashMap<String, Tensor> = self
+            .named()
+            .into_iter()
+            .map(|(n, v)| (n, v.as_tensor().clone()))
+            .collect();
         candle_core::safetensors::save(&map, path)
             .map_err(|e| Error::Network(format!("{}: {e}", path.display())))
     }
@@ -289,10 +302,10 @@ impl MuZeroModel {
     pub fn load(&self, path: &Path) -> Result<()> {
         let st = candle_core::safetensors::load(path, &self.device)
             .map_err(|e| Error::Network(format!("{}: {e}", path.display())))?;
-        for (i, v) in self.vars.iter().enumerate() {
-            let name = format!("{}.{}", LAYERS[i / 2], ["weight", "bias"][i % 2]);
+        let named = self.named();
+        for (name, v) in &named {
             let t = st
-                .get(&name)
+                .get(name)
                 .ok_or_else(|| Error::Network(format!("{}: no `{name}`", path.display())))?;
             if t.dims() != v.dims() {
                 return Err(Error::Network(format!(
@@ -302,12 +315,15 @@ impl MuZeroModel {
                     v.dims()
                 )));
             }
-            v.set(t)?;
         }
+        for (name, v) in &named {
+            v.set(&st[name])?;
+        }
+        self.weights_changed();
         Ok(())
     }
 
-    fn check_states(&self, states: &[f32], rows: usize) -> Result<Tensor> {
+    fn check_states(&self, states: &[f32], rows: usize) -> Result<()> {
         let e = self.shape.embedding;
         if states.len() != rows * e {
             return Err(Error::Shape {
@@ -317,7 +333,25 @@ impl MuZeroModel {
                 got: states.len(),
             });
         }
-        Ok(Tensor::from_slice(states, (rows, e), &self.device)?)
+        Ok(())
+    }
+
+    /// The fused forwards of g and f with the current weights.
+    fn fused(&mut self) -> Result<&mut (FusedForward, FusedForward)> {
+        match &mut self.fused {
+            Some(f) => {
+                f.0.refresh(&self.dynamics)?;
+                f.1.refresh(&self.prediction)?;
+            }
+            None => {
+                let f = (
+                    FusedForward::new(&self.dynamics)?,
+                    FusedForward::new(&self.prediction)?,
+                );
+                self.fused = Some(f);
+            }
+        }
+        Ok(self.fused.as_mut().expect("set above"))
     }
 }
 
@@ -331,15 +365,10 @@ impl Model for MuZeroModel {
     fn num_actions(&self) -> usize {
         self.shape.actions
     }
-    fn logits(&self) -> bool {
-        true
-    }
     fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()> {
-        let s = self.check_states(states, keys.len())?;
-        let (logits, value) = self.predict_tensor(&s)?;
-        out.priors
-            .copy_from_slice(&logits.flatten_all()?.to_vec1::<f32>()?);
-        out.values.copy_from_slice(&value.to_vec1::<f32>()?);
+        self.check_states(states, keys.len())?;
+        let (_, predict) = self.fused()?;
+        predict.forward(states, out.priors, out.values)?;
         out.legal.fill(true);
         Ok(())
     }
@@ -350,16 +379,34 @@ impl Model for MuZeroModel {
         _keys: &[u64],
         out: StepOut<'_>,
     ) -> Result<()> {
-        let s = self.check_states(states, actions.len())?;
-        let (next, reward) = self.dynamics_tensor(&s, &self.onehot(actions)?)?;
-        let (logits, value) = self.predict_tensor(&next)?;
-        out.next
-            .copy_from_slice(&next.flatten_all()?.to_vec1::<f32>()?);
-        out.rewards.copy_from_slice(&reward.to_vec1::<f32>()?);
-        out.discounts.fill(self.shape.discount);
-        out.priors
-            .copy_from_slice(&logits.flatten_all()?.to_vec1::<f32>()?);
-        out.values.copy_from_slice(&value.to_vec1::<f32>()?);
+        let (l, e, a) = (actions.len(), self.shape.embedding, self.shape.actions);
+        self.check_states(states, l)?;
+        if let Some(i) = actions.iter().position(|&k| k as usize >= a) {
+            return Err(Error::config(format!(
+                "MuZero action {} at row {i} is not below A = {a}",
+                actions[i]
+            )));
+        }
+        let discount = self.shape.discount;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let (input, pre) = (&mut scratch.0, &mut scratch.1);
+        input.clear();
+        input.resize(l * (e + a), 0.0);
+        for (i, row) in input.chunks_exact_mut(e + a).enumerate() {
+            row[..e].copy_from_slice(&states[i * e..(i + 1) * e]);
+            row[e + actions[i] as usize] = 1.0;
+        }
+        pre.resize(l * e, 0.0);
+        let (dynamics, predict) = self.fused()?;
+        let done = dynamics.forward_raw(input, pre, out.rewards).and_then(|_| {
+            for (n, &x) in out.next.iter_mut().zip(pre.iter()) {
+                *n = x.tanh();
+            }
+            predict.forward(out.next, out.priors, out.values)
+        });
+        self.scratch = scratch;
+        done?;
+        out.discounts.fill(discount);
         out.legal.fill(true);
         Ok(())
     }
@@ -379,7 +426,7 @@ impl MuZeroTrainer {
             ..Default::default()
         };
         Ok(MuZeroTrainer {
-            opt: candle_nn::AdamW::new(model.vars().to_vec(), params)?,
+            opt: candle_nn::AdamW::new(model.vars(), params)?,
         })
     }
 
@@ -388,6 +435,7 @@ impl MuZeroTrainer {
     pub fn step(&mut self, model: &MuZeroModel, batch: &Unroll) -> Result<MuZeroLoss> {
         let (total, parts) = model.loss(batch)?;
         self.opt.backward_step(&total)?;
+        model.weights_changed();
         Ok(parts)
     }
 }

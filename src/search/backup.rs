@@ -13,7 +13,10 @@ use crate::forest::{NONE, Trees};
 /// Backs up one simulation. `value` is the evaluator's V of the new state for `Expand` leaves (0
 /// where that state is terminal), ignored otherwise: terminal leaves are worth 0 and depth-limit
 /// leaves their stored V(s). `child` is the node `expand` created, if any, and `discount` the
-/// expanded transition's d (also where the tree was full and no child was stored). Returns R_i.
+/// expanded transition's d (also where the tree was full and no child was stored). `uniform`:
+/// every transition of the search is gamma or ends the episode (one player, an environment), so
+/// the walk multiplies by gamma without reading `discount` (the same bits: a terminal is only
+/// ever the leaf, whose return is 0). Returns R_i.
 #[allow(clippy::too_many_arguments)]
 pub fn backup(
     tree: &mut Trees,
@@ -22,6 +25,7 @@ pub fn backup(
     child: Option<usize>,
     value: f32,
     discount: f32,
+    uniform: Option<f32>,
     track_min_max: bool,
 ) -> f32 {
     let a = tree.actions;
@@ -39,19 +43,30 @@ pub fn backup(
         LeafKind::Terminal => 0.0,
         LeafKind::DepthLimit => tree.raw_value[node],
     };
-    let root_return = walk_up(tree, stat, node, leaf_return, track_min_max);
+    let root_return = match uniform {
+        Some(gamma) => walk_up(tree, stat, node, leaf_return, track_min_max, |_, _| gamma),
+        None => walk_up(tree, stat, node, leaf_return, track_min_max, |t, n| t.discount[n]),
+    };
     stat.record_return(root_return);
     root_return
 }
 
 /// Counts a visit at `node` (whose return is `g`) and every ancestor; returns the root's return.
-fn walk_up(tree: &mut Trees, stat: &mut TreeStat, mut node: usize, mut g: f32, track: bool) -> f32 {
+#[inline(always)]
+fn walk_up(
+    tree: &mut Trees,
+    stat: &mut TreeStat,
+    mut node: usize,
+    mut g: f32,
+    track: bool,
+    discount: impl Fn(&Trees, usize) -> f32,
+) -> f32 {
     let a = tree.actions;
     tree.node_visits[node] += 1;
     while tree.parent[node] != NONE {
         let p = tree.parent[node] as usize;
         let e = p * a + tree.action_from_parent[node] as usize;
-        g = tree.reward[e] + tree.discount[node] * g;
+        g = tree.reward[e] + discount(tree, node) * g;
         update_edge(tree, stat, e, g, track);
         tree.node_visits[p] += 1;
         node = p;

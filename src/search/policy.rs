@@ -136,8 +136,20 @@ impl TreePolicy {
     /// lo; otherwise `self`. Returns the policy and the Q of unvisited edges.
     #[inline]
     pub fn at_node(&self, tree: &Trees, node: usize) -> (Self, f32) {
+        let (shift, inv_scale, q_init) = self.node_norm(tree, node);
+        let policy = TreePolicy {
+            shift,
+            inv_scale,
+            ..*self
+        };
+        (policy, q_init)
+    }
+
+    /// `(shift, inv_scale, Q of unvisited edges)` at `node` (see [`TreePolicy::at_node`]).
+    #[inline(always)]
+    fn node_norm(&self, tree: &Trees, node: usize) -> (f32, f32, f32) {
         if !self.per_node_norm {
-            return (*self, self.initial_q(tree, node));
+            return (self.shift, self.inv_scale, self.initial_q(tree, node));
         }
         let a = tree.actions;
         let v = mean_value(tree, node);
@@ -150,12 +162,7 @@ impl TreePolicy {
                 hi = hi.max(q);
             }
         }
-        let policy = TreePolicy {
-            shift: lo,
-            inv_scale: 1.0 / (hi - lo).max(1e-8),
-            ..*self
-        };
-        (policy, lo)
+        (lo, 1.0 / (hi - lo).max(1e-8), lo)
     }
 
     /// The initial Q of `node`'s unvisited edges (raw, before normalization).
@@ -177,7 +184,8 @@ impl TreePolicy {
         prior: f32,
         q_init: f32,
     ) -> (f32, f32, f32) {
-        self.edge_terms_with(NodeTerms::new(n_s, self), n_sa, w_sa, prior, q_init)
+        let terms = NodeTerms::new(n_s, self, self.shift, self.inv_scale);
+        self.edge_terms_with(terms, n_sa, w_sa, prior, q_init)
     }
 
     /// [`TreePolicy::edge_terms`] with the node's `sqrt n(s)` and `ln n(s)` computed once.
@@ -191,7 +199,7 @@ impl TreePolicy {
         q_init: f32,
     ) -> (f32, f32, f32) {
         let q = if n_sa > 0 { w_sa / n_sa as f32 } else { q_init };
-        let qn = (q - self.shift) * self.inv_scale;
+        let qn = (q - node.shift) * node.inv_scale;
         let explore = match self.formula {
             Formula::Uct => {
                 if n_sa == 0 {
@@ -241,14 +249,14 @@ impl TreePolicy {
         }
         let a_count = tree.actions;
         let base = node * a_count;
-        let (policy, q_init) = self.at_node(tree, node);
-        let terms = NodeTerms::new(tree.node_visits[node], &policy);
-        // Rank by (tier, value): tier 1 = unvisited with an infinite bonus, ranked by prior; with
-        // masks, tier 0 is an illegal edge's, below every legal one (and `first` the first legal).
+        let (shift, inv_scale, q_init) = self.node_norm(tree, node);
+        let terms = NodeTerms::new(tree.node_visits[node], self, shift, inv_scale);
+        // Rank by (tier, value): tier 2 = unvisited with an infinite bonus, ranked by prior, tier
+        // 1 the rest; the first legal edge beats the start's tier 0 (with masks, illegal edges
+        // are skipped, so the choice is always legal).
         let mut best = 0usize;
         let mut best_key = (0u8, f32::NEG_INFINITY);
         let mut ties = 0u32;
-        let mut first = true;
         for a in 0..a_count {
             let e = base + a;
             if self.masked && tree.child[e] == ILLEGAL {
@@ -256,14 +264,13 @@ impl TreePolicy {
             }
             let (n_sa, prior) = (tree.edge_visits[e], tree.prior[e]);
             let (_, qn, u) =
-                policy.edge_terms_with(terms, n_sa, tree.edge_value_sum[e], prior, q_init);
+                self.edge_terms_with(terms, n_sa, tree.edge_value_sum[e], prior, q_init);
             let key = if u == f32::INFINITY {
                 (2u8, prior)
             } else {
                 (1u8, qn + u)
             };
-            if key.0 > best_key.0 || (key.0 == best_key.0 && key.1 > best_key.1) || first {
-                first = false;
+            if key.0 > best_key.0 || (key.0 == best_key.0 && key.1 > best_key.1) {
                 best = a;
                 best_key = key;
                 ties = 1;
@@ -356,19 +363,22 @@ pub fn gumbel_edge(tree: &Trees, node: usize, k: usize, masked: bool) -> Edge {
     }
 }
 
-/// Per-node parts of the exploration term: `sqrt n(s)` (2-15, 3-3), `ln n(s)` (2-12) and the
-/// node's c (MuZero's `c + ln((n(s) + c_base + 1) / c_base)` where `c_base` is set).
+/// Per-node parts of an edge's score: `sqrt n(s)` (2-15, 3-3), `ln n(s)` (2-12), the node's c
+/// (MuZero's `c + ln((n(s) + c_base + 1) / c_base)` where `c_base` is set) and the Q
+/// normalization's shift and scale there.
 #[derive(Clone, Copy, Debug)]
 struct NodeTerms {
     sqrt_ns: f32,
     ln_ns: f32,
     c: f32,
+    shift: f32,
+    inv_scale: f32,
 }
 
 impl NodeTerms {
     /// `ln` is a libm call, so only UCT and MuZero's c pay for it.
     #[inline]
-    fn new(n_s: u32, policy: &TreePolicy) -> Self {
+    fn new(n_s: u32, policy: &TreePolicy, shift: f32, inv_scale: f32) -> Self {
         let n = n_s as f32;
         let c = if policy.c_base > 0.0 {
             policy.c + ((n + policy.c_base + 1.0) / policy.c_base).ln()
@@ -383,6 +393,8 @@ impl NodeTerms {
                 0.0
             },
             c,
+            shift,
+            inv_scale,
         }
     }
 }

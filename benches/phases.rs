@@ -127,6 +127,7 @@ fn phases(c: &mut Criterion) {
                     None,
                     0.5,
                     cfg.gamma,
+                    Some(cfg.gamma),
                     false,
                 );
             }

@@ -180,6 +180,42 @@ fn edge_legal(e: u32) -> bool {
     return P.masked == 0u || child[e] != ILLEGAL;
 }
 
+// The node's exploration constant (`search::policy::NodeTerms::new`): c, or MuZero's
+// c + ln((n(s) + c_base + 1) / c_base) where P.c_base > 0.
+fn node_c(c: f32, n_s: u32) -> f32 {
+    if P.c_base > 0.0 {
+        return c + log((f32(n_s) + P.c_base + 1.0) / P.c_base);
+    }
+    return c;
+}
+
+// (shift, inv_scale, Q of unvisited edges) at global node g of tree t
+// (`search::policy::TreePolicy::node_norm`): with Q_NORM_PARENT_SIBLINGS the node's own lo and
+// 1 / max(hi - lo, 1e-8) over its mean value and its visited edges' Q, unvisited edges at lo;
+// otherwise the tree's normalization and the Q init.
+fn node_norm(t: u32, g: u32) -> vec3<f32> {
+    if P.q_norm == Q_NORM_PARENT_SIBLINGS {
+        let v = mean_value(g);
+        var lo = v;
+        var hi = v;
+        for (var k = 0u; k < P.a; k++) {
+            let n = edge_visits[edge_at(g, k)];
+            if n > 0u {
+                let q = edge_value_sum[edge_at(g, k)] / f32(n);
+                lo = min(lo, q);
+                hi = max(hi, q);
+            }
+        }
+        return vec3<f32>(lo, 1.0 / max(hi - lo, 1e-8), lo);
+    }
+    let norm = normalization(t);
+    var q_init = 0.0;
+    if P.q_init == Q_INIT_PARENT {
+        q_init = mean_value(g);
+    }
+    return vec3<f32>(norm.x, norm.y, q_init);
+}
+
 // An unvisited edge's exploration bonus is infinite under UCT and (3-3).
 fn infinite_bonus(n_sa: u32) -> bool {
     return n_sa == 0u && (P.formula == FORMULA_UCT || P.bias == 0u);

@@ -19,7 +19,7 @@ fn phase_begin(t: u32) -> u32 {
 }
 
 // The action the policy takes at global node g of tree t, at `depth` below the root.
-fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
+fn choose(t: u32, g: u32, depth: u32) -> u32 {
     if P.formula == FORMULA_GUMBEL {
         if depth == 0u {
             let begin = phase_begin(t);
@@ -30,11 +30,10 @@ fn choose(t: u32, g: u32, norm: vec2<f32>, depth: u32) -> u32 {
     let n_s = node_visits[g];
     let ln_ns = ln_u(n_s);
     let sqrt_ns = sqrt_u(n_s);
-    var q_init = 0.0;
-    if P.q_init == Q_INIT_PARENT {
-        q_init = mean_value(g);
-    }
-    let c = trees[t].c;
+    let nn = node_norm(t, g);
+    let norm = nn.xy;
+    let q_init = nn.z;
+    let c = node_c(trees[t].c, n_s);
     var best = 0u;
     var best_tier = 0u;
     var best_val = 0.0;
@@ -98,7 +97,6 @@ fn select_tree(t: u32) {
         return;
     }
     trees[t].running = 1u;
-    let norm = normalization(t);
     var node = 0u;
     var depth = 0u;
     loop {
@@ -111,7 +109,7 @@ fn select_tree(t: u32) {
             trees[t].leaf_kind = KIND_DEPTH;
             break;
         }
-        let a = choose(t, g, norm, depth);
+        let a = choose(t, g, depth);
         let next = child[edge_at(g, a)];
         if next == NONE {
             trees[t].leaf_kind = KIND_EXPAND;

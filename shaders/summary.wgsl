@@ -83,15 +83,14 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
             prior[edge_at(g, k)] = root_noise[t * 2u * a + a + k];
         }
     }
-    let norm = normalization(t);
+    let nn = node_norm(t, g);
+    let norm = nn.xy;
+    let q_init = nn.z;
     let n_s = node_visits[g];
     let ln_ns = ln_u(n_s);
     let sqrt_ns = sqrt_u(n_s);
     let v = mean_value(g);
-    var q_init = 0.0;
-    if P.q_init == Q_INIT_PARENT {
-        q_init = v;
-    }
+    let c = node_c(trees[t].c, n_s);
     for (var k = 0u; k < a; k++) {
         let e = edge_at(g, k);
         let n_sa = edge_visits[e];
@@ -102,7 +101,7 @@ fn summary(@builtin(global_invocation_id) gid: vec3<u32>,
         }
         var u = P.inf;
         if !infinite_bonus(n_sa) {
-            u = explore_term(trees[t].c, ln_ns, sqrt_ns, n_sa, p);
+            u = explore_term(c, ln_ns, sqrt_ns, n_sa, p);
         }
         out[row + SUM_VISITS * a + k] = f32(n_sa);
         out[row + SUM_Q * a + k] = q;

@@ -127,18 +127,8 @@ impl Planner {
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<Self> {
-        config.validate()?;
         let b = keys.len();
-        if b == 0 {
-            return Err(Error::config("a planner needs at least one tree (B >= 1)"));
-        }
-        let shape = Shape {
-            trees: b,
-            capacity: config.resolved_capacity(),
-            actions: env.num_actions(),
-            state_size: env.state_size(),
-        };
-        Self::check_sizes(&config, shape, threads)?;
+        let shape = Self::shape_for(&config, b, env.num_actions(), env.state_size(), threads)?;
         let cpu = |why: Option<String>| -> Result<(Box<dyn Executor>, String)> {
             Self::check_memory(shape)?;
             let exec = CpuExecutor::new(Some(env.clone()), config.clone(), shape, threads)?;
@@ -222,11 +212,7 @@ impl Planner {
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<Self> {
-        config.validate()?;
         let b = keys.len();
-        if b == 0 {
-            return Err(Error::config("a planner needs at least one tree (B >= 1)"));
-        }
         let (a, s) = (model.num_actions(), model.state_size());
         if a == 0 || s == 0 {
             return Err(Error::config(format!(
@@ -234,13 +220,7 @@ impl Planner {
                 model.name()
             )));
         }
-        let shape = Shape {
-            trees: b,
-            capacity: config.resolved_capacity(),
-            actions: a,
-            state_size: s,
-        };
-        Self::check_sizes(&config, shape, threads)?;
+        let shape = Self::shape_for(&config, b, a, s, threads)?;
         Self::check_memory(shape)?;
         let exec = CpuExecutor::new(None, config.clone(), shape, threads)?;
         let note = format!("{} (model `{}`)", exec.info(), model.name());
@@ -257,6 +237,29 @@ impl Planner {
             roots_set: false,
             root_legal: None,
         })
+    }
+
+    /// The forest's shape for B trees of A actions and S state values, after the config and the
+    /// sizes are checked (before anything is allocated).
+    fn shape_for(
+        config: &SearchConfig,
+        b: usize,
+        a: usize,
+        s: usize,
+        threads: usize,
+    ) -> Result<Shape> {
+        config.validate()?;
+        if b == 0 {
+            return Err(Error::config("a planner needs at least one tree (B >= 1)"));
+        }
+        let shape = Shape {
+            trees: b,
+            capacity: config.resolved_capacity(),
+            actions: a,
+            state_size: s,
+        };
+        Self::check_sizes(config, shape, threads)?;
+        Ok(shape)
     }
 
     /// The sizes a planner may be asked for (`limits`): checked before anything is allocated.

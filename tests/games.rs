@@ -231,8 +231,8 @@ fn every_policy_honours_masks_at_every_node() {
                 legal[r.action[t] as usize],
                 "{preset}: illegal action taken"
             );
-            for k in 0..9 {
-                if !legal[k] {
+            for (k, &ok) in legal.iter().enumerate() {
+                if !ok {
                     assert_eq!(r.visits[t * 9 + k], 0, "{preset}");
                     assert_eq!(r.policy[t * 9 + k], 0.0, "{preset}");
                     assert_eq!(
@@ -248,17 +248,17 @@ fn every_policy_honours_masks_at_every_node() {
                 let g = t * n + node;
                 let st = &forest.state()[g * 3..(g + 1) * 3];
                 env.legal_actions(st, &mut legal).unwrap();
-                for k in 0..a {
+                for (k, &ok) in legal.iter().enumerate().take(a) {
                     let c = forest.child()[g * a + k];
                     if forest.node_visits()[g] > 0 && forest.terminal()[g] == 0 {
                         assert_eq!(
                             c == ILLEGAL,
-                            !legal[k],
+                            !ok,
                             "{preset}: tree {t} node {node} action {k}"
                         );
                     }
                     if c >= 0 {
-                        assert!(legal[k], "{preset}: an illegal edge was expanded");
+                        assert!(ok, "{preset}: an illegal edge was expanded");
                     }
                 }
             }

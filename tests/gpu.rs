@@ -1377,7 +1377,7 @@ fn two_player_masked_search_matches_cpu() {
         roots.extend(s);
     }
     let rule = Parity::of(&ctx);
-    for preset in ["original", "grove", "uct", "gumbel"] {
+    for preset in ["original", "grove", "uct", "gumbel", "muzero"] {
         let cfg = SearchConfig {
             simulations: Simulations::Fixed { n: 40 },
             ..SearchConfig::preset(preset).unwrap()
@@ -1413,4 +1413,12 @@ fn two_player_masked_search_matches_cpu() {
             }
         }
     }
+}
+
+/// mctx's PUCT (the `muzero` preset: visit-dependent c, Q normalized by the parent and its
+/// siblings, Dirichlet root noise) on the device against the CPU.
+#[test]
+fn muzero_preset_matches_cpu() {
+    compare_uniform("cartpole", "muzero", 64, 32, 3);
+    compare_uniform("acrobot", "muzero", 64, 24, 2);
 }

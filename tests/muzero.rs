@@ -215,7 +215,11 @@ fn the_fused_forward_matches_candle() {
             assert!((x - y).abs() < 1e-5, "{what}: fused {x}, candle {y}");
         }
     };
-    close(&next, n2.flatten_all().unwrap().to_vec1().unwrap(), "next embedding");
+    close(
+        &next,
+        n2.flatten_all().unwrap().to_vec1().unwrap(),
+        "next embedding",
+    );
     close(&r, r2.to_vec1().unwrap(), "reward");
     close(&p, p2.flatten_all().unwrap().to_vec1().unwrap(), "priors");
     close(&v, v2.to_vec1().unwrap(), "value");

@@ -56,7 +56,7 @@ pub fn state(x: u32, o: u32, mover: f32) -> [f32; 3] {
 
 /// `mask` holds a complete line.
 pub fn has_line(mask: u32) -> bool {
-    LINE_MASKS.iter().any(|&l| mask & l == l)
+    LINE_MASKS.iter().filter(|&&l| mask & l == l).count() > 0
 }
 
 /// The game is over: a line, or a full board.

@@ -71,7 +71,12 @@ pub struct Unroll {
 }
 
 /// The representation's two layers, `[out, in]` weights and `[out]` biases, by name.
-const REPR: [&str; 4] = ["repr.l1.weight", "repr.l1.bias", "repr.l2.weight", "repr.l2.bias"];
+const REPR: [&str; 4] = [
+    "repr.l1.weight",
+    "repr.l1.bias",
+    "repr.l2.weight",
+    "repr.l2.bias",
+];
 
 /// The three networks. See the module docs.
 pub struct MuZeroModel {

@@ -45,7 +45,9 @@ pub fn backup(
     };
     let root_return = match uniform {
         Some(gamma) => walk_up(tree, stat, node, leaf_return, track_min_max, |_, _| gamma),
-        None => walk_up(tree, stat, node, leaf_return, track_min_max, |t, n| t.discount[n]),
+        None => walk_up(tree, stat, node, leaf_return, track_min_max, |t, n| {
+            t.discount[n]
+        }),
     };
     stat.record_return(root_return);
     root_return

@@ -178,6 +178,8 @@ codes! {
     Q_NORM_MOMENTS = 1,
     /// `Params::q_norm`: min-max over this search's backed-up Q.
     Q_NORM_MIN_MAX = 2,
+    /// `Params::q_norm`: per node, by its mean value and its visited siblings (mctx's).
+    Q_NORM_PARENT_SIBLINGS = 3,
     /// `Params::activation`: ELU.
     ACT_ELU = 0,
     /// `Params::activation`: ReLU.
@@ -297,7 +299,7 @@ device_struct! {
         bias: u32,
         /// Q_INIT_ZERO or Q_INIT_PARENT
         q_init: u32,
-        /// Q_NORM_NONE, Q_NORM_MOMENTS or Q_NORM_MIN_MAX
+        /// Q_NORM_NONE, Q_NORM_MOMENTS, Q_NORM_MIN_MAX or Q_NORM_PARENT_SIBLINGS
         q_norm: u32,
         /// deepest edge count walked below the root
         max_depth: u32,
@@ -349,6 +351,8 @@ device_struct! {
         zero_sum: u32,
         /// 1: the environment's legal-action masks (`BatchEnv::has_legal_actions`) are applied
         masked: u32,
+        /// MuZero's pb_c_base (`SearchConfig::c_base`), 0 for a constant c
+        c_base: f32,
     }
 }
 

@@ -57,15 +57,9 @@ impl Params {
             QNorm::None => code::Q_NORM_NONE,
             QNorm::Moments => code::Q_NORM_MOMENTS,
             QNorm::MinMax => code::Q_NORM_MIN_MAX,
-            QNorm::ParentAndSiblings => {
-                return Err(cpu_only(
-                    "q_norm = \"parent-and-siblings\" (the muzero preset)",
-                ));
-            }
+            QNorm::ParentAndSiblings => code::Q_NORM_PARENT_SIBLINGS,
         };
-        if cfg.c_base.is_some() {
-            return Err(cpu_only("c_base (the muzero preset's visit-dependent c)"));
-        }
+        params.c_base = cfg.c_base.unwrap_or(0.0);
         params.zero_sum = env.zero_sum() as u32;
         params.masked = env.has_legal_actions() as u32;
         if env.has_legal_actions() && env.num_actions() > 32 {
@@ -133,6 +127,13 @@ impl Params {
     }
 }
 
+/// The error for a search setting the GPU executor does not run yet.
+fn cpu_only(what: &str) -> crate::error::Error {
+    crate::error::Error::config(format!(
+        "the GPU executor does not run {what} yet: search it on the CPU (Backend::Cpu, or `auto`)"
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,11 +187,4 @@ mod tests {
         assert_eq!((p.hidden, p.activation), (16, code::ACT_TANH));
         assert!(Params::for_search(&cfg, env.as_ref(), shape, Some(mlp(5))).is_err());
     }
-}
-
-/// The error for a search setting the GPU executor does not run yet.
-fn cpu_only(what: &str) -> crate::error::Error {
-    crate::error::Error::config(format!(
-        "the GPU executor does not run {what} yet: search it on the CPU (Backend::Cpu, or `auto`)"
-    ))
 }

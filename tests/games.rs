@@ -398,3 +398,280 @@ fn bad_model_outputs_are_refused() {
     assert_eq!(r.action[0], 1);
     assert_eq!(r.visits[0], 0);
 }
+
+/// An independent Connect Four for the baseline: `grid[c][r]` 0 empty, 1 X, 2 O.
+#[derive(Clone, Copy)]
+struct C4 {
+    grid: [[u8; 6]; 7],
+    mover: u8,
+}
+
+impl C4 {
+    fn start() -> Self {
+        C4 {
+            grid: [[0; 6]; 7],
+            mover: 1,
+        }
+    }
+    fn moves(&self) -> Vec<usize> {
+        if self.winner() != 0 {
+            return vec![];
+        }
+        (0..7).filter(|&c| self.grid[c][5] == 0).collect()
+    }
+    fn play(&self, c: usize) -> C4 {
+        let mut p = *self;
+        let r = (0..6).find(|&r| p.grid[c][r] == 0).unwrap();
+        p.grid[c][r] = self.mover;
+        p.mover = 3 - self.mover;
+        p
+    }
+    fn winner(&self) -> u8 {
+        for c in 0..7i32 {
+            for r in 0..6i32 {
+                let v = self.grid[c as usize][r as usize];
+                if v == 0 {
+                    continue;
+                }
+                for (dc, dr) in [(1, 0), (0, 1), (1, 1), (1, -1)] {
+                    let run = (0..4).all(|k| {
+                        let (cc, rr) = (c + k * dc, r + k * dr);
+                        (0..7).contains(&cc)
+                            && (0..6).contains(&rr)
+                            && self.grid[cc as usize][rr as usize] == v
+                    });
+                    if run {
+                        return v;
+                    }
+                }
+            }
+        }
+        0
+    }
+    fn state(&self) -> [f32; 5] {
+        let mask = |who: u8| {
+            let mut m = 0u64;
+            for c in 0..7 {
+                for r in 0..6 {
+                    if self.grid[c][r] == who {
+                        m |= 1 << (c * 6 + r);
+                    }
+                }
+            }
+            m
+        };
+        let mover = if self.mover == 1 { 1.0 } else { -1.0 };
+        grove::env::connect_four::state(mask(1), mask(2), mover)
+    }
+}
+
+/// The baseline: plain UCT (c = sqrt 2) with uniformly random rollouts to the end, one tree,
+/// `n` simulations, written here without grove (a splitmix stream for its randomness).
+fn baseline_move(root: &C4, n: usize, seed: u64) -> usize {
+    struct Node {
+        pos: C4,
+        children: Vec<(usize, usize)>, // (move, node)
+        untried: Vec<usize>,
+        visits: f64,
+        wins: f64, // from the view of the player who moved into this node
+    }
+    let mut rng = seed;
+    let mut next = || {
+        rng = rng.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    let mut nodes = vec![Node {
+        pos: *root,
+        children: vec![],
+        untried: root.moves(),
+        visits: 0.0,
+        wins: 0.0,
+    }];
+    for _ in 0..n {
+        let mut path = vec![0usize];
+        let mut cur = 0;
+        while nodes[cur].untried.is_empty() && !nodes[cur].children.is_empty() {
+            let ln = nodes[cur].visits.ln();
+            let best = nodes[cur]
+                .children
+                .iter()
+                .map(|&(_, k)| {
+                    let ch = &nodes[k];
+                    (ch.wins / ch.visits + (2.0 * ln / ch.visits).sqrt(), k)
+                })
+                .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a });
+            cur = best.1;
+            path.push(cur);
+        }
+        if !nodes[cur].untried.is_empty() {
+            let i = (next() % nodes[cur].untried.len() as u64) as usize;
+            let m = nodes[cur].untried.swap_remove(i);
+            let pos = nodes[cur].pos.play(m);
+            nodes.push(Node {
+                pos,
+                children: vec![],
+                untried: pos.moves(),
+                visits: 0.0,
+                wins: 0.0,
+            });
+            let k = nodes.len() - 1;
+            nodes[cur].children.push((m, k));
+            cur = k;
+            path.push(cur);
+        }
+        let mut pos = nodes[cur].pos;
+        loop {
+            let moves = pos.moves();
+            if moves.is_empty() {
+                break;
+            }
+            pos = pos.play(moves[(next() % moves.len() as u64) as usize]);
+        }
+        let w = pos.winner();
+        for &k in &path {
+            // The player who moved into node k is the opposite of the one to move there.
+            let moved = 3 - nodes[k].pos.mover;
+            nodes[k].visits += 1.0;
+            nodes[k].wins += if w == 0 {
+                0.5
+            } else if w == moved {
+                1.0
+            } else {
+                0.0
+            };
+        }
+    }
+    nodes[0]
+        .children
+        .iter()
+        .max_by(|a, b| nodes[a.1].visits.total_cmp(&nodes[b.1].visits))
+        .map(|&(m, _)| m)
+        .unwrap()
+}
+
+/// grove's score (win 1, draw 0.5) over `games` games against the baseline, half as each side,
+/// grove at `grove_sims` simulations (the `original` preset, two-player random rollouts),
+/// the baseline at `base_sims`; all of grove's games searched as one batch.
+fn connect_four_match(games: usize, grove_sims: u32, base_sims: usize) -> (f64, usize, usize) {
+    use grove::env::connect_four::ConnectFour;
+    let env: Arc<dyn BatchEnv> = Arc::new(ConnectFour);
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: grove_sims },
+        tree_reuse: false,
+        c: grove::search::CSchedule::constant(1.4),
+        ..SearchConfig::preset("original").unwrap()
+    };
+    let rollout = Box::new(RolloutEvaluator::new(env.clone(), 42, 1.0, 5));
+    let mut planner = Planner::new(env.clone(), rollout, cfg, games).unwrap();
+    let mut pos = vec![C4::start(); games];
+    let mut over = vec![false; games];
+    let grove_is = |g: usize| if g % 2 == 0 { 1 } else { 2 };
+    for ply in 0..42 {
+        // A finished game has no legal action: its slot searches the start (its move is unused).
+        let roots: Vec<f32> = (0..games)
+            .flat_map(|g| if over[g] { C4::start() } else { pos[g] }.state())
+            .collect();
+        let r = planner.plan(&roots).unwrap().clone();
+        for g in 0..games {
+            if over[g] {
+                continue;
+            }
+            let m = if pos[g].mover == grove_is(g) {
+                r.action[g] as usize
+            } else {
+                baseline_move(&pos[g], base_sims, (g * 131 + ply) as u64)
+            };
+            assert!(pos[g].moves().contains(&m), "an illegal move");
+            pos[g] = pos[g].play(m);
+            over[g] = pos[g].moves().is_empty();
+        }
+        if over.iter().all(|&x| x) {
+            break;
+        }
+    }
+    let (mut score, mut wins, mut losses) = (0.0, 0, 0);
+    for g in 0..games {
+        match pos[g].winner() {
+            0 => score += 0.5,
+            w if w == grove_is(g) => {
+                score += 1.0;
+                wins += 1
+            }
+            _ => losses += 1,
+        }
+    }
+    (score / games as f64, wins, losses)
+}
+
+/// Wilson's 95% interval of a proportion `p` over `n` trials.
+fn wilson(p: f64, n: usize) -> (f64, f64) {
+    let (z, n) = (1.96f64, n as f64);
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    (centre - half, centre + half)
+}
+
+#[test]
+fn connect_four_rules_match_an_independent_implementation() {
+    use grove::env::connect_four::ConnectFour;
+    let env = ConnectFour;
+    let mut seed = 7u64;
+    for game in 0..200 {
+        let mut p = C4::start();
+        loop {
+            let s = p.state();
+            let mut legal = [false; 7];
+            env.legal_actions(&s, &mut legal).unwrap();
+            let mine: Vec<usize> = (0..7).filter(|&k| legal[k]).collect();
+            assert_eq!(mine, p.moves(), "game {game}");
+            if mine.is_empty() {
+                break;
+            }
+            seed = grove::rng::mix64(seed);
+            let m = mine[(seed % mine.len() as u64) as usize];
+            let (mut n, mut r, mut d) = ([0.0; 5], [0.0], [false]);
+            env.step(&s, &[m as u32], &mut n, &mut r, &mut d).unwrap();
+            let q = p.play(m);
+            assert_eq!(n, q.state());
+            assert_eq!(d[0], q.moves().is_empty(), "game {game}");
+            assert_eq!(r[0], if q.winner() != 0 { 1.0 } else { 0.0 });
+            p = q;
+        }
+    }
+}
+
+/// grove against the independent UCT baseline: with 8x the simulations it must win clearly (the
+/// 95% interval of its score above 1/2); at equal simulations the score and its interval are
+/// printed (docs/results: the closing note records them).
+#[test]
+fn connect_four_against_an_independent_baseline() {
+    let games = 60;
+    let (strong, w, l) = connect_four_match(games, 400, 50);
+    let (lo, hi) = wilson(strong, games);
+    eprintln!(
+        "grove n = 400 vs baseline n = 50: score {strong:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
+    );
+    assert!(lo > 0.5, "score {strong} [{lo}, {hi}]");
+    let (equal, w, l) = connect_four_match(games, 100, 100);
+    let (lo, hi) = wilson(equal, games);
+    eprintln!(
+        "grove n = 100 vs baseline n = 100: score {equal:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
+    );
+}
+
+/// The equal-simulations match with enough games to decide (about a minute; run with
+/// `cargo test --release --test games -- --ignored`): its score and interval are in
+/// docs/results/README.md.
+#[test]
+#[ignore]
+fn connect_four_at_equal_simulations_over_400_games() {
+    let games = 400;
+    let (score, w, l) = connect_four_match(games, 100, 100);
+    let (lo, hi) = wilson(score, games);
+    eprintln!(
+        "grove n = 100 vs baseline n = 100: score {score:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
+    );
+}

@@ -15,6 +15,7 @@
 
 pub mod acrobot;
 pub mod cartpole;
+pub mod connect_four;
 pub mod math;
 pub mod mountain_car;
 pub mod racecar;

@@ -1,4 +1,6 @@
 //! Uniform priors and the discounted return of a seeded uniformly random rollout (classic MCTS).
+//! In a game (legal-action masks, two players) the rollout draws among the legal actions and
+//! counts each reward from the view of the player to move at the leaf.
 
 use super::{Evaluator, Leaves};
 use crate::env::BatchEnv;
@@ -6,8 +8,10 @@ use crate::error::Result;
 use crate::rng;
 use std::sync::Arc;
 
-/// `V(s) = sum_{k < depth} gamma^k r_k` along random actions from s, stopping at termination.
-/// All leaves step together; each draws its actions from its own stream key.
+/// `V(s) = sum_{k < depth} d^k r_k` along random actions from s, stopping at termination, with
+/// d = gamma (or -gamma in a zero-sum game, [`BatchEnv::zero_sum`]: r_k is the k-th mover's
+/// reward). Where the environment has legal-action masks, each action is drawn uniformly among
+/// the legal ones. All leaves step together; each draws its actions from its own stream key.
 pub struct RolloutEvaluator {
     env: Arc<dyn BatchEnv>,
     depth: usize,
@@ -21,6 +25,7 @@ pub struct RolloutEvaluator {
     terminated: Vec<bool>,
     alive: Vec<bool>,
     discount: Vec<f32>,
+    legal: Vec<bool>,
 }
 
 impl RolloutEvaluator {
@@ -38,6 +43,7 @@ impl RolloutEvaluator {
             terminated: Vec::new(),
             alive: Vec::new(),
             discount: Vec::new(),
+            legal: Vec::new(),
         }
     }
 }
@@ -74,9 +80,32 @@ impl Evaluator for RolloutEvaluator {
         self.alive.resize(l, true);
         self.discount.clear();
         self.discount.resize(l, 1.0);
+        let masked = self.env.has_legal_actions();
+        let factor = if self.env.zero_sum() {
+            -self.gamma
+        } else {
+            self.gamma
+        };
         for step in 0..self.depth {
-            for (i, act) in self.actions.iter_mut().enumerate() {
-                *act = rng::below(self.seed, leaves.keys[i], step as u64, a as u32);
+            if masked {
+                self.legal.resize(l * a, false);
+                self.env.legal_actions(&self.cur, &mut self.legal)?;
+                for (i, act) in self.actions.iter_mut().enumerate() {
+                    let row = &self.legal[i * a..(i + 1) * a];
+                    let count = row.iter().filter(|&&x| x).count() as u32;
+                    // A finished rollout (no legal action) keeps stepping a dead lane.
+                    let k = rng::below(self.seed, leaves.keys[i], step as u64, count.max(1));
+                    *act = row
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, x)| **x)
+                        .nth(k as usize)
+                        .map_or(0, |(j, _)| j as u32);
+                }
+            } else {
+                for (i, act) in self.actions.iter_mut().enumerate() {
+                    *act = rng::below(self.seed, leaves.keys[i], step as u64, a as u32);
+                }
             }
             self.env.step(
                 &self.cur,
@@ -95,7 +124,7 @@ impl Evaluator for RolloutEvaluator {
             {
                 if *alive {
                     *v += *discount * r;
-                    *discount *= self.gamma;
+                    *discount *= factor;
                     *alive = !done;
                     any |= *alive;
                 }

@@ -353,6 +353,8 @@ device_struct! {
         masked: u32,
         /// MuZero's pb_c_base (`SearchConfig::c_base`), 0 for a constant c
         c_base: f32,
+        /// unused: pads the uniform block to a multiple of 16 bytes
+        pad: u32,
     }
 }
 

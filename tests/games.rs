@@ -568,7 +568,7 @@ fn connect_four_match(games: usize, grove_sims: u32, base_sims: usize) -> (f64, 
     let mut planner = Planner::new(env.clone(), rollout, cfg, games).unwrap();
     let mut pos = vec![C4::start(); games];
     let mut over = vec![false; games];
-    let grove_is = |g: usize| if g % 2 == 0 { 1 } else { 2 };
+    let grove_is = |g: usize| if g.is_multiple_of(2) { 1 } else { 2 };
     for ply in 0..42 {
         // A finished game has no legal action: its slot searches the start (its move is unused).
         let roots: Vec<f32> = (0..games)
@@ -593,8 +593,8 @@ fn connect_four_match(games: usize, grove_sims: u32, base_sims: usize) -> (f64, 
         }
     }
     let (mut score, mut wins, mut losses) = (0.0, 0, 0);
-    for g in 0..games {
-        match pos[g].winner() {
+    for (g, p) in pos.iter().enumerate() {
+        match p.winner() {
             0 => score += 0.5,
             w if w == grove_is(g) => {
                 score += 1.0;

@@ -117,18 +117,6 @@ fn node_state(g: u32) -> State {
     return s;
 }
 
-// The legal actions of state s as bits (bit a: `env_legal(s, a)`; masked environments have
-// A <= 32, `params.rs` checks).
-fn legal_bits(s: State) -> u32 {
-    var bits = 0u;
-    for (var k = 0u; k < P.a; k++) {
-        if env_legal(s, k) {
-            bits |= 1u << k;
-        }
-    }
-    return bits;
-}
-
 // The edges of global node g that are not ILLEGAL, as bits.
 fn child_bits(g: u32) -> u32 {
     var bits = 0u;
@@ -140,7 +128,8 @@ fn child_bits(g: u32) -> u32 {
     return bits;
 }
 
-// `search::expand::apply_mask` at global node g with legal actions `bits`: an illegal edge gets
+// `search::expand::apply_mask` at global node g with legal actions `bits` (the environment's
+// `legal_bits(s)`, from `envs::env_glue`, or `child_bits(g)`): an illegal edge gets
 // ILLEGAL and prior 0, the legal priors are renormalized (uniform where they had no mass), and a
 // node with no legal action is terminal. Operation order as in Rust.
 fn apply_mask(g: u32, bits: u32) {

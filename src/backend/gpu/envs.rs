@@ -25,7 +25,8 @@ pub fn env_source(env: &dyn BatchEnv) -> Result<WgslEnv> {
 }
 
 /// The environment part of every phase shader: the math helpers, the environment, and
-/// `env_step(s, a) -> Step` / `env_observe(s) -> State` bound to it and its reward variant.
+/// `env_step(s, a) -> Step` / `env_observe(s) -> State` / `env_legal(s, a) -> bool` bound to it
+/// and its reward variant, with `legal_bits(s) -> u32` over `env_legal`.
 pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
     let WgslEnv {
         source: src,
@@ -49,6 +50,12 @@ pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
         "{MATH_WGSL}\n{src}\n\
          fn env_step(s: State, a: u32) -> Step {{ return {prefix}_step(s, a, P.reward_norm != 0u); }}\n\
          fn env_observe(s: State) -> State {{ return {prefix}_observe(s); }}\n\
-         fn env_legal(s: State, a: u32) -> bool {{ {legal} }}\n"
+         fn env_legal(s: State, a: u32) -> bool {{ {legal} }}\n\
+         // The legal actions of state s as bits (masked environments have A <= 32).\n\
+         fn legal_bits(s: State) -> u32 {{\n\
+             var bits = 0u;\n\
+             for (var k = 0u; k < P.a; k++) {{ if env_legal(s, k) {{ bits |= 1u << k; }} }}\n\
+             return bits;\n\
+         }}\n"
     ))
 }

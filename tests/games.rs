@@ -644,8 +644,9 @@ fn connect_four_rules_match_an_independent_implementation() {
 }
 
 /// grove against the independent UCT baseline: with 8x the simulations it must win clearly (the
-/// 95% interval of its score above 1/2); at equal simulations the score and its interval are
-/// printed (docs/results: the closing note records them).
+/// 95% interval of its score above 1/2); at equal simulations, over 400 games (an interval of
+/// about +-0.05), the score and its interval are printed (docs/results/README.md records them:
+/// not decided).
 #[test]
 fn connect_four_against_an_independent_baseline() {
     let games = 60;
@@ -655,23 +656,10 @@ fn connect_four_against_an_independent_baseline() {
         "grove n = 400 vs baseline n = 50: score {strong:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
     );
     assert!(lo > 0.5, "score {strong} [{lo}, {hi}]");
+    let games = 400;
     let (equal, w, l) = connect_four_match(games, 100, 100);
     let (lo, hi) = wilson(equal, games);
     eprintln!(
         "grove n = 100 vs baseline n = 100: score {equal:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
-    );
-}
-
-/// The equal-simulations match with enough games to decide (about a minute; run with
-/// `cargo test --release --test games -- --ignored`): its score and interval are in
-/// docs/results/README.md.
-#[test]
-#[ignore]
-fn connect_four_at_equal_simulations_over_400_games() {
-    let games = 400;
-    let (score, w, l) = connect_four_match(games, 100, 100);
-    let (lo, hi) = wilson(score, games);
-    eprintln!(
-        "grove n = 100 vs baseline n = 100: score {score:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
     );
 }

@@ -10,7 +10,7 @@
 //! or any move after the end) loses: reward -1, the game ends. No WGSL twin (O = 42 is above the
 //! GPU's `S_MAX`): the CPU executor searches it.
 
-use super::{BatchEnv, RewardVariant};
+use super::{BLOCK, BatchEnv, RewardVariant, step_rows};
 
 /// Columns (= actions).
 pub const COLS: usize = 7;
@@ -149,12 +149,9 @@ impl BatchEnv for ConnectFour {
         rewards: &mut [f32],
         terminated: &mut [bool],
     ) {
-        for (i, &a) in actions.iter().enumerate() {
-            let (n, r, done) = step_one(&states[i * 5..(i + 1) * 5], a);
-            next[i * 5..(i + 1) * 5].copy_from_slice(&n);
-            rewards[i] = r;
-            terminated[i] = done;
-        }
+        step_rows::<5, BLOCK, _>(states, actions, next, rewards, terminated, |s, a| {
+            step_one(&s, a)
+        });
     }
 
     fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {

@@ -12,7 +12,7 @@
 //! game ends. Searches never make one (the mask); `BatchEnv::step` callers should check
 //! [`BatchEnv::legal_actions`].
 
-use super::{BatchEnv, RewardVariant, WgslEnv};
+use super::{BLOCK, BatchEnv, RewardVariant, WgslEnv, step_rows};
 
 /// The eight lines of three cells.
 pub const LINES: [[usize; 3]; 8] = [
@@ -126,12 +126,9 @@ impl BatchEnv for TicTacToe {
         rewards: &mut [f32],
         terminated: &mut [bool],
     ) {
-        for (i, &a) in actions.iter().enumerate() {
-            let (n, r, done) = step_one(&states[i * 3..(i + 1) * 3], a);
-            next[i * 3..(i + 1) * 3].copy_from_slice(&n);
-            rewards[i] = r;
-            terminated[i] = done;
-        }
+        step_rows::<3, BLOCK, _>(states, actions, next, rewards, terminated, |s, a| {
+            step_one(&s, a)
+        });
     }
 
     fn observe_unchecked(&self, states: &[f32], obs: &mut [f32]) {

@@ -90,8 +90,8 @@ pub struct MuZeroModel {
     device: Device,
     /// The fused forwards of g and f, packed on first use and again when the weights change.
     fused: Option<(FusedForward, FusedForward)>,
-    /// `[L, E + A]` g's input and `[L, E]`, `[L]` its outputs, kept between waves.
-    scratch: (Vec<f32>, Vec<f32>, Vec<f32>),
+    /// `[L, E + A]` g's input and `[L, E]` its embedding pre-activations, kept between waves.
+    scratch: (Vec<f32>, Vec<f32>),
 }
 
 impl MuZeroModel {
@@ -141,7 +141,7 @@ impl MuZeroModel {
             prediction: Mlp::new(net(e, a), rng::mix64(seed ^ 0xf2))?,
             device,
             fused: None,
-            scratch: (Vec::new(), Vec::new(), Vec::new()),
+            scratch: (Vec::new(), Vec::new()),
         })
     }
 

@@ -115,13 +115,13 @@ fn backup_tree(t: u32) {
                 }
                 raw_value[gc] = value;
                 if P.masked != 0u {
-                    apply_mask(gc, legal_bits(node_state(gc)));
+                    apply_mask(gc, node_legal_bits(t, gc));
                 }
             }
             node_visits[gc] = 1u;
         }
         let e = edge_at(node_at(t, node), trees[t].leaf_action);
-        g = reward[e] + transition_discount(trees[t].leaf_done != 0u) * value;
+        g = reward[e] + trees[t].leaf_discount * value;
         update_edge(t, e, g);
     } else if kind == KIND_DEPTH {
         g = raw_value[node_at(t, node)];

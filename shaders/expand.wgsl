@@ -10,6 +10,12 @@
 //
 // step_batch: the parity-test kernel: (leaf_state[t], leaf_reward, leaf_done) =
 // env_step(state[t, 0], action_from_parent[t, 0]) for N = 1 forests.
+//
+// With a model on the host (P.host_model, `backend::gpu::host_model`) a wave's expansion is two
+// kernels around the host's model call: model_prepare copies s(node) of each expanding tree into
+// leaf_state and flags it (leaf_eval); the host overwrites leaf_state with s', and fills
+// host_reward, host_discount (gamma times the model's d), host_legal, eval_prior and eval_value;
+// expand_model then stores the step as expand does, done where d = 0.
 
 fn store_obs(t: u32, s: State) {
     let o = env_observe(s);
@@ -35,10 +41,22 @@ fn expand_tree(t: u32) {
     if trees[t].running == 0u || trees[t].leaf_kind != KIND_EXPAND {
         return;
     }
+    let g = node_at(t, trees[t].leaf_node);
+    let step = env_step(node_state(g), trees[t].leaf_action);
+    store_step(t, step, transition_discount(step.done));
+    for (var k = 0u; k < P.s; k++) {
+        leaf_state[t * P.s + k] = step.next[k];
+    }
+    store_obs(t, step.next);
+}
+
+// Stores tree t's expanded step (its leaf edge (node, a) to s' with reward r, done, discount d):
+// reward[node, a] = r; a child at next_free when the tree has room (else overflow += 1 and no
+// node is stored); the leaf's reward, done, discount and leaf_eval = !done.
+fn store_step(t: u32, step: Step, d: f32) {
     let node = trees[t].leaf_node;
     let a = trees[t].leaf_action;
     let g = node_at(t, node);
-    let step = env_step(node_state(g), a);
     reward[edge_at(g, a)] = step.reward;
     let fresh = next_free[t];
     if fresh < P.n {
@@ -51,18 +69,51 @@ fn expand_tree(t: u32) {
             state[state_at(c, k)] = step.next[k];
         }
         terminal[c] = u32(step.done);
-        discount[c] = transition_discount(step.done);
+        discount[c] = d;
         trees[t].leaf_child = i32(fresh);
     } else {
         trees[t].overflow += 1u;
     }
-    for (var k = 0u; k < P.s; k++) {
-        leaf_state[t * P.s + k] = step.next[k];
-    }
-    store_obs(t, step.next);
     trees[t].leaf_done = u32(step.done);
     trees[t].leaf_reward = step.reward;
+    trees[t].leaf_discount = d;
     trees[t].leaf_eval = u32(!step.done);
+}
+
+@compute @workgroup_size(WORKGROUP)
+fn model_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
+                 @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b {
+        return;
+    }
+    trees[t].leaf_child = NONE;
+    trees[t].leaf_done = 0u;
+    let expanding = trees[t].running != 0u && trees[t].leaf_kind == KIND_EXPAND;
+    trees[t].leaf_eval = u32(expanding);
+    if expanding {
+        let s = node_state(node_at(t, trees[t].leaf_node));
+        for (var k = 0u; k < P.s; k++) {
+            leaf_state[t * P.s + k] = s[k];
+        }
+    }
+}
+
+@compute @workgroup_size(WORKGROUP)
+fn expand_model(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = tree_index(gid, nwg);
+    if t >= P.b || trees[t].leaf_eval == 0u {
+        return;
+    }
+    var step: Step;
+    for (var k = 0u; k < P.s; k++) {
+        step.next[k] = leaf_state[t * P.s + k];
+    }
+    step.reward = host_reward[t];
+    let d = host_discount[t];
+    step.done = d == 0.0;
+    store_step(t, step, d);
 }
 
 @compute @workgroup_size(WORKGROUP)

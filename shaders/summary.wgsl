@@ -5,7 +5,8 @@
 // starts the min-max extremes from the root's visited edges (reuse carries Q values over):
 // q_min = min_a Q(root, a), q_max = max_a Q(root, a) over n(root, a) > 0. The host has written c,
 // shift, inv_scale, sims_wanted and zeroed accumulators. A Gumbel search keeps the root's visit
-// counts, where Sequential Halving's phase begins, in root_noise[t, A..2A).
+// counts, where Sequential Halving's phase begins, in root_noise[t, A..2A). With P.root_masked
+// the roots also take plan_legal's mask, host_legal[t], on top of their own.
 //
 // summary (`search::results::Results::summarize`, the device half): row t of `out` ([B, 6A + 2],
 // laid out by the SUM_* codes of the prelude, `layout::SummaryRow` on the host): n(root, a) (as
@@ -29,10 +30,18 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
         }
         raw_value[g] = eval_value[t];
         if P.masked != 0u {
-            apply_mask(g, legal_bits(node_state(g)));
+            var bits = node_legal_bits(t, g);
+            if P.root_masked != 0u {
+                bits &= host_legal[t];
+            }
+            apply_mask(g, bits);
         }
         node_visits[g] = 1u;
         trees[t].leaf_eval = 0u;
+    } else if P.root_masked != 0u {
+        // A root searched again keeps its mask and takes plan_legal's on top, as on the CPU
+        // (`backend::cpu::evaluate_roots`).
+        apply_mask(g, host_legal[t]);
     }
     // Dirichlet root noise (the host drew eta into root_noise[t, 0..A)): prior = (1 - f) prior +
     // f eta, the original kept in root_noise[t, A..2A) for `summary` (search::begin_search).

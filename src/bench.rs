@@ -315,7 +315,13 @@ fn case(
         roots = model.represent(&obs)?;
         let flop = muzero_flops(model.shape());
         (
-            Planner::for_model(Box::new(model), cfg, keys, spec.threads)?,
+            Planner::for_model_on(
+                Backend::from_choice(backend, spec.adapter),
+                Box::new(model),
+                cfg,
+                keys,
+                spec.threads,
+            )?,
             flop,
         )
     } else {

@@ -34,6 +34,7 @@ pub mod rng;
 pub mod search;
 pub mod sweep;
 pub mod train;
+pub mod tree;
 
 /// The README's code blocks, compiled and run as doctests (so the README cannot drift from the API).
 #[cfg(doctest)]

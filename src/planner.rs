@@ -212,6 +212,19 @@ impl Planner {
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<Self> {
+        Self::for_model_on(Backend::Cpu, model, config, keys, threads)
+    }
+
+    /// [`Planner::for_model`] on `backend`. The GPU executor keeps the trees on the device and
+    /// calls the model on the host once per simulation wave (a round trip per wave); `auto`
+    /// therefore picks the CPU for a model. `threads` is the CPU executor's thread count.
+    pub fn for_model_on(
+        backend: Backend,
+        model: Box<dyn Model>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
         let b = keys.len();
         let (a, s) = (model.num_actions(), model.state_size());
         if a == 0 || s == 0 {
@@ -221,9 +234,24 @@ impl Planner {
             )));
         }
         let shape = Self::shape_for(&config, b, a, s, threads)?;
-        Self::check_memory(shape)?;
-        let exec = CpuExecutor::new(None, config.clone(), shape, threads)?;
-        let note = format!("{} (model `{}`)", exec.info(), model.name());
+        let gpu = |ctx: Arc<GpuContext>| -> Result<Box<dyn Executor>> {
+            Ok(Box::new(GpuExecutor::for_model(
+                ctx,
+                model.as_ref(),
+                config.clone(),
+                b,
+            )?))
+        };
+        let executor: Box<dyn Executor> = match backend {
+            Backend::Cpu | Backend::Auto { .. } => {
+                Self::check_memory(shape)?;
+                Box::new(CpuExecutor::new(None, config.clone(), shape, threads)?)
+            }
+            Backend::Gpu { adapter } => gpu(Arc::new(GpuContext::new(adapter)?))?,
+            Backend::Device(ctx) => gpu(ctx)?,
+        };
+        let note = format!("{} (model `{}`)", executor.info(), model.name());
+        let exec = executor;
         Ok(Planner {
             stats: ForestStats::new(keys, a, &config),
             results: Results::new(b, a),
@@ -232,7 +260,7 @@ impl Planner {
             expands: Expands::Model(model),
             config,
             shape,
-            executor: Box::new(exec),
+            executor: exec,
             note,
             roots_set: false,
             root_legal: None,
@@ -331,6 +359,12 @@ impl Planner {
     /// The forest as it is now (from the GPU executor: a copy read back from the device).
     pub fn forest(&self) -> Result<Cow<'_, Forest>> {
         self.executor.forest()
+    }
+
+    /// The trees as arrays in mctx's `Tree` layout ([`crate::tree::TreeArrays`]), to look
+    /// inside the last search (from the GPU: downloaded).
+    pub fn tree(&self) -> Result<crate::tree::TreeArrays> {
+        Ok(crate::tree::TreeArrays::of(self.executor.forest()?.as_ref()))
     }
 
     /// Per-tree statistics.

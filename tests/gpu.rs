@@ -1422,3 +1422,252 @@ fn muzero_preset_matches_cpu() {
     compare_uniform("cartpole", "muzero", 64, 32, 3);
     compare_uniform("acrobot", "muzero", 64, 24, 2);
 }
+
+/// A model's planner on the CPU and on the device (`Planner::for_model_on`), the model made by
+/// `model` for each.
+fn model_on_both(
+    ctx: &Arc<GpuContext>,
+    model: impl Fn() -> Box<dyn grove::model::Model>,
+    cfg: &SearchConfig,
+    b: usize,
+) -> [Planner; 2] {
+    [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {
+        Planner::for_model_on(backend, model(), cfg.clone(), (0..b as u64).collect(), 1).unwrap()
+    })
+}
+
+/// Asserts the two searches agree: root visits per tree within the parity rule, and where they
+/// are identical the root values within its tolerance and the same action.
+fn check_results(rule: &Parity, c: &Results, g: &Results, what: &str) {
+    let a = c.actions;
+    let same: Vec<usize> = (0..c.trees)
+        .filter(|&t| c.visits[t * a..(t + 1) * a] == g.visits[t * a..(t + 1) * a])
+        .collect();
+    rule.check_trees(c.trees - same.len(), c.trees, || what.to_string());
+    for &t in &same {
+        assert_eq!(c.action[t], g.action[t], "{what}: tree {t}'s action");
+        let (x, y) = (c.root_value[t], g.root_value[t]);
+        assert!(
+            (x - y).abs() <= rule.root_value * x.abs().max(1.0),
+            "{what}: tree {t}'s root value {x} (CPU) against {y} (GPU)"
+        );
+    }
+}
+
+/// A model on the host with the trees on the device (`GpuExecutor::for_model`) against the CPU
+/// executor, on the hashed MDPs of the mctx cross-check (tests/data/mctx: single-player,
+/// two-player with discount -1, and masked at every node and at the roots through plan_legal),
+/// with the `muzero` preset and Gumbel.
+#[test]
+fn table_models_search_on_the_device_as_on_the_cpu() {
+    use grove::model::TableModel;
+    let Some(ctx) = context() else {
+        return;
+    };
+    let rule = Parity::of(&ctx);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mctx");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= 6, "the mctx cases are in {}", dir.display());
+    for path in files {
+        let case: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let table: TableModel = serde_json::from_value(case["table"].clone()).unwrap();
+        let roots: Vec<f32> = case["roots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_f64().unwrap() as f32)
+            .collect();
+        let legal: Option<Vec<bool>> = serde_json::from_value(case["legal"].clone()).unwrap();
+        let b = roots.len();
+        for preset in ["muzero", "gumbel", "uct"] {
+            let cfg = SearchConfig {
+                simulations: Simulations::Fixed { n: 24 },
+                max_depth: 25,
+                tree_reuse: false,
+                gamma: 1.0,
+                root_noise: None,
+                ..SearchConfig::preset(preset).unwrap()
+            };
+            let [mut cpu, mut gpu] = model_on_both(&ctx, || Box::new(table.clone()), &cfg, b);
+            let (c, g) = match &legal {
+                Some(l) => (
+                    cpu.plan_legal(&roots, l).unwrap().clone(),
+                    gpu.plan_legal(&roots, l).unwrap().clone(),
+                ),
+                None => (
+                    cpu.plan(&roots).unwrap().clone(),
+                    gpu.plan(&roots).unwrap().clone(),
+                ),
+            };
+            let what = format!("{} {preset}", path.display());
+            check_results(&rule, &c, &g, &what);
+            if let Some(l) = &legal {
+                let a = c.actions;
+                for t in 0..b {
+                    assert!(l[t * a + g.action[t] as usize], "{what}: legal action");
+                }
+            }
+        }
+    }
+}
+
+/// The candle MuZero model (representation, dynamics, prediction) searched with the trees on the
+/// device and the model on the host, against the CPU executor, over three decisions from new
+/// roots, with a root mask on the last.
+#[test]
+fn a_learned_model_searches_on_the_device_as_on_the_cpu() {
+    use grove::model::muzero::{MuZeroModel, MuZeroShape};
+    let Some(ctx) = context() else {
+        return;
+    };
+    let rule = Parity::of(&ctx);
+    let shape = MuZeroShape {
+        obs: 4,
+        embedding: 8,
+        hidden: 32,
+        actions: 3,
+        discount: 1.0,
+    };
+    let b = 48;
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 16 },
+        ..SearchConfig::preset("muzero").unwrap()
+    };
+    let [mut cpu, mut gpu] = model_on_both(
+        &ctx,
+        || Box::new(MuZeroModel::new(shape, 7).unwrap()),
+        &cfg,
+        b,
+    );
+    let model = MuZeroModel::new(shape, 7).unwrap();
+    for d in 0..3u64 {
+        let obs: Vec<f32> = (0..b * 4)
+            .map(|i| uniform(d, i as u64, 0, -1.0, 1.0))
+            .collect();
+        let roots = model.represent(&obs).unwrap();
+        let (c, g) = if d < 2 {
+            (
+                cpu.plan(&roots).unwrap().clone(),
+                gpu.plan(&roots).unwrap().clone(),
+            )
+        } else {
+            let legal: Vec<bool> = (0..b * 3).map(|i| i % 3 != (i / 3) % 3).collect();
+            let r = (
+                cpu.plan_legal(&roots, &legal).unwrap().clone(),
+                gpu.plan_legal(&roots, &legal).unwrap().clone(),
+            );
+            for t in 0..b {
+                assert!(legal[t * 3 + r.1.action[t] as usize]);
+                assert_eq!(r.1.visits[t * 3 + t % 3], 0, "no visit to the masked action");
+            }
+            r
+        };
+        check_results(&rule, &c, &g, &format!("muzero model decision {d}"));
+    }
+    let e = gpu.advance(&vec![0; b]).unwrap_err().to_string();
+    assert!(e.contains("no environment"), "{e}");
+}
+
+/// Root masks (plan_legal) over an environment's own masks on the device, against the CPU:
+/// tic-tac-toe from the empty board with a different allowed subset per tree, and CartPole with
+/// one action forbidden in half the trees.
+#[test]
+fn root_masks_match_cpu() {
+    use grove::env::tictactoe::{self, TicTacToe};
+    let Some(ctx) = context() else {
+        return;
+    };
+    let rule = Parity::of(&ctx);
+    let b = 64;
+    let cases: [(Arc<dyn BatchEnv>, Vec<f32>); 2] = [
+        (
+            Arc::new(TicTacToe),
+            (0..b).flat_map(|_| tictactoe::state(0, 0, 1.0)).collect(),
+        ),
+        (
+            Arc::from(env::make("cartpole").unwrap()),
+            (0..b * 4)
+                .map(|i| uniform(3, i as u64, 0, -0.05, 0.05))
+                .collect(),
+        ),
+    ];
+    for (env, roots) in cases {
+        let a = env.num_actions();
+        let legal: Vec<bool> = (0..b * a)
+            .map(|i| {
+                let (t, k) = (i / a, i % a);
+                k == t % a || grove::rng::mix64((t * 131 + k) as u64) % 3 != 0
+            })
+            .collect();
+        for preset in ["grove", "gumbel", "muzero"] {
+            let cfg = SearchConfig {
+                simulations: Simulations::Fixed { n: 32 },
+                ..SearchConfig::preset(preset).unwrap()
+            };
+            let keys: Vec<u64> = (0..b as u64).collect();
+            let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+            let c = cpu.plan_legal(&roots, &legal).unwrap().clone();
+            let g = gpu.plan_legal(&roots, &legal).unwrap().clone();
+            let what = format!("{} {preset} root masks", env.name());
+            check_results(&rule, &c, &g, &what);
+            for t in 0..b {
+                for k in (0..a).filter(|&k| !legal[t * a + k]) {
+                    assert_eq!(g.visits[t * a + k], 0, "{what}: tree {t} visited action {k}");
+                }
+            }
+            // A second search of the same roots keeps the mask.
+            let c = cpu.search().unwrap().clone();
+            let g = gpu.search().unwrap().clone();
+            check_results(&rule, &c, &g, &format!("{what}, searched again"));
+        }
+    }
+}
+
+/// A model that returns NaN on the device's path is a clear error, and the planner plans again
+/// after it.
+#[test]
+fn bad_model_outputs_on_the_device_are_refused() {
+    use grove::model::TableModel;
+    let Some(ctx) = context() else {
+        return;
+    };
+    let good = TableModel {
+        actions: 2,
+        next: vec![1, 1, 1, 1],
+        reward: vec![0.0, 1.0, 0.0, 0.0],
+        discount: vec![1.0, 1.0, 0.0, 0.0],
+        logits: vec![0.0; 4],
+        value: vec![0.0, 0.0],
+        legal: vec![],
+    };
+    let bad = TableModel {
+        value: vec![0.0, f32::NAN],
+        ..good.clone()
+    };
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 8 },
+        ..SearchConfig::preset("muzero").unwrap()
+    };
+    let mut p = Planner::for_model_on(
+        Backend::Device(ctx.clone()),
+        Box::new(bad),
+        cfg.clone(),
+        vec![0, 1],
+        1,
+    )
+    .unwrap();
+    let e = p.plan(&[0.0, 0.0]).unwrap_err().to_string();
+    assert!(e.contains("tree") && e.contains("simulation"), "{e}");
+    let mut p =
+        Planner::for_model_on(Backend::Device(ctx), Box::new(good), cfg, vec![0, 1], 1).unwrap();
+    let r = p.plan(&[0.0, 0.0]).unwrap();
+    assert_eq!(r.action[0], 1);
+    let e = p.plan_legal(&[0.0, 0.0], &[false, false, true, true]);
+    assert!(e.unwrap_err().to_string().contains("no legal action"));
+    assert!(p.plan(&[0.0, 0.0]).is_ok(), "usable after an error");
+}

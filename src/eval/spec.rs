@@ -95,6 +95,12 @@ impl EvaluatorSpec {
     /// The built-in network for `env` this spec describes (its kind must be `mlp`): shape and
     /// activation from the weights where given, else from the spec; the weights loaded.
     pub fn mlp(&self, env: &dyn BatchEnv) -> Result<Mlp> {
+        self.mlp_for(env.obs_size(), env.num_actions(), env.name())
+    }
+
+    /// [`EvaluatorSpec::mlp`] for a problem of `obs` inputs and `actions` actions called `name`
+    /// (a simulator that is not a [`BatchEnv`], such as one written in Python).
+    pub fn mlp_for(&self, obs: usize, actions: usize, name: &str) -> Result<Mlp> {
         if self.kind != EvaluatorKind::Mlp {
             return Err(Error::config(format!(
                 "evaluator `{}` is not the built-in network",
@@ -114,7 +120,7 @@ impl EvaluatorSpec {
                         act = cfg.net.activation;
                     }
                 }
-                let file_h = Mlp::hidden_of(&file, env.obs_size(), env.name())?;
+                let file_h = Mlp::hidden_of(&file, obs, name)?;
                 match h {
                     Some(h) if h != file_h => {
                         return Err(Error::config(format!(
@@ -135,9 +141,9 @@ impl EvaluatorSpec {
         }
         let mlp = Mlp::new(
             MlpShape {
-                obs: env.obs_size(),
+                obs,
                 hidden,
-                actions: env.num_actions(),
+                actions,
                 activation: act,
             },
             self.net_seed,

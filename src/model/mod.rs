@@ -94,11 +94,84 @@ pub trait Model: Send {
     ) -> Result<()>;
 }
 
-/// An environment and an evaluator as one [`Model`]: `recurrent` steps the environment and
+/// Batched dynamics that may fail: what [`EnvModel`] steps. Every [`BatchEnv`] is one (through
+/// `Arc`); a simulator of the user's own whose step can fail (a Python environment, a process
+/// behind a socket) implements it directly. Shapes as in [`BatchEnv`]: states `[L, S]`, actions
+/// `[L]`, observations `[L, O]`, legal actions `[L, A]`.
+pub trait Simulator: Send {
+    /// A short name for records and errors.
+    fn name(&self) -> &str;
+    /// S.
+    fn state_size(&self) -> usize;
+    /// O.
+    fn obs_size(&self) -> usize;
+    /// A.
+    fn num_actions(&self) -> usize;
+    /// A two-player zero-sum game: every value from the view of the player to move.
+    fn zero_sum(&self) -> bool {
+        false
+    }
+    /// It gives legal-action masks.
+    fn has_legal_actions(&self) -> bool {
+        false
+    }
+    /// One step of L states: next states, rewards and whether each episode ended.
+    fn step(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()>;
+    /// The observations of L states (what an evaluator sees).
+    fn observe(&mut self, states: &[f32], obs: &mut [f32]) -> Result<()>;
+    /// The legal actions of L states (only called where [`Simulator::has_legal_actions`]).
+    fn legal_actions(&mut self, states: &[f32], legal: &mut [bool]) -> Result<()>;
+}
+
+impl<E: BatchEnv + ?Sized> Simulator for Arc<E> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn state_size(&self) -> usize {
+        (**self).state_size()
+    }
+    fn obs_size(&self) -> usize {
+        (**self).obs_size()
+    }
+    fn num_actions(&self) -> usize {
+        (**self).num_actions()
+    }
+    fn zero_sum(&self) -> bool {
+        (**self).zero_sum()
+    }
+    fn has_legal_actions(&self) -> bool {
+        (**self).has_legal_actions()
+    }
+    fn step(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()> {
+        (**self).step(states, actions, next, rewards, terminated)
+    }
+    fn observe(&mut self, states: &[f32], obs: &mut [f32]) -> Result<()> {
+        (**self).observe(states, obs)
+    }
+    fn legal_actions(&mut self, states: &[f32], legal: &mut [bool]) -> Result<()> {
+        BatchEnv::legal_actions(&**self, states, legal)
+    }
+}
+
+/// A simulator (an environment) and an evaluator as one [`Model`]: `recurrent` steps it and
 /// evaluates the next states' observations; the discount is 0 where the episode ended, -1 in a
-/// zero-sum game ([`BatchEnv::zero_sum`]), else 1.
+/// zero-sum game ([`Simulator::zero_sum`]), else 1.
 pub struct EnvModel {
-    env: Arc<dyn BatchEnv>,
+    sim: Box<dyn Simulator>,
     evaluator: Box<dyn Evaluator>,
     obs: Vec<f32>,
     terminated: Vec<bool>,
@@ -107,8 +180,13 @@ pub struct EnvModel {
 impl EnvModel {
     /// `env` searched with `evaluator`'s priors and values.
     pub fn new(env: Arc<dyn BatchEnv>, evaluator: Box<dyn Evaluator>) -> Self {
+        Self::with_simulator(Box::new(env), evaluator)
+    }
+
+    /// Any [`Simulator`] searched with `evaluator`'s priors and values.
+    pub fn with_simulator(sim: Box<dyn Simulator>, evaluator: Box<dyn Evaluator>) -> Self {
         EnvModel {
-            env,
+            sim,
             evaluator,
             obs: Vec::new(),
             terminated: Vec::new(),
@@ -124,10 +202,10 @@ impl EnvModel {
         legal: &mut [bool],
     ) -> Result<()> {
         let l = keys.len();
-        self.obs.resize(l * self.env.obs_size(), 0.0);
-        self.env.observe(states, &mut self.obs)?;
-        if self.env.has_legal_actions() {
-            self.env.legal_actions(states, legal)?;
+        self.obs.resize(l * self.sim.obs_size(), 0.0);
+        self.sim.observe(states, &mut self.obs)?;
+        if self.sim.has_legal_actions() {
+            self.sim.legal_actions(states, legal)?;
         } else {
             legal.fill(true);
         }
@@ -142,16 +220,16 @@ impl EnvModel {
 
 impl Model for EnvModel {
     fn name(&self) -> &str {
-        self.env.name()
+        self.sim.name()
     }
     fn state_size(&self) -> usize {
-        self.env.state_size()
+        self.sim.state_size()
     }
     fn num_actions(&self) -> usize {
-        self.env.num_actions()
+        self.sim.num_actions()
     }
     fn masks(&self) -> bool {
-        self.env.has_legal_actions()
+        self.sim.has_legal_actions()
     }
     fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()> {
         self.evaluate(states, keys, out.priors, out.values, out.legal)
@@ -164,9 +242,9 @@ impl Model for EnvModel {
         out: StepOut<'_>,
     ) -> Result<()> {
         self.terminated.resize(actions.len(), false);
-        self.env
+        self.sim
             .step(states, actions, out.next, out.rewards, &mut self.terminated)?;
-        let sign = if self.env.zero_sum() { -1.0 } else { 1.0 };
+        let sign = if self.sim.zero_sum() { -1.0 } else { 1.0 };
         for (d, &done) in out.discounts.iter_mut().zip(&self.terminated) {
             *d = if done { 0.0 } else { sign };
         }

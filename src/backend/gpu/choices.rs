@@ -1,10 +1,13 @@
 //! The choices a GPU search runs under, at the bottom of the GPU modules (this file imports none of
 //! them): which adapter ([`AdapterChoice`]), how the forest lies on the device ([`ForestLayout`]),
-//! which kernels evaluate an MLP ([`MlpKernel`]), and what the evaluator is on the device
-//! (`GpuEvaluator`); each with how it is named, parsed and defaulted.
+//! which kernels evaluate an MLP ([`MlpKernel`]), what the evaluator is on the device
+//! (`GpuEvaluator`), and what the device knows of the problem ([`Problem`]: an environment stepped
+//! there, or a model on the host); each with how it is named, parsed and defaulted.
 
+use crate::env::{BatchEnv, RewardVariant};
 use crate::error::{Error, Result};
 use crate::eval::{DeviceEvaluator, Evaluator, Mlp, MlpShape};
+use crate::model::Model;
 
 /// Which adapter to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -205,6 +208,59 @@ impl GpuEvaluator {
         match self {
             GpuEvaluator::Mlp(m) => Some(m),
             _ => None,
+        }
+    }
+}
+
+/// What the device must know of the problem a search plans: an environment with a WGSL twin
+/// (stepped on the device), or a model's sizes where a model on the host expands the leaves
+/// (`super::host_model`).
+#[derive(Clone, Debug)]
+pub struct Problem {
+    /// The environment's or the model's name, for errors and shader labels.
+    pub name: String,
+    /// A.
+    pub actions: usize,
+    /// S.
+    pub state_size: usize,
+    /// O (0 for a model: it reads states).
+    pub obs_size: usize,
+    /// A two-player zero-sum environment (`BatchEnv::zero_sum`; a model gives its discounts).
+    pub zero_sum: bool,
+    /// Legal-action masks at every node (`BatchEnv::has_legal_actions`, `Model::masks`).
+    pub masked: bool,
+    /// The environment's normalized reward variant.
+    pub reward_norm: bool,
+    /// A model on the host expands the leaves.
+    pub host_model: bool,
+}
+
+impl Problem {
+    /// An environment stepped on the device.
+    pub fn of_env(env: &dyn BatchEnv) -> Problem {
+        Problem {
+            name: env.name().to_string(),
+            actions: env.num_actions(),
+            state_size: env.state_size(),
+            obs_size: env.obs_size(),
+            zero_sum: env.zero_sum(),
+            masked: env.has_legal_actions(),
+            reward_norm: env.reward_variant() == RewardVariant::Norm,
+            host_model: false,
+        }
+    }
+
+    /// A model called on the host once per wave.
+    pub fn of_model(model: &dyn Model) -> Problem {
+        Problem {
+            name: model.name().to_string(),
+            actions: model.num_actions(),
+            state_size: model.state_size(),
+            obs_size: 0,
+            zero_sum: false,
+            masked: model.masks(),
+            reward_norm: false,
+            host_model: true,
         }
     }
 }

@@ -26,7 +26,8 @@ pub fn env_source(env: &dyn BatchEnv) -> Result<WgslEnv> {
 
 /// The environment part of every phase shader: the math helpers, the environment, and
 /// `env_step(s, a) -> Step` / `env_observe(s) -> State` / `env_legal(s, a) -> bool` bound to it
-/// and its reward variant, with `legal_bits(s) -> u32` over `env_legal`.
+/// and its reward variant, with `legal_bits(s) -> u32` over `env_legal` and
+/// `node_legal_bits(t, g) -> u32`, the legal actions of tree t's global node g (from its state).
 pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
     let WgslEnv {
         source: src,
@@ -56,6 +57,19 @@ pub fn env_glue(env: &dyn BatchEnv) -> Result<String> {
              var bits = 0u;\n\
              for (var k = 0u; k < P.a; k++) {{ if env_legal(s, k) {{ bits |= 1u << k; }} }}\n\
              return bits;\n\
-         }}\n"
+         }}\n\
+         fn node_legal_bits(t: u32, g: u32) -> u32 {{ return legal_bits(node_state(g)); }}\n"
     ))
+}
+
+/// The part of every phase shader that stands for the environment when a model on the host
+/// expands the leaves (`super::host_model`): no environment is stepped on the device (`expand`,
+/// `step_batch` and `advance` are never dispatched, so their `env_step` is a terminal stub), and
+/// a new node's legal actions are the bits the host wrote to `host_legal`.
+pub fn host_model_glue() -> String {
+    "// A model on the host expands the leaves: nothing below is stepped on the device.\n\
+     fn env_step(s: State, a: u32) -> Step { var out: Step; out.next = s; out.done = true; return out; }\n\
+     fn env_observe(s: State) -> State { return s; }\n\
+     fn node_legal_bits(t: u32, g: u32) -> u32 { return host_legal[t]; }\n"
+        .to_string()
 }

@@ -353,8 +353,16 @@ device_struct! {
         masked: u32,
         /// MuZero's pb_c_base (`SearchConfig::c_base`), 0 for a constant c
         c_base: f32,
+        /// 1: a model on the host expands the leaves (`host_model`; `host_*` buffers)
+        host_model: u32,
+        /// 1: `host_legal` holds the roots' legal actions at `begin` (`Planner::plan_legal`)
+        root_masked: u32,
         /// unused: pads the uniform block to a multiple of 16 bytes
-        pad: u32,
+        pad0: u32,
+        /// unused: the same
+        pad1: u32,
+        /// unused: the same
+        pad2: u32,
     }
 }
 
@@ -398,6 +406,9 @@ device_struct! {
         leaf_eval: u32,
         /// reward of the expanded (or advanced) step
         leaf_reward: f32,
+        /// discount d of the expanded step (search::expand::transition_discount, or gamma times
+        /// a host model's)
+        leaf_discount: f32,
         /// adaptive: the n_base phase is over, n_adt decided
         base_done: u32,
         /// adaptive: extra simulations granted (4-1)
@@ -705,6 +716,13 @@ crate::forest::forest_arrays!(storage_buffers {
     mlp_h1: f32 [B, H] = 0.0,
     /// the MLP's second hidden layer for every tree's leaf (shaders/mlp.wgsl)
     mlp_h2: f32 [B, H] = 0.0,
+    /// a host model's reward of each tree's expanded edge (`host_model`)
+    host_reward: f32 [B] = 0.0,
+    /// a host model's discount of the same, times gamma
+    host_discount: f32 [B] = 0.0,
+    /// legal actions as bits from the host: the roots' (plan_legal's, with a model's root mask)
+    /// for begin, then a host model's new leaves'
+    host_legal: u32 [B] = u32::MAX,
 });
 
 /// What every phase shader starts with: the constants (`TREE_BLOCK` from `layout`) and codes,

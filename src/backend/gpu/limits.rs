@@ -20,7 +20,7 @@
 
 use super::device::GpuContext;
 use super::layout::{MLP_HIDDEN_MAX, MLP_OUTPUTS_MAX, MLP_ROWS_HIDDEN_MAX, Params, SIM_CHUNK};
-use crate::env::BatchEnv;
+use super::choices::Problem;
 use crate::error::{Error, Result};
 use crate::search::{Baseline, SearchConfig, Simulations};
 
@@ -139,7 +139,7 @@ pub fn mlp_fits(shape: &LoopShape) -> bool {
 }
 
 /// What bounds a forest's capacity on this device: nothing, or on a software adapter its loop
-/// limit ([`max_capacity`]), for the loops of `env` searched with `cfg`.
+/// limit ([`max_capacity`]), for the loops of a problem searched with `cfg`.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct CapacityBound {
     /// The sizes the loop bounds depend on.
@@ -151,11 +151,11 @@ pub(super) struct CapacityBound {
 }
 
 impl CapacityBound {
-    /// The bound for `env` and `cfg` on `ctx`, with the MLP's heads run per tree at the end of each
+    /// The bound for `problem` and `cfg` on `ctx`, with the MLP's heads run per tree at the end of each
     /// wave when `heads_hidden` > 0 (`wave_step_heads`, the batched MLP of that hidden width).
     pub(super) fn new(
         ctx: &GpuContext,
-        env: &dyn BatchEnv,
+        problem: &Problem,
         cfg: &SearchConfig,
         heads_hidden: usize,
     ) -> Self {
@@ -166,11 +166,11 @@ impl CapacityBound {
             } => k,
             _ => 0,
         };
-        let a = env.num_actions() as u64;
+        let a = problem.actions as u64;
         let loops = LoopShape {
             a,
-            s: env.state_size() as u64,
-            o: env.obs_size() as u64,
+            s: problem.state_size as u64,
+            o: problem.obs_size as u64,
             k: k as u64,
             max_depth: cfg.max_depth as u64,
             heads: LoopShape::heads(heads_hidden as u64, a),

@@ -4,7 +4,7 @@
 //!
 //! From the bottom up (each module imports only those above it in this list):
 //! - [`choices`]: what a search runs under: the adapter, the forest layout, the MLP kernel, the
-//!   evaluator on the device;
+//!   evaluator on the device, the problem (an environment on the device, or a model on the host);
 //! - [`layout`]: the device layout, declared once: the uniform block, the per-tree record, the
 //!   storage buffers, the codes, the WGSL prelude;
 //! - [`device`]: adapters, the device (requested with the adapter's own limits), shader compilation;
@@ -16,8 +16,8 @@
 //! - [`pipelines`]: one compute pipeline per kernel, built from `shaders/*.wgsl`, and its dispatch;
 //! - `params`: a search's configuration as the uniform block's values;
 //! - `schedule`: which kernels a search runs in which order (a pure function, tested alone);
-//! - `host`, `host_eval`, `profile`: a search's host halves per tree, the bridge to an evaluator
-//!   without a shader, and the profiled walk's timing;
+//! - `host`, `host_eval`, `host_model`, `profile`: a search's host halves per tree, the bridges
+//!   to an evaluator without a shader and to a model on the host, and the profiled walk's timing;
 //! - [`search`]: the driver ([`GpuExecutor`], the GPU [`crate::backend::Executor`]) wiring them:
 //!   begin, n x (select, expand, evaluate, backup), summary; tree reuse (`advance`) on the device;
 //! - `probes`: what the tests run beside a search (the evaluate pass and an environment step
@@ -36,6 +36,7 @@ pub mod device;
 pub mod envs;
 mod host;
 mod host_eval;
+mod host_model;
 pub mod layout;
 pub mod limits;
 mod params;
@@ -45,6 +46,6 @@ mod profile;
 mod schedule;
 pub mod search;
 
-pub use choices::{AdapterChoice, ForestLayout, MlpKernel};
+pub use choices::{AdapterChoice, ForestLayout, MlpKernel, Problem};
 pub use device::{AdapterSummary, GpuContext, INSTALL_HINT, list_adapters};
 pub use search::GpuExecutor;

@@ -3,8 +3,9 @@
 //! fields (N, `kept_max`, `sim_chunk`) follow from the capacity bound
 //! (`super::limits::CapacityBound::apply`).
 
+use super::choices::Problem;
 use super::layout::{self as code, Params, TABLE_LEN};
-use crate::env::{BatchEnv, RewardVariant};
+use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Activation, MlpShape};
 use crate::forest::Shape;
@@ -14,32 +15,39 @@ impl Params {
     /// The environment's fields for `env` and a forest of `shape` (the rest as in
     /// `Params::default`).
     pub fn for_env(env: &dyn BatchEnv, shape: Shape) -> Params {
+        Params::for_problem(&Problem::of_env(env), shape)
+    }
+
+    /// The problem's fields for `problem` and a forest of `shape` (the rest as in
+    /// `Params::default`).
+    pub fn for_problem(problem: &Problem, shape: Shape) -> Params {
         Params {
             b: shape.trees as u32,
             n: shape.capacity as u32,
             a: shape.actions as u32,
             s: shape.state_size as u32,
-            o: env.obs_size() as u32,
+            o: problem.obs_size as u32,
             inf: f32::INFINITY,
             uniform_prior: 1.0 / shape.actions as f32,
-            reward_norm: (env.reward_variant() == RewardVariant::Norm) as u32,
+            reward_norm: problem.reward_norm as u32,
             table_len: TABLE_LEN as u32,
+            host_model: problem.host_model as u32,
             ..Params::default()
         }
     }
 
-    /// A search of `env` with `cfg` on a forest of `shape`, evaluating the network `mlp` on the
-    /// device where there is one: [`Params::for_env`], then every switch of `cfg` as its layout
-    /// code, then the network's width and activation. Errors where the network does not fit the
-    /// environment or the MLP pass. `kept_max` and `sim_chunk` stay 0 for the capacity bound to
-    /// set.
+    /// A search of `problem` with `cfg` on a forest of `shape`, evaluating the network `mlp` on the
+    /// device where there is one: [`Params::for_problem`], then every switch of `cfg` as its
+    /// layout code, then the network's width and activation. Errors where the network does not
+    /// fit the environment or the MLP pass. `kept_max` and `sim_chunk` stay 0 for the capacity
+    /// bound to set.
     pub fn for_search(
         cfg: &SearchConfig,
-        env: &dyn BatchEnv,
+        problem: &Problem,
         shape: Shape,
         mlp: Option<MlpShape>,
     ) -> Result<Params> {
-        let mut params = Params::for_env(env, shape);
+        let mut params = Params::for_problem(problem, shape);
         params.formula = match cfg.formula {
             Formula::Uct => code::FORMULA_UCT,
             Formula::AlphaZero => code::FORMULA_ALPHA_ZERO,
@@ -60,13 +68,12 @@ impl Params {
             QNorm::ParentAndSiblings => code::Q_NORM_PARENT_SIBLINGS,
         };
         params.c_base = cfg.c_base.unwrap_or(0.0);
-        params.zero_sum = env.zero_sum() as u32;
-        params.masked = env.has_legal_actions() as u32;
-        if env.has_legal_actions() && env.num_actions() > 32 {
+        params.zero_sum = problem.zero_sum as u32;
+        params.masked = problem.masked as u32;
+        if problem.masked && problem.actions > 32 {
             return Err(cpu_only(&format!(
                 "legal-action masks of more than 32 actions (`{}` has {})",
-                env.name(),
-                env.num_actions()
+                problem.name, problem.actions
             )));
         }
         params.max_depth = cfg.max_depth;
@@ -97,14 +104,10 @@ impl Params {
             };
         }
         if let Some(m) = mlp {
-            if m.obs != env.obs_size() || m.actions != shape.actions {
+            if m.obs != problem.obs_size || m.actions != shape.actions {
                 return Err(Error::config(format!(
                     "the network takes {} inputs and gives {} priors, environment `{}` has O = {} and A = {}",
-                    m.obs,
-                    m.actions,
-                    env.name(),
-                    env.obs_size(),
-                    shape.actions
+                    m.obs, m.actions, problem.name, problem.obs_size, shape.actions
                 )));
             }
             if m.hidden > code::MLP_HIDDEN_MAX || m.actions + 1 > code::MLP_OUTPUTS_MAX {
@@ -167,7 +170,7 @@ mod tests {
             n_max: 64,
             baseline: Baseline::Window { k: 5 },
         };
-        let p = Params::for_search(&cfg, env.as_ref(), shape, None).unwrap();
+        let p = Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, None).unwrap();
         assert_eq!((p.b, p.n, p.a, p.s), (3, 40, 2, 4));
         assert_eq!(p.formula, code::FORMULA_GUMBEL);
         assert_eq!(p.q_init, code::Q_INIT_PARENT);
@@ -183,8 +186,8 @@ mod tests {
             actions: 2,
             activation: Activation::Tanh,
         };
-        let p = Params::for_search(&cfg, env.as_ref(), shape, Some(mlp(4))).unwrap();
+        let p = Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(4))).unwrap();
         assert_eq!((p.hidden, p.activation), (16, code::ACT_TANH));
-        assert!(Params::for_search(&cfg, env.as_ref(), shape, Some(mlp(5))).is_err());
+        assert!(Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(5))).is_err());
     }
 }

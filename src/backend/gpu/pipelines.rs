@@ -5,9 +5,7 @@
 
 use super::buffers::Buffers;
 use super::device::GpuContext;
-use super::envs::env_glue;
 use super::layout::{WORKGROUP, lanes_constants, wgsl_prelude};
-use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::MlpShape;
 use std::collections::HashMap;
@@ -50,6 +48,11 @@ pub enum Kernel {
     RootPrepare,
     /// `step_batch`: one environment step of B given states (parity tests).
     StepBatch,
+    /// `model_prepare`: flags the expanding trees and gathers their leaves' states for a model on
+    /// the host.
+    ModelPrepare,
+    /// `expand_model`: stores the host model's step as the new node.
+    ExpandModel,
     /// `evaluate_uniform`: pi = 1/A, V = 0.
     EvaluateUniform,
     /// `evaluate_mlp`: the MLP, one workgroup per tree.
@@ -107,6 +110,8 @@ impl Kernel {
             Kernel::Expand => ("expand.wgsl", &[EXPAND_WGSL], "expand"),
             Kernel::RootPrepare => ("expand.wgsl", &[EXPAND_WGSL], "root_prepare"),
             Kernel::StepBatch => ("expand.wgsl", &[EXPAND_WGSL], "step_batch"),
+            Kernel::ModelPrepare => ("expand.wgsl", &[EXPAND_WGSL], "model_prepare"),
+            Kernel::ExpandModel => ("expand.wgsl", &[EXPAND_WGSL], "expand_model"),
             Kernel::EvaluateUniform => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_uniform"),
             Kernel::EvaluateMlp => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp"),
             Kernel::EvaluateMlpRows => ("evaluate.wgsl", &[EVALUATE_WGSL], "evaluate_mlp_rows"),
@@ -169,6 +174,18 @@ impl Kernel {
         Kernel::WaveStep,
         Kernel::WaveStepHeads,
     ];
+
+    /// The kernels a search with a model on the host dispatches (`schedule::model_steps`).
+    pub const MODEL: [Kernel; 8] = [
+        Kernel::Select,
+        Kernel::RootPrepare,
+        Kernel::ModelPrepare,
+        Kernel::ExpandModel,
+        Kernel::Backup,
+        Kernel::Begin,
+        Kernel::Summary,
+        Kernel::ResetRoots,
+    ];
 }
 
 /// Compiled pipelines by kernel.
@@ -177,16 +194,17 @@ pub struct Pipelines {
 }
 
 impl Pipelines {
-    /// Compiles the shaders `kernels` need for environment `env` (and, for
-    /// [`Kernel::MlpHiddenLanes`], the network `mlp`); an error names the shader file.
+    /// Compiles the shaders `kernels` need with `glue`, the environment's part of every shader
+    /// (`envs::env_glue`, or `envs::host_model_glue`, for the problem called `what`), and for
+    /// [`Kernel::MlpHiddenLanes`] the network `mlp`; an error names the shader file.
     pub fn new(
         ctx: &GpuContext,
         bufs: &Buffers,
-        env: &dyn BatchEnv,
+        glue: &str,
+        what: &str,
         kernels: &[Kernel],
         mlp: Option<MlpShape>,
     ) -> Result<Self> {
-        let glue = env_glue(env)?;
         let prelude = wgsl_prelude(bufs.forest_layout);
         let pipeline_layout = |immediate_size| {
             ctx.device
@@ -222,7 +240,7 @@ impl Pipelines {
                     "{prelude}\n{constants}{COMMON_WGSL}\n{RNG_WGSL}\n{glue}\n{}",
                     parts.join("\n")
                 );
-                let name = format!("shaders/{file} (with {})", env.name());
+                let name = format!("shaders/{file} (with {what})");
                 modules.insert(file, ctx.shader(&name, &full)?);
             }
             let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);

@@ -103,7 +103,8 @@ pub fn step_and_observe_on_device(
         state_size: s,
     };
     let bufs = Buffers::new(ctx, shape, env.obs_size(), 1, 1, 0)?;
-    let pipes = Pipelines::new(ctx, &bufs, env, &[Kernel::StepBatch], None)?;
+    let glue = super::envs::env_glue(env)?;
+    let pipes = Pipelines::new(ctx, &bufs, &glue, env.name(), &[Kernel::StepBatch], None)?;
     ctx.queue.write_buffer(
         &bufs.params,
         0,

@@ -24,6 +24,31 @@ pub(super) enum Step {
     /// The host evaluates the flagged leaves (`Tree::leaf_eval`) of simulation `Some(i)`, or the
     /// unevaluated roots (`None`).
     HostEvaluate(Option<u32>),
+    /// A model on the host expands the flagged leaves of simulation `Some(i)` (their states
+    /// gathered by `model_prepare`), or evaluates the unevaluated roots (`None`).
+    HostModel(Option<u32>),
+}
+
+/// The schedule of one search whose leaves a model on the host expands, of `sims` simulations at
+/// most: `root_prepare`, the roots' model call, `begin`; per simulation select, `model_prepare`,
+/// the model call, `expand_model` and backup; then `summary`.
+pub(super) fn model_steps(sims: u32) -> Vec<Step> {
+    let mut schedule = vec![
+        Step::Dispatch(Kernel::RootPrepare),
+        Step::HostModel(None),
+        Step::Dispatch(Kernel::Begin),
+    ];
+    for i in 0..sims {
+        schedule.extend([
+            Step::Dispatch(Kernel::Select),
+            Step::Dispatch(Kernel::ModelPrepare),
+            Step::HostModel(Some(i)),
+            Step::Dispatch(Kernel::ExpandModel),
+            Step::Dispatch(Kernel::Backup),
+        ]);
+    }
+    schedule.push(Step::Dispatch(Kernel::Summary));
+    schedule
 }
 
 /// The schedule of one search with `evaluator` (its MLP evaluated by `kernel`) of `sims`

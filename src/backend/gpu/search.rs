@@ -13,10 +13,11 @@
 
 use super::super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition};
 use super::buffers::Buffers;
-use super::choices::{GpuEvaluator, MlpKernel};
+use super::choices::{GpuEvaluator, MlpKernel, Problem};
 use super::device::GpuContext;
 use super::host::{self, Finished};
 use super::host_eval::evaluate_on_host;
+use super::host_model::{model_on_host, root_bits};
 use super::layout::{self as code, Params, SummaryRow, TreeGpu};
 use super::limits::CapacityBound;
 use super::pipelines::{Kernel, Pipelines, dispatch};
@@ -25,6 +26,7 @@ use super::schedule::{self, Step, batched_hidden};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{DeviceEvaluator, Evaluator, Mlp};
+use crate::model::Model;
 use crate::forest::{self, Forest, Shape};
 use crate::search::{self, ForestStats, Results, SearchConfig};
 use std::borrow::Cow;
@@ -41,7 +43,11 @@ fn weight_floats(evaluator: GpuEvaluator) -> usize {
 /// The GPU [`Executor`]: B trees searched on the device, the forest kept there between searches.
 pub struct GpuExecutor {
     pub(super) ctx: Arc<GpuContext>,
-    env: Arc<dyn BatchEnv>,
+    /// The environment stepped on the device; `None` where a model on the host expands the
+    /// leaves ([`GpuExecutor::for_model`]).
+    env: Option<Arc<dyn BatchEnv>>,
+    /// What the device knows of the problem (the environment's or the model's sizes).
+    problem: Problem,
     cfg: SearchConfig,
     pub(super) evaluator: GpuEvaluator,
     pub(super) mlp_kernel: MlpKernel,
@@ -73,6 +79,70 @@ impl GpuExecutor {
         cfg: SearchConfig,
         trees: usize,
     ) -> Result<Self> {
+        let (gpu_evaluator, mlp) = GpuEvaluator::of(evaluator);
+        let problem = Problem::of_env(env.as_ref());
+        let glue = super::envs::env_glue(env.as_ref())?;
+        let mlp_kernel = ctx.mlp_kernel.for_search(gpu_evaluator, ctx.immediates)?;
+        let (kernels, lanes) = schedule::compiled_kernels(gpu_evaluator, mlp_kernel);
+        let mut g = Self::build(
+            ctx,
+            Some(env),
+            problem,
+            (gpu_evaluator, mlp_kernel),
+            (&glue, &kernels, lanes),
+            cfg,
+            trees,
+        )?;
+        if let Some(m) = mlp {
+            g.set_weights(m)?;
+        }
+        Ok(g)
+    }
+
+    /// Buffers and pipelines for `trees` trees searched with `cfg` over `model`, which the host
+    /// calls once per simulation wave (`super::host_model`): the device selects, stores the
+    /// model's steps and backs up; the host gathers each wave's parents and actions, calls the
+    /// model and writes its outputs. Masks need A <= 32.
+    pub fn for_model(
+        ctx: Arc<GpuContext>,
+        model: &dyn Model,
+        cfg: SearchConfig,
+        trees: usize,
+    ) -> Result<Self> {
+        let problem = Problem::of_model(model);
+        if problem.state_size > code::S_MAX {
+            return Err(Error::config(format!(
+                "model `{}` has S = {}; the GPU backend allows at most {} state values (search it on the CPU)",
+                problem.name,
+                problem.state_size,
+                code::S_MAX
+            )));
+        }
+        let glue = super::envs::host_model_glue();
+        let kernels = super::pipelines::Kernel::MODEL.to_vec();
+        Self::build(
+            ctx,
+            None,
+            problem,
+            (GpuEvaluator::Host, MlpKernel::Tiled),
+            (&glue, &kernels, None),
+            cfg,
+            trees,
+        )
+    }
+
+    /// The executor for `problem` (stepped on the device as `env`, or by a model on the host
+    /// where `env` is `None`), its leaves evaluated by `evaluator` with `mlp_kernel`, its shaders
+    /// compiled with `glue` for `kernels` (and the lanes kernel's network).
+    fn build(
+        ctx: Arc<GpuContext>,
+        env: Option<Arc<dyn BatchEnv>>,
+        problem: Problem,
+        (evaluator, mlp_kernel): (GpuEvaluator, MlpKernel),
+        (glue, kernels, lanes): (&str, &[Kernel], Option<crate::eval::MlpShape>),
+        cfg: SearchConfig,
+        trees: usize,
+    ) -> Result<Self> {
         cfg.validate()?;
         let b = trees;
         if b == 0 {
@@ -80,38 +150,36 @@ impl GpuExecutor {
                 "a GPU search needs at least one tree (B >= 1)",
             ));
         }
-        let (evaluator, mlp) = GpuEvaluator::of(evaluator);
-        let mlp_kernel = ctx.mlp_kernel.for_search(evaluator, ctx.immediates)?;
         let hidden = batched_hidden(evaluator, mlp_kernel);
-        let bound = CapacityBound::new(&ctx, env.as_ref(), &cfg, hidden);
+        let bound = CapacityBound::new(&ctx, &problem, &cfg, hidden);
         let shape = Shape {
             trees: b,
             capacity: bound.start(&ctx, &cfg)?,
-            actions: env.num_actions(),
-            state_size: env.state_size(),
+            actions: problem.actions,
+            state_size: problem.state_size,
         };
-        let mut params = Params::for_search(&cfg, env.as_ref(), shape, evaluator.mlp())?;
+        let mut params = Params::for_search(&cfg, &problem, shape, evaluator.mlp())?;
         bound.apply(&cfg, &mut params, shape.capacity);
         let window = params.window_k.max(1) as usize;
         let bufs = Buffers::new(
             &ctx,
             shape,
-            env.obs_size(),
+            problem.obs_size,
             weight_floats(evaluator),
             window,
             hidden,
         )?;
-        let (kernels, lanes) = schedule::compiled_kernels(evaluator, mlp_kernel);
-        let pipes = Pipelines::new(&ctx, &bufs, env.as_ref(), &kernels, lanes)?;
+        let pipes = Pipelines::new(&ctx, &bufs, glue, &problem.name, kernels, lanes)?;
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
-        let mut g = GpuExecutor {
+        Ok(GpuExecutor {
             trees: vec![TreeGpu::default(); b],
             weights: None,
             used_max: 1,
             mlp_kernel,
             ctx,
             env,
+            problem,
             cfg,
             evaluator,
             bufs,
@@ -120,11 +188,7 @@ impl GpuExecutor {
             profile: None,
             scratch: Vec::new(),
             bound,
-        };
-        if let Some(m) = mlp {
-            g.set_weights(m)?;
-        }
-        Ok(g)
+        })
     }
 
     /// B.
@@ -216,15 +280,49 @@ impl GpuExecutor {
         self.record(enc, &[Kernel::ResetRoots]);
     }
 
+    /// Writes plan_legal's root mask (`[B, A]`) to `host_legal` for `begin` and turns the masks
+    /// on (for this and every later search, as the CPU executor does); without one, turns the
+    /// root mask off. Masks on the device need A <= 32.
+    fn set_root_mask(&mut self, root_legal: Option<&[bool]>) -> Result<()> {
+        let a = self.bufs.shape.actions;
+        let mut params = self.params;
+        params.root_masked = root_legal.is_some() as u32;
+        if let Some(legal) = root_legal {
+            if a > 32 {
+                return Err(Error::config(format!(
+                    "the GPU executor masks at most 32 actions and this planner has A = {a}: plan with root masks on the CPU (Backend::Cpu)"
+                )));
+            }
+            params.masked = 1;
+            if self.env.is_some() {
+                let bits = root_bits(legal, a);
+                self.ctx
+                    .queue
+                    .write_buffer(&self.bufs.host_legal, 0, bytemuck::cast_slice(&bits));
+            }
+        }
+        if bytemuck::bytes_of(&params) != bytemuck::bytes_of(&self.params) {
+            self.params = params;
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&params));
+        }
+        Ok(())
+    }
+
     /// One search of every tree from its current root, all simulations in one submission: the
     /// host's step 1, the schedule (`super::schedule`) walked, then the host's steps 3 and 4.
     fn run_search(
         &mut self,
         stats: &mut ForestStats,
-        evaluator: &mut dyn Evaluator,
+        mut source: Source<'_>,
+        root_legal: Option<&[bool]>,
         res: &mut Results,
     ) -> Result<()> {
-        self.sync_weights(evaluator)?;
+        if let Source::Evaluator(evaluator) = &source {
+            self.sync_weights(&**evaluator)?;
+        }
+        self.set_root_mask(root_legal)?;
         let cfg = &self.cfg;
         let b = self.trees();
         let a = self.bufs.shape.actions;
@@ -246,13 +344,17 @@ impl GpuExecutor {
         let ctx = self.ctx.clone();
         ctx.queue
             .write_buffer(&self.bufs.trees, 0, bytemuck::cast_slice(&self.trees));
-        let steps = schedule::steps(
-            self.evaluator,
-            self.mlp_kernel,
-            search::max_simulations(stats, cfg),
-            self.params.sim_chunk,
-            self.profile.is_some(),
-        );
+        let sims = search::max_simulations(stats, cfg);
+        let steps = match source {
+            Source::Model(_) => schedule::model_steps(sims),
+            Source::Evaluator(_) => schedule::steps(
+                self.evaluator,
+                self.mlp_kernel,
+                sims,
+                self.params.sim_chunk,
+                self.profile.is_some(),
+            ),
+        };
         // The kernels go into one encoder; a host evaluation submits those before it, and a
         // profiled search submits each on its own, waited for and timed (slower than one
         // submission, but it says where the time goes).
@@ -260,7 +362,7 @@ impl GpuExecutor {
         let mut pending = Vec::new();
         for &step in &steps {
             match step {
-                Step::HostEvaluate(sim) => {
+                Step::HostEvaluate(sim) | Step::HostModel(sim) => {
                     let t0 = std::time::Instant::now();
                     let done = std::mem::replace(
                         &mut enc,
@@ -268,7 +370,20 @@ impl GpuExecutor {
                     );
                     self.record(done, &pending);
                     pending.clear();
-                    evaluate_on_host(&self.ctx, &self.bufs, evaluator, stats, sim)?;
+                    match &mut source {
+                        Source::Evaluator(evaluator) => {
+                            evaluate_on_host(&self.ctx, &self.bufs, &mut **evaluator, stats, sim)?
+                        }
+                        Source::Model(model) => model_on_host(
+                            &self.ctx,
+                            &self.bufs,
+                            &mut **model,
+                            stats,
+                            sim,
+                            self.cfg.gamma,
+                            root_legal,
+                        )?,
+                    }
                     if let Some(times) = self.profile.as_mut() {
                         times.evaluate += t0.elapsed().as_secs_f64();
                     }
@@ -311,8 +426,13 @@ impl GpuExecutor {
     /// tree reuse, keeps the subtree under each action (a fresh root where it was never expanded).
     /// Reads back the transition (`[B, S]` and `[B]`) only.
     fn run_advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {
+        if self.env.is_none() {
+            return Err(Error::config(
+                "a planner over a model has no environment to step: plan from the next roots' states instead of `advance`",
+            ));
+        }
         let b = self.trees();
-        let s = self.env.state_size();
+        let s = self.problem.state_size;
         for (tr, &a) in self.trees.iter_mut().zip(actions) {
             *tr = TreeGpu {
                 reuse: self.cfg.tree_reuse as u32,
@@ -388,7 +508,7 @@ impl Executor for GpuExecutor {
     }
 
     fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
-        let (b, s) = (self.trees(), self.env.state_size());
+        let (b, s) = (self.trees(), self.problem.state_size);
         let mut states = vec![0.0; b * s];
         states[t * s..(t + 1) * s].copy_from_slice(state);
         let mut mask = vec![false; b];
@@ -404,32 +524,34 @@ impl Executor for GpuExecutor {
         root_legal: Option<&[bool]>,
         results: &mut Results,
     ) -> Result<()> {
-        if root_legal.is_some() {
-            return Err(Error::config(
-                "the GPU executor does not take root masks yet: plan with legal actions on the CPU (Backend::Cpu)",
-            ));
-        }
-        match source {
-            Source::Evaluator(evaluator) => {
-                self.run_search(stats, evaluator, results)?;
-                // A root with no legal action is terminal on the device: no simulation passed
-                // any of its edges (the CPU executor refuses it before searching).
-                let a = results.actions;
-                if self.env.has_legal_actions()
-                    && let Some(t) = (0..results.trees)
-                        .find(|&t| results.visits[t * a..(t + 1) * a].iter().all(|&v| v == 0))
-                {
-                    return Err(Error::config(format!(
-                        "tree {t}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)"
-                    )));
-                }
-                Ok(())
+        match (&source, self.env.is_some()) {
+            (Source::Evaluator(_), true) | (Source::Model(_), false) => {}
+            (Source::Evaluator(e), false) => {
+                return Err(Error::config(format!(
+                    "this GPU executor searches a model; evaluator `{}` needs one made for an environment (GpuExecutor::new)",
+                    e.name()
+                )));
             }
-            Source::Model(model) => Err(Error::config(format!(
-                "the GPU executor does not search model `{}`: plan it on the CPU (Backend::Cpu)",
-                model.name()
-            ))),
+            (Source::Model(m), true) => {
+                return Err(Error::config(format!(
+                    "this GPU executor steps an environment; model `{}` needs one made for it (GpuExecutor::for_model)",
+                    m.name()
+                )));
+            }
         }
+        self.run_search(stats, source, root_legal, results)?;
+        // A root with no legal action is terminal on the device: no simulation passed any of its
+        // edges (the CPU executor refuses it before searching).
+        let a = results.actions;
+        if (self.problem.masked || root_legal.is_some())
+            && let Some(t) = (0..results.trees)
+                .find(|&t| results.visits[t * a..(t + 1) * a].iter().all(|&v| v == 0))
+        {
+            return Err(Error::config(format!(
+                "tree {t}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)"
+            )));
+        }
+        Ok(())
     }
 
     fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()> {

@@ -1,0 +1,175 @@
+//! The bridge to a model on the host (`GpuExecutor::for_model`): a wave's expansion, or the
+//! roots' evaluation, on the host between two submissions, as `super::host_eval` does for an
+//! evaluator. The device keeps the forest and runs selection, the node stores and the backup
+//! (`shaders/expand.wgsl`'s `model_prepare` and `expand_model`); the host reads back the flagged
+//! trees' states `[B, S]` and their actions, makes the one model call, checks it as the CPU
+//! executor does (`backend::cpu`, `expand_with_model`), and writes the results.
+
+use super::buffers::Buffers;
+use super::device::GpuContext;
+use super::layout::TreeGpu;
+use crate::error::{Error, Result};
+use crate::model::{self, Model, RootOut, StepOut};
+use crate::search::{self, ForestStats};
+
+/// Legal actions `[A]` (A <= 32, checked where the executor is made) as the bits of `host_legal`.
+fn bits(legal: &[bool]) -> u32 {
+    legal
+        .iter()
+        .enumerate()
+        .fold(0u32, |b, (k, &l)| b | ((l as u32) << k))
+}
+
+/// `host_legal` `[B]` for the roots' mask `root_legal` (`[B, A]`, `Planner::plan_legal`): what an
+/// environment's search reads at `begin`, on top of the environment's own mask.
+pub(super) fn root_bits(root_legal: &[bool], a: usize) -> Vec<u32> {
+    root_legal.chunks(a).map(bits).collect()
+}
+
+/// The host half of a model's wave: reads the trees' flags and `leaf_state` back, calls the model
+/// on the flagged trees (the unevaluated roots where `sim` is `None`, with `root_legal` on top of
+/// the model's root mask; else the expanding leaves of simulation `sim`, their parents' states
+/// and actions), with the CPU executor's stream keys, checks the outputs (nothing is written
+/// when a row is bad), and writes `leaf_state` (the next states), `host_reward`,
+/// `host_discount` (gamma times the model's), `host_legal`, `eval_prior` (softmax over the legal
+/// actions where the model gives logits) and `eval_value` (0 where the step ended the episode).
+pub(super) fn model_on_host(
+    ctx: &GpuContext,
+    bufs: &Buffers,
+    model: &mut dyn Model,
+    stats: &ForestStats,
+    sim: Option<u32>,
+    gamma: f32,
+    root_legal: Option<&[bool]>,
+) -> Result<()> {
+    let (b, a, s) = (
+        bufs.shape.trees,
+        bufs.shape.actions,
+        bufs.shape.state_size,
+    );
+    let enc = ctx.device.create_command_encoder(&Default::default());
+    let data = ctx.submit_and_read(enc, &[&bufs.trees, &bufs.leaf_state])?;
+    let dev: &[TreeGpu] = bytemuck::cast_slice(&data[0]);
+    let states_all: &[f32] = bytemuck::cast_slice(&data[1]);
+    let flagged: Vec<usize> = (0..b).filter(|&t| dev[t].leaf_eval != 0).collect();
+    if flagged.is_empty() {
+        return Ok(());
+    }
+    let l = flagged.len();
+    let (mut states, mut keys, mut actions) = (
+        Vec::with_capacity(l * s),
+        Vec::with_capacity(l),
+        Vec::with_capacity(l),
+    );
+    for &t in &flagged {
+        states.extend_from_slice(&states_all[t * s..(t + 1) * s]);
+        let stat = &stats.trees[t];
+        keys.push(search::leaf_key(
+            stat.key,
+            stat.decisions,
+            sim.unwrap_or(u32::MAX),
+        ));
+        actions.push(dev[t].leaf_action);
+    }
+    let (mut priors, mut values) = (vec![0.0; l * a], vec![0.0; l]);
+    let mut legal = vec![true; l * a];
+    let (mut next, mut rewards, mut discounts) = (Vec::new(), vec![0.0; l], vec![1.0; l]);
+    let logits = model.logits();
+    let name = model.name().to_string();
+    match sim {
+        None => {
+            let out = RootOut {
+                priors: &mut priors,
+                values: &mut values,
+                legal: &mut legal,
+            };
+            model.root(&states, &keys, out)?;
+            let which = |i: usize| (flagged[i], "root".to_string());
+            model::check_outputs(&name, logits, a, &priors, &values, None, None, which)?;
+        }
+        Some(i) => {
+            next = vec![0.0; l * s];
+            let out = StepOut {
+                next: &mut next,
+                rewards: &mut rewards,
+                discounts: &mut discounts,
+                priors: &mut priors,
+                values: &mut values,
+                legal: &mut legal,
+            };
+            model.recurrent(&states, &actions, &keys, out)?;
+            let which = |j: usize| (flagged[j], format!("leaf of simulation {i}"));
+            model::check_outputs(
+                &name,
+                logits,
+                a,
+                &priors,
+                &values,
+                Some(&rewards),
+                Some(&discounts),
+                which,
+            )?;
+        }
+    }
+    if !model.masks() {
+        legal.fill(true);
+    }
+    // Softmax over the model's legal actions first, then plan_legal's mask on top, as the CPU
+    // executor does (its `store_evaluation` renormalizes over both).
+    if logits {
+        for (row, mask) in priors.chunks_mut(a).zip(legal.chunks(a)) {
+            model::softmax_legal(row, mask);
+        }
+    }
+    if let (None, Some(root)) = (sim, root_legal) {
+        for (i, &t) in flagged.iter().enumerate() {
+            for k in 0..a {
+                legal[i * a + k] &= root[t * a + k];
+            }
+        }
+    }
+    if sim.is_none()
+        && let Some(i) = legal.chunks(a).position(|row| !row.contains(&true))
+    {
+        return Err(Error::config(format!(
+            "tree {}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)",
+            flagged[i]
+        )));
+    }
+    let (mut all_priors, mut all_values) = (vec![0.0f32; b * a], vec![0.0f32; b]);
+    let mut all_bits = vec![u32::MAX; b];
+    let (mut all_rewards, mut all_discounts) = (vec![0.0f32; b], vec![0.0f32; b]);
+    let mut all_next = vec![0.0f32; b * s];
+    for (i, &t) in flagged.iter().enumerate() {
+        all_priors[t * a..(t + 1) * a].copy_from_slice(&priors[i * a..(i + 1) * a]);
+        all_bits[t] = bits(&legal[i * a..(i + 1) * a]);
+        let d = discounts[i];
+        all_values[t] = if d == 0.0 { 0.0 } else { values[i] };
+        if sim.is_some() {
+            all_rewards[t] = rewards[i];
+            all_discounts[t] = gamma * d;
+            all_next[t * s..(t + 1) * s].copy_from_slice(&next[i * s..(i + 1) * s]);
+        }
+    }
+    let q = &ctx.queue;
+    q.write_buffer(&bufs.eval_prior, 0, bytemuck::cast_slice(&all_priors));
+    q.write_buffer(&bufs.eval_value, 0, bytemuck::cast_slice(&all_values));
+    q.write_buffer(&bufs.host_legal, 0, bytemuck::cast_slice(&all_bits));
+    if sim.is_some() {
+        q.write_buffer(&bufs.leaf_state, 0, bytemuck::cast_slice(&all_next));
+        q.write_buffer(&bufs.host_reward, 0, bytemuck::cast_slice(&all_rewards));
+        q.write_buffer(&bufs.host_discount, 0, bytemuck::cast_slice(&all_discounts));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn legal_actions_become_bits_in_action_order() {
+        assert_eq!(bits(&[true, false, true]), 0b101);
+        assert_eq!(root_bits(&[false, true, true, false], 2), vec![0b10, 0b01]);
+    }
+}

@@ -14,13 +14,26 @@ B trees searched together on the CPU (rayon) or a GPU (wgpu), one root state eac
 - ``Planner``: ``plan``, ``advance`` (tree reuse), the built-in network (``load_weights``,
   ``weights``, ``set_weights``) or any Python callable as the evaluator;
 - ``train``, ``sweep``, ``merge``, ``bench``, ``evaluate``, ``envs``: the CLI's commands;
-- ``read_weights`` / ``write_weights``: safetensors files as dicts of numpy arrays.
+- ``read_weights`` / ``write_weights``: safetensors files as dicts of numpy arrays;
+- ``Planner(model=...)``: a model written in Python (your dynamics, a learned model) searched
+  once per simulation wave; ``Planner(env=obj)`` an environment written in Python;
+- ``muzero_policy`` / ``gumbel_muzero_policy`` (``grove.mctx``): mctx's policies without JAX,
+  with a NumPy ``recurrent_fn``; ``Planner.tree()`` the trees as arrays in mctx's layout.
 """
 
 from . import _grove
 from ._grove import PRESETS, PlanResult, Planner, Transition, read_weights, write_weights
 from .runs import RunResult, bench, envs, evaluate, merge, sweep, train
 from .vector import VectorEnv, make_vec
+from . import mctx
+from .mctx import (
+    PolicyOutput,
+    RecurrentFnOutput,
+    RootFnOutput,
+    SearchTree,
+    gumbel_muzero_policy,
+    muzero_policy,
+)
 
 __version__ = _grove.__version__
 
@@ -39,6 +52,13 @@ __all__ = [
     "read_weights",
     "write_weights",
     "RunResult",
+    "mctx",
+    "muzero_policy",
+    "gumbel_muzero_policy",
+    "RootFnOutput",
+    "RecurrentFnOutput",
+    "PolicyOutput",
+    "SearchTree",
     "PRESETS",
     "__version__",
 ]

@@ -116,13 +116,18 @@ class Planner:
 
     def __init__(
         self,
-        env: Union[str, Any],
+        env: Union[str, Any, None] = None,
         preset: str = "thesis",
         trees: Optional[int] = None,
         simulations: Union[int, Dict[str, Any], None] = None,
         backend: str = "cpu",
         evaluator: Union[str, EvaluatorFn, None] = None,
         *,
+        model: Any = None,
+        state_size: Optional[int] = None,
+        actions: Optional[int] = None,
+        logits: bool = True,
+        masks: bool = False,
         adapter: str = "auto",
         hidden: Optional[int] = None,
         activation: Optional[str] = None,
@@ -136,8 +141,16 @@ class Planner:
         config: Optional[Dict[str, Any]] = None,
         max_episode_steps: Optional[int] = None,
     ) -> None: ...
-    def plan(self, states: Optional[npt.ArrayLike] = None) -> PlanResult:
-        """One search of every tree; ``states`` float32 [B, S] makes fresh roots first."""
+    def plan(
+        self,
+        states: Optional[npt.ArrayLike] = None,
+        legal: Optional[npt.ArrayLike] = None,
+        root: Optional[Tuple[npt.ArrayLike, npt.ArrayLike]] = None,
+    ) -> PlanResult:
+        """One search of every tree; ``states`` float32 [B, S] makes fresh roots first, ``legal``
+        bool [B, A] masks them, ``root`` gives a model planner the roots' (priors, values)."""
+    def tree(self) -> Dict[str, npt.NDArray[Any]]:
+        """The trees of the last search as arrays in mctx's layout."""
     def advance(
         self,
         actions: npt.ArrayLike,

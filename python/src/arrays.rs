@@ -239,6 +239,48 @@ pub fn copy_float_output(
     Ok(())
 }
 
+/// A boolean array returned by Python code (a model's legal actions): dtype bool (an integer
+/// array is read as nonzero = true), with exactly `shape`; copied into `out`.
+pub fn copy_bool_output(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    symbols: &str,
+    shape: &[usize],
+    out: &mut [bool],
+) -> PyResult<()> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let expected = || format!("of bool with shape {symbols} = [{}]", dims.join(", "));
+    let arr = as_array(obj, None, what, &expected)?;
+    if !b"biu".contains(&arr.dtype().kind()) {
+        return Err(PyValueError::new_err(format!(
+            "{what} must be an array {}; got dtype {}",
+            expected(),
+            dtype_text(&arr.dtype())
+        )));
+    }
+    if arr.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "{what} must be an array {}; got shape {}",
+            expected(),
+            shape_text(&arr)
+        )));
+    }
+    let flat = arr
+        .call_method1("astype", ("uint8",))?
+        .call_method1("reshape", (-1,))?;
+    let flat = flat
+        .cast_into::<PyArray1<u8>>()
+        .map_err(|_| PyTypeError::new_err(format!("{what}: not an array after conversion")))?;
+    let ro = flat.readonly();
+    let values = ro
+        .as_slice()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    for (o, &v) in out.iter_mut().zip(values) {
+        *o = v != 0;
+    }
+    Ok(())
+}
+
 /// A `[n]` array owning `v`.
 pub fn vec1<'py, T: numpy::Element>(py: Python<'py>, v: Vec<T>) -> Bound<'py, PyAny> {
     PyArray1::from_vec(py, v).into_any()

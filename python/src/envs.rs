@@ -287,8 +287,10 @@ impl VecEnvCore {
         vec2(py, states, self.n, self.env.state_size())
     }
 
-    /// set_state(states): replaces every environment's state (float32 [N, S]). Step counts and
-    /// pending autoresets stay as they are.
+    /// set_state(states): replaces every environment's state (float32 [N, S]). A state set by
+    /// the user is live: the next step steps from it. Where an episode had ended (an autoreset
+    /// pending), the autoreset is cancelled and the step count starts again at 0; elsewhere step
+    /// counts stay (the episode goes on from the new state).
     fn set_state(&self, py: Python<'_>, states: &Bound<'_, PyAny>) -> PyResult<()> {
         let s = self.env.state_size();
         let arr = arrays::f32_matrix(states, "states", "[N, S]", Some(self.n), s)?;
@@ -297,6 +299,12 @@ impl VecEnvCore {
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         self.with_state(py, |st| {
             st.states.copy_from_slice(slice);
+            for (pending, elapsed) in st.autoreset.iter_mut().zip(st.elapsed.iter_mut()) {
+                if *pending {
+                    *pending = false;
+                    *elapsed = 0;
+                }
+            }
             st.ready = true;
         });
         Ok(())

@@ -159,11 +159,23 @@ impl Evaluator for PyEvaluator {
             Input::Obs => leaves.obs,
             Input::States => leaves.states,
         };
-        Python::attach(|py| self.call(py, x, l, priors, values)).map_err(|e| {
-            let msg = e.to_string();
-            let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
-            slot.get_or_insert(e);
-            grove::Error::config(format!("the Python evaluator `{}` raised {msg}", self.name))
-        })
+        Python::attach(|py| self.call(py, x, l, priors, values))
+            .map_err(|e| raised(&self.error, e, &format!("the Python evaluator `{}`", self.name)))
     }
+}
+
+/// Keeps the first exception Python code (`who`) raised in a search in `slot`, for the planner
+/// to raise unchanged (its traceback with it) once the search has returned, and the error that
+/// ends the search.
+pub fn raised(slot: &ErrorSlot, e: PyErr, who: &str) -> grove::Error {
+    let msg = e.to_string();
+    slot.lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .get_or_insert(e);
+    grove::Error::config(format!("{who} raised {msg}"))
+}
+
+/// The check for a stop request (Ctrl-C) before a call into Python.
+pub fn check_stop() -> grove::Result<()> {
+    grove::interrupt::check(stopped)
 }

@@ -9,6 +9,7 @@
 mod arrays;
 mod envs;
 mod evaluator;
+mod model;
 mod planner;
 mod runs;
 mod watch;

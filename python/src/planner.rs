@@ -4,6 +4,7 @@
 
 use crate::arrays::{self, vec1, vec2};
 use crate::evaluator::{ErrorSlot, Input, PyEvaluator, Watched};
+use crate::model::{PyModel, PySimulator, RootRows, RootStash};
 use crate::{IntoPy, to_py, watch};
 use grove::BatchEnv;
 use grove::backend::ExecutorInfo;
@@ -94,6 +95,8 @@ pub struct Planner {
     note: String,
     executor: &'static str,
     config_json: String,
+    /// A Python model's stash for `plan(root=...)` (`None` for every other planner).
+    root_stash: Option<RootStash>,
 }
 
 /// The search config: the preset, `config` over it, then `simulations` and `seed` (the
@@ -187,6 +190,99 @@ fn resolve_env(
     Ok(Arc::from(e))
 }
 
+/// What every planner over a model is made with (`Planner::new`'s arguments, checked).
+struct Built<'a> {
+    preset: &'a str,
+    cfg: &'a SearchConfig,
+    keys: &'a [u64],
+    backend: &'a grove::Backend,
+    threads: usize,
+    error: &'a ErrorSlot,
+}
+
+impl Built<'_> {
+    /// The planner over `model` (`names`: the problem's and the evaluator's), with the built-in
+    /// network `mlp` where it evaluates, the model's root stash, and O = `obs`.
+    fn finish(
+        self,
+        py: Python<'_>,
+        model: Box<dyn grove::model::Model>,
+        (env_name, evaluator_name): (String, String),
+        mlp: Option<Mlp>,
+        root_stash: Option<RootStash>,
+        obs: usize,
+    ) -> PyResult<Planner> {
+        let (a, s) = (model.num_actions(), model.state_size());
+        let config_json = serde_json::to_string(self.cfg)
+            .map_err(|e| PyValueError::new_err(format!("search config: {e}")))?;
+        let (cfg, keys, backend) = (self.cfg.clone(), self.keys.to_vec(), self.backend.clone());
+        let threads = self.threads;
+        let planner = py
+            .detach(|| grove::Planner::for_model_on(backend, model, cfg, keys, threads))
+            .py_err()?;
+        let executor = match planner.executor() {
+            ExecutorInfo::Cpu { .. } => "cpu",
+            ExecutorInfo::Gpu { .. } => "gpu",
+        };
+        Ok(Planner {
+            note: planner.backend_note().to_string(),
+            executor,
+            inner: Mutex::new(Inner { planner, mlp }),
+            error: self.error.clone(),
+            env_name,
+            preset: self.preset.to_string(),
+            evaluator_name,
+            python_evaluator: true,
+            trees: self.keys.len(),
+            actions: a,
+            state_size: s,
+            obs_size: obs,
+            max_sims: self.cfg.simulations.max_per_search() as usize,
+            config_json,
+            root_stash,
+        })
+    }
+}
+
+/// `env` is an environment written in Python: not a name, not a `grove.VectorEnv`, and it has a
+/// `step` method.
+fn is_python_env(env: &Bound<'_, PyAny>) -> PyResult<bool> {
+    if env.extract::<String>().is_ok() {
+        return Ok(false);
+    }
+    if let Ok(core) = env.getattr("_core")
+        && core.cast::<crate::envs::VecEnvCore>().is_ok()
+    {
+        return Ok(false);
+    }
+    env.hasattr("step")
+}
+
+/// A Python callable `f(x [L, cols]) -> (priors [L, A], values [L])` as an evaluator.
+fn python_evaluator(
+    f: &Bound<'_, PyAny>,
+    input: Input,
+    cols: usize,
+    actions: usize,
+    error: &ErrorSlot,
+) -> PyResult<Box<dyn Evaluator>> {
+    if !f.is_callable() {
+        return Err(PyTypeError::new_err(format!(
+            "evaluator must be \"uniform\", \"mlp\", \"rollout\" or a callable \
+             f(obs [L, O]) -> (priors [L, A], values [L]); got {}",
+            arrays::type_name(f)
+        )));
+    }
+    Ok(Box::new(PyEvaluator::new(
+        f.clone().unbind(),
+        format!("python:{}", crate::model::label(f)),
+        input,
+        cols,
+        actions,
+        error.clone(),
+    )))
+}
+
 impl Planner {
     fn lock(&self) -> PyResult<MutexGuard<'_, Inner>> {
         match self.inner.try_lock() {
@@ -209,6 +305,33 @@ impl Planner {
         self.error.lock().unwrap_or_else(|p| p.into_inner()).take();
     }
 
+    /// A model planner's `plan(root=(priors [B, A], values [B]))`, checked.
+    fn root_rows(&self, root: &Bound<'_, PyAny>) -> PyResult<RootRows> {
+        if self.root_stash.is_none() {
+            return Err(PyValueError::new_err(format!(
+                "root= gives a model planner its roots' outputs; this planner evaluates with `{}`",
+                self.evaluator_name
+            )));
+        }
+        let (b, a) = (self.trees, self.actions);
+        let wrong = || {
+            PyTypeError::new_err(format!(
+                "root must be a pair (priors [B, A], values [B]) = ([{b}, {a}], [{b}]); got {}",
+                arrays::type_name(root)
+            ))
+        };
+        if root.len().map_err(|_| wrong())? != 2 {
+            return Err(wrong());
+        }
+        let mut rows = RootRows {
+            priors: vec![0.0; b * a],
+            values: vec![0.0; b],
+        };
+        arrays::copy_float_output(&root.get_item(0)?, "root priors", "[B, A]", &[b, a], &mut rows.priors)?;
+        arrays::copy_float_output(&root.get_item(1)?, "root values", "[B]", &[b], &mut rows.values)?;
+        Ok(rows)
+    }
+
     fn mlp<'a>(&self, inner: &'a Inner) -> PyResult<&'a Mlp> {
         inner.mlp.as_ref().ok_or_else(|| {
             PyValueError::new_err(format!(
@@ -223,19 +346,25 @@ impl Planner {
 #[pymethods]
 impl Planner {
     #[new]
-    #[pyo3(signature = (env, preset="thesis", trees=None, simulations=None, backend="cpu",
-        evaluator=None, *, adapter="auto", hidden=None, activation=None, net_seed=0, weights=None,
+    #[pyo3(signature = (env=None, preset="thesis", trees=None, simulations=None, backend="cpu",
+        evaluator=None, *, model=None, state_size=None, actions=None, logits=true, masks=false,
+        adapter="auto", hidden=None, activation=None, net_seed=0, weights=None,
         rollout_depth=50, evaluator_input="obs", keys=None, seed=None, threads=0, config=None,
         max_episode_steps=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
-        env: &Bound<'_, PyAny>,
+        env: Option<&Bound<'_, PyAny>>,
         preset: &str,
         trees: Option<usize>,
         simulations: Option<&Bound<'_, PyAny>>,
         backend: &str,
         evaluator: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+        state_size: Option<usize>,
+        actions: Option<usize>,
+        logits: bool,
+        masks: bool,
         adapter: &str,
         hidden: Option<usize>,
         activation: Option<&str>,
@@ -249,7 +378,6 @@ impl Planner {
         config: Option<&Bound<'_, PyAny>>,
         max_episode_steps: Option<usize>,
     ) -> PyResult<Self> {
-        let env = resolve_env(env, max_episode_steps)?;
         let cfg = search_config(preset, config, simulations, seed)?;
         let keys = match (keys, trees) {
             (Some(k), Some(b)) if k.len() != b => {
@@ -273,6 +401,90 @@ impl Planner {
         );
         let error: ErrorSlot = Arc::new(Mutex::new(None));
         let choice: Option<&Bound<'_, PyAny>> = evaluator.filter(|e| !e.is_none());
+        let env = env.filter(|e| !e.is_none());
+        let built = Built {
+            preset,
+            cfg: &cfg,
+            keys: &keys,
+            backend: &backend,
+            threads,
+            error: &error,
+        };
+        if let Some(m) = model.filter(|m| !m.is_none()) {
+            if env.is_some() || choice.is_some() {
+                return Err(PyValueError::new_err(
+                    "model= brings its own dynamics, priors and values: give it without env= and                      evaluator=",
+                ));
+            }
+            let (s, a) = match (state_size, actions) {
+                (Some(s), Some(a)) => (s, a),
+                _ => {
+                    return Err(PyValueError::new_err(
+                        "a model planner needs state_size= (S, the floats of a state or embedding)                          and actions= (A)",
+                    ));
+                }
+            };
+            let pm = PyModel::new(m, s, a, logits, masks, error.clone())?;
+            let stash = pm.stash();
+            let name = grove::model::Model::name(&pm).to_string();
+            return built.finish(py, Box::new(pm), (name.clone(), name), None, Some(stash), 0);
+        }
+        let env = env.ok_or_else(|| {
+            PyTypeError::new_err(
+                "give env= (an environment name, a grove.VectorEnv, or a Python environment with                  step(states, actions)) or model= (an object with root and recurrent)",
+            )
+        })?;
+        if is_python_env(env)? {
+            let sim = PySimulator::new(env, error.clone())?;
+            let (o, a, s) = (
+                grove::model::Simulator::obs_size(&sim),
+                grove::model::Simulator::num_actions(&sim),
+                grove::model::Simulator::state_size(&sim),
+            );
+            let sim_name = grove::model::Simulator::name(&sim).to_string();
+            let input = Input::parse(evaluator_input)?;
+            let (eval, mlp): (Box<dyn Evaluator>, Option<Mlp>) =
+                match choice.map(|c| c.extract::<String>()) {
+                    Some(Err(_)) => {
+                        let f = choice.expect("a callable");
+                        let cols = if input == Input::Obs { o } else { s };
+                        (python_evaluator(f, input, cols, a, &error)?, None)
+                    }
+                    name => {
+                        let name = match name {
+                            Some(Ok(n)) => n,
+                            _ if weights.is_some() => "mlp".into(),
+                            _ => "uniform".into(),
+                        };
+                        let spec = EvaluatorSpec {
+                            kind: name.parse().py_err()?,
+                            hidden,
+                            activation: activation.map(parse_activation).transpose().py_err()?,
+                            net_seed,
+                            weights: weights.clone(),
+                            rollout_depth,
+                        };
+                        match spec.kind {
+                            EvaluatorKind::Mlp => {
+                                let m = spec.mlp_for(o, a, &sim_name).py_err()?;
+                                (Box::new(Watched(Box::new(m.clone()))), Some(m))
+                            }
+                            EvaluatorKind::Uniform => {
+                                (Box::new(Watched(Box::new(grove::eval::UniformEvaluator))), None)
+                            }
+                            _ => {
+                                return Err(PyValueError::new_err(format!(
+                                    "evaluator `{name}` needs one of grove's environments; a Python                                      environment is searched with \"uniform\", \"mlp\" or a callable"
+                                )));
+                            }
+                        }
+                    }
+                };
+            let eval_name = eval.name().to_string();
+            let model = grove::model::EnvModel::with_simulator(Box::new(sim), eval);
+            return built.finish(py, Box::new(model), (sim_name, eval_name), mlp, None, o);
+        }
+        let env = resolve_env(env, max_episode_steps)?;
         let name = match choice {
             None if weights.is_some() => Some("mlp".to_string()),
             None => Some("uniform".to_string()),
@@ -303,36 +515,17 @@ impl Planner {
             }
             None => {
                 let f = choice.ok_or_else(|| PyTypeError::new_err("no evaluator"))?;
-                if !f.is_callable() {
-                    return Err(PyTypeError::new_err(format!(
-                        "evaluator must be \"uniform\", \"mlp\", \"rollout\" or a callable \
-                         f(obs [L, O]) -> (priors [L, A], values [L]); got {}",
-                        arrays::type_name(f)
-                    )));
-                }
                 if weights.is_some() {
                     return Err(PyValueError::new_err(
                         "weights= loads the built-in network; a Python evaluator brings its own",
                     ));
                 }
-                let label = f
-                    .getattr("__qualname__")
-                    .or_else(|_| f.get_type().getattr("__qualname__"))
-                    .and_then(|n| n.extract::<String>())
-                    .unwrap_or_else(|_| "python".into());
                 let cols = match input {
                     Input::Obs => env.obs_size(),
                     Input::States => env.state_size(),
                 };
-                let pe = PyEvaluator::new(
-                    f.clone().unbind(),
-                    format!("python:{label}"),
-                    input,
-                    cols,
-                    env.num_actions(),
-                    error.clone(),
-                );
-                (Box::new(pe), None, true)
+                let pe = python_evaluator(f, input, cols, env.num_actions(), &error)?;
+                (pe, None, true)
             }
         };
         let evaluator_name = eval.name().to_string();
@@ -361,30 +554,62 @@ impl Planner {
             obs_size: env.obs_size(),
             max_sims,
             config_json,
+            root_stash: None,
         })
     }
 
-    /// plan(states=None) -> PlanResult
+    /// plan(states=None, legal=None, root=None) -> PlanResult
     ///
     /// One search of every tree. With ``states`` (float32 ``[B, S]``), every tree first becomes a
     /// fresh root with that state; without, the search continues from the current roots (after
     /// ``advance``, the reused subtrees). Per-tree statistics (the return normalizer, the
     /// variance baseline, the decision count behind the c schedule) carry on across calls.
     ///
-    /// An exception raised by a Python evaluator is raised here, unchanged; the trees are then
-    /// mid-search, so the next call must pass ``states``.
-    #[pyo3(signature = (states=None))]
-    fn plan(&self, py: Python<'_>, states: Option<&Bound<'_, PyAny>>) -> PyResult<PlanResult> {
+    /// ``legal`` (bool ``[B, A]``, with ``states``) masks the roots: no tree policy selects an
+    /// illegal root action, and the action, the noise and the policy target are zero there
+    /// (mctx's ``invalid_actions``, negated), on top of any mask of the environment or model.
+    /// ``root`` (a model planner's, with ``states``): the roots' ``(priors [B, A], values [B])``
+    /// (priors as logits where the planner was made with ``logits=True``), used instead of the
+    /// model's ``root`` method (mctx's ``RootFnOutput``).
+    ///
+    /// An exception raised by a Python evaluator, model or environment is raised here,
+    /// unchanged; the trees are then mid-search, so the next call must pass ``states``.
+    #[pyo3(signature = (states=None, legal=None, root=None))]
+    fn plan(
+        &self,
+        py: Python<'_>,
+        states: Option<&Bound<'_, PyAny>>,
+        legal: Option<&Bound<'_, PyAny>>,
+        root: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PlanResult> {
+        let (b, a) = (self.trees, self.actions);
         let roots = match states.filter(|s| !s.is_none()) {
             Some(s) => Some(arrays::f32_matrix(
                 s,
                 "states",
                 "[B, S]",
-                Some(self.trees),
+                Some(b),
                 self.state_size,
             )?),
             None => None,
         };
+        let legal = match legal.filter(|l| !l.is_none()) {
+            Some(l) => {
+                let mut out = vec![false; b * a];
+                arrays::copy_bool_output(l, "legal", "[B, A]", &[b, a], &mut out)?;
+                Some(out)
+            }
+            None => None,
+        };
+        let root = match root.filter(|r| !r.is_none()) {
+            Some(r) => Some(self.root_rows(r)?),
+            None => None,
+        };
+        if roots.is_none() && (legal.is_some() || root.is_some()) {
+            return Err(PyValueError::new_err(
+                "legal= and root= describe fresh roots: pass states= with them",
+            ));
+        }
         let slice = match &roots {
             Some(r) => Some(
                 r.as_slice()
@@ -395,16 +620,73 @@ impl Planner {
         let mut guard = self.lock()?;
         let inner = &mut *guard;
         self.clear_error();
+        if let (Some(rows), Some(stash)) = (root, &self.root_stash) {
+            *stash.lock().unwrap_or_else(|p| p.into_inner()) = Some(rows);
+        }
         let long = self.python_evaluator || self.trees.saturating_mul(self.max_sims) >= LONG_SIMS;
         let out = watch::run(py, long, || -> grove::Result<Results> {
-            let r = match slice {
-                Some(s) => inner.planner.plan(s)?,
-                None => inner.planner.search()?,
+            let r = match (slice, &legal) {
+                (Some(s), Some(l)) => inner.planner.plan_legal(s, l)?,
+                (Some(s), None) => inner.planner.plan(s)?,
+                (None, _) => inner.planner.search()?,
             };
             Ok(r.clone())
         })?;
+        if let Some(stash) = &self.root_stash {
+            // Unused roots' outputs (an error before the root call) do not reach the next search.
+            stash.lock().unwrap_or_else(|p| p.into_inner()).take();
+        }
         let results = out.map_err(|e| self.error_or(e))?;
         Ok(PlanResult::new(results))
+    }
+
+    /// tree() -> dict[str, numpy.ndarray]
+    ///
+    /// The trees of the last search as arrays in mctx's ``Tree`` layout (``grove::tree``): with
+    /// B trees, N nodes (the most any tree uses), A actions and S state values, ``node_visits``,
+    /// ``raw_values``, ``node_values``, ``parents`` (-1 at the root), ``action_from_parent``
+    /// (-1 at the root) ``[B, N]``; ``children_index`` (-1: none), ``children_prior``,
+    /// ``children_prior_logits``, ``children_visits``, ``children_rewards``,
+    /// ``children_discounts``, ``children_values``, ``children_q`` (W / n) and
+    /// ``children_legal`` ``[B, N, A]``; ``embeddings`` ``[B, N, S]`` and
+    /// ``root_invalid_actions`` ``[B, A]``. ``grove.SearchTree(planner.tree())`` adds mctx's
+    /// ``summary()``.
+    fn tree<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let mut guard = self.lock()?;
+        let planner = &mut guard.planner;
+        let t = py.detach(move || planner.tree()).py_err()?;
+        let (b, n, a, s) = (t.trees, t.nodes, t.actions, t.state_size);
+        let out = PyDict::new(py);
+        let put = |name: &str, arr: Bound<'py, PyAny>| out.set_item(name, arr);
+        let shaped = |v: Bound<'py, PyAny>, dims: &[usize]| v.call_method1("reshape", (dims.to_vec(),));
+        put("node_visits", shaped(arrays::vec1(py, t.node_visits), &[b, n])?)?;
+        put("raw_values", shaped(arrays::vec1(py, t.raw_values), &[b, n])?)?;
+        put("node_values", shaped(arrays::vec1(py, t.node_values), &[b, n])?)?;
+        put("parents", shaped(arrays::vec1(py, t.parents), &[b, n])?)?;
+        put(
+            "action_from_parent",
+            shaped(arrays::vec1(py, t.action_from_parent), &[b, n])?,
+        )?;
+        let edges: [(&str, Vec<f32>); 6] = [
+            ("children_prior", t.children_prior),
+            ("children_prior_logits", t.children_prior_logits),
+            ("children_rewards", t.children_rewards),
+            ("children_discounts", t.children_discounts),
+            ("children_values", t.children_values),
+            ("children_q", t.children_q),
+        ];
+        for (name, v) in edges {
+            put(name, shaped(arrays::vec1(py, v), &[b, n, a])?)?;
+        }
+        put("children_index", shaped(arrays::vec1(py, t.children_index), &[b, n, a])?)?;
+        put("children_visits", shaped(arrays::vec1(py, t.children_visits), &[b, n, a])?)?;
+        put("children_legal", shaped(arrays::vec1(py, t.children_legal), &[b, n, a])?)?;
+        put("embeddings", shaped(arrays::vec1(py, t.embeddings), &[b, n, s])?)?;
+        put(
+            "root_invalid_actions",
+            shaped(arrays::vec1(py, t.root_invalid_actions), &[b, a])?,
+        )?;
+        Ok(out)
     }
 
     /// advance(actions, reset_mask=None, reset_states=None) -> Transition

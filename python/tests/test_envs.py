@@ -56,14 +56,18 @@ def state_diff(a, b, angles):
 @pytest.mark.parametrize("name,gym_id,tol,angles,near", ENVS, ids=[e[0] for e in ENVS])
 def test_steps_match_gymnasium_from_the_same_states(name, gym_id, tol, angles, near):
     """Every step starts both from the same (float32) states; rewards, flags and the next
-    observations must agree, including Gymnasium's next-step autoreset (reward 0, flags false,
-    the action ignored) after every episode end. Truncation comes from a short episode limit."""
+    observations must agree. Truncation comes from a short episode limit. After an episode end
+    Gymnasium's vector environment resets on the next step even though its state was set; grove's
+    `set_state` makes the set state live (it steps from it): those steps are compared with a
+    single grove environment stepped from the same state, and Gymnasium's reset is not."""
     n, limit, steps = 8, 40, 400
     genv = gym.make_vec(gym_id, num_envs=n, vectorization_mode="sync", max_episode_steps=limit)
     envs = grove.make_vec(name, n, max_episode_steps=limit)
     assert genv.metadata["autoreset_mode"] == envs.metadata["autoreset_mode"]
     genv.reset(seed=3)
     envs.reset(seed=3)
+    one = grove.make_vec(name, 1, max_episode_steps=10_000)
+    one.reset(seed=0)
     rng = np.random.default_rng(7)
     checked = resets = ends = 0
     pending = np.zeros(n, dtype=bool)
@@ -71,7 +75,7 @@ def test_steps_match_gymnasium_from_the_same_states(name, gym_id, tol, angles, n
         states = gym_states(genv).astype(np.float32)
         set_gym_states(genv, states)
         envs.set_state(states)
-        np.testing.assert_array_equal(envs.autoreset_pending, pending)
+        assert not envs.autoreset_pending.any(), "a state set by the user is live"
         actions = rng.integers(0, envs.num_actions, size=n)
         g_obs, g_rew, g_term, g_trunc, _ = genv.step(actions)
         obs, rew, term, trunc, infos = envs.step(actions)
@@ -82,10 +86,15 @@ def test_steps_match_gymnasium_from_the_same_states(name, gym_id, tol, angles, n
         new_states = gym_states(genv)
         for i in range(n):
             if pending[i]:
-                # Both reset this environment: reward 0, flags false, a fresh start.
+                # Gymnasium reset this environment (reward 0, flags false); grove stepped from the
+                # state it was given, as one environment does from that state.
                 resets += 1
-                assert rew[i] == 0.0 and g_rew[i] == 0.0
-                assert not term[i] and not g_term[i]
+                assert g_rew[i] == 0.0 and not g_term[i]
+                one.set_state(states[i : i + 1])
+                o1, r1, t1, _, _ = one.step(actions[i : i + 1])
+                np.testing.assert_array_equal(obs[i], o1[0])
+                assert rew[i] == r1[0] and term[i] == t1[0]
+                term[i] = False
                 continue
             if term[i] != g_term[i]:
                 assert near(new_states[i]), f"{name}: termination differs at step {t}, env {i}"
@@ -98,6 +107,10 @@ def test_steps_match_gymnasium_from_the_same_states(name, gym_id, tol, angles, n
             assert d.max() <= tol, f"{name}: state at step {t}, env {i} differs by {d.max()}"
             checked += 1
         ends += int(np.sum(term | trunc))
+        if pending.any():
+            # Gymnasium's step counters of the environments it reset start again at 0: so do
+            # grove's (the states are set from Gymnasium's at the next step).
+            envs.reset(options={"reset_mask": pending})
         pending = term | g_trunc
         if np.any(term != g_term):
             break
@@ -189,6 +202,29 @@ def test_truncation_autoreset_and_masked_reset():
     after = envs.get_state()
     np.testing.assert_array_equal(after[0], before[0])
     assert not np.array_equal(after[1], before[1])
+
+
+def test_set_state_after_an_episode_end_steps_from_the_state():
+    """A state set after an episode ended is live: the next step steps from it (no autoreset),
+    as a fresh environment set to the same state does."""
+    envs = grove.make_vec("cartpole", 1, max_episode_steps=10_000)
+    envs.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = envs.step(np.array([0]))
+        done = bool(term[0] or trunc[0])
+    assert envs.autoreset_pending[0]
+    s = np.array([[0.01, 0.02, 0.03, 0.04]], np.float32)
+    envs.set_state(s)
+    assert not envs.autoreset_pending[0]
+    obs, rew, term, _, _ = envs.step(np.array([1]))
+    fresh = grove.make_vec("cartpole", 1)
+    fresh.reset(seed=1)
+    fresh.set_state(s)
+    want, want_rew, _, _, _ = fresh.step(np.array([1]))
+    np.testing.assert_array_equal(obs, want)
+    assert rew[0] == want_rew[0] == 1.0 and not term[0]
+    assert envs.elapsed_steps[0] == 1, "the step count starts again at the set state"
 
 
 def test_get_set_state_round_trip():

@@ -85,6 +85,35 @@ enum Command {
         #[arg(long)]
         cell: Option<usize>,
     },
+    /// Search B fresh roots of an environment once and write the trees as JSON in mctx's `Tree`
+    /// layout (node_visits, children_index, children_visits, children_q, embeddings, ...: see
+    /// `grove::tree::TreeArrays`), to look inside a search.
+    Tree {
+        /// Environment (see `grove envs`).
+        #[arg(long, default_value = "cartpole")]
+        env: String,
+        /// Search preset.
+        #[arg(long, default_value = "grove")]
+        preset: String,
+        /// Simulations per tree.
+        #[arg(long, default_value_t = 32)]
+        sims: u32,
+        /// Evaluator: uniform, rollout or mlp (`--weights` for a trained one).
+        #[arg(long, default_value = "uniform")]
+        evaluator: String,
+        /// Weights of the MLP evaluator: a run folder or a safetensors file.
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Trees (B).
+        #[arg(long, default_value_t = 1)]
+        trees: usize,
+        /// Seed of the root states and the search.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The JSON file to write (`-`: standard output).
+        #[arg(long, default_value = "-")]
+        out: PathBuf,
+    },
     /// Draw the figures (PNG and SVG) of a run folder or a sweep folder into DIR/figures/.
     Plot {
         /// A run folder (`grove train`) or a sweep folder (`grove sweep`).
@@ -241,6 +270,29 @@ fn run(cli: Cli) -> grove::Result<()> {
                 "CPU backend: {} threads",
                 std::thread::available_parallelism().map_or(1, |n| n.get())
             );
+            Ok(())
+        }
+        Command::Tree {
+            env,
+            preset,
+            sims,
+            evaluator,
+            weights,
+            trees,
+            seed,
+            out,
+        } => {
+            let spec = grove::eval::EvaluatorSpec {
+                weights,
+                ..grove::eval::EvaluatorSpec::new(evaluator.parse()?)
+            };
+            let json = grove::tree::search_env(&env, &preset, sims, &spec, trees, seed)?.to_json()?;
+            if out.as_os_str() == "-" {
+                println!("{json}");
+            } else {
+                std::fs::write(&out, json).map_err(|e| grove::Error::io(out.display().to_string(), e))?;
+                println!("wrote {}", out.display());
+            }
             Ok(())
         }
         Command::Envs => {

@@ -218,11 +218,33 @@ fn resets_are_deterministic_and_in_range() {
 #[test]
 fn registry_names_make_and_gym_ids_are_accepted() {
     let all = names();
-    assert_eq!(all.len(), 2 * registry().len());
+    let variants: usize = registry().iter().map(|s| s.names().len()).sum();
+    assert_eq!(all.len(), variants);
     for base in ["cartpole", "mountaincar", "acrobot", "racecar"] {
         assert!(all.contains(&base.to_string()));
         assert!(all.contains(&format!("{base}-norm")));
     }
+    // A game has one variant (its rewards are its outcome) and ends by its rules.
+    assert!(all.contains(&"tictactoe".to_string()));
+    let e = make("tictactoe-norm")
+        .err()
+        .expect("no -norm game")
+        .to_string();
+    assert!(
+        e.contains("no -norm") && e.contains("use `tictactoe`"),
+        "{e}"
+    );
+    let limited = make_with(
+        "tictactoe",
+        EnvOptions {
+            episode_limit: Some(5),
+        },
+    );
+    let e = limited
+        .err()
+        .expect("no episode limit for a game")
+        .to_string();
+    assert!(e.contains("leave episode_limit unset"), "{e}");
     for name in &all {
         let env = make(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(env.name(), name);

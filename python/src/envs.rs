@@ -373,10 +373,7 @@ pub fn env_specs<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let e = grove::env::make(spec.name).py_err()?;
         let d = PyDict::new(py);
         d.set_item("name", spec.name)?;
-        d.set_item(
-            "names",
-            [spec.name.to_string(), format!("{}-norm", spec.name)],
-        )?;
+        d.set_item("names", spec.names())?;
         d.set_item("state_size", e.state_size())?;
         d.set_item("obs_size", e.obs_size())?;
         d.set_item("num_actions", e.num_actions())?;

@@ -252,7 +252,11 @@ fn run(cli: Cli) -> grove::Result<()> {
                 let e = env::make(spec.name)?;
                 println!(
                     "{:<18} {:>2} {:>2} {:>2} {:>6}  {}",
-                    format!("{}[-norm]", spec.name),
+                    if spec.norm {
+                        format!("{}[-norm]", spec.name)
+                    } else {
+                        spec.name.to_string()
+                    },
                     e.state_size(),
                     e.obs_size(),
                     e.num_actions(),

@@ -415,35 +415,65 @@ pub struct EnvSpec {
     pub description: &'static str,
     /// What the raw and normalized rewards are.
     pub rewards: &'static str,
+    /// It has a `-norm` reward variant (the control tasks; a game's rewards are its outcome and
+    /// have none).
+    pub norm: bool,
     make: fn(RewardVariant, EnvOptions) -> Box<dyn BatchEnv>,
+}
+
+impl EnvSpec {
+    /// The names it answers to: `name`, and `name-norm` where it has that variant.
+    pub fn names(&self) -> Vec<String> {
+        let variants: &[RewardVariant] = if self.norm {
+            &[RewardVariant::Raw, RewardVariant::Norm]
+        } else {
+            &[RewardVariant::Raw]
+        };
+        variants
+            .iter()
+            .map(|v| format!("{}{}", self.name, v.suffix()))
+            .collect()
+    }
 }
 
 /// Every environment grove knows, in the order `grove envs` lists them.
 pub fn registry() -> &'static [EnvSpec] {
-    static REGISTRY: [EnvSpec; 4] = [
+    static REGISTRY: [EnvSpec; 5] = [
         EnvSpec {
             name: "cartpole",
             description: cartpole::DESCRIPTION,
             rewards: cartpole::REWARDS,
+            norm: true,
             make: |r, o| Box::new(cartpole::CartPole::new(r, o)),
         },
         EnvSpec {
             name: "mountaincar",
             description: mountain_car::DESCRIPTION,
             rewards: mountain_car::REWARDS,
+            norm: true,
             make: |r, o| Box::new(mountain_car::MountainCar::new(r, o)),
         },
         EnvSpec {
             name: "acrobot",
             description: acrobot::DESCRIPTION,
             rewards: acrobot::REWARDS,
+            norm: true,
             make: |r, o| Box::new(acrobot::Acrobot::new(r, o)),
         },
         EnvSpec {
             name: "racecar",
             description: racecar::DESCRIPTION,
             rewards: racecar::REWARDS,
+            norm: true,
             make: |r, o| Box::new(racecar::Racecar::new(r, o)),
+        },
+        EnvSpec {
+            name: "tictactoe",
+            description: tictactoe::DESCRIPTION,
+            rewards: tictactoe::REWARDS,
+            norm: false,
+            // One variant, and no episode limit: `make_with` refuses one for a game.
+            make: |_, _| Box::new(tictactoe::TicTacToe),
         },
     ];
     &REGISTRY
@@ -451,12 +481,7 @@ pub fn registry() -> &'static [EnvSpec] {
 
 /// Every valid name, variants included (`cartpole, cartpole-norm, ...`).
 pub fn names() -> Vec<String> {
-    registry()
-        .iter()
-        .flat_map(|s| {
-            [RewardVariant::Raw, RewardVariant::Norm].map(|v| format!("{}{}", s.name, v.suffix()))
-        })
-        .collect()
+    registry().iter().flat_map(EnvSpec::names).collect()
 }
 
 /// Splits a name into its registry entry and reward variant. Accepts Gymnasium ids too
@@ -474,14 +499,20 @@ pub fn lookup(name: &str) -> Result<(&'static EnvSpec, RewardVariant)> {
         "acrobot-v1" => "acrobot",
         other => other,
     };
-    registry()
+    let spec = registry()
         .iter()
         .find(|s| s.name == base)
-        .map(|s| (s, variant))
         .ok_or_else(|| Error::UnknownEnv {
             name: name.to_string(),
             valid: names().join(", "),
-        })
+        })?;
+    if variant == RewardVariant::Norm && !spec.norm {
+        return Err(Error::config(format!(
+            "`{name}`: {} has no -norm reward variant (a game's rewards are its outcome, already in [-1, 1]): use `{}`",
+            spec.name, spec.name
+        )));
+    }
+    Ok((spec, variant))
 }
 
 /// The environment registered under `name`, with default options.
@@ -495,7 +526,14 @@ pub fn make_with(name: &str, options: EnvOptions) -> Result<Box<dyn BatchEnv>> {
         return Err(Error::config("episode_limit must be at least 1 decision"));
     }
     let (spec, variant) = lookup(name)?;
-    Ok((spec.make)(variant, options))
+    let env = (spec.make)(variant, options);
+    if env.zero_sum() && options.episode_limit.is_some() {
+        return Err(Error::config(format!(
+            "{} is a game, which ends by its rules: an episode limit would cut games short with no outcome; leave episode_limit unset",
+            spec.name
+        )));
+    }
+    Ok(env)
 }
 
 /// One step of one state, for the environments' unit tests: `(next, reward, terminated)`.

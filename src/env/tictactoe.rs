@@ -29,6 +29,10 @@ pub const LINES: [[usize; 3]; 8] = [
 /// One line on the game (`grove envs`).
 pub const DESCRIPTION: &str = "Tic-tac-toe: two players, 9 cells, legal-action masks (reward +1 to the player who completes a line)";
 
+/// Its rewards, in words (`grove envs`).
+pub const REWARDS: &str =
+    "+1 to the mover who completes a line, 0 otherwise (a draw: 0 to both); no -norm variant";
+
 /// Batched tic-tac-toe. See the module docs.
 #[derive(Clone, Debug, Default)]
 pub struct TicTacToe;

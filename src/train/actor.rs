@@ -137,18 +137,39 @@ impl Actor {
         self.trimmed += trimmed as u64;
     }
 
-    /// `[T]` the value targets: the root values, or the discounted returns from each step.
-    fn value_targets(&self, target: ValueTarget, gamma: f64) -> Vec<f32> {
+    /// `[T]` the value targets, each from the view of the player to move at its decision: the root
+    /// values (the search's are from that view already), or the discounted returns from each step,
+    /// `G_t = r_t + d G_{t+1}` = `sum_k d^k r_{t+k}`, with the discount `d` between decisions: gamma
+    /// for one player, -gamma in a zero-sum game (`r_{t+k}` is the reward of the mover at t + k,
+    /// who is the opponent of the mover at t for odd k; the search backs up the same way).
+    fn value_targets(&self, target: ValueTarget, d: f64) -> Vec<f32> {
         let mut targets = self.root_value.clone();
         if target == ValueTarget::EpisodeReturn {
             let mut g = 0.0f64;
             for k in (0..self.rewards.len()).rev() {
-                g = self.rewards[k] as f64 + gamma * g;
+                g = self.rewards[k] as f64 + d * g;
                 targets[k] = g as f32;
             }
         }
         targets
     }
+
+    /// The undiscounted outcome of a finished game from the first player's view: `sum_t (-1)^t r_t`
+    /// (`r_t` is the reward of the mover at decision t, the first player at even t): +1 when the
+    /// first player won, -1 when the second did, 0 a draw (tic-tac-toe's rewards).
+    fn first_player_outcome(rewards: &[f32]) -> f64 {
+        rewards
+            .iter()
+            .enumerate()
+            .map(|(t, &r)| first_player_sign(t) * r as f64)
+            .sum()
+    }
+}
+
+/// In a two-player game, the sign that turns the reward of decision `t` (its mover's) into the
+/// first player's: +1 at even t (the first player moved), -1 at odd t.
+pub(super) fn first_player_sign(t: usize) -> f64 {
+    if t.is_multiple_of(2) { 1.0 } else { -1.0 }
 }
 
 impl Trainer {
@@ -179,9 +200,12 @@ impl Trainer {
     pub(super) fn finish_episode(&mut self, t: usize, wall_s: f64) -> EpisodeRecord {
         let (o, a) = (self.env.obs_size(), self.env.num_actions());
         let gamma = self.cfg.search.gamma as f64;
+        let zero_sum = self.env.zero_sum();
+        // The discount between decisions (see `Actor::value_targets`).
+        let d = if zero_sum { -gamma } else { gamma };
         let actor = std::mem::take(&mut self.actors[t]);
         let len = actor.rewards.len();
-        let targets = actor.value_targets(self.cfg.value_target, gamma);
+        let targets = actor.value_targets(self.cfg.value_target, d);
         for ((obs, pi), &v) in actor
             .obs
             .chunks_exact(o)
@@ -190,7 +214,15 @@ impl Trainer {
         {
             self.replay.push(obs, pi, v);
         }
-        let ret: f64 = actor.rewards.iter().map(|&r| r as f64).sum();
+        // A game records its outcome for the first player (both players' rewards summed would
+        // count every win as +1); a game has no `-norm` variant, so the raw return is the same.
+        let (ret, raw_return) = if zero_sum {
+            let outcome = Actor::first_player_outcome(&actor.rewards);
+            (outcome, outcome)
+        } else {
+            let ret: f64 = actor.rewards.iter().map(|&r| r as f64).sum();
+            (ret, actor.raw_return)
+        };
         let n = len.max(1) as f64;
         EpisodeRecord {
             episode: actor.episode_id,
@@ -198,7 +230,7 @@ impl Trainer {
             wall_s,
             env_steps: self.env_steps,
             ret,
-            raw_return: actor.raw_return,
+            raw_return,
             length: len,
             mean_entropy: actor.entropy / n,
             value_loss: f64::NAN,
@@ -226,5 +258,45 @@ impl Trainer {
         self.searcher.reset_tree(t, &state)?;
         self.roots[t * s..(t + 1) * s].copy_from_slice(&state);
         Ok(rec)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An episode of rewards `r` `[T]` (root values 0.5).
+    fn episode(r: &[f32]) -> Actor {
+        Actor {
+            root_value: vec![0.5; r.len()],
+            rewards: r.to_vec(),
+            ..Actor::default()
+        }
+    }
+
+    #[test]
+    fn game_targets_are_from_each_movers_view() {
+        // The first player wins with its third move (decision 4): +1 for it at even decisions,
+        // -1 for its opponent at odd ones.
+        let won = episode(&[0.0, 0.0, 0.0, 0.0, 1.0]);
+        let t = won.value_targets(ValueTarget::EpisodeReturn, -1.0);
+        assert_eq!(t, [1.0, -1.0, 1.0, -1.0, 1.0]);
+        assert_eq!(Actor::first_player_outcome(&won.rewards), 1.0);
+        // The second player wins on decision 5; discounted by gamma = 0.9 per move.
+        let lost = episode(&[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let t = lost.value_targets(ValueTarget::EpisodeReturn, -0.9);
+        assert!(
+            (t[5] - 1.0).abs() < 1e-6 && (t[4] + 0.9).abs() < 1e-6,
+            "{t:?}"
+        );
+        assert!((t[0] + 0.9f32.powi(5)).abs() < 1e-6, "{t:?}");
+        assert_eq!(Actor::first_player_outcome(&lost.rewards), -1.0);
+        // Root values are the mover's already; one player's returns are unchanged.
+        assert_eq!(lost.value_targets(ValueTarget::RootValue, -1.0), [0.5; 6]);
+        let one = episode(&[1.0, 1.0, 1.0]);
+        assert_eq!(
+            one.value_targets(ValueTarget::EpisodeReturn, 1.0),
+            [3.0, 2.0, 1.0]
+        );
     }
 }

@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::eval::mlp::Activation;
-use crate::search::{Baseline, CSchedule, QNorm, SearchConfig, Simulations};
+use crate::search::{Baseline, CSchedule, Formula, QNorm, RootNoise, SearchConfig, Simulations};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -333,6 +333,14 @@ pub struct TrainConfig {
     pub replay_size: usize,
     /// What V_hat is: the root's value after the search (the thesis) or the episode's return.
     pub value_target: ValueTarget,
+    /// AlphaZero's exploring moves: the first this many decisions of every episode play an action
+    /// drawn from the policy target pi_hat (the root visit counts to the power tau, 2-13) instead
+    /// of the search's choice, from a stream keyed by the run's seed, the episode and the
+    /// decision. 0 (the default, and the thesis) always plays the search's choice. Self-play of a
+    /// game, whose every episode starts from the same position, needs it (the `tictactoe`
+    /// preset: 6 of its at most 9 moves).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sampled_moves: usize,
     /// Save a checkpoint every this many episodes (and always at the end).
     pub checkpoint_every: usize,
     /// Also save one whenever this many seconds of wall-clock have passed since the last (0: only
@@ -358,12 +366,14 @@ pub struct TrainConfig {
 }
 
 /// Environments with presets.
-pub const ENV_PRESETS: &[&str] = &["cartpole", "mountaincar", "acrobot", "racecar"];
+pub const ENV_PRESETS: &[&str] = &["cartpole", "mountaincar", "acrobot", "racecar", "tictactoe"];
 
 impl TrainConfig {
     /// Table A-1 for the environment family of `env`, with the search preset `preset`
     /// (`original`, `no-bias`, `parent-init`, `thesis`, `uct`). Default n_MCTS: 32 (16 for
-    /// cartpole, 32 elsewhere), the middle of each environment's grid.
+    /// cartpole, 32 elsewhere), the middle of each environment's grid. A two-player game
+    /// (`tictactoe`, not in the thesis) gets a row of grove's and self-play's settings
+    /// ([`TrainConfig::game_preset`]); its search preset is best `grove` (`tests/selfplay.rs`).
     pub fn preset(env: &str, preset: &str) -> Result<Self> {
         let (spec, reward) = crate::env::lookup(env)?;
         let mut search = SearchConfig::preset(preset)?;
@@ -374,6 +384,11 @@ impl TrainConfig {
             "mountaincar" => (1e-3, 1e-6, 128, 5.0, 0.5, 5000, None, 1e3, 32),
             "acrobot" => (5e-4, 1e-4, 256, 1.0, 0.05, 5000, Some(1e-3), 1e3, 32),
             "racecar" => (1e-3, 1e-5, 256, 1.0, 0.05, 1500, Some(1e-2), 1e3, 32),
+            // Not the thesis's (see `TrainConfig::game_preset` for the rest): mctx's c = 1.25, a
+            // prior variance of the +-1 outcomes, and n = 16 (more games per simulation, with
+            // flatter visit counts to sample the first moves from, trained better than n = 32 or
+            // 64 at the same budget; `tests/selfplay.rs`).
+            "tictactoe" => (1e-3, 1e-8, 64, 1.25, 1.25, 0, Some(1e-2), 1.0, 16),
             other => {
                 return Err(Error::config(format!(
                     "no training preset for `{other}`; presets exist for {}",
@@ -391,10 +406,17 @@ impl TrainConfig {
             },
         };
         if preset == "reward-norm" && reward != crate::env::RewardVariant::Norm {
-            return Err(Error::config(format!(
-                "preset `reward-norm` is the original algorithm on the fixed reward normalization (Fig. 3-5): use --env {}-norm",
-                spec.name
-            )));
+            return Err(Error::config(if spec.norm {
+                format!(
+                    "preset `reward-norm` is the original algorithm on the fixed reward normalization (Fig. 3-5): use --env {}-norm",
+                    spec.name
+                )
+            } else {
+                format!(
+                    "preset `reward-norm` is the original algorithm on a fixed reward normalization (Fig. 3-5), which {} has none of (a game's rewards are its outcome): use --preset original",
+                    spec.name
+                )
+            }));
         }
         search.simulations = Simulations::Fixed { n };
         search.beta = beta.unwrap_or(1e-3);
@@ -403,7 +425,7 @@ impl TrainConfig {
             search.q_norm = QNorm::None;
         }
         search.eta = eta;
-        Ok(TrainConfig {
+        let cfg = TrainConfig {
             env: env.to_string(),
             episode_limit: None,
             preset: preset.to_string(),
@@ -413,6 +435,7 @@ impl TrainConfig {
             train_every: 1,
             replay_size: 5000,
             value_target: ValueTarget::RootValue,
+            sampled_moves: 0,
             checkpoint_every: 50,
             checkpoint_every_s: default_checkpoint_seconds(),
             log_decisions_every: 10,
@@ -429,7 +452,35 @@ impl TrainConfig {
                 train_threads: 1,
             },
             search,
+        };
+        Ok(if crate::env::make(env)?.zero_sum() {
+            cfg.game_preset()
+        } else {
+            cfg
         })
+    }
+
+    /// What a two-player game's self-play changes in a preset: AlphaZero's value target z (the
+    /// game's outcome, from each mover's view: `Actor::value_targets`), exploring first moves
+    /// ([`TrainConfig::sampled_moves`]: 6 of tic-tac-toe's at most 9) and, where the search
+    /// preset has none, Dirichlet root noise (alpha 1: about 10 over the 5 legal moves of a
+    /// typical position, AlphaZero's rule of thumb), since every game starts from the same
+    /// position. Tic-tac-toe's run (the one game with a preset) is small: 8 actors training after
+    /// every 8 games on the last 2000 positions, for 2M simulations (seconds).
+    fn game_preset(mut self) -> Self {
+        self.value_target = ValueTarget::EpisodeReturn;
+        self.sampled_moves = 6;
+        self.actors = 8;
+        self.train_every = 8;
+        self.replay_size = 2000;
+        self.budget = Budget::Simulations(2_000_000);
+        if self.search.root_noise.is_none() && self.search.formula != Formula::Gumbel {
+            self.search.root_noise = Some(RootNoise {
+                alpha: 1.0,
+                fraction: 0.25,
+            });
+        }
+        self
     }
 
     /// Switches to adaptive n_MCTS (4-1) with this environment's Table A-1 values (cartpole, which
@@ -486,7 +537,14 @@ impl TrainConfig {
 
     /// Checks every value before any work starts.
     pub fn validate(&self) -> Result<()> {
-        crate::env::lookup(&self.env)?;
+        // Refuses what makes no sense for the environment (a game's `-norm` variant or episode
+        // limit: `env::make_with`).
+        crate::env::make_with(
+            &self.env,
+            crate::env::EnvOptions {
+                episode_limit: self.episode_limit,
+            },
+        )?;
         self.search.validate()?;
         if let Budget::Cost(c) = &self.budget {
             c.check()?;
@@ -638,6 +696,10 @@ impl std::fmt::Display for MemoryEstimate {
 }
 
 pub use crate::limits::human_bytes;
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
 
 fn default_checkpoint_seconds() -> f64 {
     30.0

@@ -1,6 +1,7 @@
 //! Playing a trained agent: the final network of a run folder with search, no training, every
 //! episode at once on its own tree; what `grove eval` prints.
 
+use super::actor::first_player_sign;
 use super::checkpoint::{self, Checkpoint};
 use super::config::TrainConfig;
 use super::{make_env, make_net};
@@ -21,7 +22,8 @@ fn start_seed(seed: u64, k: u64) -> u64 {
 }
 
 /// Plays `episodes` episodes with the trained network of `run_dir` (search + network, no training,
-/// c at the end of its schedule) and returns their returns.
+/// c at the end of its schedule) and returns their returns (a game's: its outcome from the first
+/// player's view, as `episodes.csv` records it).
 pub fn evaluate(run_dir: &Path, episodes: usize, seed: u64) -> Result<Vec<f64>> {
     let cfg = TrainConfig::read_run(run_dir)?;
     if episodes == 0 {
@@ -58,14 +60,19 @@ pub fn evaluate(run_dir: &Path, episodes: usize, seed: u64) -> Result<Vec<f64>> 
     planner.set_roots(&roots)?;
     let mut returns = vec![0.0f64; episodes];
     let mut done = vec![false; episodes];
-    for _ in 0..env.episode_limit() {
+    let zero_sum = env.zero_sum();
+    for step in 0..env.episode_limit() {
         crate::interrupt::check(|| "evaluation stopped before its episodes ended".into())?;
         planner.search()?;
         let actions = planner.results().action.clone();
         let tr = planner.advance(&actions)?;
         for k in 0..episodes {
             if !done[k] {
-                returns[k] += tr.rewards[k] as f64;
+                returns[k] += if zero_sum {
+                    first_player_sign(step) * tr.rewards[k] as f64
+                } else {
+                    tr.rewards[k] as f64
+                };
                 done[k] = tr.terminated[k];
             }
         }

@@ -479,8 +479,9 @@ impl Trainer {
     /// (terminated or at the episode limit) move it to `s.finished` and start the next.
     fn step_envs(&mut self, res: &Results, s: &mut Session) -> Result<()> {
         let b = self.cfg.actors;
-        let raw_rewards = self.raw_rewards(&res.action)?;
-        let step = self.searcher.advance(&res.action)?;
+        let actions = self.played_actions(res);
+        let raw_rewards = self.raw_rewards(&actions)?;
+        let step = self.searcher.advance(&actions)?;
         self.roots.copy_from_slice(&step.next_states);
         let (rewards, terminated) = (step.rewards.to_vec(), step.terminated.to_vec());
         let trimmed = step.trimmed.to_vec();
@@ -496,6 +497,42 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+
+    /// `[B]` the actions the actors play: the search's choices, except in an episode's first
+    /// `sampled_moves` decisions, where each actor draws its action from its pi_hat `[A]`
+    /// (uniform u from the stream (run seed, episode id), counter = decision; the first action
+    /// whose cumulative pi_hat exceeds u).
+    fn played_actions<'r>(&self, res: &'r Results) -> std::borrow::Cow<'r, [u32]> {
+        if self.cfg.sampled_moves == 0 {
+            return std::borrow::Cow::Borrowed(&res.action);
+        }
+        let a = self.env.num_actions();
+        let mut actions = res.action.clone();
+        for (t, (actor, played)) in self.actors.iter().zip(actions.iter_mut()).enumerate() {
+            let step = actor.steps();
+            if step >= self.cfg.sampled_moves {
+                continue;
+            }
+            let pi = &res.policy[t * a..(t + 1) * a];
+            let total: f32 = pi.iter().sum();
+            let u =
+                rng::uniform(self.cfg.seed ^ 0x5341_4d50, actor.episode_id, step as u64) * total;
+            let mut cum = 0.0f32;
+            // The last action with mass, where rounding leaves u above every partial sum.
+            let mut pick = pi.iter().rposition(|&p| p > 0.0);
+            for (k, &p) in pi.iter().enumerate() {
+                cum += p;
+                if p > 0.0 && u < cum {
+                    pick = Some(k);
+                    break;
+                }
+            }
+            if let Some(k) = pick {
+                *played = k as u32;
+            }
+        }
+        std::borrow::Cow::Owned(actions)
     }
 
     /// `[B]` the raw rewards of `actions` `[B]` from the current roots, for a `-norm` environment

@@ -180,4 +180,35 @@ mod tests {
         let e = bad.resolve("cartpole", "thesis").unwrap_err().to_string();
         assert!(e.contains("the config dict") && e.contains("bogus"), "{e}");
     }
+
+    /// A game's preset is self-play's, and what makes no sense for a game is refused by name.
+    #[test]
+    fn a_game_gets_self_play_settings_and_refuses_what_it_has_not() {
+        let cfg = Overrides::default().resolve("tictactoe", "grove").unwrap();
+        assert_eq!(cfg.value_target, super::super::ValueTarget::EpisodeReturn);
+        assert!(cfg.sampled_moves > 0 && cfg.search.root_noise.is_some());
+        let limited = Overrides {
+            episode_limit: Some(5),
+            ..Overrides::default()
+        };
+        let e = limited
+            .resolve("tictactoe", "grove")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("leave episode_limit unset"), "{e}");
+        let e = Overrides::default()
+            .resolve("tictactoe-norm", "grove")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no -norm reward variant"), "{e}");
+        let e = Overrides::default()
+            .resolve("tictactoe", "reward-norm")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--preset original"), "{e}");
+        // A single-player preset is the thesis's: no sampled moves.
+        let cartpole = Overrides::default().resolve("cartpole", "thesis").unwrap();
+        assert_eq!(cartpole.sampled_moves, 0);
+        assert!(!cartpole.to_toml().unwrap().contains("sampled_moves"));
+    }
 }

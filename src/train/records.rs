@@ -52,7 +52,10 @@ pub struct EpisodeRecord {
     pub wall_s: f64,
     /// Real environment steps of the run so far, this episode included.
     pub env_steps: u64,
-    /// The return in the rewards the agent trains on (for `-norm` environments, the normalized ones).
+    /// The return in the rewards the agent trains on (for `-norm` environments, the normalized
+    /// ones); for a two-player game ([`crate::BatchEnv::zero_sum`]), the game's outcome from the
+    /// first player's view, `sum_t (-1)^t r_t` (tic-tac-toe: +1 the first player won, -1 the
+    /// second, 0 a draw).
     pub ret: f64,
     /// Decisions (environment steps) in the episode.
     pub length: usize,
@@ -72,7 +75,8 @@ pub struct EpisodeRecord {
     /// Mean over the episode's decisions of the variance baseline R~_roll (4-1).
     pub mean_baseline: f64,
     /// The return in the environment's own rewards (Gymnasium's, or the racecar's distance): equal
-    /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale.
+    /// to `ret` except for `-norm` environments, so variants with other rewards compare on one scale
+    /// (a game's outcome, as `ret`).
     pub raw_return: f64,
     /// Where the run's wall-clock went since the previous row (see [`TimeSplit`]).
     pub time: TimeSplit,

@@ -7,101 +7,10 @@ use grove::forest::ILLEGAL;
 use grove::model::{EnvModel, TableModel};
 use grove::search::{Formula, SearchConfig, Simulations, TieBreak};
 use grove::{BatchEnv, Planner};
-use std::collections::HashMap;
 use std::sync::Arc;
 
-/// An independent tic-tac-toe: a board as 9 cells of 0 (empty), 1 (X), 2 (O) and the mover.
-#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
-struct Pos {
-    cells: [u8; 9],
-    mover: u8,
-}
-
-const LINES: [[usize; 3]; 8] = [
-    [0, 1, 2],
-    [3, 4, 5],
-    [6, 7, 8],
-    [0, 3, 6],
-    [1, 4, 7],
-    [2, 5, 8],
-    [0, 4, 8],
-    [2, 4, 6],
-];
-
-impl Pos {
-    fn start() -> Self {
-        Pos {
-            cells: [0; 9],
-            mover: 1,
-        }
-    }
-    fn won_by(&self) -> u8 {
-        for l in LINES {
-            let c = self.cells[l[0]];
-            if c != 0 && self.cells[l[1]] == c && self.cells[l[2]] == c {
-                return c;
-            }
-        }
-        0
-    }
-    fn over(&self) -> bool {
-        self.won_by() != 0 || self.cells.iter().all(|&c| c != 0)
-    }
-    fn moves(&self) -> Vec<usize> {
-        if self.over() {
-            return vec![];
-        }
-        (0..9).filter(|&k| self.cells[k] == 0).collect()
-    }
-    fn play(&self, k: usize) -> Pos {
-        let mut p = *self;
-        p.cells[k] = self.mover;
-        p.mover = 3 - self.mover;
-        p
-    }
-    /// grove's state layout: the X cells' bits, the O cells' bits, then the mover (+1 X).
-    fn state(&self) -> [f32; 3] {
-        let bits = |who: u8| {
-            (0..9)
-                .filter(|&k| self.cells[k] == who)
-                .map(|k| 1 << k)
-                .sum::<u32>()
-        };
-        [
-            bits(1) as f32,
-            bits(2) as f32,
-            if self.mover == 1 { 1.0 } else { -1.0 },
-        ]
-    }
-}
-
-/// Minimax value of every reachable position, from the view of the player to move (+1 win).
-fn solve(p: Pos, memo: &mut HashMap<Pos, i8>) -> i8 {
-    if let Some(&v) = memo.get(&p) {
-        return v;
-    }
-    let v = if p.won_by() != 0 {
-        -1 // the previous mover completed a line
-    } else if p.over() {
-        0
-    } else {
-        p.moves()
-            .into_iter()
-            .map(|k| -solve(p.play(k), memo))
-            .max()
-            .unwrap()
-    };
-    memo.insert(p, v);
-    v
-}
-
-fn reachable() -> (Vec<Pos>, HashMap<Pos, i8>) {
-    let mut memo = HashMap::new();
-    solve(Pos::start(), &mut memo);
-    let mut open: Vec<Pos> = memo.keys().copied().filter(|p| !p.over()).collect();
-    open.sort_by_key(|p| (p.cells, p.mover));
-    (open, memo)
-}
+mod common;
+use common::tictactoe::{Pos, preserves_value, reachable};
 
 #[test]
 fn the_solver_knows_tic_tac_toe() {
@@ -152,10 +61,8 @@ fn plays_perfectly(cfg: SearchConfig) {
         for (t, p) in chunk.iter().enumerate() {
             let a = r.action[t] as usize;
             assert!(p.moves().contains(&a), "illegal move {a} in {p:?}");
-            let best = memo[p];
-            let got = -memo[&p.play(a)];
-            if got < best {
-                wrong.push((*p, a, best, got));
+            if !preserves_value(&memo, p, a) {
+                wrong.push((*p, a, memo[p], -memo[&p.play(a)]));
             }
             for k in 0..9 {
                 if !p.moves().contains(&k) {

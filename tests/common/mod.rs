@@ -3,6 +3,8 @@
 
 use grove::{BatchEnv, RewardVariant};
 
+pub mod tictactoe;
+
 /// A finite MDP given by tables: state = `[node id]` (S = O = 1), `next[node][a]`, `reward[node][a]`,
 /// and `terminal[node]` (terminal on entering).
 #[derive(Clone, Debug)]

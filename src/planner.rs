@@ -364,7 +364,9 @@ impl Planner {
     /// The trees as arrays in mctx's `Tree` layout ([`crate::tree::TreeArrays`]), to look
     /// inside the last search (from the GPU: downloaded).
     pub fn tree(&self) -> Result<crate::tree::TreeArrays> {
-        Ok(crate::tree::TreeArrays::of(self.executor.forest()?.as_ref()))
+        Ok(crate::tree::TreeArrays::of(
+            self.executor.forest()?.as_ref(),
+        ))
     }
 
     /// Per-tree statistics.

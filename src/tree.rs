@@ -64,12 +64,7 @@ impl TreeArrays {
     /// The arrays of every tree of `forest`.
     pub fn of(forest: &Forest) -> TreeArrays {
         let shape = forest.shape();
-        let (b, cap, a, s) = (
-            shape.trees,
-            shape.capacity,
-            shape.actions,
-            shape.state_size,
-        );
+        let (b, cap, a, s) = (shape.trees, shape.capacity, shape.actions, shape.state_size);
         let n = forest::nodes_in_use(forest.next_free()).clamp(1, cap.max(1));
         let mut t = TreeArrays {
             trees: b,
@@ -147,7 +142,8 @@ impl TreeArrays {
     /// The arrays as one JSON object (every array flat, row-major, with the sizes beside them;
     /// -inf logits as null).
     pub fn to_json(&self) -> crate::error::Result<String> {
-        serde_json::to_string(self).map_err(|e| crate::error::Error::config(format!("tree JSON: {e}")))
+        serde_json::to_string(self)
+            .map_err(|e| crate::error::Error::config(format!("tree JSON: {e}")))
     }
 }
 
@@ -162,7 +158,8 @@ pub fn search_env(
     trees: usize,
     seed: u64,
 ) -> crate::error::Result<TreeArrays> {
-    let env: std::sync::Arc<dyn crate::env::BatchEnv> = std::sync::Arc::from(crate::env::make(env)?);
+    let env: std::sync::Arc<dyn crate::env::BatchEnv> =
+        std::sync::Arc::from(crate::env::make(env)?);
     let cfg = crate::search::SearchConfig {
         simulations: crate::search::Simulations::Fixed { n: simulations },
         seed,

@@ -1563,7 +1563,11 @@ fn a_learned_model_searches_on_the_device_as_on_the_cpu() {
             );
             for t in 0..b {
                 assert!(legal[t * 3 + r.1.action[t] as usize]);
-                assert_eq!(r.1.visits[t * 3 + t % 3], 0, "no visit to the masked action");
+                assert_eq!(
+                    r.1.visits[t * 3 + t % 3],
+                    0,
+                    "no visit to the masked action"
+                );
             }
             r
         };
@@ -1601,7 +1605,7 @@ fn root_masks_match_cpu() {
         let legal: Vec<bool> = (0..b * a)
             .map(|i| {
                 let (t, k) = (i / a, i % a);
-                k == t % a || grove::rng::mix64((t * 131 + k) as u64) % 3 != 0
+                k == t % a || !grove::rng::mix64((t * 131 + k) as u64).is_multiple_of(3)
             })
             .collect();
         for preset in ["grove", "gumbel", "muzero"] {
@@ -1610,14 +1614,19 @@ fn root_masks_match_cpu() {
                 ..SearchConfig::preset(preset).unwrap()
             };
             let keys: Vec<u64> = (0..b as u64).collect();
-            let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+            let [mut cpu, mut gpu] =
+                on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
             let c = cpu.plan_legal(&roots, &legal).unwrap().clone();
             let g = gpu.plan_legal(&roots, &legal).unwrap().clone();
             let what = format!("{} {preset} root masks", env.name());
             check_results(&rule, &c, &g, &what);
             for t in 0..b {
                 for k in (0..a).filter(|&k| !legal[t * a + k]) {
-                    assert_eq!(g.visits[t * a + k], 0, "{what}: tree {t} visited action {k}");
+                    assert_eq!(
+                        g.visits[t * a + k],
+                        0,
+                        "{what}: tree {t} visited action {k}"
+                    );
                 }
             }
             // A second search of the same roots keeps the mask.

@@ -12,13 +12,21 @@ fn table() -> TableModel {
     let h = |i: usize, k: u64| grove::rng::mix64(i as u64 * 7919 + k);
     TableModel {
         actions: a as u32 as usize,
-        next: (0..n_states * a).map(|i| (h(i, 1) % n_states as u64) as u32).collect(),
-        reward: (0..n_states * a).map(|i| (h(i, 2) % 100) as f32 / 100.0 - 0.5).collect(),
+        next: (0..n_states * a)
+            .map(|i| (h(i, 1) % n_states as u64) as u32)
+            .collect(),
+        reward: (0..n_states * a)
+            .map(|i| (h(i, 2) % 100) as f32 / 100.0 - 0.5)
+            .collect(),
         discount: (0..n_states * a)
             .map(|i| if h(i, 3) % 5 == 0 { 0.0 } else { -1.0 })
             .collect(),
-        logits: (0..n_states * a).map(|i| (h(i, 4) % 100) as f32 / 50.0).collect(),
-        value: (0..n_states).map(|i| (h(i, 5) % 100) as f32 / 100.0 - 0.5).collect(),
+        logits: (0..n_states * a)
+            .map(|i| (h(i, 4) % 100) as f32 / 50.0)
+            .collect(),
+        value: (0..n_states)
+            .map(|i| (h(i, 5) % 100) as f32 / 100.0 - 0.5)
+            .collect(),
         legal: vec![],
     }
 }
@@ -35,7 +43,9 @@ fn tree_arrays_hold_the_search_in_mctx_layout() {
     };
     let b = 4;
     let mut p = Planner::for_model(Box::new(table()), cfg, (0..b as u64).collect(), 1).unwrap();
-    let legal = [true, true, true, false, true, true, true, true, false, true, true, true];
+    let legal = [
+        true, true, true, false, true, true, true, true, false, true, true, true,
+    ];
     let r = p.plan_legal(&[0.0, 1.0, 2.0, 3.0], &legal).unwrap().clone();
     let t = p.tree().unwrap();
     let (nn, a) = (t.nodes, t.actions);
@@ -49,7 +59,10 @@ fn tree_arrays_hold_the_search_in_mctx_layout() {
         let visits: i32 = t.children_visits[root * a..(root + 1) * a].iter().sum();
         assert_eq!(visits, n as i32);
         for k in 0..a {
-            assert_eq!(t.children_visits[root * a + k] as u32, r.visits[tree * a + k]);
+            assert_eq!(
+                t.children_visits[root * a + k] as u32,
+                r.visits[tree * a + k]
+            );
             assert_eq!(t.root_invalid_actions[tree * a + k], !legal[tree * a + k]);
         }
         assert!((t.node_values[root] - r.root_value[tree]).abs() < 1e-5);
@@ -83,7 +96,10 @@ fn tree_arrays_hold_the_search_in_mctx_layout() {
                 t.children_discounts[parent * a + t.action_from_parent[g] as usize] == 0.0
             };
             let want = if terminal { 0.0 } else { 1.0 };
-            assert!((p - want).abs() < 1e-5, "tree {tree} node {node}: priors sum to {p}");
+            assert!(
+                (p - want).abs() < 1e-5,
+                "tree {tree} node {node}: priors sum to {p}"
+            );
         }
     }
     let json = t.to_json().unwrap();
@@ -94,7 +110,8 @@ fn tree_arrays_hold_the_search_in_mctx_layout() {
 /// An environment's trees export too (the state as the embedding).
 #[test]
 fn an_environment_search_exports_its_states() {
-    let env: std::sync::Arc<dyn grove::BatchEnv> = std::sync::Arc::from(env::make("cartpole").unwrap());
+    let env: std::sync::Arc<dyn grove::BatchEnv> =
+        std::sync::Arc::from(env::make("cartpole").unwrap());
     let cfg = SearchConfig {
         simulations: Simulations::Fixed { n: 8 },
         ..SearchConfig::preset("grove").unwrap()
@@ -117,7 +134,10 @@ fn grove_tree_writes_one_search_as_json() {
         assert_eq!(t.node_visits[tree * t.nodes], 17);
     }
     let v: serde_json::Value = serde_json::from_str(&t.to_json().unwrap()).unwrap();
-    assert_eq!(v["children_visits"].as_array().unwrap().len(), 3 * t.nodes * 3);
+    assert_eq!(
+        v["children_visits"].as_array().unwrap().len(),
+        3 * t.nodes * 3
+    );
     let e = grove::tree::search_env("nope", "grove", 8, &spec, 1, 0).unwrap_err();
     assert!(e.to_string().contains("valid names"), "{e}");
 }

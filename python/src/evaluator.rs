@@ -159,8 +159,13 @@ impl Evaluator for PyEvaluator {
             Input::Obs => leaves.obs,
             Input::States => leaves.states,
         };
-        Python::attach(|py| self.call(py, x, l, priors, values))
-            .map_err(|e| raised(&self.error, e, &format!("the Python evaluator `{}`", self.name)))
+        Python::attach(|py| self.call(py, x, l, priors, values)).map_err(|e| {
+            raised(
+                &self.error,
+                e,
+                &format!("the Python evaluator `{}`", self.name),
+            )
+        })
     }
 }
 

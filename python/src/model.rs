@@ -36,7 +36,11 @@ pub fn label(obj: &Bound<'_, PyAny>) -> String {
     obj.getattr("name")
         .and_then(|n| n.extract::<String>())
         .or_else(|_| obj.getattr("__qualname__").and_then(|n| n.extract()))
-        .or_else(|_| obj.get_type().getattr("__qualname__").and_then(|n| n.extract()))
+        .or_else(|_| {
+            obj.get_type()
+                .getattr("__qualname__")
+                .and_then(|n| n.extract())
+        })
         .unwrap_or_else(|_| "python".into())
 }
 
@@ -294,7 +298,10 @@ impl PySimulator {
         })
     }
 
-    fn call<T>(&self, f: impl FnOnce(Python<'_>, &Bound<'_, PyAny>) -> PyResult<T>) -> grove::Result<T> {
+    fn call<T>(
+        &self,
+        f: impl FnOnce(Python<'_>, &Bound<'_, PyAny>) -> PyResult<T>,
+    ) -> grove::Result<T> {
         check_stop()?;
         Python::attach(|py| f(py, self.obj.bind(py)))
             .map_err(|e| raised(&self.error, e, &format!("environment `{}`", self.name)))
@@ -337,9 +344,18 @@ impl Simulator for PySimulator {
         let (l, s) = (actions.len(), self.s);
         self.call(|py, obj| {
             let acts: Vec<i32> = actions.iter().map(|&k| k as i32).collect();
-            let res = obj.call_method1("step", (self.states(py, states)?, PyArray1::from_vec(py, acts)))?;
+            let res = obj.call_method1(
+                "step",
+                (self.states(py, states)?, PyArray1::from_vec(py, acts)),
+            )?;
             let who = format!("environment `{}`.step", self.name);
-            let items = outputs(&res, &who, "next_states [L, S], rewards [L], terminated [L]", 3, false)?;
+            let items = outputs(
+                &res,
+                &who,
+                "next_states [L, S], rewards [L], terminated [L]",
+                3,
+                false,
+            )?;
             arrays::copy_float_output(&items[0], "step next states", "[L, S]", &[l, s], next)?;
             arrays::copy_float_output(&items[1], "step rewards", "[L]", &[l], rewards)?;
             arrays::copy_bool_output(&items[2], "step terminated", "[L]", &[l], terminated)

@@ -327,8 +327,20 @@ impl Planner {
             priors: vec![0.0; b * a],
             values: vec![0.0; b],
         };
-        arrays::copy_float_output(&root.get_item(0)?, "root priors", "[B, A]", &[b, a], &mut rows.priors)?;
-        arrays::copy_float_output(&root.get_item(1)?, "root values", "[B]", &[b], &mut rows.values)?;
+        arrays::copy_float_output(
+            &root.get_item(0)?,
+            "root priors",
+            "[B, A]",
+            &[b, a],
+            &mut rows.priors,
+        )?;
+        arrays::copy_float_output(
+            &root.get_item(1)?,
+            "root values",
+            "[B]",
+            &[b],
+            &mut rows.values,
+        )?;
         Ok(rows)
     }
 
@@ -443,43 +455,45 @@ impl Planner {
             );
             let sim_name = grove::model::Simulator::name(&sim).to_string();
             let input = Input::parse(evaluator_input)?;
-            let (eval, mlp): (Box<dyn Evaluator>, Option<Mlp>) =
-                match choice.map(|c| c.extract::<String>()) {
-                    Some(Err(_)) => {
-                        let f = choice.expect("a callable");
-                        let cols = if input == Input::Obs { o } else { s };
-                        (python_evaluator(f, input, cols, a, &error)?, None)
-                    }
-                    name => {
-                        let name = match name {
-                            Some(Ok(n)) => n,
-                            _ if weights.is_some() => "mlp".into(),
-                            _ => "uniform".into(),
-                        };
-                        let spec = EvaluatorSpec {
-                            kind: name.parse().py_err()?,
-                            hidden,
-                            activation: activation.map(parse_activation).transpose().py_err()?,
-                            net_seed,
-                            weights: weights.clone(),
-                            rollout_depth,
-                        };
-                        match spec.kind {
-                            EvaluatorKind::Mlp => {
-                                let m = spec.mlp_for(o, a, &sim_name).py_err()?;
-                                (Box::new(Watched(Box::new(m.clone()))), Some(m))
-                            }
-                            EvaluatorKind::Uniform => {
-                                (Box::new(Watched(Box::new(grove::eval::UniformEvaluator))), None)
-                            }
-                            _ => {
-                                return Err(PyValueError::new_err(format!(
-                                    "evaluator `{name}` needs one of grove's environments; a Python                                      environment is searched with \"uniform\", \"mlp\" or a callable"
-                                )));
-                            }
+            let (eval, mlp): (Box<dyn Evaluator>, Option<Mlp>) = match choice
+                .map(|c| c.extract::<String>())
+            {
+                Some(Err(_)) => {
+                    let f = choice.expect("a callable");
+                    let cols = if input == Input::Obs { o } else { s };
+                    (python_evaluator(f, input, cols, a, &error)?, None)
+                }
+                name => {
+                    let name = match name {
+                        Some(Ok(n)) => n,
+                        _ if weights.is_some() => "mlp".into(),
+                        _ => "uniform".into(),
+                    };
+                    let spec = EvaluatorSpec {
+                        kind: name.parse().py_err()?,
+                        hidden,
+                        activation: activation.map(parse_activation).transpose().py_err()?,
+                        net_seed,
+                        weights: weights.clone(),
+                        rollout_depth,
+                    };
+                    match spec.kind {
+                        EvaluatorKind::Mlp => {
+                            let m = spec.mlp_for(o, a, &sim_name).py_err()?;
+                            (Box::new(Watched(Box::new(m.clone()))), Some(m))
+                        }
+                        EvaluatorKind::Uniform => (
+                            Box::new(Watched(Box::new(grove::eval::UniformEvaluator))),
+                            None,
+                        ),
+                        _ => {
+                            return Err(PyValueError::new_err(format!(
+                                "evaluator `{name}` needs one of grove's environments; a Python                                      environment is searched with \"uniform\", \"mlp\" or a callable"
+                            )));
                         }
                     }
-                };
+                }
+            };
             let eval_name = eval.name().to_string();
             let model = grove::model::EnvModel::with_simulator(Box::new(sim), eval);
             return built.finish(py, Box::new(model), (sim_name, eval_name), mlp, None, o);
@@ -658,10 +672,20 @@ impl Planner {
         let (b, n, a, s) = (t.trees, t.nodes, t.actions, t.state_size);
         let out = PyDict::new(py);
         let put = |name: &str, arr: Bound<'py, PyAny>| out.set_item(name, arr);
-        let shaped = |v: Bound<'py, PyAny>, dims: &[usize]| v.call_method1("reshape", (dims.to_vec(),));
-        put("node_visits", shaped(arrays::vec1(py, t.node_visits), &[b, n])?)?;
-        put("raw_values", shaped(arrays::vec1(py, t.raw_values), &[b, n])?)?;
-        put("node_values", shaped(arrays::vec1(py, t.node_values), &[b, n])?)?;
+        let shaped =
+            |v: Bound<'py, PyAny>, dims: &[usize]| v.call_method1("reshape", (dims.to_vec(),));
+        put(
+            "node_visits",
+            shaped(arrays::vec1(py, t.node_visits), &[b, n])?,
+        )?;
+        put(
+            "raw_values",
+            shaped(arrays::vec1(py, t.raw_values), &[b, n])?,
+        )?;
+        put(
+            "node_values",
+            shaped(arrays::vec1(py, t.node_values), &[b, n])?,
+        )?;
         put("parents", shaped(arrays::vec1(py, t.parents), &[b, n])?)?;
         put(
             "action_from_parent",
@@ -678,10 +702,22 @@ impl Planner {
         for (name, v) in edges {
             put(name, shaped(arrays::vec1(py, v), &[b, n, a])?)?;
         }
-        put("children_index", shaped(arrays::vec1(py, t.children_index), &[b, n, a])?)?;
-        put("children_visits", shaped(arrays::vec1(py, t.children_visits), &[b, n, a])?)?;
-        put("children_legal", shaped(arrays::vec1(py, t.children_legal), &[b, n, a])?)?;
-        put("embeddings", shaped(arrays::vec1(py, t.embeddings), &[b, n, s])?)?;
+        put(
+            "children_index",
+            shaped(arrays::vec1(py, t.children_index), &[b, n, a])?,
+        )?;
+        put(
+            "children_visits",
+            shaped(arrays::vec1(py, t.children_visits), &[b, n, a])?,
+        )?;
+        put(
+            "children_legal",
+            shaped(arrays::vec1(py, t.children_legal), &[b, n, a])?,
+        )?;
+        put(
+            "embeddings",
+            shaped(arrays::vec1(py, t.embeddings), &[b, n, s])?,
+        )?;
         put(
             "root_invalid_actions",
             shaped(arrays::vec1(py, t.root_invalid_actions), &[b, a])?,

@@ -286,11 +286,13 @@ fn run(cli: Cli) -> grove::Result<()> {
                 weights,
                 ..grove::eval::EvaluatorSpec::new(evaluator.parse()?)
             };
-            let json = grove::tree::search_env(&env, &preset, sims, &spec, trees, seed)?.to_json()?;
+            let json =
+                grove::tree::search_env(&env, &preset, sims, &spec, trees, seed)?.to_json()?;
             if out.as_os_str() == "-" {
                 println!("{json}");
             } else {
-                std::fs::write(&out, json).map_err(|e| grove::Error::io(out.display().to_string(), e))?;
+                std::fs::write(&out, json)
+                    .map_err(|e| grove::Error::io(out.display().to_string(), e))?;
                 println!("wrote {}", out.display());
             }
             Ok(())

@@ -42,11 +42,7 @@ pub(super) fn model_on_host(
     gamma: f32,
     root_legal: Option<&[bool]>,
 ) -> Result<()> {
-    let (b, a, s) = (
-        bufs.shape.trees,
-        bufs.shape.actions,
-        bufs.shape.state_size,
-    );
+    let (b, a, s) = (bufs.shape.trees, bufs.shape.actions, bufs.shape.state_size);
     let enc = ctx.device.create_command_encoder(&Default::default());
     let data = ctx.submit_and_read(enc, &[&bufs.trees, &bufs.leaf_state])?;
     let dev: &[TreeGpu] = bytemuck::cast_slice(&data[0]);

@@ -18,9 +18,9 @@
 //! reuse then keeps what fits, counted as trimmed), and the uniform search's dispatches of at most
 //! [`sim_chunk`] simulations; `CapacityBound` applies both to one executor.
 
+use super::choices::Problem;
 use super::device::GpuContext;
 use super::layout::{MLP_HIDDEN_MAX, MLP_OUTPUTS_MAX, MLP_ROWS_HIDDEN_MAX, Params, SIM_CHUNK};
-use super::choices::Problem;
 use crate::error::{Error, Result};
 use crate::search::{Baseline, SearchConfig, Simulations};
 

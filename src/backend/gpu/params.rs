@@ -186,8 +186,11 @@ mod tests {
             actions: 2,
             activation: Activation::Tanh,
         };
-        let p = Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(4))).unwrap();
+        let p =
+            Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(4))).unwrap();
         assert_eq!((p.hidden, p.activation), (16, code::ACT_TANH));
-        assert!(Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(5))).is_err());
+        assert!(
+            Params::for_search(&cfg, &Problem::of_env(env.as_ref()), shape, Some(mlp(5))).is_err()
+        );
     }
 }

@@ -284,3 +284,31 @@ def test_model_planner_on_the_gpu_matches_the_cpu():
             pytest.skip(str(e))
         got[backend] = p.plan(roots).visit_counts
     assert (got["cpu"] == got["gpu"]).all()
+
+
+def test_ctrl_c_inside_a_model_stops_the_search(sigint_raises):
+    """SIGINT while a Python model runs: KeyboardInterrupt soon after (the search stops at its
+    next wave), and the planner plans again after it."""
+    import signal
+    import threading
+    import time
+
+    class Slow:
+        def root(self, s):
+            return np.zeros((len(s), 2), np.float32), np.zeros(len(s), np.float32)
+
+        def recurrent(self, s, a):
+            time.sleep(0.01)
+            l = len(a)
+            return s, np.zeros(l, np.float32), np.ones(l, np.float32), np.zeros((l, 2), np.float32), np.zeros(l, np.float32)
+
+    p = grove.Planner(model=Slow(), preset="muzero", trees=4, simulations=2000, state_size=1, actions=2)
+    timer = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        p.plan(np.zeros((4, 1), np.float32))
+    timer.join()
+    assert time.perf_counter() - t0 < 3.0
+    small = grove.Planner(model=Slow(), preset="muzero", trees=4, simulations=3, state_size=1, actions=2)
+    assert small.plan(np.zeros((4, 1), np.float32)).visit_counts.sum() == 12

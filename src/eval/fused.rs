@@ -276,8 +276,25 @@ fn chunk_forward(
         &w.bh,
         par,
     );
-    for ((row, p), v) in s
-        .out
+    #[cfg(target_arch = "x86_64")]
+    if fma_cpu() {
+        // SAFETY: the CPU has AVX2 and FMA (checked).
+        return unsafe { heads_fma(&s.out, a, priors, values, policy) };
+    }
+    heads(&s.out, a, priors, values, policy)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn heads_fma(out: &[f32], a: usize, priors: &mut [f32], values: &mut [f32], policy: bool) {
+    heads(out, a, priors, values, policy)
+}
+
+/// The heads' rows `out [R, A + 1]` into priors `[R, A]` (softmax where `policy`, else the
+/// logits) and values `[R]`.
+#[inline(always)]
+fn heads(out: &[f32], a: usize, priors: &mut [f32], values: &mut [f32], policy: bool) {
+    for ((row, p), v) in out
         .chunks_exact(a + 1)
         .zip(priors.chunks_exact_mut(a))
         .zip(values.iter_mut())
@@ -362,8 +379,35 @@ pub(super) fn matmul(
     }
 }
 
-/// `v = act(v)` in place, vectorized.
+/// The CPU fuses multiply-adds (x86-64 AVX2 with FMA; every aarch64): the kernels written with
+/// `mul_add` then run compiled for it, whatever the build's target (the portable wheel's is the
+/// x86-64 baseline, where `mul_add` is a libm call). Results are the same bits either way.
+#[inline(always)]
+pub(super) fn fma_cpu() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
+}
+
+/// `v = act(v)` in place, vectorized (with FMA where the CPU has it, [`fma_cpu`]).
 pub(super) fn activate(act: Activation, v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if fma_cpu() {
+        // SAFETY: the CPU has AVX2 and FMA (checked).
+        return unsafe { activate_fma(act, v) };
+    }
+    activate_body(act, v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn activate_fma(act: Activation, v: &mut [f32]) {
+    activate_body(act, v)
+}
+
+#[inline(always)]
+fn activate_body(act: Activation, v: &mut [f32]) {
     match act {
         Activation::Elu => v.iter_mut().for_each(|x| {
             // ELU(x) = x for x > 0, exp(x) - 1 otherwise (alpha = 1).
@@ -383,6 +427,7 @@ pub(super) fn activate(act: Activation, v: &mut [f32]) {
 }
 
 /// softmax over one row, shifted by its max so every exp argument is <= 0.
+#[inline(always)]
 fn softmax(logits: &[f32], p: &mut [f32]) {
     let m = logits.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
     let mut sum = 0.0;

@@ -132,6 +132,33 @@ impl FusedTrainer {
         pi_target: &[f32],
         v_target: &[f32],
     ) -> Result<Loss> {
+        #[cfg(target_arch = "x86_64")]
+        if super::fused::fma_cpu() {
+            // SAFETY: the CPU has AVX2 and FMA (checked).
+            return unsafe { self.loss_and_grads_fma(obs, pi_target, v_target) };
+        }
+        self.loss_and_grads_body(obs, pi_target, v_target)
+    }
+
+    /// [`FusedTrainer::loss_and_grads`] compiled with FMA (its dot products are `mul_add`s).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn loss_and_grads_fma(
+        &mut self,
+        obs: &[f32],
+        pi_target: &[f32],
+        v_target: &[f32],
+    ) -> Result<Loss> {
+        self.loss_and_grads_body(obs, pi_target, v_target)
+    }
+
+    #[inline(always)]
+    fn loss_and_grads_body(
+        &mut self,
+        obs: &[f32],
+        pi_target: &[f32],
+        v_target: &[f32],
+    ) -> Result<Loss> {
         let MlpShape {
             obs: o,
             hidden: h,
@@ -322,7 +349,7 @@ fn activation_grad(act: Activation, z: &[f32], a: &[f32], d: &mut [f32]) {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn dot(x: &[f32], y: &[f32]) -> f32 {
     // Eight partial sums, so the loop vectorizes without reassociating one long chain.
     let mut acc = [0.0f32; 8];
@@ -342,7 +369,7 @@ fn dot(x: &[f32], y: &[f32]) -> f32 {
 }
 
 /// `y += alpha x`.
-#[inline]
+#[inline(always)]
 fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
     for (y, &x) in y.iter_mut().zip(x) {
         *y = alpha.mul_add(x, *y);

@@ -411,6 +411,20 @@ impl Planner {
         Ok(())
     }
 
+    /// Starts the planner over as if it had just been made with `seed` as its search seed
+    /// (`SearchConfig::seed`): every tree's statistics afresh (decision counts, normalizers,
+    /// variance baselines, budgets) and the next search from fresh roots, without allocating the
+    /// forest again. What a caller that plans a new batch per call with a new random key (mctx's
+    /// interface, `grove.mctx`) needs to reuse one planner.
+    pub fn restart(&mut self, seed: u64) {
+        self.config.seed = seed;
+        self.executor.set_seed(seed);
+        let keys: Vec<u64> = self.stats.trees.iter().map(|t| t.key).collect();
+        self.stats = ForestStats::new(keys, self.shape.actions, &self.config);
+        self.roots_set = false;
+        self.root_legal = None;
+    }
+
     /// Gives every tree its own simulations per search (`[B]`): `budgets[t]` replaces the config's
     /// n_MCTS (or n_base when adaptive) for tree t from the next search on; 0 gives the tree the
     /// config's back. A growing forest (`capacity = 0`) grows to hold the largest budget; a fixed

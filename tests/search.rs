@@ -699,3 +699,40 @@ fn a_growing_forest_stops_at_the_executors_largest_capacity() {
     assert_eq!(fixed.grown_capacity(40, 38, 16, usize::MAX), None);
     assert_eq!(fixed.kept_max_within(40, usize::MAX), 24);
 }
+
+/// `Planner::restart(seed)` makes a used planner search as a new one made with that seed (root
+/// noise and tie-breaks included), without allocating again.
+#[test]
+fn a_restarted_planner_searches_as_a_new_one() {
+    use grove::search::{RootNoise, SearchConfig, Simulations};
+    let env: std::sync::Arc<dyn grove::BatchEnv> =
+        std::sync::Arc::from(grove::env::make("acrobot").unwrap());
+    let cfg = |seed| SearchConfig {
+        simulations: Simulations::Fixed { n: 24 },
+        root_noise: Some(RootNoise {
+            alpha: 0.3,
+            fraction: 0.5,
+        }),
+        seed,
+        ..SearchConfig::preset("grove").unwrap()
+    };
+    let mut roots = vec![0.0; 8 * env.state_size()];
+    env.reset(3, &mut roots).unwrap();
+    let uniform = || Box::new(grove::eval::UniformEvaluator);
+    let mut used = grove::Planner::new(env.clone(), uniform(), cfg(1), 8).unwrap();
+    for _ in 0..3 {
+        used.plan(&roots).unwrap();
+    }
+    used.restart(9);
+    let again = used.plan(&roots).unwrap().clone();
+    let mut fresh = grove::Planner::new(env.clone(), uniform(), cfg(9), 8).unwrap();
+    let want = fresh.plan(&roots).unwrap().clone();
+    assert_eq!(again.visits, want.visits);
+    assert_eq!(again.action, want.action);
+    let mut other = grove::Planner::new(env, uniform(), cfg(1), 8).unwrap();
+    assert_ne!(
+        other.plan(&roots).unwrap().visits,
+        want.visits,
+        "the seed matters here"
+    );
+}

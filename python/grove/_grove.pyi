@@ -160,6 +160,8 @@ class Planner:
         """Takes actions [B]; tree reuse keeps the chosen subtrees; masked trees restart."""
     def set_roots(self, states: npt.ArrayLike, mask: Optional[npt.ArrayLike] = None) -> None:
         """Fresh roots from states float32 [B, S] (only where ``mask`` is true, if given)."""
+    def restart(self, seed: int) -> None:
+        """Start over as a new planner made with ``seed`` (the forest stays allocated)."""
     def set_budgets(self, budgets: npt.ArrayLike) -> None:
         """Each tree's own simulations per search, integers [B] (0: the planner's)."""
     def load_weights(self, path: PathLike) -> None:

@@ -27,6 +27,7 @@ JAX array). What still differs from mctx, and why:
 from __future__ import annotations
 
 import functools
+import json
 from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
@@ -168,14 +169,17 @@ def _seed(rng_key) -> int:
 
 
 class _Recurrent:
-    """``recurrent_fn`` as a grove model: rows are trees' embeddings, flat."""
+    """``recurrent_fn`` as a grove model: rows are trees' embeddings, flat. One per kept planner;
+    each call binds its own ``recurrent_fn``, ``params``, key and embedding shape."""
 
-    def __init__(self, recurrent_fn: Callable, params, seed: int, shape: tuple, name: str):
+    def __init__(self, name: str):
+        self.name = name
+
+    def bind(self, recurrent_fn: Callable, params, seed: int, shape: tuple):
         self.recurrent_fn = recurrent_fn
         self.params = params
         self.rng = np.random.default_rng(seed)
         self.shape = shape
-        self.name = name
 
     def recurrent(self, states: np.ndarray, actions: np.ndarray):
         l = states.shape[0]
@@ -190,6 +194,39 @@ class _Recurrent:
             np.asarray(out.prior_logits, dtype=np.float32),
             np.asarray(out.value, dtype=np.float32),
         )
+
+
+def _make(preset, b, a, s, num_simulations, cfg, name):
+    model = _Recurrent(name)
+    planner = _grove.Planner(
+        None,
+        preset,
+        trees=b,
+        simulations=int(num_simulations),
+        model=model,
+        state_size=s,
+        actions=a,
+        logits=True,
+        config=cfg,
+        threads=0,
+    )
+    return model, planner
+
+
+# Planners kept between calls, by everything they are made with but the seed and the callback
+# (a planner allocates its forest and thread pool once; mctx's jit compiles once per shape).
+_PLANNERS: dict = {}
+_KEEP = 8
+
+
+def _planner(key: tuple, make: Callable):
+    p = _PLANNERS.pop(key, None)
+    if p is None:
+        p = make()
+        while len(_PLANNERS) >= _KEEP:
+            _PLANNERS.pop(next(iter(_PLANNERS)))
+    _PLANNERS[key] = p  # most recently used last
+    return p
 
 
 def _search(params, rng_key, root: RootFnOutput, recurrent_fn, num_simulations, invalid_actions,
@@ -209,20 +246,11 @@ def _search(params, rng_key, root: RootFnOutput, recurrent_fn, num_simulations, 
     cfg = dict(config)
     cfg.update({"gamma": 1.0, "tree_reuse": False, "max_depth": int(max_depth or num_simulations + 1)})
     name = getattr(recurrent_fn, "__qualname__", "recurrent_fn")
-    model = _Recurrent(recurrent_fn, params, seed, shape, name)
-    planner = _grove.Planner(
-        None,
-        preset,
-        trees=b,
-        simulations=int(num_simulations),
-        model=model,
-        state_size=states.shape[1],
-        actions=a,
-        logits=True,
-        seed=seed,
-        config=cfg,
-        threads=0,
-    )
+    s = states.shape[1]
+    key = (preset, b, a, s, int(num_simulations), json.dumps(cfg, sort_keys=True))
+    model, planner = _planner(key, lambda: _make(preset, b, a, s, num_simulations, cfg, name))
+    model.bind(recurrent_fn, params, seed, shape)
+    planner.restart(seed)
     legal = None if invalid_actions is None else ~np.asarray(invalid_actions, dtype=bool)
     result = planner.plan(states, legal=legal, root=(logits, value))
     tree = SearchTree(planner.tree(), shape)
@@ -271,7 +299,10 @@ def muzero_policy(
         logits -= logits.max(axis=-1, keepdims=True)
         p = np.exp(logits)
         p /= p.sum(axis=-1, keepdims=True)
-        action = np.array([rng.choice(len(row), p=row) for row in p], dtype=np.int32)
+        # One uniform draw per tree against the rows' cumulative sums (inverse CDF).
+        u = rng.random((len(p), 1))
+        action = np.minimum((np.cumsum(p, axis=-1) < u).sum(axis=-1), p.shape[1] - 1)
+        action = action.astype(np.int32)
     return PolicyOutput(action=action, action_weights=weights, search_tree=tree)
 
 

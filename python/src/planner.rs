@@ -817,6 +817,16 @@ impl Planner {
         .py_err()
     }
 
+    /// restart(seed)
+    ///
+    /// Starts the planner over as if it had just been made with ``seed``: every tree's
+    /// statistics afresh (decision counts, normalizers, budgets) and the next ``plan`` needs
+    /// states; the forest is kept allocated (``grove.mctx`` reuses one planner this way).
+    fn restart(&self, seed: u64) -> PyResult<()> {
+        self.lock()?.planner.restart(seed);
+        Ok(())
+    }
+
     /// set_budgets(budgets)
     ///
     /// Gives every tree its own simulations per search: ``budgets`` (integers ``[B]``) replaces

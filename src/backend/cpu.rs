@@ -171,6 +171,10 @@ impl Executor for CpuExecutor {
         Ok(())
     }
 
+    fn set_seed(&mut self, seed: u64) {
+        self.config.seed = seed;
+    }
+
     fn set_profiling(&mut self, on: bool) {
         self.backend.set_profiling(on);
     }

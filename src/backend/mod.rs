@@ -70,6 +70,10 @@ pub trait Executor: Send {
     /// [`Executor::nodes_in_use`]), its nodes kept: how a forest with `capacity = 0` grows.
     fn set_capacity(&mut self, capacity: usize) -> Result<()>;
 
+    /// Replaces the search's seed (`SearchConfig::seed`: tie-breaks, root noise, Gumbel noise)
+    /// from the next search on.
+    fn set_seed(&mut self, seed: u64);
+
     /// Turns phase timing on (from zero) or off.
     fn set_profiling(&mut self, on: bool);
 

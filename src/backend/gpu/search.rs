@@ -593,6 +593,10 @@ impl Executor for GpuExecutor {
         self.rebuild(&forest)
     }
 
+    fn set_seed(&mut self, seed: u64) {
+        self.cfg.seed = seed;
+    }
+
     /// A profiled search submits each kernel on its own and waits for it, so it runs slower than
     /// an unprofiled one (one submission per search).
     fn set_profiling(&mut self, on: bool) {

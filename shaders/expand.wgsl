@@ -43,21 +43,28 @@ fn expand_tree(t: u32) {
     }
     let g = node_at(t, trees[t].leaf_node);
     let step = env_step(node_state(g), trees[t].leaf_action);
-    store_step(t, step, transition_discount(step.done));
+    let c = store_step(t, step.reward, step.done, transition_discount(step.done));
+    if c >= 0 {
+        let gc = node_at(t, u32(c));
+        for (var k = 0u; k < P.s; k++) {
+            state[state_at(gc, k)] = step.next[k];
+        }
+    }
     for (var k = 0u; k < P.s; k++) {
         leaf_state[t * P.s + k] = step.next[k];
     }
     store_obs(t, step.next);
 }
 
-// Stores tree t's expanded step (its leaf edge (node, a) to s' with reward r, done, discount d):
-// reward[node, a] = r; a child at next_free when the tree has room (else overflow += 1 and no
-// node is stored); the leaf's reward, done, discount and leaf_eval = !done.
-fn store_step(t: u32, step: Step, d: f32) {
+// Stores tree t's expanded step but its state (its leaf edge (node, a) with reward r, done,
+// discount d): reward[node, a] = r; a child at next_free when the tree has room (else
+// overflow += 1 and no node is stored); the leaf's reward, done, discount and leaf_eval = !done.
+// Returns the child's index in the tree, -1 when none; the caller stores its state.
+fn store_step(t: u32, r: f32, done: bool, d: f32) -> i32 {
     let node = trees[t].leaf_node;
     let a = trees[t].leaf_action;
     let g = node_at(t, node);
-    reward[edge_at(g, a)] = step.reward;
+    reward[edge_at(g, a)] = r;
     let fresh = next_free[t];
     if fresh < P.n {
         next_free[t] = fresh + 1u;
@@ -65,19 +72,17 @@ fn store_step(t: u32, step: Step, d: f32) {
         parent[c] = i32(node);
         action_from_parent[c] = a;
         child[edge_at(g, a)] = i32(fresh);
-        for (var k = 0u; k < P.s; k++) {
-            state[state_at(c, k)] = step.next[k];
-        }
-        terminal[c] = u32(step.done);
+        terminal[c] = u32(done);
         discount[c] = d;
         trees[t].leaf_child = i32(fresh);
     } else {
         trees[t].overflow += 1u;
     }
-    trees[t].leaf_done = u32(step.done);
-    trees[t].leaf_reward = step.reward;
+    trees[t].leaf_done = u32(done);
+    trees[t].leaf_reward = r;
     trees[t].leaf_discount = d;
-    trees[t].leaf_eval = u32(!step.done);
+    trees[t].leaf_eval = u32(!done);
+    return trees[t].leaf_child;
 }
 
 @compute @workgroup_size(WORKGROUP)
@@ -92,9 +97,10 @@ fn model_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     let expanding = trees[t].running != 0u && trees[t].leaf_kind == KIND_EXPAND;
     trees[t].leaf_eval = u32(expanding);
     if expanding {
-        let s = node_state(node_at(t, trees[t].leaf_node));
+        // Element by element (not through `State`): a model's state may pass S_MAX.
+        let g = node_at(t, trees[t].leaf_node);
         for (var k = 0u; k < P.s; k++) {
-            leaf_state[t * P.s + k] = s[k];
+            leaf_state[t * P.s + k] = state[state_at(g, k)];
         }
     }
 }
@@ -106,14 +112,14 @@ fn expand_model(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= P.b || trees[t].leaf_eval == 0u {
         return;
     }
-    var step: Step;
-    for (var k = 0u; k < P.s; k++) {
-        step.next[k] = leaf_state[t * P.s + k];
-    }
-    step.reward = host_reward[t];
     let d = host_discount[t];
-    step.done = d == 0.0;
-    store_step(t, step, d);
+    let c = store_step(t, host_reward[t], d == 0.0, d);
+    if c >= 0 {
+        let gc = node_at(t, u32(c));
+        for (var k = 0u; k < P.s; k++) {
+            state[state_at(gc, k)] = leaf_state[t * P.s + k];
+        }
+    }
 }
 
 @compute @workgroup_size(WORKGROUP)
@@ -125,11 +131,13 @@ fn root_prepare(@builtin(global_invocation_id) gid: vec3<u32>,
     }
     let g = node_at(t, 0u);
     if node_visits[g] == 0u {
-        let s = node_state(g);
-        store_obs(t, s);
-        // The root state too, for a host evaluator that reads states (a rollout).
+        if P.host_model == 0u {
+            store_obs(t, node_state(g));
+        }
+        // The root state too, for a host evaluator that reads states (a rollout) and a model on
+        // the host (element by element: a model's state may pass S_MAX).
         for (var k = 0u; k < P.s; k++) {
-            leaf_state[t * P.s + k] = s[k];
+            leaf_state[t * P.s + k] = state[state_at(g, k)];
         }
         trees[t].leaf_eval = 1u;
     } else {

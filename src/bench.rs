@@ -138,11 +138,6 @@ impl BenchSpec {
         if self.repeats == 0 {
             return Err(Error::config("--repeats must be at least 1"));
         }
-        if self.nets.contains(&NetKind::MuZero) && self.backends.contains(&BackendChoice::Gpu) {
-            return Err(Error::config(
-                "--net muzero runs on the CPU executor only: use --backend cpu",
-            ));
-        }
         if self.nets.iter().any(|n| *n != NetKind::Uniform) && self.hidden == 0 {
             return Err(Error::config("--hidden must be at least 1"));
         }

@@ -1526,9 +1526,10 @@ fn a_learned_model_searches_on_the_device_as_on_the_cpu() {
         return;
     };
     let rule = Parity::of(&ctx);
+    // E = 16 > S_MAX: the device only copies a model's states.
     let shape = MuZeroShape {
         obs: 4,
-        embedding: 8,
+        embedding: 16,
         hidden: 32,
         actions: 3,
         discount: 1.0,

@@ -109,15 +109,8 @@ impl GpuExecutor {
         cfg: SearchConfig,
         trees: usize,
     ) -> Result<Self> {
+        // Any S: the device only copies a model's states (`model_prepare`, `expand_model`).
         let problem = Problem::of_model(model);
-        if problem.state_size > code::S_MAX {
-            return Err(Error::config(format!(
-                "model `{}` has S = {}; the GPU backend allows at most {} state values (search it on the CPU)",
-                problem.name,
-                problem.state_size,
-                code::S_MAX
-            )));
-        }
         let glue = super::envs::host_model_glue();
         let kernels = super::pipelines::Kernel::MODEL.to_vec();
         Self::build(

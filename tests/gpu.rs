@@ -1516,6 +1516,71 @@ fn table_models_search_on_the_device_as_on_the_cpu() {
     }
 }
 
+/// A model with legal-action masks at every node (a hashed two-player table whose states each
+/// forbid some actions) on the device against the CPU, for every tree policy.
+#[test]
+fn a_model_masked_at_every_node_searches_on_the_device_as_on_the_cpu() {
+    use grove::model::TableModel;
+    let Some(ctx) = context() else {
+        return;
+    };
+    let rule = Parity::of(&ctx);
+    let (k, a) = (12usize, 4usize);
+    let h = |i: usize, salt: u64| grove::rng::mix64(i as u64 * 131 + salt);
+    let table = TableModel {
+        actions: a,
+        next: (0..k * a).map(|i| (h(i, 1) % k as u64) as u32).collect(),
+        reward: (0..k * a)
+            .map(|i| (h(i, 2) % 200) as f32 / 100.0 - 1.0)
+            .collect(),
+        discount: (0..k * a)
+            .map(|i| if h(i, 3) % 7 == 0 { 0.0 } else { -1.0 })
+            .collect(),
+        logits: (0..k * a).map(|i| (h(i, 4) % 100) as f32 / 40.0).collect(),
+        value: (0..k)
+            .map(|i| (h(i, 5) % 200) as f32 / 100.0 - 1.0)
+            .collect(),
+        // Action (state mod A) is illegal in every state; the others are legal.
+        legal: (0..k * a).map(|i| i % a != (i / a) % a).collect(),
+    };
+    let b = 48;
+    let roots: Vec<f32> = (0..b).map(|t| (t % k) as f32).collect();
+    for preset in ["muzero", "gumbel", "uct", "grove"] {
+        let cfg = SearchConfig {
+            simulations: Simulations::Fixed { n: 32 },
+            tree_reuse: false,
+            root_noise: None,
+            ..SearchConfig::preset(preset).unwrap()
+        };
+        let [mut cpu, mut gpu] = model_on_both(&ctx, || Box::new(table.clone()), &cfg, b);
+        let c = cpu.plan(&roots).unwrap().clone();
+        let g = gpu.plan(&roots).unwrap().clone();
+        check_results(&rule, &c, &g, &format!("masked table {preset}"));
+        let f = gpu.forest().unwrap();
+        let n = f.shape().capacity;
+        for t in 0..b {
+            assert_eq!(
+                g.visits[t * a + t % k % a],
+                0,
+                "{preset}: tree {t} visited its root's illegal action"
+            );
+            // Every expanded node's illegal edge is marked and never visited.
+            for node in 0..f.next_free()[t] as usize {
+                let s = f.state()[(t * n + node) * 1] as usize;
+                let e = (t * n + node) * a + s % a;
+                if f.node_visits()[t * n + node] > 0 && f.terminal()[t * n + node] == 0 {
+                    assert_eq!(
+                        f.child()[e],
+                        grove::forest::ILLEGAL,
+                        "{preset}: tree {t} node {node}"
+                    );
+                    assert_eq!(f.edge_visits()[e], 0);
+                }
+            }
+        }
+    }
+}
+
 /// The candle MuZero model (representation, dynamics, prediction) searched with the trees on the
 /// device and the model on the host, against the CPU executor, over three decisions from new
 /// roots, with a root mask on the last.

@@ -207,19 +207,34 @@ impl Built<'_> {
         self,
         py: Python<'_>,
         model: Box<dyn grove::model::Model>,
-        (env_name, evaluator_name): (String, String),
+        names: (String, String),
         mlp: Option<Mlp>,
         root_stash: Option<RootStash>,
         obs: usize,
     ) -> PyResult<Planner> {
         let (a, s) = (model.num_actions(), model.state_size());
-        let config_json = serde_json::to_string(self.cfg)
-            .map_err(|e| PyValueError::new_err(format!("search config: {e}")))?;
         let (cfg, keys, backend) = (self.cfg.clone(), self.keys.to_vec(), self.backend.clone());
         let threads = self.threads;
-        let planner = py
-            .detach(|| grove::Planner::for_model_on(backend, model, cfg, keys, threads))
-            .py_err()?;
+        let make = move || grove::Planner::for_model_on(backend, model, cfg, keys, threads);
+        let shape = (a, s, obs);
+        self.made(py, make, names, (mlp, true), root_stash, shape)
+    }
+
+    /// The Python planner around the one `make` builds (off the GIL), for a problem of `shape`
+    /// (A, S, O), with the built-in network `mlp` where it evaluates and `python` where Python
+    /// code runs in its searches.
+    fn made(
+        self,
+        py: Python<'_>,
+        make: impl FnOnce() -> grove::Result<grove::Planner> + Send,
+        (env_name, evaluator_name): (String, String),
+        (mlp, python): (Option<Mlp>, bool),
+        root_stash: Option<RootStash>,
+        (a, s, obs): (usize, usize, usize),
+    ) -> PyResult<Planner> {
+        let config_json = serde_json::to_string(self.cfg)
+            .map_err(|e| PyValueError::new_err(format!("search config: {e}")))?;
+        let planner = py.detach(make).py_err()?;
         let executor = match planner.executor() {
             ExecutorInfo::Cpu { .. } => "cpu",
             ExecutorInfo::Gpu { .. } => "gpu",
@@ -232,7 +247,7 @@ impl Built<'_> {
             env_name,
             preset: self.preset.to_string(),
             evaluator_name,
-            python_evaluator: true,
+            python_evaluator: python,
             trees: self.keys.len(),
             actions: a,
             state_size: s,
@@ -542,34 +557,11 @@ impl Planner {
                 (pe, None, true)
             }
         };
-        let evaluator_name = eval.name().to_string();
-        let config_json = serde_json::to_string(&cfg)
-            .map_err(|e| PyValueError::new_err(format!("search config: {e}")))?;
-        let max_sims = cfg.simulations.max_per_search() as usize;
-        let planner = py
-            .detach(|| grove::Planner::on(backend, env.clone(), eval, cfg, keys, threads))
-            .py_err()?;
-        let executor = match planner.executor() {
-            ExecutorInfo::Cpu { .. } => "cpu",
-            ExecutorInfo::Gpu { .. } => "gpu",
-        };
-        Ok(Planner {
-            note: planner.backend_note().to_string(),
-            executor,
-            inner: Mutex::new(Inner { planner, mlp }),
-            error,
-            env_name: env.name().to_string(),
-            preset: preset.to_string(),
-            evaluator_name,
-            python_evaluator: python,
-            trees: b,
-            actions: env.num_actions(),
-            state_size: env.state_size(),
-            obs_size: env.obs_size(),
-            max_sims,
-            config_json,
-            root_stash: None,
-        })
+        let names = (env.name().to_string(), eval.name().to_string());
+        let shape = (env.num_actions(), env.state_size(), env.obs_size());
+        let (cfg, keys, backend) = (cfg.clone(), keys.clone(), backend.clone());
+        let make = move || grove::Planner::on(backend, env, eval, cfg, keys, threads);
+        built.made(py, make, names, (mlp, python), None, shape)
     }
 
     /// plan(states=None, legal=None, root=None) -> PlanResult

@@ -312,3 +312,52 @@ def test_ctrl_c_inside_a_model_stops_the_search(sigint_raises):
     assert time.perf_counter() - t0 < 3.0
     small = grove.Planner(model=Slow(), preset="muzero", trees=4, simulations=3, state_size=1, actions=2)
     assert small.plan(np.zeros((4, 1), np.float32)).visit_counts.sum() == 12
+
+
+def test_a_python_model_with_masks_never_visits_an_illegal_action():
+    """masks=True: the model's sixth output (and root's third) masks every node; priors are
+    renormalized over the legal actions, illegal edges are never visited."""
+    a = 4
+
+    class Masked:
+        def root(self, s):
+            i = s[:, 0].astype(int)
+            return np.zeros((len(s), a), np.float32), np.zeros(len(s), np.float32), self.legal(i)
+
+        def legal(self, i):
+            return np.arange(a)[None, :] != (i % a)[:, None]
+
+        def recurrent(self, s, act):
+            i = s[:, 0].astype(int)
+            j = (i * 3 + act + 1) % 7
+            l = len(act)
+            out = (j[:, None].astype(np.float32), np.sin(j).astype(np.float32), np.full(l, -1.0, np.float32),
+                   np.zeros((l, a), np.float32), np.zeros(l, np.float32), self.legal(j))
+            return out
+
+    p = grove.Planner(model=Masked(), preset="muzero", trees=7, simulations=64, state_size=1, actions=a,
+                      masks=True, config={"root_noise": None})
+    roots = np.arange(7, dtype=np.float32)[:, None]
+    r = p.plan(roots)
+    assert (r.visit_counts[np.arange(7), np.arange(7) % a] == 0).all()
+    t = p.tree()
+    visited = t["node_visits"] > 0
+    state = t["embeddings"][..., 0].astype(int)
+    illegal = state % a
+    b_idx, n_idx = np.nonzero(visited)
+    assert (~t["children_legal"][b_idx, n_idx, illegal[b_idx, n_idx]]).all()
+    assert (t["children_visits"][b_idx, n_idx, illegal[b_idx, n_idx]] == 0).all()
+    with pytest.raises(TypeError, match="tuple of 6"):
+        grove.Planner(model=Model5(), preset="muzero", trees=1, simulations=4, state_size=1, actions=a,
+                      masks=True).plan(np.zeros((1, 1), np.float32))
+
+
+class Model5:
+    """A model that forgets its legal masks (5 outputs where masks=True asks 6)."""
+
+    def root(self, s):
+        return np.zeros((len(s), 4), np.float32), np.zeros(len(s), np.float32), np.ones((len(s), 4), bool)
+
+    def recurrent(self, s, a):
+        l = len(a)
+        return s, np.zeros(l, np.float32), np.ones(l, np.float32), np.zeros((l, 4), np.float32), np.zeros(l, np.float32)

@@ -59,12 +59,7 @@ pub(super) fn evaluate_on_host(
         if inputs.states {
             states.extend_from_slice(&states_all[t * s..(t + 1) * s]);
         }
-        let stat = &stats.trees[t];
-        keys.push(search::leaf_key(
-            stat.key,
-            stat.decisions,
-            sim.unwrap_or(u32::MAX),
-        ));
+        keys.push(wave_key(stats, t, sim));
     }
     let l = flagged.len();
     let (mut priors, mut values) = (vec![0.0; l * a], vec![0.0; l]);
@@ -90,4 +85,11 @@ pub(super) fn evaluate_on_host(
     q.write_buffer(&bufs.eval_prior, 0, bytemuck::cast_slice(&all_priors));
     q.write_buffer(&bufs.eval_value, 0, bytemuck::cast_slice(&all_values));
     Ok(())
+}
+
+/// The stream key of tree `t`'s leaf in simulation `sim` (its root where `None`), as the CPU
+/// executor keys them (`search::leaf_key`).
+pub(super) fn wave_key(stats: &ForestStats, t: usize, sim: Option<u32>) -> u64 {
+    let stat = &stats.trees[t];
+    search::leaf_key(stat.key, stat.decisions, sim.unwrap_or(u32::MAX))
 }

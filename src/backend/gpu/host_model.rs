@@ -7,10 +7,11 @@
 
 use super::buffers::Buffers;
 use super::device::GpuContext;
+use super::host_eval::wave_key;
 use super::layout::TreeGpu;
 use crate::error::{Error, Result};
 use crate::model::{self, Model, RootOut, StepOut};
-use crate::search::{self, ForestStats};
+use crate::search::ForestStats;
 
 /// Legal actions `[A]` (A <= 32, checked where the executor is made) as the bits of `host_legal`.
 fn bits(legal: &[bool]) -> u32 {
@@ -59,12 +60,7 @@ pub(super) fn model_on_host(
     );
     for &t in &flagged {
         states.extend_from_slice(&states_all[t * s..(t + 1) * s]);
-        let stat = &stats.trees[t];
-        keys.push(search::leaf_key(
-            stat.key,
-            stat.decisions,
-            sim.unwrap_or(u32::MAX),
-        ));
+        keys.push(wave_key(stats, t, sim));
         actions.push(dev[t].leaf_action);
     }
     let (mut priors, mut values) = (vec![0.0; l * a], vec![0.0; l]);

@@ -373,7 +373,7 @@ impl TrainConfig {
     /// (`original`, `no-bias`, `parent-init`, `thesis`, `uct`). Default n_MCTS: 32 (16 for
     /// cartpole, 32 elsewhere), the middle of each environment's grid. A two-player game
     /// (`tictactoe`, not in the thesis) gets a row of grove's and self-play's settings
-    /// ([`TrainConfig::game_preset`]); its search preset is best `grove` (`tests/selfplay.rs`).
+    /// (`TrainConfig::game_preset`); its search preset is best `grove` (`tests/selfplay.rs`).
     pub fn preset(env: &str, preset: &str) -> Result<Self> {
         let (spec, reward) = crate::env::lookup(env)?;
         let mut search = SearchConfig::preset(preset)?;

@@ -14,9 +14,12 @@ import grove
 
 def test_envs_lists_every_environment():
     specs = {e["name"]: e for e in grove.envs()}
-    assert set(specs) == {"cartpole", "mountaincar", "acrobot", "racecar"}
+    assert set(specs) == {"cartpole", "mountaincar", "acrobot", "racecar", "tictactoe"}
     assert (specs["acrobot"]["state_size"], specs["acrobot"]["obs_size"]) == (4, 6)
     assert specs["cartpole"]["names"] == ["cartpole", "cartpole-norm"]
+    # A game has no normalized-reward variant.
+    assert specs["tictactoe"]["names"] == ["tictactoe"]
+    assert specs["tictactoe"]["num_actions"] == 9
 
 
 def test_train_returns_the_run_folder_and_summary(tmp_path):

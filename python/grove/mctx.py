@@ -22,6 +22,10 @@ JAX array). What still differs from mctx, and why:
 - ``search_tree`` is a :class:`SearchTree` of NumPy arrays in mctx's layout (``summary()``
   included), with grove's extras (``children_q``, ``children_legal``).
 - ``max_depth`` is the deepest edge count below the root, as in mctx.
+- Speed: grove keeps up to 8 planners between calls (one per batch size, action count, embedding
+  size, simulation count and setting; ``Planner.restart`` starts one over with the call's seed),
+  as mctx's jit compiles once per shape. A kept planner serves one thread at a time: from
+  several threads at once, a second call raises a "busy" ``RuntimeError``.
 """
 
 from __future__ import annotations

@@ -470,7 +470,10 @@ impl Planner {
     /// Replaces tree `t` by a fresh root with `state` (S values), e.g. when its episode ends.
     pub fn reset_tree(&mut self, t: usize, state: &[f32]) -> Result<()> {
         self.shape.check_tree_root(t, state)?;
-        self.executor.reset_tree(t, state)
+        self.executor.reset_tree(t, state)?;
+        // A new episode in this tree (the c schedule's clock where it decays per episode).
+        self.stats.trees[t].episodes += 1;
+        Ok(())
     }
 
     /// One search of every tree from its current root; returns its results (kept until the next

@@ -481,11 +481,53 @@ fn c_decays_linearly_over_decisions() {
         c_max: 0.8,
         c_min: 0.05,
         decay_steps: 500,
+        per: grove::search::DecayUnit::Decisions,
     };
     assert_eq!(s.at(0), 0.8);
     assert!((s.at(250) - 0.425).abs() < 1e-6);
     assert!((s.at(500) - 0.05).abs() < 1e-6);
     assert_eq!(s.at(10_000), s.at(500));
+    assert_eq!(s.at_tree(250, 7), s.at(250));
+    let per_episode = CSchedule {
+        per: grove::search::DecayUnit::Episodes,
+        ..s
+    };
+    assert_eq!(per_episode.at_tree(250, 7), s.at(7));
+}
+
+/// With c decaying per episode, a tree's c moves with its episodes (`Planner::reset_tree`), not
+/// its decisions; the default config's text does not change.
+#[test]
+fn c_decays_per_episode_where_asked() {
+    use grove::search::{DecayUnit, SearchConfig, Simulations};
+    let env: std::sync::Arc<dyn grove::BatchEnv> =
+        std::sync::Arc::from(grove::env::make("cartpole").unwrap());
+    let decisions = SearchConfig::preset("grove").unwrap();
+    let text = serde_json::to_string(&decisions).unwrap();
+    assert!(!text.contains("\"per\""), "the default unit is not written: {text}");
+    let mut cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 4 },
+        ..decisions
+    };
+    cfg.c = CSchedule {
+        c_max: 1.0,
+        c_min: 0.0,
+        decay_steps: 10,
+        per: DecayUnit::Episodes,
+    };
+    let mut p = grove::Planner::new(env.clone(), Box::new(grove::eval::UniformEvaluator), cfg, 2).unwrap();
+    let mut roots = vec![0.0; 2 * 4];
+    env.reset(1, &mut roots).unwrap();
+    p.plan(&roots).unwrap();
+    p.plan(&roots).unwrap();
+    assert_eq!(p.stats().trees[0].c, 1.0, "two decisions, no new episode: c stays");
+    p.reset_tree(0, &roots[..4]).unwrap();
+    p.reset_tree(0, &roots[..4]).unwrap();
+    p.search().unwrap();
+    assert!((p.stats().trees[0].c - 0.8).abs() < 1e-6, "two episodes of ten");
+    assert_eq!(p.stats().trees[1].c, 1.0, "the other tree started no episode");
+    let back: SearchConfig = serde_json::from_str(&serde_json::to_string(&p.config()).unwrap()).unwrap();
+    assert_eq!(back.c.per, DecayUnit::Episodes);
 }
 
 #[test]

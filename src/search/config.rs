@@ -84,8 +84,30 @@ pub struct CSchedule {
     pub c_max: f32,
     /// c after `decay_steps` decisions and from then on.
     pub c_min: f32,
-    /// Decisions over which c falls linearly; 0 keeps c at `c_max`.
+    /// Decisions (or episodes, see `per`) over which c falls linearly; 0 keeps c at `c_max`.
     pub decay_steps: u32,
+    /// What a decay step is: a decision (grove's reading of Table A-1's "decay steps", the
+    /// default) or an episode (the other reading; `docs/results/costmodel/README.md`).
+    #[serde(default, skip_serializing_if = "DecayUnit::is_decisions")]
+    pub per: DecayUnit,
+}
+
+/// The unit of [`CSchedule::decay_steps`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecayUnit {
+    /// One per decision of the tree (its searches).
+    #[default]
+    Decisions,
+    /// One per episode the tree has started (`Planner::reset_tree` after the first).
+    Episodes,
+}
+
+impl DecayUnit {
+    /// The default (kept out of written configs, so that they read as before).
+    pub fn is_decisions(&self) -> bool {
+        *self == DecayUnit::Decisions
+    }
 }
 
 impl CSchedule {
@@ -95,10 +117,20 @@ impl CSchedule {
             c_max: c,
             c_min: c,
             decay_steps: 0,
+            per: DecayUnit::Decisions,
         }
     }
 
-    /// c at decision `t` (0-based): linear from c_max to c_min over `decay_steps`.
+    /// c at decision `decisions` of a tree in its episode `episodes` (both 0-based): linear from
+    /// c_max to c_min over `decay_steps` of the unit `per` says.
+    pub fn at_tree(&self, decisions: u32, episodes: u32) -> f32 {
+        self.at(match self.per {
+            DecayUnit::Decisions => decisions,
+            DecayUnit::Episodes => episodes,
+        })
+    }
+
+    /// c after `t` decay steps (0-based): linear from c_max to c_min over `decay_steps`.
     pub fn at(&self, t: u32) -> f32 {
         if self.decay_steps == 0 {
             return self.c_max;

@@ -23,8 +23,8 @@ pub mod results;
 pub mod stats;
 
 pub use config::{
-    Baseline, CSchedule, Formula, GumbelParams, QInit, QNorm, RootNoise, SearchConfig, Simulations,
-    Temperature, TieBreak,
+    Baseline, CSchedule, DecayUnit, Formula, GumbelParams, QInit, QNorm, RootNoise, SearchConfig,
+    Simulations, Temperature, TieBreak,
 };
 pub use policy::{Leaf, LeafKind, TreePolicy};
 pub use results::{RESULT_COLUMNS, ResultColumn, Results, TreeResult};
@@ -37,7 +37,7 @@ use crate::rng;
 /// runs this on the host): c from the schedule, the normalizer of this search, fresh accumulators
 /// and the simulation target (n_MCTS, or n_base when adaptive).
 pub fn begin_stat(stat: &mut TreeStat, cfg: &SearchConfig) {
-    stat.c = cfg.c.at(stat.decisions);
+    stat.c = cfg.c.at_tree(stat.decisions, stat.episodes);
     (stat.norm_mu, stat.norm_sigma) = stat.normalizer(cfg);
     stat.sims_done = 0;
     stat.return_mean = 0.0;

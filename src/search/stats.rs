@@ -13,6 +13,10 @@ pub struct TreeStat {
     pub key: u64,
     /// t: decisions finished by this tree (drives the c schedule and the moments' bias correction).
     pub decisions: u32,
+    /// Episodes this tree has started after its first (`Planner::reset_tree`): the c schedule's
+    /// clock where it decays per episode (`CSchedule::per`).
+    #[serde(default)]
+    pub episodes: u32,
     /// `sum_i w_i R_i`: exponential first moment of the per-decision mean root return R_i with
     /// weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
     /// [`TreeStat::normalizer`]; updated by (3-5)).
@@ -80,6 +84,7 @@ impl TreeStat {
         TreeStat {
             key,
             decisions: 0,
+            episodes: 0,
             moment1: 0.0,
             moment2: 0.0,
             baseline: 0.0,

@@ -3,7 +3,9 @@
 
 use crate::error::{Error, Result};
 use crate::eval::mlp::Activation;
-use crate::search::{Baseline, CSchedule, Formula, QNorm, RootNoise, SearchConfig, Simulations};
+use crate::search::{
+    Baseline, CSchedule, DecayUnit, Formula, QNorm, RootNoise, SearchConfig, Simulations,
+};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -403,6 +405,7 @@ impl TrainConfig {
                 c_max,
                 c_min,
                 decay_steps: decay,
+                per: DecayUnit::Decisions,
             },
         };
         if preset == "reward-norm" && reward != crate::env::RewardVariant::Norm {

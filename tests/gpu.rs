@@ -1566,7 +1566,7 @@ fn a_model_masked_at_every_node_searches_on_the_device_as_on_the_cpu() {
             );
             // Every expanded node's illegal edge is marked and never visited.
             for node in 0..f.next_free()[t] as usize {
-                let s = f.state()[(t * n + node) * 1] as usize;
+                let s = f.state()[t * n + node] as usize; // S = 1: the state index
                 let e = (t * n + node) * a + s % a;
                 if f.node_visits()[t * n + node] > 0 && f.terminal()[t * n + node] == 0 {
                     assert_eq!(

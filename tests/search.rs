@@ -504,7 +504,10 @@ fn c_decays_per_episode_where_asked() {
         std::sync::Arc::from(grove::env::make("cartpole").unwrap());
     let decisions = SearchConfig::preset("grove").unwrap();
     let text = serde_json::to_string(&decisions).unwrap();
-    assert!(!text.contains("\"per\""), "the default unit is not written: {text}");
+    assert!(
+        !text.contains("\"per\""),
+        "the default unit is not written: {text}"
+    );
     let mut cfg = SearchConfig {
         simulations: Simulations::Fixed { n: 4 },
         ..decisions
@@ -515,18 +518,31 @@ fn c_decays_per_episode_where_asked() {
         decay_steps: 10,
         per: DecayUnit::Episodes,
     };
-    let mut p = grove::Planner::new(env.clone(), Box::new(grove::eval::UniformEvaluator), cfg, 2).unwrap();
+    let mut p =
+        grove::Planner::new(env.clone(), Box::new(grove::eval::UniformEvaluator), cfg, 2).unwrap();
     let mut roots = vec![0.0; 2 * 4];
     env.reset(1, &mut roots).unwrap();
     p.plan(&roots).unwrap();
     p.plan(&roots).unwrap();
-    assert_eq!(p.stats().trees[0].c, 1.0, "two decisions, no new episode: c stays");
+    assert_eq!(
+        p.stats().trees[0].c,
+        1.0,
+        "two decisions, no new episode: c stays"
+    );
     p.reset_tree(0, &roots[..4]).unwrap();
     p.reset_tree(0, &roots[..4]).unwrap();
     p.search().unwrap();
-    assert!((p.stats().trees[0].c - 0.8).abs() < 1e-6, "two episodes of ten");
-    assert_eq!(p.stats().trees[1].c, 1.0, "the other tree started no episode");
-    let back: SearchConfig = serde_json::from_str(&serde_json::to_string(&p.config()).unwrap()).unwrap();
+    assert!(
+        (p.stats().trees[0].c - 0.8).abs() < 1e-6,
+        "two episodes of ten"
+    );
+    assert_eq!(
+        p.stats().trees[1].c,
+        1.0,
+        "the other tree started no episode"
+    );
+    let back: SearchConfig =
+        serde_json::from_str(&serde_json::to_string(&p.config()).unwrap()).unwrap();
     assert_eq!(back.c.per, DecayUnit::Episodes);
 }
 

@@ -72,6 +72,20 @@ struct Inner {
 ///         "root_noise": {"alpha": 0.3, "fraction": 0.25}, "gamma": 0.99, ...}``; unknown keys
 ///         are errors). ``simulations`` and ``seed`` win over it.
 ///     max_episode_steps: the environment's episode limit (default: the environment's).
+///     model: instead of ``env``, a model written in Python: an object with ``root(states)`` ->
+///         ``(priors [L, A], values [L][, legal [L, A]])`` and ``recurrent(states, actions)`` ->
+///         ``(next [L, S], rewards [L], discounts [L], priors [L, A], values [L][, legal])``
+///         (or a callable ``recurrent``, the roots' outputs then given to ``plan(root=...)``),
+///         called once per simulation wave; discount 0 ends the episode, -1 hands the move to
+///         the other player. Needs ``state_size`` (S) and ``actions`` (A).
+///     logits: a model's priors are logits (softmaxed over the legal actions; default True).
+///     masks: a model returns legal-action masks as its last output.
+///
+/// ``env`` may also be an environment written in Python: an object with ``state_size``,
+/// ``num_actions`` and a batched ``step(states [L, S], actions [L]) -> (next, rewards,
+/// terminated)`` (optionally ``observe``, ``legal_actions``, ``zero_sum``, ``name``), searched
+/// with ``evaluator`` ("uniform", "mlp" or a callable). A planner over a model or a Python
+/// environment has no ``advance``: plan from the next states.
 ///
 /// Use: ``plan(states)`` searches from fresh roots ``[B, S]`` and returns a ``PlanResult``;
 /// ``advance(actions)`` takes one action per tree and, with tree reuse, keeps the chosen

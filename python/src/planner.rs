@@ -454,14 +454,14 @@ impl Planner {
         if let Some(m) = model.filter(|m| !m.is_none()) {
             if env.is_some() || choice.is_some() {
                 return Err(PyValueError::new_err(
-                    "model= brings its own dynamics, priors and values: give it without env= and                      evaluator=",
+                    "model= brings its own dynamics, priors and values: give it without env= and evaluator=",
                 ));
             }
             let (s, a) = match (state_size, actions) {
                 (Some(s), Some(a)) => (s, a),
                 _ => {
                     return Err(PyValueError::new_err(
-                        "a model planner needs state_size= (S, the floats of a state or embedding)                          and actions= (A)",
+                        "a model planner needs state_size= (S, the floats of a state or embedding) and actions= (A)",
                     ));
                 }
             };
@@ -472,9 +472,27 @@ impl Planner {
         }
         let env = env.ok_or_else(|| {
             PyTypeError::new_err(
-                "give env= (an environment name, a grove.VectorEnv, or a Python environment with                  step(states, actions)) or model= (an object with root and recurrent)",
+                "give env= (an environment name, a grove.VectorEnv, or a Python environment with step(states, actions)) or model= (an object with root and recurrent)",
             )
         })?;
+        // The evaluator: a built-in one by name (the library's `EvaluatorSpec` decides the rest),
+        // else (`None`) the callable `choice`.
+        let name = match choice {
+            None if weights.is_some() => Some("mlp".to_string()),
+            None => Some("uniform".to_string()),
+            Some(e) => e.extract::<String>().ok(),
+        };
+        let spec = |name: &str| -> PyResult<EvaluatorSpec> {
+            Ok(EvaluatorSpec {
+                kind: name.parse().py_err()?,
+                hidden,
+                activation: activation.map(parse_activation).transpose().py_err()?,
+                net_seed,
+                weights: weights.clone(),
+                rollout_depth,
+            })
+        };
+        let input = Input::parse(evaluator_input)?;
         if is_python_env(env)? {
             let sim = PySimulator::new(env, error.clone())?;
             let (o, a, s) = (
@@ -483,29 +501,14 @@ impl Planner {
                 grove::model::Simulator::state_size(&sim),
             );
             let sim_name = grove::model::Simulator::name(&sim).to_string();
-            let input = Input::parse(evaluator_input)?;
-            let (eval, mlp): (Box<dyn Evaluator>, Option<Mlp>) = match choice
-                .map(|c| c.extract::<String>())
-            {
-                Some(Err(_)) => {
-                    let f = choice.expect("a callable");
+            let (eval, mlp): (Box<dyn Evaluator>, Option<Mlp>) = match name {
+                None => {
+                    let f = choice.ok_or_else(|| PyTypeError::new_err("no evaluator"))?;
                     let cols = if input == Input::Obs { o } else { s };
                     (python_evaluator(f, input, cols, a, &error)?, None)
                 }
-                name => {
-                    let name = match name {
-                        Some(Ok(n)) => n,
-                        _ if weights.is_some() => "mlp".into(),
-                        _ => "uniform".into(),
-                    };
-                    let spec = EvaluatorSpec {
-                        kind: name.parse().py_err()?,
-                        hidden,
-                        activation: activation.map(parse_activation).transpose().py_err()?,
-                        net_seed,
-                        weights: weights.clone(),
-                        rollout_depth,
-                    };
+                Some(name) => {
+                    let spec = spec(&name)?;
                     match spec.kind {
                         EvaluatorKind::Mlp => {
                             let m = spec.mlp_for(o, a, &sim_name).py_err()?;
@@ -517,7 +520,8 @@ impl Planner {
                         ),
                         _ => {
                             return Err(PyValueError::new_err(format!(
-                                "evaluator `{name}` needs one of grove's environments; a Python                                      environment is searched with \"uniform\", \"mlp\" or a callable"
+                                "evaluator `{name}` needs one of grove's environments; a Python \
+                                 environment is searched with \"uniform\", \"mlp\" or a callable"
                             )));
                         }
                     }
@@ -528,23 +532,9 @@ impl Planner {
             return built.finish(py, Box::new(model), (sim_name, eval_name), mlp, None, o);
         }
         let env = resolve_env(env, max_episode_steps)?;
-        let name = match choice {
-            None if weights.is_some() => Some("mlp".to_string()),
-            None => Some("uniform".to_string()),
-            Some(e) => e.extract::<String>().ok(),
-        };
-        let input = Input::parse(evaluator_input)?;
         let (eval, mlp, python): (Box<dyn Evaluator>, Option<Mlp>, bool) = match name {
             Some(name) => {
-                // A built-in evaluator: the library's `EvaluatorSpec` decides everything.
-                let spec = EvaluatorSpec {
-                    kind: name.parse().py_err()?,
-                    hidden,
-                    activation: activation.map(parse_activation).transpose().py_err()?,
-                    net_seed,
-                    weights: weights.clone(),
-                    rollout_depth,
-                };
+                let spec = spec(&name)?;
                 let mlp = match spec.kind {
                     // Kept as the handle on the evaluator's parameters (clones share them).
                     EvaluatorKind::Mlp => Some(spec.mlp(env.as_ref()).py_err()?),

@@ -178,6 +178,22 @@ fn node_c(c: f32, n_s: u32) -> f32 {
     return c;
 }
 
+// The smallest and largest Q = W / n over global node g's visited edges, from (lo, hi)
+// (`search::policy::visited_q_range`), as vec2(lo, hi).
+fn visited_q_range(g: u32, lo0: f32, hi0: f32) -> vec2<f32> {
+    var lo = lo0;
+    var hi = hi0;
+    for (var k = 0u; k < P.a; k++) {
+        let n = edge_visits[edge_at(g, k)];
+        if n > 0u {
+            let q = edge_value_sum[edge_at(g, k)] / f32(n);
+            lo = min(lo, q);
+            hi = max(hi, q);
+        }
+    }
+    return vec2<f32>(lo, hi);
+}
+
 // (shift, inv_scale, Q of unvisited edges) at global node g of tree t
 // (`search::policy::TreePolicy::node_norm`): with Q_NORM_PARENT_SIBLINGS the node's own lo and
 // 1 / max(hi - lo, 1e-8) over its mean value and its visited edges' Q, unvisited edges at lo;
@@ -185,17 +201,8 @@ fn node_c(c: f32, n_s: u32) -> f32 {
 fn node_norm(t: u32, g: u32) -> vec3<f32> {
     if P.q_norm == Q_NORM_PARENT_SIBLINGS {
         let v = mean_value(g);
-        var lo = v;
-        var hi = v;
-        for (var k = 0u; k < P.a; k++) {
-            let n = edge_visits[edge_at(g, k)];
-            if n > 0u {
-                let q = edge_value_sum[edge_at(g, k)] / f32(n);
-                lo = min(lo, q);
-                hi = max(hi, q);
-            }
-        }
-        return vec3<f32>(lo, 1.0 / max(hi - lo, 1e-8), lo);
+        let r = visited_q_range(g, v, v);
+        return vec3<f32>(r.x, 1.0 / max(r.y - r.x, 1e-8), r.x);
     }
     let norm = normalization(t);
     var q_init = 0.0;

@@ -62,18 +62,9 @@ fn begin(@builtin(global_invocation_id) gid: vec3<u32>,
             root_noise[t * 2u * P.a + P.a + k] = f32(edge_visits[edge_at(g, k)]);
         }
     }
-    var lo = P.inf;
-    var hi = -P.inf;
-    for (var k = 0u; k < P.a; k++) {
-        let n_sa = edge_visits[edge_at(g, k)];
-        if n_sa > 0u {
-            let q = edge_value_sum[edge_at(g, k)] / f32(n_sa);
-            lo = min(lo, q);
-            hi = max(hi, q);
-        }
-    }
-    trees[t].q_min = lo;
-    trees[t].q_max = hi;
+    let range = visited_q_range(g, P.inf, -P.inf);
+    trees[t].q_min = range.x;
+    trees[t].q_max = range.y;
 }
 
 @compute @workgroup_size(WORKGROUP)

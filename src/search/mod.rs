@@ -58,13 +58,7 @@ pub fn begin_search(tree: &mut Trees, s: &mut TreeStatMut, cfg: &SearchConfig) {
     begin_stat(stat, cfg);
     // Min-max normalization starts from the root's visited edges (reuse carries Q values over).
     let a = tree.actions;
-    for k in 0..a {
-        if tree.edge_visits[k] > 0 {
-            let q = tree.edge_value_sum[k] / tree.edge_visits[k] as f32;
-            stat.q_min = stat.q_min.min(q);
-            stat.q_max = stat.q_max.max(q);
-        }
-    }
+    (stat.q_min, stat.q_max) = policy::visited_q_range(tree, 0, stat.q_min, stat.q_max);
     if cfg.formula == Formula::Gumbel {
         gumbel::noise(stat, cfg.seed, cfg.gumbel.noise_scale, s.gumbel);
         s.phase_start.copy_from_slice(&tree.edge_visits[..a]);

@@ -151,17 +151,8 @@ impl TreePolicy {
         if !self.per_node_norm {
             return (self.shift, self.inv_scale, self.initial_q(tree, node));
         }
-        let a = tree.actions;
         let v = mean_value(tree, node);
-        let (mut lo, mut hi) = (v, v);
-        for e in node * a..(node + 1) * a {
-            let n = tree.edge_visits[e];
-            if n > 0 {
-                let q = tree.edge_value_sum[e] / n as f32;
-                lo = lo.min(q);
-                hi = hi.max(q);
-            }
-        }
+        let (lo, hi) = visited_q_range(tree, node, v, v);
         (lo, 1.0 / (hi - lo).max(1e-8), lo)
     }
 
@@ -397,6 +388,24 @@ impl NodeTerms {
             inv_scale,
         }
     }
+}
+
+/// The smallest and largest Q(s, a) = W(s, a) / n(s, a) over `node`'s visited edges, starting
+/// from `(lo, hi)`: the parent-and-siblings normalizer (from the node's mean value) and min-max's
+/// start at the root (from an empty range).
+#[inline]
+pub fn visited_q_range(tree: &Trees, node: usize, lo: f32, hi: f32) -> (f32, f32) {
+    let a = tree.actions;
+    let (mut lo, mut hi) = (lo, hi);
+    for e in node * a..(node + 1) * a {
+        let n = tree.edge_visits[e];
+        if n > 0 {
+            let q = tree.edge_value_sum[e] / n as f32;
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+    }
+    (lo, hi)
 }
 
 /// The node's mean value estimate: `(V(s) + sum_a W(s, a)) / (1 + sum_a n(s, a))`, its own

@@ -15,7 +15,7 @@
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries; a
 //! forest of one range (B <= 8) runs on the calling thread instead, without the pool.
 
-use super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition};
+use super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition, check_some_legal};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
@@ -674,17 +674,6 @@ fn evaluate_roots(
         tree.node_visits[0] = 1;
     }
     Ok(())
-}
-
-/// An error naming the first row of `legal` (`[L, A]`) with no legal action (`which(row)`).
-fn check_some_legal(legal: &[bool], a: usize, which: impl Fn(usize) -> String) -> Result<()> {
-    match legal.chunks(a).position(|row| !row.contains(&true)) {
-        None => Ok(()),
-        Some(i) => Err(Error::config(format!(
-            "{} has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)",
-            which(i)
-        ))),
-    }
 }
 
 /// One pass over every tree: back up the previous wave's simulation (when `pending`; with a

@@ -81,6 +81,26 @@ pub trait Executor: Send {
     fn phase_times(&self) -> Option<PhaseTimes>;
 }
 
+/// The error of a root with no legal action (`what` names it: "tree 3's root").
+pub(crate) fn no_legal_action(what: &str) -> crate::error::Error {
+    crate::error::Error::config(format!(
+        "{what} has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)"
+    ))
+}
+
+/// [`no_legal_action`] for the first row of `legal` (`[L, A]`, `true` = legal) with none
+/// (`which(row)` names it).
+pub(crate) fn check_some_legal(
+    legal: &[bool],
+    a: usize,
+    which: impl Fn(usize) -> String,
+) -> Result<()> {
+    match legal.chunks(a).position(|row| !row.contains(&true)) {
+        None => Ok(()),
+        Some(i) => Err(no_legal_action(&which(i))),
+    }
+}
+
 /// What expands a search's leaves.
 pub enum Source<'a> {
     /// The executor's environment steps them and this evaluator evaluates the new states (the

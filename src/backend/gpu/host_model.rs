@@ -9,7 +9,8 @@ use super::buffers::Buffers;
 use super::device::GpuContext;
 use super::host_eval::wave_key;
 use super::layout::TreeGpu;
-use crate::error::{Error, Result};
+use crate::backend::check_some_legal;
+use crate::error::Result;
 use crate::model::{self, Model, RootOut, StepOut};
 use crate::search::ForestStats;
 
@@ -120,13 +121,8 @@ pub(super) fn model_on_host(
             }
         }
     }
-    if sim.is_none()
-        && let Some(i) = legal.chunks(a).position(|row| !row.contains(&true))
-    {
-        return Err(Error::config(format!(
-            "tree {}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)",
-            flagged[i]
-        )));
+    if sim.is_none() {
+        check_some_legal(&legal, a, |i| format!("tree {}'s root", flagged[i]))?;
     }
     let (mut all_priors, mut all_values) = (vec![0.0f32; b * a], vec![0.0f32; b]);
     let mut all_bits = vec![u32::MAX; b];

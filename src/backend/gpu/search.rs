@@ -540,9 +540,7 @@ impl Executor for GpuExecutor {
             && let Some(t) = (0..results.trees)
                 .find(|&t| results.visits[t * a..(t + 1) * a].iter().all(|&v| v == 0))
         {
-            return Err(Error::config(format!(
-                "tree {t}'s root has no legal action: a search needs at least one; do not plan from a finished game (its episode has ended)"
-            )));
+            return Err(crate::backend::no_legal_action(&format!("tree {t}'s root")));
         }
         Ok(())
     }

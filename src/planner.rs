@@ -233,6 +233,12 @@ impl Planner {
                 model.name()
             )));
         }
+        if config.knows_steps_left {
+            return Err(Error::config(format!(
+                "search.knows_steps_left needs an environment's episode limit, and model `{}` has none: leave it false (a model can carry the steps left in its state)",
+                model.name()
+            )));
+        }
         let shape = Self::shape_for(&config, b, a, s, threads)?;
         let gpu = |ctx: Arc<GpuContext>| -> Result<Box<dyn Executor>> {
             Ok(Box::new(GpuExecutor::for_model(
@@ -406,8 +412,23 @@ impl Planner {
     pub fn set_roots(&mut self, states: &[f32]) -> Result<()> {
         self.shape.check_roots(states)?;
         self.executor.reset_roots(states)?;
+        for stat in &mut self.stats.trees {
+            stat.episode_steps = 0;
+        }
         self.roots_set = true;
         self.root_legal = None;
+        Ok(())
+    }
+
+    /// Sets how many decisions each tree's episode has taken (`[B]`), for a search that knows
+    /// the steps left (`SearchConfig::knows_steps_left`) from roots given by `set_roots` or
+    /// `plan`, which start at 0: call it after them. `advance` counts on from there.
+    pub fn set_episode_steps(&mut self, steps: &[u32]) -> Result<()> {
+        let b = self.trees();
+        check_len("episode steps", || format!("[B] = [{b}]"), b, steps.len())?;
+        for (stat, &k) in self.stats.trees.iter_mut().zip(steps) {
+            stat.episode_steps = k;
+        }
         Ok(())
     }
 
@@ -473,6 +494,7 @@ impl Planner {
         self.executor.reset_tree(t, state)?;
         // A new episode in this tree (the c schedule's clock where it decays per episode).
         self.stats.trees[t].episodes += 1;
+        self.stats.trees[t].episode_steps = 0;
         Ok(())
     }
 
@@ -567,6 +589,9 @@ impl Planner {
             }
         }
         self.executor.advance(actions, &mut self.step)?;
+        for stat in &mut self.stats.trees {
+            stat.episode_steps += 1;
+        }
         self.root_legal = None;
         Ok(&self.step)
     }

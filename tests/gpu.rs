@@ -755,6 +755,33 @@ fn too_many_nodes_error_names_the_largest_forest() {
     assert!(err.contains("B x N may be at most"), "{err}");
 }
 
+/// The GPU executor does not run a search that knows the steps left: it says so and names the
+/// CPU executor.
+#[test]
+fn a_search_that_knows_the_steps_left_is_refused_on_the_device() {
+    let Some(ctx) = context() else { return };
+    let env: Arc<dyn BatchEnv> = Arc::from(env::make("cartpole").unwrap());
+    let cfg = SearchConfig {
+        knows_steps_left: true,
+        ..SearchConfig::preset("thesis").unwrap()
+    };
+    let err = Planner::on(
+        Backend::Device(ctx),
+        env,
+        Box::new(UniformEvaluator),
+        cfg,
+        vec![0, 1],
+        0,
+    )
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(
+        err.contains("knows_steps_left") && err.contains("CPU executor"),
+        "{err}"
+    );
+}
+
 #[test]
 fn shader_errors_name_the_shader() {
     let Some(ctx) = context() else { return };

@@ -794,3 +794,124 @@ fn a_restarted_planner_searches_as_a_new_one() {
         "the seed matters here"
     );
 }
+
+/// The depth (edges below the root) of every used node of tree `t` in `arrays`, -1 where unused.
+fn node_depths(arrays: &grove::tree::TreeArrays, t: usize) -> Vec<i32> {
+    let n = arrays.nodes;
+    let parents = &arrays.parents[t * n..(t + 1) * n];
+    let mut depth = vec![-1; n];
+    depth[0] = 0;
+    // Children are allocated after their parents, so one pass in index order suffices.
+    for k in 1..n {
+        if parents[k] >= 0 && depth[parents[k] as usize] >= 0 {
+            depth[k] = depth[parents[k] as usize] + 1;
+        }
+    }
+    depth
+}
+
+/// A search that knows the steps left ends every path at the episode limit: with 3 steps left
+/// no node lies deeper than 3, each node at depth 3 is terminal (discount 0), and with V = 0 and
+/// CartPole's reward of 1 per step every root Q is at most 3. After `advance` the limit is one
+/// step nearer; without the option the tree grows past it. The option is refused on a model
+/// planner and is not written to a default config.
+#[test]
+fn a_search_that_knows_the_steps_left_stops_at_the_episode_limit() {
+    use grove::search::{SearchConfig, Simulations};
+    let opts = grove::env::EnvOptions {
+        episode_limit: Some(10),
+        ..Default::default()
+    };
+    let env: std::sync::Arc<dyn grove::BatchEnv> =
+        std::sync::Arc::from(grove::env::make_with("cartpole", opts).unwrap());
+    let base = SearchConfig {
+        simulations: Simulations::Fixed { n: 200 },
+        ..SearchConfig::preset("uct").unwrap()
+    };
+    assert!(!serde_json::to_string(&base).unwrap().contains("steps_left"));
+    let knows = SearchConfig {
+        knows_steps_left: true,
+        ..base.clone()
+    };
+    let mut roots = vec![0.0; 2 * 4];
+    env.reset(3, &mut roots).unwrap();
+    // The deepest node of tree t, and whether every node there entered with discount 0.
+    let deepest = |p: &grove::Planner, t: usize| {
+        let arrays = p.tree().unwrap();
+        let depth = node_depths(&arrays, t);
+        let (n, a) = (arrays.nodes, arrays.actions);
+        let most = *depth.iter().max().unwrap();
+        let ended = depth
+            .iter()
+            .enumerate()
+            .filter(|&(_, &d)| d == most)
+            .all(|(k, _)| {
+                let parent = arrays.parents[t * n + k] as usize;
+                let edge = (t * n + parent) * a + arrays.action_from_parent[t * n + k] as usize;
+                arrays.children_discounts[edge] == 0.0
+            });
+        (most, ended)
+    };
+    let mut p = grove::Planner::new(
+        env.clone(),
+        Box::new(grove::eval::UniformEvaluator),
+        knows.clone(),
+        2,
+    )
+    .unwrap();
+    p.set_roots(&roots).unwrap();
+    p.set_episode_steps(&[7, 0]).unwrap();
+    let res = p.search().unwrap().clone();
+    assert_eq!(
+        deepest(&p, 0),
+        (3, true),
+        "3 steps left: the episode ends at depth 3"
+    );
+    assert!(deepest(&p, 1).0 > 3, "10 steps left: the tree grows deeper");
+    assert!(
+        res.q[..2].iter().all(|&q| q <= 3.0 + 1e-5),
+        "root Q {:?} with 3 steps left",
+        &res.q[..2]
+    );
+    assert!(
+        res.root_value[0] > 2.5 && res.root_value[1] > 3.5,
+        "{:?}",
+        res.root_value
+    );
+    // One step later, with the kept subtree: 2 steps left in tree 0.
+    p.advance(&res.action).unwrap();
+    assert_eq!(p.stats().trees[0].episode_steps, 8);
+    p.search().unwrap();
+    assert_eq!(deepest(&p, 0), (2, true), "2 steps left after advance");
+    let q0 = &p.results().q[..2];
+    assert!(q0.iter().all(|&q| q <= 2.0 + 1e-5), "root Q {q0:?}");
+
+    let mut blind = grove::Planner::new(
+        env.clone(),
+        Box::new(grove::eval::UniformEvaluator),
+        base,
+        2,
+    )
+    .unwrap();
+    blind.set_roots(&roots).unwrap();
+    blind.set_episode_steps(&[7, 0]).unwrap();
+    blind.search().unwrap();
+    assert!(
+        deepest(&blind, 0).0 > 3,
+        "a search that does not know grows past the limit"
+    );
+
+    let table = grove::model::TableModel {
+        actions: 1,
+        next: vec![0],
+        reward: vec![0.0],
+        discount: vec![1.0],
+        logits: vec![0.0],
+        value: vec![0.0],
+        legal: vec![],
+    };
+    let err = grove::Planner::for_model(Box::new(table), knows, vec![0], 1)
+        .err()
+        .expect("a model has no episode limit");
+    assert!(err.to_string().contains("knows_steps_left"), "{err}");
+}

@@ -482,11 +482,18 @@ impl CpuSearcher {
                 Expander::Env { env, .. } if !env.zero_sum() => Some(cfg.gamma),
                 _ => None,
             };
+            let horizon = match &source {
+                Expander::Env { env, .. } if cfg.knows_steps_left => {
+                    Some(env.episode_limit().min(u32::MAX as usize) as u32)
+                }
+                _ => None,
+            };
             let ctx = WaveCtx {
                 cfg,
                 per,
                 masked,
                 uniform_discount,
+                horizon,
                 a,
                 s,
                 o,
@@ -545,6 +552,9 @@ struct WaveCtx<'a> {
     masked: bool,
     /// Every transition is gamma or terminal (backup need not read `discount`).
     uniform_discount: Option<f32>,
+    /// The environment's episode limit where the search knows the steps left
+    /// (`SearchConfig::knows_steps_left`): a transition at episode step `limit` ends the episode.
+    horizon: Option<u32>,
     a: usize,
     s: usize,
     o: usize,
@@ -729,7 +739,7 @@ fn wave(
             }
             select_range(trees, st, sl, ctx) && {
                 if let Some((env, observe)) = env {
-                    step_range(trees, sl, env, ctx, observe);
+                    step_range(trees, st, sl, env, ctx, observe);
                     expand_slots(trees, st, sl);
                 }
                 true
@@ -756,7 +766,7 @@ fn wave(
     lap(&mut times.select);
     if let (true, Some((env, observe))) = (any, env) {
         ranges(&|trees, st, sl| {
-            step_range(trees, sl, env, ctx, observe);
+            step_range(trees, st, sl, env, ctx, observe);
             expand_slots(trees, st, sl);
             false
         });
@@ -833,9 +843,23 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, ctx: &WaveCt
 
 /// The environment's part of expansion: one batched step for the range (slots of inactive trees
 /// step stale but valid states), each transition's discount, and where they are read the new
-/// states' observations and legal actions.
-fn step_range(trees: &Trees, sl: &mut Slots, env: &dyn BatchEnv, ctx: &WaveCtx, observe: bool) {
+/// states' observations and legal actions. Where the search knows the steps left, a transition
+/// that reaches the episode limit ends the episode (`episode_steps + depth + 1 >= limit`).
+fn step_range(
+    trees: &Trees,
+    st: &StatsChunk,
+    sl: &mut Slots,
+    env: &dyn BatchEnv,
+    ctx: &WaveCtx,
+    observe: bool,
+) {
     env.step_unchecked(sl.cur, sl.action, sl.next, sl.reward, sl.terminated);
+    if let Some(limit) = ctx.horizon {
+        for t in 0..trees.len() {
+            let step = st.trees[t].episode_steps as u64 + sl.leaf[t].depth as u64 + 1;
+            sl.terminated[t] |= step >= limit as u64;
+        }
+    }
     if observe {
         env.observe_unchecked(sl.next, sl.obs);
     }

@@ -275,6 +275,14 @@ pub struct SearchConfig {
     pub gamma: f32,
     /// Deepest edge count below the root that a simulation walks; a node there is valued by V(s).
     pub max_depth: u32,
+    /// The search knows the steps left in the episode: a transition that reaches the
+    /// environment's episode limit ([`crate::env::BatchEnv::episode_limit`], counted from the
+    /// tree's [`crate::search::TreeStat::episode_steps`]) ends the episode there (discount 0), as
+    /// a simulator copied together with its time limit does (the thesis's code deep-copies gym's
+    /// `TimeLimit` per simulation). `false` (the default): the search sees no limit. The CPU
+    /// executor runs it; the GPU executor refuses it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub knows_steps_left: bool,
     /// N: nodes per tree; 0 picks `8 * max simulations per search` (at least 64).
     pub capacity: u32,
     /// Keep the subtree under the chosen action for the next decision.
@@ -353,6 +361,7 @@ impl SearchConfig {
             c_base: None,
             gamma: 1.0,
             max_depth: 200,
+            knows_steps_left: false,
             capacity: 0,
             tree_reuse: true,
             root_noise: None,

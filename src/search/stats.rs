@@ -17,6 +17,12 @@ pub struct TreeStat {
     /// clock where it decays per episode (`CSchedule::per`).
     #[serde(default)]
     pub episodes: u32,
+    /// Decisions taken in the tree's current episode (`Planner::advance` counts them; a new root
+    /// from `set_roots` or `reset_tree` starts at 0, `Planner::set_episode_steps` sets them):
+    /// where the search knows the steps left (`SearchConfig::knows_steps_left`), the episode
+    /// ends `episode_limit - episode_steps` transitions below the root.
+    #[serde(default)]
+    pub episode_steps: u32,
     /// `sum_i w_i R_i`: exponential first moment of the per-decision mean root return R_i with
     /// weights `w_i = beta (1 - beta)^(t - i)`, started from 0 (the prior eta enters in
     /// [`TreeStat::normalizer`]; updated by (3-5)).
@@ -85,6 +91,7 @@ impl TreeStat {
             key,
             decisions: 0,
             episodes: 0,
+            episode_steps: 0,
             moment1: 0.0,
             moment2: 0.0,
             baseline: 0.0,

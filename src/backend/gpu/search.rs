@@ -143,6 +143,11 @@ impl GpuExecutor {
                 "a GPU search needs at least one tree (B >= 1)",
             ));
         }
+        if cfg.knows_steps_left {
+            return Err(Error::config(
+                "search.knows_steps_left (a search that knows the steps left in the episode) runs on the CPU executor only: use backend cpu (auto picks it)",
+            ));
+        }
         let hidden = batched_hidden(evaluator, mlp_kernel);
         let bound = CapacityBound::new(&ctx, &problem, &cfg, hidden);
         let shape = Shape {

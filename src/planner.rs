@@ -23,7 +23,7 @@ use crate::env::{BatchEnv, check_actions};
 use crate::error::{Error, Result, check_len};
 use crate::eval::Evaluator;
 use crate::forest::{Forest, Shape};
-use crate::model::Model;
+use crate::model::{ChanceModel, Model, StochasticModel};
 use crate::search::{ForestStats, Results, SearchConfig};
 use std::borrow::Cow;
 use std::sync::Arc;
@@ -83,6 +83,9 @@ pub struct Planner {
     step: Transition,
     /// `[B, A]` the roots' legal actions given to [`Planner::plan_legal`], until the next roots.
     root_legal: Option<Vec<bool>>,
+    /// A problem with chance nodes: its A decision actions and the results over them (the
+    /// forest's nodes have W = max(A, C) edges, `results` W columns).
+    decisions: Option<(usize, Results)>,
 }
 
 /// What a planner expands its leaves with.
@@ -179,6 +182,7 @@ impl Planner {
             note,
             roots_set: false,
             root_legal: None,
+            decisions: None,
         })
     }
 
@@ -270,6 +274,7 @@ impl Planner {
             note,
             roots_set: false,
             root_legal: None,
+            decisions: None,
         })
     }
 
@@ -387,7 +392,10 @@ impl Planner {
 
     /// The results of the last search.
     pub fn results(&self) -> &Results {
-        &self.results
+        match &self.decisions {
+            Some((_, r)) => r,
+            None => &self.results,
+        }
     }
 
     /// The evaluator, e.g. to update a network's weights between searches (the GPU executor
@@ -528,7 +536,10 @@ impl Planner {
             self.roots_set = false;
         }
         out?;
-        Ok(&self.results)
+        if let Some((a, r)) = &mut self.decisions {
+            *r = self.results.narrowed(*a);
+        }
+        Ok(self.results())
     }
 
     /// Fresh roots from `states` (`[B, S]`), then one search.
@@ -542,7 +553,8 @@ impl Planner {
     /// then one search. No tree policy selects an illegal root action, and the action taken, the
     /// noise and the policy target are zero there.
     pub fn plan_legal(&mut self, states: &[f32], legal: &[bool]) -> Result<&Results> {
-        let (b, a) = (self.shape.trees, self.shape.actions);
+        let (b, w) = (self.shape.trees, self.shape.actions);
+        let a = self.decisions.as_ref().map_or(w, |(a, _)| *a);
         check_len(
             "root legal actions",
             || format!("[B, A] = [{b}, {a}]"),
@@ -550,8 +562,32 @@ impl Planner {
             legal.len(),
         )?;
         self.set_roots(states)?;
-        self.root_legal = Some(legal.to_vec());
+        // With chance nodes the forest's W edges: the actions beyond A are not legal.
+        let wide = (0..b * w).map(|e| {
+            let (t, k) = (e / w, e % w);
+            k < a && legal[t * a + k]
+        });
+        self.root_legal = Some(wide.collect());
         self.search()
+    }
+
+    /// A planner over a [`StochasticModel`] on the CPU (chance nodes: afterstates, then outcomes
+    /// with probabilities; docs/design.md, "Chance nodes"), one tree per key of `keys`, on
+    /// `threads` threads (0: one per core). Its results are over the model's A actions; how
+    /// outcomes are picked and valued is `config.chance`. Plan from each decision's roots with
+    /// [`Planner::plan`].
+    pub fn for_stochastic(
+        model: Box<dyn StochasticModel>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
+        let model = ChanceModel::new(model)?;
+        let a = model.decision_actions();
+        let b = keys.len();
+        let mut planner = Self::for_model(Box::new(model), config, keys, threads)?;
+        planner.decisions = Some((a, Results::new(b, a)));
+        Ok(planner)
     }
 
     /// Takes `actions` (`[B]`, usually `results().action`) from every root: steps the environment,

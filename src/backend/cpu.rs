@@ -488,11 +488,16 @@ impl CpuSearcher {
                 }
                 _ => None,
             };
+            let stochastic = match &source {
+                Expander::Model(m) => m.num_outcomes() > 0,
+                _ => false,
+            };
             let ctx = WaveCtx {
                 cfg,
                 per,
                 masked,
                 uniform_discount,
+                stochastic,
                 horizon,
                 a,
                 s,
@@ -552,6 +557,8 @@ struct WaveCtx<'a> {
     masked: bool,
     /// Every transition is gamma or terminal (backup need not read `discount`).
     uniform_discount: Option<f32>,
+    /// The problem has chance nodes (a model with outcomes): every odd depth is one.
+    stochastic: bool,
     /// The environment's episode limit where the search knows the steps left
     /// (`SearchConfig::knows_steps_left`): a transition at episode step `limit` ends the episode.
     horizon: Option<u32>,
@@ -810,6 +817,7 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, ctx: &WaveCt
             sl.discount[t],
             ctx.uniform_discount,
             track,
+            ctx.stochastic.then_some(cfg.chance.backup),
         );
         if !search::wants_simulation(stat.stat) {
             search::end_of_phase(&tree, &mut stat, cfg);
@@ -831,7 +839,9 @@ fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, ctx: &WaveCt
         }
         any = true;
         let tree = trees.tree(t);
-        let policy = TreePolicy::new(ctx.cfg, stat).with_masks(ctx.masked);
+        let policy = TreePolicy::new(ctx.cfg, stat)
+            .with_masks(ctx.masked)
+            .with_chance(ctx.stochastic, ctx.cfg);
         let leaf = policy.select(&tree, sim_counter(stat), st.root_plan(t));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
@@ -897,16 +907,39 @@ fn expand_slots(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots) {
 /// A model's part of a wave: gathers the expanding leaves' parents and actions, makes the one
 /// `recurrent` call, checks it (nothing is stored when a row is bad) and scatters the transitions
 /// and evaluations into the trees' slots (the discount times gamma; priors from logits; a
-/// terminal's value 0; the mask where the model gives one, else all legal).
+/// terminal's value 0; the mask where the model gives one, else all legal). With chance nodes
+/// (`ctx.stochastic`) the leaves below decision nodes make one `afterstate` call (discount 1, the
+/// outcome distribution as priors, checked to be one) and those below chance nodes the
+/// `recurrent` call.
 fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -> Result<()> {
+    for t in 0..ws.active.len() {
+        ws.value[t] = 0.0;
+    }
+    if ctx.stochastic {
+        expand_group(model, ws, ctx, Some(false))?;
+        expand_group(model, ws, ctx, Some(true))
+    } else {
+        expand_group(model, ws, ctx, None)
+    }
+}
+
+/// One model call for the expanding leaves whose node is a chance node (`Some(true)`), a decision
+/// node of a stochastic problem (`Some(false)`: afterstates), or any (`None`).
+fn expand_group(
+    model: &mut dyn Model,
+    ws: &mut Workspace,
+    ctx: &WaveCtx,
+    below_chance: Option<bool>,
+) -> Result<()> {
     let (a, s) = (ctx.a, ctx.s);
     ws.eval_slots.clear();
     ws.eval_states.clear();
     ws.eval_keys.clear();
     ws.eval_actions.clear();
     for t in 0..ws.active.len() {
-        ws.value[t] = 0.0;
-        if ws.active[t] && ws.leaf[t].kind == LeafKind::Expand {
+        let leaf = ws.leaf[t];
+        let wanted = below_chance.is_none_or(|c| c == search::policy::is_chance(true, leaf.depth));
+        if ws.active[t] && leaf.kind == LeafKind::Expand && wanted {
             ws.eval_slots.push(t as u32);
             ws.eval_keys.push(ws.key[t]);
             ws.eval_actions.push(ws.action[t]);
@@ -933,9 +966,31 @@ fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -
         values: &mut ws.eval_values,
         legal: &mut ws.eval_legal,
     };
-    model.recurrent(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
+    let afterstates = below_chance == Some(false);
+    if afterstates {
+        model.afterstate(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
+    } else {
+        model.recurrent(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
+    }
     let logits = model.logits();
-    let (slots, keys) = (&ws.eval_slots, &ws.key);
+    let (slots, keys, leaves) = (&ws.eval_slots, &ws.key, &ws.leaf);
+    let which = |i: usize| {
+        let t = slots[i] as usize;
+        (t, format!("leaf key {:#x}", keys[t]))
+    };
+    if afterstates {
+        model::chance::check_distributions(model.name(), a, &ws.eval_priors, |i| {
+            let t = slots[i] as usize;
+            let leaf = leaves[t];
+            (
+                t,
+                format!(
+                    "the chance node after action {} of node {}",
+                    leaf.action, leaf.node
+                ),
+            )
+        })?;
+    }
     model::check_outputs(
         model.name(),
         logits,
@@ -944,10 +999,7 @@ fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -
         &ws.eval_values,
         Some(&ws.eval_rewards),
         Some(&ws.eval_discounts),
-        |i| {
-            let t = slots[i] as usize;
-            (t, format!("leaf key {:#x}", keys[t]))
-        },
+        which,
     )?;
     let masks = model.masks();
     for (i, &t) in ws.eval_slots.iter().enumerate() {
@@ -955,7 +1007,8 @@ fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -
         let d = ws.eval_discounts[i];
         ws.next[t * s..(t + 1) * s].copy_from_slice(&ws.eval_next[i * s..(i + 1) * s]);
         ws.reward[t] = ws.eval_rewards[i];
-        ws.discount[t] = ctx.cfg.gamma * d;
+        // The search's gamma discounts real steps: an afterstate's transition is half of one.
+        ws.discount[t] = if afterstates { d } else { ctx.cfg.gamma * d };
         ws.terminated[t] = d == 0.0;
         ws.value[t] = if d == 0.0 { 0.0 } else { ws.eval_values[i] };
         let row = &mut ws.priors[t * a..(t + 1) * a];

@@ -24,9 +24,11 @@
 //! [`TableModel`], an MDP given by tables (exact tests, and the cross-check against mctx), and
 //! [`MuZeroModel`], a learned model of three candle networks.
 
+pub mod chance;
 pub mod muzero;
 pub mod table;
 
+pub use chance::{AfterOut, ChanceModel, StochasticModel, TableChanceModel};
 pub use muzero::{MuZeroModel, MuZeroShape, MuZeroTrainer, Unroll};
 pub use table::TableModel;
 
@@ -84,7 +86,9 @@ pub trait Model: Send {
     /// Priors, values and masks of L roots (`states` `[L, S]`); `keys` `[L]` are per-root stream
     /// keys for randomized models.
     fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()>;
-    /// One transition for each of L leaves: from `states` `[L, S]` by `actions` `[L]`.
+    /// One transition for each of L leaves: from `states` `[L, S]` by `actions` `[L]`. In a
+    /// problem with chance nodes ([`Model::num_outcomes`] > 0) these leaves are chance nodes:
+    /// `states` are afterstates and `actions` outcomes.
     fn recurrent(
         &mut self,
         states: &[f32],
@@ -92,6 +96,26 @@ pub trait Model: Send {
         keys: &[u64],
         out: StepOut<'_>,
     ) -> Result<()>;
+    /// C: chance outcomes after each action ([`ChanceModel`]); 0 (the default): a deterministic
+    /// problem, whose every node is a decision node.
+    fn num_outcomes(&self) -> usize {
+        0
+    }
+    /// In a problem with chance nodes: the afterstates of L decision leaves (`out.next`), their
+    /// rewards, discounts 1, outcome distributions as priors `[L, A]` (impossible outcomes
+    /// illegal) and values. See [`chance`].
+    fn afterstate(
+        &mut self,
+        _states: &[f32],
+        _actions: &[u32],
+        _keys: &[u64],
+        _out: StepOut<'_>,
+    ) -> Result<()> {
+        Err(Error::config(format!(
+            "model `{}` has no chance nodes (num_outcomes = 0): it has no afterstates",
+            self.name()
+        )))
+    }
 }
 
 /// Batched dynamics that may fail: what [`EnvModel`] steps. Every [`BatchEnv`] is one (through

@@ -5,8 +5,15 @@
 //! `discount`: gamma, 0 at a terminal, -gamma in a two-player game, so that every W(p, a) is from
 //! the view of the player to move at p). The final G is the root return R_i of this simulation
 //! (3-4, 4-1), from the view of the player to move at the root.
+//!
+//! Chance nodes under [`ChanceBackup::Expectimax`] (docs/design.md, "Chance nodes"): at a chance
+//! node c the walk's G becomes `V(c) = sum_o p(o) Q(c, o) / sum_o p(o)` over c's visited outcomes,
+//! and the decision edge (s, a) into c is set to `Q(s, a) = r(s, a) + d(c) V(c)` (W(s, a) =
+//! n(s, a) Q(s, a)) rather than averaged, so every chance node's value is the probability-weighted
+//! mean of its children's. Under [`ChanceBackup::Mean`] chance nodes average as any node does.
 
-use super::policy::{Leaf, LeafKind};
+use super::config::ChanceBackup;
+use super::policy::{Leaf, LeafKind, is_chance};
 use super::stats::TreeStat;
 use crate::forest::{NONE, Trees};
 
@@ -16,7 +23,8 @@ use crate::forest::{NONE, Trees};
 /// expanded transition's d (also where the tree was full and no child was stored). `uniform`:
 /// every transition of the search is gamma or ends the episode (one player, an environment), so
 /// the walk multiplies by gamma without reading `discount` (the same bits: a terminal is only
-/// ever the leaf, whose return is 0). Returns R_i.
+/// ever the leaf, whose return is 0). `chance`: the problem has chance nodes (every odd depth),
+/// backed up so. Returns R_i.
 #[allow(clippy::too_many_arguments)]
 pub fn backup(
     tree: &mut Trees,
@@ -27,9 +35,11 @@ pub fn backup(
     discount: f32,
     uniform: Option<f32>,
     track_min_max: bool,
+    chance: Option<ChanceBackup>,
 ) -> f32 {
     let a = tree.actions;
     let node = leaf.node as usize;
+    let expectimax = chance == Some(ChanceBackup::Expectimax);
     let leaf_return = match leaf.kind {
         LeafKind::Expand => {
             if let Some(c) = child {
@@ -37,49 +47,97 @@ pub fn backup(
             }
             let e = node * a + leaf.action as usize;
             let g = tree.reward[e] + discount * value;
-            update_edge(tree, stat, e, g, track_min_max);
+            // A decision edge into a new chance node: Q(s, a) = r + d V(c) with V(c) its value.
+            let into_chance = expectimax && !is_chance(true, leaf.depth);
+            update_edge(tree, stat, e, g, track_min_max, into_chance);
             g
         }
         LeafKind::Terminal => 0.0,
         LeafKind::DepthLimit => tree.raw_value[node],
     };
-    let root_return = match uniform {
-        Some(gamma) => walk_up(tree, stat, node, leaf_return, track_min_max, |_, _| gamma),
-        None => walk_up(tree, stat, node, leaf_return, track_min_max, |t, n| {
-            t.discount[n]
-        }),
+    let walk = Walk {
+        track: track_min_max,
+        expectimax,
+        stochastic: chance.is_some(),
+    };
+    let d = leaf.depth;
+    let root_return = match (uniform, walk.stochastic) {
+        (Some(gamma), _) => walk.up::<false>(tree, stat, node, d, leaf_return, |_, _| gamma),
+        (None, false) => walk.up::<false>(tree, stat, node, d, leaf_return, |t, n| t.discount[n]),
+        (None, true) => walk.up::<true>(tree, stat, node, d, leaf_return, |t, n| t.discount[n]),
     };
     stat.record_return(root_return);
     root_return
 }
 
-/// Counts a visit at `node` (whose return is `g`) and every ancestor; returns the root's return.
-#[inline(always)]
-fn walk_up(
-    tree: &mut Trees,
-    stat: &mut TreeStat,
-    mut node: usize,
-    mut g: f32,
+/// How [`backup`] walks up a tree.
+struct Walk {
     track: bool,
-    discount: impl Fn(&Trees, usize) -> f32,
-) -> f32 {
-    let a = tree.actions;
-    tree.node_visits[node] += 1;
-    while tree.parent[node] != NONE {
-        let p = tree.parent[node] as usize;
-        let e = p * a + tree.action_from_parent[node] as usize;
-        g = tree.reward[e] + discount(tree, node) * g;
-        update_edge(tree, stat, e, g, track);
-        tree.node_visits[p] += 1;
-        node = p;
-    }
-    g
+    expectimax: bool,
+    stochastic: bool,
 }
 
+impl Walk {
+    /// Counts a visit at `node` (at `depth`, whose return is `g`) and every ancestor; returns the
+    /// root's return. `STOCHASTIC`: the tree may have chance nodes (the deterministic walk is
+    /// compiled without their checks).
+    #[inline(always)]
+    fn up<const STOCHASTIC: bool>(
+        &self,
+        tree: &mut Trees,
+        stat: &mut TreeStat,
+        mut node: usize,
+        mut depth: u32,
+        mut g: f32,
+        discount: impl Fn(&Trees, usize) -> f32,
+    ) -> f32 {
+        let a = tree.actions;
+        loop {
+            let chance = STOCHASTIC && self.expectimax && is_chance(true, depth);
+            if chance {
+                g = chance_value(tree, node, g);
+            }
+            tree.node_visits[node] += 1;
+            if tree.parent[node] == NONE {
+                return g;
+            }
+            let p = tree.parent[node] as usize;
+            let e = p * a + tree.action_from_parent[node] as usize;
+            g = tree.reward[e] + discount(tree, node) * g;
+            update_edge(tree, stat, e, g, self.track, chance);
+            node = p;
+            depth = depth.saturating_sub(1);
+        }
+    }
+}
+
+/// V(c) of chance node `c`: `sum_o p(o) Q(c, o) / sum_o p(o)` over its visited outcomes; `g`
+/// (the walk's return) where none is visited yet (a leaf chance node, valued by its V).
 #[inline]
-fn update_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool) {
+fn chance_value(tree: &Trees, c: usize, g: f32) -> f32 {
+    let a = tree.actions;
+    let (mut mass, mut sum) = (0.0f32, 0.0f32);
+    for e in c * a..(c + 1) * a {
+        let n = tree.edge_visits[e];
+        if n > 0 {
+            let p = tree.prior[e];
+            mass += p;
+            sum += p * tree.edge_value_sum[e] / n as f32;
+        }
+    }
+    if mass > 0.0 { sum / mass } else { g }
+}
+
+/// One more return `g` through edge `e`: W += g, or with `set` (a decision edge into a chance
+/// node under expectimax) W = n g, so that Q = g.
+#[inline]
+fn update_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool, set: bool) {
     tree.edge_visits[e] += 1;
-    tree.edge_value_sum[e] += g;
+    if set {
+        tree.edge_value_sum[e] = g * tree.edge_visits[e] as f32;
+    } else {
+        tree.edge_value_sum[e] += g;
+    }
     if track {
         let q = tree.edge_value_sum[e] / tree.edge_visits[e] as f32;
         stat.q_min = stat.q_min.min(q);

@@ -50,6 +50,47 @@ impl Default for GumbelParams {
     }
 }
 
+/// How a simulation picks the outcome at a chance node (docs/design.md, "Chance nodes").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChanceSelect {
+    /// Stochastic MuZero's rule (mctx's `stochastic_muzero_policy`): the outcome whose visit
+    /// share lags its probability most, `argmax_o p(o) / (n(c, o) + 1)`, the lowest index on ties.
+    /// Deterministic: visit shares follow the probabilities.
+    #[default]
+    Lagging,
+    /// An outcome drawn from p(o) (the tree's random stream).
+    Sample,
+}
+
+/// What a chance node's value is in backup (docs/design.md, "Chance nodes").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChanceBackup {
+    /// Expectimax: V(c) = sum_o p(o) Q(c, o) / sum_o p(o) over the visited outcomes, and the
+    /// decision edge into c has Q(s, a) = r(s, a) + V(c), refreshed at every backup through it.
+    #[default]
+    Expectimax,
+    /// The mean of the returns backed up through c, as every other node (mctx's way).
+    Mean,
+}
+
+/// The search's chance nodes, used where the problem has them (a [`crate::model::StochasticModel`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChanceConfig {
+    /// How a simulation picks an outcome.
+    pub select: ChanceSelect,
+    /// What a chance node's value is.
+    pub backup: ChanceBackup,
+}
+
+impl ChanceConfig {
+    fn is_default(&self) -> bool {
+        *self == ChanceConfig::default()
+    }
+}
+
 /// The value an unvisited edge's Q starts from (3-2-1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -283,6 +324,9 @@ pub struct SearchConfig {
     /// executor runs it; the GPU executor refuses it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub knows_steps_left: bool,
+    /// Chance nodes: how outcomes are picked and valued (only where the problem has them).
+    #[serde(skip_serializing_if = "ChanceConfig::is_default")]
+    pub chance: ChanceConfig,
     /// N: nodes per tree; 0 picks `8 * max simulations per search` (at least 64).
     pub capacity: u32,
     /// Keep the subtree under the chosen action for the next decision.
@@ -362,6 +406,7 @@ impl SearchConfig {
             gamma: 1.0,
             max_depth: 200,
             knows_steps_left: false,
+            chance: ChanceConfig::default(),
             capacity: 0,
             tree_reuse: true,
             root_noise: None,

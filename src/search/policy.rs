@@ -22,8 +22,15 @@
 //!
 //! `Formula::Gumbel` replaces the score: Sequential Halving at the root and eq. 14 below it
 //! (`search::gumbel`).
+//!
+//! Chance nodes (a stochastic problem, [`TreePolicy::chance`]): decision and chance nodes
+//! alternate, so a node at odd depth is a chance node, whose edges are outcomes with their
+//! probabilities p(o) in `prior`. The walk picks an outcome there by [`ChanceSelect`]: Stochastic
+//! MuZero's `argmax_o p(o) / (n(c, o) + 1)` or a draw from p.
 
-use super::config::{Formula, GumbelParams, QInit, QNorm, SearchConfig, Simulations, TieBreak};
+use super::config::{
+    ChanceSelect, Formula, GumbelParams, QInit, QNorm, SearchConfig, Simulations, TieBreak,
+};
 use super::gumbel::{self, Edge, RootPlan};
 use super::stats::TreeStat;
 use crate::forest::{ILLEGAL, NONE, Trees};
@@ -89,6 +96,9 @@ pub struct TreePolicy {
     pub per_node_norm: bool,
     /// The forest may hold [`ILLEGAL`] edges: check every edge's child before scoring it.
     pub masked: bool,
+    /// The problem has chance nodes (every node at odd depth) and this picks their outcomes;
+    /// `None`: a deterministic problem.
+    pub chance: Option<ChanceSelect>,
 }
 
 impl TreePolicy {
@@ -123,7 +133,54 @@ impl TreePolicy {
             c_base: cfg.c_base.unwrap_or(0.0),
             per_node_norm: cfg.q_norm == QNorm::ParentAndSiblings,
             masked: false,
+            chance: None,
         }
+    }
+
+    /// This policy over a forest with chance nodes (`stochastic`, with `cfg.chance.select`), or not.
+    pub fn with_chance(self, stochastic: bool, cfg: &SearchConfig) -> Self {
+        TreePolicy {
+            chance: stochastic.then_some(cfg.chance.select),
+            ..self
+        }
+    }
+
+    /// The outcome a walk takes at chance `node`, whose `prior` row holds p(o) (0 and
+    /// [`ILLEGAL`] where an outcome cannot happen): [`ChanceSelect::Lagging`]'s `argmax_o p(o) /
+    /// (n(c, o) + 1)` (the lowest index on ties, as mctx's argmax), or a draw from p at `counter`
+    /// of the tree's stream.
+    pub fn choose_outcome(&self, tree: &Trees, node: usize, counter: u64) -> usize {
+        let base = node * tree.actions;
+        let row = base..base + tree.actions;
+        if self.chance == Some(ChanceSelect::Sample) {
+            let u = rng::uniform(self.seed ^ CHANCE_STREAM, self.key, counter);
+            let mut cum = 0.0f32;
+            let mut last = 0;
+            for (o, e) in row.enumerate() {
+                let p = tree.prior[e];
+                if p > 0.0 {
+                    cum += p;
+                    last = o;
+                    if u < cum {
+                        return o;
+                    }
+                }
+            }
+            // Rounding left u above every partial sum: the last outcome with mass.
+            return last;
+        }
+        let (mut best, mut best_score) = (0usize, f32::NEG_INFINITY);
+        for (o, e) in row.enumerate() {
+            let p = tree.prior[e];
+            if p > 0.0 {
+                let score = p / (tree.edge_visits[e] as f32 + 1.0);
+                if score > best_score {
+                    best = o;
+                    best_score = score;
+                }
+            }
+        }
+        best
     }
 
     /// This policy over a forest that holds legal-action masks (`masked`), or not.
@@ -306,12 +363,12 @@ impl TreePolicy {
                     depth,
                 };
             }
-            let a = self.choose(
-                tree,
-                node,
-                counter.wrapping_mul(1024).wrapping_add(depth as u64),
-                plan,
-            );
+            let at = counter.wrapping_mul(1024).wrapping_add(depth as u64);
+            let a = if is_chance(self.chance.is_some(), depth) {
+                self.choose_outcome(tree, node, at)
+            } else {
+                self.choose(tree, node, at, plan)
+            };
             let child = tree.child[node * tree.actions + a];
             if child == NONE {
                 return Leaf {
@@ -325,6 +382,16 @@ impl TreePolicy {
             depth += 1;
         }
     }
+}
+
+/// Salt of the chance draws' random stream (apart from the tie-breaks' draws).
+const CHANCE_STREAM: u64 = 0x4348_414e_4345;
+
+/// Whether the node at `depth` of a tree is a chance node: decision and chance nodes alternate
+/// from a decision root, in a problem with chance nodes (`stochastic`).
+#[inline]
+pub fn is_chance(stochastic: bool, depth: u32) -> bool {
+    stochastic && depth % 2 == 1
 }
 
 /// The first simulation of the current Sequential Halving phase: n_base once adaptive n_MCTS (4-1)

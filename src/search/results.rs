@@ -172,6 +172,18 @@ macro_rules! declare_results {
                 vec![ $( Column::from((&mut self.$name, width_of!($w, a))), )* ]
             }
 
+            /// These results over the first `a` actions only (each `[B, A]` array cut to
+            /// `[B, a]`): a search with chance nodes has W = max(A, C) edges per node, and its
+            /// results are over its A actions.
+            pub fn narrowed(&self, a: usize) -> Results {
+                let w = self.actions;
+                Results {
+                    trees: self.trees,
+                    actions: a,
+                    $( $name: narrow_rows(&self.$name, width_of!($w, w), width_of!($w, a)), )*
+                }
+            }
+
             /// Tree t's row, copied out.
             pub fn tree(&self, t: usize) -> TreeResult {
                 let a = self.actions;
@@ -184,6 +196,13 @@ macro_rules! declare_results {
 }
 
 with_result_columns!(declare_results);
+
+/// The first `to` of every row of `from` values.
+fn narrow_rows<T: Copy>(v: &[T], from: usize, to: usize) -> Vec<T> {
+    v.chunks(from)
+        .flat_map(|r| r[..to].iter().copied())
+        .collect()
+}
 
 /// One array of [`Results`] and its values per tree.
 enum Column<'a> {

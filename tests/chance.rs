@@ -1,0 +1,271 @@
+//! Chance nodes on the CPU executor: exact values of small stochastic MDPs worked out by hand, the
+//! convergence of the root's values to expectimax on random ones (an independent recursion here),
+//! both outcome rules and both backups, and bad outcome distributions.
+
+use grove::Planner;
+use grove::model::TableChanceModel;
+use grove::search::config::{ChanceBackup, ChanceConfig, ChanceSelect};
+use grove::search::{Results, SearchConfig, Simulations};
+
+/// The `muzero` preset without root noise, n simulations, gamma 1, and `chance`.
+fn config(n: u32, chance: ChanceConfig) -> SearchConfig {
+    SearchConfig {
+        root_noise: None,
+        simulations: Simulations::Fixed { n },
+        gamma: 1.0,
+        chance,
+        ..SearchConfig::preset("muzero").unwrap()
+    }
+}
+
+/// State 0: action 0 is safe (reward 0.5, then the episode ends), action 1 a gamble (afterstate 1:
+/// reward 2 with p = 0.3, 0 with p = 0.7, then the end). Expectimax: Q(0) = 0.5, Q(1) = 0.6. Three
+/// outcomes (C = 3 > A = 2), the third impossible everywhere. State 2 is a second root with only
+/// the safe afterstate. `bad` replaces afterstate 1's distribution.
+fn gamble(bad: Option<[f32; 3]>) -> TableChanceModel {
+    TableChanceModel {
+        actions: 2,
+        outcomes: 3,
+        // [K = 3, A]: state 0 (root), 1 (terminal sink), 2 (a root with the safe action only).
+        after: vec![0, 1, 0, 0, 0, 0],
+        reward: vec![0.5, 0.0, 0.0, 0.0, 0.5, 0.5],
+        // [K_after = 2, C]
+        chance: [
+            vec![1.0, 0.0, 0.0],
+            bad.map_or(vec![0.3, 0.7, 0.0], |b| b.to_vec()),
+        ]
+        .concat(),
+        next: vec![1; 6],
+        outcome_reward: vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
+        discount: vec![0.0; 6],
+        logits: vec![0.0; 6],
+        value: vec![0.0; 3],
+        after_value: vec![0.0; 2],
+    }
+}
+
+fn plan(model: TableChanceModel, cfg: SearchConfig, roots: &[f32]) -> Results {
+    let keys = (0..roots.len() as u64).collect();
+    let mut p = Planner::for_stochastic(Box::new(model), cfg, keys, 1).unwrap();
+    p.plan(roots).unwrap().clone()
+}
+
+#[test]
+fn expectimax_values_the_gamble_exactly() {
+    for select in [ChanceSelect::Lagging, ChanceSelect::Sample] {
+        let chance = ChanceConfig {
+            select,
+            backup: ChanceBackup::Expectimax,
+        };
+        let r = plan(gamble(None), config(200, chance), &[0.0]);
+        assert_eq!(
+            r.actions, 2,
+            "results over the A actions, not W = max(A, C)"
+        );
+        assert!(
+            (r.q[0] - 0.5).abs() < 1e-6,
+            "{select:?}: Q(safe) {}",
+            r.q[0]
+        );
+        assert!(
+            (r.q[1] - 0.6).abs() < 1e-6,
+            "{select:?}: Q(gamble) {}",
+            r.q[1]
+        );
+        assert_eq!(r.action[0], 1, "{select:?}: the gamble is worth more");
+        assert_eq!(r.visits[0] + r.visits[1], 200);
+    }
+}
+
+#[test]
+fn the_lagging_rule_follows_the_probabilities_under_mean_backup() {
+    let chance = ChanceConfig {
+        select: ChanceSelect::Lagging,
+        backup: ChanceBackup::Mean,
+    };
+    let mut p =
+        Planner::for_stochastic(Box::new(gamble(None)), config(400, chance), vec![0], 1).unwrap();
+    // Only the gamble: every simulation passes its chance node.
+    let r = p.plan_legal(&[0.0], &[false, true]).unwrap();
+    let n = r.visits[1] as f32;
+    // Q(gamble) = 2 * (visits to the win) / n, and the rule keeps the win's share within one
+    // visit of 0.3 (the chance node's first visit is its creation, worth V = 0).
+    assert_eq!(n, 400.0);
+    assert!(
+        (r.q[1] - 0.6).abs() <= 2.0 * 2.0 / n,
+        "Q(gamble) {} after {n} visits",
+        r.q[1]
+    );
+}
+
+/// A random two-decision stochastic MDP: root 0, M middle states, a terminal sink; A actions and
+/// C outcomes with random probabilities (some zero) and rewards in [0, 1).
+struct Layered {
+    model: TableChanceModel,
+    m: usize,
+}
+
+fn layered(seed: u64, m: usize, a: usize, c: usize) -> Layered {
+    let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next_u = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x >> 11) as f32 / (1u64 << 53) as f32
+    };
+    let k = m + 2; // 0 root, 1..=m middle, m + 1 sink
+    let sink = (m + 1) as u32;
+    let (mut after, mut reward) = (vec![0u32; k * a], vec![0.0f32; k * a]);
+    let ka = (m + 1) * a; // afterstates of the root and the middle states
+    let mut chance = vec![0.0f32; ka * c];
+    let mut next = vec![sink; ka * c];
+    let mut outcome_reward = vec![0.0f32; ka * c];
+    let mut discount = vec![0.0f32; ka * c];
+    for s in 0..=m {
+        for act in 0..a {
+            let e = s * a + act;
+            after[e] = e as u32;
+            reward[e] = next_u() * 0.5;
+            let row = &mut chance[e * c..(e + 1) * c];
+            for p in row.iter_mut() {
+                *p = if next_u() < 0.3 { 0.0 } else { next_u() + 0.05 };
+            }
+            if row.iter().all(|&p| p == 0.0) {
+                row[0] = 1.0;
+            }
+            let sum: f32 = row.iter().sum();
+            row.iter_mut().for_each(|p| *p /= sum);
+            for o in 0..c {
+                outcome_reward[e * c + o] = next_u();
+                if s == 0 {
+                    next[e * c + o] = 1 + (next_u() * m as f32) as u32 % m as u32;
+                    discount[e * c + o] = 1.0;
+                }
+            }
+        }
+    }
+    // The sink's actions lead to afterstate 0 (never reached: the sink is terminal).
+    Layered {
+        model: TableChanceModel {
+            actions: a,
+            outcomes: c,
+            after,
+            reward,
+            chance,
+            next,
+            outcome_reward,
+            discount,
+            logits: vec![0.0; k * a],
+            value: vec![0.0; k],
+            after_value: vec![0.0; ka],
+        },
+        m,
+    }
+}
+
+/// Expectimax by recursion over the tables: Q*(s, a) = r(s, a) + sum_o p(o) (r(o) + d(o) V*(s')).
+fn expectimax_q(t: &TableChanceModel, s: usize, sink: usize) -> Vec<f64> {
+    let (a, c) = (t.actions, t.outcomes);
+    (0..a)
+        .map(|act| {
+            let e = s * a + act;
+            let after = t.after[e] as usize;
+            let mut q = t.reward[e] as f64;
+            for o in 0..c {
+                let k = after * c + o;
+                let p = t.chance[k] as f64;
+                if p == 0.0 {
+                    continue;
+                }
+                let n = t.next[k] as usize;
+                let v = if t.discount[k] == 0.0 || n == sink {
+                    0.0
+                } else {
+                    expectimax_q(t, n, sink)
+                        .into_iter()
+                        .fold(f64::MIN, f64::max)
+                };
+                q += p * (t.outcome_reward[k] as f64 + t.discount[k] as f64 * v);
+            }
+            q
+        })
+        .collect()
+}
+
+/// With many simulations the best root Q approaches the expectimax value from below (the
+/// decision nodes average what exploration tried), within 0.03 on returns of about 2, and the
+/// action of the best Q is worth within 0.03 of the best: on 12 random MDPs.
+#[test]
+fn root_values_converge_to_expectimax() {
+    let (a, c) = (3, 4);
+    let mut worst = 0.0f64;
+    for seed in 0..12 {
+        let l = layered(seed, 5, a, c);
+        let q_star = expectimax_q(&l.model, 0, l.m + 1);
+        let v_star = q_star.iter().cloned().fold(f64::MIN, f64::max);
+        let r = plan(
+            l.model.clone(),
+            config(6000, ChanceConfig::default()),
+            &[0.0],
+        );
+        let best = r.q[..a].iter().cloned().fold(f32::MIN, f32::max) as f64;
+        let argmax = (0..a).max_by(|&x, &y| r.q[x].total_cmp(&r.q[y])).unwrap();
+        let chosen = q_star[argmax];
+        worst = worst.max(v_star - best);
+        assert!(
+            (best - v_star).abs() < 0.03,
+            "seed {seed}: best root Q {best} against V* {v_star} (Q* {q_star:?}, Q {:?})",
+            &r.q[..a]
+        );
+        assert!(
+            v_star - chosen < 0.03,
+            "seed {seed}: the best Q is action {argmax}'s, worth {chosen}; V* {v_star}"
+        );
+    }
+    eprintln!("largest V* - max Q over 12 MDPs: {worst:.4}");
+}
+
+#[test]
+fn bad_outcome_distributions_are_refused_and_the_planner_goes_on() {
+    for (bad, says) in [
+        ([0.5, 0.6, 0.0], "sum to"),
+        ([1.2, -0.2, 0.0], "probability -0.2"),
+        ([f32::NAN, 1.0, 0.0], "NaN"),
+    ] {
+        let mut p = Planner::for_stochastic(
+            Box::new(gamble(Some(bad))),
+            config(50, ChanceConfig::default()),
+            vec![0],
+            1,
+        )
+        .unwrap();
+        let err = p
+            .plan(&[0.0])
+            .err()
+            .expect("a bad distribution")
+            .to_string();
+        assert!(err.contains(says) && err.contains("tree 0"), "{err}");
+        // A root whose actions reach only the good afterstate plans as before.
+        let r = p.plan(&[2.0]).unwrap();
+        assert!((r.q[0] - 0.5).abs() < 1e-6, "{:?}", r.q);
+    }
+}
+
+#[test]
+fn root_masks_cover_the_decision_actions_only() {
+    let mut p = Planner::for_stochastic(
+        Box::new(gamble(None)),
+        config(100, ChanceConfig::default()),
+        vec![0],
+        1,
+    )
+    .unwrap();
+    let r = p.plan_legal(&[0.0], &[true, false]).unwrap();
+    assert_eq!((r.action[0], r.visits[1]), (0, 0), "the gamble is masked");
+    let err = p
+        .plan_legal(&[0.0], &[true, false, true])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("[B, A] = [1, 2]"), "{err}");
+}

@@ -10,7 +10,10 @@ same tables with grove's `TableModel` (`muzero` preset, and `gumbel` with mctx's
 compares.
 
 Cases: single-player (discount 0.97, a few transitions ending the episode), two-player zero-sum
-(discount -1), and masked roots (mctx's `invalid_actions`).
+(discount -1), and masked roots (mctx's `invalid_actions`). In OUT_DIR/stochastic: hashed
+stochastic MDPs (afterstates, C chance outcomes with random logits) searched by mctx's
+`stochastic_muzero_policy` (no Dirichlet noise), which `tests/chance.rs` searches with grove's
+`TableChanceModel` (the `muzero` preset with `chance = { select = "lagging", backup = "mean" }`).
 
     python3 scripts/mctx-check.py OUT_DIR      # needs jax and mctx (pip install mctx)
 
@@ -88,6 +91,87 @@ def run_mctx(c):
     }
 
 
+def make_stochastic_case(seed, k, a, c, b, sims):
+    rng = np.random.default_rng(seed)
+    ka = 2 * k  # afterstates
+    after = rng.integers(0, ka, size=(k, a)).astype(np.int32)
+    chance = (1.5 * rng.normal(size=(ka, c))).astype(np.float32)  # logits
+    nxt = rng.integers(0, k, size=(ka, c)).astype(np.int32)
+    reward = rng.normal(size=(ka, c)).astype(np.float32)
+    discount = np.full((ka, c), 0.97, np.float32)
+    discount[rng.random(size=(ka, c)) < 0.05] = 0.0
+    logits = (1.5 * rng.normal(size=(k, a))).astype(np.float32)
+    value = rng.normal(size=(k,)).astype(np.float32)
+    after_value = rng.normal(size=(ka,)).astype(np.float32)
+    roots = rng.integers(0, k, size=(b,)).astype(np.int32)
+    return dict(after=after, chance=chance, nxt=nxt, reward=reward, discount=discount,
+                logits=logits, value=value, after_value=after_value, roots=roots, sims=sims,
+                seed=seed, a=a, c=c)
+
+
+def run_stochastic(c):
+    after, chance, nxt = map(jnp.asarray, (c["after"], c["chance"], c["nxt"]))
+    reward, discount = jnp.asarray(c["reward"]), jnp.asarray(c["discount"])
+    logits, value = jnp.asarray(c["logits"]), jnp.asarray(c["value"])
+    after_value = jnp.asarray(c["after_value"])
+
+    def decision_fn(params, key, action, embedding):
+        del params, key
+        x = after[embedding, action]
+        return mctx.DecisionRecurrentFnOutput(
+            chance_logits=chance[x], afterstate_value=after_value[x]), x
+
+    def chance_fn(params, key, outcome, afterstate):
+        del params, key
+        n = nxt[afterstate, outcome]
+        return mctx.ChanceRecurrentFnOutput(
+            action_logits=logits[n], value=value[n],
+            reward=reward[afterstate, outcome], discount=discount[afterstate, outcome]), n
+
+    roots = jnp.asarray(c["roots"])
+    root = mctx.RootFnOutput(prior_logits=logits[roots], value=value[roots], embedding=roots)
+    out = mctx.stochastic_muzero_policy(
+        params=(), rng_key=jax.random.PRNGKey(c["seed"]), root=root,
+        decision_recurrent_fn=decision_fn, chance_recurrent_fn=chance_fn,
+        num_simulations=c["sims"], dirichlet_fraction=0.0, temperature=1.0)
+    visits = np.asarray(out.search_tree.summary().visit_counts).astype(int)
+    return {"visits": visits.tolist()}
+
+
+def write_stochastic(out):
+    os.makedirs(os.path.join(out, "stochastic"), exist_ok=True)
+    for seed, k, a, c, b, sims in [(41, 64, 4, 3, 32, 32), (42, 200, 6, 5, 48, 64),
+                                   (43, 100, 3, 8, 48, 50)]:
+        case = make_stochastic_case(seed, k, a, c, b, sims)
+        res = run_stochastic(case)
+        doc = {
+            "seed": seed,
+            "simulations": sims,
+            "mctx": importlib.metadata.version("mctx"),
+            "jax": importlib.metadata.version("jax"),
+            "table": {
+                "actions": a,
+                "outcomes": c,
+                "after": case["after"].reshape(-1).tolist(),
+                "reward": [0.0] * (k * a),
+                "chance": case["chance"].reshape(-1).astype(float).tolist(),
+                "chance_logits": True,
+                "next": case["nxt"].reshape(-1).tolist(),
+                "outcome_reward": case["reward"].reshape(-1).astype(float).tolist(),
+                "discount": case["discount"].reshape(-1).astype(float).tolist(),
+                "logits": case["logits"].reshape(-1).astype(float).tolist(),
+                "value": case["value"].astype(float).tolist(),
+                "after_value": case["after_value"].astype(float).tolist(),
+            },
+            "roots": case["roots"].tolist(),
+            **res,
+        }
+        path = os.path.join(out, "stochastic", f"stochastic-{seed}.json")
+        with open(path, "w") as f:
+            json.dump(doc, f)
+        print(f"{path}: B = {b}, K = {k}, A = {a}, C = {c}, n = {sims}")
+
+
 def main():
     out = sys.argv[1] if len(sys.argv) > 1 else "tests/data/mctx"
     os.makedirs(out, exist_ok=True)
@@ -124,6 +208,7 @@ def main():
         with open(path, "w") as f:
             json.dump(doc, f)
         print(f"{path}: B = {b}, K = {k}, A = {a}, n = {sims}")
+    write_stochastic(out)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ fn gamble(bad: Option<[f32; 3]>) -> TableChanceModel {
             bad.map_or(vec![0.3, 0.7, 0.0], |b| b.to_vec()),
         ]
         .concat(),
+        chance_logits: false,
         next: vec![1; 6],
         outcome_reward: vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
         discount: vec![0.0; 6],
@@ -152,6 +153,7 @@ fn layered(seed: u64, m: usize, a: usize, c: usize) -> Layered {
             after,
             reward,
             chance,
+            chance_logits: false,
             next,
             outcome_reward,
             discount,
@@ -268,4 +270,78 @@ fn root_masks_cover_the_decision_actions_only() {
         .unwrap()
         .to_string();
     assert!(err.contains("[B, A] = [1, 2]"), "{err}");
+}
+
+#[derive(serde::Deserialize)]
+struct MctxCase {
+    simulations: u32,
+    table: TableChanceModel,
+    roots: Vec<u32>,
+    visits: Vec<Vec<u32>>,
+}
+
+/// grove against mctx's `stochastic_muzero_policy` on hashed stochastic MDPs
+/// (`scripts/mctx-check.py` writes them into `stochastic/` of tests/data/mctx, or of the folder
+/// `GROVE_MCTX_CASES` names, as CI regenerates them): the `muzero` preset with mctx's chance
+/// rule and mean backup, root visit for root visit. As in tests/mctx.rs, near-ties that mctx's
+/// 1e-7 tie-break noise decides may split a root differently: at most 2% of the roots.
+#[test]
+fn matches_mctx_stochastic_muzero_policy() {
+    let dir = std::env::var_os("GROVE_MCTX_CASES")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/mctx")
+        })
+        .join("stochastic");
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    assert!(
+        paths.len() >= 3,
+        "the stochastic mctx cases are missing in {}",
+        dir.display()
+    );
+    let (mut bad, mut roots) = (Vec::new(), 0);
+    for path in paths {
+        let case: MctxCase = serde_json::from_str(&std::fs::read_to_string(&path).unwrap())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        case.table.validate().unwrap();
+        let chance = ChanceConfig {
+            select: ChanceSelect::Lagging,
+            backup: ChanceBackup::Mean,
+        };
+        let cfg = SearchConfig {
+            max_depth: 2 * case.simulations + 2,
+            tree_reuse: false,
+            ..config(case.simulations, chance)
+        };
+        let states: Vec<f32> = case.roots.iter().map(|&r| r as f32).collect();
+        let r = plan(case.table.clone(), cfg, &states);
+        let a = r.actions;
+        for (t, want) in case.visits.iter().enumerate() {
+            let got = &r.visits[t * a..(t + 1) * a];
+            if got != want.as_slice() {
+                bad.push(format!(
+                    "{} root {t}: grove {got:?}, mctx {want:?}",
+                    path.display()
+                ));
+            }
+        }
+        roots += case.roots.len();
+    }
+    for line in &bad {
+        eprintln!("{line}");
+    }
+    eprintln!(
+        "stochastic muzero: {} of {roots} roots differ from mctx",
+        bad.len()
+    );
+    assert!(
+        bad.len() <= roots / 50,
+        "{} of {roots} roots differ",
+        bad.len()
+    );
 }

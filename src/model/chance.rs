@@ -293,8 +293,11 @@ pub struct TableChanceModel {
     pub after: Vec<u32>,
     /// `[K, A]` the reward of the action.
     pub reward: Vec<f32>,
-    /// `[K_after, C]` p(o | afterstate).
+    /// `[K_after, C]` p(o | afterstate), or its logits where `chance_logits`.
     pub chance: Vec<f32>,
+    /// `chance` holds logits (mctx's `chance_logits`), not probabilities.
+    #[serde(default)]
+    pub chance_logits: bool,
     /// `[K_after, C]` the next state's index.
     pub next: Vec<u32>,
     /// `[K_after, C]` the reward of the outcome.
@@ -381,6 +384,9 @@ impl StochasticModel for TableChanceModel {
     }
     fn logits(&self) -> bool {
         true
+    }
+    fn chance_logits(&self) -> bool {
+        self.chance_logits
     }
     fn root(&mut self, states: &[f32], _keys: &[u64], out: RootOut<'_>) -> Result<()> {
         for (i, &x) in states.iter().enumerate() {

@@ -385,7 +385,7 @@ impl<'a> Trees<'a> {
     /// root) are kept: the first in creation order, so the kept part is itself a subtree, and an
     /// edge whose child is dropped keeps its statistics but no child (the next visit there expands
     /// it anew). Returns the number of subtree nodes dropped that way, or `None` (and changes
-    /// nothing) when that edge has no child.
+    /// nothing) when that edge has no child (unexpanded or illegal).
     ///
     /// Kept nodes keep their creation order, so each moves to an index at or below its old one and
     /// one forward pass can copy in place.
@@ -393,7 +393,8 @@ impl<'a> Trees<'a> {
         let a = self.actions;
         let s = self.state_size;
         let new_root = self.child[action];
-        if new_root == NONE {
+        // NONE (never expanded) or ILLEGAL (an impossible outcome, an illegal action).
+        if new_root < 0 {
             return None;
         }
         let used = self.next_free[0] as usize;

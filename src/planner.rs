@@ -571,6 +571,94 @@ impl Planner {
         self.search()
     }
 
+    /// The next decision of a planner over a model, with tree reuse: every tree takes
+    /// `actions[t]` (`[B]`) from its root and, with chance nodes, the outcome that happened,
+    /// `outcomes[t]` (`[B]`, `None` for a deterministic model). Where `tree_reuse` is on and the
+    /// tree holds that node, its subtree becomes the tree (the node's stored state is the new
+    /// root's); elsewhere the tree starts afresh from `next_states[t]` (`[B, S]`). Returns `[B]`
+    /// whether each tree was kept. Search again with [`Planner::search`].
+    pub fn advance_model(
+        &mut self,
+        actions: &[u32],
+        outcomes: Option<&[u32]>,
+        next_states: &[f32],
+    ) -> Result<Vec<bool>> {
+        if self.env.is_some() {
+            return Err(Error::config(
+                "advance_model is for a planner over a model; a planner over an environment steps it with `advance`",
+            ));
+        }
+        if !self.roots_set {
+            return Err(Error::config(
+                "no root states: call `set_roots` (or `plan`) before `advance_model`",
+            ));
+        }
+        let b = self.trees();
+        let (w, s) = (self.shape.actions, self.shape.state_size);
+        check_len("actions", || format!("[B] = [{b}]"), b, actions.len())?;
+        check_len(
+            "next states",
+            || format!("[B, S] = [{b}, {s}]"),
+            b * s,
+            next_states.len(),
+        )?;
+        let a = self.decisions.as_ref().map_or(w, |(a, _)| *a);
+        if let Some((t, &x)) = actions.iter().enumerate().find(|&(_, &x)| x as usize >= a) {
+            return Err(Error::config(format!(
+                "action {x} for tree {t} is out of range: there are {a} actions (0..{a})"
+            )));
+        }
+        let mut path = Vec::with_capacity(2 * b);
+        match (outcomes, self.decisions.is_some()) {
+            (Some(o), true) => {
+                check_len("outcomes", || format!("[B] = [{b}]"), b, o.len())?;
+                let c = self.expands_outcomes();
+                if let Some((t, &x)) = o.iter().enumerate().find(|&(_, &x)| x as usize >= c) {
+                    return Err(Error::config(format!(
+                        "outcome {x} for tree {t} is out of range: the model has {c} outcomes (0..{c})"
+                    )));
+                }
+                for t in 0..b {
+                    path.extend([actions[t], o[t]]);
+                }
+            }
+            (None, false) => path.extend_from_slice(actions),
+            (Some(_), false) => {
+                return Err(Error::config(
+                    "outcomes given to advance_model, but the model has no chance nodes: pass None",
+                ));
+            }
+            (None, true) => {
+                return Err(Error::config(
+                    "the model has chance nodes: give advance_model the outcome that happened in each tree",
+                ));
+            }
+        }
+        if let Some(i) = next_states.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "next state of tree {} holds {}: states must be finite",
+                i / s,
+                next_states[i]
+            )));
+        }
+        let mut kept = vec![false; b];
+        let reuse = self.config.tree_reuse;
+        self.executor.reroot(&path, next_states, reuse, &mut kept)?;
+        for stat in &mut self.stats.trees {
+            stat.episode_steps += 1;
+        }
+        self.root_legal = None;
+        Ok(kept)
+    }
+
+    /// C of the model's chance nodes (0 for none).
+    fn expands_outcomes(&self) -> usize {
+        match &self.expands {
+            Expands::Model(m) => m.num_outcomes(),
+            Expands::Evaluator(_) => 0,
+        }
+    }
+
     /// A planner over a [`StochasticModel`] on the CPU (chance nodes: afterstates, then outcomes
     /// with probabilities; docs/design.md, "Chance nodes"), one tree per key of `keys`, on
     /// `threads` threads (0: one per core). Its results are over the model's A actions; how

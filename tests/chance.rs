@@ -345,3 +345,71 @@ fn matches_mctx_stochastic_muzero_policy() {
         bad.len()
     );
 }
+
+/// Tree reuse under the outcome that happened: the grandchild (action, then outcome) becomes the
+/// root with its statistics; an outcome the tree never expanded starts afresh from the given
+/// state; bad paths are refused by name.
+#[test]
+fn advance_model_keeps_the_subtree_under_the_outcome() {
+    let l = layered(3, 5, 3, 4);
+    let cfg = SearchConfig {
+        tree_reuse: true,
+        ..config(400, ChanceConfig::default())
+    };
+    let mut p = Planner::for_stochastic(Box::new(l.model.clone()), cfg, vec![0, 1], 1).unwrap();
+    let r = p.plan(&[0.0, 0.0]).unwrap().clone();
+    let tree = p.tree().unwrap();
+    let (n, w) = (tree.nodes, tree.actions);
+    // Tree 0: the most visited outcome under its action; tree 1: an impossible outcome.
+    let a0 = r.action[0] as usize;
+    let chance = tree.children_index[a0] as usize;
+    let o0 = (0..w)
+        .max_by_key(|&o| tree.children_visits[chance * w + o])
+        .unwrap();
+    let grandchild = tree.children_index[chance * w + o0] as usize;
+    let carried = tree.node_visits[grandchild];
+    let state = tree.embeddings[grandchild];
+    let a1 = r.action[1] as usize;
+    let chance1 = tree.children_index[n * w + a1] as usize;
+    let impossible = (0..4)
+        .find(|&o| tree.children_prior[(n + chance1) * w + o] == 0.0)
+        .map(|o| o as u32);
+    let o1 = impossible.unwrap_or(0);
+    let kept = p
+        .advance_model(
+            &[a0 as u32, a1 as u32],
+            Some(&[o0 as u32, o1]),
+            &[state, 3.0],
+        )
+        .unwrap();
+    assert!(kept[0], "the outcome's subtree is kept");
+    if impossible.is_some() {
+        assert!(!kept[1], "an impossible outcome has no subtree");
+    }
+    let after = p.tree().unwrap();
+    assert_eq!(after.node_visits[0], carried, "the kept root's visits");
+    assert_eq!(after.embeddings[0], state);
+    if !kept[1] {
+        assert_eq!(
+            after.embeddings[after.nodes], 3.0,
+            "a fresh root from the given state"
+        );
+    }
+    let r2 = p.search().unwrap();
+    let visits: u32 = r2.visits[..3].iter().sum();
+    assert_eq!(
+        visits + 1,
+        carried as u32 + 400,
+        "carried visits plus this search's"
+    );
+    for (outcomes, says) in [
+        (None, "give advance_model the outcome"),
+        (Some(&[9u32, 0][..]), "outcome 9 for tree 0 is out of range"),
+    ] {
+        let err = p
+            .advance_model(&[0, 0], outcomes, &[0.0, 0.0])
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains(says), "{err}");
+    }
+}

@@ -820,7 +820,6 @@ fn a_search_that_knows_the_steps_left_stops_at_the_episode_limit() {
     use grove::search::{SearchConfig, Simulations};
     let opts = grove::env::EnvOptions {
         episode_limit: Some(10),
-        ..Default::default()
     };
     let env: std::sync::Arc<dyn grove::BatchEnv> =
         std::sync::Arc::from(grove::env::make_with("cartpole", opts).unwrap());

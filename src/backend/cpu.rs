@@ -144,6 +144,31 @@ impl Executor for CpuExecutor {
         Ok(())
     }
 
+    fn reroot(
+        &mut self,
+        path: &[u32],
+        states: &[f32],
+        reuse: bool,
+        kept: &mut [bool],
+    ) -> Result<()> {
+        let shape = self.forest.shape();
+        let (b, s) = (shape.trees, shape.state_size);
+        let l = path.len() / b.max(1);
+        let keep = self.config.kept_max(shape.capacity);
+        let mut trees = self.forest.trees_mut();
+        for t in 0..b {
+            let mut tree = trees.tree(t);
+            kept[t] = reuse
+                && path[t * l..(t + 1) * l]
+                    .iter()
+                    .all(|&e| tree.reroot(e as usize, keep).is_some());
+            if !kept[t] {
+                tree.reset(&states[t * s..(t + 1) * s]);
+            }
+        }
+        Ok(())
+    }
+
     fn forest(&self) -> Result<Cow<'_, Forest>> {
         Ok(Cow::Borrowed(&self.forest))
     }

@@ -45,6 +45,19 @@ pub trait Executor: Send {
     /// keeps the subtree under each action (a fresh root where the edge was never expanded).
     fn advance(&mut self, actions: &[u32], out: &mut Transition) -> Result<()>;
 
+    /// Tree reuse without an environment (a planner over a model): for each tree t the node
+    /// reached from its root along `path[t]` (`[B, L]` edge indices: the action taken, and with
+    /// chance nodes the outcome that happened; valid) becomes its root with its subtree, where
+    /// `reuse` and every edge on the way has a child; else tree t starts afresh from `states[t]`
+    /// (`[B, S]`). Writes `[B]` whether each tree was kept to `kept`.
+    fn reroot(
+        &mut self,
+        path: &[u32],
+        states: &[f32],
+        reuse: bool,
+        kept: &mut [bool],
+    ) -> Result<()>;
+
     /// The forest as it is now (from the GPU: a copy downloaded for tests and debugging).
     fn forest(&self) -> Result<Cow<'_, Forest>>;
 

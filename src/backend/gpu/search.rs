@@ -560,6 +560,18 @@ impl Executor for GpuExecutor {
         self.run_advance(actions, out)
     }
 
+    fn reroot(
+        &mut self,
+        _path: &[u32],
+        _states: &[f32],
+        _reuse: bool,
+        _kept: &mut [bool],
+    ) -> Result<()> {
+        Err(Error::config(
+            "the GPU executor keeps a model's trees only through `advance` with an environment: plan from fresh roots (`plan`), or use backend cpu for `advance_model`",
+        ))
+    }
+
     /// The device's forest, copied to the host.
     fn forest(&self) -> Result<Cow<'_, Forest>> {
         Ok(Cow::Owned(self.bufs.download(&self.ctx)?))

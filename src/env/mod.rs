@@ -16,6 +16,7 @@
 pub mod acrobot;
 pub mod cartpole;
 pub mod connect_four;
+pub mod game2048;
 pub mod math;
 pub mod mountain_car;
 pub mod racecar;

@@ -413,3 +413,46 @@ fn advance_model_keeps_the_subtree_under_the_outcome() {
         assert!(err.to_string().contains(says), "{err}");
     }
 }
+
+/// 2048 with chance nodes and with sampled spawns: every game is played to its end, the same start
+/// boards meet both planners, a game's record is the same when played again, and the chance
+/// search never picks a move that does not change the board (`play` refuses one).
+#[test]
+fn game2048_plays_to_the_end_with_either_search() {
+    use grove::env::game2048::{self, Game2048};
+    use grove::eval::UniformEvaluator;
+    use grove::model::{ChanceEnvModel, SampledChanceModel};
+    let env = std::sync::Arc::new(Game2048);
+    let cfg = SearchConfig {
+        tree_reuse: false,
+        ..config(8, ChanceConfig::default())
+    };
+    let keys: Vec<u64> = (0..6).collect();
+    let chance = || {
+        Planner::for_stochastic(
+            Box::new(ChanceEnvModel::new(env.clone(), Box::new(UniformEvaluator))),
+            cfg.clone(),
+            keys.clone(),
+            1,
+        )
+        .unwrap()
+    };
+    let a = game2048::play(&mut chance(), 7, 5000, |_, _| {}).unwrap();
+    let again = game2048::play(&mut chance(), 7, 5000, |_, _| {}).unwrap();
+    assert_eq!(a, again, "a seeded game is the same game");
+    let mut sampled = Planner::for_model(
+        Box::new(SampledChanceModel::new(
+            env.clone(),
+            Box::new(UniformEvaluator),
+        )),
+        cfg.clone(),
+        keys.clone(),
+        1,
+    )
+    .unwrap();
+    let b = game2048::play(&mut sampled, 7, 5000, |_, _| {}).unwrap();
+    for r in a.iter().chain(&b) {
+        assert!(r.over && r.moves > 20 && r.score > 0.0, "{r:?}");
+        assert!(r.max_tile >= 64, "{r:?}");
+    }
+}

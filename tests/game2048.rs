@@ -501,34 +501,3 @@ fn state_round_trip_and_refusals() {
     t[0] = -0.0;
     assert_eq!(from_state(&t).unwrap(), b);
 }
-
-/// Speed of the hot functions (run with `--ignored --nocapture`; not a pass/fail check).
-#[test]
-#[ignore]
-fn speed() {
-    let boards: Vec<Board> = (0..4096).map(|s| random_board(s, 6)).collect();
-    let n = 200;
-    let t = std::time::Instant::now();
-    let mut acc = 0.0f32;
-    for _ in 0..n {
-        for b in &boards {
-            for a in 0..4 {
-                let (after, r, _) = std::hint::black_box(slide(b, a));
-                acc += r + f32::from(after[0]);
-            }
-        }
-    }
-    let per = t.elapsed().as_secs_f64() * 1e9 / (n * boards.len() * 4) as f64;
-    let t = std::time::Instant::now();
-    let mut legal = 0usize;
-    for _ in 0..n {
-        for b in &boards {
-            legal += std::hint::black_box(legal_moves(b))
-                .iter()
-                .filter(|&&l| l)
-                .count();
-        }
-    }
-    let per_legal = t.elapsed().as_secs_f64() * 1e9 / (n * boards.len()) as f64;
-    println!("slide: {per:.1} ns, legal_moves: {per_legal:.1} ns ({acc} {legal})");
-}

@@ -340,3 +340,163 @@ pub fn from_state(state: &[f32]) -> Result<Board> {
     }
     Ok(board)
 }
+
+/// 2048 as a [`crate::model::ChanceEnv`]: states and afterstates are boards as f32 rows
+/// ([`to_state`], S = 16), the observation the exponents / 16 (O = 16), the actions the slides,
+/// the outcomes the spawns ([`OUTCOMES`] = 32), and an episode ends where no move is legal.
+/// Searched with chance nodes by `model::ChanceEnvModel`, or with sampled spawns by
+/// `model::SampledChanceModel`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Game2048;
+
+impl crate::model::ChanceEnv for Game2048 {
+    fn name(&self) -> &str {
+        "2048"
+    }
+    fn state_size(&self) -> usize {
+        CELLS
+    }
+    fn obs_size(&self) -> usize {
+        CELLS
+    }
+    fn num_actions(&self) -> usize {
+        ACTIONS
+    }
+    fn num_outcomes(&self) -> usize {
+        OUTCOMES
+    }
+    fn afterstate(
+        &self,
+        states: &[f32],
+        actions: &[u32],
+        afterstates: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<()> {
+        for (i, &a) in actions.iter().enumerate() {
+            let board = from_state(&states[i * CELLS..(i + 1) * CELLS])?;
+            let (after, reward, _) = slide(&board, a);
+            to_state(&after, &mut afterstates[i * CELLS..(i + 1) * CELLS]);
+            rewards[i] = reward;
+        }
+        Ok(())
+    }
+    fn outcome_probs(&self, afterstates: &[f32], probs: &mut [f32]) -> Result<()> {
+        for (after, row) in afterstates
+            .chunks_exact(CELLS)
+            .zip(probs.chunks_exact_mut(OUTCOMES))
+        {
+            let board = from_state(after)?;
+            let row: &mut [f32; OUTCOMES] = row.try_into().expect("rows of OUTCOMES");
+            outcome_probs(&board, row);
+        }
+        Ok(())
+    }
+    fn resolve(
+        &self,
+        afterstates: &[f32],
+        outcomes: &[u32],
+        next: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()> {
+        for (i, &o) in outcomes.iter().enumerate() {
+            let after = from_state(&afterstates[i * CELLS..(i + 1) * CELLS])?;
+            let board = apply_outcome(&after, o as usize)?;
+            to_state(&board, &mut next[i * CELLS..(i + 1) * CELLS]);
+            terminated[i] = game_over(&board);
+        }
+        Ok(())
+    }
+    fn observe(&self, states: &[f32], obs: &mut [f32]) -> Result<()> {
+        for (o, &x) in obs.iter_mut().zip(states) {
+            *o = x / 16.0;
+        }
+        Ok(())
+    }
+    fn legal_actions(&self, states: &[f32], legal: &mut [bool]) -> Result<()> {
+        for (state, row) in states
+            .chunks_exact(CELLS)
+            .zip(legal.chunks_exact_mut(ACTIONS))
+        {
+            row.copy_from_slice(&legal_moves(&from_state(state)?));
+        }
+        Ok(())
+    }
+}
+
+/// One game of [`play`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct GameRecord {
+    /// The game's score: the sum of its rewards.
+    pub score: f64,
+    /// Moves played.
+    pub moves: u32,
+    /// The largest tile at the end (2, 4, ..., 2048, ...).
+    pub max_tile: u32,
+    /// The game reached its end (no legal move) within the move limit.
+    pub over: bool,
+}
+
+/// Plays one game of 2048 per tree of `planner` (a planner over 2048 as a model: chance nodes,
+/// `Planner::for_stochastic` with `model::ChanceEnvModel`, or sampled spawns, `Planner::for_model`
+/// with `model::SampledChanceModel`), each move the search's action, until no move is legal or
+/// `max_moves`. Game g starts from `initial_stream(seed, g)` and its real spawns draw from stream
+/// `(seed ^ SPAWNS, g)` by move, so every planner meets the same spawn draws on the same board.
+/// `progress` sees the moves played so far and the games still running.
+pub fn play(
+    planner: &mut crate::Planner,
+    seed: u64,
+    max_moves: u32,
+    mut progress: impl FnMut(u32, usize),
+) -> Result<Vec<GameRecord>> {
+    const SPAWNS: u64 = 0x5350_4157_4e53;
+    let b = planner.trees();
+    let mut boards: Vec<Board> = (0..b as u64).map(|g| initial_stream(seed, g)).collect();
+    let mut records = vec![
+        GameRecord {
+            score: 0.0,
+            moves: 0,
+            max_tile: 0,
+            over: false,
+        };
+        b
+    ];
+    let mut roots = vec![0.0f32; b * CELLS];
+    for moves in 0..max_moves {
+        let running = records.iter().filter(|r| !r.over).count();
+        progress(moves, running);
+        if running == 0 {
+            break;
+        }
+        for (g, board) in boards.iter().enumerate() {
+            // A finished game's tree plans a stand-in board (its results are not used).
+            let root = if records[g].over { initial(0) } else { *board };
+            to_state(&root, &mut roots[g * CELLS..(g + 1) * CELLS]);
+        }
+        let actions = planner.plan(&roots)?.action.clone();
+        for g in 0..b {
+            if records[g].over {
+                continue;
+            }
+            let (after, reward, changed) = slide(&boards[g], actions[g]);
+            if !changed {
+                return Err(Error::config(format!(
+                    "game {g}: the search chose move {} that does not change the board",
+                    actions[g]
+                )));
+            }
+            let bits = rng::bits(seed ^ SPAWNS, g as u64, u64::from(moves));
+            let o = sample_outcome(&after, bits).ok_or_else(|| {
+                Error::config(format!("game {g}: no empty cell after move {}", actions[g]))
+            })?;
+            boards[g] = apply_outcome(&after, o)?;
+            let r = &mut records[g];
+            r.score += f64::from(reward);
+            r.moves += 1;
+            r.over = game_over(&boards[g]);
+        }
+    }
+    for (r, board) in records.iter_mut().zip(&boards) {
+        r.max_tile = 1u32 << board.iter().copied().max().unwrap_or(0);
+    }
+    Ok(records)
+}

@@ -18,8 +18,10 @@
 //! impossible outcomes are illegal, and a chance node's `prior` row is its outcome distribution.
 //! Decision and chance nodes alternate from the root, so the depth says which a node is.
 //!
-//! Implementations: [`TableChanceModel`] (exact tests, the mctx cross-check) and the environments
-//! with chance outcomes of `env::chance` (2048).
+//! Implementations: [`TableChanceModel`] (exact tests, the mctx cross-check) and
+//! [`ChanceEnvModel`], a [`ChanceEnv`] (an environment with outcome distributions, such as
+//! `env::game2048::Game2048`) with an evaluator; [`SampledChanceModel`] is the plain MCTS that
+//! samples the next state instead, for comparison.
 
 use super::{Model, RootOut, StepOut, softmax_legal};
 use crate::error::{Error, Result};
@@ -433,5 +435,255 @@ impl StochasticModel for TableChanceModel {
             self.predict(n, i, out.priors, out.values);
         }
         Ok(())
+    }
+}
+
+/// Batched dynamics with chance outcomes (an environment: 2048's tile spawn, dice): what
+/// [`ChanceEnvModel`] searches and [`SampledChanceModel`] samples. Shapes: states and
+/// afterstates `[L, S]`, actions and outcomes `[L]`, distributions `[L, C]`, observations
+/// `[L, O]`, legal actions `[L, A]`.
+pub trait ChanceEnv: Send + Sync {
+    /// A short name for records and errors.
+    fn name(&self) -> &str;
+    /// S: f32 values per state and afterstate.
+    fn state_size(&self) -> usize;
+    /// O: f32 values per observation (what an evaluator sees).
+    fn obs_size(&self) -> usize;
+    /// A.
+    fn num_actions(&self) -> usize;
+    /// C.
+    fn num_outcomes(&self) -> usize;
+    /// The afterstates and rewards of L (state, action) pairs.
+    fn afterstate(
+        &self,
+        states: &[f32],
+        actions: &[u32],
+        afterstates: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<()>;
+    /// p(o | afterstate) of L afterstates (probabilities).
+    fn outcome_probs(&self, afterstates: &[f32], probs: &mut [f32]) -> Result<()>;
+    /// The next states of L (afterstate, outcome) pairs, and whether each episode ended there.
+    fn resolve(
+        &self,
+        afterstates: &[f32],
+        outcomes: &[u32],
+        next: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()>;
+    /// The observations of L states (or afterstates).
+    fn observe(&self, states: &[f32], obs: &mut [f32]) -> Result<()>;
+    /// The legal actions of L states.
+    fn legal_actions(&self, states: &[f32], legal: &mut [bool]) -> Result<()>;
+}
+
+/// The evaluator's part shared by [`ChanceEnvModel`] and [`SampledChanceModel`]: observations,
+/// masks, priors and values of L states.
+struct Judge {
+    env: std::sync::Arc<dyn ChanceEnv>,
+    evaluator: Box<dyn crate::eval::Evaluator>,
+    obs: Vec<f32>,
+    legal: Vec<bool>,
+}
+
+impl Judge {
+    fn evaluate(
+        &mut self,
+        states: &[f32],
+        keys: &[u64],
+        priors: &mut [f32],
+        values: &mut [f32],
+        legal: &mut [bool],
+    ) -> Result<()> {
+        self.obs.resize(keys.len() * self.env.obs_size(), 0.0);
+        self.env.observe(states, &mut self.obs)?;
+        self.env.legal_actions(states, legal)?;
+        let leaves = crate::eval::Leaves {
+            states,
+            obs: &self.obs,
+            keys,
+        };
+        self.evaluator.evaluate(leaves, priors, values)
+    }
+
+    /// V of L afterstates: the evaluator's value of each as a state (2048: a board).
+    fn afterstate_values(
+        &mut self,
+        afters: &[f32],
+        keys: &[u64],
+        values: &mut [f32],
+    ) -> Result<()> {
+        let l = keys.len();
+        let a = self.env.num_actions();
+        let mut priors = vec![0.0; l * a];
+        self.legal.resize(l * a, true);
+        let mut legal = std::mem::take(&mut self.legal);
+        let out = self.evaluate(afters, keys, &mut priors, values, &mut legal);
+        self.legal = legal;
+        out
+    }
+}
+
+/// A [`ChanceEnv`] with an evaluator as a [`StochasticModel`]: its chance nodes are the
+/// environment's outcomes with their probabilities; priors and values come from the evaluator
+/// (an afterstate's value from the evaluator's value of it as a state); an outcome that ends the
+/// episode has discount 0.
+pub struct ChanceEnvModel {
+    judge: Judge,
+    terminated: Vec<bool>,
+}
+
+impl ChanceEnvModel {
+    /// `env` searched with `evaluator`.
+    pub fn new(
+        env: std::sync::Arc<dyn ChanceEnv>,
+        evaluator: Box<dyn crate::eval::Evaluator>,
+    ) -> Self {
+        ChanceEnvModel {
+            judge: Judge {
+                env,
+                evaluator,
+                obs: Vec::new(),
+                legal: Vec::new(),
+            },
+            terminated: Vec::new(),
+        }
+    }
+}
+
+impl StochasticModel for ChanceEnvModel {
+    fn name(&self) -> &str {
+        self.judge.env.name()
+    }
+    fn state_size(&self) -> usize {
+        self.judge.env.state_size()
+    }
+    fn num_actions(&self) -> usize {
+        self.judge.env.num_actions()
+    }
+    fn num_outcomes(&self) -> usize {
+        self.judge.env.num_outcomes()
+    }
+    fn masks(&self) -> bool {
+        true
+    }
+    fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()> {
+        self.judge
+            .evaluate(states, keys, out.priors, out.values, out.legal)
+    }
+    fn afterstate(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        keys: &[u64],
+        out: AfterOut<'_>,
+    ) -> Result<()> {
+        let env = &self.judge.env;
+        env.afterstate(states, actions, out.afterstates, out.rewards)?;
+        env.outcome_probs(out.afterstates, out.chance)?;
+        self.judge
+            .afterstate_values(out.afterstates, keys, out.values)
+    }
+    fn outcome(
+        &mut self,
+        afterstates: &[f32],
+        outcomes: &[u32],
+        keys: &[u64],
+        out: StepOut<'_>,
+    ) -> Result<()> {
+        self.terminated.resize(outcomes.len(), false);
+        self.judge
+            .env
+            .resolve(afterstates, outcomes, out.next, &mut self.terminated)?;
+        for (d, &t) in out.discounts.iter_mut().zip(&self.terminated) {
+            *d = if t { 0.0 } else { 1.0 };
+        }
+        out.rewards.fill(0.0);
+        self.judge
+            .evaluate(out.next, keys, out.priors, out.values, out.legal)
+    }
+}
+
+/// The plain MCTS a chance-node search is measured against: a [`ChanceEnv`] as a deterministic
+/// [`Model`] whose every expansion samples one outcome (from the leaf's key) and keeps it, so a
+/// tree edge stands for the one next state it happened to draw.
+pub struct SampledChanceModel {
+    judge: Judge,
+    afters: Vec<f32>,
+    probs: Vec<f32>,
+    outcomes: Vec<u32>,
+    terminated: Vec<bool>,
+}
+
+impl SampledChanceModel {
+    /// `env` searched with `evaluator`, outcomes sampled.
+    pub fn new(
+        env: std::sync::Arc<dyn ChanceEnv>,
+        evaluator: Box<dyn crate::eval::Evaluator>,
+    ) -> Self {
+        SampledChanceModel {
+            judge: Judge {
+                env,
+                evaluator,
+                obs: Vec::new(),
+                legal: Vec::new(),
+            },
+            afters: Vec::new(),
+            probs: Vec::new(),
+            outcomes: Vec::new(),
+            terminated: Vec::new(),
+        }
+    }
+}
+
+impl Model for SampledChanceModel {
+    fn name(&self) -> &str {
+        self.judge.env.name()
+    }
+    fn state_size(&self) -> usize {
+        self.judge.env.state_size()
+    }
+    fn num_actions(&self) -> usize {
+        self.judge.env.num_actions()
+    }
+    fn masks(&self) -> bool {
+        true
+    }
+    fn root(&mut self, states: &[f32], keys: &[u64], out: RootOut<'_>) -> Result<()> {
+        self.judge
+            .evaluate(states, keys, out.priors, out.values, out.legal)
+    }
+    fn recurrent(
+        &mut self,
+        states: &[f32],
+        actions: &[u32],
+        keys: &[u64],
+        out: StepOut<'_>,
+    ) -> Result<()> {
+        let (l, s, c) = (
+            actions.len(),
+            self.judge.env.state_size(),
+            self.judge.env.num_outcomes(),
+        );
+        let env = self.judge.env.clone();
+        self.afters.resize(l * s, 0.0);
+        self.probs.resize(l * c, 0.0);
+        env.afterstate(states, actions, &mut self.afters, out.rewards)?;
+        env.outcome_probs(&self.afters, &mut self.probs)?;
+        self.outcomes.clear();
+        for (i, &key) in keys.iter().enumerate() {
+            let u = crate::rng::uniform(0x5341_4d50_4c45, key, 0);
+            self.outcomes.push(crate::search::policy::draw_outcome(
+                &self.probs[i * c..(i + 1) * c],
+                u,
+            ));
+        }
+        self.terminated.resize(l, false);
+        env.resolve(&self.afters, &self.outcomes, out.next, &mut self.terminated)?;
+        for (d, &t) in out.discounts.iter_mut().zip(&self.terminated) {
+            *d = if t { 0.0 } else { 1.0 };
+        }
+        self.judge
+            .evaluate(out.next, keys, out.priors, out.values, out.legal)
     }
 }

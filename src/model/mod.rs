@@ -28,7 +28,10 @@ pub mod chance;
 pub mod muzero;
 pub mod table;
 
-pub use chance::{AfterOut, ChanceModel, StochasticModel, TableChanceModel};
+pub use chance::{
+    AfterOut, ChanceEnv, ChanceEnvModel, ChanceModel, SampledChanceModel, StochasticModel,
+    TableChanceModel,
+};
 pub use muzero::{MuZeroModel, MuZeroShape, MuZeroTrainer, Unroll};
 pub use table::TableModel;
 

@@ -154,20 +154,7 @@ impl TreePolicy {
         let row = base..base + tree.actions;
         if self.chance == Some(ChanceSelect::Sample) {
             let u = rng::uniform(self.seed ^ CHANCE_STREAM, self.key, counter);
-            let mut cum = 0.0f32;
-            let mut last = 0;
-            for (o, e) in row.enumerate() {
-                let p = tree.prior[e];
-                if p > 0.0 {
-                    cum += p;
-                    last = o;
-                    if u < cum {
-                        return o;
-                    }
-                }
-            }
-            // Rounding left u above every partial sum: the last outcome with mass.
-            return last;
+            return draw_outcome(&tree.prior[row], u) as usize;
         }
         let (mut best, mut best_score) = (0usize, f32::NEG_INFINITY);
         for (o, e) in row.enumerate() {
@@ -382,6 +369,23 @@ impl TreePolicy {
             depth += 1;
         }
     }
+}
+
+/// The outcome that uniform `u` in [0, 1) draws from `probs` (`[C]`): the first whose cumulative
+/// probability exceeds u (the last with mass where rounding leaves u above them all).
+pub fn draw_outcome(probs: &[f32], u: f32) -> u32 {
+    let mut cum = 0.0f32;
+    let mut last = 0;
+    for (o, &p) in probs.iter().enumerate() {
+        if p > 0.0 {
+            cum += p;
+            last = o;
+            if u < cum {
+                return o as u32;
+            }
+        }
+    }
+    last as u32
 }
 
 /// Salt of the chance draws' random stream (apart from the tie-breaks' draws).

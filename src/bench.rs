@@ -14,7 +14,8 @@ use crate::error::{Error, Result};
 use crate::eval::{Evaluator, UniformEvaluator};
 use crate::eval::{EvaluatorKind, EvaluatorSpec, Mlp};
 use crate::forest::{Forest, Shape};
-use crate::model::{MuZeroModel, MuZeroShape};
+use crate::env::game2048;
+use crate::model::{ChanceEnvModel, MuZeroModel, MuZeroShape};
 use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};
 use crate::search::{SearchConfig, Simulations};
@@ -80,10 +81,13 @@ impl NetKind {
     }
 }
 
+/// `grove bench --env 2048`: the game searched with chance nodes (not a registered environment).
+pub const GAME2048: &str = "2048";
+
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchSpec {
-    /// Environment name (as `grove envs` lists them).
+    /// Environment name (as `grove envs` lists them), or [`GAME2048`].
     pub env: String,
     /// B values: trees searched together, one case each.
     pub batches: Vec<usize>,
@@ -109,7 +113,15 @@ pub struct BenchSpec {
 impl BenchSpec {
     /// Checks every value before any case runs.
     pub fn validate(&self) -> Result<()> {
-        crate::env::lookup(&self.env)?;
+        if self.env == GAME2048 {
+            if self.nets.contains(&NetKind::MuZero) {
+                return Err(Error::config(
+                    "--env 2048 is searched with chance nodes over the game itself: use --net uniform or mlp, not muzero",
+                ));
+            }
+        } else {
+            crate::env::lookup(&self.env)?;
+        }
         for p in &self.presets {
             SearchConfig::preset(p)?;
         }
@@ -223,7 +235,11 @@ pub fn run(
     mut progress: impl FnMut(usize, usize, std::result::Result<&BenchRow, &Error>),
 ) -> Result<Vec<BenchRow>> {
     spec.validate()?;
-    let env: Arc<dyn BatchEnv> = Arc::from(crate::env::make(&spec.env)?);
+    // 2048 is not a `BatchEnv`: its chance nodes run through `model::ChanceEnvModel`.
+    let env: Option<Arc<dyn BatchEnv>> = match spec.env.as_str() {
+        GAME2048 => None,
+        name => Some(Arc::from(crate::env::make(name)?)),
+    };
     let machine = report::machine();
     let total = spec.cases();
     let mut rows = Vec::new();
@@ -235,9 +251,14 @@ pub fn run(
         .flat_map(|b| spec.presets.iter().map(move |p| (b, p)))
     {
         for &net in &spec.nets {
-            let mlp = match net {
-                NetKind::Uniform | NetKind::MuZero => None,
-                NetKind::Mlp => Some(net.spec(spec.hidden).mlp(env.as_ref())?),
+            let mlp = match (net, &env) {
+                (NetKind::Uniform | NetKind::MuZero, _) => None,
+                (NetKind::Mlp, Some(env)) => Some(net.spec(spec.hidden).mlp(env.as_ref())?),
+                (NetKind::Mlp, None) => Some(net.spec(spec.hidden).mlp_for(
+                    game2048::CELLS,
+                    game2048::ACTIONS,
+                    GAME2048,
+                )?),
             };
             for &b in &spec.batches {
                 for &n in &spec.sims {
@@ -281,7 +302,7 @@ pub fn run(
 fn case(
     spec: &BenchSpec,
     preset: &str,
-    env: &Arc<dyn BatchEnv>,
+    env: &Option<Arc<dyn BatchEnv>>,
     backend: BackendChoice,
     net: NetKind,
     mlp: Option<&Mlp>,
@@ -301,9 +322,16 @@ fn case(
         None => Box::new(UniformEvaluator),
     };
     let keys: Vec<u64> = (0..b as u64).collect();
+    let Some(env) = env else {
+        let model = ChanceEnvModel::new(Arc::new(game2048::Game2048), evaluator);
+        let planner = Planner::for_stochastic(Box::new(model), cfg, keys, spec.threads)?;
+        let flop = mlp.map_or(0, |m| m.flops_per_row());
+        let roots = game2048::midgame_boards(b, 40, 0);
+        return measure(spec, planner, &roots, preset, net, b, n, flop, machine);
+    };
     let mut roots = vec![0.0; b * env.state_size()];
     env.reset(0, &mut roots)?;
-    let (mut searcher, flop) = if net == NetKind::MuZero {
+    let (searcher, flop) = if net == NetKind::MuZero {
         let model = MuZeroModel::new(muzero_shape(env.as_ref(), spec.hidden), 0)?;
         let mut obs = vec![0.0; b * env.obs_size()];
         env.observe(&roots, &mut obs)?;
@@ -330,6 +358,22 @@ fn case(
         )?;
         (planner, mlp.map_or(0, |m| m.flops_per_row()))
     };
+    measure(spec, searcher, &roots, preset, net, b, n, flop, machine)
+}
+
+/// Times `searcher` on `roots`: warm-up, `repeats` timed searches, one profiled search.
+#[allow(clippy::too_many_arguments)]
+fn measure(
+    spec: &BenchSpec,
+    mut searcher: Planner,
+    roots: &[f32],
+    preset: &str,
+    net: NetKind,
+    b: usize,
+    n: u32,
+    flop: usize,
+    machine: &str,
+) -> Result<BenchRow> {
     let (backend_name, gpu, threads) = match searcher.executor() {
         ExecutorInfo::Cpu { threads } => ("cpu", None, threads),
         ExecutorInfo::Gpu {
@@ -338,16 +382,16 @@ fn case(
             mlp_kernel,
         } => ("gpu", Some((adapter, layout, mlp_kernel)), 0),
     };
-    searcher.plan(&roots)?;
+    searcher.plan(roots)?;
     let mut times = Vec::with_capacity(spec.repeats);
     for _ in 0..spec.repeats {
         let t0 = std::time::Instant::now();
-        searcher.plan(&roots)?;
+        searcher.plan(roots)?;
         times.push(t0.elapsed().as_secs_f64());
     }
     searcher.set_profiling(true);
     let held = searcher
-        .plan(&roots)?
+        .plan(roots)?
         .tree_nodes
         .iter()
         .map(|&k| k as f64)

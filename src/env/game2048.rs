@@ -423,6 +423,34 @@ impl crate::model::ChanceEnv for Game2048 {
     }
 }
 
+/// `[B, S]` boards of the middle of a game, for benchmarks: board b is `initial_stream(seed, b)`
+/// after `moves` uniformly random legal moves and their spawns (fewer where the next would end the
+/// game: every board has a legal move).
+pub fn midgame_boards(b: usize, moves: u32, seed: u64) -> Vec<f32> {
+    let mut out = vec![0.0; b * CELLS];
+    for (g, row) in out.chunks_exact_mut(CELLS).enumerate() {
+        let mut board = initial_stream(seed, g as u64);
+        for m in 0..moves {
+            let legal = legal_moves(&board);
+            let count = legal.iter().filter(|&&l| l).count() as u32;
+            if count == 0 {
+                break;
+            }
+            let k = rng::below(seed ^ 0x4d49_4447, g as u64, 2 * u64::from(m), count);
+            let a = (0..ACTIONS).filter(|&a| legal[a]).nth(k as usize).unwrap_or(0);
+            let (after, _, _) = slide(&board, a as u32);
+            let bits = rng::bits(seed ^ 0x4d49_4447, g as u64, 2 * u64::from(m) + 1);
+            // Stop before a move that would end the game: every board has a legal move.
+            match sample_outcome(&after, bits).and_then(|o| apply_outcome(&after, o).ok()) {
+                Some(next) if !game_over(&next) => board = next,
+                _ => break,
+            }
+        }
+        to_state(&board, row);
+    }
+    out
+}
+
 /// One game of [`play`].
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct GameRecord {

@@ -136,26 +136,31 @@ def policy(net, h, b, n):
     return run, slide, legal, probs, place
 
 
+def spawn(boards, rng):
+    """One tile on a uniformly chosen empty cell of each board (a 2 w.p. 0.9); full boards stay."""
+    out = boards.copy()
+    for i in range(len(out)):
+        empty = np.flatnonzero(out[i] == 0)
+        if len(empty):
+            out[i, rng.choice(empty)] = 1 if rng.random() > 0.1 else 2
+    return out
+
+
 def midgame_boards(b, moves, seed, slide, legal, probs, place):
+    """Random starts and `moves` random legal moves with their spawns, stopping each board before
+    a move that would end its game (grove's game2048::midgame_boards, another random stream)."""
     rng = np.random.default_rng(seed)
-    boards = np.zeros((b, 16), np.int32)
-    for _ in range(2):
-        for i in range(b):
-            empty = np.flatnonzero(boards[i] == 0)
-            boards[i, rng.choice(empty)] = 1 if rng.random() > 0.1 else 2
+    slide, legal = jax.jit(slide), jax.jit(legal)
+    boards = spawn(spawn(np.zeros((b, 16), np.int32), rng), rng)
+    alive = np.ones(b, bool)
     for _ in range(moves):
         lg = np.asarray(legal(jnp.asarray(boards)))
-        acts = np.array([rng.choice(np.flatnonzero(r)) if r.any() else 0 for r in lg], np.int32)
-        after, _ = slide(jnp.asarray(boards), jnp.asarray(acts))
-        after = np.asarray(after)
-        for i in range(b):
-            empty = np.flatnonzero(after[i] == 0)
-            if not lg[i].any() or len(empty) == 0:
-                continue
-            nxt = after[i].copy()
-            nxt[rng.choice(empty)] = 1 if rng.random() > 0.1 else 2
-            if np.asarray(legal(jnp.asarray(nxt[None])))[0].any():
-                boards[i] = nxt
+        pick = np.array([rng.choice(np.flatnonzero(r)) if r.any() else 0 for r in lg], np.int32)
+        after, _ = slide(jnp.asarray(boards), jnp.asarray(pick))
+        nxt = spawn(np.asarray(after), rng)
+        ok = alive & lg.any(axis=1) & np.asarray(legal(jnp.asarray(nxt))).any(axis=1)
+        boards = np.where(ok[:, None], nxt, boards)
+        alive &= ok
     return jnp.asarray(boards)
 
 

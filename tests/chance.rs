@@ -456,3 +456,71 @@ fn game2048_plays_to_the_end_with_either_search() {
         assert!(r.max_tile >= 64, "{r:?}");
     }
 }
+
+/// Stochastic MuZero's five networks search as a stochastic model: every chance node's outcome
+/// distribution is the softmax of psi's chance logits at its afterstate (computed here through
+/// the model's own calls), the visits add up, and save/load carries the networks over.
+#[test]
+fn stochastic_muzero_model_searches_with_its_chance_head() {
+    use grove::model::StochasticModel;
+    use grove::model::stochastic_muzero::{StochasticMuZeroModel, StochasticMuZeroShape};
+    let shape = StochasticMuZeroShape {
+        obs: 4,
+        embedding: 8,
+        hidden: 16,
+        actions: 3,
+        outcomes: 5,
+        discount: 0.99,
+    };
+    let model = StochasticMuZeroModel::new(shape, 7).unwrap();
+    let obs: Vec<f32> = (0..8).map(|k| (k as f32 * 0.37).sin()).collect();
+    let roots = model.represent(&obs).unwrap();
+    let cfg = config(64, ChanceConfig::default());
+    let mut p = Planner::for_stochastic(Box::new(model), cfg, vec![0, 1], 1).unwrap();
+    let r = p.plan(&roots).unwrap().clone();
+    assert_eq!(r.visits[..3].iter().sum::<u32>(), 64);
+    assert!(r.q.iter().all(|q| q.is_finite()));
+    let tree = p.tree().unwrap();
+    let (n, w, e) = (tree.nodes, tree.actions, shape.embedding);
+    let mut twin = StochasticMuZeroModel::new(shape, 7).unwrap();
+    for t in 0..2 {
+        for a in 0..3 {
+            let c = tree.children_index[t * n * w + a];
+            if c < 0 {
+                continue;
+            }
+            let c = c as usize;
+            let (mut after, mut reward, mut sigma, mut value) =
+                (vec![0.0; e], vec![0.0], vec![0.0; 5], vec![0.0]);
+            twin.afterstate(
+                &roots[t * e..(t + 1) * e],
+                &[a as u32],
+                &[0],
+                grove::model::AfterOut {
+                    afterstates: &mut after,
+                    rewards: &mut reward,
+                    chance: &mut sigma,
+                    values: &mut value,
+                },
+            )
+            .unwrap();
+            let max = sigma.iter().cloned().fold(f32::MIN, f32::max);
+            let sum: f32 = sigma.iter().map(|x| (x - max).exp()).sum();
+            for o in 0..5 {
+                let want = (sigma[o] - max).exp() / sum;
+                let got = tree.children_prior[(t * n + c) * w + o];
+                assert!((got - want).abs() < 1e-5, "tree {t} action {a} outcome {o}: {got} vs {want}");
+            }
+            assert_eq!(&tree.embeddings[(t * n + c) * e..(t * n + c + 1) * e], &after[..]);
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("grove-smz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("smz.safetensors");
+    twin.save(&path).unwrap();
+    let other = StochasticMuZeroModel::new(shape, 99).unwrap();
+    assert_ne!(other.represent(&obs).unwrap(), roots);
+    other.load(&path).unwrap();
+    assert_eq!(other.represent(&obs).unwrap(), roots, "loaded networks");
+    std::fs::remove_dir_all(&dir).ok();
+}

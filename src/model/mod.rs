@@ -26,6 +26,7 @@
 
 pub mod chance;
 pub mod muzero;
+pub mod stochastic_muzero;
 pub mod table;
 
 pub use chance::{
@@ -33,6 +34,7 @@ pub use chance::{
     TableChanceModel,
 };
 pub use muzero::{MuZeroModel, MuZeroShape, MuZeroTrainer, Unroll};
+pub use stochastic_muzero::{StochasticMuZeroModel, StochasticMuZeroShape};
 pub use table::TableModel;
 
 use crate::env::BatchEnv;

@@ -23,6 +23,38 @@ fn update_edge(t: u32, e: u32, g: f32) {
     }
 }
 
+// A decision edge into a chance node under expectimax: one more visit, Q(s, a) = g
+// (`search::backup`'s update_edge with `set`).
+fn set_edge(t: u32, e: u32, g: f32) {
+    edge_visits[e] += 1u;
+    edge_value_sum[e] = g * f32(edge_visits[e]);
+    if P.q_norm == Q_NORM_MIN_MAX {
+        let q = edge_value_sum[e] / f32(edge_visits[e]);
+        trees[t].q_min = min(trees[t].q_min, q);
+        trees[t].q_max = max(trees[t].q_max, q);
+    }
+}
+
+// V(c) of chance node gc: sum_o p(o) Q(c, o) / sum_o p(o) over its visited outcomes, g where none
+// is (`search::backup::chance_value`).
+fn chance_value(gc: u32, g: f32) -> f32 {
+    var mass = 0.0;
+    var sum = 0.0;
+    for (var k = 0u; k < P.a; k++) {
+        let e = edge_at(gc, k);
+        let n = edge_visits[e];
+        if n > 0u {
+            let p = prior[e];
+            mass += p;
+            sum += p * edge_value_sum[e] / f32(n);
+        }
+    }
+    if mass > 0.0 {
+        return sum / mass;
+    }
+    return g;
+}
+
 fn end_of_phase(t: u32) {
     if P.adaptive == 0u || trees[t].base_done != 0u {
         return;
@@ -100,6 +132,9 @@ fn backup_tree(t: u32) {
     }
     let kind = trees[t].leaf_kind;
     var node = trees[t].leaf_node;
+    // Chance nodes (P.stochastic) sit at odd depths; expectimax values them (docs/design.md).
+    let expectimax = P.stochastic != 0u && P.chance_expectimax != 0u;
+    var depth = trees[t].leaf_depth;
     var value = 0.0;
     if trees[t].leaf_eval != 0u {
         value = eval_value[t];
@@ -122,22 +157,35 @@ fn backup_tree(t: u32) {
         }
         let e = edge_at(node_at(t, node), trees[t].leaf_action);
         g = reward[e] + trees[t].leaf_discount * value;
-        update_edge(t, e, g);
+        if expectimax && depth % 2u == 0u {
+            set_edge(t, e, g);
+        } else {
+            update_edge(t, e, g);
+        }
     } else if kind == KIND_DEPTH {
         g = raw_value[node_at(t, node)];
     }
-    node_visits[node_at(t, node)] += 1u;
     loop {
-        let p = parent[node_at(t, node)];
+        let gn = node_at(t, node);
+        let chance = expectimax && depth % 2u == 1u;
+        if chance {
+            g = chance_value(gn, g);
+        }
+        node_visits[gn] += 1u;
+        let p = parent[gn];
         if p == NONE {
             break;
         }
         let gp = node_at(t, u32(p));
-        let e = edge_at(gp, action_from_parent[node_at(t, node)]);
-        g = reward[e] + discount[node_at(t, node)] * g;
-        update_edge(t, e, g);
-        node_visits[gp] += 1u;
+        let e = edge_at(gp, action_from_parent[gn]);
+        g = reward[e] + discount[gn] * g;
+        if chance {
+            set_edge(t, e, g);
+        } else {
+            update_edge(t, e, g);
+        }
         node = u32(p);
+        depth = max(depth, 1u) - 1u;
     }
     let n = trees[t].sims_done + 1u;
     trees[t].sims_done = n;

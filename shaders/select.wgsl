@@ -6,7 +6,8 @@
 // bonus (unvisited under UCT and 3-3) rank above every finite score, the highest prior first; ties
 // go to the lowest action (TieBreak::Lowest) or, with P.tie_random, to a seeded reservoir draw, as
 // `search::policy::TreePolicy::choose` (the same counter, rng.wgsl the same hash).
-// Writes trees[t].running and the leaf (node, action, kind).
+// Writes trees[t].running and the leaf (node, action, kind, depth). With chance nodes
+// (P.stochastic), a node at odd depth is one, and its outcome is choose_outcome's.
 // FORMULA_GUMBEL replaces the score: Sequential Halving at the root and eq. 14 below it
 // (gumbel.wgsl).
 
@@ -109,7 +110,12 @@ fn select_tree(t: u32) {
             trees[t].leaf_kind = KIND_DEPTH;
             break;
         }
-        let a = choose(t, g, depth);
+        var a = 0u;
+        if P.stochastic != 0u && depth % 2u == 1u {
+            a = choose_outcome(g);
+        } else {
+            a = choose(t, g, depth);
+        }
         let next = child[edge_at(g, a)];
         if next == NONE {
             trees[t].leaf_kind = KIND_EXPAND;
@@ -120,4 +126,25 @@ fn select_tree(t: u32) {
         depth += 1u;
     }
     trees[t].leaf_node = node;
+    trees[t].leaf_depth = depth;
+}
+
+// The outcome a walk takes at chance node g (`search::policy::TreePolicy::choose_outcome`,
+// ChanceSelect::Lagging): argmax_o p(o) / (n(g, o) + 1), the lowest index on ties; an outcome of
+// probability 0 never.
+fn choose_outcome(g: u32) -> u32 {
+    var best = 0u;
+    var best_score = -P.inf;
+    for (var k = 0u; k < P.a; k++) {
+        let e = edge_at(g, k);
+        let p = prior[e];
+        if p > 0.0 {
+            let score = p / (f32(edge_visits[e]) + 1.0);
+            if score > best_score {
+                best = k;
+                best_score = score;
+            }
+        }
+    }
+    return best;
 }

@@ -10,11 +10,11 @@
 use crate::backend::ExecutorInfo;
 use crate::backend::gpu::AdapterChoice;
 use crate::env::BatchEnv;
+use crate::env::game2048;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, UniformEvaluator};
 use crate::eval::{EvaluatorKind, EvaluatorSpec, Mlp};
 use crate::forest::{Forest, Shape};
-use crate::env::game2048;
 use crate::model::{ChanceEnvModel, MuZeroModel, MuZeroShape};
 use crate::planner::{Backend, BackendChoice, Planner};
 use crate::report::{self, plot};

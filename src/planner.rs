@@ -670,10 +670,24 @@ impl Planner {
         keys: Vec<u64>,
         threads: usize,
     ) -> Result<Self> {
+        Self::for_stochastic_on(Backend::Cpu, model, config, keys, threads)
+    }
+
+    /// [`Planner::for_stochastic`] on `backend`: the GPU executor keeps the trees on the device
+    /// and calls the model on the host once per wave (its afterstates and its outcomes, each over
+    /// its own rows), with Stochastic MuZero's outcome rule (`chance.select = "lagging"`) and
+    /// W = max(A, C) <= 32; `auto` picks the CPU.
+    pub fn for_stochastic_on(
+        backend: Backend,
+        model: Box<dyn StochasticModel>,
+        config: SearchConfig,
+        keys: Vec<u64>,
+        threads: usize,
+    ) -> Result<Self> {
         let model = ChanceModel::new(model)?;
         let a = model.decision_actions();
         let b = keys.len();
-        let mut planner = Self::for_model(Box::new(model), config, keys, threads)?;
+        let mut planner = Self::for_model_on(backend, Box::new(model), config, keys, threads)?;
         planner.decisions = Some((a, Results::new(b, a)));
         Ok(planner)
     }

@@ -509,9 +509,15 @@ fn stochastic_muzero_model_searches_with_its_chance_head() {
             for o in 0..5 {
                 let want = (sigma[o] - max).exp() / sum;
                 let got = tree.children_prior[(t * n + c) * w + o];
-                assert!((got - want).abs() < 1e-5, "tree {t} action {a} outcome {o}: {got} vs {want}");
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "tree {t} action {a} outcome {o}: {got} vs {want}"
+                );
             }
-            assert_eq!(&tree.embeddings[(t * n + c) * e..(t * n + c + 1) * e], &after[..]);
+            assert_eq!(
+                &tree.embeddings[(t * n + c) * e..(t * n + c + 1) * e],
+                &after[..]
+            );
         }
     }
     let dir = std::env::temp_dir().join(format!("grove-smz-{}", std::process::id()));

@@ -1496,6 +1496,7 @@ fn table_models_search_on_the_device_as_on_the_cpu() {
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
     files.sort();
     assert!(files.len() >= 6, "the mctx cases are in {}", dir.display());
@@ -1540,6 +1541,97 @@ fn table_models_search_on_the_device_as_on_the_cpu() {
                 }
             }
         }
+    }
+}
+
+/// Chance nodes on the device against the CPU: the hashed stochastic MDPs of the mctx
+/// cross-check (tests/data/mctx/stochastic) under the `muzero` preset with Stochastic MuZero's
+/// outcome rule, with expectimax and with mean backups; the GPU refuses sampled outcomes.
+#[test]
+fn chance_nodes_search_on_the_device_as_on_the_cpu() {
+    use grove::model::TableChanceModel;
+    use grove::search::config::{ChanceBackup, ChanceConfig, ChanceSelect};
+    let Some(ctx) = context() else {
+        return;
+    };
+    let rule = Parity::of(&ctx);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mctx/stochastic");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= 3,
+        "the stochastic cases are in {}",
+        dir.display()
+    );
+    for path in files {
+        let case: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let table: TableChanceModel = serde_json::from_value(case["table"].clone()).unwrap();
+        let roots: Vec<f32> = case["roots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_f64().unwrap() as f32)
+            .collect();
+        let b = roots.len();
+        for backup in [ChanceBackup::Expectimax, ChanceBackup::Mean] {
+            let cfg = SearchConfig {
+                simulations: Simulations::Fixed { n: 24 },
+                max_depth: 50,
+                tree_reuse: false,
+                gamma: 0.97,
+                root_noise: None,
+                chance: ChanceConfig {
+                    select: ChanceSelect::Lagging,
+                    backup,
+                },
+                ..SearchConfig::preset("muzero").unwrap()
+            };
+            let [mut cpu, mut gpu] = [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {
+                Planner::for_stochastic_on(
+                    backend,
+                    Box::new(table.clone()),
+                    cfg.clone(),
+                    (0..b as u64).collect(),
+                    1,
+                )
+                .unwrap()
+            });
+            let c = cpu.plan(&roots).unwrap().clone();
+            let g = gpu.plan(&roots).unwrap().clone();
+            let what = format!("{} {backup:?}", path.display());
+            check_results(&rule, &c, &g, &what);
+            for t in 0..b {
+                for k in 0..c.actions {
+                    let (x, y) = (c.q[t * c.actions + k], g.q[t * c.actions + k]);
+                    assert!(
+                        (x - y).abs() <= 1e-5 * x.abs().max(1.0),
+                        "{what}: tree {t} Q({k}) {x} vs {y}"
+                    );
+                }
+            }
+        }
+        let sample = SearchConfig {
+            chance: ChanceConfig {
+                select: ChanceSelect::Sample,
+                backup: ChanceBackup::Expectimax,
+            },
+            ..SearchConfig::preset("muzero").unwrap()
+        };
+        let err = Planner::for_stochastic_on(
+            Backend::Device(ctx.clone()),
+            Box::new(table.clone()),
+            sample,
+            vec![0],
+            1,
+        )
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("sampled outcomes"), "{err}");
     }
 }
 

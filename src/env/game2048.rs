@@ -437,7 +437,10 @@ pub fn midgame_boards(b: usize, moves: u32, seed: u64) -> Vec<f32> {
                 break;
             }
             let k = rng::below(seed ^ 0x4d49_4447, g as u64, 2 * u64::from(m), count);
-            let a = (0..ACTIONS).filter(|&a| legal[a]).nth(k as usize).unwrap_or(0);
+            let a = (0..ACTIONS)
+                .filter(|&a| legal[a])
+                .nth(k as usize)
+                .unwrap_or(0);
             let (after, _, _) = slide(&board, a as u32);
             let bits = rng::bits(seed ^ 0x4d49_4447, g as u64, 2 * u64::from(m) + 1);
             // Stop before a move that would end the game: every board has a legal move.

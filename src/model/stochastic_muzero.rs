@@ -234,7 +234,10 @@ impl StochasticModel for StochasticMuZeroModel {
     ) -> Result<()> {
         let l = actions.len();
         let s = self.embeddings(states, l, "states")?;
-        let x = Tensor::cat(&[&s, &self.one_hot(actions, self.shape.actions, "action")?], 1)?;
+        let x = Tensor::cat(
+            &[&s, &self.one_hot(actions, self.shape.actions, "action")?],
+            1,
+        )?;
         let after = self.after.forward(&x)?.0.tanh()?;
         out.afterstates
             .copy_from_slice(&after.flatten_all()?.to_vec1::<f32>()?);
@@ -257,7 +260,8 @@ impl StochasticModel for StochasticMuZeroModel {
         let code = self.one_hot(outcomes, self.shape.outcomes, "chance code")?;
         let (pre, reward) = self.dynamics.forward(&Tensor::cat(&[&a, &code], 1)?)?;
         let next = pre.tanh()?;
-        out.next.copy_from_slice(&next.flatten_all()?.to_vec1::<f32>()?);
+        out.next
+            .copy_from_slice(&next.flatten_all()?.to_vec1::<f32>()?);
         out.rewards.copy_from_slice(&reward.to_vec1::<f32>()?);
         self.predict(&next, out.priors, out.values)?;
         out.discounts.fill(self.shape.discount);

@@ -233,6 +233,8 @@ pub struct Problem {
     pub reward_norm: bool,
     /// A model on the host expands the leaves.
     pub host_model: bool,
+    /// The model has chance nodes (`Model::num_outcomes` > 0).
+    pub stochastic: bool,
 }
 
 impl Problem {
@@ -247,6 +249,7 @@ impl Problem {
             masked: env.has_legal_actions(),
             reward_norm: env.reward_variant() == RewardVariant::Norm,
             host_model: false,
+            stochastic: false,
         }
     }
 
@@ -261,6 +264,7 @@ impl Problem {
             masked: model.masks(),
             reward_norm: false,
             host_model: true,
+            stochastic: model.num_outcomes() > 0,
         }
     }
 }

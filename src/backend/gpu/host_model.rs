@@ -67,6 +67,9 @@ pub(super) fn model_on_host(
     let (mut priors, mut values) = (vec![0.0; l * a], vec![0.0; l]);
     let mut legal = vec![true; l * a];
     let (mut next, mut rewards, mut discounts) = (Vec::new(), vec![0.0; l], vec![1.0; l]);
+    // Rows that are afterstates (a decision node's step into a chance node): half a real step,
+    // so gamma does not discount them.
+    let mut half_step = Vec::new();
     let logits = model.logits();
     let name = model.name().to_string();
     match sim {
@@ -82,26 +85,64 @@ pub(super) fn model_on_host(
         }
         Some(i) => {
             next = vec![0.0; l * s];
-            let out = StepOut {
-                next: &mut next,
-                rewards: &mut rewards,
-                discounts: &mut discounts,
-                priors: &mut priors,
-                values: &mut values,
-                legal: &mut legal,
-            };
-            model.recurrent(&states, &actions, &keys, out)?;
-            let which = |j: usize| (flagged[j], format!("leaf of simulation {i}"));
-            model::check_outputs(
-                &name,
-                logits,
-                a,
-                &priors,
-                &values,
-                Some(&rewards),
-                Some(&discounts),
-                which,
-            )?;
+            half_step = vec![false; l];
+            // With chance nodes, rows below a decision node (even depth) are afterstates, the
+            // rest outcomes: one call each, over its own rows (`backend::cpu`, `expand_group`).
+            let stochastic = model.num_outcomes() > 0;
+            let kind = |j: usize| stochastic && dev[flagged[j]].leaf_depth % 2 == 0;
+            for after in [false, true] {
+                let rows: Vec<usize> = (0..l).filter(|&j| kind(j) == after).collect();
+                if rows.is_empty() {
+                    continue;
+                }
+                let m = rows.len();
+                let pick = |x: &[f32], w: usize| -> Vec<f32> {
+                    rows.iter()
+                        .flat_map(|&j| x[j * w..(j + 1) * w].iter().copied())
+                        .collect()
+                };
+                let (sub_states, sub_actions, sub_keys) = (
+                    pick(&states, s),
+                    rows.iter().map(|&j| actions[j]).collect::<Vec<_>>(),
+                    rows.iter().map(|&j| keys[j]).collect::<Vec<_>>(),
+                );
+                let (mut n2, mut r2, mut d2) = (vec![0.0; m * s], vec![0.0; m], vec![1.0; m]);
+                let (mut p2, mut v2, mut l2) = (vec![0.0; m * a], vec![0.0; m], vec![true; m * a]);
+                let out = StepOut {
+                    next: &mut n2,
+                    rewards: &mut r2,
+                    discounts: &mut d2,
+                    priors: &mut p2,
+                    values: &mut v2,
+                    legal: &mut l2,
+                };
+                if after {
+                    model.afterstate(&sub_states, &sub_actions, &sub_keys, out)?;
+                    model::chance::check_distributions(&name, a, &p2, |k| {
+                        let t = flagged[rows[k]];
+                        (
+                            t,
+                            format!(
+                                "the chance node after action {} of node {}",
+                                dev[t].leaf_action, dev[t].leaf_node
+                            ),
+                        )
+                    })?;
+                } else {
+                    model.recurrent(&sub_states, &sub_actions, &sub_keys, out)?;
+                }
+                let which = |k: usize| (flagged[rows[k]], format!("leaf of simulation {i}"));
+                model::check_outputs(&name, logits, a, &p2, &v2, Some(&r2), Some(&d2), which)?;
+                for (k, &j) in rows.iter().enumerate() {
+                    next[j * s..(j + 1) * s].copy_from_slice(&n2[k * s..(k + 1) * s]);
+                    priors[j * a..(j + 1) * a].copy_from_slice(&p2[k * a..(k + 1) * a]);
+                    legal[j * a..(j + 1) * a].copy_from_slice(&l2[k * a..(k + 1) * a]);
+                    rewards[j] = r2[k];
+                    discounts[j] = d2[k];
+                    half_step[j] = after;
+                    values[j] = v2[k];
+                }
+            }
         }
     }
     if !model.masks() {
@@ -135,7 +176,7 @@ pub(super) fn model_on_host(
         all_values[t] = if d == 0.0 { 0.0 } else { values[i] };
         if sim.is_some() {
             all_rewards[t] = rewards[i];
-            all_discounts[t] = gamma * d;
+            all_discounts[t] = if half_step[i] { d } else { gamma * d };
             all_next[t * s..(t + 1) * s].copy_from_slice(&next[i * s..(i + 1) * s]);
         }
     }

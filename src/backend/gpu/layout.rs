@@ -357,10 +357,10 @@ device_struct! {
         host_model: u32,
         /// 1: `host_legal` holds the roots' legal actions at `begin` (`Planner::plan_legal`)
         root_masked: u32,
-        /// unused: pads the uniform block to a multiple of 16 bytes
-        pad0: u32,
-        /// unused: the same
-        pad1: u32,
+        /// 1: chance nodes at every odd depth (a host model with outcomes, `model::chance`)
+        stochastic: u32,
+        /// 1: expectimax at chance nodes (`ChanceBackup::Expectimax`); 0: the mean
+        chance_expectimax: u32,
         /// unused: the same
         pad2: u32,
     }
@@ -396,6 +396,8 @@ device_struct! {
         leaf_node: u32,
         /// the walk's edge (or the action `advance` takes)
         leaf_action: u32,
+        /// edges between the root and leaf_node (its parity says a chance node's)
+        leaf_depth: u32,
         /// KIND_EXPAND, KIND_TERMINAL or KIND_DEPTH
         leaf_kind: u32,
         /// the node expand created, -1 when none

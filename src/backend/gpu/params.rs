@@ -9,6 +9,7 @@ use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Activation, MlpShape};
 use crate::forest::Shape;
+use crate::search::config::{ChanceBackup, ChanceSelect};
 use crate::search::{Baseline, Formula, QInit, QNorm, SearchConfig, Simulations, TieBreak};
 
 impl Params {
@@ -68,6 +69,13 @@ impl Params {
             QNorm::ParentAndSiblings => code::Q_NORM_PARENT_SIBLINGS,
         };
         params.c_base = cfg.c_base.unwrap_or(0.0);
+        params.stochastic = problem.stochastic as u32;
+        params.chance_expectimax = (cfg.chance.backup == ChanceBackup::Expectimax) as u32;
+        if problem.stochastic && cfg.chance.select != ChanceSelect::Lagging {
+            return Err(cpu_only(
+                "sampled outcomes at chance nodes (`chance.select = \"sample\"`; the device runs \"lagging\")",
+            ));
+        }
         params.zero_sum = problem.zero_sum as u32;
         params.masked = problem.masked as u32;
         if problem.masked && problem.actions > 32 {

@@ -109,12 +109,6 @@ impl GpuExecutor {
         cfg: SearchConfig,
         trees: usize,
     ) -> Result<Self> {
-        if model.num_outcomes() > 0 {
-            return Err(Error::config(format!(
-                "model `{}` has chance nodes, which the GPU executor does not search yet: use backend cpu",
-                model.name()
-            )));
-        }
         // Any S: the device only copies a model's states (`model_prepare`, `expand_model`).
         let problem = Problem::of_model(model);
         let glue = super::envs::host_model_glue();

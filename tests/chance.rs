@@ -530,3 +530,49 @@ fn stochastic_muzero_model_searches_with_its_chance_head() {
     assert_eq!(other.represent(&obs).unwrap(), roots, "loaded networks");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The other tree policies over chance nodes: Gumbel at the root (its Sequential Halving over the
+/// decision actions only, the W - A padding edges never considered) picks the gamble, and
+/// adaptive n_MCTS (4-1) adds simulations by the root returns' variance, on the CPU as on any
+/// decision problem.
+#[test]
+fn gumbel_and_adaptive_simulations_run_over_chance_nodes() {
+    use grove::search::{Baseline, Formula};
+    let gumbel = SearchConfig {
+        formula: Formula::Gumbel,
+        simulations: Simulations::Fixed { n: 64 },
+        gamma: 1.0,
+        root_noise: None,
+        ..SearchConfig::preset("gumbel").unwrap()
+    };
+    let r = plan(gamble(None), gumbel, &[0.0]);
+    assert_eq!(r.action[0], 1, "Gumbel picks the gamble: {:?}", r.q);
+    assert!(
+        (r.q[1] - 0.6).abs() < 1e-6 && (r.q[0] - 0.5).abs() < 1e-6,
+        "{:?}",
+        r.q
+    );
+    assert_eq!(r.policy.len(), 2);
+    let adaptive = SearchConfig {
+        simulations: Simulations::Adaptive {
+            n_base: 16,
+            n_min: 8,
+            n_max: 64,
+            baseline: Baseline::AllHistory,
+        },
+        ..config(16, ChanceConfig::default())
+    };
+    let mut p = Planner::for_stochastic(Box::new(gamble(None)), adaptive, vec![0], 1).unwrap();
+    // The safe root first: every return is 0.5, variance 0. Then the gamble's returns vary, the
+    // all-history baseline is half their variance, and (4-1) grants n_min * 2 more.
+    let r = p.plan(&[2.0]).unwrap();
+    assert_eq!((r.variance[0], r.n_adt[0]), (0.0, 0));
+    let r = p.plan(&[0.0]).unwrap();
+    assert!(r.variance[0] > 0.0, "the gamble's returns vary");
+    assert!(
+        (r.variance_ratio[0] - 2.0).abs() < 1e-5,
+        "{}",
+        r.variance_ratio[0]
+    );
+    assert_eq!((r.n_adt[0], r.simulations[0]), (16, 32));
+}

@@ -48,66 +48,90 @@ pub fn backup(
             let e = node * a + leaf.action as usize;
             let g = tree.reward[e] + discount * value;
             // A decision edge into a new chance node: Q(s, a) = r + d V(c) with V(c) its value.
-            let into_chance = expectimax && !is_chance(true, leaf.depth);
-            update_edge(tree, stat, e, g, track_min_max, into_chance);
+            if expectimax && !is_chance(true, leaf.depth) {
+                set_edge(tree, stat, e, g, track_min_max);
+            } else {
+                update_edge(tree, stat, e, g, track_min_max);
+            }
             g
         }
         LeafKind::Terminal => 0.0,
         LeafKind::DepthLimit => tree.raw_value[node],
     };
-    let walk = Walk {
-        track: track_min_max,
-        expectimax,
-        stochastic: chance.is_some(),
-    };
-    let d = leaf.depth;
-    let root_return = match (uniform, walk.stochastic) {
-        (Some(gamma), _) => walk.up::<false>(tree, stat, node, d, leaf_return, |_, _| gamma),
-        (None, false) => walk.up::<false>(tree, stat, node, d, leaf_return, |t, n| t.discount[n]),
-        (None, true) => walk.up::<true>(tree, stat, node, d, leaf_return, |t, n| t.discount[n]),
+    let root_return = match (uniform, chance) {
+        (_, Some(_)) => walk_up_chance(
+            tree,
+            stat,
+            node,
+            leaf.depth,
+            leaf_return,
+            track_min_max,
+            expectimax,
+        ),
+        (Some(gamma), None) => walk_up(tree, stat, node, leaf_return, track_min_max, |_, _| gamma),
+        (None, None) => walk_up(tree, stat, node, leaf_return, track_min_max, |t, n| {
+            t.discount[n]
+        }),
     };
     stat.record_return(root_return);
     root_return
 }
 
-/// How [`backup`] walks up a tree.
-struct Walk {
+/// Counts a visit at `node` (whose return is `g`) and every ancestor; returns the root's return.
+#[inline(always)]
+fn walk_up(
+    tree: &mut Trees,
+    stat: &mut TreeStat,
+    mut node: usize,
+    mut g: f32,
     track: bool,
-    expectimax: bool,
-    stochastic: bool,
+    discount: impl Fn(&Trees, usize) -> f32,
+) -> f32 {
+    let a = tree.actions;
+    tree.node_visits[node] += 1;
+    while tree.parent[node] != NONE {
+        let p = tree.parent[node] as usize;
+        let e = p * a + tree.action_from_parent[node] as usize;
+        g = tree.reward[e] + discount(tree, node) * g;
+        update_edge(tree, stat, e, g, track);
+        tree.node_visits[p] += 1;
+        node = p;
+    }
+    g
 }
 
-impl Walk {
-    /// Counts a visit at `node` (at `depth`, whose return is `g`) and every ancestor; returns the
-    /// root's return. `STOCHASTIC`: the tree may have chance nodes (the deterministic walk is
-    /// compiled without their checks).
-    #[inline(always)]
-    fn up<const STOCHASTIC: bool>(
-        &self,
-        tree: &mut Trees,
-        stat: &mut TreeStat,
-        mut node: usize,
-        mut depth: u32,
-        mut g: f32,
-        discount: impl Fn(&Trees, usize) -> f32,
-    ) -> f32 {
-        let a = tree.actions;
-        loop {
-            let chance = STOCHASTIC && self.expectimax && is_chance(true, depth);
-            if chance {
-                g = chance_value(tree, node, g);
-            }
-            tree.node_visits[node] += 1;
-            if tree.parent[node] == NONE {
-                return g;
-            }
-            let p = tree.parent[node] as usize;
-            let e = p * a + tree.action_from_parent[node] as usize;
-            g = tree.reward[e] + discount(tree, node) * g;
-            update_edge(tree, stat, e, g, self.track, chance);
-            node = p;
-            depth = depth.saturating_sub(1);
+/// [`walk_up`] in a tree with chance nodes (every odd depth; `node` at `depth`): under
+/// `expectimax` a chance node's return is [`chance_value`] and the decision edge into it is set
+/// to `r + d V(c)`.
+fn walk_up_chance(
+    tree: &mut Trees,
+    stat: &mut TreeStat,
+    mut node: usize,
+    mut depth: u32,
+    mut g: f32,
+    track: bool,
+    expectimax: bool,
+) -> f32 {
+    let a = tree.actions;
+    loop {
+        let chance = expectimax && is_chance(true, depth);
+        if chance {
+            g = chance_value(tree, node, g);
         }
+        tree.node_visits[node] += 1;
+        if tree.parent[node] == NONE {
+            return g;
+        }
+        let p = tree.parent[node] as usize;
+        let e = p * a + tree.action_from_parent[node] as usize;
+        g = tree.reward[e] + tree.discount[node] * g;
+        if chance {
+            set_edge(tree, stat, e, g, track);
+        } else {
+            update_edge(tree, stat, e, g, track);
+        }
+        node = p;
+        depth = depth.saturating_sub(1);
     }
 }
 
@@ -128,19 +152,28 @@ fn chance_value(tree: &Trees, c: usize, g: f32) -> f32 {
     if mass > 0.0 { sum / mass } else { g }
 }
 
-/// One more return `g` through edge `e`: W += g, or with `set` (a decision edge into a chance
-/// node under expectimax) W = n g, so that Q = g.
 #[inline]
-fn update_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool, set: bool) {
+fn update_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool) {
     tree.edge_visits[e] += 1;
-    if set {
-        tree.edge_value_sum[e] = g * tree.edge_visits[e] as f32;
-    } else {
-        tree.edge_value_sum[e] += g;
-    }
+    tree.edge_value_sum[e] += g;
     if track {
-        let q = tree.edge_value_sum[e] / tree.edge_visits[e] as f32;
-        stat.q_min = stat.q_min.min(q);
-        stat.q_max = stat.q_max.max(q);
+        track_q(tree, stat, e);
     }
+}
+
+/// One more visit of decision edge `e` into a chance node under expectimax: W = n g, so Q = g.
+#[inline]
+fn set_edge(tree: &mut Trees, stat: &mut TreeStat, e: usize, g: f32, track: bool) {
+    tree.edge_visits[e] += 1;
+    tree.edge_value_sum[e] = g * tree.edge_visits[e] as f32;
+    if track {
+        track_q(tree, stat, e);
+    }
+}
+
+#[inline]
+fn track_q(tree: &Trees, stat: &mut TreeStat, e: usize) {
+    let q = tree.edge_value_sum[e] / tree.edge_visits[e] as f32;
+    stat.q_min = stat.q_min.min(q);
+    stat.q_max = stat.q_max.max(q);
 }

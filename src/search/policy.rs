@@ -331,6 +331,17 @@ impl TreePolicy {
     /// node, or the depth limit. `counter` is unique per simulation of this tree; `plan` is the
     /// root's Gumbel state ([`RootPlan::NONE`] for other formulas).
     pub fn select(&self, tree: &Trees, counter: u64, plan: RootPlan) -> Leaf {
+        // The deterministic walk is compiled without the chance check.
+        if self.chance.is_some() {
+            self.walk::<true>(tree, counter, plan)
+        } else {
+            self.walk::<false>(tree, counter, plan)
+        }
+    }
+
+    /// [`TreePolicy::select`]'s walk; `CHANCE`: odd depths are chance nodes.
+    #[inline(always)]
+    fn walk<const CHANCE: bool>(&self, tree: &Trees, counter: u64, plan: RootPlan) -> Leaf {
         let mut node = 0usize;
         let mut depth = 0u32;
         loop {
@@ -351,7 +362,7 @@ impl TreePolicy {
                 };
             }
             let at = counter.wrapping_mul(1024).wrapping_add(depth as u64);
-            let a = if is_chance(self.chance.is_some(), depth) {
+            let a = if is_chance(CHANCE, depth) {
                 self.choose_outcome(tree, node, at)
             } else {
                 self.choose(tree, node, at, plan)

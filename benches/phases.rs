@@ -129,6 +129,7 @@ fn phases(c: &mut Criterion) {
                     cfg.gamma,
                     Some(cfg.gamma),
                     false,
+                    None,
                 );
             }
         })

@@ -241,11 +241,7 @@ fn bad_outcome_distributions_are_refused_and_the_planner_goes_on() {
             1,
         )
         .unwrap();
-        let err = p
-            .plan(&[0.0])
-            .err()
-            .expect("a bad distribution")
-            .to_string();
+        let err = p.plan(&[0.0]).expect_err("a bad distribution").to_string();
         assert!(err.contains(says) && err.contains("tree 0"), "{err}");
         // A root whose actions reach only the good afterstate plans as before.
         let r = p.plan(&[2.0]).unwrap();
@@ -506,8 +502,8 @@ fn stochastic_muzero_model_searches_with_its_chance_head() {
             .unwrap();
             let max = sigma.iter().cloned().fold(f32::MIN, f32::max);
             let sum: f32 = sigma.iter().map(|x| (x - max).exp()).sum();
-            for o in 0..5 {
-                let want = (sigma[o] - max).exp() / sum;
+            for (o, &x) in sigma.iter().enumerate() {
+                let want = (x - max).exp() / sum;
                 let got = tree.children_prior[(t * n + c) * w + o];
                 assert!(
                     (got - want).abs() < 1e-5,

@@ -248,7 +248,7 @@ impl Model for ChanceModel {
             }
             for (m, &p) in legal.iter_mut().zip(row.iter()) {
                 // NaN stays legal here so that the executor's check names it.
-                *m = !(p <= 0.0);
+                *m = p > 0.0 || p.is_nan();
             }
         }
         Ok(())

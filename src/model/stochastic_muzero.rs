@@ -153,7 +153,7 @@ impl StochasticMuZeroModel {
     /// h: observations `[L, O]` -> state embeddings `[L, E]` (the roots' states).
     pub fn represent(&self, obs: &[f32]) -> Result<Vec<f32>> {
         let o = self.shape.obs;
-        if obs.is_empty() || obs.len() % o != 0 {
+        if obs.is_empty() || !obs.len().is_multiple_of(o) {
             return Err(Error::config(format!(
                 "Stochastic MuZero observations hold {} values, not a multiple of O = {o}",
                 obs.len()

@@ -89,7 +89,7 @@ pub(super) fn model_on_host(
             // With chance nodes, rows below a decision node (even depth) are afterstates, the
             // rest outcomes: one call each, over its own rows (`backend::cpu`, `expand_group`).
             let stochastic = model.num_outcomes() > 0;
-            let kind = |j: usize| stochastic && dev[flagged[j]].leaf_depth % 2 == 0;
+            let kind = |j: usize| stochastic && dev[flagged[j]].leaf_depth.is_multiple_of(2);
             for after in [false, true] {
                 let rows: Vec<usize> = (0..l).filter(|&j| kind(j) == after).collect();
                 if rows.is_empty() {

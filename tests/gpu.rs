@@ -1463,6 +1463,37 @@ fn model_on_both(
     })
 }
 
+/// The cross-check's cases in `dir` (relative to the crate; at least `least`): each file's path,
+/// its JSON and its roots' states.
+fn mctx_cases(dir: &str, least: usize) -> Vec<(std::path::PathBuf, serde_json::Value, Vec<f32>)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= least,
+        "the mctx cases are in {}",
+        dir.display()
+    );
+    files
+        .into_iter()
+        .map(|path| {
+            let case: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let roots = case["roots"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r.as_f64().unwrap() as f32)
+                .collect();
+            (path, case, roots)
+        })
+        .collect()
+}
+
 /// Asserts the two searches agree: root visits per tree within the parity rule, and where they
 /// are identical the root values within its tolerance and the same action.
 fn check_results(rule: &Parity, c: &Results, g: &Results, what: &str) {
@@ -1492,24 +1523,8 @@ fn table_models_search_on_the_device_as_on_the_cpu() {
         return;
     };
     let rule = Parity::of(&ctx);
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mctx");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 6, "the mctx cases are in {}", dir.display());
-    for path in files {
-        let case: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for (path, case, roots) in mctx_cases("tests/data/mctx", 6) {
         let table: TableModel = serde_json::from_value(case["table"].clone()).unwrap();
-        let roots: Vec<f32> = case["roots"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|r| r.as_f64().unwrap() as f32)
-            .collect();
         let legal: Option<Vec<bool>> = serde_json::from_value(case["legal"].clone()).unwrap();
         let b = roots.len();
         for preset in ["muzero", "gumbel", "uct"] {
@@ -1555,27 +1570,8 @@ fn chance_nodes_search_on_the_device_as_on_the_cpu() {
         return;
     };
     let rule = Parity::of(&ctx);
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mctx/stochastic");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    assert!(
-        files.len() >= 3,
-        "the stochastic cases are in {}",
-        dir.display()
-    );
-    for path in files {
-        let case: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for (path, case, roots) in mctx_cases("tests/data/mctx/stochastic", 3) {
         let table: TableChanceModel = serde_json::from_value(case["table"].clone()).unwrap();
-        let roots: Vec<f32> = case["roots"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|r| r.as_f64().unwrap() as f32)
-            .collect();
         let b = roots.len();
         for backup in [ChanceBackup::Expectimax, ChanceBackup::Mean] {
             let cfg = SearchConfig {

@@ -4,9 +4,9 @@ of one run (docs/performance.md, "Chance nodes: 2048 against mctx").
 
 Both search B = 1024 mid-game boards with n = 32 simulations, the game itself as the model (the
 slide as the afterstate, the spawn distribution as the chance outcomes), PUCT as mctx's
-(`muzero` preset, no root noise), with either uniform priors and value 0 or an MLP of the same
-shape on both sides (16 -> h -> h tanh, policy 4 and value heads; random weights, not the same
-values). mctx's search is jitted whole; grove's runs as `grove bench --env 2048`, one call per
+(`muzero` preset, no root noise), with either uniform priors and value 0 or the same MLP on both sides (grove's
+`eval::Mlp`: 16 -> h -> h with ELU, policy 4 and value heads, biases; random weights on each side,
+not the same values). mctx's search is jitted whole; grove's runs as `grove bench --env 2048`, one call per
 round, its median over `--repeats` searches. The boards are the same distribution, not the same
 boards: both play 40 random legal moves from random starts (`game2048::midgame_boards`).
 
@@ -86,9 +86,12 @@ def make_game():
 
 
 def mlp_params(h, seed=0):
+    """grove's MLP (eval::Mlp): 16 -> h -> h with ELU, policy (4) and value (1) heads, biases."""
     rng = np.random.default_rng(seed)
     w = lambda i, o: jnp.asarray((rng.standard_normal((i, o)) / np.sqrt(i)).astype(np.float32))
-    return {"w1": w(16, h), "w2": w(h, h), "wp": w(h, 4), "wv": w(h, 1)}
+    b = lambda o: jnp.asarray((0.1 * rng.standard_normal(o)).astype(np.float32))
+    return {"w1": w(16, h), "b1": b(h), "w2": w(h, h), "b2": b(h),
+            "wp": w(h, 4), "bp": b(4), "wv": w(h, 1), "bv": b(1)}
 
 
 def policy(net, h, b, n):
@@ -99,8 +102,8 @@ def policy(net, h, b, n):
         if p is None:
             return jnp.zeros((board.shape[0], 4)), jnp.zeros(board.shape[0])
         x = board.astype(jnp.float32) / 16.0
-        z = jnp.tanh(jnp.tanh(x @ p["w1"]) @ p["w2"])
-        return z @ p["wp"], (z @ p["wv"])[:, 0]
+        z = jax.nn.elu(jax.nn.elu(x @ p["w1"] + p["b1"]) @ p["w2"] + p["b2"])
+        return z @ p["wp"] + p["bp"], (z @ p["wv"] + p["bv"])[:, 0]
 
     def masked(logits, board):
         return jnp.where(legal(board), logits, -1e9)

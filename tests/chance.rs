@@ -572,3 +572,101 @@ fn gumbel_and_adaptive_simulations_run_over_chance_nodes() {
     );
     assert_eq!((r.n_adt[0], r.simulations[0]), (16, 32));
 }
+
+/// Stochastic MuZero learns a coin flip from its outcomes: from the start, action 0 flips a coin
+/// (heads, p = 0.3, pays 1; tails pays 0), action 1 pays 0.5 for sure. After training on sampled
+/// one-step unrolls, the encoder gives heads and tails codes of their own, the chance head puts
+/// about 0.3 and 0.7 on them, the dynamics predicts each code's reward, and a search over the
+/// learned model prefers the sure 0.5 to the coin's 0.3.
+#[test]
+fn stochastic_muzero_learns_a_coin_flip() {
+    use grove::model::stochastic_muzero::{
+        ChanceUnroll, StochasticMuZeroModel, StochasticMuZeroShape, StochasticMuZeroTrainer,
+    };
+    let shape = StochasticMuZeroShape {
+        obs: 4,
+        embedding: 8,
+        hidden: 32,
+        actions: 2,
+        outcomes: 4,
+        discount: 0.0,
+    };
+    let model = StochasticMuZeroModel::new(shape, 3).unwrap();
+    // No commitment: with beta 0.02 to 0.25 both outcomes' observations kept the code they started
+    // with (the same one) and the codes collapsed; the straight-through reward gradient alone
+    // separates them.
+    let mut trainer = StochasticMuZeroTrainer::new(&model, 1e-2, 0.0).unwrap();
+    let (start, heads, tails, safe) = (
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    );
+    let mut x = 12345u64;
+    let mut uniform = move || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (x >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let m = 64;
+    let mut last = Default::default();
+    for _ in 0..600 {
+        let mut batch = ChanceUnroll {
+            steps: 1,
+            ..Default::default()
+        };
+        for _ in 0..m {
+            let a = (uniform() < 0.5) as u32;
+            let (next, r): ([f32; 4], f32) = if a == 1 {
+                (safe, 0.5)
+            } else if uniform() < 0.3 {
+                (heads, 1.0)
+            } else {
+                (tails, 0.0)
+            };
+            batch.obs.extend(start.iter().chain(&next));
+            batch.actions.push(a);
+            batch.rewards.push(r);
+            batch.values.extend([0.0, 0.0]);
+            batch.policies.extend([0.5; 4]);
+        }
+        last = trainer.step(&model, &batch).unwrap();
+    }
+    eprintln!("last loss {last:?}");
+    let codes = model.encode(&[heads, tails].concat()).unwrap();
+    let argmax = |p: &[f32]| (0..4).max_by(|&i, &j| p[i].total_cmp(&p[j])).unwrap();
+    let (ch, ct) = (argmax(&codes[..4]), argmax(&codes[4..]));
+    assert_ne!(ch, ct, "heads and tails get codes of their own: {codes:?}");
+    let root = model.represent(&start).unwrap();
+    let cfg = SearchConfig {
+        tree_reuse: false,
+        ..config(400, ChanceConfig::default())
+    };
+    let mut p = Planner::for_stochastic(Box::new(model), cfg, vec![0], 1).unwrap();
+    let r = p.plan(&root).unwrap().clone();
+    let tree = p.tree().unwrap();
+    let w = tree.actions;
+    let chance = tree.children_index[0] as usize;
+    let (ph, pt) = (
+        tree.children_prior[chance * w + ch],
+        tree.children_prior[chance * w + ct],
+    );
+    assert!(
+        (ph - 0.3).abs() < 0.1 && (pt - 0.7).abs() < 0.1,
+        "chance head: heads {ph}, tails {pt}"
+    );
+    let reward = |code: usize| tree.children_rewards[chance * w + code];
+    assert!(
+        (reward(ch) - 1.0).abs() < 0.15 && reward(ct).abs() < 0.15,
+        "rewards {} {}",
+        reward(ch),
+        reward(ct)
+    );
+    assert_eq!(r.action[0], 1, "the sure 0.5 over the coin: Q {:?}", r.q);
+    assert!(
+        (r.q[0] - 0.3).abs() < 0.1 && (r.q[1] - 0.5).abs() < 0.1,
+        "{:?}",
+        r.q
+    );
+}

@@ -34,7 +34,9 @@ pub use chance::{
     TableChanceModel,
 };
 pub use muzero::{MuZeroModel, MuZeroShape, MuZeroTrainer, Unroll};
-pub use stochastic_muzero::{StochasticMuZeroModel, StochasticMuZeroShape};
+pub use stochastic_muzero::{
+    ChanceLoss, ChanceUnroll, StochasticMuZeroModel, StochasticMuZeroShape, StochasticMuZeroTrainer,
+};
 pub use table::TableModel;
 
 use crate::env::BatchEnv;

@@ -9,8 +9,13 @@
 //! Each is an [`Mlp`] (two ReLU layers of h units, two heads; embeddings pass through tanh, as in
 //! [`super::MuZeroModel`]). The search calls `afterstate` (phi then psi; reward 0, as the paper and
 //! mctx put the reward on the chance transition) and `outcome` (g then f; the shape's discount).
-//! Training (the chance encoder and its VQ codebook) is not here: the networks take weights from
-//! a safetensors file ([`StochasticMuZeroModel::load`]) or a seed.
+//!
+//! Training ([`StochasticMuZeroModel::loss`], [`StochasticMuZeroTrainer`]) is the paper's K-step
+//! unroll with its chance encoder `e`: observation `o_{t+1}` -> code logits `[C]`, the code
+//! `c_t = onehot(argmax e(o_{t+1}))` passed straight through (`c = onehot + softmax - sg(softmax)`,
+//! the paper's VQ-VAE with a fixed one-hot codebook). Per step: value `(v - z)^2`, policy
+//! cross-entropy, afterstate value `(Q - z)^2`, reward `(r - u)^2`, the chance head's
+//! cross-entropy against `sg(c_t)`, and the commitment `||c_t - softmax(e)||^2` (weight beta).
 
 use super::chance::{AfterOut, StochasticModel};
 use super::{RootOut, StepOut};
@@ -51,11 +56,48 @@ pub struct StochasticMuZeroModel {
     dynamics: Mlp,
     /// f: E -> (A logits, value).
     prediction: Mlp,
+    /// e: O -> (C code logits, unused head), the chance encoder (training only).
+    encoder: Mlp,
     device: Device,
 }
 
+/// A minibatch of M unrolls of K steps with the observations after every step (what the chance
+/// encoder reads).
+#[derive(Clone, Debug, Default)]
+pub struct ChanceUnroll {
+    /// K: steps unrolled.
+    pub steps: usize,
+    /// `[M, K + 1, O]` the observations o_t .. o_{t+K}.
+    pub obs: Vec<f32>,
+    /// `[M, K]` the actions taken.
+    pub actions: Vec<u32>,
+    /// `[M, K]` the rewards received.
+    pub rewards: Vec<f32>,
+    /// `[M, K + 1]` the value targets (also the afterstates' before each action).
+    pub values: Vec<f32>,
+    /// `[M, K + 1, A]` the policy targets.
+    pub policies: Vec<f32>,
+}
+
+/// The parts of [`StochasticMuZeroModel::loss`] (means over the minibatch, summed over steps).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ChanceLoss {
+    /// Squared value error.
+    pub value: f32,
+    /// Policy cross-entropy.
+    pub policy: f32,
+    /// Squared afterstate-value error.
+    pub afterstate: f32,
+    /// Squared reward error.
+    pub reward: f32,
+    /// The chance head's cross-entropy against the encoder's codes.
+    pub chance: f32,
+    /// The encoder's commitment to its codes.
+    pub commitment: f32,
+}
+
 /// The networks' file prefixes, in the order of [`StochasticMuZeroModel::nets`].
-const NETS: [&str; 5] = ["repr", "after", "chance", "dyn", "pred"];
+const NETS: [&str; 6] = ["repr", "after", "chance", "dyn", "pred", "enc"];
 
 impl StochasticMuZeroModel {
     /// Fresh networks, PyTorch's default initialization drawn from `seed`.
@@ -94,6 +136,7 @@ impl StochasticMuZeroModel {
             chance: net(e, c, 2)?,
             dynamics: net(e + c, e, 3)?,
             prediction: net(e, a, 4)?,
+            encoder: net(o, c, 5)?,
             device: Device::Cpu,
         })
     }
@@ -103,14 +146,139 @@ impl StochasticMuZeroModel {
         self.shape
     }
 
-    fn nets(&self) -> [&Mlp; 5] {
+    fn nets(&self) -> [&Mlp; 6] {
         [
             &self.repr,
             &self.after,
             &self.chance,
             &self.dynamics,
             &self.prediction,
+            &self.encoder,
         ]
+    }
+
+    /// Every parameter (each network's in [`PARAM_NAMES`] order).
+    pub fn vars(&self) -> Vec<candle_core::Var> {
+        self.nets()
+            .iter()
+            .flat_map(|n| n.vars().iter().cloned())
+            .collect()
+    }
+
+    /// The chance encoder's code distribution `softmax(e(o))` `[L, C]` for observations `[L, O]`:
+    /// which outcome it reads in each.
+    pub fn encode(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let o = self.shape.obs;
+        let x = Tensor::from_slice(obs, (obs.len() / o.max(1), o), &self.device)?;
+        let p = candle_nn::ops::softmax(&self.encoder.forward(&x)?.0, candle_core::D::Minus1)?;
+        Ok(p.flatten_all()?.to_vec1()?)
+    }
+
+    /// The unroll loss of `batch` (see the module docs) with commitment weight `beta`:
+    /// differentiable total, and its parts.
+    pub fn loss(&self, batch: &ChanceUnroll, beta: f32) -> Result<(Tensor, ChanceLoss)> {
+        use candle_core::{D, DType};
+        let StochasticMuZeroShape {
+            obs: o,
+            actions: a,
+            outcomes: c,
+            ..
+        } = self.shape;
+        let k = batch.steps;
+        let m = batch.values.len() / (k + 1);
+        for (what, expected, got) in [
+            ("unroll observations", m * (k + 1) * o, batch.obs.len()),
+            ("unroll actions", m * k, batch.actions.len()),
+            ("unroll rewards", m * k, batch.rewards.len()),
+            ("unroll values", m * (k + 1), batch.values.len()),
+            ("unroll policies", m * (k + 1) * a, batch.policies.len()),
+        ] {
+            if m == 0 || expected != got {
+                return Err(Error::Shape {
+                    what,
+                    shape: format!("M = {m} unrolls of K = {k} steps"),
+                    expected,
+                    got,
+                });
+            }
+        }
+        let dev = &self.device;
+        let obs = Tensor::from_slice(&batch.obs, (m, k + 1, o), dev)?;
+        let values = Tensor::from_slice(&batch.values, (m, k + 1), dev)?;
+        let policies = Tensor::from_slice(&batch.policies, (m, k + 1, a), dev)?;
+        let at =
+            |x: &Tensor, step: usize| -> Result<Tensor> { Ok(x.narrow(1, step, 1)?.squeeze(1)?) };
+        let mut s = self.repr.forward(&at(&obs, 0)?)?.0.tanh()?;
+        let mut total = Tensor::zeros((), DType::F32, dev)?;
+        let mut parts = ChanceLoss::default();
+        let add = |t: &mut Tensor, x: Tensor, part: &mut f32| -> Result<()> {
+            *part += x.to_scalar::<f32>()?;
+            *t = (&*t + x)?;
+            Ok(())
+        };
+        for step in 0..=k {
+            let (logits, v) = self.prediction.forward(&s)?;
+            let z = at(&values, step)?;
+            add(&mut total, (v - &z)?.sqr()?.mean_all()?, &mut parts.value)?;
+            let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+            let lp = (at(&policies, step)? * logp)?.sum(1)?.neg()?.mean_all()?;
+            add(&mut total, lp, &mut parts.policy)?;
+            if step == k {
+                break;
+            }
+            let acts: Vec<u32> = (0..m).map(|i| batch.actions[i * k + step]).collect();
+            let x = Tensor::cat(&[&s, &self.one_hot(&acts, a, "action")?], 1)?;
+            let after = self.after.forward(&x)?.0.tanh()?;
+            let (sigma, q) = self.chance.forward(&after)?;
+            add(
+                &mut total,
+                (q - &z)?.sqr()?.mean_all()?,
+                &mut parts.afterstate,
+            )?;
+            // The encoder's code of what happened: one-hot, passed straight through.
+            let probs =
+                candle_nn::ops::softmax(&self.encoder.forward(&at(&obs, step + 1)?)?.0, D::Minus1)?;
+            let picks: Vec<u32> = probs.argmax(D::Minus1)?.to_vec1()?;
+            let hard = self.one_hot(&picks, c, "code")?;
+            let code = ((&hard - &probs)?.detach() + &probs)?;
+            let commit = (&hard - &probs)?.sqr()?.sum(1)?.mean_all()?;
+            add(
+                &mut total,
+                (commit * f64::from(beta))?,
+                &mut parts.commitment,
+            )?;
+            let logq = candle_nn::ops::log_softmax(&sigma, D::Minus1)?;
+            add(
+                &mut total,
+                (&hard * logq)?.sum(1)?.neg()?.mean_all()?,
+                &mut parts.chance,
+            )?;
+            let (pre, r) = self.dynamics.forward(&Tensor::cat(&[&after, &code], 1)?)?;
+            let u: Vec<f32> = (0..m).map(|i| batch.rewards[i * k + step]).collect();
+            add(
+                &mut total,
+                (r - Tensor::from_vec(u, m, dev)?)?.sqr()?.mean_all()?,
+                &mut parts.reward,
+            )?;
+            s = pre.tanh()?;
+        }
+        let p = parts;
+        if ![
+            p.value,
+            p.policy,
+            p.afterstate,
+            p.reward,
+            p.chance,
+            p.commitment,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+        {
+            return Err(Error::NonFinite(format!(
+                "Stochastic MuZero loss is not finite ({parts:?}): lower the learning rate or check the targets"
+            )));
+        }
+        Ok((total, parts))
     }
 
     /// Writes every network's parameters to `path` (safetensors, `<net>.<PARAM_NAMES>`).
@@ -267,5 +435,43 @@ impl StochasticModel for StochasticMuZeroModel {
         out.discounts.fill(self.shape.discount);
         out.legal.fill(true);
         Ok(())
+    }
+}
+
+/// Adam steps on [`StochasticMuZeroModel::loss`].
+pub struct StochasticMuZeroTrainer {
+    opt: candle_nn::AdamW,
+    beta: f32,
+}
+
+impl StochasticMuZeroTrainer {
+    /// An optimizer over every network of `model` (the encoder included) with learning rate `lr`
+    /// (no weight decay) and commitment weight `beta`.
+    pub fn new(model: &StochasticMuZeroModel, lr: f64, beta: f32) -> Result<Self> {
+        let params = candle_nn::ParamsAdamW {
+            lr,
+            weight_decay: 0.0,
+            ..Default::default()
+        };
+        Ok(StochasticMuZeroTrainer {
+            opt: <candle_nn::AdamW as candle_nn::Optimizer>::new(model.vars(), params)?,
+            beta,
+        })
+    }
+
+    /// One step on `batch`; returns the loss's parts before the step (an error, and no step,
+    /// where it is not finite).
+    pub fn step(
+        &mut self,
+        model: &StochasticMuZeroModel,
+        batch: &ChanceUnroll,
+    ) -> Result<ChanceLoss> {
+        use candle_nn::Optimizer;
+        let (total, parts) = model.loss(batch, self.beta)?;
+        self.opt.backward_step(&total)?;
+        for net in model.nets() {
+            net.weights_changed();
+        }
+        Ok(parts)
     }
 }

@@ -18,7 +18,8 @@
 //! impossible outcomes are illegal, and a chance node's `prior` row is its outcome distribution.
 //! Decision and chance nodes alternate from the root, so the depth says which a node is.
 //!
-//! Implementations: [`TableChanceModel`] (exact tests, the mctx cross-check) and
+//! Implementations: [`TableChanceModel`] (exact tests, the mctx cross-check),
+//! [`super::StochasticMuZeroModel`] (the learned model) and
 //! [`ChanceEnvModel`], a [`ChanceEnv`] (an environment with outcome distributions, such as
 //! `env::game2048::Game2048`) with an evaluator; [`SampledChanceModel`] is the plain MCTS that
 //! samples the next state instead, for comparison.

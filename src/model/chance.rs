@@ -484,10 +484,22 @@ struct Judge {
     env: std::sync::Arc<dyn ChanceEnv>,
     evaluator: Box<dyn crate::eval::Evaluator>,
     obs: Vec<f32>,
+    /// `[L, A]` scratch for the afterstates' priors and masks (only their values count).
+    priors: Vec<f32>,
     legal: Vec<bool>,
 }
 
 impl Judge {
+    fn new(env: std::sync::Arc<dyn ChanceEnv>, evaluator: Box<dyn crate::eval::Evaluator>) -> Self {
+        Judge {
+            env,
+            evaluator,
+            obs: Vec::new(),
+            priors: Vec::new(),
+            legal: Vec::new(),
+        }
+    }
+
     fn evaluate(
         &mut self,
         states: &[f32],
@@ -516,11 +528,12 @@ impl Judge {
     ) -> Result<()> {
         let l = keys.len();
         let a = self.env.num_actions();
-        let mut priors = vec![0.0; l * a];
-        self.legal.resize(l * a, true);
+        let mut priors = std::mem::take(&mut self.priors);
         let mut legal = std::mem::take(&mut self.legal);
+        priors.resize(l * a, 0.0);
+        legal.resize(l * a, true);
         let out = self.evaluate(afters, keys, &mut priors, values, &mut legal);
-        self.legal = legal;
+        (self.priors, self.legal) = (priors, legal);
         out
     }
 }
@@ -541,12 +554,7 @@ impl ChanceEnvModel {
         evaluator: Box<dyn crate::eval::Evaluator>,
     ) -> Self {
         ChanceEnvModel {
-            judge: Judge {
-                env,
-                evaluator,
-                obs: Vec::new(),
-                legal: Vec::new(),
-            },
+            judge: Judge::new(env, evaluator),
             terminated: Vec::new(),
         }
     }
@@ -623,12 +631,7 @@ impl SampledChanceModel {
         evaluator: Box<dyn crate::eval::Evaluator>,
     ) -> Self {
         SampledChanceModel {
-            judge: Judge {
-                env,
-                evaluator,
-                obs: Vec::new(),
-                legal: Vec::new(),
-            },
+            judge: Judge::new(env, evaluator),
             afters: Vec::new(),
             probs: Vec::new(),
             outcomes: Vec::new(),

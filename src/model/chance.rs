@@ -677,7 +677,7 @@ impl Model for SampledChanceModel {
         self.outcomes.clear();
         for (i, &key) in keys.iter().enumerate() {
             let u = crate::rng::uniform(0x5341_4d50_4c45, key, 0);
-            self.outcomes.push(crate::search::policy::draw_outcome(
+            self.outcomes.push(crate::search::policy::draw_index(
                 &self.probs[i * c..(i + 1) * c],
                 u,
             ));

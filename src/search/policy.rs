@@ -154,7 +154,7 @@ impl TreePolicy {
         let row = base..base + tree.actions;
         if self.chance == Some(ChanceSelect::Sample) {
             let u = rng::uniform(self.seed ^ CHANCE_STREAM, self.key, counter);
-            return draw_outcome(&tree.prior[row], u) as usize;
+            return draw_index(&tree.prior[row], u) as usize;
         }
         let (mut best, mut best_score) = (0usize, f32::NEG_INFINITY);
         for (o, e) in row.enumerate() {
@@ -382,12 +382,13 @@ impl TreePolicy {
     }
 }
 
-/// The outcome that uniform `u` in [0, 1) draws from `probs` (`[C]`): the first whose cumulative
-/// probability exceeds u (the last with mass where rounding leaves u above them all).
-pub fn draw_outcome(probs: &[f32], u: f32) -> u32 {
+/// The index that `u`, uniform in [0, sum of `weights`), draws from `weights` (`[C]`, >= 0; an
+/// outcome distribution, a policy target): the first whose cumulative weight exceeds u (the last
+/// with weight where rounding leaves u above them all; 0 where no weight is positive).
+pub fn draw_index(weights: &[f32], u: f32) -> u32 {
     let mut cum = 0.0f32;
     let mut last = 0;
-    for (o, &p) in probs.iter().enumerate() {
+    for (o, &p) in weights.iter().enumerate() {
         if p > 0.0 {
             cum += p;
             last = o;

@@ -518,18 +518,9 @@ impl Trainer {
             let total: f32 = pi.iter().sum();
             let u =
                 rng::uniform(self.cfg.seed ^ 0x5341_4d50, actor.episode_id, step as u64) * total;
-            let mut cum = 0.0f32;
-            // The last action with mass, where rounding leaves u above every partial sum.
-            let mut pick = pi.iter().rposition(|&p| p > 0.0);
-            for (k, &p) in pi.iter().enumerate() {
-                cum += p;
-                if p > 0.0 && u < cum {
-                    pick = Some(k);
-                    break;
-                }
-            }
-            if let Some(k) = pick {
-                *played = k as u32;
+            // No mass at all (cannot happen at a legal root): keep the search's action.
+            if pi.iter().any(|&p| p > 0.0) {
+                *played = crate::search::policy::draw_index(pi, u);
             }
         }
         std::borrow::Cow::Owned(actions)

@@ -992,40 +992,22 @@ fn expand_group(
         legal: &mut ws.eval_legal,
     };
     let afterstates = below_chance == Some(false);
-    if afterstates {
-        model.afterstate(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
-    } else {
-        model.recurrent(&ws.eval_states, &ws.eval_actions, &ws.eval_keys, out)?;
-    }
-    let logits = model.logits();
     let (slots, keys, leaves) = (&ws.eval_slots, &ws.key, &ws.leaf);
-    let which = |i: usize| {
-        let t = slots[i] as usize;
-        (t, format!("leaf key {:#x}", keys[t]))
-    };
-    if afterstates {
-        model::chance::check_distributions(model.name(), a, &ws.eval_priors, |i| {
+    model::expand_checked(
+        model,
+        afterstates,
+        (&ws.eval_states, &ws.eval_actions, &ws.eval_keys),
+        out,
+        |i| {
             let t = slots[i] as usize;
-            let leaf = leaves[t];
-            (
-                t,
-                format!(
-                    "the chance node after action {} of node {}",
-                    leaf.action, leaf.node
-                ),
-            )
-        })?;
-    }
-    model::check_outputs(
-        model.name(),
-        logits,
-        a,
-        &ws.eval_priors,
-        &ws.eval_values,
-        Some(&ws.eval_rewards),
-        Some(&ws.eval_discounts),
-        which,
+            (t, format!("leaf key {:#x}", keys[t]))
+        },
+        |i| {
+            let t = slots[i] as usize;
+            (t, leaves[t].action, leaves[t].node)
+        },
     )?;
+    let logits = model.logits();
     let masks = model.masks();
     for (i, &t) in ws.eval_slots.iter().enumerate() {
         let t = t as usize;

@@ -333,6 +333,63 @@ pub fn check_outputs(
     Ok(())
 }
 
+/// One model call for L expanding leaves of one kind (`inputs`: their parents' states `[L, S]`,
+/// actions `[L]` and stream keys `[L]`), with the executors' checks: `afterstates` (the leaves
+/// below decision nodes of a problem with chance nodes) calls [`Model::afterstate`] and checks
+/// every row's outcome distribution first ([`chance::check_distributions`]; `chance_node(row)`
+/// gives its tree and the action and node the chance node follows), else [`Model::recurrent`];
+/// then every row's outputs ([`check_outputs`]; `leaf(row)` names its tree and leaf). The CPU
+/// executor and the GPU executor's host call both expand through it; on an error they store
+/// nothing of the wave.
+pub fn expand_checked(
+    model: &mut dyn Model,
+    afterstates: bool,
+    (states, actions, keys): (&[f32], &[u32], &[u64]),
+    out: StepOut<'_>,
+    leaf: impl Fn(usize) -> (usize, String),
+    chance_node: impl Fn(usize) -> (usize, u32, u32),
+) -> Result<()> {
+    let StepOut {
+        next,
+        rewards,
+        discounts,
+        priors,
+        values,
+        legal,
+    } = out;
+    let step = StepOut {
+        next,
+        rewards: &mut *rewards,
+        discounts: &mut *discounts,
+        priors: &mut *priors,
+        values: &mut *values,
+        legal,
+    };
+    let (name, a) = (model.name().to_string(), model.num_actions());
+    if afterstates {
+        model.afterstate(states, actions, keys, step)?;
+        chance::check_distributions(&name, a, priors, |i| {
+            let (t, action, node) = chance_node(i);
+            (
+                t,
+                format!("the chance node after action {action} of node {node}"),
+            )
+        })?;
+    } else {
+        model.recurrent(states, actions, keys, step)?;
+    }
+    check_outputs(
+        &name,
+        model.logits(),
+        a,
+        priors,
+        values,
+        Some(rewards),
+        Some(discounts),
+        leaf,
+    )
+}
+
 /// `row` (logits, `[A]`) as probabilities over the legal actions (`legal` `[A]`): a softmax with
 /// the max subtracted; illegal actions get 0.
 pub fn softmax_legal(row: &mut [f32], legal: &[bool]) {

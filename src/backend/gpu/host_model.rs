@@ -116,23 +116,13 @@ pub(super) fn model_on_host(
                     values: &mut v2,
                     legal: &mut l2,
                 };
-                if after {
-                    model.afterstate(&sub_states, &sub_actions, &sub_keys, out)?;
-                    model::chance::check_distributions(&name, a, &p2, |k| {
-                        let t = flagged[rows[k]];
-                        (
-                            t,
-                            format!(
-                                "the chance node after action {} of node {}",
-                                dev[t].leaf_action, dev[t].leaf_node
-                            ),
-                        )
-                    })?;
-                } else {
-                    model.recurrent(&sub_states, &sub_actions, &sub_keys, out)?;
-                }
-                let which = |k: usize| (flagged[rows[k]], format!("leaf of simulation {i}"));
-                model::check_outputs(&name, logits, a, &p2, &v2, Some(&r2), Some(&d2), which)?;
+                let leaf = |k: usize| (flagged[rows[k]], format!("leaf of simulation {i}"));
+                let node = |k: usize| {
+                    let t = flagged[rows[k]];
+                    (t, dev[t].leaf_action, dev[t].leaf_node)
+                };
+                let inputs = (&sub_states[..], &sub_actions[..], &sub_keys[..]);
+                model::expand_checked(model, after, inputs, out, leaf, node)?;
                 for (k, &j) in rows.iter().enumerate() {
                     next[j * s..(j + 1) * s].copy_from_slice(&n2[k * s..(k + 1) * s]);
                     priors[j * a..(j + 1) * a].copy_from_slice(&p2[k * a..(k + 1) * a]);

@@ -213,20 +213,6 @@ impl MuZeroModel {
         Ok(self.represent_tensor(&x)?.flatten_all()?.to_vec1::<f32>()?)
     }
 
-    fn onehot(&self, actions: &[u32]) -> Result<Tensor> {
-        let a = self.shape.actions;
-        let mut x = vec![0.0f32; actions.len() * a];
-        for (i, &k) in actions.iter().enumerate() {
-            if k as usize >= a {
-                return Err(Error::config(format!(
-                    "MuZero action {k} at row {i} is not below A = {a}"
-                )));
-            }
-            x[i * a + k as usize] = 1.0;
-        }
-        Ok(Tensor::from_vec(x, (actions.len(), a), &self.device)?)
-    }
-
     /// The unroll loss (summed over the K + 1 predictions and K rewards, each a mean over the
     /// minibatch): differentiable total, and its parts.
     pub fn loss(&self, batch: &Unroll) -> Result<(Tensor, MuZeroLoss)> {
@@ -235,23 +221,17 @@ impl MuZeroModel {
         } = self.shape;
         let k = batch.steps;
         let m = batch.values.len() / (k + 1);
-        let bad = |what: &'static str, expected: usize, got: usize| Error::Shape {
-            what,
-            shape: format!("M = {m} unrolls of K = {k} steps"),
-            expected,
-            got,
-        };
-        for (what, expected, got) in [
-            ("unroll observations", m * o, batch.obs.len()),
-            ("unroll actions", m * k, batch.actions.len()),
-            ("unroll rewards", m * k, batch.rewards.len()),
-            ("unroll values", m * (k + 1), batch.values.len()),
-            ("unroll policies", m * (k + 1) * a, batch.policies.len()),
-        ] {
-            if m == 0 || expected != got {
-                return Err(bad(what, expected, got));
-            }
-        }
+        check_unroll(
+            m,
+            k,
+            &[
+                ("unroll observations", m * o, batch.obs.len()),
+                ("unroll actions", m * k, batch.actions.len()),
+                ("unroll rewards", m * k, batch.rewards.len()),
+                ("unroll values", m * (k + 1), batch.values.len()),
+                ("unroll policies", m * (k + 1) * a, batch.policies.len()),
+            ],
+        )?;
         let dev = &self.device;
         let obs = Tensor::from_slice(&batch.obs, (m, o), dev)?;
         let values = Tensor::from_slice(&batch.values, (m, k + 1), dev)?;
@@ -275,7 +255,8 @@ impl MuZeroModel {
             total = ((total + lv)? + lp)?;
             if step < k {
                 let acts: Vec<u32> = (0..m).map(|i| batch.actions[i * k + step]).collect();
-                let (next, r) = self.dynamics_tensor(&s, &self.onehot(&acts)?)?;
+                let (next, r) =
+                    self.dynamics_tensor(&s, &one_hot(&acts, a, "MuZero action", "A", dev)?)?;
                 let rt: Vec<f32> = (0..m).map(|i| batch.rewards[i * k + step]).collect();
                 let rt = Tensor::from_vec(rt, m, dev)?;
                 let lr = (r - rt)?.sqr()?.mean_all()?;
@@ -386,12 +367,7 @@ impl Model for MuZeroModel {
     ) -> Result<()> {
         let (l, e, a) = (actions.len(), self.shape.embedding, self.shape.actions);
         self.check_states(states, l)?;
-        if let Some(i) = actions.iter().position(|&k| k as usize >= a) {
-            return Err(Error::config(format!(
-                "MuZero action {} at row {i} is not below A = {a}",
-                actions[i]
-            )));
-        }
+        check_below(actions, a, "MuZero action", "A")?;
         let discount = self.shape.discount;
         let mut scratch = std::mem::take(&mut self.scratch);
         let (input, pre) = (&mut scratch.0, &mut scratch.1);
@@ -425,13 +401,8 @@ pub struct MuZeroTrainer {
 impl MuZeroTrainer {
     /// An optimizer over `model`'s parameters with learning rate `lr` (no weight decay).
     pub fn new(model: &MuZeroModel, lr: f64) -> Result<Self> {
-        let params = candle_nn::ParamsAdamW {
-            lr,
-            weight_decay: 0.0,
-            ..Default::default()
-        };
         Ok(MuZeroTrainer {
-            opt: candle_nn::AdamW::new(model.vars(), params)?,
+            opt: adam(model.vars(), lr)?,
         })
     }
 
@@ -443,4 +414,62 @@ impl MuZeroTrainer {
         model.weights_changed();
         Ok(parts)
     }
+}
+
+/// The first of `codes` (`[L]`) that is not below `n` (the size of axis `axis`), as an error
+/// naming `what`.
+pub(super) fn check_below(codes: &[u32], n: usize, what: &str, axis: &str) -> Result<()> {
+    match codes.iter().position(|&k| k as usize >= n) {
+        None => Ok(()),
+        Some(i) => Err(Error::config(format!(
+            "{what} {} at row {i} is not below {axis} = {n}",
+            codes[i]
+        ))),
+    }
+}
+
+/// `[L, n]` one-hot rows of `codes` (each checked by [`check_below`]).
+pub(super) fn one_hot(
+    codes: &[u32],
+    n: usize,
+    what: &str,
+    axis: &str,
+    device: &Device,
+) -> Result<Tensor> {
+    check_below(codes, n, what, axis)?;
+    let mut x = vec![0.0f32; codes.len() * n];
+    for (i, &k) in codes.iter().enumerate() {
+        x[i * n + k as usize] = 1.0;
+    }
+    Ok(Tensor::from_vec(x, (codes.len(), n), device)?)
+}
+
+/// The shape check of an unroll minibatch of M unrolls of K steps: each `(what, expected, got)`
+/// array length, and M at least 1.
+pub(super) fn check_unroll(
+    m: usize,
+    k: usize,
+    arrays: &[(&'static str, usize, usize)],
+) -> Result<()> {
+    for &(what, expected, got) in arrays {
+        if m == 0 || expected != got {
+            return Err(Error::Shape {
+                what,
+                shape: format!("M = {m} unrolls of K = {k} steps"),
+                expected,
+                got,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Adam over `vars` with learning rate `lr` and no weight decay (both models' trainers).
+pub(super) fn adam(vars: Vec<Var>, lr: f64) -> Result<candle_nn::AdamW> {
+    let params = candle_nn::ParamsAdamW {
+        lr,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
+    Ok(candle_nn::AdamW::new(vars, params)?)
 }

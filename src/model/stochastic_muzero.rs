@@ -18,6 +18,7 @@
 //! cross-entropy against `sg(c_t)`, and the commitment `||c_t - softmax(e)||^2` (weight beta).
 
 use super::chance::{AfterOut, StochasticModel};
+use super::muzero::{adam, check_unroll, one_hot};
 use super::{RootOut, StepOut};
 use crate::error::{Error, Result};
 use crate::eval::mlp::PARAM_NAMES;
@@ -186,22 +187,17 @@ impl StochasticMuZeroModel {
         } = self.shape;
         let k = batch.steps;
         let m = batch.values.len() / (k + 1);
-        for (what, expected, got) in [
-            ("unroll observations", m * (k + 1) * o, batch.obs.len()),
-            ("unroll actions", m * k, batch.actions.len()),
-            ("unroll rewards", m * k, batch.rewards.len()),
-            ("unroll values", m * (k + 1), batch.values.len()),
-            ("unroll policies", m * (k + 1) * a, batch.policies.len()),
-        ] {
-            if m == 0 || expected != got {
-                return Err(Error::Shape {
-                    what,
-                    shape: format!("M = {m} unrolls of K = {k} steps"),
-                    expected,
-                    got,
-                });
-            }
-        }
+        check_unroll(
+            m,
+            k,
+            &[
+                ("unroll observations", m * (k + 1) * o, batch.obs.len()),
+                ("unroll actions", m * k, batch.actions.len()),
+                ("unroll rewards", m * k, batch.rewards.len()),
+                ("unroll values", m * (k + 1), batch.values.len()),
+                ("unroll policies", m * (k + 1) * a, batch.policies.len()),
+            ],
+        )?;
         let dev = &self.device;
         let obs = Tensor::from_slice(&batch.obs, (m, k + 1, o), dev)?;
         let values = Tensor::from_slice(&batch.values, (m, k + 1), dev)?;
@@ -227,7 +223,13 @@ impl StochasticMuZeroModel {
                 break;
             }
             let acts: Vec<u32> = (0..m).map(|i| batch.actions[i * k + step]).collect();
-            let x = Tensor::cat(&[&s, &self.one_hot(&acts, a, "action")?], 1)?;
+            let x = Tensor::cat(
+                &[
+                    &s,
+                    &one_hot(&acts, a, "Stochastic MuZero action", "A", dev)?,
+                ],
+                1,
+            )?;
             let after = self.after.forward(&x)?.0.tanh()?;
             let (sigma, q) = self.chance.forward(&after)?;
             add(
@@ -239,7 +241,7 @@ impl StochasticMuZeroModel {
             let probs =
                 candle_nn::ops::softmax(&self.encoder.forward(&at(&obs, step + 1)?)?.0, D::Minus1)?;
             let picks: Vec<u32> = probs.argmax(D::Minus1)?.to_vec1()?;
-            let hard = self.one_hot(&picks, c, "code")?;
+            let hard = one_hot(&picks, c, "Stochastic MuZero code", "C", dev)?;
             let code = ((&hard - &probs)?.detach() + &probs)?;
             let commit = (&hard - &probs)?.sqr()?.sum(1)?.mean_all()?;
             add(
@@ -344,21 +346,6 @@ impl StochasticMuZeroModel {
         Ok(Tensor::from_slice(states, (l, e), &self.device)?)
     }
 
-    /// `[L, n]` one-hot rows of `codes` (each below `n`, else an error naming `what`).
-    fn one_hot(&self, codes: &[u32], n: usize, what: &str) -> Result<Tensor> {
-        if let Some(i) = codes.iter().position(|&k| k as usize >= n) {
-            return Err(Error::config(format!(
-                "Stochastic MuZero {what} {} at row {i} is not below {n}",
-                codes[i]
-            )));
-        }
-        let mut x = vec![0.0f32; codes.len() * n];
-        for (i, &k) in codes.iter().enumerate() {
-            x[i * n + k as usize] = 1.0;
-        }
-        Ok(Tensor::from_vec(x, (codes.len(), n), &self.device)?)
-    }
-
     /// f on `[L, E]` states: logits and values written to `priors`, `values`.
     fn predict(&self, s: &Tensor, priors: &mut [f32], values: &mut [f32]) -> Result<()> {
         let (logits, v) = self.prediction.forward(s)?;
@@ -403,7 +390,16 @@ impl StochasticModel for StochasticMuZeroModel {
         let l = actions.len();
         let s = self.embeddings(states, l, "states")?;
         let x = Tensor::cat(
-            &[&s, &self.one_hot(actions, self.shape.actions, "action")?],
+            &[
+                &s,
+                &one_hot(
+                    actions,
+                    self.shape.actions,
+                    "Stochastic MuZero action",
+                    "A",
+                    &self.device,
+                )?,
+            ],
             1,
         )?;
         let after = self.after.forward(&x)?.0.tanh()?;
@@ -425,7 +421,13 @@ impl StochasticModel for StochasticMuZeroModel {
     ) -> Result<()> {
         let l = outcomes.len();
         let a = self.embeddings(afterstates, l, "afterstates")?;
-        let code = self.one_hot(outcomes, self.shape.outcomes, "chance code")?;
+        let code = one_hot(
+            outcomes,
+            self.shape.outcomes,
+            "Stochastic MuZero chance code",
+            "C",
+            &self.device,
+        )?;
         let (pre, reward) = self.dynamics.forward(&Tensor::cat(&[&a, &code], 1)?)?;
         let next = pre.tanh()?;
         out.next
@@ -448,13 +450,8 @@ impl StochasticMuZeroTrainer {
     /// An optimizer over every network of `model` (the encoder included) with learning rate `lr`
     /// (no weight decay) and commitment weight `beta`.
     pub fn new(model: &StochasticMuZeroModel, lr: f64, beta: f32) -> Result<Self> {
-        let params = candle_nn::ParamsAdamW {
-            lr,
-            weight_decay: 0.0,
-            ..Default::default()
-        };
         Ok(StochasticMuZeroTrainer {
-            opt: <candle_nn::AdamW as candle_nn::Optimizer>::new(model.vars(), params)?,
+            opt: adam(model.vars(), lr)?,
             beta,
         })
     }

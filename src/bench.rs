@@ -324,7 +324,9 @@ fn case(
     let keys: Vec<u64> = (0..b as u64).collect();
     let Some(env) = env else {
         let model = ChanceEnvModel::new(Arc::new(game2048::Game2048), evaluator);
-        let planner = Planner::for_stochastic(Box::new(model), cfg, keys, spec.threads)?;
+        let backend = Backend::from_choice(backend, spec.adapter);
+        let planner =
+            Planner::for_stochastic_on(backend, Box::new(model), cfg, keys, spec.threads)?;
         let flop = mlp.map_or(0, |m| m.flops_per_row());
         let roots = game2048::midgame_boards(b, 40, 0);
         return measure(spec, planner, &roots, preset, net, b, n, flop, machine);

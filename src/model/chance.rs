@@ -94,7 +94,6 @@ pub const PROBABILITY_TOLERANCE: f32 = 1e-4;
 /// afterstates with discount 1. See the module docs.
 pub struct ChanceModel {
     inner: Box<dyn StochasticModel>,
-    name: String,
     scratch_priors: Vec<f32>,
     scratch_legal: Vec<bool>,
     scratch_chance: Vec<f32>,
@@ -115,7 +114,6 @@ impl ChanceModel {
             )));
         }
         Ok(ChanceModel {
-            name: inner.name().to_string(),
             inner,
             scratch_priors: Vec::new(),
             scratch_legal: Vec::new(),
@@ -162,7 +160,7 @@ impl ChanceModel {
 
 impl Model for ChanceModel {
     fn name(&self) -> &str {
-        &self.name
+        self.inner.name()
     }
     fn state_size(&self) -> usize {
         self.inner.state_size()

@@ -20,7 +20,9 @@ JAX array). What still differs from mctx, and why:
   ``gumbel_muzero_policy`` ``qtransform_completed_by_mix_value`` (the default, its
   ``value_scale``, ``maxvisit_init`` through ``functools.partial``); other transforms are refused.
 - ``search_tree`` is a :class:`SearchTree` of NumPy arrays in mctx's layout (``summary()``
-  included), with grove's extras (``children_q``, ``children_legal``).
+  included), with grove's extras (``children_q``, ``children_legal``). Its arrays are copied out
+  of the planner when first read (or when the kept planner is about to search again), so a caller
+  that reads only ``action`` and ``action_weights`` never pays for the copy.
 - ``max_depth`` is the deepest edge count below the root, as in mctx.
 - Speed: grove keeps up to 8 planners between calls (one per batch size, action count, embedding
   size, simulation count and setting; ``Planner.restart`` starts one over with the call's seed),
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import json
+import weakref
 from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
@@ -79,13 +82,37 @@ class SearchTree:
     NO_PARENT = -1
     UNVISITED = -1
 
-    def __init__(self, arrays: dict, embedding_shape: tuple = ()):
+    def __init__(self, arrays: Optional[dict] = None, embedding_shape: tuple = (), *,
+                 load: Optional[Callable[[], dict]] = None):
+        if (arrays is None) == (load is None):
+            raise TypeError("SearchTree takes either its arrays or a load function, not both")
+        self._shape = tuple(embedding_shape)
+        self._load = load
+        if arrays is not None:
+            self._fill(arrays)
+
+    def _fill(self, arrays: dict):
         for name, value in arrays.items():
             setattr(self, name, value)
-        if embedding_shape:
+        if self._shape:
             b, n = self.node_visits.shape
-            self.embeddings = self.embeddings.reshape((b, n) + tuple(embedding_shape))
+            self.embeddings = self.embeddings.reshape((b, n) + self._shape)
         self._names = sorted(arrays)
+        self._load = None
+
+    def _materialize(self):
+        """Copy the arrays out of the planner now (before it searches again)."""
+        load = self.__dict__.get("_load")
+        if load is not None:
+            self._fill(load())
+
+    def __getattr__(self, name):
+        # Called only for names not set yet: the arrays of a tree still in its planner, which a
+        # policy call leaves there until first read (most callers read only action and weights).
+        if name.startswith("_") or self.__dict__.get("_load") is None:
+            raise AttributeError(f"SearchTree has no attribute {name!r}")
+        self._materialize()
+        return getattr(self, name)
 
     @property
     def num_actions(self) -> int:
@@ -214,7 +241,24 @@ def _make(preset, b, a, s, num_simulations, cfg, name):
         config=cfg,
         threads=0,
     )
-    return model, planner
+    return _Kept(model, planner)
+
+
+class _Kept:
+    """A planner kept between calls, its model, and the last call's :class:`SearchTree` while
+    that tree's arrays are still in the planner (a weak reference: a dropped tree is never
+    copied)."""
+
+    def __init__(self, model: _Recurrent, planner):
+        self.model = model
+        self.planner = planner
+        self.pending: Optional[weakref.ref] = None
+
+    def release_pending(self):
+        tree = self.pending() if self.pending is not None else None
+        if tree is not None:
+            tree._materialize()
+        self.pending = None
 
 
 # Planners kept between calls, by everything they are made with but the seed and the callback
@@ -223,12 +267,12 @@ _PLANNERS: dict = {}
 _KEEP = 8
 
 
-def _planner(key: tuple, make: Callable):
+def _planner(key: tuple, make: Callable) -> _Kept:
     p = _PLANNERS.pop(key, None)
     if p is None:
         p = make()
         while len(_PLANNERS) >= _KEEP:
-            _PLANNERS.pop(next(iter(_PLANNERS)))
+            _PLANNERS.pop(next(iter(_PLANNERS))).release_pending()
     _PLANNERS[key] = p  # most recently used last
     return p
 
@@ -252,12 +296,16 @@ def _search(params, rng_key, root: RootFnOutput, recurrent_fn, num_simulations, 
     name = getattr(recurrent_fn, "__qualname__", "recurrent_fn")
     s = states.shape[1]
     key = (preset, b, a, s, int(num_simulations), json.dumps(cfg, sort_keys=True))
-    model, planner = _planner(key, lambda: _make(preset, b, a, s, num_simulations, cfg, name))
-    model.bind(recurrent_fn, params, seed, shape)
+    kept = _planner(key, lambda: _make(preset, b, a, s, num_simulations, cfg, name))
+    # The last call's tree, if still held and unread, is copied out before the planner moves on.
+    kept.release_pending()
+    planner = kept.planner
+    kept.model.bind(recurrent_fn, params, seed, shape)
     planner.restart(seed)
     legal = None if invalid_actions is None else ~np.asarray(invalid_actions, dtype=bool)
     result = planner.plan(states, legal=legal, root=(logits, value))
-    tree = SearchTree(planner.tree(), shape)
+    tree = SearchTree(embedding_shape=shape, load=planner.tree)
+    kept.pending = weakref.ref(tree)
     return result, tree, seed
 
 
@@ -292,8 +340,9 @@ def muzero_policy(
     )
     result, tree, seed = _search(params, rng_key, root, recurrent_fn, num_simulations,
                                  invalid_actions, max_depth, "muzero", config)
-    summary = tree.summary()
-    weights = summary.visit_probs.astype(np.float32)
+    # The roots' visit probabilities (SearchTree.summary's visit_probs, without the tree's copy).
+    counts = np.asarray(result.visit_counts)
+    weights = (counts / np.maximum(counts.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
     if temperature == 0:
         action = np.argmax(weights, axis=-1).astype(np.int32)
     else:

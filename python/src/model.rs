@@ -194,6 +194,9 @@ impl Model for PyModel {
     fn logits(&self) -> bool {
         self.logits
     }
+    fn single_threaded(&self) -> bool {
+        true // one Python thread holds the GIL for the call
+    }
 
     fn root(&mut self, states: &[f32], _keys: &[u64], out: RootOut<'_>) -> grove::Result<()> {
         check_stop()?;

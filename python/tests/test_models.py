@@ -131,6 +131,25 @@ def test_search_tree_is_mctx_layout():
     assert (tree.action_from_parent[rows[has], idx[has]] == np.nonzero(has)[1]).all()
 
 
+def test_a_search_tree_read_after_the_next_call_is_its_own_search():
+    # A policy's tree is copied out of the kept planner lazily: one still unread when the same
+    # planner searches again must keep its own search, not show the later one.
+    case = cases()[0]
+    t = Table(case["table"])
+    n = case["simulations"]
+    root = t.root(case["roots"])
+    first = grove.muzero_policy(None, 1, root, t.recurrent_fn, n, dirichlet_fraction=0.0)
+    eager = grove.muzero_policy(None, 1, root, t.recurrent_fn, n, dirichlet_fraction=0.0)
+    eager_counts = eager.search_tree.children_visits.copy()
+    # Another call on the same kept planner, with other roots (every root the table's state 0).
+    other = t.root([0] * len(case["roots"]))
+    later = grove.muzero_policy(None, 2, other, t.recurrent_fn, n, dirichlet_fraction=0.0)
+    assert (first.search_tree.children_visits == eager_counts).all()
+    assert (first.search_tree.summary().visit_probs == first.action_weights).all()
+    assert (later.search_tree.embeddings[:, 0, 0] == 0).all()
+    assert not (first.search_tree.embeddings[:, 0, 0] == 0).all()
+
+
 class Chain:
     """A Python environment: a chain of 5 cells, actions left / right; reaching cell 4 pays 1
     and ends the episode, every other step pays 0. State [L, 1] the cell."""

@@ -254,6 +254,8 @@ const RANGE_MAX: usize = 256;
 pub struct CpuSearcher {
     pool: Arc<rayon::ThreadPool>,
     ws: Workspace,
+    /// The second group's slots when the waves are overlapped ([`overlapped_waves`]).
+    ws_second: Workspace,
     /// Phase times while profiling (`set_profiling`): the phases then run unfused, one pass each.
     profile: Option<PhaseTimes>,
     /// The forest may hold [`ILLEGAL`] edges (a mask was applied since its roots were last all
@@ -295,6 +297,8 @@ impl Expander<'_> {
 /// evaluator batch `[L, ...]`. Reused across waves and searches: no allocation per wave.
 #[derive(Default)]
 struct Workspace {
+    /// The forest's index of the tree in slot 0 (the second group's slots start at its first).
+    first: usize,
     leaf: Vec<Leaf>,
     discount: Vec<f32>,
     legal: Vec<bool>,
@@ -418,6 +422,7 @@ impl CpuSearcher {
         Ok(CpuSearcher {
             pool: Arc::new(pool),
             ws: Workspace::default(),
+            ws_second: Workspace::default(),
             profile: None,
             masked: false,
         })
@@ -475,8 +480,21 @@ impl CpuSearcher {
         // Ranges of at most RANGE_MAX trees: a wave's backup, select and expand of one range then
         // share the cache (docs/performance.md, "Scale", has the measured cost of larger ones).
         let per = b.div_ceil(threads * 4).clamp(8, RANGE_MAX);
+        // A model whose calls hold one thread overlaps them with the other half's tree work
+        // (`Model::single_threaded`); not when profiling, whose phases are timed one by one.
+        let overlap = matches!(&source, Expander::Model(m) if m.single_threaded())
+            && self.profile.is_none()
+            && b > per
+            && threads > 1;
+        let half = if overlap { b / 2 } else { b };
         let ws = &mut self.ws;
-        ws.resize(b, s, o, a);
+        ws.resize(half, s, o, a);
+        ws.first = 0;
+        let ws_second = &mut self.ws_second;
+        if overlap {
+            ws_second.resize(b - half, s, o, a);
+            ws_second.first = half;
+        }
         let pool = self.pool.clone();
         let mut profile = self.profile;
         let started = std::time::Instant::now();
@@ -528,14 +546,25 @@ impl CpuSearcher {
                 s,
                 o,
             };
+            if let (true, Expander::Model(model)) = (overlap, &mut source) {
+                overlapped_waves(forest, stats, &ctx, &mut **model, [ws, ws_second])?;
+            }
             // `pending`: the slots hold leaves of the previous wave that await backup.
             let mut pending = false;
-            loop {
+            while !overlap {
                 let any = match &mut source {
                     Expander::Env { env, evaluator } => {
                         let inputs = evaluator.inputs();
                         let env = Some((*env, inputs.obs));
-                        let any = wave(forest, stats, &ctx, env, ws, pending, profile.as_mut());
+                        let any = wave(
+                            forest.trees_mut(),
+                            stats.all_mut(),
+                            &ctx,
+                            env,
+                            ws,
+                            pending,
+                            profile.as_mut(),
+                        );
                         if any {
                             let t0 = std::time::Instant::now();
                             evaluate_leaves(*evaluator, ws, a, s, o, inputs)?;
@@ -544,7 +573,15 @@ impl CpuSearcher {
                         any
                     }
                     Expander::Model(model) => {
-                        let any = wave(forest, stats, &ctx, None, ws, pending, profile.as_mut());
+                        let any = wave(
+                            forest.trees_mut(),
+                            stats.all_mut(),
+                            &ctx,
+                            None,
+                            ws,
+                            pending,
+                            profile.as_mut(),
+                        );
                         if any {
                             let t0 = std::time::Instant::now();
                             expand_with_model(*model, ws, &ctx)?;
@@ -726,27 +763,26 @@ fn evaluate_roots(
 /// With `profile`, the three phases run as three parallel passes, each timed (wall clock) into it:
 /// the same work in the same order per tree, only not fused.
 fn wave(
-    forest: &mut Forest,
-    stats: &mut ForestStats,
+    mut trees: Trees,
+    mut stats: StatsChunk,
     ctx: &WaveCtx,
     env: Option<(&dyn BatchEnv, bool)>,
     ws: &mut Workspace,
     pending: bool,
     profile: Option<&mut PhaseTimes>,
 ) -> bool {
-    let shape = forest.shape();
-    let (a, s, o, per) = (shape.actions, shape.state_size, ctx.o, ctx.per);
+    let (a, s, o, per) = (trees.actions, trees.state_size, ctx.o, ctx.per);
     // A model's leaves are expanded in the backup pass (the model ran after the last pass).
     let expand_in_backup = env.is_none();
     // Runs `f` on every range of trees in parallel; true if it returned true for any range.
     // (One range: on this thread, see `CpuSearcher::search`.)
-    let serial = shape.trees <= per;
+    let serial = trees.len() <= per;
     let mut ranges = |f: &(dyn Fn(&mut Trees, &mut StatsChunk, &mut Slots) -> bool + Sync)| {
-        let parts: Vec<_> = forest
-            .trees_mut()
+        let parts: Vec<_> = trees
+            .reborrow()
             .chunks(per)
             .into_iter()
-            .zip(stats.chunks_mut(per))
+            .zip(stats.reborrow().chunks(per))
             .zip(ws.slots(per, s, o, a))
             .collect();
         let run = |((mut trees, mut st), mut sl): ((Trees, StatsChunk), Slots)| {
@@ -805,6 +841,77 @@ fn wave(
         lap(&mut times.expand);
     }
     any
+}
+
+/// The waves of a search whose model's calls hold one thread (`Model::single_threaded`): the
+/// trees are cut into two groups, and while the model evaluates one group's leaves on this thread
+/// the pool's other threads back up the other group's last wave and select its next. Every tree
+/// runs the same steps in the same order as in [`wave`] alone (trees are independent and every
+/// draw is keyed by its tree), so the results are the same; the model gets a call per group per
+/// wave, each with that group's leaves. `ws[g]` holds group g's slots.
+fn overlapped_waves(
+    forest: &mut Forest,
+    stats: &mut ForestStats,
+    ctx: &WaveCtx,
+    model: &mut dyn Model,
+    ws: [&mut Workspace; 2],
+) -> Result<()> {
+    let half = ws[0].active.len();
+    let (first, second) = forest.trees_mut().split_at(half);
+    let mut st = stats.all_mut().chunks(half).into_iter();
+    let (Some(st0), Some(st1)) = (st.next(), st.next()) else {
+        return Err(Error::config(
+            "an overlapped search needs two groups of trees",
+        ));
+    };
+    let [ws0, ws1] = ws;
+    let mut groups = [(first, st0, ws0), (second, st1, ws1)];
+    // Per group: leaves selected and awaiting the model; evaluated and awaiting backup; finished
+    // (its last pass backed up and selected nothing).
+    let (mut selected, mut evaluated, mut done) = ([false; 2], [false; 2], [false; 2]);
+    {
+        let (trees, st, w) = &mut groups[0];
+        selected[0] = wave(trees.reborrow(), st.reborrow(), ctx, None, w, false, None);
+        done[0] = !selected[0];
+    }
+    let mut g = 0;
+    while !(done[0] && done[1]) {
+        let o = 1 - g;
+        let [g0, g1] = &mut groups;
+        let (this, other) = if g == 0 { (g0, g1) } else { (g1, g0) };
+        let (eval, pass) = rayon::join(
+            || {
+                if selected[g] {
+                    expand_with_model(model, this.2, ctx)
+                } else {
+                    Ok(())
+                }
+            },
+            || {
+                let (trees, st, w) = other;
+                !done[o]
+                    && wave(
+                        trees.reborrow(),
+                        st.reborrow(),
+                        ctx,
+                        None,
+                        w,
+                        evaluated[o],
+                        None,
+                    )
+            },
+        );
+        eval?;
+        evaluated[g] = selected[g];
+        selected[g] = false;
+        if !done[o] {
+            selected[o] = pass;
+            evaluated[o] = false;
+            done[o] = !pass;
+        }
+        g = o;
+    }
+    Ok(())
 }
 
 /// Backup (step 3) of the previous wave's simulation in every active tree of the range: store the
@@ -992,7 +1099,7 @@ fn expand_group(
         legal: &mut ws.eval_legal,
     };
     let afterstates = below_chance == Some(false);
-    let (slots, keys, leaves) = (&ws.eval_slots, &ws.key, &ws.leaf);
+    let (slots, keys, leaves, first) = (&ws.eval_slots, &ws.key, &ws.leaf, ws.first);
     model::expand_checked(
         model,
         afterstates,
@@ -1000,11 +1107,11 @@ fn expand_group(
         out,
         |i| {
             let t = slots[i] as usize;
-            (t, format!("leaf key {:#x}", keys[t]))
+            (first + t, format!("leaf key {:#x}", keys[t]))
         },
         |i| {
             let t = slots[i] as usize;
-            (t, leaves[t].action, leaves[t].node)
+            (first + t, leaves[t].action, leaves[t].node)
         },
     )?;
     let logits = model.logits();

@@ -103,6 +103,15 @@ pub trait Model: Send {
         keys: &[u64],
         out: StepOut<'_>,
     ) -> Result<()>;
+    /// Each call runs on the calling thread alone and leaves the others idle (a Python callback
+    /// under the GIL, a call to another process). The CPU executor then overlaps the calls with
+    /// its own work: while the model evaluates one half of the trees' leaves, the other half backs
+    /// up and selects (docs/design.md, "Overlapped waves"). The search's results are the same; the
+    /// model gets two calls per wave of half the rows each. Default `false`: the model's calls
+    /// use the whole thread pool (candle, the fused MLP), and overlapping would only split it.
+    fn single_threaded(&self) -> bool {
+        false
+    }
     /// C: chance outcomes after each action ([`ChanceModel`]); 0 (the default): a deterministic
     /// problem, whose every node is a decision node.
     fn num_outcomes(&self) -> usize {

@@ -241,28 +241,22 @@ impl ForestStats {
         }
     }
 
+    /// Every tree's statistics as one range.
+    pub fn all_mut(&mut self) -> StatsChunk<'_> {
+        StatsChunk {
+            trees: &mut self.trees,
+            window: &mut self.window,
+            saved_prior: &mut self.saved_prior,
+            gumbel: &mut self.gumbel,
+            phase_start: &mut self.phase_start,
+            window_len: self.window_len,
+            actions: self.actions,
+        }
+    }
+
     /// Splits into ranges of at most `per` trees, matching `Trees::chunks(per)`.
     pub fn chunks_mut(&mut self, per: usize) -> Vec<StatsChunk<'_>> {
-        let per = per.max(1);
-        let (b, k, a) = (self.trees.len(), self.window_len, self.actions);
-        self.trees
-            .chunks_mut(per)
-            .zip(row_chunks(&mut self.window, b, per, k))
-            .zip(row_chunks(&mut self.saved_prior, b, per, a))
-            .zip(row_chunks(&mut self.gumbel, b, per, a))
-            .zip(row_chunks(&mut self.phase_start, b, per, a))
-            .map(
-                |((((trees, window), saved_prior), gumbel), phase_start)| StatsChunk {
-                    trees,
-                    window,
-                    saved_prior,
-                    gumbel,
-                    phase_start,
-                    window_len: k,
-                    actions: a,
-                },
-            )
-            .collect()
+        self.all_mut().chunks(per)
     }
 }
 
@@ -297,7 +291,54 @@ pub struct StatsChunk<'a> {
     actions: usize,
 }
 
-impl StatsChunk<'_> {
+impl<'a> StatsChunk<'a> {
+    /// Number of trees in this range.
+    pub fn len(&self) -> usize {
+        self.trees.len()
+    }
+
+    /// No trees in this range.
+    pub fn is_empty(&self) -> bool {
+        self.trees.is_empty()
+    }
+
+    /// A shorter-lived borrow of the same range.
+    pub fn reborrow(&mut self) -> StatsChunk<'_> {
+        StatsChunk {
+            trees: self.trees,
+            window: self.window,
+            saved_prior: self.saved_prior,
+            gumbel: self.gumbel,
+            phase_start: self.phase_start,
+            window_len: self.window_len,
+            actions: self.actions,
+        }
+    }
+
+    /// Splits into consecutive ranges of at most `per` trees, matching `Trees::chunks(per)`.
+    pub fn chunks(self, per: usize) -> Vec<StatsChunk<'a>> {
+        let per = per.max(1);
+        let (b, k, a) = (self.trees.len(), self.window_len, self.actions);
+        self.trees
+            .chunks_mut(per)
+            .zip(row_chunks(self.window, b, per, k))
+            .zip(row_chunks(self.saved_prior, b, per, a))
+            .zip(row_chunks(self.gumbel, b, per, a))
+            .zip(row_chunks(self.phase_start, b, per, a))
+            .map(
+                |((((trees, window), saved_prior), gumbel), phase_start)| StatsChunk {
+                    trees,
+                    window,
+                    saved_prior,
+                    gumbel,
+                    phase_start,
+                    window_len: k,
+                    actions: a,
+                },
+            )
+            .collect()
+    }
+
     /// Tree `t` of this range.
     pub fn tree_mut(&mut self, t: usize) -> TreeStatMut<'_> {
         let (k, a) = (self.window_len, self.actions);

@@ -276,7 +276,7 @@ macro_rules! define_forest {
 
             /// Tree `t` of this range alone (a range of length 1). One bounds check per array:
             /// this sits on the hot path of every phase.
-            #[inline]
+            #[inline(always)]
             pub fn tree(&mut self, t: usize) -> Trees<'_> {
                 let (n, a, s) = (self.capacity, self.actions, self.state_size);
                 Trees {

@@ -13,7 +13,8 @@ Checks (the script fails if one does not hold):
   built-in network's layout and parameter names, so `set_weights(state_dict)` copies it): the same
   root visit counts on at least 95% of the trees (float32 sums in another order can flip a
   near-tie);
-- training lowers the loss on the search's targets to less than half of the untrained network's;
+- training lowers the loss on the search's targets (KL to the policy targets plus the value's
+  squared error) to less than half of the untrained network's;
 - the torch `recurrent_fn` and the same weights in NumPy give the same root visit counts on at
   least 95% of the roots.
 
@@ -78,10 +79,12 @@ def alphazero(torch, nn):
                 torch.from_numpy(np.concatenate(values)))
 
     def loss_of(obs, pi, value):
+        """KL(pi || p) (the cross-entropy less the targets' own entropy, so a perfect fit is 0)
+        plus the value's squared error in units of 10 steps of CartPole's return."""
         logits, v = net(obs)
-        scale = 100.0  # CartPole's returns are tens to hundreds: the value loss in these units
-        return (-(pi * torch.log_softmax(logits, dim=1)).sum(dim=1).mean()
-                + ((v - value) / scale).pow(2).mean())
+        log_pi = torch.log(pi.clamp_min(1e-12))
+        kl = (pi * (log_pi - torch.log_softmax(logits, dim=1))).sum(dim=1).mean()
+        return kl + ((v - value) / 10.0).pow(2).mean()
 
     optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
     first = None
@@ -97,7 +100,7 @@ def alphazero(torch, nn):
             loss.backward()
             optimizer.step()
         print(f"iteration {iteration}: {len(data[0])} positions, loss {before:.3f} -> "
-              f"{float(loss):.3f}, mean root value {float(data[2].mean()):.1f}")
+              f"{float(loss.detach()):.3f}, mean root value {float(data[2].mean()):.1f}")
     with torch.no_grad():
         last = float(loss_of(*data))
     print(f"AlphaZero with a torch network: 4 iterations in {time.perf_counter() - start:.1f} s, "

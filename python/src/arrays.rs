@@ -10,7 +10,7 @@
 
 use numpy::ndarray::Array2;
 use numpy::prelude::*;
-use numpy::{PyArray1, PyArray2, PyArrayDescr, PyReadonlyArray2, PyUntypedArray};
+use numpy::{PyArray1, PyArray2, PyArrayDescr, PyArrayDyn, PyReadonlyArray2, PyUntypedArray};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -50,6 +50,12 @@ fn as_array<'py>(
         })?;
     arr.cast_into::<PyUntypedArray>()
         .map_err(|_| PyTypeError::new_err(format!("{what}: numpy.asarray gave no array")))
+}
+
+/// `shape` as `2, 3` (for messages; made only when one is).
+fn dims_text(shape: &[usize]) -> String {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    dims.join(", ")
 }
 
 /// The name of an object's type, for messages.
@@ -202,8 +208,7 @@ pub fn copy_float_output(
     out: &mut [f32],
 ) -> PyResult<()> {
     let py = obj.py();
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let expected = || format!("of floats with shape {symbols} = [{}]", dims.join(", "));
+    let expected = || format!("of floats with shape {symbols} = [{}]", dims_text(shape));
     let arr = as_array(obj, None, what, &expected)?;
     let dtype = arr.dtype();
     if dtype.kind() != b'f' {
@@ -219,6 +224,16 @@ pub fn copy_float_output(
             expected(),
             shape_text(&arr)
         )));
+    }
+    // The common case (a C-contiguous float32 array: what a NumPy or torch callback returns)
+    // is read in place: no conversion call, no reshape (a few microseconds per output, per wave).
+    if let Ok(f) = arr.cast::<PyArrayDyn<f32>>()
+        && f.is_c_contiguous()
+        && let Ok(ro) = f.try_readonly()
+        && let Ok(values) = ro.as_slice()
+    {
+        out.copy_from_slice(values);
+        return Ok(());
     }
     let kwargs = PyDict::new(py);
     kwargs.set_item("dtype", "float32")?;
@@ -248,8 +263,7 @@ pub fn copy_bool_output(
     shape: &[usize],
     out: &mut [bool],
 ) -> PyResult<()> {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let expected = || format!("of bool with shape {symbols} = [{}]", dims.join(", "));
+    let expected = || format!("of bool with shape {symbols} = [{}]", dims_text(shape));
     let arr = as_array(obj, None, what, &expected)?;
     if !b"biu".contains(&arr.dtype().kind()) {
         return Err(PyValueError::new_err(format!(

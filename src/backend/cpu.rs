@@ -318,6 +318,9 @@ struct Workspace {
     obs: Vec<f32>,
     value: Vec<f32>,
     priors: Vec<f32>,
+    /// The slot's `priors` row holds a model's logits, made probabilities in the backup pass
+    /// (there on the pool's threads, not on the thread that called the model).
+    from_logits: Vec<bool>,
     eval_slots: Vec<u32>,
     eval_states: Vec<f32>,
     eval_obs: Vec<f32>,
@@ -342,6 +345,7 @@ struct Slots<'a> {
     obs: &'a mut [f32],
     value: &'a mut [f32],
     priors: &'a mut [f32],
+    from_logits: &'a mut [bool],
 }
 
 impl Workspace {
@@ -366,6 +370,7 @@ impl Workspace {
         self.obs.resize(b * o, 0.0);
         self.value.resize(b, 0.0);
         self.priors.resize(b * a, 0.0);
+        self.from_logits.resize(b, false);
     }
 
     fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
@@ -383,6 +388,7 @@ impl Workspace {
         let mut obs = self.obs.chunks_mut((per * o).max(1));
         let mut value = self.value.chunks_mut(per);
         let mut priors = self.priors.chunks_mut(per * a);
+        let mut from_logits = self.from_logits.chunks_mut(per);
         let mut out = Vec::new();
         for leaf in leaf {
             out.push(Slots {
@@ -400,6 +406,7 @@ impl Workspace {
                 obs: obs.next().unwrap_or_default(),
                 value: value.next().unwrap_or_default(),
                 priors: priors.next().unwrap_or_default(),
+                from_logits: from_logits.next().unwrap_or_default(),
             });
         }
         out
@@ -917,7 +924,7 @@ fn overlapped_waves(
 /// Backup (step 3) of the previous wave's simulation in every active tree of the range: store the
 /// new leaf's evaluation (with its mask where the forest is masked), back the value up the path,
 /// and close the tree's phase if it is done.
-fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, ctx: &WaveCtx) {
+fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, ctx: &WaveCtx) {
     let (a, cfg) = (trees.actions, ctx.cfg);
     let track = cfg.q_norm == search::QNorm::MinMax;
     for t in 0..trees.len() {
@@ -932,6 +939,12 @@ fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &Slots, ctx: &WaveCt
             && !sl.terminated[t]
         {
             let legal = ctx.masked.then(|| &sl.legal[t * a..(t + 1) * a]);
+            if sl.from_logits[t] {
+                // A model's logits: the softmax over the legal actions, then stored as priors.
+                let row = &mut sl.priors[t * a..(t + 1) * a];
+                model::softmax_legal(row, &sl.legal[t * a..(t + 1) * a]);
+                sl.from_logits[t] = false;
+            }
             expand::store_evaluation(
                 &mut tree,
                 c,
@@ -1046,6 +1059,7 @@ fn expand_slots(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots) {
 fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -> Result<()> {
     for t in 0..ws.active.len() {
         ws.value[t] = 0.0;
+        ws.from_logits[t] = false;
     }
     if ctx.stochastic {
         expand_group(model, ws, ctx, Some(false))?;
@@ -1133,9 +1147,7 @@ fn expand_group(
         } else {
             legal.fill(true);
         }
-        if logits {
-            model::softmax_legal(row, legal);
-        }
+        ws.from_logits[t] = logits;
     }
     Ok(())
 }

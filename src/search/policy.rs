@@ -192,11 +192,39 @@ impl TreePolicy {
     /// `(shift, inv_scale, Q of unvisited edges)` at `node` (see [`TreePolicy::at_node`]).
     #[inline(always)]
     fn node_norm(&self, tree: &Trees, node: usize) -> (f32, f32, f32) {
-        if !self.per_node_norm {
+        if self.per_node_norm {
+            self.node_norm_with::<true>(tree, node)
+        } else {
+            self.node_norm_with::<false>(tree, node)
+        }
+    }
+
+    /// [`TreePolicy::node_norm`] with `per_node_norm` known at compile time (`PER_NODE`).
+    #[inline(always)]
+    fn node_norm_with<const PER_NODE: bool>(&self, tree: &Trees, node: usize) -> (f32, f32, f32) {
+        if !PER_NODE {
             return (self.shift, self.inv_scale, self.initial_q(tree, node));
         }
-        let v = mean_value(tree, node);
-        let (lo, hi) = visited_q_range(tree, node, v, v);
+        // mean_value and visited_q_range(v, v) in one pass over the node's edges (min and max
+        // are exact, so starting the range from v afterwards gives the same lo and hi).
+        let a = tree.actions;
+        let (mut w, mut n) = (tree.raw_value[node], 1u32);
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        let row = node * a..(node + 1) * a;
+        for (&n_sa, &w_sa) in tree.edge_visits[row.clone()]
+            .iter()
+            .zip(&tree.edge_value_sum[row])
+        {
+            w += w_sa;
+            n += n_sa;
+            if n_sa > 0 {
+                let q = w_sa / n_sa as f32;
+                lo = lo.min(q);
+                hi = hi.max(q);
+            }
+        }
+        let v = w / n as f32;
+        let (lo, hi) = (v.min(lo), v.max(hi));
         (lo, 1.0 / (hi - lo).max(1e-8), lo)
     }
 
@@ -261,11 +289,30 @@ impl TreePolicy {
     /// The action the policy takes at expanded, non-terminal `node`. `counter` picks the random
     /// stream position for ties; `plan` is the root's Gumbel state (unused by other formulas).
     pub fn choose(&self, tree: &Trees, node: usize, counter: u64, plan: RootPlan) -> usize {
+        match (self.masked, self.per_node_norm) {
+            (false, false) => self.choose_with::<false, false>(tree, node, counter, plan),
+            (false, true) => self.choose_with::<false, true>(tree, node, counter, plan),
+            (true, false) => self.choose_with::<true, false>(tree, node, counter, plan),
+            (true, true) => self.choose_with::<true, true>(tree, node, counter, plan),
+        }
+    }
+
+    /// [`TreePolicy::choose`] with `masked` (`MASKED`) and `per_node_norm` (`PER_NODE`) known at
+    /// compile time: the walk dispatches once per simulation, so the thesis's unmasked search
+    /// scores its edges without either check.
+    #[inline(always)]
+    fn choose_with<const MASKED: bool, const PER_NODE: bool>(
+        &self,
+        tree: &Trees,
+        node: usize,
+        counter: u64,
+        plan: RootPlan,
+    ) -> usize {
         if self.formula == Formula::Gumbel {
             let v_hat = tree.raw_value[node];
             return gumbel::with_edges(
                 tree.actions,
-                |k| gumbel_edge(tree, node, k, self.masked),
+                |k| gumbel_edge(tree, node, k, MASKED),
                 |edges| {
                     if node == 0 {
                         gumbel::root_choice(
@@ -284,7 +331,7 @@ impl TreePolicy {
         }
         let a_count = tree.actions;
         let base = node * a_count;
-        let (shift, inv_scale, q_init) = self.node_norm(tree, node);
+        let (shift, inv_scale, q_init) = self.node_norm_with::<PER_NODE>(tree, node);
         let terms = NodeTerms::new(tree.node_visits[node], self, shift, inv_scale);
         // Rank by (tier, value): tier 2 = unvisited with an infinite bonus, ranked by prior, tier
         // 1 the rest; the first legal edge beats the start's tier 0 (with masks, illegal edges
@@ -294,7 +341,7 @@ impl TreePolicy {
         let mut ties = 0u32;
         for a in 0..a_count {
             let e = base + a;
-            if self.masked && tree.child[e] == ILLEGAL {
+            if MASKED && tree.child[e] == ILLEGAL {
                 continue;
             }
             let (n_sa, prior) = (tree.edge_visits[e], tree.prior[e]);
@@ -331,17 +378,28 @@ impl TreePolicy {
     /// node, or the depth limit. `counter` is unique per simulation of this tree; `plan` is the
     /// root's Gumbel state ([`RootPlan::NONE`] for other formulas).
     pub fn select(&self, tree: &Trees, counter: u64, plan: RootPlan) -> Leaf {
-        // The deterministic walk is compiled without the chance check.
-        if self.chance.is_some() {
-            self.walk::<true>(tree, counter, plan)
-        } else {
-            self.walk::<false>(tree, counter, plan)
+        // One walk per kind of problem, each compiled without the checks it does not need.
+        match (self.chance.is_some(), self.masked, self.per_node_norm) {
+            (false, false, false) => self.walk::<false, false, false>(tree, counter, plan),
+            (false, false, true) => self.walk::<false, false, true>(tree, counter, plan),
+            (false, true, false) => self.walk::<false, true, false>(tree, counter, plan),
+            (false, true, true) => self.walk::<false, true, true>(tree, counter, plan),
+            (true, false, false) => self.walk::<true, false, false>(tree, counter, plan),
+            (true, false, true) => self.walk::<true, false, true>(tree, counter, plan),
+            (true, true, false) => self.walk::<true, true, false>(tree, counter, plan),
+            (true, true, true) => self.walk::<true, true, true>(tree, counter, plan),
         }
     }
 
-    /// [`TreePolicy::select`]'s walk; `CHANCE`: odd depths are chance nodes.
+    /// [`TreePolicy::select`]'s walk; `CHANCE`: odd depths are chance nodes; `MASKED` and
+    /// `PER_NODE`: `masked` and `per_node_norm`.
     #[inline(always)]
-    fn walk<const CHANCE: bool>(&self, tree: &Trees, counter: u64, plan: RootPlan) -> Leaf {
+    fn walk<const CHANCE: bool, const MASKED: bool, const PER_NODE: bool>(
+        &self,
+        tree: &Trees,
+        counter: u64,
+        plan: RootPlan,
+    ) -> Leaf {
         let mut node = 0usize;
         let mut depth = 0u32;
         loop {
@@ -365,7 +423,7 @@ impl TreePolicy {
             let a = if is_chance(CHANCE, depth) {
                 self.choose_outcome(tree, node, at)
             } else {
-                self.choose(tree, node, at, plan)
+                self.choose_with::<MASKED, PER_NODE>(tree, node, at, plan)
             };
             let child = tree.child[node * tree.actions + a];
             if child == NONE {

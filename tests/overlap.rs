@@ -123,8 +123,8 @@ fn config(preset: &str, sims: u32) -> SearchConfig {
 }
 
 /// The results and the number of recurrent calls of one search of `b` roots.
-fn search<M: Model + Clone + 'static>(
-    model: &M,
+fn search<M: Model + 'static>(
+    model: M,
     cfg: &SearchConfig,
     b: usize,
     one_thread: bool,
@@ -132,7 +132,7 @@ fn search<M: Model + Clone + 'static>(
 ) -> (Results, usize) {
     let calls = Arc::new(AtomicUsize::new(0));
     let wrapped = Wrapped {
-        inner: model.clone(),
+        inner: model,
         one_thread,
         calls: calls.clone(),
         poison: None,
@@ -157,8 +157,8 @@ fn overlapped_waves_search_exactly_like_plain_ones() {
     ] {
         let model = hashed(7, k, 5, d, masked);
         let cfg = config(preset, sims);
-        let (plain, plain_calls) = search(&model, &cfg, b, false, k);
-        let (overlapped, calls) = search(&model, &cfg, b, true, k);
+        let (plain, plain_calls) = search(model.clone(), &cfg, b, false, k);
+        let (overlapped, calls) = search(model.clone(), &cfg, b, true, k);
         let case = format!("{preset}, discount {d}, masked {masked}");
         assert_eq!(
             format!("{plain:?}"),
@@ -206,23 +206,8 @@ fn overlapped_waves_keep_chance_nodes() {
     let chance = Chance(table);
     let cfg = config("muzero", 32);
     let b = 64;
-    let run = |one_thread: bool| {
-        let calls = Arc::new(AtomicUsize::new(0));
-        let wrapped = Wrapped {
-            inner: chance.model(),
-            one_thread,
-            calls: calls.clone(),
-            poison: None,
-        };
-        let keys = (0..b as u64).collect();
-        let mut p = Planner::for_model(Box::new(wrapped), cfg.clone(), keys, 2).unwrap();
-        let roots: Vec<f32> = (0..b).map(|t| (t % k) as f32).collect();
-        (
-            p.plan(&roots).unwrap().clone(),
-            calls.load(Ordering::Relaxed),
-        )
-    };
-    let ((plain, plain_calls), (overlapped, calls)) = (run(false), run(true));
+    let (plain, plain_calls) = search(chance.model(), &cfg, b, false, k);
+    let (overlapped, calls) = search(chance.model(), &cfg, b, true, k);
     assert_eq!(format!("{plain:?}"), format!("{overlapped:?}"));
     assert!(calls > plain_calls * 3 / 2, "{calls} against {plain_calls}");
 }

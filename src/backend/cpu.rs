@@ -510,11 +510,6 @@ impl CpuSearcher {
         // tenth of a one-tree training run's time went to the scheduler).
         let serial = b <= per;
         let mut run = || {
-            let timed = |slot: Option<&mut f64>, since: std::time::Instant| {
-                if let Some(slot) = slot {
-                    *slot += since.elapsed().as_secs_f64();
-                }
-            };
             let t0 = std::time::Instant::now();
             if let Some(legal) = root_legal {
                 unmask_reused_roots(forest, legal);
@@ -555,52 +550,8 @@ impl CpuSearcher {
             };
             if let (true, Expander::Model(model)) = (overlap, &mut source) {
                 overlapped_waves(forest, stats, &ctx, &mut **model, [ws, ws_second])?;
-            }
-            // `pending`: the slots hold leaves of the previous wave that await backup.
-            let mut pending = false;
-            while !overlap {
-                let any = match &mut source {
-                    Expander::Env { env, evaluator } => {
-                        let inputs = evaluator.inputs();
-                        let env = Some((*env, inputs.obs));
-                        let any = wave(
-                            forest.trees_mut(),
-                            stats.all_mut(),
-                            &ctx,
-                            env,
-                            ws,
-                            pending,
-                            profile.as_mut(),
-                        );
-                        if any {
-                            let t0 = std::time::Instant::now();
-                            evaluate_leaves(*evaluator, ws, a, s, o, inputs)?;
-                            timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
-                        }
-                        any
-                    }
-                    Expander::Model(model) => {
-                        let any = wave(
-                            forest.trees_mut(),
-                            stats.all_mut(),
-                            &ctx,
-                            None,
-                            ws,
-                            pending,
-                            profile.as_mut(),
-                        );
-                        if any {
-                            let t0 = std::time::Instant::now();
-                            expand_with_model(*model, ws, &ctx)?;
-                            timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
-                        }
-                        any
-                    }
-                };
-                if !any {
-                    break;
-                }
-                pending = true;
+            } else {
+                plain_waves(forest, stats, &ctx, &mut source, ws, profile.as_mut())?;
             }
             let mut trees = forest.trees_mut();
             for t in 0..b {
@@ -614,6 +565,57 @@ impl CpuSearcher {
         }
         self.profile = profile;
         out
+    }
+}
+
+/// Adds the time since `since` to a profile's slot (where the search is profiled).
+fn timed(slot: Option<&mut f64>, since: std::time::Instant) {
+    if let Some(slot) = slot {
+        *slot += since.elapsed().as_secs_f64();
+    }
+}
+
+/// The waves of a search, one after another over all trees: each wave's pass (backup of the last
+/// simulation, select, and with an environment its step and expansion), then one evaluator or
+/// model call over all new leaves.
+fn plain_waves(
+    forest: &mut Forest,
+    stats: &mut ForestStats,
+    ctx: &WaveCtx,
+    source: &mut Expander,
+    ws: &mut Workspace,
+    mut profile: Option<&mut PhaseTimes>,
+) -> Result<()> {
+    let (a, s, o) = (ctx.a, ctx.s, ctx.o);
+    // `pending`: the slots hold leaves of the previous wave that await backup.
+    let mut pending = false;
+    loop {
+        let env = match source {
+            Expander::Env { env, evaluator } => Some((*env, evaluator.inputs().obs)),
+            Expander::Model(_) => None,
+        };
+        let profiled = profile.as_deref_mut();
+        if !wave(
+            forest.trees_mut(),
+            stats.all_mut(),
+            ctx,
+            env,
+            ws,
+            pending,
+            profiled,
+        ) {
+            return Ok(());
+        }
+        let t0 = std::time::Instant::now();
+        match source {
+            Expander::Env { evaluator, .. } => {
+                let inputs = evaluator.inputs();
+                evaluate_leaves(*evaluator, ws, a, s, o, inputs)?;
+            }
+            Expander::Model(model) => expand_with_model(*model, ws, ctx)?,
+        }
+        timed(profile.as_deref_mut().map(|p| &mut p.evaluate), t0);
+        pending = true;
     }
 }
 

@@ -159,7 +159,7 @@ impl Evaluator for PyEvaluator {
             Input::Obs => leaves.obs,
             Input::States => leaves.states,
         };
-        Python::attach(|py| self.call(py, x, l, priors, values)).map_err(|e| {
+        attach(|py| self.call(py, x, l, priors, values)).map_err(|e| {
             raised(
                 &self.error,
                 e,
@@ -178,6 +178,32 @@ pub fn raised(slot: &ErrorSlot, e: PyErr, who: &str) -> grove::Error {
         .unwrap_or_else(|p| p.into_inner())
         .get_or_insert(e);
     grove::Error::config(format!("{who} raised {msg}"))
+}
+
+/// `f` with the GIL held, from any thread: a planner's worker thread that Python does not know gets
+/// a Python thread state on its first call and keeps it (its GIL released between calls). Without
+/// that, every call from such a thread would make a thread state and free it again (its frame
+/// stack mapped and unmapped each time: tens of microseconds per wave).
+pub fn attach<R>(f: impl for<'py> FnOnce(Python<'py>) -> R) -> R {
+    thread_local! {
+        static KEPT: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
+    KEPT.with(|kept| {
+        if !kept.get() {
+            // SAFETY: the GIL is not held here (pyo3 holds it only inside `attach`, and no
+            // caller is inside one): `PyGILState_Ensure` makes this thread's state and takes the
+            // GIL, `PyEval_SaveThread` releases the GIL and keeps the state, whose count of 1 is
+            // never released, so the later `Python::attach` calls on this thread find it.
+            unsafe {
+                if pyo3::ffi::PyGILState_GetThisThreadState().is_null() {
+                    let _ = pyo3::ffi::PyGILState_Ensure();
+                    let _ = pyo3::ffi::PyEval_SaveThread();
+                }
+            }
+            kept.set(true);
+        }
+    });
+    Python::attach(f)
 }
 
 /// The check for a stop request (Ctrl-C) before a call into Python.

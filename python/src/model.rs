@@ -13,7 +13,7 @@
 //! planner). An exception is kept with its traceback and raised by the planner unchanged.
 
 use crate::arrays;
-use crate::evaluator::{ErrorSlot, check_stop, raised};
+use crate::evaluator::{ErrorSlot, attach, check_stop, raised};
 use grove::model::{Model, RootOut, Simulator, StepOut};
 use numpy::PyArray1;
 use numpy::prelude::*;
@@ -214,7 +214,7 @@ impl Model for PyModel {
             out.values.copy_from_slice(&rows.values);
             return Ok(());
         }
-        Python::attach(|py| self.call_root(py, states, out))
+        attach(|py| self.call_root(py, states, out))
             .map_err(|e| raised(&self.error, e, &format!("model `{}`", self.name)))
     }
 
@@ -226,7 +226,7 @@ impl Model for PyModel {
         out: StepOut<'_>,
     ) -> grove::Result<()> {
         check_stop()?;
-        Python::attach(|py| self.call_recurrent(py, states, actions, out))
+        attach(|py| self.call_recurrent(py, states, actions, out))
             .map_err(|e| raised(&self.error, e, &format!("model `{}`", self.name)))
     }
 }
@@ -306,7 +306,7 @@ impl PySimulator {
         f: impl FnOnce(Python<'_>, &Bound<'_, PyAny>) -> PyResult<T>,
     ) -> grove::Result<T> {
         check_stop()?;
-        Python::attach(|py| f(py, self.obj.bind(py)))
+        attach(|py| f(py, self.obj.bind(py)))
             .map_err(|e| raised(&self.error, e, &format!("environment `{}`", self.name)))
     }
 

@@ -258,6 +258,9 @@ pub struct CpuSearcher {
     ws_second: Workspace,
     /// Phase times while profiling (`set_profiling`): the phases then run unfused, one pass each.
     profile: Option<PhaseTimes>,
+    /// One range's results per range of trees, filled in parallel at the end of a search and
+    /// then copied into the search's `Results`.
+    finish_parts: Vec<Results>,
     /// The forest may hold [`ILLEGAL`] edges (a mask was applied since its roots were last all
     /// reset): the tree policy then checks every edge.
     masked: bool,
@@ -431,6 +434,7 @@ impl CpuSearcher {
             ws: Workspace::default(),
             ws_second: Workspace::default(),
             profile: None,
+            finish_parts: Vec::new(),
             masked: false,
         })
     }
@@ -502,6 +506,7 @@ impl CpuSearcher {
             ws_second.resize(b - half, s, o, a);
             ws_second.first = half;
         }
+        let parts_out = &mut self.finish_parts;
         let pool = self.pool.clone();
         let mut profile = self.profile;
         let started = std::time::Instant::now();
@@ -516,12 +521,19 @@ impl CpuSearcher {
             }
             evaluate_roots(forest, stats, &mut source, root_legal, ws)?;
             timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
-            // Step 1 of the algorithm for every tree.
-            {
-                let mut trees = forest.trees_mut();
-                for t in 0..b {
-                    search::begin_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg);
+            // Step 1 of the algorithm for every tree, in ranges of `per` trees (root noise is a
+            // few gamma draws per edge: worth the pool at large B).
+            let begin = |(mut trees, mut st): (Trees, StatsChunk)| {
+                for t in 0..trees.len() {
+                    search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);
                 }
+            };
+            let parts = forest.trees_mut().chunks(per).into_iter();
+            let parts: Vec<_> = parts.zip(stats.all_mut().chunks(per)).collect();
+            if serial {
+                parts.into_iter().for_each(begin);
+            } else {
+                parts.into_par_iter().for_each(begin);
             }
             let uniform_discount = match &source {
                 Expander::Env { env, .. } if !env.zero_sum() => Some(cfg.gamma),
@@ -553,9 +565,28 @@ impl CpuSearcher {
             } else {
                 plain_waves(forest, stats, &ctx, &mut source, ws, profile.as_mut())?;
             }
-            let mut trees = forest.trees_mut();
-            for t in 0..b {
-                search::finish_search(&mut trees.tree(t), &mut stats.tree_mut(t), cfg, results, t);
+            // Step 4 for every tree, in ranges (each into a `Results` of its own), then copied.
+            parts_out.resize_with(b.div_ceil(per), Results::default);
+            let finish = |((mut trees, mut st), part): ((Trees, StatsChunk), &mut Results)| {
+                let len = trees.len();
+                if part.trees != len || part.actions != a {
+                    *part = Results::new(len, a);
+                }
+                for t in 0..len {
+                    search::finish_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg, part, t);
+                }
+            };
+            let parts = forest.trees_mut().chunks(per).into_iter();
+            let parts: Vec<_> = (parts.zip(stats.all_mut().chunks(per)))
+                .zip(parts_out.iter_mut())
+                .collect();
+            if serial {
+                parts.into_iter().for_each(finish);
+            } else {
+                parts.into_par_iter().for_each(finish);
+            }
+            for (i, part) in parts_out.iter_mut().enumerate() {
+                results.copy_rows(i * per, part);
             }
             Ok(())
         };

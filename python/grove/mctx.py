@@ -209,22 +209,25 @@ class _Recurrent:
     def bind(self, recurrent_fn: Callable, params, seed: int, shape: tuple):
         self.recurrent_fn = recurrent_fn
         self.params = params
-        self.rng = np.random.default_rng(seed)
+        self.key = seed & _MASK64
         self.shape = shape
 
     def recurrent(self, states: np.ndarray, actions: np.ndarray):
         l = states.shape[0]
         embedding = states.reshape((l,) + self.shape)
-        key = int(self.rng.integers(0, 2**63))
-        out, new_embedding = self.recurrent_fn(self.params, key, actions, embedding)
-        next_states = np.asarray(new_embedding, dtype=np.float32).reshape(l, -1)
-        return (
-            next_states,
-            np.asarray(out.reward, dtype=np.float32),
-            np.asarray(out.discount, dtype=np.float32),
-            np.asarray(out.prior_logits, dtype=np.float32),
-            np.asarray(out.value, dtype=np.float32),
-        )
+        # One key per wave from the search's seed (a 64-bit LCG step, its top 63 bits): a Python
+        # int, cheaper than a NumPy Generator draw on every call.
+        self.key = (self.key * 0x5851F42D4C957F2D + 0x14057B7EF767814F) & _MASK64
+        out, new_embedding = self.recurrent_fn(self.params, self.key >> 1, actions, embedding)
+        # The planner converts each output to float32 (numpy.asarray rules) and checks its shape;
+        # only the embedding needs its trailing shape flattened here.
+        nxt = new_embedding if isinstance(new_embedding, np.ndarray) else np.asarray(new_embedding)
+        if nxt.ndim != 2:
+            nxt = nxt.reshape(l, -1)
+        return nxt, out.reward, out.discount, out.prior_logits, out.value
+
+
+_MASK64 = 2**64 - 1
 
 
 def _make(preset, b, a, s, num_simulations, cfg, name):
@@ -346,16 +349,14 @@ def muzero_policy(
     if temperature == 0:
         action = np.argmax(weights, axis=-1).astype(np.int32)
     else:
+        # A draw from the visit counts at the temperature, p ~ n^(1 / temperature) (mctx's
+        # softmax of log(n) / temperature), by one uniform draw per tree against the rows'
+        # unnormalized cumulative sums (inverse CDF; an unvisited action is never drawn).
         rng = np.random.default_rng(seed ^ 0x5EED)
-        with np.errstate(divide="ignore"):
-            logits = np.log(weights) / temperature
-        logits -= logits.max(axis=-1, keepdims=True)
-        p = np.exp(logits)
-        p /= p.sum(axis=-1, keepdims=True)
-        # One uniform draw per tree against the rows' cumulative sums (inverse CDF).
-        u = rng.random((len(p), 1))
-        action = np.minimum((np.cumsum(p, axis=-1) < u).sum(axis=-1), p.shape[1] - 1)
-        action = action.astype(np.int32)
+        p = counts if temperature == 1 else counts.astype(np.float64) ** (1.0 / temperature)
+        cum = np.cumsum(p, axis=-1)
+        u = rng.random(len(p)) * cum[:, -1]
+        action = np.minimum((cum < u[:, None]).sum(axis=-1), p.shape[1] - 1).astype(np.int32)
     return PolicyOutput(action=action, action_weights=weights, search_tree=tree)
 
 

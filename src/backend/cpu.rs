@@ -324,6 +324,11 @@ struct Workspace {
     /// The slot's `priors` row holds a model's logits, made probabilities in the backup pass
     /// (there on the pool's threads, not on the thread that called the model).
     from_logits: Vec<bool>,
+    /// The row of the last model call's outputs (`eval_*`) that slot t has yet to take, or -1:
+    /// [`scatter_range`] copies them in the backup pass, on the pool's threads.
+    eval_index: Vec<i32>,
+    /// How the last model call's rows are to be read: logits, masks, afterstates.
+    eval_kind: EvalKind,
     eval_slots: Vec<u32>,
     eval_states: Vec<f32>,
     eval_obs: Vec<f32>,
@@ -349,6 +354,29 @@ struct Slots<'a> {
     value: &'a mut [f32],
     priors: &'a mut [f32],
     from_logits: &'a mut [bool],
+    eval_index: &'a mut [i32],
+    /// The last model call's outputs, `[L, ...]` (read by [`scatter_range`]).
+    eval: EvalRows<'a>,
+}
+
+/// How a model call's rows are read into the slots.
+#[derive(Clone, Copy, Default)]
+struct EvalKind {
+    logits: bool,
+    masks: bool,
+    afterstates: bool,
+}
+
+/// A model call's outputs, one row per evaluated leaf (`[L, S]`, `[L]`, `[L, A]`).
+#[derive(Clone, Copy)]
+struct EvalRows<'a> {
+    next: &'a [f32],
+    rewards: &'a [f32],
+    discounts: &'a [f32],
+    values: &'a [f32],
+    priors: &'a [f32],
+    legal: &'a [bool],
+    kind: EvalKind,
 }
 
 impl Workspace {
@@ -374,6 +402,7 @@ impl Workspace {
         self.value.resize(b, 0.0);
         self.priors.resize(b * a, 0.0);
         self.from_logits.resize(b, false);
+        self.eval_index.resize(b, -1);
     }
 
     fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
@@ -392,6 +421,16 @@ impl Workspace {
         let mut value = self.value.chunks_mut(per);
         let mut priors = self.priors.chunks_mut(per * a);
         let mut from_logits = self.from_logits.chunks_mut(per);
+        let mut eval_index = self.eval_index.chunks_mut(per);
+        let eval = EvalRows {
+            next: &self.eval_next,
+            rewards: &self.eval_rewards,
+            discounts: &self.eval_discounts,
+            values: &self.eval_values,
+            priors: &self.eval_priors,
+            legal: &self.eval_legal,
+            kind: self.eval_kind,
+        };
         let mut out = Vec::new();
         for leaf in leaf {
             out.push(Slots {
@@ -410,6 +449,8 @@ impl Workspace {
                 value: value.next().unwrap_or_default(),
                 priors: priors.next().unwrap_or_default(),
                 from_logits: from_logits.next().unwrap_or_default(),
+                eval_index: eval_index.next().unwrap_or_default(),
+                eval,
             });
         }
         out
@@ -841,6 +882,7 @@ fn wave(
         return ranges(&|trees, st, sl| {
             if pending {
                 if expand_in_backup {
+                    scatter_range(sl, ctx);
                     expand_slots(trees, st, sl);
                 }
                 backup_range(trees, st, sl, ctx);
@@ -863,6 +905,7 @@ fn wave(
     if pending {
         ranges(&|trees, st, sl| {
             if expand_in_backup {
+                scatter_range(sl, ctx);
                 expand_slots(trees, st, sl);
             }
             backup_range(trees, st, sl, ctx);
@@ -1093,10 +1136,15 @@ fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -
     for t in 0..ws.active.len() {
         ws.value[t] = 0.0;
         ws.from_logits[t] = false;
+        ws.eval_index[t] = -1;
     }
     if ctx.stochastic {
+        // Two calls into the same rows: each call's rows go into the slots before the next.
         expand_group(model, ws, ctx, Some(false))?;
-        expand_group(model, ws, ctx, Some(true))
+        scatter_now(ws, ctx);
+        expand_group(model, ws, ctx, Some(true))?;
+        scatter_now(ws, ctx);
+        Ok(())
     } else {
         expand_group(model, ws, ctx, None)
     }
@@ -1161,28 +1209,56 @@ fn expand_group(
             (first + t, leaves[t].action, leaves[t].node)
         },
     )?;
-    let logits = model.logits();
-    let masks = model.masks();
+    ws.eval_kind = EvalKind {
+        logits: model.logits(),
+        masks: model.masks(),
+        afterstates,
+    };
     for (i, &t) in ws.eval_slots.iter().enumerate() {
-        let t = t as usize;
-        let d = ws.eval_discounts[i];
-        ws.next[t * s..(t + 1) * s].copy_from_slice(&ws.eval_next[i * s..(i + 1) * s]);
-        ws.reward[t] = ws.eval_rewards[i];
+        ws.eval_index[t as usize] = i as i32;
+    }
+    Ok(())
+}
+
+/// The last model call's rows into the slots of one range (those with an `eval_index`): the
+/// transition (the discount times gamma, an afterstate's as given; a terminal's value 0), the
+/// priors or logits (`from_logits`: made probabilities in [`backup_range`]) and the mask (all
+/// legal where the model gives none).
+fn scatter_range(sl: &mut Slots, ctx: &WaveCtx) {
+    let (a, s, ev) = (ctx.a, ctx.s, sl.eval);
+    for t in 0..sl.eval_index.len() {
+        let Ok(i) = usize::try_from(sl.eval_index[t]) else {
+            continue;
+        };
+        sl.eval_index[t] = -1;
+        let d = ev.discounts[i];
+        sl.next[t * s..(t + 1) * s].copy_from_slice(&ev.next[i * s..(i + 1) * s]);
+        sl.reward[t] = ev.rewards[i];
         // The search's gamma discounts real steps: an afterstate's transition is half of one.
-        ws.discount[t] = if afterstates { d } else { ctx.cfg.gamma * d };
-        ws.terminated[t] = d == 0.0;
-        ws.value[t] = if d == 0.0 { 0.0 } else { ws.eval_values[i] };
-        let row = &mut ws.priors[t * a..(t + 1) * a];
-        row.copy_from_slice(&ws.eval_priors[i * a..(i + 1) * a]);
-        let legal = &mut ws.legal[t * a..(t + 1) * a];
-        if masks {
-            legal.copy_from_slice(&ws.eval_legal[i * a..(i + 1) * a]);
+        sl.discount[t] = if ev.kind.afterstates {
+            d
+        } else {
+            ctx.cfg.gamma * d
+        };
+        sl.terminated[t] = d == 0.0;
+        sl.value[t] = if d == 0.0 { 0.0 } else { ev.values[i] };
+        sl.priors[t * a..(t + 1) * a].copy_from_slice(&ev.priors[i * a..(i + 1) * a]);
+        let legal = &mut sl.legal[t * a..(t + 1) * a];
+        if ev.kind.masks {
+            legal.copy_from_slice(&ev.legal[i * a..(i + 1) * a]);
         } else {
             legal.fill(true);
         }
-        ws.from_logits[t] = logits;
+        sl.from_logits[t] = ev.kind.logits;
     }
-    Ok(())
+}
+
+/// [`scatter_range`] over all of the workspace's slots, on this thread.
+fn scatter_now(ws: &mut Workspace, ctx: &WaveCtx) {
+    let b = ws.active.len();
+    for mut sl in ws.slots(b.max(1), ctx.s, ctx.o, ctx.a) {
+        scatter_range(&mut sl, ctx);
+    }
 }
 
 /// Gathers the new non-terminal leaves into one batch, evaluates it, and scatters the outputs back

@@ -15,7 +15,10 @@
 //! search runs inside one `ThreadPool::install`, so a wave costs fork-joins, not pool entries; a
 //! forest of one range (B <= 8) runs on the calling thread instead, without the pool.
 
-use super::{Executor, ExecutorInfo, PhaseTimes, Source, Transition, check_some_legal};
+use super::{
+    Executor, ExecutorInfo, PhaseTimes, Source, Transition, check_some_legal, each_part,
+    results_by_parts,
+};
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::eval::{Evaluator, Inputs, Leaves, check_outputs};
@@ -564,18 +567,13 @@ impl CpuSearcher {
             timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
             // Step 1 of the algorithm for every tree, in ranges of `per` trees (root noise is a
             // few gamma draws per edge: worth the pool at large B).
-            let begin = |(mut trees, mut st): (Trees, StatsChunk)| {
+            let parts = forest.trees_mut().chunks(per).into_iter();
+            let parts = parts.zip(stats.all_mut().chunks(per)).collect();
+            each_part(parts, |_, (mut trees, mut st): (Trees, StatsChunk)| {
                 for t in 0..trees.len() {
                     search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);
                 }
-            };
-            let parts = forest.trees_mut().chunks(per).into_iter();
-            let parts: Vec<_> = parts.zip(stats.all_mut().chunks(per)).collect();
-            if serial {
-                parts.into_iter().for_each(begin);
-            } else {
-                parts.into_par_iter().for_each(begin);
-            }
+            });
             let uniform_discount = match &source {
                 Expander::Env { env, .. } if !env.zero_sum() => Some(cfg.gamma),
                 _ => None,
@@ -607,28 +605,25 @@ impl CpuSearcher {
                 plain_waves(forest, stats, &ctx, &mut source, ws, profile.as_mut())?;
             }
             // Step 4 for every tree, in ranges (each into a `Results` of its own), then copied.
-            parts_out.resize_with(b.div_ceil(per), Results::default);
-            let finish = |((mut trees, mut st), part): ((Trees, StatsChunk), &mut Results)| {
-                let len = trees.len();
-                if part.trees != len || part.actions != a {
-                    *part = Results::new(len, a);
-                }
-                for t in 0..len {
-                    search::finish_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg, part, t);
-                }
-            };
             let parts = forest.trees_mut().chunks(per).into_iter();
-            let parts: Vec<_> = (parts.zip(stats.all_mut().chunks(per)))
-                .zip(parts_out.iter_mut())
-                .collect();
-            if serial {
-                parts.into_iter().for_each(finish);
-            } else {
-                parts.into_par_iter().for_each(finish);
-            }
-            for (i, part) in parts_out.iter_mut().enumerate() {
-                results.copy_rows(i * per, part);
-            }
+            let parts = parts.zip(stats.all_mut().chunks(per)).collect();
+            results_by_parts(
+                parts,
+                per,
+                parts_out,
+                results,
+                |_, (mut trees, mut st), rows| {
+                    for t in 0..trees.len() {
+                        search::finish_search(
+                            &mut trees.tree(t),
+                            &mut st.tree_mut(t),
+                            cfg,
+                            rows,
+                            t,
+                        );
+                    }
+                },
+            );
             Ok(())
         };
         let out = if serial { run() } else { pool.install(run) };

@@ -13,6 +13,7 @@ use crate::eval::Evaluator;
 use crate::forest::Forest;
 use crate::model::Model;
 use crate::search::{ForestStats, Results};
+use rayon::prelude::*;
 use std::borrow::Cow;
 
 /// One executor of the search over a forest of B trees: it owns the forest (on the host or on a
@@ -229,5 +230,40 @@ impl PhaseTimes {
             self.backup / t,
             self.other / t,
         ]
+    }
+}
+
+/// Runs `f` on every part with its index: on this thread where there is one part (no pool
+/// round trip for small B), else in parallel on the current rayon pool.
+pub(crate) fn each_part<T: Send>(parts: Vec<T>, f: impl Fn(usize, T) + Sync + Send) {
+    if parts.len() <= 1 {
+        parts.into_iter().enumerate().for_each(|(i, p)| f(i, p));
+    } else {
+        parts.into_par_iter().enumerate().for_each(|(i, p)| f(i, p));
+    }
+}
+
+/// Fills `res` (`[B]` and `[B, A]` rows) range by range with [`each_part`]: `fill(i, part, rows)`
+/// writes range i's trees (rows `i * per ..`, at most `per` of them) into `rows`, a `Results` of
+/// its own from `scratch`, which is then copied into `res`.
+pub(crate) fn results_by_parts<T: Send>(
+    parts: Vec<T>,
+    per: usize,
+    scratch: &mut Vec<Results>,
+    res: &mut Results,
+    fill: impl Fn(usize, T, &mut Results) + Sync + Send,
+) {
+    let (b, a) = (res.trees, res.actions);
+    scratch.resize_with(parts.len(), Results::default);
+    let jobs: Vec<_> = parts.into_iter().zip(scratch.iter_mut()).collect();
+    each_part(jobs, |i, (p, rows)| {
+        let len = per.min(b - i * per);
+        if rows.trees != len || rows.actions != a {
+            *rows = Results::new(len, a);
+        }
+        fill(i, p, rows);
+    });
+    for (i, rows) in scratch.iter_mut().enumerate() {
+        res.copy_rows(i * per, rows);
     }
 }

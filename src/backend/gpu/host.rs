@@ -4,21 +4,11 @@
 //! result rows) from what it read back, with the same functions as the CPU backend.
 
 use super::layout::{self as code, SummaryRow, TreeGpu};
+use crate::backend::{each_part, results_by_parts};
 use crate::search::{self, ForestStats, Formula, QNorm, Results, SearchConfig, gumbel};
-use rayon::prelude::*;
 
 /// Trees per range of the host's per-tree loops around a search (one rayon task each).
 pub(super) const HOST_RANGE: usize = 4096;
-
-/// Runs `f` on every part with its index: on this thread where there is one part (no pool
-/// round trip for small B), else in parallel on rayon's pool.
-fn each_part<T: Send>(parts: Vec<T>, f: impl Fn(usize, T) + Sync + Send) {
-    if parts.len() <= 1 {
-        parts.into_iter().enumerate().for_each(|(i, p)| f(i, p));
-    } else {
-        parts.into_par_iter().enumerate().for_each(|(i, p)| f(i, p));
-    }
-}
 
 /// Tree `stat`'s record for a search (`search::begin_search`, the host half): c, the normalizer,
 /// the simulation target, its stream for random tie-breaks; the accumulators zeroed.
@@ -124,24 +114,12 @@ impl Finished<'_> {
         if res.trees != b || res.actions != a {
             *res = Results::new(b, a);
         }
-        scratch.resize_with(b.div_ceil(HOST_RANGE), Results::default);
-        let parts: Vec<_> = stats
-            .chunks_mut(HOST_RANGE)
-            .into_iter()
-            .zip(scratch.iter_mut())
-            .collect();
-        each_part(parts, |i, (mut st, part)| {
-            let len = st.trees.len();
-            if part.trees != len || part.actions != a {
-                *part = Results::new(len, a);
-            }
-            for j in 0..len {
+        let parts = stats.chunks_mut(HOST_RANGE);
+        results_by_parts(parts, HOST_RANGE, scratch, res, |i, mut st, part| {
+            for j in 0..st.trees.len() {
                 self.finish_tree(i * HOST_RANGE + j, &mut st, j, part, cfg);
             }
         });
-        for (i, part) in scratch.iter_mut().enumerate() {
-            res.copy_rows(i * HOST_RANGE, part);
-        }
     }
 
     /// Steps 3 and 4 (end_of_phase, finish_search), the host half, for tree `t`: its statistics

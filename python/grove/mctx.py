@@ -70,6 +70,11 @@ class SearchSummary(NamedTuple):
     qvalues: np.ndarray
 
 
+def _visit_probs(counts: np.ndarray) -> np.ndarray:
+    """Visit counts ``[B, A]`` as probabilities per row (a row of zeros stays zero)."""
+    return counts / np.maximum(counts.sum(axis=-1, keepdims=True), 1)
+
+
 class SearchTree:
     """The search trees as NumPy arrays in mctx's ``Tree`` layout (``grove.Planner.tree()``):
     ``node_visits``, ``raw_values``, ``node_values``, ``parents``, ``action_from_parent``
@@ -130,10 +135,9 @@ class SearchTree:
     def summary(self) -> SearchSummary:
         """The roots' visit counts and probabilities, value and Q (mctx's ``Tree.summary``)."""
         counts = self.children_visits[:, 0].astype(np.int32)
-        total = np.maximum(counts.sum(axis=-1, keepdims=True), 1)
         return SearchSummary(
             visit_counts=counts,
-            visit_probs=counts / total,
+            visit_probs=_visit_probs(counts),
             value=self.node_values[:, 0],
             qvalues=self.children_q[:, 0],
         )
@@ -343,9 +347,9 @@ def muzero_policy(
     )
     result, tree, seed = _search(params, rng_key, root, recurrent_fn, num_simulations,
                                  invalid_actions, max_depth, "muzero", config)
-    # The roots' visit probabilities (SearchTree.summary's visit_probs, without the tree's copy).
+    # The roots' visit probabilities (SearchTree.summary's, without the tree's copy).
     counts = np.asarray(result.visit_counts)
-    weights = (counts / np.maximum(counts.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
+    weights = _visit_probs(counts).astype(np.float32)
     if temperature == 0:
         action = np.argmax(weights, axis=-1).astype(np.int32)
     else:

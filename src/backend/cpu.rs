@@ -875,14 +875,10 @@ fn wave(
     };
     let Some(times) = profile else {
         return ranges(&|trees, st, sl| {
-            if pending {
-                if expand_in_backup {
-                    scatter_range(sl, ctx);
-                    expand_slots(trees, st, sl);
-                }
-                backup_range(trees, st, sl, ctx);
+            if pending && expand_in_backup {
+                scatter_range(sl, ctx);
             }
-            select_range(trees, st, sl, ctx) && {
+            backup_select_range(trees, st, sl, ctx, pending, expand_in_backup) && {
                 if let Some((env, observe)) = env {
                     step_range(trees, st, sl, env, ctx, observe);
                     expand_slots(trees, st, sl);
@@ -992,77 +988,108 @@ fn overlapped_waves(
     Ok(())
 }
 
-/// Backup (step 3) of the previous wave's simulation in every active tree of the range: store the
-/// new leaf's evaluation (with its mask where the forest is masked), back the value up the path,
-/// and close the tree's phase if it is done.
+/// Backup (step 3) of the previous wave's simulation in every active tree of the range (see
+/// [`backup_tree`]).
 fn backup_range(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, ctx: &WaveCtx) {
-    let (a, cfg) = (trees.actions, ctx.cfg);
-    let track = cfg.q_norm == search::QNorm::MinMax;
     for t in 0..trees.len() {
-        if !sl.active[t] {
-            continue;
-        }
-        let mut tree = trees.tree(t);
-        let mut stat = st.tree_mut(t);
-        let leaf = sl.leaf[t];
-        let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
-        if let Some(c) = child
-            && !sl.terminated[t]
-        {
-            let legal = ctx.masked.then(|| &sl.legal[t * a..(t + 1) * a]);
-            if sl.from_logits[t] {
-                // A model's logits: the softmax over the legal actions, then stored as priors.
-                let row = &mut sl.priors[t * a..(t + 1) * a];
-                model::softmax_legal(row, &sl.legal[t * a..(t + 1) * a]);
-                sl.from_logits[t] = false;
-            }
-            expand::store_evaluation(
-                &mut tree,
-                c,
-                &sl.priors[t * a..(t + 1) * a],
-                sl.value[t],
-                legal,
-            );
-        }
-        backup::backup(
-            &mut tree,
-            stat.stat,
-            &leaf,
-            child,
-            sl.value[t],
-            sl.discount[t],
-            ctx.uniform_discount,
-            track,
-            ctx.stochastic.then_some(cfg.chance.backup),
-        );
-        if !search::wants_simulation(stat.stat) {
-            search::end_of_phase(&tree, &mut stat, cfg);
+        if sl.active[t] {
+            backup_tree(&mut trees.tree(t), st, sl, t, ctx);
         }
     }
 }
 
-/// Selection (step 2) in every tree of the range that wants a simulation; gathers each leaf's
-/// state and action into the slots. Returns whether any tree selected.
+/// Backup (step 3) of slot t's simulation in its tree (`tree`, the range's tree t): store the
+/// new leaf's evaluation (with its mask where the forest is masked), back the value up the path,
+/// and close the tree's phase if it is done.
+#[inline(always)]
+fn backup_tree(tree: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, t: usize, ctx: &WaveCtx) {
+    let (a, cfg) = (tree.actions, ctx.cfg);
+    let track = cfg.q_norm == search::QNorm::MinMax;
+    let mut stat = st.tree_mut(t);
+    let leaf = sl.leaf[t];
+    let child = (sl.child[t] >= 0).then_some(sl.child[t] as usize);
+    if let Some(c) = child
+        && !sl.terminated[t]
+    {
+        let legal = ctx.masked.then(|| &sl.legal[t * a..(t + 1) * a]);
+        if sl.from_logits[t] {
+            // A model's logits: the softmax over the legal actions, then stored as priors.
+            let row = &mut sl.priors[t * a..(t + 1) * a];
+            model::softmax_legal(row, &sl.legal[t * a..(t + 1) * a]);
+            sl.from_logits[t] = false;
+        }
+        expand::store_evaluation(tree, c, &sl.priors[t * a..(t + 1) * a], sl.value[t], legal);
+    }
+    backup::backup(
+        tree,
+        stat.stat,
+        &leaf,
+        child,
+        sl.value[t],
+        sl.discount[t],
+        ctx.uniform_discount,
+        track,
+        ctx.stochastic.then_some(cfg.chance.backup),
+    );
+    if !search::wants_simulation(stat.stat) {
+        search::end_of_phase(tree, &mut stat, cfg);
+    }
+}
+
+/// Selection (step 2) in every tree of the range that wants a simulation (see [`select_tree`]).
+/// Returns whether any tree selected.
 fn select_range(trees: &mut Trees, st: &StatsChunk, sl: &mut Slots, ctx: &WaveCtx) -> bool {
-    let s = trees.state_size;
     let mut any = false;
     for t in 0..trees.len() {
-        let stat = &st.trees[t];
-        let active = search::wants_simulation(stat);
-        sl.active[t] = active;
-        if !active {
-            continue;
-        }
-        any = true;
-        let tree = trees.tree(t);
+        any |= select_tree(&trees.tree(t), st, sl, t, ctx);
+    }
+    any
+}
+
+/// Selection (step 2) in the range's tree t (`tree`) if it wants a simulation: gathers the leaf's
+/// state and action into slot t. Returns whether it selected.
+#[inline(always)]
+fn select_tree(tree: &Trees, st: &StatsChunk, sl: &mut Slots, t: usize, ctx: &WaveCtx) -> bool {
+    let s = tree.state_size;
+    let stat = &st.trees[t];
+    let active = search::wants_simulation(stat);
+    sl.active[t] = active;
+    if active {
         let policy = TreePolicy::new(ctx.cfg, stat)
             .with_masks(ctx.masked)
             .with_chance(ctx.stochastic, ctx.cfg);
-        let leaf = policy.select(&tree, sim_counter(stat), st.root_plan(t));
+        let leaf = policy.select(tree, sim_counter(stat), st.root_plan(t));
         sl.leaf[t] = leaf;
         sl.key[t] = leaf_key(stat.key, stat.decisions, stat.sims_done);
         sl.cur[t * s..(t + 1) * s].copy_from_slice(tree.node_state(leaf.node as usize));
         sl.action[t] = leaf.action;
+    }
+    active
+}
+
+/// The fused pass of a wave over a range (one view of each tree, see [`wave`]): in each tree,
+/// with a model (`expand_in_backup`) the last wave's leaf expanded, then (`pending`) its backup,
+/// then the next selection. Returns whether any tree selected.
+fn backup_select_range(
+    trees: &mut Trees,
+    st: &mut StatsChunk,
+    sl: &mut Slots,
+    ctx: &WaveCtx,
+    pending: bool,
+    expand_in_backup: bool,
+) -> bool {
+    let mut any = false;
+    for t in 0..trees.len() {
+        let mut tree = trees.tree(t);
+        if pending {
+            if expand_in_backup {
+                expand_tree(&mut tree, st, sl, t);
+            }
+            if sl.active[t] {
+                backup_tree(&mut tree, st, sl, t, ctx);
+            }
+        }
+        any |= select_tree(&tree, st, sl, t, ctx);
     }
     any
 }
@@ -1098,26 +1125,32 @@ fn step_range(
     }
 }
 
-/// Expansion: the new child of every expanding tree of the range, from the slots' transitions.
+/// Expansion: the new child of every expanding tree of the range (see [`expand_tree`]).
 fn expand_slots(trees: &mut Trees, st: &mut StatsChunk, sl: &mut Slots) {
-    let s = trees.state_size;
     for t in 0..trees.len() {
-        sl.child[t] = -1;
-        if !sl.active[t] || sl.leaf[t].kind != LeafKind::Expand {
-            continue;
-        }
-        let mut tree = trees.tree(t);
-        let next = &sl.next[t * s..(t + 1) * s];
-        let created = expand::expand(
-            &mut tree,
-            &mut st.trees[t],
-            &sl.leaf[t],
-            next,
-            sl.reward[t],
-            sl.discount[t],
-        );
-        sl.child[t] = created.map_or(-1, |c| c as i32);
+        expand_tree(&mut trees.tree(t), st, sl, t);
     }
+}
+
+/// Expansion in the range's tree t (`tree`): the new child from slot t's transition, if its
+/// leaf expands (`sl.child[t]`: the child, or -1).
+#[inline(always)]
+fn expand_tree(tree: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, t: usize) {
+    let s = tree.state_size;
+    sl.child[t] = -1;
+    if !sl.active[t] || sl.leaf[t].kind != LeafKind::Expand {
+        return;
+    }
+    let next = &sl.next[t * s..(t + 1) * s];
+    let created = expand::expand(
+        tree,
+        &mut st.trees[t],
+        &sl.leaf[t],
+        next,
+        sl.reward[t],
+        sl.discount[t],
+    );
+    sl.child[t] = created.map_or(-1, |c| c as i32);
 }
 
 /// A model's part of a wave: gathers the expanding leaves' parents and actions, makes the one

@@ -253,22 +253,20 @@ fn chunk_forward(
     s.h2.resize(r * h, 0.0);
     s.out.resize(r * (a + 1), 0.0);
     let par = gemm::Parallelism::None;
-    dense(
+    dense_act(
         &mut s.h1,
         MatRef::row_major(x, r, o),
         MatRef::row_major(&w.w1t, o, h),
         &w.b1,
-        par,
+        shape.activation,
     );
-    activate(shape.activation, &mut s.h1);
-    dense(
+    dense_act(
         &mut s.h2,
         MatRef::row_major(&s.h1, r, h),
         MatRef::row_major(&w.w2t, h, h),
         &w.b2,
-        par,
+        shape.activation,
     );
-    activate(shape.activation, &mut s.h2);
     dense(
         &mut s.out,
         MatRef::row_major(&s.h2, r, h),
@@ -327,6 +325,25 @@ pub(super) fn dense(
         row.copy_from_slice(b);
     }
     matmul(y, x, w, true, par);
+}
+
+/// `y [R, n] = act(x [R, k] w + b)`: [`dense`] with the activation, where the bias is added in
+/// the activation's pass over each row (one write of `y` fewer than prefilling it with the bias).
+/// The same bits as `dense` then [`activate`]: `gemm` adds its product to the prefilled bias in
+/// one rounding (`b + p`), here the bias is added to the product in one (`p + b`).
+fn dense_act(y: &mut [f32], x: MatRef<'_>, w: MatRef<'_>, b: &[f32], act: Activation) {
+    let n = b.len();
+    if x.rows == 1 && w.cs == 1 && w.rs == n {
+        chain_matmul(y, x, w.data, n, Init::Chain(b));
+        return activate(act, &mut y[..n]);
+    }
+    matmul(y, x, w, false, gemm::Parallelism::None);
+    for row in y[..x.rows * n].chunks_exact_mut(n) {
+        for (v, &bias) in row.iter_mut().zip(b) {
+            *v += bias;
+        }
+        activate(act, row);
+    }
 }
 
 /// `dst [m, n] (+)= lhs [m, k] rhs [k, n]`, dst row-major: `+=` with `accumulate`, `=` without.
@@ -392,7 +409,7 @@ pub(super) fn fma_cpu() -> bool {
 }
 
 /// `v = act(v)` in place, vectorized (with FMA where the CPU has it, [`fma_cpu`]).
-pub(super) fn activate(act: Activation, v: &mut [f32]) {
+pub(crate) fn activate(act: Activation, v: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if fma_cpu() {
         // SAFETY: the CPU has AVX2 and FMA (checked).
@@ -404,6 +421,22 @@ pub(super) fn activate(act: Activation, v: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn activate_fma(act: Activation, v: &mut [f32]) {
+    use std::arch::x86_64::{_mm256_loadu_ps, _mm256_max_ps, _mm256_setzero_ps, _mm256_storeu_ps};
+    if act == Activation::Relu {
+        // LLVM compiles the scalar select of `activate_body` into masked stores (`vmaskmovps`),
+        // slow on AMD's cores (9% of a MuZero search at h = 256 on an EPYC): one max and one
+        // store per 8 lanes instead. `max(0, x)` returns x where x is NaN (maxps returns its
+        // second operand then), so a NaN stays NaN for the executor's check, as in the scalar form.
+        let mut lanes = v.chunks_exact_mut(8);
+        for c in &mut lanes {
+            // SAFETY: `c` is 8 f32s; unaligned loads and stores.
+            unsafe {
+                let x = _mm256_loadu_ps(c.as_ptr());
+                _mm256_storeu_ps(c.as_mut_ptr(), _mm256_max_ps(_mm256_setzero_ps(), x));
+            }
+        }
+        return activate_body(act, lanes.into_remainder());
+    }
     activate_body(act, v)
 }
 

@@ -380,9 +380,9 @@ impl Model for MuZeroModel {
         pre.resize(l * e, 0.0);
         let (dynamics, predict) = self.fused()?;
         let done = dynamics.forward_raw(input, pre, out.rewards).and_then(|_| {
-            for (n, &x) in out.next.iter_mut().zip(pre.iter()) {
-                *n = x.tanh();
-            }
+            // The embedding's tanh, vectorized (libm's scalar tanhf was 3% of a search at h = 256).
+            out.next.copy_from_slice(pre);
+            crate::eval::fused::activate(Activation::Tanh, out.next);
             predict.forward(out.next, out.priors, out.values)
         });
         self.scratch = scratch;

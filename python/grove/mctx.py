@@ -299,7 +299,8 @@ def _search(params, rng_key, root: RootFnOutput, recurrent_fn, num_simulations, 
     states = embedding.reshape(b, -1)
     seed = _seed(rng_key)
     cfg = dict(config)
-    cfg.update({"gamma": 1.0, "tree_reuse": False, "max_depth": int(max_depth or num_simulations + 1)})
+    cfg.update({"gamma": 1.0, "tree_reuse": False, "temperature": {"kind": "fixed", "tau": 1.0},
+                "max_depth": int(max_depth or num_simulations + 1)})
     name = getattr(recurrent_fn, "__qualname__", "recurrent_fn")
     s = states.shape[1]
     key = (preset, b, a, s, int(num_simulations), json.dumps(cfg, sort_keys=True))
@@ -347,20 +348,15 @@ def muzero_policy(
     )
     result, tree, seed = _search(params, rng_key, root, recurrent_fn, num_simulations,
                                  invalid_actions, max_depth, "muzero", config)
-    # The roots' visit probabilities (SearchTree.summary's, without the tree's copy).
-    counts = np.asarray(result.visit_counts)
-    weights = _visit_probs(counts).astype(np.float32)
-    if temperature == 0:
-        action = np.argmax(weights, axis=-1).astype(np.int32)
+    # The roots' visit probabilities n / sum n: the planner's policy target at tau = 1 (set in
+    # _search), in float32 as mctx's; without simulations a row of zeros, as SearchTree.summary's.
+    if num_simulations > 0:
+        weights = np.asarray(result.policy)
     else:
-        # A draw from the visit counts at the temperature, p ~ n^(1 / temperature) (mctx's
-        # softmax of log(n) / temperature), by one uniform draw per tree against the rows'
-        # unnormalized cumulative sums (inverse CDF; an unvisited action is never drawn).
-        rng = np.random.default_rng(seed ^ 0x5EED)
-        p = counts if temperature == 1 else counts.astype(np.float64) ** (1.0 / temperature)
-        cum = np.cumsum(p, axis=-1)
-        u = rng.random(len(p)) * cum[:, -1]
-        action = np.minimum((cum < u[:, None]).sum(axis=-1), p.shape[1] - 1).astype(np.int32)
+        weights = _visit_probs(np.asarray(result.visit_counts)).astype(np.float32)
+    # The action: a draw from the visit counts, p ~ n^(1 / temperature) (mctx's softmax of
+    # log(n) / temperature; 0: the most visited), made by the planner from the search's seed.
+    action = result.draw_actions(float(temperature), seed ^ 0x5EED)
     return PolicyOutput(action=action, action_weights=weights, search_tree=tree)
 
 

@@ -1132,6 +1132,29 @@ macro_rules! plan_result_methods {
                 self.r.actions
             }
 
+            /// draw_actions(temperature, seed) -> numpy.ndarray
+            ///
+            /// int32 ``[B]``: an action per tree drawn from its root visit counts at
+            /// ``temperature``, ``p(a) = n(a)^(1/T) / sum_b n(b)^(1/T)`` (mctx's
+            /// ``muzero_policy``), from ``seed``; ``temperature`` 0 takes the most visited (the
+            /// first of ties). ``grove::search::draw_by_visits``.
+            fn draw_actions<'py>(
+                &self,
+                py: Python<'py>,
+                temperature: f64,
+                seed: u64,
+            ) -> PyResult<Bound<'py, PyAny>> {
+                if !(temperature >= 0.0 && temperature.is_finite()) {
+                    return Err(PyValueError::new_err(format!(
+                        "temperature must be a finite number >= 0, got {temperature}"
+                    )));
+                }
+                let drawn =
+                    grove::search::draw_by_visits(&self.r.visits, self.r.actions, temperature, seed);
+                let out: Vec<i32> = drawn.into_iter().map(|k| k as i32).collect();
+                Ok(vec1(py, out))
+            }
+
             /// tree(t) -> dict: tree ``t``'s row of every field, as Python numbers and lists.
             fn tree<'py>(&self, py: Python<'py>, t: usize) -> PyResult<Bound<'py, PyAny>> {
                 if t >= self.r.trees {

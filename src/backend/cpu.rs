@@ -565,15 +565,6 @@ impl CpuSearcher {
             }
             evaluate_roots(forest, stats, &mut source, root_legal, ws)?;
             timed(profile.as_mut().map(|p| &mut p.evaluate), t0);
-            // Step 1 of the algorithm for every tree, in ranges of `per` trees (root noise is a
-            // few gamma draws per edge: worth the pool at large B).
-            let parts = forest.trees_mut().chunks(per).into_iter();
-            let parts = parts.zip(stats.all_mut().chunks(per)).collect();
-            each_part(parts, |_, (mut trees, mut st): (Trees, StatsChunk)| {
-                for t in 0..trees.len() {
-                    search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);
-                }
-            });
             let uniform_discount = match &source {
                 Expander::Env { env, .. } if !env.zero_sum() => Some(cfg.gamma),
                 _ => None,
@@ -602,6 +593,7 @@ impl CpuSearcher {
             if let (true, Expander::Model(model)) = (overlap, &mut source) {
                 overlapped_waves(forest, stats, &ctx, &mut **model, [ws, ws_second])?;
             } else {
+                begin_group(forest.trees_mut(), stats.all_mut(), cfg, per);
                 plain_waves(forest, stats, &ctx, &mut source, ws, profile.as_mut())?;
             }
             // Step 4 for every tree, in ranges (each into a `Results` of its own), then copied.
@@ -919,8 +911,9 @@ fn wave(
 
 /// The waves of a search whose model's calls hold one thread (`Model::single_threaded`): the
 /// trees are cut into two groups, and while the model evaluates one group's leaves on this thread
-/// the pool's other threads back up the other group's last wave and select its next. Every tree
-/// runs the same steps in the same order as in [`wave`] alone (trees are independent and every
+/// the pool's other threads back up the other group's last wave and select its next (in its
+/// first pass, after its step 1: [`begin_group`]). Every tree runs the same steps in the same
+/// order as with [`begin_group`] and [`wave`] alone (trees are independent and every
 /// draw is keyed by its tree), so the results are the same; the model gets a call per group per
 /// wave, each with that group's leaves. `ws[g]` holds group g's slots.
 fn overlapped_waves(
@@ -943,8 +936,12 @@ fn overlapped_waves(
     // Per group: leaves selected and awaiting the model; evaluated and awaiting backup; finished
     // (its last pass backed up and selected nothing).
     let (mut selected, mut evaluated, mut done) = ([false; 2], [false; 2], [false; 2]);
+    // The second group's step 1 runs in its first pass, beside the model's first call (root
+    // noise, a few gamma draws per edge, was a tenth of the time around a Python model's calls).
+    let mut begun_second = false;
     {
         let (trees, st, w) = &mut groups[0];
+        begin_group(trees.reborrow(), st.reborrow(), ctx.cfg, ctx.per);
         selected[0] = wave(trees.reborrow(), st.reborrow(), ctx, None, w, false, None);
         done[0] = !selected[0];
     }
@@ -963,6 +960,9 @@ fn overlapped_waves(
             },
             || {
                 let (trees, st, w) = other;
+                if o == 1 && !begun_second {
+                    begin_group(trees.reborrow(), st.reborrow(), ctx.cfg, ctx.per);
+                }
                 !done[o]
                     && wave(
                         trees.reborrow(),
@@ -976,6 +976,7 @@ fn overlapped_waves(
             },
         );
         eval?;
+        begun_second |= o == 1;
         evaluated[g] = selected[g];
         selected[g] = false;
         if !done[o] {
@@ -986,6 +987,18 @@ fn overlapped_waves(
         g = o;
     }
     Ok(())
+}
+
+/// Step 1 of the algorithm (`search::begin_search`: the search's statistics, root noise) for
+/// every tree of a group, in ranges of `per` trees (a few gamma draws per root edge: worth the
+/// pool at large B).
+fn begin_group(trees: Trees, stats: StatsChunk, cfg: &SearchConfig, per: usize) {
+    let parts = trees.chunks(per).into_iter().zip(stats.chunks(per)).collect();
+    each_part(parts, |_, (mut trees, mut st): (Trees, StatsChunk)| {
+        for t in 0..trees.len() {
+            search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);
+        }
+    });
 }
 
 /// Backup (step 3) of the previous wave's simulation in every active tree of the range (see

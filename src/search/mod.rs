@@ -27,7 +27,7 @@ pub use config::{
     Simulations, Temperature, TieBreak,
 };
 pub use policy::{Leaf, LeafKind, TreePolicy};
-pub use results::{RESULT_COLUMNS, ResultColumn, Results, TreeResult};
+pub use results::{RESULT_COLUMNS, ResultColumn, Results, TreeResult, draw_by_visits};
 pub use stats::{ForestStats, TreeStat, TreeStatMut};
 
 use crate::forest::Trees;

@@ -404,10 +404,83 @@ pub fn policy_target(visits: &[u32], tau: f32, out: &mut [f32]) {
     }
 }
 
+/// An action per tree drawn from its root visit counts at `temperature` (mctx's `muzero_policy`:
+/// `p(a) = n(a)^(1/T) / sum_b n(b)^(1/T)`, its softmax of `log n / T`): `visits` `[B, A]`, one
+/// uniform draw per tree t (53 bits of `rng::bits(seed, t, 0)`) against the row's cumulative sums
+/// (an unvisited action is never drawn). `temperature` 0: the most visited action, the first of
+/// ties. A row without visits gives action 0. Returns `[B]`.
+pub fn draw_by_visits(visits: &[u32], a: usize, temperature: f64, seed: u64) -> Vec<u32> {
+    let a = a.max(1);
+    let mut cum = vec![0.0f64; a];
+    visits
+        .chunks_exact(a)
+        .enumerate()
+        .map(|(t, row)| {
+            let max = row.iter().copied().max().unwrap_or(0);
+            if temperature <= 0.0 || max == 0 {
+                return row.iter().position(|&n| n == max).unwrap_or(0) as u32;
+            }
+            let mut total = 0.0f64;
+            for (c, &n) in cum.iter_mut().zip(row) {
+                // n^(1/T) scaled by max^(1/T), so a large count at a small T cannot overflow.
+                total += match (n, temperature == 1.0) {
+                    (0, _) => 0.0,
+                    (_, true) => n as f64,
+                    _ => (n as f64 / max as f64).powf(1.0 / temperature),
+                };
+                *c = total;
+            }
+            let u = (rng::bits(seed, t as u64, 0) >> 11) as f64 / (1u64 << 53) as f64 * total;
+            cum.iter().position(|&c| c > u).unwrap_or(a - 1) as u32
+        })
+        .collect()
+}
+
 /// Shannon entropy in nats, `-sum p ln p`.
 pub fn entropy(p: &[f32]) -> f32 {
     -p.iter()
         .filter(|&&x| x > 0.0)
         .map(|&x| x * x.ln())
         .sum::<f32>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::draw_by_visits;
+
+    /// Frequencies of the drawn actions over `b` copies of `row` at `temperature`.
+    fn frequencies(row: &[u32], temperature: f64, b: usize) -> Vec<f64> {
+        let visits: Vec<u32> = (0..b).flat_map(|_| row.iter().copied()).collect();
+        let mut f = vec![0.0; row.len()];
+        for k in draw_by_visits(&visits, row.len(), temperature, 11) {
+            f[k as usize] += 1.0 / b as f64;
+        }
+        f
+    }
+
+    #[test]
+    fn draws_follow_the_visits_at_the_temperature() {
+        let row = [0, 1, 3, 0, 6];
+        let b = 40_000;
+        for (temperature, power) in [(1.0, 1.0), (0.5, 2.0), (2.0, 0.5)] {
+            let w: Vec<f64> = row.iter().map(|&n| (n as f64).powf(power)).collect();
+            let sum: f64 = w.iter().sum();
+            for (k, f) in frequencies(&row, temperature, b).into_iter().enumerate() {
+                let p = w[k] / sum;
+                // Four standard errors of a frequency over b draws.
+                let tol = 4.0 * (p * (1.0 - p) / b as f64).sqrt();
+                assert!((f - p).abs() <= tol, "T {temperature}, action {k}: {f} against {p}");
+                if row[k] == 0 {
+                    assert_eq!(f, 0.0, "an unvisited action was drawn");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn temperature_zero_takes_the_first_most_visited_and_no_visits_give_action_0() {
+        let visits = [2, 5, 5, 1, /* */ 0, 0, 0, 0, /* */ 0, 0, 0, 9];
+        assert_eq!(draw_by_visits(&visits, 4, 0.0, 3), vec![1, 0, 3]);
+        assert_eq!(draw_by_visits(&visits, 4, 1.0, 3)[1..], [0, 3]);
+    }
 }

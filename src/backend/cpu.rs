@@ -332,9 +332,6 @@ struct Workspace {
     eval_index: Vec<i32>,
     /// How the last model call's rows are to be read: logits, masks, afterstates.
     eval_kind: EvalKind,
-    /// The last selection's leaves are gathered already ([`gather_group`], done beside the
-    /// other group's model call in [`overlapped_waves`]).
-    gathered: bool,
     eval_slots: Vec<u32>,
     eval_states: Vec<f32>,
     eval_obs: Vec<f32>,
@@ -409,8 +406,6 @@ impl Workspace {
         self.priors.resize(b * a, 0.0);
         self.from_logits.resize(b, false);
         self.eval_index.resize(b, -1);
-        // A search that failed may have left a gathered wave behind.
-        self.gathered = false;
     }
 
     fn slots(&mut self, per: usize, s: usize, o: usize, a: usize) -> Vec<Slots<'_>> {
@@ -968,7 +963,7 @@ fn overlapped_waves(
                 if o == 1 && !begun_second {
                     begin_group(trees.reborrow(), st.reborrow(), ctx.cfg, ctx.per);
                 }
-                let selected = !done[o]
+                !done[o]
                     && wave(
                         trees.reborrow(),
                         st.reborrow(),
@@ -977,14 +972,7 @@ fn overlapped_waves(
                         w,
                         evaluated[o],
                         None,
-                    );
-                // The next call's inputs, off the thread that calls the model (a chance
-                // problem's two calls gather in turn, each after the last one's scatter).
-                if selected && !ctx.stochastic {
-                    gather_group(w, ctx, None);
-                    w.gathered = true;
-                }
-                selected
+                    )
             },
         );
         eval?;
@@ -1005,11 +993,7 @@ fn overlapped_waves(
 /// every tree of a group, in ranges of `per` trees (a few gamma draws per root edge: worth the
 /// pool at large B).
 fn begin_group(trees: Trees, stats: StatsChunk, cfg: &SearchConfig, per: usize) {
-    let parts = trees
-        .chunks(per)
-        .into_iter()
-        .zip(stats.chunks(per))
-        .collect();
+    let parts = trees.chunks(per).into_iter().zip(stats.chunks(per)).collect();
     each_part(parts, |_, (mut trees, mut st): (Trees, StatsChunk)| {
         for t in 0..trees.len() {
             search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);
@@ -1197,27 +1181,25 @@ fn expand_with_model(model: &mut dyn Model, ws: &mut Workspace, ctx: &WaveCtx) -
     }
     if ctx.stochastic {
         // Two calls into the same rows: each call's rows go into the slots before the next.
-        gather_group(ws, ctx, Some(false));
-        call_group(model, ws, ctx, Some(false))?;
+        expand_group(model, ws, ctx, Some(false))?;
         scatter_now(ws, ctx);
-        gather_group(ws, ctx, Some(true));
-        call_group(model, ws, ctx, Some(true))?;
+        expand_group(model, ws, ctx, Some(true))?;
         scatter_now(ws, ctx);
         Ok(())
     } else {
-        if !std::mem::take(&mut ws.gathered) {
-            gather_group(ws, ctx, None);
-        }
-        call_group(model, ws, ctx, None)
+        expand_group(model, ws, ctx, None)
     }
 }
 
-/// The expanding leaves of the last selection whose node is a chance node (`Some(true)`), a
-/// decision node of a stochastic problem (`Some(false)`: afterstates), or any (`None`), gathered
-/// into the model's inputs: `eval_slots` `[L]`, `eval_keys` `[L]`, `eval_actions` `[L]` and the
-/// parents' states `eval_states` `[L, S]`.
-fn gather_group(ws: &mut Workspace, ctx: &WaveCtx, below_chance: Option<bool>) {
-    let s = ctx.s;
+/// One model call for the expanding leaves whose node is a chance node (`Some(true)`), a decision
+/// node of a stochastic problem (`Some(false)`: afterstates), or any (`None`).
+fn expand_group(
+    model: &mut dyn Model,
+    ws: &mut Workspace,
+    ctx: &WaveCtx,
+    below_chance: Option<bool>,
+) -> Result<()> {
+    let (a, s) = (ctx.a, ctx.s);
     ws.eval_slots.clear();
     ws.eval_states.clear();
     ws.eval_keys.clear();
@@ -1233,17 +1215,6 @@ fn gather_group(ws: &mut Workspace, ctx: &WaveCtx, below_chance: Option<bool>) {
                 .extend_from_slice(&ws.cur[t * s..(t + 1) * s]);
         }
     }
-}
-
-/// One model call on the gathered leaves ([`gather_group`]), checked (nothing is stored when a
-/// row is bad); each slot's row of the outputs is marked for [`scatter_range`].
-fn call_group(
-    model: &mut dyn Model,
-    ws: &mut Workspace,
-    ctx: &WaveCtx,
-    below_chance: Option<bool>,
-) -> Result<()> {
-    let (a, s) = (ctx.a, ctx.s);
     let l = ws.eval_slots.len();
     if l == 0 {
         return Ok(());

@@ -9,15 +9,15 @@ use grove::model::{ChanceModel, Model, RootOut, StepOut, TableChanceModel, Table
 use grove::rng;
 use grove::search::{Results, SearchConfig, Simulations};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-/// `inner` with `single_threaded` as asked, counting its recurrent calls; with `poison`, the
-/// value of every leaf whose parent's state is `poison` is NaN.
+/// `inner` with `single_threaded` as asked, counting its recurrent calls; with `poison` (while
+/// its flag is set), the value of every leaf whose parent's state is the given one is NaN.
 struct Wrapped<M> {
     inner: M,
     one_thread: bool,
     calls: Arc<AtomicUsize>,
-    poison: Option<f32>,
+    poison: Option<(f32, Arc<AtomicBool>)>,
 }
 
 impl<M: Model> Model for Wrapped<M> {
@@ -70,7 +70,10 @@ impl<M: Model> Model for Wrapped<M> {
             legal,
         };
         self.inner.recurrent(states, actions, keys, step)?;
-        if let Some(state) = self.poison {
+        if let Some((state, armed)) = &self.poison
+            && armed.load(Ordering::Relaxed)
+        {
+            let state = *state;
             for (i, &s) in states.iter().enumerate() {
                 if s == state {
                     values[i] = f32::NAN;
@@ -218,15 +221,24 @@ fn an_error_in_the_second_group_names_the_forest_tree() {
     let model = hashed(3, k, 4, 1.0, false);
     // Roots are states 0..64; poison the leaves whose parent is root state 50 (tree 50, in the
     // second group of 32): its first expansion's value is NaN.
+    let armed = Arc::new(AtomicBool::new(true));
     let wrapped = Wrapped {
         inner: model,
         one_thread: true,
         calls: Arc::new(AtomicUsize::new(0)),
-        poison: Some(50.0),
+        poison: Some((50.0, armed.clone())),
     };
-    let keys = (0..b as u64).collect();
-    let mut p = Planner::for_model(Box::new(wrapped), config("muzero", 8), keys, 2).unwrap();
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let cfg = config("muzero", 8);
+    let mut p = Planner::for_model(Box::new(wrapped), cfg.clone(), keys.clone(), 2).unwrap();
     let roots: Vec<f32> = (0..b).map(|t| t as f32).collect();
     let err = p.plan(&roots).unwrap_err().to_string();
     assert!(err.contains("tree 50"), "{err}");
+    // The failed search leaves nothing behind: the next one, started over, searches as a new
+    // planner's does.
+    armed.store(false, Ordering::Relaxed);
+    p.restart(cfg.seed);
+    let after = p.plan(&roots).unwrap().clone();
+    let (fresh, _) = search(hashed(3, k, 4, 1.0, false), &cfg, b, true, k);
+    assert_eq!(format!("{after:?}"), format!("{fresh:?}"));
 }

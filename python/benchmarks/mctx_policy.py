@@ -12,8 +12,13 @@ time inside recurrent_fn, per wave) as a share of the callback's time.
 
     python python/benchmarks/mctx_policy.py [--rounds 10] [--repeats 3] [--batch 1024] [--sims 32]
 
-Prints one JSON line per round and a summary line (medians over rounds, and the ratio of the best
-rounds). Needs jax and mctx (pip install jax mctx) for the mctx side; without them only grove runs.
+Prints one JSON line per round and a summary line: medians over rounds, the ratio of the best
+rounds, and the overhead share over every timed search (its median, a 95% interval of it, and the
+one-sided sign test against --share-target).
+
+glibc's per-thread heap trimming can make a NumPy callback fault its temporaries in afresh on
+every call (twice its time here, in a plain NumPy loop as well as under grove, depending on the
+heap's layout); `MALLOC_TOP_PAD_=16777216` keeps the callback's time steady. Needs jax and mctx (pip install jax mctx) for the mctx side; without them only grove runs.
 """
 
 import argparse
@@ -105,12 +110,27 @@ def timed(f, repeats):
     return statistics.median(times)
 
 
+def median_interval(n, z=1.96):
+    """Indices (into n sorted values) of a distribution-free ~95% interval of the median: the
+    order statistics n/2 -+ z sqrt(n)/2 (the normal approximation of the binomial)."""
+    half = z * n ** 0.5 / 2
+    return max(0, int(n / 2 - half)), min(n - 1, int(n / 2 + half + 1) - 1)
+
+
+def sign_test_p(k, n):
+    """One-sided sign test: P(at least k of n below) when the median sits at the target."""
+    from math import comb
+    return sum(comb(n, i) for i in range(k, n + 1)) / 2 ** n
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--sims", type=int, default=32)
+    ap.add_argument("--share-target", type=float, default=0.10,
+                    help="the overhead share the sign test compares the median with")
     args = ap.parse_args()
     b, n = args.batch, args.sims
     p = weights()
@@ -130,25 +150,43 @@ def main():
         print(json.dumps({"mctx": f"skipped: {e}"}))
     rows = []
     for r in range(args.rounds):
-        timer.clear()
-        t_grove = timed(grove_search, args.repeats)
-        # Callback time of one search (the last timed one): its waves' share.
-        calls = len(timer) // (args.repeats + 1)
-        callback = sum(timer[-calls:])
+        grove_search()  # warm-up
+        walls, callbacks, calls = [], [], 0
+        for _ in range(args.repeats):
+            timer.clear()
+            t0 = time.perf_counter()
+            grove_search()
+            walls.append(time.perf_counter() - t0)
+            callbacks.append(sum(timer))
+            calls = len(timer)
+        t_grove = statistics.median(walls)
+        # Each search's own share (its wall time and the time inside its callbacks, paired),
+        # the median over the round's searches.
+        shares = [(w - c) / c for w, c in zip(walls, callbacks)]
         row = {
             "round": r, "batch": b, "sims": n,
             "grove_s": t_grove, "grove_sims_per_s": b * n / t_grove,
-            "callback_s": callback, "waves": calls,
-            "overhead_share": (t_grove - callback) / callback,
+            "callback_s": statistics.median(callbacks), "waves": calls,
+            "overhead_share": statistics.median(shares), "shares": shares,
         }
         if mctx_search is not None:
             t_mctx = timed(lambda: mctx_search(emb), args.repeats)
             row |= {"mctx_s": t_mctx, "mctx_sims_per_s": b * n / t_mctx, "grove_over_mctx": t_mctx / t_grove}
         rows.append(row)
         print(json.dumps(row), flush=True)
+    shares = sorted(x for r in rows for x in r["shares"])
+    lo, hi = median_interval(len(shares))
+    below = sum(x < args.share_target for x in shares)
     summary = {
         "grove_sims_per_s": statistics.median(r["grove_sims_per_s"] for r in rows),
-        "overhead_share": statistics.median(r["overhead_share"] for r in rows),
+        "overhead_share": statistics.median(shares),
+        # A distribution-free 95% interval of the median share over every timed search, and the
+        # one-sided sign test of "the median share is below the target".
+        "overhead_share_ci95": [shares[lo], shares[hi]],
+        "searches": len(shares),
+        "share_target": args.share_target,
+        "searches_below_target": below,
+        "sign_test_p": sign_test_p(below, len(shares)),
     }
     if mctx_search is not None:
         ratios = [r["grove_over_mctx"] for r in rows]

@@ -16,6 +16,7 @@ PRESETS: List[str]
 
 F32 = npt.NDArray[np.float32]
 I64 = npt.NDArray[np.int64]
+I32 = npt.NDArray[np.int32]
 Bool = npt.NDArray[np.bool_]
 PathLike = Union[str, "os.PathLike[str]"]
 #: f(x float32 [L, O] (or [L, S])) -> (priors [L, A], values [L])
@@ -91,6 +92,9 @@ class PlanResult:
     def trees(self) -> int: ...
     @property
     def num_actions(self) -> int: ...
+    def draw_actions(self, temperature: float, seed: int) -> I32:
+        """[B] an action per tree drawn from its root visit counts, p(a) ~ n(a)^(1/temperature)
+        (mctx's muzero_policy); temperature 0: the most visited."""
     def tree(self, t: int) -> Dict[str, Any]:
         """Tree t's row of every field."""
     def __len__(self) -> int: ...

@@ -108,6 +108,32 @@ def test_gumbel_muzero_policy_matches_mctx(case):
     assert np.allclose(out.action_weights[same], np.array(case["gumbel_weights"])[same], atol=2e-4)
 
 
+def test_muzero_policy_draws_its_action_from_the_visits_at_the_temperature():
+    t = Table(cases()[0]["table"])
+    b = 2048
+    roots = [k % 4 for k in range(b)]
+    kw = dict(params=None, root=t.root(roots), recurrent_fn=t.recurrent_fn, num_simulations=16,
+              dirichlet_fraction=0.0)
+    greedy = grove.muzero_policy(rng_key=1, temperature=0.0, **kw)
+    counts = greedy.search_tree.summary().visit_counts
+    # Weights are the visit probabilities; temperature 0 takes the most visited (first of ties).
+    assert np.array_equal(greedy.action_weights, (counts / counts.sum(1, keepdims=True)).astype(np.float32))
+    assert np.array_equal(greedy.action, counts.argmax(1))
+    for temperature in (1.0, 0.5):
+        drawn = grove.muzero_policy(rng_key=1, temperature=temperature, **kw).action
+        assert drawn.dtype == np.int32
+        assert (counts[np.arange(b), drawn] > 0).all(), "an unvisited action was drawn"
+        # The frequency of each tree's most visited action against p = n^(1/T) / sum n^(1/T)
+        # (the searches are the same: no noise), within four standard errors.
+        w = counts.astype(np.float64) ** (1.0 / temperature)
+        p = (w / w.sum(1, keepdims=True))[np.arange(b), counts.argmax(1)]
+        hits = (drawn == counts.argmax(1)).mean()
+        assert abs(hits - p.mean()) <= 4 * np.sqrt((p * (1 - p)).sum()) / b, (temperature, hits, p.mean())
+    result = grove.Planner("cartpole", trees=2, simulations=4).plan(np.zeros((2, 4), np.float32))
+    with pytest.raises(ValueError, match="temperature"):
+        result.draw_actions(-1.0, 0)
+
+
 def test_search_tree_is_mctx_layout():
     case = cases()[0]
     t = Table(case["table"])

@@ -993,7 +993,11 @@ fn overlapped_waves(
 /// every tree of a group, in ranges of `per` trees (a few gamma draws per root edge: worth the
 /// pool at large B).
 fn begin_group(trees: Trees, stats: StatsChunk, cfg: &SearchConfig, per: usize) {
-    let parts = trees.chunks(per).into_iter().zip(stats.chunks(per)).collect();
+    let parts = trees
+        .chunks(per)
+        .into_iter()
+        .zip(stats.chunks(per))
+        .collect();
     each_part(parts, |_, (mut trees, mut st): (Trees, StatsChunk)| {
         for t in 0..trees.len() {
             search::begin_search(&mut trees.tree(t), &mut st.tree_mut(t), cfg);

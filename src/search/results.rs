@@ -469,7 +469,10 @@ mod tests {
                 let p = w[k] / sum;
                 // Four standard errors of a frequency over b draws.
                 let tol = 4.0 * (p * (1.0 - p) / b as f64).sqrt();
-                assert!((f - p).abs() <= tol, "T {temperature}, action {k}: {f} against {p}");
+                assert!(
+                    (f - p).abs() <= tol,
+                    "T {temperature}, action {k}: {f} against {p}"
+                );
                 if row[k] == 0 {
                     assert_eq!(f, 0.0, "an unvisited action was drawn");
                 }

@@ -12,19 +12,14 @@ Needs numpy and jax.
 import argparse
 import json
 import statistics
-import time
+import timeit
 
 import numpy as np
 
 
 def median_time(f, repeats):
-    f()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    f()  # warm-up (jit)
+    return statistics.median(timeit.repeat(f, number=1, repeat=repeats))
 
 
 def main():

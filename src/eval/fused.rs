@@ -253,20 +253,22 @@ fn chunk_forward(
     s.h2.resize(r * h, 0.0);
     s.out.resize(r * (a + 1), 0.0);
     let par = gemm::Parallelism::None;
-    dense_act(
+    dense(
         &mut s.h1,
         MatRef::row_major(x, r, o),
         MatRef::row_major(&w.w1t, o, h),
         &w.b1,
-        shape.activation,
+        par,
     );
-    dense_act(
+    activate(shape.activation, &mut s.h1);
+    dense(
         &mut s.h2,
         MatRef::row_major(&s.h1, r, h),
         MatRef::row_major(&w.w2t, h, h),
         &w.b2,
-        shape.activation,
+        par,
     );
+    activate(shape.activation, &mut s.h2);
     dense(
         &mut s.out,
         MatRef::row_major(&s.h2, r, h),
@@ -325,25 +327,6 @@ pub(super) fn dense(
         row.copy_from_slice(b);
     }
     matmul(y, x, w, true, par);
-}
-
-/// `y [R, n] = act(x [R, k] w + b)`: [`dense`] with the activation, where the bias is added in
-/// the activation's pass over each row (one write of `y` fewer than prefilling it with the bias).
-/// The same bits as `dense` then [`activate`]: `gemm` adds its product to the prefilled bias in
-/// one rounding (`b + p`), here the bias is added to the product in one (`p + b`).
-fn dense_act(y: &mut [f32], x: MatRef<'_>, w: MatRef<'_>, b: &[f32], act: Activation) {
-    let n = b.len();
-    if x.rows == 1 && w.cs == 1 && w.rs == n {
-        chain_matmul(y, x, w.data, n, Init::Chain(b));
-        return activate(act, &mut y[..n]);
-    }
-    matmul(y, x, w, false, gemm::Parallelism::None);
-    for row in y[..x.rows * n].chunks_exact_mut(n) {
-        for (v, &bias) in row.iter_mut().zip(b) {
-            *v += bias;
-        }
-        activate(act, row);
-    }
 }
 
 /// `dst [m, n] (+)= lhs [m, k] rhs [k, n]`, dst row-major: `+=` with `accumulate`, `=` without.
@@ -497,7 +480,27 @@ pub fn exp_nonpositive(x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use super::exp_nonpositive;
+    use super::{Activation, activate, exp_nonpositive};
+
+    /// The vectorized ReLU (one `max(0, x)` per 8 lanes where the CPU has AVX2) is the scalar
+    /// form bit for bit: NaN kept, the sign of a zero kept, every lane and the remainder.
+    #[test]
+    fn relu_is_the_scalar_select_bit_for_bit() {
+        let v: Vec<f32> = (0..37)
+            .map(|i| match i % 7 {
+                0 => f32::NAN,
+                1 => -0.0,
+                2 => 0.0,
+                3 => f32::NEG_INFINITY,
+                _ => (i as f32 - 18.0) * 0.37,
+            })
+            .collect();
+        let mut got = v.clone();
+        activate(Activation::Relu, &mut got);
+        let want: Vec<f32> = v.iter().map(|&x| if x < 0.0 { 0.0 } else { x }).collect();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want));
+    }
 
     #[test]
     fn exp_matches_std_over_its_range() {

@@ -1144,13 +1144,9 @@ macro_rules! plan_result_methods {
                 temperature: f64,
                 seed: u64,
             ) -> PyResult<Bound<'py, PyAny>> {
-                if !(temperature >= 0.0 && temperature.is_finite()) {
-                    return Err(PyValueError::new_err(format!(
-                        "temperature must be a finite number >= 0, got {temperature}"
-                    )));
-                }
                 let drawn =
-                    grove::search::draw_by_visits(&self.r.visits, self.r.actions, temperature, seed);
+                    grove::search::draw_by_visits(&self.r.visits, self.r.actions, temperature, seed)
+                        .py_err()?;
                 let out: Vec<i32> = drawn.into_iter().map(|k| k as i32).collect();
                 Ok(vec1(py, out))
             }

@@ -1171,9 +1171,10 @@ fn expand_tree(tree: &mut Trees, st: &mut StatsChunk, sl: &mut Slots, t: usize) 
 }
 
 /// A model's part of a wave: gathers the expanding leaves' parents and actions, makes the one
-/// `recurrent` call, checks it (nothing is stored when a row is bad) and scatters the transitions
-/// and evaluations into the trees' slots (the discount times gamma; priors from logits; a
-/// terminal's value 0; the mask where the model gives one, else all legal). With chance nodes
+/// `recurrent` call, checks it (nothing is stored when a row is bad) and marks each slot's row of
+/// its outputs, which [`scatter_range`] copies into the slots in the next backup pass (the
+/// discount times gamma; priors from logits; a terminal's value 0; the mask where the model gives
+/// one, else all legal). With chance nodes
 /// (`ctx.stochastic`) the leaves below decision nodes make one `afterstate` call (discount 1, the
 /// outcome distribution as priors, checked to be one) and those below chance nodes the
 /// `recurrent` call.
@@ -1267,7 +1268,7 @@ fn expand_group(
 
 /// The last model call's rows into the slots of one range (those with an `eval_index`): the
 /// transition (the discount times gamma, an afterstate's as given; a terminal's value 0), the
-/// priors or logits (`from_logits`: made probabilities in [`backup_range`]) and the mask (all
+/// priors or logits (`from_logits`: made probabilities in [`backup_tree`]) and the mask (all
 /// legal where the model gives none).
 fn scatter_range(sl: &mut Slots, ctx: &WaveCtx) {
     let (a, s, ev) = (ctx.a, ctx.s, sl.eval);

@@ -90,8 +90,8 @@ pub struct MuZeroModel {
     device: Device,
     /// The fused forwards of g and f, packed on first use and again when the weights change.
     fused: Option<(FusedForward, FusedForward)>,
-    /// `[L, E + A]` g's input and `[L, E]` its embedding pre-activations, kept between waves.
-    scratch: (Vec<f32>, Vec<f32>),
+    /// `[L, E + A]` g's input (the parent's embedding and the action one-hot), kept between waves.
+    input: Vec<f32>,
 }
 
 impl MuZeroModel {
@@ -141,7 +141,7 @@ impl MuZeroModel {
             prediction: Mlp::new(net(e, a), rng::mix64(seed ^ 0xf2))?,
             device,
             fused: None,
-            scratch: (Vec::new(), Vec::new()),
+            input: Vec::new(),
         })
     }
 
@@ -369,23 +369,23 @@ impl Model for MuZeroModel {
         self.check_states(states, l)?;
         check_below(actions, a, "MuZero action", "A")?;
         let discount = self.shape.discount;
-        let mut scratch = std::mem::take(&mut self.scratch);
-        let (input, pre) = (&mut scratch.0, &mut scratch.1);
+        let mut input = std::mem::take(&mut self.input);
         input.clear();
         input.resize(l * (e + a), 0.0);
         for (i, row) in input.chunks_exact_mut(e + a).enumerate() {
             row[..e].copy_from_slice(&states[i * e..(i + 1) * e]);
             row[e + actions[i] as usize] = 1.0;
         }
-        pre.resize(l * e, 0.0);
         let (dynamics, predict) = self.fused()?;
-        let done = dynamics.forward_raw(input, pre, out.rewards).and_then(|_| {
-            // The embedding's tanh, vectorized (libm's scalar tanhf was 3% of a search at h = 256).
-            out.next.copy_from_slice(pre);
-            crate::eval::fused::activate(Activation::Tanh, out.next);
-            predict.forward(out.next, out.priors, out.values)
-        });
-        self.scratch = scratch;
+        // g's E heads go straight into the next states, then their tanh in place (vectorized:
+        // libm's scalar tanhf was 3% of a search at h = 256).
+        let done = dynamics
+            .forward_raw(&input, out.next, out.rewards)
+            .and_then(|_| {
+                crate::eval::fused::activate(Activation::Tanh, out.next);
+                predict.forward(out.next, out.priors, out.values)
+            });
+        self.input = input;
         done?;
         out.discounts.fill(discount);
         out.legal.fill(true);

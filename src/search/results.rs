@@ -408,17 +408,28 @@ pub fn policy_target(visits: &[u32], tau: f32, out: &mut [f32]) {
 /// `p(a) = n(a)^(1/T) / sum_b n(b)^(1/T)`, its softmax of `log n / T`): `visits` `[B, A]`, one
 /// uniform draw per tree t (53 bits of `rng::bits(seed, t, 0)`) against the row's cumulative sums
 /// (an unvisited action is never drawn). `temperature` 0: the most visited action, the first of
-/// ties. A row without visits gives action 0. Returns `[B]`.
-pub fn draw_by_visits(visits: &[u32], a: usize, temperature: f64, seed: u64) -> Vec<u32> {
+/// ties ([`most_visited`]). A row without visits gives action 0. Returns `[B]`; a temperature
+/// that is negative or not finite is an error.
+pub fn draw_by_visits(
+    visits: &[u32],
+    a: usize,
+    temperature: f64,
+    seed: u64,
+) -> crate::error::Result<Vec<u32>> {
+    if !(temperature >= 0.0 && temperature.is_finite()) {
+        return Err(crate::error::Error::config(format!(
+            "temperature must be a finite number >= 0, got {temperature}"
+        )));
+    }
     let a = a.max(1);
     let mut cum = vec![0.0f64; a];
-    visits
+    Ok(visits
         .chunks_exact(a)
         .enumerate()
         .map(|(t, row)| {
             let max = row.iter().copied().max().unwrap_or(0);
-            if temperature <= 0.0 || max == 0 {
-                return row.iter().position(|&n| n == max).unwrap_or(0) as u32;
+            if temperature == 0.0 || max == 0 {
+                return most_visited(row, TieBreak::Lowest, seed, 0, 0);
             }
             let mut total = 0.0f64;
             for (c, &n) in cum.iter_mut().zip(row) {
@@ -433,7 +444,7 @@ pub fn draw_by_visits(visits: &[u32], a: usize, temperature: f64, seed: u64) -> 
             let u = (rng::bits(seed, t as u64, 0) >> 11) as f64 / (1u64 << 53) as f64 * total;
             cum.iter().position(|&c| c > u).unwrap_or(a - 1) as u32
         })
-        .collect()
+        .collect())
 }
 
 /// Shannon entropy in nats, `-sum p ln p`.
@@ -452,7 +463,7 @@ mod tests {
     fn frequencies(row: &[u32], temperature: f64, b: usize) -> Vec<f64> {
         let visits: Vec<u32> = (0..b).flat_map(|_| row.iter().copied()).collect();
         let mut f = vec![0.0; row.len()];
-        for k in draw_by_visits(&visits, row.len(), temperature, 11) {
+        for k in draw_by_visits(&visits, row.len(), temperature, 11).unwrap() {
             f[k as usize] += 1.0 / b as f64;
         }
         f
@@ -483,7 +494,14 @@ mod tests {
     #[test]
     fn temperature_zero_takes_the_first_most_visited_and_no_visits_give_action_0() {
         let visits = [2, 5, 5, 1, /* */ 0, 0, 0, 0, /* */ 0, 0, 0, 9];
-        assert_eq!(draw_by_visits(&visits, 4, 0.0, 3), vec![1, 0, 3]);
-        assert_eq!(draw_by_visits(&visits, 4, 1.0, 3)[1..], [0, 3]);
+        assert_eq!(draw_by_visits(&visits, 4, 0.0, 3).unwrap(), vec![1, 0, 3]);
+        assert_eq!(draw_by_visits(&visits, 4, 1.0, 3).unwrap()[1..], [0, 3]);
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let err = draw_by_visits(&visits, 4, bad, 3).unwrap_err().to_string();
+            assert!(
+                err.contains("temperature must be a finite number >= 0"),
+                "{err}"
+            );
+        }
     }
 }

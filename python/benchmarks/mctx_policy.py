@@ -18,7 +18,9 @@ one-sided sign test against --share-target).
 
 glibc's per-thread heap trimming can make a NumPy callback fault its temporaries in afresh on
 every call (twice its time here, in a plain NumPy loop as well as under grove, depending on the
-heap's layout); `MALLOC_TOP_PAD_=16777216` keeps the callback's time steady. Needs jax and mctx (pip install jax mctx) for the mctx side; without them only grove runs.
+heap's layout); `MALLOC_TOP_PAD_=16777216` keeps the callback's time steady.
+
+Needs jax and mctx (pip install jax mctx) for the mctx side; without them only grove runs.
 """
 
 import argparse

@@ -6,7 +6,7 @@ use crate::report::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Vis
 use crate::report::read_csv;
 use crate::search::{Simulations, Temperature};
 use crate::sweep::Sims;
-use crate::train::{Budget, CostBudget, Summary, TrainConfig};
+use crate::train::{Budget, CostBudget, Counts, Summary, TrainConfig};
 use serde::Deserialize;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -110,23 +110,33 @@ pub struct Charges {
     pub env_steps: f64,
     /// Simulations of the episode's last decision.
     pub last_decision_sims: f64,
+    /// Episodes begun when the row was written: B = 1, the row's index + 2 (the row's episode
+    /// and the next one, begun as the row's ended).
+    pub episodes: f64,
 }
 
 impl Charges {
     /// The charge at the row under cost model `c`.
     pub fn charge(&self, c: &CostBudget) -> f64 {
-        c.charge(self.simulations, self.train_steps, self.env_steps)
+        c.charge(&Counts {
+            simulations: self.simulations,
+            train_steps: self.train_steps,
+            env_steps: self.env_steps,
+            episodes: self.episodes,
+        })
     }
 
     /// The charge when the episode's last decision began, where the run checked its budget
     /// before that decision: this row's counters less the last decision's simulation and
-    /// environment step (one actor), with the training steps of the row before (`prev_train`).
+    /// environment step (one actor) and the next episode (not begun yet), with the training
+    /// steps of the row before (`prev_train`).
     pub fn charge_before_last_decision(&self, c: &CostBudget, prev_train: f64) -> f64 {
-        c.charge(
-            self.simulations - self.last_decision_sims,
-            prev_train,
-            self.env_steps - 1.0,
-        )
+        c.charge(&Counts {
+            simulations: self.simulations - self.last_decision_sims,
+            train_steps: prev_train,
+            env_steps: self.env_steps - 1.0,
+            episodes: self.episodes - 1.0,
+        })
     }
 }
 
@@ -166,15 +176,12 @@ pub fn check_truncatable(cfg: &TrainConfig, c: &CostBudget) -> Result<()> {
             cfg.actors, cfg.train_every
         )));
     }
-    // The charge of every prefix under `c` is at least its charge under `own` scaled: `c` must
-    // charge no less for anything, and `own` must reach `c`'s budget.
-    let covers = c.simulation == own.simulation
-        && c.train_step >= own.train_step
-        && c.env_step >= own.env_step
-        && c.cost <= own.cost;
+    // The charge of every prefix under `c` is at least its charge under `own`: `c` must charge
+    // no less for anything, and `own` must reach `c`'s budget.
+    let covers = c.charges_at_least(&own) && c.cost <= own.cost;
     if !covers {
         return Err(Error::config(format!(
-            "the run's budget {own} does not cover the cost model {c}: the run must charge a simulation as much, training and environment steps no more, and have at least that cost"
+            "the run's budget {own} does not cover the cost model {c}: the run must charge a simulation as much, training and environment steps, decisions and episodes no more, and have at least that cost"
         )));
     }
     Ok(())
@@ -194,13 +201,15 @@ pub fn read_charges(dir: &Path) -> Result<Vec<Charges>> {
     let mut cum = 0.0;
     Ok(rows
         .iter()
-        .map(|r| {
+        .enumerate()
+        .map(|(k, r)| {
             cum += num(r, sims);
             Charges {
                 simulations: cum,
                 train_steps: num(r, train),
                 env_steps: num(r, env),
                 last_decision_sims: num(r, last),
+                episodes: (k + 2) as f64,
             }
         })
         .collect())

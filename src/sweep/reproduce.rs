@@ -40,6 +40,72 @@ pub struct Experiment {
     /// The declared comparisons (`[[comparison]]` tables).
     #[serde(rename = "comparison", default)]
     pub comparisons: Vec<Comparison>,
+    /// The primary questions (`[[primary]]` tables), each tested once, confirmatory.
+    #[serde(rename = "primary", default, skip_serializing_if = "Vec::is_empty")]
+    pub primaries: Vec<Primary>,
+}
+
+/// A primary question: does an interior n_MCTS beat both ends of the grid? The interior arm m is
+/// chosen on one set of runs (`select`: the best interior mean there) and tested on another
+/// (`test`: fresh seeds of the ends and of m), so the choice costs the test nothing. The test is
+/// the intersection-union test (`report::stats::interior_iut`): m beats the left end and the
+/// right end, each by a one-sided Welch test at alpha; p = the larger of the two p-values.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Primary {
+    /// The question, in words (with the thesis's figure).
+    pub question: String,
+    /// The arms that choose m: an arm name with `{n}` for n_MCTS (`cm-cartpole/chapter4/{n}/thesis`).
+    pub select: String,
+    /// The arms that test it: an arm name with `{n}` (`pq-cartpole/chapter4/{n}`).
+    pub test: String,
+    /// The n_MCTS grid, ascending: its first and last entries are the ends.
+    pub grid: Vec<u32>,
+    /// The interior n that `select`'s arms chose when this was declared (the report checks it).
+    pub interior: u32,
+    /// The test's level (0.05).
+    pub alpha: f64,
+    /// The budget's kind and prices, in words, for the report (e.g. the thesis-like cost model).
+    pub budget: String,
+}
+
+impl Primary {
+    /// The arm `template` names at n_MCTS `n`.
+    pub fn arm(template: &str, n: u32) -> String {
+        template.replace("{n}", &n.to_string())
+    }
+
+    /// The grid's ends, or an error naming what is wrong with the declaration.
+    fn check(&self, arms: &[String]) -> std::result::Result<(), String> {
+        let ascending = self.grid.windows(2).all(|w| w[0] < w[1]);
+        if self.grid.len() < 3 || !ascending {
+            return Err("`grid` needs at least 3 n_MCTS values, ascending".into());
+        }
+        let interior = &self.grid[1..self.grid.len() - 1];
+        if !interior.contains(&self.interior) {
+            return Err(format!(
+                "`interior` = {} is not an interior entry of the grid {:?}",
+                self.interior, self.grid
+            ));
+        }
+        if !(self.alpha > 0.0 && self.alpha < 0.5) {
+            return Err(format!("`alpha` = {} must lie in (0, 0.5)", self.alpha));
+        }
+        let (first, last) = (self.grid[0], self.grid[self.grid.len() - 1]);
+        let needed = self
+            .grid
+            .iter()
+            .map(|&n| Self::arm(&self.select, n))
+            .chain([first, self.interior, last].map(|n| Self::arm(&self.test, n)));
+        for arm in needed {
+            if !arms.contains(&arm) {
+                return Err(format!(
+                    "names arm `{arm}`, which no group runs (write arms as group/variant/sims[/cost model], with {{n}} for n_MCTS)"
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A group of cells: one sweep folder under the output.
@@ -73,6 +139,24 @@ pub struct Group {
     /// (arms `group/variant/sims/r=<ratio>/x<share>`): does the ranking hold as the budget grows?
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub lengths: Vec<f64>,
+    /// Named cost models at which every cell is also scored (a cost budget only), each as the
+    /// arm `group/variant/sims/<name>`, cut from this run's records by `load::truncate`: full
+    /// price lists (e.g. the thesis-like one with its fixed costs), each charging no less than
+    /// the budget for anything, a simulation the same, and at most its cost.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cost_models: BTreeMap<String, Budget>,
+    /// The group's first seed (0 where not given): its cells run seeds `first_seed ..
+    /// first_seed + seeds`, so a group can add seeds that another group's cells did not use.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub first_seed: u64,
+    /// Seeds per arm of this group (the experiment's `seeds` where not given; `--quick` runs the
+    /// experiment's `quick_seeds`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<u64>,
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 /// What a comparison tests.
@@ -131,7 +215,7 @@ impl Experiment {
         // Every group must make a grid before its arms can be named.
         for g in &e.groups {
             g.spec(&e, false)?.cells()?;
-            g.cost_models()
+            g.scored_models(None)
                 .map_err(|m| Error::config(format!("{origin}: group `{}`: {m}", g.name)))?;
         }
         let arms = e.arms();
@@ -156,6 +240,11 @@ impl Experiment {
                 )));
             }
         }
+        for q in &e.primaries {
+            q.check(&arms).map_err(|m| {
+                Error::config(format!("{origin}: primary question `{}`: {m}", q.question))
+            })?;
+        }
         Ok(e)
     }
 
@@ -169,7 +258,7 @@ impl Experiment {
                 .unwrap_or_default()
             {
                 let key = arm_key(g, &cell);
-                for (suffix, _, _) in g.cost_models().unwrap_or_default() {
+                for (suffix, _) in g.scored_models(None).unwrap_or_default() {
                     let k = arm_name(&g.name, cell.variant, cell.sims, Some(&suffix));
                     if !out.contains(&k) {
                         out.push(k);
@@ -190,19 +279,62 @@ impl Group {
         let (seeds, budget) = if quick {
             (e.quick_seeds, self.budget.scaled(e.quick_scale))
         } else {
-            (e.seeds, self.budget)
+            (self.seeds.unwrap_or(e.seeds), self.budget)
         };
         Ok(SweepSpec {
             command: format!("grove reproduce{}", if quick { " --quick" } else { "" }),
             envs: vec![self.env.clone()],
             sims: self.sims.clone(),
             variants: self.variants.clone(),
-            seeds: (0..seeds).collect(),
+            seeds: (self.first_seed..self.first_seed + seeds).collect(),
             budget,
             threads: 1,
             episode_limit: None,
             overrides: self.overrides.clone(),
         })
+    }
+
+    /// The named cost models (`cost_models`) as `(arm suffix, prices)`, in name order; `--quick`
+    /// scales their cost as the budget's. Errors say which model the budget cannot be cut to.
+    pub fn named_models(&self, quick_scale: Option<f64>) -> std::result::Result<Vec<(String, CostBudget)>, String> {
+        let mut out = vec![];
+        for (name, b) in &self.cost_models {
+            let (Budget::Cost(own), Budget::Cost(c)) = (self.budget, *b) else {
+                return Err(format!(
+                    "cost model `{name}` needs cost budgets, for it and for the group (it is {b}, the group's {})",
+                    self.budget
+                ));
+            };
+            if !(c.charges_at_least(&own) && c.cost <= own.cost) {
+                return Err(format!(
+                    "cost model `{name}` ({c}) cannot be cut from the group's budget ({own}): it must charge a simulation the same, nothing less, and cost at most as much"
+                ));
+            }
+            if name.contains('/') || name.starts_with("r=") || name.is_empty() {
+                return Err(format!(
+                    "cost model name `{name}` must be non-empty, without `/` and not start with `r=` (the ratios' arms)"
+                ));
+            }
+            let c = match quick_scale {
+                Some(k) => CostBudget { cost: c.cost * k, ..c },
+                None => c,
+            };
+            out.push((name.clone(), c));
+        }
+        Ok(out)
+    }
+
+    /// Every cost model the cells are scored under besides their own budget, `(arm suffix,
+    /// prices)`: the ratios' (see [`Group::cost_models`]) and the named ones.
+    fn scored_models(&self, quick: Option<f64>) -> std::result::Result<Vec<(String, CostBudget)>, String> {
+        let mut out = vec![];
+        if let Budget::Cost(own) = self.budget.scaled(quick.unwrap_or(1.0)) {
+            for (suffix, len, r) in self.cost_models()? {
+                out.push((suffix, own.at_ratio(r, own.cost * len)));
+            }
+        }
+        out.extend(self.named_models(quick)?);
+        Ok(out)
     }
 
     /// The cost models the group's cells are scored under besides their own budget: for each
@@ -386,7 +518,9 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
     for g in &e.groups {
         let gdir = out.join(&g.name);
         let spec = g.spec(e, quick)?;
-        let models = g.cost_models().map_err(Error::config)?;
+        let models = g
+            .scored_models(quick.then_some(e.quick_scale))
+            .map_err(Error::config)?;
         for cell in spec.cells()? {
             let dir = super::cell_dir(&gdir, &cell);
             let Some(summary) = load::read_summary(&dir)? else {
@@ -404,11 +538,11 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
                 score_rows(&at, &eps),
                 summary.search_share,
             );
-            let Budget::Cost(own) = cfg.budget else {
+            if !matches!(cfg.budget, Budget::Cost(_)) {
                 continue;
-            };
-            for (suffix, len, r) in &models {
-                let c = own.at_ratio(*r, own.cost * len);
+            }
+            for (suffix, c) in &models {
+                let c = *c;
                 load::check_truncatable(&cfg, &c)?;
                 let k = load::truncate(&charges, &c);
                 let at = load::positions(Budget::Cost(c), &eps[..k], &charges[..k]);

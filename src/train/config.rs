@@ -24,13 +24,21 @@ pub enum Budget {
 }
 
 /// A cost-model budget: every simulation, training step (one minibatch: forward, loss 2-14,
-/// backward, Adam) and real environment step is charged its price, and the run stops at the
-/// first decision where the charge reaches `cost`. Prices are in one unit of the user's choice
-/// (conventionally the simulation's, `simulation = 1`); only their ratios matter. It is the
-/// thesis's wall-clock budget with the machine taken out: a run under it is deterministic, and a
-/// run under a cost model with dearer training (or environment steps) is a prefix of it (see
-/// `sweep::load::truncate`).
-// Serialized as a table; read through `Budget`'s deserializer (`CostBudget::from_pairs`).
+/// backward, Adam), real environment step, decision and episode is charged its price, and the run
+/// stops at the first decision where the charge reaches `cost`. Prices are in one unit of the
+/// user's choice (conventionally the simulation's, `simulation = 1`); only their ratios matter.
+/// It is the thesis's wall-clock budget with the machine taken out: a run under it is
+/// deterministic, and a run under a cost model that charges no less for anything is a prefix of
+/// it (see `sweep::load::truncate`).
+///
+/// `decision` and `episode` are the fixed costs of the thesis's code (docs/results/costmodel/
+/// thesis-ratio.md): per decision a deepcopy of the environment and a root `predict_pi`, per
+/// episode a fresh process that builds the graph, opens a session, restores and saves the
+/// checkpoint. A decision is one actor's search and real step, so decisions are counted as the
+/// real environment steps (`env_step` prices the environment's own step, `decision` the rest);
+/// an episode is charged when it begins (every actor's episode in progress counts).
+// Serialized as a table (the fixed costs only where not 0, so older records read the same);
+// read through `Budget`'s deserializer (`CostBudget::from_pairs`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct CostBudget {
     /// The budget X, in the prices' unit.
@@ -42,12 +50,51 @@ pub struct CostBudget {
     /// c_env: the price of one real environment step (one decision of one actor); 0 where not
     /// given.
     pub env_step: f64,
+    /// c_dec: the fixed price of one decision beside its simulations and its real step; 0 where
+    /// not given.
+    #[serde(skip_serializing_if = "is_zero_price")]
+    pub decision: f64,
+    /// c_ep: the fixed price of one episode, charged when it begins; 0 where not given.
+    #[serde(skip_serializing_if = "is_zero_price")]
+    pub episode: f64,
+}
+
+fn is_zero_price(x: &f64) -> bool {
+    *x == 0.0
+}
+
+/// What a cost model charges for: a run's counters so far (all actors).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Counts {
+    /// Simulations, summed over the trees.
+    pub simulations: f64,
+    /// Training steps (minibatches).
+    pub train_steps: f64,
+    /// Real environment steps (= decisions, one per actor and step).
+    pub env_steps: f64,
+    /// Episodes begun (finished ones and those in progress).
+    pub episodes: f64,
 }
 
 impl CostBudget {
-    /// The charge of `simulations`, `train_steps` and `env_steps` (in the prices' unit).
-    pub fn charge(&self, simulations: f64, train_steps: f64, env_steps: f64) -> f64 {
-        self.simulation * simulations + self.train_step * train_steps + self.env_step * env_steps
+    /// The charge of counts `k` (in the prices' unit):
+    /// `c_sim·sims + c_train·steps + (c_env + c_dec)·env_steps + c_ep·episodes`.
+    pub fn charge(&self, k: &Counts) -> f64 {
+        self.simulation * k.simulations
+            + self.train_step * k.train_steps
+            + (self.env_step + self.decision) * k.env_steps
+            + self.episode * k.episodes
+    }
+
+    /// Whether this cost model charges at least `other`'s price for everything but a simulation,
+    /// and a simulation the same: every run's charge under it is then at least the charge under
+    /// `other`, so a run under `other` with at least this cost contains the run under this one.
+    pub fn charges_at_least(&self, other: &CostBudget) -> bool {
+        self.simulation == other.simulation
+            && self.train_step >= other.train_step
+            && self.env_step >= other.env_step
+            && self.decision >= other.decision
+            && self.episode >= other.episode
     }
 
     /// c_train / c_sim.
@@ -71,10 +118,12 @@ impl CostBudget {
         let valid = positive(self.cost)
             && positive(self.simulation)
             && ok(self.train_step)
-            && ok(self.env_step);
+            && ok(self.env_step)
+            && ok(self.decision)
+            && ok(self.episode);
         if !valid {
             return Err(Error::config(format!(
-                "cost budget {self} is not valid: cost and simulation must be positive, train_step and env_step >= 0 (all finite)"
+                "cost budget {self} is not valid: cost and simulation must be positive, train_step, env_step, decision and episode >= 0 (all finite)"
             )));
         }
         Ok(())
@@ -87,8 +136,8 @@ impl CostBudget {
         CostBudget::parse(&parts.join(",")).map(Budget::Cost)
     }
 
-    /// `cost=X,simulation=..,train_step=..,env_step=..` (any order; `simulation` defaults to 1,
-    /// `env_step` to 0).
+    /// `cost=X,simulation=..,train_step=..,env_step=..,decision=..,episode=..` (any order;
+    /// `simulation` defaults to 1, `env_step`, `decision` and `episode` to 0).
     fn parse(s: &str) -> Result<Self> {
         let bad = |why: String| {
             Error::config(format!(
@@ -96,6 +145,7 @@ impl CostBudget {
             ))
         };
         let (mut cost, mut sim, mut train, mut env) = (None, 1.0, None, 0.0);
+        let (mut decision, mut episode) = (0.0, 0.0);
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let (k, v) = part
                 .split_once('=')
@@ -109,9 +159,11 @@ impl CostBudget {
                 "simulation" => sim = v,
                 "train_step" => train = Some(v),
                 "env_step" => env = v,
+                "decision" => decision = v,
+                "episode" => episode = v,
                 other => {
                     return Err(bad(format!(
-                        "unknown key `{other}`; the keys are cost, simulation, train_step, env_step"
+                        "unknown key `{other}`; the keys are cost, simulation, train_step, env_step, decision, episode"
                     )));
                 }
             }
@@ -121,6 +173,8 @@ impl CostBudget {
             simulation: sim,
             train_step: train.ok_or_else(|| bad("no `train_step`".into()))?,
             env_step: env,
+            decision,
+            episode,
         };
         b.check()?;
         Ok(b)
@@ -133,7 +187,15 @@ impl fmt::Display for CostBudget {
             f,
             "cost={},simulation={},train_step={},env_step={}",
             self.cost, self.simulation, self.train_step, self.env_step
-        )
+        )?;
+        // The fixed costs only where charged, so a budget without them prints as before.
+        if self.decision != 0.0 {
+            write!(f, ",decision={}", self.decision)?;
+        }
+        if self.episode != 0.0 {
+            write!(f, ",episode={}", self.episode)?;
+        }
+        Ok(())
     }
 }
 

@@ -19,7 +19,7 @@ mod overrides;
 mod records;
 pub mod replay;
 
-pub use config::{Budget, CostBudget, NetConfig, TrainConfig, TrainerKind, ValueTarget};
+pub use config::{Budget, CostBudget, Counts, NetConfig, TrainConfig, TrainerKind, ValueTarget};
 pub use evaluate::evaluate;
 pub use names::describe_sims;
 pub use overrides::{ConfigDoc, Overrides};
@@ -621,13 +621,15 @@ impl Trainer {
         }
     }
 
-    /// The charge of the run so far under cost model `c`.
+    /// The charge of the run so far under cost model `c` (the episodes begun are the ids handed
+    /// out: finished episodes and every actor's episode in progress).
     fn charged(&self, c: &CostBudget) -> f64 {
-        c.charge(
-            self.simulations as f64,
-            self.train_steps as f64,
-            self.env_steps as f64,
-        )
+        c.charge(&Counts {
+            simulations: self.simulations as f64,
+            train_steps: self.train_steps as f64,
+            env_steps: self.env_steps as f64,
+            episodes: self.next_episode_id as f64,
+        })
     }
 
     /// The run's time split at `elapsed` seconds (all sessions).

@@ -75,7 +75,10 @@ fn cost_budgets_parse_from_flags_and_tables_and_say_what_is_wrong() {
         ("cost=100,train_step=x", "`x` is not a number"),
         ("cost=100,train_step=1,simulation=0", "must be positive"),
         ("cost=100,train_step=1,episode=-5", "episode >= 0"),
-        ("cost=100,train_step=1,decision=nan", "decision and episode >= 0"),
+        (
+            "cost=100,train_step=1,decision=nan",
+            "decision and episode >= 0",
+        ),
     ] {
         let e = bad.parse::<Budget>().unwrap_err().to_string();
         assert!(e.contains(says), "{bad}: {e}");
@@ -145,7 +148,11 @@ fn a_cost_budget_stops_at_its_charge_and_a_dearer_run_is_the_cut_of_a_cheaper_on
             short_rows.len(),
             "{name}: the cut keeps as many rows as the real run wrote"
         );
-        assert_eq!(&long_rows[..k], &short_rows[..], "{name}: and the same rows");
+        assert_eq!(
+            &long_rows[..k],
+            &short_rows[..],
+            "{name}: and the same rows"
+        );
         // The real run's recorded charge: below the budget before its last decision, and the
         // recorded `cost` column is the charge under its own prices.
         let short_charges = load::read_charges(&short_dir).unwrap();

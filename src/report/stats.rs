@@ -425,49 +425,141 @@ pub fn bootstrap_best(arms: &[&[f64]], resamples: usize, seed: u64) -> Option<(u
     Some((argmax(&observed), picks))
 }
 
-/// A test that some interior arm of an ordered grid beats both ends, corrected for choosing
-/// the best interior arm. `arms` `[K]` (K >= 3) ordered along the grid (n_MCTS ascending). With
-/// `d_i = min(mean_i - mean_0, mean_i - mean_{K-1})` for interior i, the statistic is
-/// `T = max_i d_i`; H0: every `d_i <= 0` (no interior arm beats both ends). The null
-/// distribution is the single-step max-type bootstrap of Romano & Wolf (2005): each resample
-/// draws every arm's seeds with replacement and takes `max_i (d*_i - d_i)`, so the p-value
-/// `(1 + #{max_i (d*_i - d_i) >= T}) / (1 + resamples)` holds the family-wise level over the
-/// interior arms at the least favourable null (all d_i = 0). Returns (T, the interior arm that
-/// attains it, p); `None` for fewer than 3 arms or an empty arm.
-pub fn interior_optimum(arms: &[&[f64]], resamples: usize, seed: u64) -> Option<(f64, usize, f64)> {
+/// One-sided Welch test of `mean(a) > mean(b)`: `p = P(T_df > t)` with the Welch statistic and
+/// df of [`welch`]; the one-sided `(1 - alpha)` lower confidence bound of `mean(a) - mean(b)` is
+/// `diff - t_{1-alpha, df} se`. With zero variance in both arms p is 0 (a > b), 1 otherwise, and
+/// the bound is diff. NaN p and bound if an arm has fewer than 2 values.
+pub fn welch_greater(a: &[f64], b: &[f64], alpha: f64) -> (f64, f64) {
+    match welch_parts(a, b) {
+        None => (f64::NAN, f64::NAN),
+        Some((diff, 0.0, _)) => (if diff > 0.0 { 0.0 } else { 1.0 }, diff),
+        Some((diff, se, df)) => (t_sf(diff / se, df), diff - t_quantile(1.0 - alpha, df) * se),
+    }
+}
+
+/// The interior-optimum test of an ordered grid: does some interior arm beat both ends?
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InteriorTest {
+    /// The interior arm tested (index into the grid): the one whose two one-sided tests give
+    /// the smallest p.
+    pub arm: usize,
+    /// Its lead over both ends, `min(mean_m - mean_first, mean_m - mean_last)`.
+    pub lead: f64,
+    /// One-sided Welch p of `mean_m > mean_first`.
+    pub p_first: f64,
+    /// One-sided Welch p of `mean_m > mean_last`.
+    pub p_last: f64,
+    /// The one-sided 95% lower bound of the lead: the smaller of the two differences' bounds
+    /// (the intersection-union test's dual interval, Berger & Hsu 1996).
+    pub lower95: f64,
+    /// The test's p-value: `min(1, (K - 2) max(p_first, p_last))`.
+    pub p: f64,
+}
+
+/// The intersection-union test (Berger 1982) that an interior arm beats both ends of an ordered
+/// grid, `arms` `[K]` (K >= 3, n_MCTS ascending). For interior arm m, H0_m: `mu_m <= mu_first`
+/// or `mu_m <= mu_last`, rejected when both one-sided Welch tests reject: `p_m = max(p_first,
+/// p_last)`, exact at level alpha at the least favourable null (one difference at 0, the other
+/// large) with no multiplicity cost. With more than one interior arm the choice of m is paid by
+/// Bonferroni over the K - 2 interior arms: `p = min(1, (K - 2) min_m p_m)`, which holds the level
+/// whatever the other arms' means (for K = 3 it is the plain IUT; a primary question whose m was
+/// chosen on other runs passes just the ends and m). `None` for fewer than 3 arms or an arm with
+/// fewer than 2 values.
+///
+/// It replaces a max-type bootstrap centred on min(d_first, d_last), which took "every d = 0" for
+/// the least favourable null; it is not (one difference at 0, the other large is), and that test's
+/// size under such a null was 0.14 at a nominal 0.05 (measured in this module's tests).
+pub fn interior_iut(arms: &[&[f64]]) -> Option<InteriorTest> {
     let k = arms.len();
-    if k < 3 || arms.iter().any(|a| a.is_empty()) || resamples == 0 {
+    if k < 3 || arms.iter().any(|a| a.len() < 2) {
         return None;
     }
-    let d = |m: &[f64]| -> Vec<f64> {
-        (1..k - 1)
-            .map(|i| (m[i] - m[0]).min(m[i] - m[k - 1]))
-            .collect()
-    };
-    let observed = d(&arms.iter().map(|a| mean(a)).collect::<Vec<_>>());
-    let (best, t) = observed
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::NEG_INFINITY),
-            |acc, (i, &x)| if x > acc.1 { (i, x) } else { acc },
-        );
-    let exceed = (0..resamples)
-        .filter(|&r| {
-            let m: Vec<f64> = arms
-                .iter()
-                .enumerate()
-                .map(|(j, a)| resample_mean(a, seed, j as u64, r))
-                .collect();
-            let stat = d(&m)
-                .iter()
-                .zip(&observed)
-                .map(|(x, o)| x - o)
-                .fold(f64::NEG_INFINITY, f64::max);
-            stat >= t
-        })
-        .count();
-    Some((t, best + 1, (1 + exceed) as f64 / (1 + resamples) as f64))
+    let (first, last) = (arms[0], arms[k - 1]);
+    let mut best: Option<InteriorTest> = None;
+    for (m, arm) in arms.iter().enumerate().take(k - 1).skip(1) {
+        let (p_first, lo_first) = welch_greater(arm, first, 0.05);
+        let (p_last, lo_last) = welch_greater(arm, last, 0.05);
+        let t = InteriorTest {
+            arm: m,
+            lead: (mean(arm) - mean(first)).min(mean(arm) - mean(last)),
+            p_first,
+            p_last,
+            lower95: lo_first.min(lo_last),
+            p: p_first.max(p_last),
+        };
+        if best.is_none_or(|b| t.p < b.p || (t.p == b.p && t.lead > b.lead)) {
+            best = Some(t);
+        }
+    }
+    best.map(|b| InteriorTest {
+        p: ((k - 2) as f64 * b.p).min(1.0),
+        ..b
+    })
+}
+
+/// The power of [`interior_iut`] at level alpha by simulation: `sims` experiments with normal
+/// arms of standard deviations `sds` `[K]` and sizes `ns` `[K]`, every mean 0 except arm
+/// `planted`'s, `lead` (so the lead over both ends is `lead`); the share that rejects. Common
+/// random numbers (`seed`): the same draws for every lead, so the power is monotone in it.
+pub fn interior_power(
+    sds: &[f64],
+    ns: &[usize],
+    planted: usize,
+    lead: f64,
+    alpha: f64,
+    sims: usize,
+    seed: u64,
+) -> f64 {
+    if sds.len() != ns.len() || sds.len() < 3 || sims == 0 {
+        return f64::NAN;
+    }
+    let mut hits = 0usize;
+    let mut arms: Vec<Vec<f64>> = ns.iter().map(|&n| vec![0.0; n]).collect();
+    for r in 0..sims {
+        for (j, arm) in arms.iter_mut().enumerate() {
+            let mut g = rng::Stream::new(seed ^ (r as u64).wrapping_mul(0x9e37_79b9), j as u64);
+            let mu = if j == planted { lead } else { 0.0 };
+            for x in arm.iter_mut() {
+                *x = mu + sds[j] * g.normal();
+            }
+        }
+        let refs: Vec<&[f64]> = arms.iter().map(Vec::as_slice).collect();
+        if interior_iut(&refs).is_some_and(|t| t.p <= alpha) {
+            hits += 1;
+        }
+    }
+    hits as f64 / sims as f64
+}
+
+/// The smallest lead of arm `planted` over both ends that [`interior_iut`] detects with
+/// probability `power` at level alpha (see [`interior_power`] for the simulation), to 1% of the
+/// largest sd: bisection over common random numbers. NaN if the inputs are not valid.
+pub fn detectable_lead(
+    sds: &[f64],
+    ns: &[usize],
+    planted: usize,
+    alpha: f64,
+    power: f64,
+    sims: usize,
+    seed: u64,
+) -> f64 {
+    let scale = sds.iter().copied().fold(0.0, f64::max);
+    if !(scale.is_finite() && scale > 0.0 && power > 0.0 && power < 1.0) {
+        return f64::NAN;
+    }
+    let ok = |lead: f64| interior_power(sds, ns, planted, lead, alpha, sims, seed) >= power;
+    let (mut lo, mut hi) = (0.0, scale);
+    while !ok(hi) {
+        (lo, hi) = (hi, hi * 2.0);
+        if hi > 1e6 * scale {
+            return f64::NAN;
+        }
+    }
+    while hi - lo > 0.01 * scale {
+        let mid = 0.5 * (lo + hi);
+        if ok(mid) { hi = mid } else { lo = mid }
+    }
+    hi
 }
 
 /// `candidate` against the best of `arms` chosen by mean, with the choice made inside every
@@ -555,6 +647,53 @@ pub fn n_per_arm(effect_d: f64, alpha: f64, power: f64) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// The superseded interior test (anti-conservative; kept here to measure its size beside
+    /// [`interior_iut`]'s): a test that some interior arm of an ordered grid beats both ends,
+    /// corrected for choosing the best interior arm. `arms` `[K]` (K >= 3) ordered along the grid (n_MCTS ascending). With
+    /// `d_i = min(mean_i - mean_0, mean_i - mean_{K-1})` for interior i, the statistic is
+    /// `T = max_i d_i`; H0: every `d_i <= 0` (no interior arm beats both ends). The null
+    /// distribution is the single-step max-type bootstrap of Romano & Wolf (2005): each resample
+    /// draws every arm's seeds with replacement and takes `max_i (d*_i - d_i)`, so the p-value
+    /// `(1 + #{max_i (d*_i - d_i) >= T}) / (1 + resamples)` holds the family-wise level over the
+    /// interior arms at the least favourable null (all d_i = 0). Returns (T, the interior arm that
+    /// attains it, p); `None` for fewer than 3 arms or an empty arm.
+    fn interior_optimum(arms: &[&[f64]], resamples: usize, seed: u64) -> Option<(f64, usize, f64)> {
+        let k = arms.len();
+        if k < 3 || arms.iter().any(|a| a.is_empty()) || resamples == 0 {
+            return None;
+        }
+        let d = |m: &[f64]| -> Vec<f64> {
+            (1..k - 1)
+                .map(|i| (m[i] - m[0]).min(m[i] - m[k - 1]))
+                .collect()
+        };
+        let observed = d(&arms.iter().map(|a| mean(a)).collect::<Vec<_>>());
+        let (best, t) = observed
+            .iter()
+            .enumerate()
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |acc, (i, &x)| if x > acc.1 { (i, x) } else { acc },
+            );
+        let exceed = (0..resamples)
+            .filter(|&r| {
+                let m: Vec<f64> = arms
+                    .iter()
+                    .enumerate()
+                    .map(|(j, a)| resample_mean(a, seed, j as u64, r))
+                    .collect();
+                let stat = d(&m)
+                    .iter()
+                    .zip(&observed)
+                    .map(|(x, o)| x - o)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                stat >= t
+            })
+            .count();
+        Some((t, best + 1, (1 + exceed) as f64 / (1 + resamples) as f64))
+    }
 
     #[test]
     fn interior_optimum_finds_a_clear_peak_and_not_a_slope() {
@@ -598,7 +737,121 @@ mod tests {
         let (_, (lo, hi), _) = against_best(&b, &[&b], 1000, 3).unwrap();
         assert!(lo <= 0.0 && hi >= 0.0);
     }
-    use super::*;
+
+    /// CartPole at c_train / c_sim = 22 (docs/results/costmodel, cm-cartpole, 10 seeds per arm):
+    /// the arms' means and sds along the grid n = 2, 4, 8, 16, 32, 64.
+    const CP22_MEANS: [f64; 6] = [93.33, 130.75, 125.05, 99.00, 108.27, 97.02];
+    const CP22_SDS: [f64; 6] = [66.59, 44.62, 44.82, 7.74, 34.21, 5.18];
+
+    /// `sims` experiments of normal arms (`means`, `sds`, `n` seeds each); the share that `test`
+    /// rejects at 0.05.
+    fn rejection_rate(
+        means: &[f64],
+        sds: &[f64],
+        n: usize,
+        sims: usize,
+        test: impl Fn(&[&[f64]], u64) -> bool,
+    ) -> f64 {
+        let hits = (0..sims)
+            .filter(|&r| {
+                let arms: Vec<Vec<f64>> = means
+                    .iter()
+                    .zip(sds)
+                    .enumerate()
+                    .map(|(j, (&mu, &sd))| {
+                        let mut g = rng::Stream::new(0x5eed_0000 + r as u64, j as u64);
+                        (0..n).map(|_| mu + sd * g.normal()).collect()
+                    })
+                    .collect();
+                let refs: Vec<&[f64]> = arms.iter().map(Vec::as_slice).collect();
+                test(&refs, r as u64)
+            })
+            .count();
+        hits as f64 / sims as f64
+    }
+
+    /// The interior test's size under the least favourable null built from real arms (issue 40):
+    /// CartPole at r = 22 with the best interior arm's lead over the left end set to 0 (the left
+    /// end raised to it) and its lead over the right end kept (33.7, large against its spread).
+    /// The new test holds 0.05 within its Monte Carlo error over 4,000 simulated experiments; the
+    /// superseded max-type bootstrap does not (its size is printed and asserted above 0.08, the
+    /// defect on record). A planted interior lead of 2 sd over both ends is found most of the
+    /// time.
+    #[test]
+    fn the_interior_test_holds_its_level_at_the_least_favourable_null_and_the_old_one_did_not() {
+        let sims = 4000;
+        let mc = |p: f64| (p * (1.0 - p) / sims as f64).sqrt();
+        let mut null = CP22_MEANS;
+        null[0] = null[1];
+        let iut = |arms: &[&[f64]], _: u64| interior_iut(arms).is_some_and(|t| t.p <= 0.05);
+        let size = rejection_rate(&null, &CP22_SDS, 10, sims, iut);
+        assert!(size <= 0.05 + 2.0 * mc(0.05), "new test's size {size}");
+        // The plain IUT with m fixed (the primary questions' form: the ends and m only) is exact
+        // at this null: its size is 0.05 within the Monte Carlo error, not far below.
+        let three = [null[0], null[1], null[5]];
+        let three_sds = [CP22_SDS[0], CP22_SDS[1], CP22_SDS[5]];
+        let size3 = rejection_rate(&three, &three_sds, 10, sims, iut);
+        assert!(
+            (size3 - 0.05).abs() <= 3.0 * mc(0.05),
+            "fixed-m IUT's size {size3}"
+        );
+        let old = |arms: &[&[f64]], r: u64| {
+            interior_optimum(arms, 400, r).is_some_and(|(_, _, p)| p <= 0.05)
+        };
+        let old_size = rejection_rate(&null, &CP22_SDS, 10, 2000, old);
+        eprintln!(
+            "size at the least favourable null: IUT {size:.4} (fixed m {size3:.4}), superseded bootstrap {old_size:.4}"
+        );
+        assert!(old_size > 0.08, "the superseded test's size {old_size}");
+        // Power: the interior arm 2 pooled sd above both ends (the others at the ends' level).
+        let pooled = (CP22_SDS.iter().map(|s| s * s).sum::<f64>() / 6.0).sqrt();
+        let mut planted = [0.0; 6];
+        planted[1] = 2.0 * pooled;
+        let power = rejection_rate(&planted, &CP22_SDS, 10, 1000, iut);
+        assert!(power > 0.5, "power at a 2 sd lead {power}");
+        // interior_power agrees with the same simulation's form, and the detectable lead is
+        // where the power reaches 80%.
+        let ns = [10; 6];
+        let lead80 = detectable_lead(&CP22_SDS, &ns, 1, 0.05, 0.8, 400, 9);
+        let at = interior_power(&CP22_SDS, &ns, 1, lead80, 0.05, 400, 9);
+        let below = interior_power(&CP22_SDS, &ns, 1, lead80 - 0.02 * 66.59, 0.05, 400, 9);
+        assert!(at >= 0.8 && below < 0.8, "{lead80}: {at} {below}");
+    }
+
+    #[test]
+    fn the_iut_tests_each_end_one_sided_and_pays_for_choosing_m() {
+        let lo = [1.0, 1.2, 0.8, 1.1, 0.9, 1.0, 1.05, 0.95];
+        let peak = [3.0, 3.2, 2.8, 3.1, 2.9, 3.0, 3.05, 2.95];
+        let hi = [1.5, 1.7, 1.3, 1.6, 1.4, 1.5, 1.55, 1.45];
+        let t = interior_iut(&[&lo, &peak, &hi]).unwrap();
+        assert_eq!(t.arm, 1);
+        assert!((t.lead - 1.5).abs() < 1e-9, "{t:?}");
+        // p is the larger one-sided p: the right end's (closer).
+        let (p_hi, lo_hi) = welch_greater(&peak, &hi, 0.05);
+        assert_eq!((t.p_last, t.p), (p_hi, p_hi));
+        assert!(t.p < 1e-6 && t.lower95 == lo_hi.min(welch_greater(&peak, &lo, 0.05).1));
+        // One-sided Welch: half the two-sided p in the claimed direction.
+        let w = welch(&A, &B);
+        let (p1, _) = welch_greater(&A, &B, 0.05);
+        assert!(
+            (p1 - w.p / 2.0).abs() < 1e-12
+                && (welch_greater(&B, &A, 0.05).0 - (1.0 - w.p / 2.0)).abs() < 1e-12
+        );
+        // A monotone grid: no interior arm beats the top end.
+        let t = interior_iut(&[&lo, &hi, &peak]).unwrap();
+        assert!(t.lead < 0.0 && t.p > 0.5, "{t:?}");
+        // Two interior arms: the smaller p is taken and doubled (Bonferroni over the choice).
+        let t2 = interior_iut(&[&lo, &peak, &lo, &hi]).unwrap();
+        let one = interior_iut(&[&lo, &peak, &hi]).unwrap();
+        assert_eq!(t2.arm, 1);
+        assert!(
+            t2.p > 0.0
+                && (t2.p - (2.0 * welch_greater(&peak, &hi, 0.05).0).min(1.0)).abs() < 1e-15
+                && one.p <= t2.p
+        );
+        assert!(interior_iut(&[&lo, &hi]).is_none());
+        assert!(interior_iut(&[&lo, &[1.0], &hi]).is_none());
+    }
 
     // Reference values: SciPy 1.17 (`scipy.special.gammaln`, `betainc`, `scipy.stats.t`,
     // `ttest_ind(equal_var=False)`, `fisher_exact`; TOST as two one-sided `ttest_ind` calls).

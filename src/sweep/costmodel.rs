@@ -5,8 +5,10 @@
 //! chosen the same way. Writes `costmodel.csv` and `figures/best-n-vs-ratio.png` and returns the
 //! report's section.
 //!
-//! The statistics are `report::stats::{bootstrap_best, interior_optimum, against_best}`; the
-//! interior tests of one group, variant and length are Holm-corrected over its ratios.
+//! The statistics are `report::stats::{bootstrap_best, interior_iut, detectable_lead,
+//! against_best}`; the interior tests and the adaptive comparisons of one group and variant are
+//! Holm-corrected over its ratios and lengths. Everything here is secondary (exploratory): the
+//! experiment's confirmatory questions are its `[[primary]]` tables (`super::primary`).
 
 use super::reproduce::{Experiment, Group, arm_name};
 use super::{Sims, Variant};
@@ -34,14 +36,19 @@ struct Row {
     best_lo: u32,
     best_hi: u32,
     best_share: f64,
-    /// Interior optimum: T = max_i min(m_i - m_first, m_i - m_last), the arm attaining it, the
-    /// max-type bootstrap p and its Holm adjustment over the ratios.
+    /// Interior optimum ([`stats::interior_iut`]): the lead min(m - m_first, m - m_last) of the
+    /// interior arm tested, that arm, the test's p (Bonferroni over the interior arms) and its
+    /// Holm adjustment over the ratios.
     t: f64,
     t_n: u32,
     p: f64,
     p_holm: f64,
-    /// Adaptive arms against the best fixed arm: (sims, effect, interval, p).
-    adaptive: Vec<(Sims, f64, (f64, f64), f64)>,
+    /// The lead over both ends of the tested arm that the test would detect with 80% power at
+    /// 0.05 (before Holm), by simulation from the arms' spreads and seeds.
+    lead80: f64,
+    /// Adaptive arms against the best fixed arm: (sims, effect, interval, p, p Holm-adjusted
+    /// over the ratios).
+    adaptive: Vec<(Sims, f64, (f64, f64), f64, f64)>,
     /// Arms (n or adaptive) where fewer than 8 of 10 seeds (80%) had levelled off: (sims,
     /// levelled, seeds).
     unsettled: Vec<(Sims, usize, usize)>,
@@ -123,11 +130,16 @@ pub fn section(
                 let q = |p: f64| sorted[((sorted.len() - 1) as f64 * p).round() as usize];
                 let share =
                     picks.iter().filter(|&&k| k == best).count() as f64 / picks.len() as f64;
-                let (t, t_arm, p) = stats::interior_optimum(&lists, e.resamples, seed).unwrap_or((
-                    f64::NAN,
-                    0,
-                    f64::NAN,
-                ));
+                let iut = stats::interior_iut(&lists);
+                let (t, t_arm, p) = iut.map_or((f64::NAN, 0, f64::NAN), |t| (t.lead, t.arm, t.p));
+                let lead80 = match iut {
+                    Some(t) => {
+                        let sds: Vec<f64> = lists.iter().map(|x| stats::sd(x)).collect();
+                        let ns: Vec<usize> = lists.iter().map(|x| x.len()).collect();
+                        stats::detectable_lead(&sds, &ns, t.arm, 0.05, 0.8, POWER_SIMS, seed)
+                    }
+                    None => f64::NAN,
+                };
                 let key = |n: u32| arm_name(&g.name, v, Sims::Fixed(n), Some(suffix));
                 let by_seed = |n: u32| -> BTreeMap<u64, f64> {
                     let ks = seeds.get(&key(n)).cloned().unwrap_or_default();
@@ -167,11 +179,12 @@ pub fn section(
                     t_n: fixed.get(t_arm).map_or(0, |f| f.0),
                     p,
                     p_holm: f64::NAN,
+                    lead80,
                     adaptive: adaptive
                         .iter()
                         .filter_map(|&(s, x)| {
                             stats::against_best(x, &lists, e.resamples, seed)
-                                .map(|(eff, ci, p)| (s, eff, ci, p))
+                                .map(|(eff, ci, p)| (s, eff, ci, p, f64::NAN))
                         })
                         .collect(),
                     unsettled,
@@ -186,6 +199,35 @@ pub fn section(
             for (&i, p) in idx.iter().zip(adj) {
                 rows[i].p_holm = p;
             }
+            // Adaptive against the best fixed arm: Holm over the ratios, per adaptive arm.
+            let kinds: Vec<Sims> = rows[first..]
+                .iter()
+                .flat_map(|r| r.adaptive.iter().map(|a| a.0))
+                .fold(vec![], |mut v, s| {
+                    if !v.contains(&s) {
+                        v.push(s);
+                    }
+                    v
+                });
+            for kind in kinds {
+                let at: Vec<(usize, usize)> = (first..rows.len())
+                    .flat_map(|i| {
+                        let r = &rows[i];
+                        r.adaptive
+                            .iter()
+                            .position(|a| a.0 == kind && a.3.is_finite())
+                            .map(|j| (i, j))
+                    })
+                    .collect();
+                let adj = stats::holm(
+                    &at.iter()
+                        .map(|&(i, j)| rows[i].adaptive[j].3)
+                        .collect::<Vec<_>>(),
+                );
+                for (&(i, j), p) in at.iter().zip(adj) {
+                    rows[i].adaptive[j].4 = p;
+                }
+            }
         }
     }
     if rows.is_empty() {
@@ -196,7 +238,11 @@ pub fn section(
     Ok(render(&rows))
 }
 
-/// The interior-optimum verdict of a row, at alpha 0.05 after Holm.
+/// Simulated experiments per power evaluation (a row's detectable lead takes about ten).
+const POWER_SIMS: usize = 1000;
+
+/// The interior-optimum verdict of a row, at alpha 0.05 after Holm; a verdict that does not
+/// decide says how large an interior lead the data cannot exclude.
 fn verdict(r: &Row) -> String {
     let first = r.grid.first().map_or(0, |g| g.0);
     let last = r.grid.last().map_or(0, |g| g.0);
@@ -229,7 +275,7 @@ fn verdict(r: &Row) -> String {
 
 fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
     let mut csv = String::from(
-        "group,env,variant,length,ratio,grid,best_n,best_n_lo95,best_n_hi95,best_share,interior_t,interior_n,interior_p,interior_p_holm,verdict,adaptive,unsettled\n",
+        "group,env,variant,length,ratio,grid,best_n,best_n_lo95,best_n_hi95,best_share,interior_lead,interior_n,interior_p,interior_p_holm,interior_lead80,verdict,adaptive,unsettled\n",
     );
     for r in rows {
         let grid: Vec<String> = r
@@ -240,11 +286,13 @@ fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
         let adaptive: Vec<String> = r
             .adaptive
             .iter()
-            .map(|(s, eff, (lo, hi), p)| format!("{s}:{eff:.3}:[{lo:.3};{hi:.3}]:p={p:.3}"))
+            .map(|(s, eff, (lo, hi), p, ph)| {
+                format!("{s}:{eff:.3}:[{lo:.3};{hi:.3}]:p={p:.3}:holm={ph:.3}")
+            })
             .collect();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{},{:.4},{:.4},\"{}\",{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.4},{},{:.4},{:.4},{:.2},\"{}\",{},{}",
             r.group,
             r.env,
             r.variant,
@@ -259,6 +307,7 @@ fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
             r.t_n,
             r.p,
             r.p_holm,
+            r.lead80,
             verdict(r),
             adaptive.join(" "),
             unsettled_text(r, " ")
@@ -343,23 +392,29 @@ fn paired_text(r: &Row) -> String {
 
 fn render(rows: &[Row]) -> String {
     let mut md = String::from(
-        "\n## Chapter 4 under a cost model (budget kind: cost model)\n\n\
+        "\n## Chapter 4 under a cost model (budget kind: cost model; secondary, exploratory)\n\n\
          Every cell ran under a cost budget (prices per simulation, training step and real \
          environment step); each ratio c_train / c_sim below is the same run cut where that cost \
-         model's budget would have stopped it (`sweep::load::truncate`). Best n: the fixed n_MCTS \
+         model's budget would have stopped it (`sweep::load::truncate`). These rows are \
+         exploratory: the cuts of one group are the same runs, and the confirmatory questions \
+         are the primary ones above. Best n: the fixed n_MCTS \
          of highest mean score; its interval is the 2.5% and 97.5% quantiles of the best n over \
          bootstrap resamples of the seeds, and \"share\" the resamples that pick it. Interior \
-         optimum: T = max over interior n of min(mean_n - mean_first, mean_n - mean_last), tested \
-         with a max-type bootstrap (Romano-Wolf single step), Holm over the ratios. Adaptive \
-         n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample. \
+         optimum: the intersection-union test (`stats::interior_iut`): an interior n beats each \
+         end by a one-sided Welch test, p the larger of the two, Bonferroni over the interior \
+         arms for choosing n; \"lead\" is that n's min(mean_n - mean_first, mean_n - mean_last); \
+         Holm over the ratios; \"lead80\" the lead over both ends the test detects with 80% \
+         power at 0.05 before Holm (simulated from the arms' spreads and seeds). Adaptive \
+         n_MCTS: its mean minus the best fixed arm's, the choice made inside every resample, \
+         Holm over the ratios. \
          Paired by seed, a secondary view: the best n against each end, over the seeds both \
          finished (cells of one seed share the network's initialization and the environments' \
          seeds), paired t test, uncorrected. Not levelled: the arms where fewer than 8 of 10 \
          seeds had levelled off (their last 15% of \
          the budget not above the 15% before it by more than 5% of the run's range), with the \
          count.\n\n\
-         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior T (n) | p (Holm) | verdict | adaptive - best fixed | not levelled | paired by seed: best - other |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | group | variant | budget | c_train/c_sim | mean score by n | best n [95%] (share) | interior lead (n) | p (Holm) | lead80 | verdict | adaptive - best fixed (Holm) | not levelled | paired by seed: best - other |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let grid: Vec<String> = r
@@ -370,11 +425,13 @@ fn render(rows: &[Row]) -> String {
         let adaptive: Vec<String> = r
             .adaptive
             .iter()
-            .map(|(s, eff, (lo, hi), p)| format!("{s}: {eff:+.1} [{lo:.1}, {hi:.1}], p = {p:.3}"))
+            .map(|(s, eff, (lo, hi), p, ph)| {
+                format!("{s}: {eff:+.1} [{lo:.1}, {hi:.1}], p = {p:.3} ({ph:.3})")
+            })
             .collect();
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {:.1} | {} | {} | {} | {} |",
             r.group,
             r.variant,
             if r.length == 1.0 {
@@ -392,6 +449,7 @@ fn render(rows: &[Row]) -> String {
             r.t_n,
             r.p,
             r.p_holm,
+            r.lead80,
             verdict(r),
             if adaptive.is_empty() {
                 "-".to_string()

@@ -15,6 +15,7 @@ pub mod costmodel;
 pub mod load;
 pub mod merge;
 pub mod plots;
+pub mod primary;
 pub mod reproduce;
 
 pub use load::{final_return, load_run};

@@ -296,7 +296,10 @@ impl Group {
 
     /// The named cost models (`cost_models`) as `(arm suffix, prices)`, in name order; `--quick`
     /// scales their cost as the budget's. Errors say which model the budget cannot be cut to.
-    pub fn named_models(&self, quick_scale: Option<f64>) -> std::result::Result<Vec<(String, CostBudget)>, String> {
+    pub fn named_models(
+        &self,
+        quick_scale: Option<f64>,
+    ) -> std::result::Result<Vec<(String, CostBudget)>, String> {
         let mut out = vec![];
         for (name, b) in &self.cost_models {
             let (Budget::Cost(own), Budget::Cost(c)) = (self.budget, *b) else {
@@ -316,7 +319,10 @@ impl Group {
                 ));
             }
             let c = match quick_scale {
-                Some(k) => CostBudget { cost: c.cost * k, ..c },
+                Some(k) => CostBudget {
+                    cost: c.cost * k,
+                    ..c
+                },
                 None => c,
             };
             out.push((name.clone(), c));
@@ -326,7 +332,10 @@ impl Group {
 
     /// Every cost model the cells are scored under besides their own budget, `(arm suffix,
     /// prices)`: the ratios' (see [`Group::cost_models`]) and the named ones.
-    fn scored_models(&self, quick: Option<f64>) -> std::result::Result<Vec<(String, CostBudget)>, String> {
+    fn scored_models(
+        &self,
+        quick: Option<f64>,
+    ) -> std::result::Result<Vec<(String, CostBudget)>, String> {
         let mut out = vec![];
         if let Budget::Cost(own) = self.budget.scaled(quick.unwrap_or(1.0)) {
             for (suffix, len, r) in self.cost_models()? {
@@ -737,9 +746,10 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
         .iter()
         .map(|(k, a)| (k.clone(), a.seeds.clone()))
         .collect();
+    let primary_md = super::primary::section(e, &scores, out)?;
     let cost_md = super::costmodel::section(e, &scores, &seeds, &levelled, out)?;
     let path = out.join("report.md");
-    let md = render(e, &arms, &tested, quick) + &cost_md;
+    let md = render(e, &arms, &tested, quick) + &primary_md + &cost_md;
     report::write_atomic(&path, md.as_bytes())?;
     Ok(path)
 }

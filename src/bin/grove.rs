@@ -680,6 +680,12 @@ mod sweep_cli {
             /// The sweep folder.
             dir: PathBuf,
         },
+        /// Pack the records of DIR's finished cells (episodes.csv -> episodes.csv.gz, read by
+        /// every command as before) to keep committed results small.
+        Pack {
+            /// A sweep folder, a `grove reproduce` output, or a folder above them.
+            dir: PathBuf,
+        },
     }
 
     fn command_line() -> String {
@@ -748,10 +754,23 @@ mod sweep_cli {
     }
 
     pub fn sweep_cmd(a: SweepArgs) -> grove::Result<()> {
-        if let Some(SweepAction::Merge { dir }) = &a.action {
-            let m = sweep::merge(dir)?;
-            print_merged(&m);
-            return Ok(());
+        match &a.action {
+            Some(SweepAction::Merge { dir }) => {
+                let m = sweep::merge(dir)?;
+                print_merged(&m);
+                return Ok(());
+            }
+            Some(SweepAction::Pack { dir }) => {
+                let (files, before, after) = sweep::pack(dir)?;
+                println!(
+                    "packed {files} episodes.csv under {}: {:.1} MB -> {:.1} MB",
+                    dir.display(),
+                    before as f64 / 1e6,
+                    after as f64 / 1e6
+                );
+                return Ok(());
+            }
+            None => {}
         }
         let spec = spec_of(&a)?;
         let cells = spec.cells()?;

@@ -173,8 +173,7 @@ impl JsonlWriter {
 
 /// Reads a CSV file written by [`CsvWriter`] into its header and rows of fields.
 pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let text = read_record(path)?;
     let mut lines = text.lines();
     let header = lines
         .next()
@@ -187,6 +186,84 @@ pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect();
     Ok((header, rows))
+}
+
+/// The packed twin of a record file: `episodes.csv` -> `episodes.csv.gz`.
+pub fn packed_path(path: &Path) -> std::path::PathBuf {
+    let mut name = path.as_os_str().to_os_string();
+    name.push(".gz");
+    name.into()
+}
+
+/// Whether the record file `path` exists, as itself or packed ([`packed_path`]).
+pub fn record_exists(path: &Path) -> bool {
+    path.is_file() || packed_path(path).is_file()
+}
+
+/// The text of record file `path`, or of its packed twin (gzip, [`pack_record`]) where `path`
+/// itself is absent: committed records are kept packed, and every reader reads them through here.
+pub fn read_record(path: &Path) -> Result<String> {
+    use std::io::Read as _;
+    if path.is_file() || !packed_path(path).is_file() {
+        return std::fs::read_to_string(path)
+            .map_err(|e| Error::io(format!("reading {}", path.display()), e));
+    }
+    let gz = packed_path(path);
+    let file =
+        std::fs::File::open(&gz).map_err(|e| Error::io(format!("reading {}", gz.display()), e))?;
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(file)
+        .read_to_string(&mut text)
+        .map_err(|e| {
+            Error::io(
+                format!(
+                    "unpacking {} (a gzip file; `gzip -t` checks it)",
+                    gz.display()
+                ),
+                e,
+            )
+        })?;
+    Ok(text)
+}
+
+/// Packs record file `path` into its gzip twin ([`packed_path`]; best compression, no name or
+/// time in the header, so the same text packs to the same bytes) and removes `path`; `false` if
+/// `path` does not exist. The twin is written atomically, then checked to unpack to the same
+/// text before `path` goes.
+pub fn pack_record(path: &Path) -> Result<bool> {
+    use std::io::Write as _;
+    if !path.is_file() {
+        return Ok(false);
+    }
+    let text =
+        std::fs::read(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let mut enc = flate2::GzBuilder::new()
+        .mtime(0)
+        .write(Vec::new(), flate2::Compression::best());
+    enc.write_all(&text)
+        .and_then(|()| enc.try_finish())
+        .map_err(|e| Error::io(format!("packing {}", path.display()), e))?;
+    let gz = packed_path(path);
+    write_atomic(&gz, &enc.get_ref()[..])?;
+    let back = {
+        use std::io::Read as _;
+        let mut v = vec![];
+        let file = std::fs::File::open(&gz)
+            .map_err(|e| Error::io(format!("reading {}", gz.display()), e))?;
+        flate2::read::GzDecoder::new(file)
+            .read_to_end(&mut v)
+            .map_err(|e| Error::io(format!("checking {}", gz.display()), e))?;
+        v
+    };
+    if back != text {
+        return Err(Error::config(format!(
+            "{} does not unpack to {}: the original is kept",
+            gz.display(),
+            path.display()
+        )));
+    }
+    std::fs::remove_file(path).map_err(|e| Error::io(format!("removing {}", path.display()), e))?;
+    Ok(true)
 }
 
 /// The process's resident memory now, in bytes (`VmRSS` of `/proc/self/status`; 0 where there is

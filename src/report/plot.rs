@@ -48,14 +48,63 @@ pub fn line_chart(chart: &Chart, stem: &Path) -> Result<Vec<PathBuf>> {
     register_font();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
+    let size = (900, 560);
+    let mut rgb = vec![0u8; 3 * (size.0 * size.1) as usize];
     draw(
         chart,
-        BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+        BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(),
     )
     .map_err(|e| plot_error(&png, e))?;
+    write_png(&png, &rgb, size)?;
     draw(chart, SVGBackend::new(&svg, (900, 560)).into_drawing_area())
         .map_err(|e| plot_error(&svg, e))?;
     Ok(vec![png, svg])
+}
+
+/// Writes the RGB image `rgb` `[H, W, 3]` of `size` (W, H) pixels to `path` as an indexed PNG
+/// (one byte a pixel): the image's own colours where it has at most 256, else a 256-colour
+/// NeuQuant palette (Dekker 1994; the anti-aliased edges are what it approximates). A chart's PNG
+/// is about a tenth of the RGB one, which keeps committed figures small.
+pub fn write_png(path: &Path, rgb: &[u8], size: (u32, u32)) -> Result<()> {
+    let pixels = rgb.chunks_exact(3);
+    let mut exact: Vec<[u8; 3]> = vec![];
+    let mut lookup = std::collections::HashMap::new();
+    let mut index = Vec::with_capacity(pixels.len());
+    for p in pixels.clone() {
+        let c = [p[0], p[1], p[2]];
+        let next = exact.len();
+        let k = *lookup.entry(c).or_insert(next);
+        if k == next {
+            exact.push(c);
+            if exact.len() > 256 {
+                break;
+            }
+        }
+        index.push(k as u8);
+    }
+    let palette: Vec<u8> = if exact.len() <= 256 {
+        exact.concat()
+    } else {
+        let rgba: Vec<u8> = pixels
+            .clone()
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect();
+        let nq = color_quant::NeuQuant::new(3, 256, &rgba);
+        index = rgba.chunks_exact(4).map(|p| nq.index_of(p) as u8).collect();
+        nq.color_map_rgb()
+    };
+    let mut bytes = vec![];
+    {
+        let mut enc = png::Encoder::new(&mut bytes, size.0, size.1);
+        enc.set_color(png::ColorType::Indexed);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_palette(palette);
+        enc.set_compression(png::Compression::Best);
+        let mut w = enc.write_header().map_err(|e| plot_error(path, e))?;
+        w.write_image_data(&index)
+            .map_err(|e| plot_error(path, e))?;
+    }
+    super::write_atomic(path, &bytes)
 }
 
 fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -184,12 +233,14 @@ fn render(
     register_font();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
+    let mut rgb = vec![0u8; 3 * (size.0 * size.1) as usize];
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_error(&png, e))?;
         f(&root).map_err(|e| plot_error(&png, e))?;
         root.present().map_err(|e| plot_error(&png, e))?;
     }
+    write_png(&png, &rgb, size)?;
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_error(&svg, e))?;
@@ -867,5 +918,61 @@ fn legend_corner(
         1 => SeriesLabelPosition::UpperLeft,
         2 => SeriesLabelPosition::LowerRight,
         _ => SeriesLabelPosition::LowerLeft,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_png;
+
+    /// Decodes a PNG into (width, height, RGB bytes), expanding a palette.
+    fn decode(path: &std::path::Path) -> (u32, u32, Vec<u8>) {
+        let mut dec = png::Decoder::new(std::fs::File::open(path).unwrap());
+        dec.set_transformations(png::Transformations::EXPAND);
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!(info.color_type, png::ColorType::Rgb);
+        buf.truncate(info.buffer_size());
+        (info.width, info.height, buf)
+    }
+
+    #[test]
+    fn figures_are_indexed_pngs_exact_up_to_256_colours() {
+        let dir = std::env::temp_dir().join(format!("grove-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Three colours: kept exactly.
+        let (w, h) = (7u32, 5u32);
+        let rgb: Vec<u8> = (0..w * h)
+            .flat_map(|i| match i % 3 {
+                0 => [255, 255, 255],
+                1 => [31, 119, 180],
+                _ => [0, 0, 0],
+            })
+            .collect();
+        let path = dir.join("three.png");
+        write_png(&path, &rgb, (w, h)).unwrap();
+        assert_eq!(decode(&path), (w, h, rgb));
+        // A gradient of 4096 colours: quantized to 256, close to the original on average.
+        let (w, h) = (64u32, 64u32);
+        let rgb: Vec<u8> = (0..w * h)
+            .flat_map(|i| [(i % 64 * 4) as u8, (i / 64 * 4) as u8, 128])
+            .collect();
+        let path = dir.join("gradient.png");
+        write_png(&path, &rgb, (w, h)).unwrap();
+        let (dw, dh, back) = decode(&path);
+        assert_eq!((dw, dh), (w, h));
+        let err: Vec<i32> = rgb
+            .iter()
+            .zip(&back)
+            .map(|(&a, &b)| (a as i32 - b as i32).abs())
+            .collect();
+        let mean = err.iter().sum::<i32>() as f64 / err.len() as f64;
+        let worst = err.iter().copied().max().unwrap();
+        assert!(
+            mean <= 6.0 && worst <= 64,
+            "channel error: mean {mean}, largest {worst}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -308,7 +308,9 @@ pub fn load_run(dir: &Path) -> Result<(TrainConfig, RunRecords)> {
 /// The run folders under `dir`: `dir` itself if it is one, else its `cells/*` (a sweep) and its
 /// direct subfolders that are runs; sorted by path.
 pub fn run_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let is_run = |d: &Path| d.join("config.toml").is_file() && d.join("episodes.csv").is_file();
+    let is_run = |d: &Path| {
+        d.join("config.toml").is_file() && crate::report::record_exists(&d.join("episodes.csv"))
+    };
     if is_run(dir) {
         return Ok(vec![dir.to_path_buf()]);
     }

@@ -297,6 +297,35 @@ pub fn is_finished(dir: &Path) -> bool {
     dir.join("summary.json").is_file()
 }
 
+/// Packs the records of every finished cell under `dir` (a sweep folder, a `grove reproduce`
+/// output, or any folder above them): each `episodes.csv` beside a `summary.json` becomes
+/// `episodes.csv.gz` (`report::pack_record`), which every reader reads as the plain file. Cells
+/// still running are left as they are. Returns (files packed, bytes before, bytes after).
+pub fn pack(dir: &Path) -> Result<(usize, u64, u64)> {
+    let mut todo = vec![dir.to_path_buf()];
+    let (mut files, mut before, mut after) = (0, 0, 0);
+    while let Some(d) = todo.pop() {
+        let entries = std::fs::read_dir(&d)
+            .map_err(|e| Error::io(format!("reading the folder {}", d.display()), e))?;
+        let mut subdirs: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect();
+        subdirs.sort();
+        todo.extend(subdirs.into_iter().rev());
+        let csv = d.join("episodes.csv");
+        if is_finished(&d) && csv.is_file() {
+            let size = |p: &Path| std::fs::metadata(p).map_or(0, |m| m.len());
+            before += size(&csv);
+            report::pack_record(&csv)?;
+            after += size(&report::packed_path(&csv));
+            files += 1;
+        }
+    }
+    Ok((files, before, after))
+}
+
 /// How to run a sweep.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {

@@ -725,10 +725,16 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
             t.p_adj = t.p;
         }
         t.verdict = verdict(c, t);
-        if c.family == "grove" {
-            // grove's own claims are not the thesis's: they hold or not, nothing is reproduced.
+        if c.family == "grove" || c.family == "sensitivity" {
+            // grove's own claims and the sensitivity questions (does a reading of the text
+            // change the score?) are not the thesis's: they hold or not, or the reading matters;
+            // nothing is reproduced.
             t.verdict = t
                 .verdict
+                .replace(
+                    "not reproduced (a difference where the thesis claims none)",
+                    "differs (the reading changes the score)",
+                )
                 .replace("reproduced", "holds")
                 .replace("contradicted", "does not hold");
         }

@@ -57,6 +57,7 @@ def train(
     number of seconds), simulations (``"200000sims"``: reproducible) or a cost model
     (``{"cost": 400000, "simulation": 1, "train_step": 4.3, "env_step": 0}`` or the string
     ``"cost=400000,train_step=4.3"``: every simulation and training minibatch charged its price,
+    with ``"decision"`` and ``"episode"`` fixed prices per decision and per episode begun;
     also reproducible); ``config`` is a TOML
     file or a dict of config keys (``{"net": {"hidden": 64}, "replay_size": 2000}``), applied
     over the preset and under the other arguments; ``resume`` continues a run folder from its last

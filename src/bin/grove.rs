@@ -194,7 +194,8 @@ struct TrainArgs {
     adaptive_tau: bool,
     /// Budget: wall-clock (`120s`, `5m`), simulations (`200000sims`, `200ksims`) or a cost model
     /// (`cost=400000,simulation=1,train_step=10,env_step=0`: every simulation, training step and
-    /// real environment step charged its price, in one unit).
+    /// real environment step charged its price, in one unit; `decision=..` and `episode=..` add
+    /// fixed prices per decision and per episode begun).
     #[arg(long)]
     budget: Option<Budget>,
     #[arg(long)]

@@ -46,9 +46,8 @@ struct Row {
     /// The lead over both ends of the tested arm that the test would detect with 80% power at
     /// 0.05 (before Holm), by simulation from the arms' spreads and seeds.
     lead80: f64,
-    /// Adaptive arms against the best fixed arm: (sims, effect, interval, p, p Holm-adjusted
-    /// over the ratios).
-    adaptive: Vec<(Sims, f64, (f64, f64), f64, f64)>,
+    /// Adaptive arms against the best fixed arm.
+    adaptive: Vec<Adaptive>,
     /// Arms (n or adaptive) where fewer than 8 of 10 seeds (80%) had levelled off: (sims,
     /// levelled, seeds).
     unsettled: Vec<(Sims, usize, usize)>,
@@ -56,6 +55,18 @@ struct Row {
     /// initialization and the environments' seeds): the best n against the first and the last
     /// n, (other n, mean difference, paired t p, pairs).
     paired: Vec<(u32, f64, f64, usize)>,
+}
+
+/// An adaptive arm against the best fixed arm of its row.
+#[derive(Clone, Copy, Debug)]
+struct Adaptive {
+    sims: Sims,
+    /// Its mean minus the best fixed arm's, and the 95% bootstrap interval.
+    effect: f64,
+    ci: (f64, f64),
+    /// The bootstrap p, and its Holm adjustment over the group's ratios (and lengths).
+    p: f64,
+    p_holm: f64,
 }
 
 /// The arms of group `g`, variant `v`, under cost-model suffix `suffix`: fixed ones by n
@@ -184,7 +195,13 @@ pub fn section(
                         .iter()
                         .filter_map(|&(s, x)| {
                             stats::against_best(x, &lists, e.resamples, seed)
-                                .map(|(eff, ci, p)| (s, eff, ci, p, f64::NAN))
+                                .map(|(effect, ci, p)| Adaptive {
+                                    sims: s,
+                                    effect,
+                                    ci,
+                                    p,
+                                    p_holm: f64::NAN,
+                                })
                         })
                         .collect(),
                     unsettled,
@@ -202,7 +219,7 @@ pub fn section(
             // Adaptive against the best fixed arm: Holm over the ratios, per adaptive arm.
             let kinds: Vec<Sims> = rows[first..]
                 .iter()
-                .flat_map(|r| r.adaptive.iter().map(|a| a.0))
+                .flat_map(|r| r.adaptive.iter().map(|a| a.sims))
                 .fold(vec![], |mut v, s| {
                     if !v.contains(&s) {
                         v.push(s);
@@ -215,17 +232,13 @@ pub fn section(
                         let r = &rows[i];
                         r.adaptive
                             .iter()
-                            .position(|a| a.0 == kind && a.3.is_finite())
+                            .position(|a| a.sims == kind && a.p.is_finite())
                             .map(|j| (i, j))
                     })
                     .collect();
-                let adj = stats::holm(
-                    &at.iter()
-                        .map(|&(i, j)| rows[i].adaptive[j].3)
-                        .collect::<Vec<_>>(),
-                );
-                for (&(i, j), p) in at.iter().zip(adj) {
-                    rows[i].adaptive[j].4 = p;
+                let ps: Vec<f64> = at.iter().map(|&(i, j)| rows[i].adaptive[j].p).collect();
+                for (&(i, j), p) in at.iter().zip(stats::holm(&ps)) {
+                    rows[i].adaptive[j].p_holm = p;
                 }
             }
         }
@@ -286,7 +299,8 @@ fn write_csv(rows: &[Row], out: &Path) -> Result<()> {
         let adaptive: Vec<String> = r
             .adaptive
             .iter()
-            .map(|(s, eff, (lo, hi), p, ph)| {
+            .map(|a| {
+                let (s, eff, (lo, hi), p, ph) = (a.sims, a.effect, a.ci, a.p, a.p_holm);
                 format!("{s}:{eff:.3}:[{lo:.3};{hi:.3}]:p={p:.3}:holm={ph:.3}")
             })
             .collect();
@@ -425,7 +439,8 @@ fn render(rows: &[Row]) -> String {
         let adaptive: Vec<String> = r
             .adaptive
             .iter()
-            .map(|(s, eff, (lo, hi), p, ph)| {
+            .map(|a| {
+                let (s, eff, (lo, hi), p, ph) = (a.sims, a.effect, a.ci, a.p, a.p_holm);
                 format!("{s}: {eff:+.1} [{lo:.1}, {hi:.1}], p = {p:.3} ({ph:.3})")
             })
             .collect();

@@ -21,6 +21,11 @@ const POWER_SIMS: usize = 4000;
 /// The simulations' seed (fixed: the report regenerates byte-identical).
 const POWER_SEED: u64 = 0x9_0e7e;
 
+/// A p-value for the report: four decimals, or two significant digits below 0.001.
+fn fmt_p(p: f64) -> String {
+    if p < 1e-3 { format!("{p:.1e}") } else { format!("{p:.4}") }
+}
+
 /// One question's outcome.
 struct Answer<'a> {
     q: &'a Primary,
@@ -195,7 +200,8 @@ fn render(answers: &[Answer]) -> String {
          questions beside. Lead: min(mean_m - mean_first, mean_m - mean_last), with its one-sided \
          95% lower bound (the smaller of the two differences' bounds). Power: the lead over both \
          ends the test detects with 80% power, and the power at a lead of one pooled sd, \
-         simulated from the test arms' spreads and seeds (4,000 experiments each).\n\n",
+         simulated from the test arms' spreads and seeds (4,000 experiments each): the lead is the \
+         same over both ends, so the noisier end sets it.\n\n",
     );
     for a in answers {
         let (first, m, last) = (a.arms[0], a.arms[1], a.arms[2]);
@@ -241,24 +247,27 @@ fn render(answers: &[Answer]) -> String {
         if let Some(t) = a.test {
             let _ = writeln!(
                 md,
-                "- n = {} - n = {}: {:+.1} [{:.1}, {:.1}], one-sided p = {:.4}; n = {} - n = {}: {:+.1} [{:.1}, {:.1}], one-sided p = {:.4}.",
+                "- n = {} - n = {}: {:+.1} [{:.1}, {:.1}], one-sided p = {}; n = {} - n = {}: {:+.1} [{:.1}, {:.1}], one-sided p = {}.",
                 m.0,
                 first.0,
                 stats::mean(m.1) - stats::mean(first.1),
                 a.ci_first.0,
                 a.ci_first.1,
-                t.p_first,
+                fmt_p(t.p_first),
                 m.0,
                 last.0,
                 stats::mean(m.1) - stats::mean(last.1),
                 a.ci_last.0,
                 a.ci_last.1,
-                t.p_last
+                fmt_p(t.p_last)
             );
             let _ = writeln!(
                 md,
-                "- Lead over both ends {:+.1} (one-sided 95% lower bound {:.1}); IUT p = {:.4} (Holm over the questions {:.4}).",
-                t.lead, t.lower95, t.p, a.p_holm
+                "- Lead over both ends {:+.1} (one-sided 95% lower bound {:.1}); IUT p = {} (Holm over the questions {}).",
+                t.lead,
+                t.lower95,
+                fmt_p(t.p),
+                fmt_p(a.p_holm)
             );
             let _ = writeln!(
                 md,

@@ -166,8 +166,12 @@ fn gumbel_sigma(c: Completed, e: u32) -> f32 {
 }
 
 // pi(a) exp(sigma(a) - max sigma), max sigma = sigma of the largest completed value of an edge
-// with a prior (`Completed::weight`).
+// with a prior (`Completed::weight`); 0 for an edge without prior (illegal), whose exp may
+// overflow in a lost position (0 * inf is NaN).
 fn gumbel_weight(c: Completed, e: u32) -> f32 {
+    if !(prior[e] > 0.0) {
+        return 0.0;
+    }
     return prior[e] * gumbel_exp(gumbel_sigma(c, e) - gumbel_rescaled(c, c.top));
 }
 

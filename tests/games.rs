@@ -570,3 +570,59 @@ fn connect_four_against_an_independent_baseline() {
         "grove n = 100 vs baseline n = 100: score {equal:.3} [{lo:.3}, {hi:.3}] ({w} wins, {l} losses, {games} games)"
     );
 }
+
+/// The positions the player to move has lost under perfect play (value -1), as root states.
+fn lost_positions() -> Vec<f32> {
+    let (open, memo) = reachable();
+    open.iter()
+        .filter(|p| memo[p] == -1)
+        .flat_map(|p| p.state())
+        .collect()
+}
+
+/// Lost positions (issue 37): every legal move loses, so the value that completes the unvisited
+/// illegal edges lies above every legal Q, and Gumbel's weight of such an edge was 0 * inf = NaN
+/// from about 100 simulations on (80 of 4,520 tic-tac-toe roots at n = 800 put 1/9 of the policy
+/// target on each action, illegal ones included). Every policy, at n = 200 and 800: no policy
+/// target mass on an illegal action, no NaN anywhere in the results, a legal action taken.
+#[test]
+fn lost_positions_keep_the_policy_target_on_legal_actions_in_every_policy() {
+    let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
+    let roots = lost_positions();
+    let b = roots.len() / 3;
+    assert!(b > 100, "{b} lost positions");
+    for n in [200, 800] {
+        for preset in [
+            "original", "no-bias", "thesis", "grove", "uct", "gumbel", "muzero",
+        ] {
+            let cfg = SearchConfig {
+                simulations: Simulations::Fixed { n },
+                ..SearchConfig::preset(preset).unwrap()
+            };
+            let mut p = Planner::new(env.clone(), Box::new(UniformEvaluator), cfg, b).unwrap();
+            let r = p.plan(&roots).unwrap();
+            let mut bad = 0;
+            for t in 0..b {
+                let mut legal = [false; 9];
+                env.legal_actions(&roots[t * 3..(t + 1) * 3], &mut legal)
+                    .unwrap();
+                assert!(
+                    legal[r.action[t] as usize],
+                    "{preset} n = {n}: illegal action"
+                );
+                let pi = &r.policy[t * 9..(t + 1) * 9];
+                assert!(
+                    pi.iter().all(|x| x.is_finite()) && r.root_value[t].is_finite(),
+                    "{preset} n = {n}: tree {t}: {pi:?}"
+                );
+                if (0..9).any(|k| !legal[k] && pi[k] != 0.0) {
+                    bad += 1;
+                }
+            }
+            assert_eq!(
+                bad, 0,
+                "{preset} n = {n}: {bad} of {b} roots with mass on illegal actions"
+            );
+        }
+    }
+}

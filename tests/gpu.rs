@@ -11,6 +11,8 @@ use grove::search::{Results, SearchConfig, Simulations};
 use grove::{Backend, BatchEnv, Planner, env};
 use std::sync::{Arc, OnceLock};
 
+mod common;
+
 /// The same search on both executors: `[CPU planner (1 thread), GPU planner on ctx]`, each with
 /// its own evaluator from `evaluator` and the same tree keys.
 fn on_both(
@@ -1860,4 +1862,84 @@ fn bad_model_outputs_on_the_device_are_refused() {
     let e = p.plan_legal(&[0.0, 0.0], &[false, false, true, true]);
     assert!(e.unwrap_err().to_string().contains("no legal action"));
     assert!(p.plan(&[0.0, 0.0]).is_ok(), "usable after an error");
+}
+
+/// Lost tic-tac-toe positions on the device (issue 37): Gumbel's interior choice (eq. 14, in
+/// `gumbel.wgsl`) and the policy target with illegal edges whose completed value lies above every
+/// legal Q, where a zero prior times an overflowing exp was NaN. The device searches as the CPU
+/// does, and neither puts policy mass on an illegal action.
+#[test]
+fn lost_positions_search_the_same_on_both_and_keep_the_policy_legal() {
+    use grove::env::tictactoe::TicTacToe;
+    let Some(ctx) = context() else {
+        return;
+    };
+    let env: Arc<dyn BatchEnv> = Arc::new(TicTacToe);
+    // Every reachable position the mover has lost under perfect play (the independent solver).
+    let (open, memo) = common::tictactoe::reachable();
+    let roots: Vec<f32> = open
+        .iter()
+        .filter(|p| memo[p] == -1)
+        .flat_map(|p| p.state())
+        .collect();
+    let b = roots.len() / 3;
+    assert!(b > 100, "{b} roots");
+    let rule = Parity::of(&ctx);
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 200 },
+        ..SearchConfig::preset("gumbel").unwrap()
+    };
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+    let c = cpu.plan(&roots).unwrap().clone();
+    let g = gpu.plan(&roots).unwrap().clone();
+    let differ = (0..b)
+        .filter(|&t| c.visits[t * 9..(t + 1) * 9] != g.visits[t * 9..(t + 1) * 9])
+        .count();
+    rule.check_trees(differ, b, || "lost tic-tac-toe positions, gumbel".into());
+    for r in [&c, &g] {
+        for t in 0..b {
+            let mut legal = [false; 9];
+            env.legal_actions(&roots[t * 3..(t + 1) * 3], &mut legal)
+                .unwrap();
+            for k in 0..9 {
+                let pi = r.policy[t * 9 + k];
+                assert!(
+                    pi.is_finite(),
+                    "tree {t}: {:?}",
+                    &r.policy[t * 9..(t + 1) * 9]
+                );
+                if !legal[k] {
+                    assert_eq!(pi, 0.0, "tree {t} action {k}");
+                }
+            }
+        }
+    }
+    // Eq. 14 in lost nodes below the root: from positions the mover wins, the winning move's
+    // child (lost for its mover, with every legal reply visited and losing) takes hundreds of
+    // visits. Every node's visits agree between the executors.
+    let roots: Vec<f32> = open
+        .iter()
+        .filter(|p| memo[p] == 1 && p.moves().iter().all(|&k| !p.play(k).over()))
+        .flat_map(|p| p.state())
+        .collect();
+    let b = roots.len() / 3;
+    assert!(b > 50, "{b} winning roots");
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 800 },
+        ..cfg
+    };
+    let keys: Vec<u64> = (0..b as u64).collect();
+    let [mut cpu, mut gpu] = on_both(&ctx, &env, || Box::new(UniformEvaluator), &cfg, &keys);
+    cpu.plan(&roots).unwrap();
+    gpu.plan(&roots).unwrap();
+    let (fc, fg) = (cpu.forest().unwrap(), gpu.forest().unwrap());
+    let n = fc.shape().capacity;
+    assert_eq!(n, fg.shape().capacity);
+    let differ = (0..b)
+        .filter(|&t| fc.node_visits()[t * n..(t + 1) * n] != fg.node_visits()[t * n..(t + 1) * n])
+        .count();
+    rule.check_trees(differ, b, || {
+        "winning tic-tac-toe positions, gumbel, every node".into()
+    });
 }

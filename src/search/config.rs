@@ -319,8 +319,9 @@ pub struct SearchConfig {
     /// The search knows the steps left in the episode: a transition that reaches the
     /// environment's episode limit ([`crate::env::BatchEnv::episode_limit`], counted from the
     /// tree's [`crate::search::TreeStat::episode_steps`]) ends the episode there (discount 0), as
-    /// a simulator copied together with its time limit does (the thesis's code deep-copies gym's
-    /// `TimeLimit` per simulation). `false` (the default): the search sees no limit. The CPU
+    /// a simulator copied together with its time limit would (grove's own option: the thesis's
+    /// code strips gym's `TimeLimit`, so its search sees no limit). `false` (the default): the
+    /// search sees no limit. The CPU
     /// executor runs it; the GPU executor refuses it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub knows_steps_left: bool,

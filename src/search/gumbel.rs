@@ -190,10 +190,16 @@ impl Completed {
         self.rescaled(self.top)
     }
 
-    /// `pi(a) exp(sigma(a) - max sigma)`: the improved policy before normalization.
+    /// `pi(a) exp(sigma(a) - max sigma)`: the improved policy before normalization; 0 for an edge
+    /// without prior (an illegal one), whose completed value may lie far above every edge with a
+    /// prior (v_mix in a lost position), where exp overflows and 0 * inf would be NaN.
     #[inline]
     pub fn weight(&self, e: Edge) -> f32 {
-        e.prior * exp(self.sigma(e) - self.sigma_max())
+        if e.prior > 0.0 {
+            e.prior * exp(self.sigma(e) - self.sigma_max())
+        } else {
+            0.0
+        }
     }
 }
 
@@ -451,6 +457,83 @@ mod tests {
 
     fn params() -> GumbelParams {
         GumbelParams::default()
+    }
+
+    /// A lost position (issue 37): every legal move is visited and loses (Q = -1), the network's
+    /// value is high, so v_mix, which completes the unvisited illegal edges, lies above every
+    /// legal Q. Then sigma(illegal) - max sigma = (c_visit + max N) c_scale (here 110) exceeds
+    /// exp's range: a weight of prior 0 times exp = +inf was NaN, the improved policy fell back to
+    /// 1/A over all actions, and eq. 14 compared NaN scores (choosing by visits alone).
+    #[test]
+    fn illegal_edges_weigh_nothing_in_a_lost_position() {
+        let edge = |visits, q, prior, legal| Edge {
+            visits,
+            q,
+            prior,
+            legal,
+        };
+        let edges = [
+            edge(0, 0.0, 0.0, false),
+            edge(60, -1.0, 0.5, true),
+            edge(0, 0.0, 0.0, false),
+            edge(40, -1.0, 0.5, true),
+        ];
+        let c = Completed::new(&edges, 1.0, &params());
+        assert!(c.v_mix > -1.0 && c.v_mix > c.top, "{c:?}");
+        for e in edges {
+            let w = c.weight(e);
+            assert!(w.is_finite() && w >= 0.0, "{e:?}: {w}");
+            if !e.legal {
+                assert_eq!(w, 0.0);
+            }
+        }
+        let mut pi = [0.0f32; 4];
+        improved_policy(&edges, &c, &mut pi);
+        assert_eq!((pi[0], pi[2]), (0.0, 0.0), "{pi:?}");
+        assert_eq!((pi[1], pi[3]), (0.5, 0.5), "{pi:?}");
+        // Eq. 14 by hand: pi'(a) - N(a) / (1 + 100); equal pi', so the fewer visits win.
+        let score = |k: usize| pi[k] - edges[k].visits as f32 / 101.0;
+        assert!(score(3) > score(1));
+        assert_eq!(interior_choice(&edges, 1.0, &params()), 3);
+    }
+
+    proptest::proptest! {
+        /// Over random masked nodes (any mask, visits up to 2,000, any Q and network value): the
+        /// improved policy is finite, sums to 1 and has no mass on an illegal action, and eq. 14
+        /// picks a legal one.
+        #[test]
+        fn no_mass_on_illegal_actions_and_no_nan_over_random_masked_nodes(
+            a in 2usize..24,
+            mask in proptest::collection::vec(proptest::bool::ANY, 24),
+            visits in proptest::collection::vec(0u32..2000, 24),
+            q in proptest::collection::vec(-1.0f32..1.0, 24),
+            logits in proptest::collection::vec(-8.0f32..8.0, 24),
+            v_hat in -1.0f32..1.0,
+        ) {
+            let legal = &mask[..a];
+            proptest::prop_assume!(legal.iter().any(|&l| l));
+            let z: f32 = (0..a).filter(|&k| legal[k]).map(|k| logits[k].exp()).sum();
+            let edges: Vec<Edge> = (0..a)
+                .map(|k| Edge {
+                    visits: if legal[k] { visits[k] } else { 0 },
+                    q: q[k],
+                    prior: if legal[k] { logits[k].exp() / z } else { 0.0 },
+                    legal: legal[k],
+                })
+                .collect();
+            let c = Completed::new(&edges, v_hat, &params());
+            let mut pi = vec![0.0f32; a];
+            improved_policy(&edges, &c, &mut pi);
+            let sum: f32 = pi.iter().sum();
+            proptest::prop_assert!((sum - 1.0).abs() < 1e-4, "{pi:?}");
+            for k in 0..a {
+                proptest::prop_assert!(pi[k].is_finite() && pi[k] >= 0.0, "{pi:?}");
+                if !legal[k] {
+                    proptest::prop_assert_eq!(pi[k], 0.0);
+                }
+            }
+            proptest::prop_assert!(legal[interior_choice(&edges, v_hat, &params())]);
+        }
     }
 
     /// v_mix, the rescaled completed Q and sigma computed by hand on a three-action node.

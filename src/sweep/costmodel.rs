@@ -194,14 +194,15 @@ pub fn section(
                     adaptive: adaptive
                         .iter()
                         .filter_map(|&(s, x)| {
-                            stats::against_best(x, &lists, e.resamples, seed)
-                                .map(|(effect, ci, p)| Adaptive {
+                            stats::against_best(x, &lists, e.resamples, seed).map(
+                                |(effect, ci, p)| Adaptive {
                                     sims: s,
                                     effect,
                                     ci,
                                     p,
                                     p_holm: f64::NAN,
-                                })
+                                },
+                            )
                         })
                         .collect(),
                     unsettled,
@@ -271,16 +272,24 @@ fn verdict(r: &Row) -> String {
     if !r.p_holm.is_finite() {
         return "not tested (fewer than 3 arms)".into();
     }
+    let power = if r.lead80.is_finite() {
+        format!(
+            "; an interior lead smaller than {:.1} is not excluded (80% power)",
+            r.lead80
+        )
+    } else {
+        String::new()
+    };
     if r.p_holm < 0.05 {
         format!(
             "interior optimum (n = {} beats n = {first} and n = {last})",
             r.t_n
         )
     } else if r.best == first || r.best == last {
-        format!("not decided (best at the edge, n = {})", r.best)
+        format!("not decided (best at the edge, n = {}{power})", r.best)
     } else {
         format!(
-            "not decided (best n = {}, not shown to beat both ends)",
+            "not decided (best n = {}, not shown to beat both ends{power})",
             r.best
         )
     }
@@ -446,7 +455,7 @@ fn render(rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.3} ({:.3}) | {:.1} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} [{}, {}] ({:.0}%) | {:.1} ({}) | {:.4} ({:.4}) | {:.1} | {} | {} | {} | {} |",
             r.group,
             r.variant,
             if r.length == 1.0 {

@@ -23,7 +23,11 @@ const POWER_SEED: u64 = 0x9_0e7e;
 
 /// A p-value for the report: four decimals, or two significant digits below 0.001.
 fn fmt_p(p: f64) -> String {
-    if p < 1e-3 { format!("{p:.1e}") } else { format!("{p:.4}") }
+    if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.4}")
+    }
 }
 
 /// One question's outcome.
@@ -34,6 +38,8 @@ struct Answer<'a> {
     select_means: Vec<(u32, f64)>,
     /// The test arms' (n, scores): first end, m, last end.
     arms: [(u32, &'a [f64]); 3],
+    /// How many of each test arm's seeds had levelled off (the report's criterion).
+    levelled: [usize; 3],
     test: Option<stats::InteriorTest>,
     /// 95% Welch intervals of m - first and m - last.
     ci_first: (f64, f64),
@@ -51,7 +57,11 @@ fn scores_of<'a>(scores: &'a BTreeMap<String, Vec<f64>>, name: &str) -> &'a [f64
     scores.get(name).map_or(&[], Vec::as_slice)
 }
 
-fn answer<'a>(q: &'a Primary, scores: &'a BTreeMap<String, Vec<f64>>) -> Answer<'a> {
+fn answer<'a>(
+    q: &'a Primary,
+    scores: &'a BTreeMap<String, Vec<f64>>,
+    levelled: &BTreeMap<String, usize>,
+) -> Answer<'a> {
     let select_means: Vec<(u32, f64)> = q
         .grid
         .iter()
@@ -74,6 +84,12 @@ fn answer<'a>(q: &'a Primary, scores: &'a BTreeMap<String, Vec<f64>>) -> Answer<
     let (first, last) = (q.grid[0], q.grid[q.grid.len() - 1]);
     let arm = |n: u32| (n, scores_of(scores, &Primary::arm(&q.test, n)));
     let arms = [arm(first), arm(q.interior), arm(last)];
+    let levelled = arms.map(|(n, _)| {
+        levelled
+            .get(&Primary::arm(&q.test, n))
+            .copied()
+            .unwrap_or(0)
+    });
     let lists = arms.map(|(_, x)| x);
     let test = stats::interior_iut(&lists);
     let sds: Vec<f64> = lists.iter().map(|x| stats::sd(x)).collect();
@@ -92,6 +108,7 @@ fn answer<'a>(q: &'a Primary, scores: &'a BTreeMap<String, Vec<f64>>) -> Answer<
         chosen,
         select_means,
         arms,
+        levelled,
         test,
         ci_first: stats::welch_ci(lists[1], lists[0], 0.95),
         ci_last: stats::welch_ci(lists[1], lists[2], 0.95),
@@ -133,12 +150,22 @@ fn verdict(a: &Answer) -> String {
 }
 
 /// Writes `primary.csv` under `out` and returns the report's section for the experiment's
-/// primary questions (`scores`: arm key -> scores per seed).
-pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) -> Result<String> {
+/// primary questions (`scores`: arm key -> scores per seed; `levelled`: arm key -> seeds that
+/// had levelled off).
+pub fn section(
+    e: &Experiment,
+    scores: &BTreeMap<String, Vec<f64>>,
+    levelled: &BTreeMap<String, usize>,
+    out: &Path,
+) -> Result<String> {
     if e.primaries.is_empty() {
         return Ok(String::new());
     }
-    let mut answers: Vec<Answer> = e.primaries.iter().map(|q| answer(q, scores)).collect();
+    let mut answers: Vec<Answer> = e
+        .primaries
+        .iter()
+        .map(|q| answer(q, scores, levelled))
+        .collect();
     let ps: Vec<f64> = answers
         .iter()
         .map(|a| a.test.map_or(f64::NAN, |t| t.p))
@@ -152,14 +179,14 @@ pub fn section(e: &Experiment, scores: &BTreeMap<String, Vec<f64>>, out: &Path) 
 
 fn write_csv(answers: &[Answer], out: &Path) -> Result<()> {
     let mut csv = String::from(
-        "question,select,test,declared_interior,chosen_interior,n_first,n_m,n_last,seeds_first,seeds_m,seeds_last,mean_first,mean_m,mean_last,lead,lower95,p_first,p_last,p,p_holm,lead80,pooled_sd,power_at_1sd,verdict\n",
+        "question,select,test,declared_interior,chosen_interior,n_first,n_m,n_last,seeds_first,seeds_m,seeds_last,levelled_first,levelled_m,levelled_last,mean_first,mean_m,mean_last,lead,lower95,p_first,p_last,p,p_holm,lead80,pooled_sd,power_at_1sd,verdict\n",
     );
     for a in answers {
         let t = a.test;
         let f = |g: fn(&stats::InteriorTest) -> f64| t.as_ref().map_or(f64::NAN, g);
         let _ = writeln!(
             csv,
-            "\"{}\",{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.3},{:.4},{:.4},\"{}\"",
+            "\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.3},{:.4},{:.4},\"{}\"",
             a.q.question.replace('"', "'"),
             a.q.select,
             a.q.test,
@@ -171,6 +198,9 @@ fn write_csv(answers: &[Answer], out: &Path) -> Result<()> {
             a.arms[0].1.len(),
             a.arms[1].1.len(),
             a.arms[2].1.len(),
+            a.levelled[0],
+            a.levelled[1],
+            a.levelled[2],
             stats::mean(a.arms[0].1),
             stats::mean(a.arms[1].1),
             stats::mean(a.arms[2].1),
@@ -201,7 +231,10 @@ fn render(answers: &[Answer]) -> String {
          95% lower bound (the smaller of the two differences' bounds). Power: the lead over both \
          ends the test detects with 80% power, and the power at a lead of one pooled sd, \
          simulated from the test arms' spreads and seeds (4,000 experiments each): the lead is the \
-         same over both ends, so the noisier end sets it.\n\n",
+         same over both ends, so the noisier end sets it. \"Levelled off\": as in the arms \
+         table (the last 15% of the budget not above the 15% before it by more than 5% of the \
+         run's range); an arm whose seeds had not levelled off was still improving when its \
+         budget ended.\n\n",
     );
     for a in answers {
         let (first, m, last) = (a.arms[0], a.arms[1], a.arms[2]);
@@ -227,10 +260,10 @@ fn render(answers: &[Answer]) -> String {
             sel.join("; "),
             a.chosen.map_or("-".to_string(), |n| n.to_string()),
         );
-        let arm_text = |(n, x): (u32, &[f64])| {
+        let arm_text = |(n, x): (u32, &[f64]), levelled: usize| {
             let (lo, hi) = stats::bootstrap_mean_ci(x, 0.95, 4000, 7);
             format!(
-                "n = {n}: {:.1} [{lo:.1}, {hi:.1}], sd {:.1}, {} seeds",
+                "n = {n}: {:.1} [{lo:.1}, {hi:.1}], sd {:.1}, {} seeds ({levelled} levelled off)",
                 stats::mean(x),
                 stats::sd(x),
                 x.len()
@@ -240,9 +273,9 @@ fn render(answers: &[Answer]) -> String {
             md,
             "- Test arms (`{}`, mean with 95% bootstrap interval): {}; {}; {}.",
             a.q.test,
-            arm_text(first),
-            arm_text(m),
-            arm_text(last)
+            arm_text(first, a.levelled[0]),
+            arm_text(m, a.levelled[1]),
+            arm_text(last, a.levelled[2])
         );
         if let Some(t) = a.test {
             let _ = writeln!(

@@ -752,7 +752,7 @@ pub fn report(e: &Experiment, out: &Path, quick: bool) -> Result<PathBuf> {
         .iter()
         .map(|(k, a)| (k.clone(), a.seeds.clone()))
         .collect();
-    let primary_md = super::primary::section(e, &scores, out)?;
+    let primary_md = super::primary::section(e, &scores, &levelled, out)?;
     let cost_md = super::costmodel::section(e, &scores, &seeds, &levelled, out)?;
     let path = out.join("report.md");
     let md = render(e, &arms, &tested, quick) + &primary_md + &cost_md;

@@ -160,12 +160,71 @@ where
     Ok(())
 }
 
-/// Draws one line chart (title, axes, bands, lines, legend) into `area`.
+/// A polyline `points` as one 2-pixel segment per pair of neighbours, each clipped to the plot's
+/// ranges `xr` x `yr` (Liang and Barsky 1984): a thick polyline's mitred joins overshoot by
+/// `width / sin(turn / 2)` at a sharp turn (a return that collapses between two episodes a
+/// pixel apart), through the title and below the axis; separate segments have no joins, and
+/// nothing is drawn outside the plot area. Points that are not finite break the line.
+fn segments(
+    points: &[(f64, f64)],
+    xr: (f64, f64),
+    yr: (f64, f64),
+    color: RGBAColor,
+) -> Vec<PathElement<(f64, f64)>> {
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    points
+        .windows(2)
+        .filter(|w| finite(&w[0]) && finite(&w[1]))
+        .filter_map(|w| clip(w[0], w[1], xr, yr))
+        .map(|(a, b)| PathElement::new(vec![a, b], color.stroke_width(2)))
+        .collect()
+}
+
+/// The part of segment `a`-`b` inside `xr` x `yr` (Liang-Barsky), or `None` if none is.
+fn clip(
+    a: (f64, f64),
+    b: (f64, f64),
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - xr.0),
+        (dx, xr.1 - a.0),
+        (-dy, a.1 - yr.0),
+        (dy, yr.1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let t = q / p;
+            if p < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+        }
+    }
+    (t0 <= t1).then(|| {
+        (
+            (a.0 + t0 * dx, a.1 + t0 * dy),
+            (a.0 + t1 * dx, a.1 + t1 * dy),
+        )
+    })
+}
+
+/// The plot area of a chart in pixels of its drawing area: (x range, y range), ends exclusive.
+type PixelArea = (std::ops::Range<i32>, std::ops::Range<i32>);
+
+/// Draws one line chart (title, axes, bands, lines, legend) into `area`; returns its plot area.
 fn draw_on<DB: DrawingBackend>(
     chart: &Chart,
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title_size: u32,
-) -> std::result::Result<(), Box<dyn std::error::Error + 'static>>
+) -> std::result::Result<PixelArea, Box<dyn std::error::Error + 'static>>
 where
     DB::ErrorType: 'static,
 {
@@ -205,10 +264,7 @@ where
                 color.mix(0.18).filled(),
             )))?;
         }
-        let line = ctx.draw_series(LineSeries::new(
-            s.points.iter().copied(),
-            color.stroke_width(2),
-        ))?;
+        let line = ctx.draw_series(segments(&s.points, (x0, x1), (y0, y1), color))?;
         if !s.name.is_empty() {
             line.label(&s.name).legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
@@ -218,7 +274,7 @@ where
     if chart.series.iter().any(|s| !s.name.is_empty()) {
         draw_legend(&mut ctx, corner)?;
     }
-    Ok(())
+    Ok(ctx.plotting_area().get_pixel_range())
 }
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error + 'static>>;
@@ -272,7 +328,7 @@ pub fn line_panels(
     {
         let inner = root.titled(title, ("sans-serif", 24))?;
         for (chart, area) in panels.iter().zip(inner.split_evenly((rows, cols))) {
-            draw_on(chart, &area, 17)?;
+            draw_on(chart, &area, 17).map(|_| ())?;
         }
         Ok(())
     }
@@ -608,10 +664,8 @@ where
             ])?;
         }
         if s.line {
-            ctx.draw_series(LineSeries::new(
-                s.points.iter().map(|&(x, y)| (tx(x), ty(y))),
-                base.stroke_width(2),
-            ))?;
+            let pts: Vec<(f64, f64)> = s.points.iter().map(|&(x, y)| (tx(x), ty(y))).collect();
+            ctx.draw_series(segments(&pts, (x0, x1), (y0, y1), base))?;
         }
         // One element type per marker (not the legend's composite glyph): small SVGs.
         let pts = s
@@ -923,7 +977,81 @@ fn legend_corner(
 
 #[cfg(test)]
 mod tests {
-    use super::write_png;
+    use super::{Chart, Series, draw_on, register_font, write_png};
+    use plotters::prelude::*;
+
+    /// A chart's RGB pixels `[H, W, 3]` at `size` and its plot area, as `line_chart` draws it.
+    fn chart_pixels(chart: &Chart, size: (u32, u32)) -> (Vec<u8>, super::PixelArea) {
+        register_font();
+        let mut rgb = vec![0u8; 3 * (size.0 * size.1) as usize];
+        let area = {
+            let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+            root.fill(&WHITE).unwrap();
+            let area = draw_on(chart, &root, 22).unwrap();
+            root.present().unwrap();
+            area
+        };
+        (rgb, area)
+    }
+
+    /// The returns figure of a run whose return collapses again and again (issue 36): a sawtooth
+    /// of sharp drops. No pixel of the series' colour may lie outside the plot area (thick
+    /// polyline joins overshot at every drop, through the title and below the x axis).
+    #[test]
+    fn a_sawtooth_series_stays_inside_its_plot_area() {
+        // Episodes a fraction of a pixel apart whose returns alternate between 200 and 9, then
+        // a slower sawtooth: turns of nearly 180 degrees.
+        let points: Vec<(f64, f64)> = (0..1200)
+            .map(|i| {
+                let y = if i < 600 {
+                    if i % 2 == 0 { 200.0 } else { 9.0 }
+                } else if i % 7 == 6 {
+                    9.0
+                } else {
+                    10.0 + 30.0 * (i % 7) as f64
+                };
+                (i as f64 * 0.1, y)
+            })
+            .collect();
+        let chart = Chart {
+            title: "returns".into(),
+            x_label: "episode".into(),
+            y_label: "return".into(),
+            series: vec![Series {
+                name: String::new(),
+                points,
+                band: vec![],
+            }],
+        };
+        let size = (900, 560);
+        let (rgb, (xs, ys)) = chart_pixels(&chart, size);
+        if let Some(p) = std::env::var_os("GROVE_SAWTOOTH_PNG") {
+            write_png(std::path::Path::new(&p), &rgb, size).unwrap();
+        }
+        let colour = Palette99::pick(0).to_rgba();
+        let (r, g, b) = (colour.0, colour.1, colour.2);
+        let mut outside = vec![];
+        let mut inside = 0;
+        for y in 0..size.1 as i32 {
+            for x in 0..size.0 as i32 {
+                let i = 3 * (y as usize * size.0 as usize + x as usize);
+                if rgb[i..i + 3] == [r, g, b] {
+                    if xs.contains(&x) && ys.contains(&y) {
+                        inside += 1;
+                    } else {
+                        outside.push((x, y));
+                    }
+                }
+            }
+        }
+        assert!(inside > 1000, "the series is drawn ({inside} pixels)");
+        assert!(
+            outside.is_empty(),
+            "{} pixels of the series outside the plot area {xs:?} x {ys:?}, e.g. {:?}",
+            outside.len(),
+            &outside[..outside.len().min(5)]
+        );
+    }
 
     /// Decodes a PNG into (width, height, RGB bytes), expanding a palette.
     fn decode(path: &std::path::Path) -> (u32, u32, Vec<u8>) {

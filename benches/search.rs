@@ -87,7 +87,7 @@ fn gpu_vs_cpu() {
             let make = || -> Box<dyn grove::Evaluator> {
                 match evaluator.parse::<EvaluatorKind>().unwrap() {
                     EvaluatorKind::Mlp => Box::new(mlp.clone()),
-                    kind => spec(kind).build(&env, &cfg).unwrap(),
+                    kind => spec(kind).build(&env, cfg.gamma, cfg.seed).unwrap(),
                 }
             };
             let [mut cpu, mut gpu] = [Backend::Cpu, Backend::Device(ctx.clone())].map(|backend| {

@@ -70,7 +70,9 @@ fn compare(games: usize, sims: u32, max_moves: u32) -> grove::Result<serde_json:
             )?,
         };
         let start = std::time::Instant::now();
-        let records = game2048::play(&mut planner, seed, max_moves, |moves, running| {
+        let trees = planner.trees();
+        let choose = |roots: &[f32]| Ok(planner.plan(roots)?.action.clone());
+        let records = game2048::play(trees, choose, seed, max_moves, |moves, running| {
             if moves % 200 == 0 {
                 eprintln!("{arm}: move {moves}, {running} of {games} games running");
             }

@@ -54,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rollout_depth: req.rollout_depth,
         ..EvaluatorSpec::new(EvaluatorKind::Uniform)
     };
-    let evaluator = spec.build(&env, &config)?;
+    let evaluator = spec.build(&env, config.gamma, config.seed)?;
     let mut planner = Planner::with_keys(env.clone(), evaluator, config, req.keys, 0)?;
     let roots: Vec<f32> = req.roots.concat();
     planner.set_roots(&roots)?;

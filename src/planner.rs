@@ -762,3 +762,29 @@ impl std::str::FromStr for BackendChoice {
         }
     }
 }
+
+/// One search of `trees` roots of environment `env` (reset from `seed`), with the search preset
+/// `preset`, `simulations` per tree and `evaluator`, on the CPU: its trees as arrays (what
+/// `grove tree` writes as JSON).
+pub fn search_env(
+    env: &str,
+    preset: &str,
+    simulations: u32,
+    evaluator: &crate::eval::EvaluatorSpec,
+    trees: usize,
+    seed: u64,
+) -> Result<crate::tree::TreeArrays> {
+    let env: std::sync::Arc<dyn crate::env::BatchEnv> =
+        std::sync::Arc::from(crate::env::make(env)?);
+    let cfg = crate::search::SearchConfig {
+        simulations: crate::search::Simulations::Fixed { n: simulations },
+        seed,
+        ..crate::search::SearchConfig::preset(preset)?
+    };
+    let eval = evaluator.build(&env, cfg.gamma, cfg.seed)?;
+    let mut planner = Planner::new(env.clone(), eval, cfg, trees)?;
+    let mut roots = vec![0.0; trees * env.state_size()];
+    env.reset(seed, &mut roots)?;
+    planner.plan(&roots)?;
+    planner.tree()
+}

@@ -146,29 +146,3 @@ impl TreeArrays {
             .map_err(|e| crate::error::Error::config(format!("tree JSON: {e}")))
     }
 }
-
-/// One search of `trees` roots of environment `env` (reset from `seed`), with the search preset
-/// `preset`, `simulations` per tree and `evaluator`, on the CPU: its trees as arrays (what
-/// `grove tree` writes as JSON).
-pub fn search_env(
-    env: &str,
-    preset: &str,
-    simulations: u32,
-    evaluator: &crate::eval::EvaluatorSpec,
-    trees: usize,
-    seed: u64,
-) -> crate::error::Result<TreeArrays> {
-    let env: std::sync::Arc<dyn crate::env::BatchEnv> =
-        std::sync::Arc::from(crate::env::make(env)?);
-    let cfg = crate::search::SearchConfig {
-        simulations: crate::search::Simulations::Fixed { n: simulations },
-        seed,
-        ..crate::search::SearchConfig::preset(preset)?
-    };
-    let eval = evaluator.build(&env, &cfg)?;
-    let mut planner = crate::Planner::new(env.clone(), eval, cfg, trees)?;
-    let mut roots = vec![0.0; trees * env.state_size()];
-    env.reset(seed, &mut roots)?;
-    planner.plan(&roots)?;
-    planner.tree()
-}

@@ -433,8 +433,19 @@ fn game2048_plays_to_the_end_with_either_search() {
         )
         .unwrap()
     };
-    let a = game2048::play(&mut chance(), 7, 5000, |_, _| {}).unwrap();
-    let again = game2048::play(&mut chance(), 7, 5000, |_, _| {}).unwrap();
+    let play = |planner: &mut Planner| {
+        let b = planner.trees();
+        game2048::play(
+            b,
+            |roots| Ok(planner.plan(roots)?.action.clone()),
+            7,
+            5000,
+            |_, _| {},
+        )
+        .unwrap()
+    };
+    let a = play(&mut chance());
+    let again = play(&mut chance());
     assert_eq!(a, again, "a seeded game is the same game");
     let mut sampled = Planner::for_model(
         Box::new(SampledChanceModel::new(
@@ -446,7 +457,7 @@ fn game2048_plays_to_the_end_with_either_search() {
         1,
     )
     .unwrap();
-    let b = game2048::play(&mut sampled, 7, 5000, |_, _| {}).unwrap();
+    let b = play(&mut sampled);
     for r in a.iter().chain(&b) {
         assert!(r.over && r.moves > 20 && r.score > 0.0, "{r:?}");
         assert!(r.max_tile >= 64, "{r:?}");

@@ -2,7 +2,7 @@
 
 mod support;
 
-use grove::report::figures::{self, EpisodePoint, MapSnapshot, RootQTrace, StateGrid, Visited};
+use grove::sweep::figures::{self, EpisodePoint, MapSnapshot, RootQTrace, StateGrid, Visited};
 use grove::sweep::{self, Event, RunOptions, Sims, SweepSpec, Variant};
 use grove::train::Budget;
 use std::path::{Path, PathBuf};
@@ -632,7 +632,7 @@ fn mean_band_is_the_bootstrap_interval_of_the_mean_over_seeds() {
 
 #[test]
 fn maps_of_several_n_mcts_share_one_colour_scale_and_visited_panels_one_legend() {
-    use grove::report::figures::{MapRow, VisitedRow};
+    use grove::sweep::figures::{MapRow, VisitedRow};
     let grid = StateGrid {
         x_label: "x (m)".into(),
         y_label: "y (m)".into(),
@@ -723,8 +723,8 @@ fn maps_of_several_n_mcts_share_one_colour_scale_and_visited_panels_one_legend()
 
 #[test]
 fn root_q_says_normalized_only_for_runs_that_normalize() {
-    use grove::report::figures::RootQLabel;
     use grove::search::QNorm;
+    use grove::sweep::figures::RootQLabel;
     let raw = RootQLabel::from("original, n_MCTS = 16");
     assert_eq!(raw.y_label(), "root Q; band: +- exploration term");
     let label = |q_norm, reward_norm| {

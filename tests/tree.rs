@@ -128,7 +128,7 @@ fn an_environment_search_exports_its_states() {
 #[test]
 fn grove_tree_writes_one_search_as_json() {
     let spec = grove::eval::EvaluatorSpec::new(grove::eval::EvaluatorKind::Uniform);
-    let t = grove::tree::search_env("acrobot", "gumbel", 16, &spec, 3, 5).unwrap();
+    let t = grove::planner::search_env("acrobot", "gumbel", 16, &spec, 3, 5).unwrap();
     assert_eq!((t.trees, t.actions, t.state_size), (3, 3, 4));
     for tree in 0..3 {
         assert_eq!(t.node_visits[tree * t.nodes], 17);
@@ -138,6 +138,6 @@ fn grove_tree_writes_one_search_as_json() {
         v["children_visits"].as_array().unwrap().len(),
         3 * t.nodes * 3
     );
-    let e = grove::tree::search_env("nope", "grove", 8, &spec, 1, 0).unwrap_err();
+    let e = grove::planner::search_env("nope", "grove", 8, &spec, 1, 0).unwrap_err();
     assert!(e.to_string().contains("valid names"), "{e}");
 }

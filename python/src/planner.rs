@@ -542,7 +542,7 @@ impl Planner {
                 };
                 let eval: Box<dyn Evaluator> = match &mlp {
                     Some(m) => Box::new(Watched(Box::new(m.clone()))),
-                    None => Box::new(Watched(spec.build(&env, &cfg).py_err()?)),
+                    None => Box::new(Watched(spec.build(&env, cfg.gamma, cfg.seed).py_err()?)),
                 };
                 (eval, mlp, false)
             }

@@ -288,7 +288,7 @@ fn run(cli: Cli) -> grove::Result<()> {
                 ..grove::eval::EvaluatorSpec::new(evaluator.parse()?)
             };
             let json =
-                grove::tree::search_env(&env, &preset, sims, &spec, trees, seed)?.to_json()?;
+                grove::planner::search_env(&env, &preset, sims, &spec, trees, seed)?.to_json()?;
             if out.as_os_str() == "-" {
                 println!("{json}");
             } else {

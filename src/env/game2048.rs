@@ -341,7 +341,7 @@ pub fn from_state(state: &[f32]) -> Result<Board> {
     Ok(board)
 }
 
-/// 2048 as a [`crate::model::ChanceEnv`]: states and afterstates are boards as f32 rows
+/// 2048 as a [`super::ChanceEnv`]: states and afterstates are boards as f32 rows
 /// ([`to_state`], S = 16), the observation the exponents / 16 (O = 16), the actions the slides,
 /// the outcomes the spawns ([`OUTCOMES`] = 32), and an episode ends where no move is legal.
 /// Searched with chance nodes by `model::ChanceEnvModel`, or with sampled spawns by
@@ -349,7 +349,7 @@ pub fn from_state(state: &[f32]) -> Result<Board> {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Game2048;
 
-impl crate::model::ChanceEnv for Game2048 {
+impl super::ChanceEnv for Game2048 {
     fn name(&self) -> &str {
         "2048"
     }
@@ -467,20 +467,22 @@ pub struct GameRecord {
     pub over: bool,
 }
 
-/// Plays one game of 2048 per tree of `planner` (a planner over 2048 as a model: chance nodes,
-/// `Planner::for_stochastic` with `model::ChanceEnvModel`, or sampled spawns, `Planner::for_model`
-/// with `model::SampledChanceModel`), each move the search's action, until no move is legal or
-/// `max_moves`. Game g starts from `initial_stream(seed, g)` and its real spawns draw from stream
-/// `(seed ^ SPAWNS, g)` by move, so every planner meets the same spawn draws on the same board.
+/// Plays `games` games of 2048 at once, each move chosen by `choose` (`[G, S]` boards as states
+/// -> `[G]` moves; e.g. a planner over 2048 as a model, with chance nodes through
+/// `model::ChanceEnvModel` or sampled spawns through `model::SampledChanceModel`:
+/// `|roots| Ok(planner.plan(roots)?.action.clone())`), until no move is legal or `max_moves`.
+/// Game g starts from `initial_stream(seed, g)` and its real spawns draw from stream
+/// `(seed ^ SPAWNS, g)` by move, so every player meets the same spawn draws on the same board.
 /// `progress` sees the moves played so far and the games still running.
 pub fn play(
-    planner: &mut crate::Planner,
+    games: usize,
+    mut choose: impl FnMut(&[f32]) -> Result<Vec<u32>>,
     seed: u64,
     max_moves: u32,
     mut progress: impl FnMut(u32, usize),
 ) -> Result<Vec<GameRecord>> {
     const SPAWNS: u64 = 0x5350_4157_4e53;
-    let b = planner.trees();
+    let b = games;
     let mut boards: Vec<Board> = (0..b as u64).map(|g| initial_stream(seed, g)).collect();
     let mut records = vec![
         GameRecord {
@@ -503,7 +505,13 @@ pub fn play(
             let root = if records[g].over { initial(0) } else { *board };
             to_state(&root, &mut roots[g * CELLS..(g + 1) * CELLS]);
         }
-        let actions = planner.plan(&roots)?.action.clone();
+        let actions = choose(&roots)?;
+        if actions.len() != b {
+            return Err(Error::config(format!(
+                "the player chose {} moves for {b} games: one per game",
+                actions.len()
+            )));
+        }
         for g in 0..b {
             if records[g].over {
                 continue;

@@ -538,6 +538,45 @@ pub fn make_with(name: &str, options: EnvOptions) -> Result<Box<dyn BatchEnv>> {
 }
 
 /// One step of one state, for the environments' unit tests: `(next, reward, terminated)`.
+/// Batched dynamics with chance outcomes (an environment: 2048's tile spawn, dice): what
+/// [`crate::model::ChanceEnvModel`] searches and [`crate::model::SampledChanceModel`] samples. Shapes: states and
+/// afterstates `[L, S]`, actions and outcomes `[L]`, distributions `[L, C]`, observations
+/// `[L, O]`, legal actions `[L, A]`.
+pub trait ChanceEnv: Send + Sync {
+    /// A short name for records and errors.
+    fn name(&self) -> &str;
+    /// S: f32 values per state and afterstate.
+    fn state_size(&self) -> usize;
+    /// O: f32 values per observation (what an evaluator sees).
+    fn obs_size(&self) -> usize;
+    /// A.
+    fn num_actions(&self) -> usize;
+    /// C.
+    fn num_outcomes(&self) -> usize;
+    /// The afterstates and rewards of L (state, action) pairs.
+    fn afterstate(
+        &self,
+        states: &[f32],
+        actions: &[u32],
+        afterstates: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<()>;
+    /// p(o | afterstate) of L afterstates (probabilities).
+    fn outcome_probs(&self, afterstates: &[f32], probs: &mut [f32]) -> Result<()>;
+    /// The next states of L (afterstate, outcome) pairs, and whether each episode ended there.
+    fn resolve(
+        &self,
+        afterstates: &[f32],
+        outcomes: &[u32],
+        next: &mut [f32],
+        terminated: &mut [bool],
+    ) -> Result<()>;
+    /// The observations of L states (or afterstates).
+    fn observe(&self, states: &[f32], obs: &mut [f32]) -> Result<()>;
+    /// The legal actions of L states.
+    fn legal_actions(&self, states: &[f32], legal: &mut [bool]) -> Result<()>;
+}
+
 #[cfg(test)]
 pub(crate) fn step_one<const S: usize>(
     env: &dyn BatchEnv,

@@ -6,7 +6,6 @@ use super::{Activation, Evaluator, Mlp, MlpShape, RolloutEvaluator, UniformEvalu
 use crate::env::BatchEnv;
 use crate::error::{Error, Result};
 use crate::limits::{MAX_HIDDEN, MAX_ROLLOUT_DEPTH};
-use crate::search::SearchConfig;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Arc;
@@ -114,10 +113,10 @@ impl EvaluatorSpec {
             Some(path) => {
                 let file = weights_file(path)?;
                 if path.is_dir() {
-                    let cfg = crate::train::TrainConfig::read_run(path)?;
-                    h = h.or(Some(cfg.net.hidden));
+                    let net = run_net(path)?;
+                    h = h.or(Some(net.hidden));
                     if self.activation.is_none() {
-                        act = cfg.net.activation;
+                        act = net.activation;
                     }
                 }
                 let file_h = Mlp::hidden_of(&file, obs, name)?;
@@ -154,13 +153,15 @@ impl EvaluatorSpec {
         Ok(mlp)
     }
 
-    /// The evaluator for `env` searched with `search` (the rollout takes its discount and seed).
-    /// Errors name a setting that does not fit the kind (weights for a network-free evaluator),
-    /// a value out of range, or a weights file that is missing or for another environment.
+    /// The evaluator for `env` (a rollout discounts by `gamma` and draws from `seed`: the
+    /// search's `SearchConfig::gamma` and `seed`). Errors name a setting that does not fit the
+    /// kind (weights for a network-free evaluator), a value out of range, or a weights file that
+    /// is missing or for another environment.
     pub fn build(
         &self,
         env: &Arc<dyn BatchEnv>,
-        search: &SearchConfig,
+        gamma: f32,
+        seed: u64,
     ) -> Result<Box<dyn Evaluator>> {
         if self.weights.is_some() && self.kind != EvaluatorKind::Mlp {
             return Err(Error::config(format!(
@@ -181,12 +182,42 @@ impl EvaluatorSpec {
                 Box::new(RolloutEvaluator::new(
                     env.clone(),
                     self.rollout_depth,
-                    search.gamma,
-                    search.seed,
+                    gamma,
+                    seed,
                 ))
             }
         })
     }
+}
+
+/// The network settings of a run folder (`[net] hidden` and `activation` of its `config.toml`,
+/// as `grove train` writes it; the rest of the file is the trainer's, read by
+/// `train::TrainConfig::read_run`).
+#[derive(serde::Deserialize)]
+struct RunNet {
+    hidden: usize,
+    activation: Activation,
+}
+
+fn run_net(dir: &Path) -> Result<RunNet> {
+    #[derive(serde::Deserialize)]
+    struct Run {
+        net: RunNet,
+    }
+    let path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        Error::io(
+            format!("reading {} (is it a run folder?)", path.display()),
+            e,
+        )
+    })?;
+    let run: Run = toml::from_str(&text).map_err(|e| {
+        Error::config(format!(
+            "{}: no network settings ([net] hidden and activation): {e}",
+            path.display()
+        ))
+    })?;
+    Ok(run.net)
 }
 
 /// An activation by name (`elu`, `relu`, `tanh`).

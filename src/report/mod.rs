@@ -1,6 +1,5 @@
 //! Machine-readable records (CSV, JSONL, TOML written atomically) and plots of runs.
 
-pub mod figures;
 pub mod plot;
 pub mod stats;
 

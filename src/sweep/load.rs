@@ -1,11 +1,11 @@
 //! Reading run folders back: `config.toml`, `episodes.csv`, `summary.json` and `decisions.jsonl`
-//! into the plain records of [`crate::report::figures`].
+//! into the plain records of [`crate::sweep::figures`].
 
 use crate::error::{Error, Result};
-use crate::report::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Visited};
 use crate::report::read_csv;
 use crate::search::{Simulations, Temperature};
 use crate::sweep::Sims;
+use crate::sweep::figures::{EpisodePoint, RootQTrace, RunRecords, TimeAxis, Visited};
 use crate::train::{Budget, CostBudget, Counts, Summary, TrainConfig};
 use serde::Deserialize;
 use std::io::BufRead;

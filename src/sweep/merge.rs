@@ -3,8 +3,8 @@
 
 use super::{Sims, load};
 use crate::error::Result;
-use crate::report::figures::{self, EpisodePoint};
 use crate::report::{self, stats};
+use crate::sweep::figures::{self, EpisodePoint};
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -12,6 +12,7 @@
 //! 128; acrobot 8, 16, 32, 64, 128.
 
 pub mod costmodel;
+pub mod figures;
 pub mod load;
 pub mod merge;
 pub mod plots;

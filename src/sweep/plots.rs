@@ -3,10 +3,11 @@
 use super::Sims;
 use super::load::{self, DecisionData};
 use crate::error::Result;
-use crate::report::figures::{
+use crate::report;
+use crate::sweep::figures;
+use crate::sweep::figures::{
     MapRow, MapSnapshot, RootQLabel, RootQTrace, RunRecords, StateGrid, Visited, VisitedRow,
 };
-use crate::report::{self, figures};
 use crate::train::{self, TrainConfig};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

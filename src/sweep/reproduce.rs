@@ -9,8 +9,8 @@
 
 use super::{RunOptions, Sims, SweepSpec, Variant, load};
 use crate::error::{Error, Result};
-use crate::report::figures::EpisodePoint;
 use crate::report::{self, stats};
+use crate::sweep::figures::EpisodePoint;
 use crate::train::{Budget, CostBudget};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -10,13 +10,13 @@
 //! only types from elsewhere are the sweep's n_MCTS setting [`Sims`] and the search's
 //! [`QNorm`]); every function here writes `<stem>.png` and `<stem>.svg` and returns the paths.
 
-use super::plot::{
+use crate::error::Result;
+use crate::grid::Sims;
+use crate::report::plot::{
     self, Chart, Heatmap, HeatmapFigure, LegendEntry, Marker, PointSeries, ScatterChart,
     ScatterPanels, Series,
 };
-use super::stats;
-use crate::error::Result;
-use crate::grid::Sims;
+use crate::report::stats;
 use crate::search::QNorm;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

@@ -264,19 +264,20 @@ mod tests {
             "{e}"
         );
         let env: Arc<dyn BatchEnv> = Arc::from(crate::env::make("cartpole").unwrap());
-        let cfg = SearchConfig::preset("thesis").unwrap();
+        // A rollout's discount and seed (the search's gamma and seed).
+        let (gamma, seed) = (1.0, 0);
         for kind in EvaluatorKind::ALL {
             let spec = EvaluatorSpec {
                 hidden: Some(8),
                 ..EvaluatorSpec::new(kind)
             };
-            assert!(!spec.build(&env, &cfg).unwrap().name().is_empty());
+            assert!(!spec.build(&env, gamma, seed).unwrap().name().is_empty());
         }
         let with_weights = EvaluatorSpec {
             weights: Some("x.safetensors".into()),
             ..EvaluatorSpec::new(EvaluatorKind::Uniform)
         };
-        let e = with_weights.build(&env, &cfg).err().unwrap().to_string();
+        let e = with_weights.build(&env, gamma, seed).err().unwrap().to_string();
         assert!(e.contains("weights= loads the built-in network"), "{e}");
         let missing = EvaluatorSpec {
             weights: Some("/nonexistent/w.safetensors".into()),
@@ -292,7 +293,7 @@ mod tests {
             ..EvaluatorSpec::new(EvaluatorKind::Rollout)
         };
         assert!(
-            deep.build(&env, &cfg)
+            deep.build(&env, gamma, seed)
                 .err()
                 .unwrap()
                 .to_string()

@@ -277,7 +277,11 @@ mod tests {
             weights: Some("x.safetensors".into()),
             ..EvaluatorSpec::new(EvaluatorKind::Uniform)
         };
-        let e = with_weights.build(&env, gamma, seed).err().unwrap().to_string();
+        let e = with_weights
+            .build(&env, gamma, seed)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("weights= loads the built-in network"), "{e}");
         let missing = EvaluatorSpec {
             weights: Some("/nonexistent/w.safetensors".into()),

@@ -1902,14 +1902,10 @@ fn lost_positions_search_the_same_on_both_and_keep_the_policy_legal() {
             let mut legal = [false; 9];
             env.legal_actions(&roots[t * 3..(t + 1) * 3], &mut legal)
                 .unwrap();
-            for k in 0..9 {
-                let pi = r.policy[t * 9 + k];
-                assert!(
-                    pi.is_finite(),
-                    "tree {t}: {:?}",
-                    &r.policy[t * 9..(t + 1) * 9]
-                );
-                if !legal[k] {
+            let row = &r.policy[t * 9..(t + 1) * 9];
+            for (k, (&pi, &ok)) in row.iter().zip(&legal).enumerate() {
+                assert!(pi.is_finite(), "tree {t}: {row:?}");
+                if !ok {
                     assert_eq!(pi, 0.0, "tree {t} action {k}");
                 }
             }

@@ -626,3 +626,79 @@ fn lost_positions_keep_the_policy_target_on_legal_actions_in_every_policy() {
         }
     }
 }
+
+/// A model that marks an action illegal but says it gives no masks (`Model::masks` false): the
+/// mask would be ignored, so the search refuses it by name (issue 36), at the root and below it;
+/// with `masks()` true the same model searches and never takes the action.
+#[test]
+fn a_mask_from_a_model_without_masks_is_an_error_not_ignored() {
+    use grove::model::{Model, RootOut, StepOut};
+    struct Coin {
+        masks: bool,
+        at_root: bool,
+    }
+    impl Model for Coin {
+        fn name(&self) -> &str {
+            "coin"
+        }
+        fn state_size(&self) -> usize {
+            1
+        }
+        fn num_actions(&self) -> usize {
+            2
+        }
+        fn masks(&self) -> bool {
+            self.masks
+        }
+        fn root(&mut self, _: &[f32], _: &[u64], out: RootOut<'_>) -> grove::Result<()> {
+            out.priors.fill(0.5);
+            out.values.fill(0.0);
+            for row in out.legal.chunks_mut(2) {
+                row[1] = !self.at_root;
+            }
+            Ok(())
+        }
+        fn recurrent(
+            &mut self,
+            states: &[f32],
+            _: &[u32],
+            _: &[u64],
+            out: StepOut<'_>,
+        ) -> grove::Result<()> {
+            out.next.copy_from_slice(states);
+            out.rewards.fill(1.0);
+            out.discounts.fill(1.0);
+            out.priors.fill(0.5);
+            out.values.fill(0.0);
+            for row in out.legal.chunks_mut(2) {
+                row[1] = false;
+            }
+            Ok(())
+        }
+    }
+    let cfg = SearchConfig {
+        simulations: Simulations::Fixed { n: 16 },
+        ..SearchConfig::preset("muzero").unwrap()
+    };
+    for at_root in [true, false] {
+        let model = Coin {
+            masks: false,
+            at_root,
+        };
+        let mut p = Planner::for_model(Box::new(model), cfg.clone(), vec![0, 1, 2], 1).unwrap();
+        let e = p.plan(&[0.0; 3]).unwrap_err().to_string();
+        assert!(
+            e.contains("model `coin` marked action 1 illegal") && e.contains("Model::masks"),
+            "{e}"
+        );
+        let model = Coin {
+            masks: true,
+            at_root,
+        };
+        let mut p = Planner::for_model(Box::new(model), cfg.clone(), vec![0, 1, 2], 1).unwrap();
+        let r = p.plan(&[0.0; 3]).unwrap();
+        if at_root {
+            assert!(r.action.iter().all(|&a| a == 0), "{:?}", r.action);
+        }
+    }
+}

@@ -774,19 +774,8 @@ fn evaluate_roots(
                 values: &mut ws.eval_values,
                 legal: &mut ws.eval_legal,
             };
-            model.root(&ws.eval_states, &ws.eval_keys, out)?;
-            let logits = model.logits();
-            model::check_outputs(
-                &name,
-                logits,
-                a,
-                &ws.eval_priors,
-                &ws.eval_values,
-                None,
-                None,
-                which,
-            )?;
-            if logits {
+            model::root_checked(*model, &ws.eval_states, &ws.eval_keys, out, which)?;
+            if model.logits() {
                 for i in 0..l {
                     model::softmax_legal(
                         &mut ws.eval_priors[i * a..(i + 1) * a],

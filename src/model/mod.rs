@@ -342,12 +342,70 @@ pub fn check_outputs(
     Ok(())
 }
 
+/// Where a model gives no masks ([`Model::masks`] false) every row it writes must stay all legal:
+/// the executors fill the rows with `true` before the call and read no mask after it, so a
+/// `false` the model wrote would be ignored without a word. This makes it an error naming the
+/// row's tree (`which(row)`) and the fix.
+fn check_unmasked(
+    name: &str,
+    masks: bool,
+    a: usize,
+    legal: &[bool],
+    which: impl Fn(usize) -> (usize, String),
+) -> Result<()> {
+    if masks || a == 0 {
+        return Ok(());
+    }
+    let Some(k) = legal.iter().position(|&l| !l) else {
+        return Ok(());
+    };
+    let (tree, leaf) = which(k / a);
+    Err(Error::config(format!(
+        "model `{name}` marked action {} illegal for tree {tree} ({leaf}), but its `masks()` is false, so the search would ignore the mask: return true from `Model::masks` (or leave every action legal); nothing of this wave was stored",
+        k % a
+    )))
+}
+
+/// The root call of L roots with the executors' checks: every row's outputs ([`check_outputs`])
+/// and, for a model without masks, rows left all legal (`check_unmasked`; `out.legal` is
+/// filled with `true` first). `which(row)` names the row's tree. Both executors call it.
+pub fn root_checked(
+    model: &mut dyn Model,
+    states: &[f32],
+    keys: &[u64],
+    out: RootOut<'_>,
+    which: impl Fn(usize) -> (usize, String),
+) -> Result<()> {
+    let RootOut {
+        priors,
+        values,
+        legal,
+    } = out;
+    let (masks, a) = (model.masks(), model.num_actions());
+    if !masks {
+        legal.fill(true);
+    }
+    model.root(
+        states,
+        keys,
+        RootOut {
+            priors: &mut *priors,
+            values: &mut *values,
+            legal: &mut *legal,
+        },
+    )?;
+    let name = model.name().to_string();
+    check_outputs(&name, model.logits(), a, priors, values, None, None, &which)?;
+    check_unmasked(&name, masks, a, legal, which)
+}
+
 /// One model call for L expanding leaves of one kind (`inputs`: their parents' states `[L, S]`,
 /// actions `[L]` and stream keys `[L]`), with the executors' checks: `afterstates` (the leaves
 /// below decision nodes of a problem with chance nodes) calls [`Model::afterstate`] and checks
 /// every row's outcome distribution first ([`chance::check_distributions`]; `chance_node(row)`
 /// gives its tree and the action and node the chance node follows), else [`Model::recurrent`];
-/// then every row's outputs ([`check_outputs`]; `leaf(row)` names its tree and leaf). The CPU
+/// then every row's outputs ([`check_outputs`]; `leaf(row)` names its tree and leaf) and, for a
+/// model without masks, rows left all legal (`check_unmasked`). The CPU
 /// executor and the GPU executor's host call both expand through it; on an error they store
 /// nothing of the wave.
 pub fn expand_checked(
@@ -366,13 +424,17 @@ pub fn expand_checked(
         values,
         legal,
     } = out;
+    let masks = model.masks();
+    if !masks {
+        legal.fill(true);
+    }
     let step = StepOut {
         next,
         rewards: &mut *rewards,
         discounts: &mut *discounts,
         priors: &mut *priors,
         values: &mut *values,
-        legal,
+        legal: &mut *legal,
     };
     let (name, a) = (model.name().to_string(), model.num_actions());
     if afterstates {
@@ -395,8 +457,9 @@ pub fn expand_checked(
         values,
         Some(rewards),
         Some(discounts),
-        leaf,
-    )
+        &leaf,
+    )?;
+    check_unmasked(&name, masks, a, legal, leaf)
 }
 
 /// `row` (logits, `[A]`) as probabilities over the legal actions (`legal` `[A]`): a softmax with

@@ -71,7 +71,6 @@ pub(super) fn model_on_host(
     // so gamma does not discount them.
     let mut half_step = Vec::new();
     let logits = model.logits();
-    let name = model.name().to_string();
     match sim {
         None => {
             let out = RootOut {
@@ -79,9 +78,8 @@ pub(super) fn model_on_host(
                 values: &mut values,
                 legal: &mut legal,
             };
-            model.root(&states, &keys, out)?;
             let which = |i: usize| (flagged[i], "root".to_string());
-            model::check_outputs(&name, logits, a, &priors, &values, None, None, which)?;
+            model::root_checked(model, &states, &keys, out, which)?;
         }
         Some(i) => {
             next = vec![0.0; l * s];

@@ -202,17 +202,27 @@ pub fn record_exists(path: &Path) -> bool {
 /// The text of record file `path`, or of its packed twin (gzip, [`pack_record`]) where `path`
 /// itself is absent: committed records are kept packed, and every reader reads them through here.
 pub fn read_record(path: &Path) -> Result<String> {
-    use std::io::Read as _;
     if path.is_file() || !packed_path(path).is_file() {
         return std::fs::read_to_string(path)
             .map_err(|e| Error::io(format!("reading {}", path.display()), e));
     }
     let gz = packed_path(path);
+    String::from_utf8(unpack(&gz)?).map_err(|e| {
+        Error::io(
+            format!("unpacking {}", gz.display()),
+            std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+        )
+    })
+}
+
+/// The bytes a gzip file `gz` unpacks to.
+fn unpack(gz: &Path) -> Result<Vec<u8>> {
+    use std::io::Read as _;
     let file =
-        std::fs::File::open(&gz).map_err(|e| Error::io(format!("reading {}", gz.display()), e))?;
-    let mut text = String::new();
+        std::fs::File::open(gz).map_err(|e| Error::io(format!("reading {}", gz.display()), e))?;
+    let mut bytes = vec![];
     flate2::read::GzDecoder::new(file)
-        .read_to_string(&mut text)
+        .read_to_end(&mut bytes)
         .map_err(|e| {
             Error::io(
                 format!(
@@ -222,7 +232,7 @@ pub fn read_record(path: &Path) -> Result<String> {
                 e,
             )
         })?;
-    Ok(text)
+    Ok(bytes)
 }
 
 /// Packs record file `path` into its gzip twin ([`packed_path`]; best compression, no name or
@@ -244,17 +254,7 @@ pub fn pack_record(path: &Path) -> Result<bool> {
         .map_err(|e| Error::io(format!("packing {}", path.display()), e))?;
     let gz = packed_path(path);
     write_atomic(&gz, &enc.get_ref()[..])?;
-    let back = {
-        use std::io::Read as _;
-        let mut v = vec![];
-        let file = std::fs::File::open(&gz)
-            .map_err(|e| Error::io(format!("reading {}", gz.display()), e))?;
-        flate2::read::GzDecoder::new(file)
-            .read_to_end(&mut v)
-            .map_err(|e| Error::io(format!("checking {}", gz.display()), e))?;
-        v
-    };
-    if back != text {
+    if unpack(&gz)? != text {
         return Err(Error::config(format!(
             "{} does not unpack to {}: the original is kept",
             gz.display(),

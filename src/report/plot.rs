@@ -45,20 +45,12 @@ pub struct Chart {
 
 /// Writes `chart` to `<stem>.png` and `<stem>.svg`; returns both paths.
 pub fn line_chart(chart: &Chart, stem: &Path) -> Result<Vec<PathBuf>> {
-    register_font();
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    let size = (900, 560);
-    let mut rgb = vec![0u8; 3 * (size.0 * size.1) as usize];
-    draw(
-        chart,
-        BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(),
+    render(
+        stem,
+        (900, 560),
+        |root| draw_on(chart, root, 22).map(|_| ()),
+        |root| draw_on(chart, root, 22).map(|_| ()),
     )
-    .map_err(|e| plot_error(&png, e))?;
-    write_png(&png, &rgb, size)?;
-    draw(chart, SVGBackend::new(&svg, (900, 560)).into_drawing_area())
-        .map_err(|e| plot_error(&svg, e))?;
-    Ok(vec![png, svg])
 }
 
 /// Writes the RGB image `rgb` `[H, W, 3]` of `size` (W, H) pixels to `path` as an indexed PNG
@@ -145,19 +137,6 @@ fn bounds(chart: &Chart) -> ((f64, f64), (f64, f64)) {
         (lo - d, hi + d)
     };
     (pad(x0, x1), pad(y0, y1))
-}
-
-fn draw<DB: DrawingBackend>(
-    chart: &Chart,
-    root: DrawingArea<DB, plotters::coord::Shift>,
-) -> std::result::Result<(), Box<dyn std::error::Error + '_>>
-where
-    DB::ErrorType: 'static,
-{
-    root.fill(&WHITE)?;
-    draw_on(chart, &root, 22)?;
-    root.present()?;
-    Ok(())
 }
 
 /// A polyline `points` as one 2-pixel segment per pair of neighbours, each clipped to the plot's

@@ -468,7 +468,7 @@ pub struct InteriorTest {
 ///
 /// It replaces a max-type bootstrap centred on min(d_first, d_last), which took "every d = 0" for
 /// the least favourable null; it is not (one difference at 0, the other large is), and that test's
-/// size under such a null was 0.14 at a nominal 0.05 (measured in this module's tests).
+/// size under such a null was 0.12 at a nominal 0.05 (this module's tests measure it).
 pub fn interior_iut(arms: &[&[f64]]) -> Option<InteriorTest> {
     let k = arms.len();
     if k < 3 || arms.iter().any(|a| a.len() < 2) {
@@ -510,7 +510,30 @@ pub fn interior_power(
     sims: usize,
     seed: u64,
 ) -> f64 {
-    if sds.len() != ns.len() || sds.len() < 3 || sims == 0 {
+    if sds.len() < 3 {
+        return f64::NAN;
+    }
+    let means: Vec<f64> = (0..sds.len())
+        .map(|j| if j == planted { lead } else { 0.0 })
+        .collect();
+    rejection_rate(&means, sds, ns, sims, seed, |arms, _| {
+        interior_iut(arms).is_some_and(|t| t.p <= alpha)
+    })
+}
+
+/// The share of `sims` simulated experiments that `reject` rejects: experiment r draws arm j as
+/// `ns[j]` normal values of mean `means[j]` and sd `sds[j]` (stream (seed ^ r * 0x9e3779b9, j))
+/// and calls `reject(arms, r)`. The size of a test under a null, or its power under an
+/// alternative. NaN if the lengths differ or `sims` is 0.
+pub fn rejection_rate(
+    means: &[f64],
+    sds: &[f64],
+    ns: &[usize],
+    sims: usize,
+    seed: u64,
+    mut reject: impl FnMut(&[&[f64]], usize) -> bool,
+) -> f64 {
+    if means.len() != sds.len() || sds.len() != ns.len() || sims == 0 {
         return f64::NAN;
     }
     let mut hits = 0usize;
@@ -518,13 +541,12 @@ pub fn interior_power(
     for r in 0..sims {
         for (j, arm) in arms.iter_mut().enumerate() {
             let mut g = rng::Stream::new(seed ^ (r as u64).wrapping_mul(0x9e37_79b9), j as u64);
-            let mu = if j == planted { lead } else { 0.0 };
             for x in arm.iter_mut() {
-                *x = mu + sds[j] * g.normal();
+                *x = means[j] + sds[j] * g.normal();
             }
         }
         let refs: Vec<&[f64]> = arms.iter().map(Vec::as_slice).collect();
-        if interior_iut(&refs).is_some_and(|t| t.p <= alpha) {
+        if reject(&refs, r) {
             hits += 1;
         }
     }
@@ -743,33 +765,6 @@ mod tests {
     const CP22_MEANS: [f64; 6] = [93.33, 130.75, 125.05, 99.00, 108.27, 97.02];
     const CP22_SDS: [f64; 6] = [66.59, 44.62, 44.82, 7.74, 34.21, 5.18];
 
-    /// `sims` experiments of normal arms (`means`, `sds`, `n` seeds each); the share that `test`
-    /// rejects at 0.05.
-    fn rejection_rate(
-        means: &[f64],
-        sds: &[f64],
-        n: usize,
-        sims: usize,
-        test: impl Fn(&[&[f64]], u64) -> bool,
-    ) -> f64 {
-        let hits = (0..sims)
-            .filter(|&r| {
-                let arms: Vec<Vec<f64>> = means
-                    .iter()
-                    .zip(sds)
-                    .enumerate()
-                    .map(|(j, (&mu, &sd))| {
-                        let mut g = rng::Stream::new(0x5eed_0000 + r as u64, j as u64);
-                        (0..n).map(|_| mu + sd * g.normal()).collect()
-                    })
-                    .collect();
-                let refs: Vec<&[f64]> = arms.iter().map(Vec::as_slice).collect();
-                test(&refs, r as u64)
-            })
-            .count();
-        hits as f64 / sims as f64
-    }
-
     /// The interior test's size under the least favourable null built from real arms (issue 40):
     /// CartPole at r = 22 with the best interior arm's lead over the left end set to 0 (the left
     /// end raised to it) and its lead over the right end kept (33.7, large against its spread).
@@ -783,22 +778,23 @@ mod tests {
         let mc = |p: f64| (p * (1.0 - p) / sims as f64).sqrt();
         let mut null = CP22_MEANS;
         null[0] = null[1];
-        let iut = |arms: &[&[f64]], _: u64| interior_iut(arms).is_some_and(|t| t.p <= 0.05);
-        let size = rejection_rate(&null, &CP22_SDS, 10, sims, iut);
+        let iut = |arms: &[&[f64]], _: usize| interior_iut(arms).is_some_and(|t| t.p <= 0.05);
+        let seed = 0x5eed_0000;
+        let size = rejection_rate(&null, &CP22_SDS, &[10; 6], sims, seed, iut);
         assert!(size <= 0.05 + 2.0 * mc(0.05), "new test's size {size}");
         // The plain IUT with m fixed (the primary questions' form: the ends and m only) is exact
         // at this null: its size is 0.05 within the Monte Carlo error, not far below.
         let three = [null[0], null[1], null[5]];
         let three_sds = [CP22_SDS[0], CP22_SDS[1], CP22_SDS[5]];
-        let size3 = rejection_rate(&three, &three_sds, 10, sims, iut);
+        let size3 = rejection_rate(&three, &three_sds, &[10; 3], sims, seed, iut);
         assert!(
             (size3 - 0.05).abs() <= 3.0 * mc(0.05),
             "fixed-m IUT's size {size3}"
         );
-        let old = |arms: &[&[f64]], r: u64| {
-            interior_optimum(arms, 400, r).is_some_and(|(_, _, p)| p <= 0.05)
+        let old = |arms: &[&[f64]], r: usize| {
+            interior_optimum(arms, 400, r as u64).is_some_and(|(_, _, p)| p <= 0.05)
         };
-        let old_size = rejection_rate(&null, &CP22_SDS, 10, 2000, old);
+        let old_size = rejection_rate(&null, &CP22_SDS, &[10; 6], 2000, seed, old);
         eprintln!(
             "size at the least favourable null: IUT {size:.4} (fixed m {size3:.4}), superseded bootstrap {old_size:.4}"
         );
@@ -807,7 +803,7 @@ mod tests {
         let pooled = (CP22_SDS.iter().map(|s| s * s).sum::<f64>() / 6.0).sqrt();
         let mut planted = [0.0; 6];
         planted[1] = 2.0 * pooled;
-        let power = rejection_rate(&planted, &CP22_SDS, 10, 1000, iut);
+        let power = rejection_rate(&planted, &CP22_SDS, &[10; 6], 1000, seed, iut);
         assert!(power > 0.5, "power at a 2 sd lead {power}");
         // interior_power agrees with the same simulation's form, and the detectable lead is
         // where the power reaches 80%.

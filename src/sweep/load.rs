@@ -176,10 +176,7 @@ pub fn check_truncatable(cfg: &TrainConfig, c: &CostBudget) -> Result<()> {
             cfg.actors, cfg.train_every
         )));
     }
-    // The charge of every prefix under `c` is at least its charge under `own`: `c` must charge
-    // no less for anything, and `own` must reach `c`'s budget.
-    let covers = c.charges_at_least(&own) && c.cost <= own.cost;
-    if !covers {
+    if !own.contains(c) {
         return Err(Error::config(format!(
             "the run's budget {own} does not cover the cost model {c}: the run must charge a simulation as much, training and environment steps, decisions and episodes no more, and have at least that cost"
         )));

@@ -75,7 +75,9 @@ impl Primary {
         template.replace("{n}", &n.to_string())
     }
 
-    /// The grid's ends, or an error naming what is wrong with the declaration.
+    /// Checks the declaration against the experiment's `arms`: a grid of at least 3 ascending
+    /// n, `interior` inside it, alpha in (0, 0.5), and every arm it names run by some group; the
+    /// error names what is wrong.
     fn check(&self, arms: &[String]) -> std::result::Result<(), String> {
         let ascending = self.grid.windows(2).all(|w| w[0] < w[1]);
         if self.grid.len() < 3 || !ascending {
@@ -308,7 +310,7 @@ impl Group {
                     self.budget
                 ));
             };
-            if !(c.charges_at_least(&own) && c.cost <= own.cost) {
+            if !own.contains(&c) {
                 return Err(format!(
                     "cost model `{name}` ({c}) cannot be cut from the group's budget ({own}): it must charge a simulation the same, nothing less, and cost at most as much"
                 ));
@@ -550,8 +552,7 @@ fn load_arms(e: &Experiment, out: &Path, quick: bool) -> Result<BTreeMap<String,
             if !matches!(cfg.budget, Budget::Cost(_)) {
                 continue;
             }
-            for (suffix, c) in &models {
-                let c = *c;
+            for &(ref suffix, c) in &models {
                 load::check_truncatable(&cfg, &c)?;
                 let k = load::truncate(&charges, &c);
                 let at = load::positions(Budget::Cost(c), &eps[..k], &charges[..k]);

@@ -86,15 +86,17 @@ impl CostBudget {
             + self.episode * k.episodes
     }
 
-    /// Whether this cost model charges at least `other`'s price for everything but a simulation,
-    /// and a simulation the same: every run's charge under it is then at least the charge under
-    /// `other`, so a run under `other` with at least this cost contains the run under this one.
-    pub fn charges_at_least(&self, other: &CostBudget) -> bool {
-        self.simulation == other.simulation
-            && self.train_step >= other.train_step
-            && self.env_step >= other.env_step
-            && self.decision >= other.decision
-            && self.episode >= other.episode
+    /// Whether a run under this budget contains the run under cost model `c`, so that `c`'s run
+    /// is a cut of this one (`sweep::load::truncate`): `c` charges a simulation the same and
+    /// everything else at least as much (every prefix's charge under `c` is then at least its
+    /// charge here), and costs no more.
+    pub fn contains(&self, c: &CostBudget) -> bool {
+        c.simulation == self.simulation
+            && c.train_step >= self.train_step
+            && c.env_step >= self.env_step
+            && c.decision >= self.decision
+            && c.episode >= self.episode
+            && c.cost <= self.cost
     }
 
     /// c_train / c_sim.
